@@ -1,0 +1,1 @@
+//! candump `-L` text format reader and writer.

@@ -1,0 +1,9 @@
+//! CAN frames as canav sees them, and their text log format (candump `-L`).
+//!
+//! Owns the [`CanFrame`] type shared by every source (candump log, SocketCAN) and sink.
+//! Knows nothing of DBC semantics.
+
+pub mod candump;
+mod frame;
+
+pub use frame::{CanFrame, FrameKind, MAX_DATA_LEN};

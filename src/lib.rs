@@ -1,0 +1,24 @@
+//! canav — a navigation gateway for road vehicles.
+//!
+//! The crate turns a vehicle's own CAN buses (decoded through its DBC files) and an NMEA GNSS
+//! receiver into a continuous position solution that survives GNSS outages, following the
+//! 3D-RISS / EKF / magnetometer / radar / FOS pipeline of the thesis in `shared/seed/thesis.txt`.
+//!
+//! Module map (each module's own `//!` says what it owns):
+//! - [`bus`]: CAN frames, candump `-L` reader/writer.
+//! - [`dbc`]: DBC loading and compiled decode/encode plans.
+//! - [`gnss`]: NMEA 0183 parsing into [`gnss::GnssFix`], NMEA log reading.
+//! - [`vehicle`]: vehicle profiles that map DBC signals to navigation measurements.
+//! - [`config`]: service configuration (`canav.toml`).
+//! - [`nav`]: the pure navigation core (no I/O, no clock, no async).
+//! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
+//! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, metrics).
+
+pub mod bus;
+pub mod config;
+pub mod dbc;
+pub mod gnss;
+pub mod nav;
+pub mod service;
+pub mod sim;
+pub mod vehicle;

@@ -1,0 +1,5 @@
+//! `canav` command-line entry point.
+
+fn main() -> anyhow::Result<()> {
+    Ok(())
+}

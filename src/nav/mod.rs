@@ -1,0 +1,11 @@
+//! The navigation core: pure math, no I/O, no clock, no async.
+//!
+//! It consumes time-ordered [`Event`]s (measurements in SI units in the vehicle body frame:
+//! x right, y forward, z up) and produces [`Solution`]s. Everything that touches files, sockets
+//! or time lives outside this module, so live runs and replays behave identically.
+
+mod event;
+mod solution;
+
+pub use event::{Event, Measurement, RadarTarget};
+pub use solution::{NavMode, Solution, SystemKind};

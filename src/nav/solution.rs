@@ -1,0 +1,82 @@
+//! The navigator's output.
+
+use serde::Serialize;
+
+/// Which source is currently constraining the solution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NavMode {
+    /// Not initialized yet (no valid GNSS fix while moving).
+    Init,
+    Gnss,
+    DeadReckoning,
+    Radar,
+    Fos,
+}
+
+impl NavMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NavMode::Init => "init",
+            NavMode::Gnss => "gnss",
+            NavMode::DeadReckoning => "dead-reckoning",
+            NavMode::Radar => "radar",
+            NavMode::Fos => "fos",
+        }
+    }
+}
+
+/// The integrated systems of the thesis (spec §1.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SystemKind {
+    RissGnss,
+    MagRissGnss,
+    RadRissGnss,
+    MagRadRissGnss,
+    FosRadRissGnss,
+}
+
+impl SystemKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SystemKind::RissGnss => "riss-gnss",
+            SystemKind::MagRissGnss => "mag-riss-gnss",
+            SystemKind::RadRissGnss => "rad-riss-gnss",
+            SystemKind::MagRadRissGnss => "mag-rad-riss-gnss",
+            SystemKind::FosRadRissGnss => "fos-rad-riss-gnss",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        [
+            SystemKind::RissGnss,
+            SystemKind::MagRissGnss,
+            SystemKind::RadRissGnss,
+            SystemKind::MagRadRissGnss,
+            SystemKind::FosRadRissGnss,
+        ]
+        .into_iter()
+        .find(|k| k.as_str() == s)
+    }
+}
+
+/// One output epoch.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Solution {
+    pub t: f64,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub height_m: f64,
+    pub vel_e_mps: f64,
+    pub vel_n_mps: f64,
+    pub vel_u_mps: f64,
+    /// Degrees clockwise from true north, [0, 360).
+    pub azimuth_deg: f64,
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+    /// Horizontal 1-sigma position uncertainty from the covariance, metres.
+    pub h_std_m: f64,
+    pub mode: NavMode,
+    pub system: SystemKind,
+}

@@ -1,0 +1,1 @@
+//! Trajectory and sensor simulator, and evaluation metrics against truth.

@@ -1,0 +1,1 @@
+//! Vehicle profiles: which DBC signals become which navigation measurements.
