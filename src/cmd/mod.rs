@@ -1,0 +1,8 @@
+//! Subcommands of the `canav` binary (anyhow lives here, not in the library).
+
+pub mod dbc;
+pub mod eval;
+pub mod nmea;
+pub mod replay;
+pub mod run;
+pub mod sim;
