@@ -5,6 +5,7 @@
 //! or time lives outside this module, so live runs and replays behave identically.
 
 mod event;
+pub mod mag;
 mod solution;
 
 pub use event::{Event, Measurement, RadarTarget};
