@@ -11,6 +11,7 @@
 //! - [`vehicle`]: vehicle profiles that map DBC signals to navigation measurements.
 //! - [`config`]: service configuration (`canav.toml`).
 //! - [`nav`]: the pure navigation core (no I/O, no clock, no async).
+//! - [`replay`]: offline replay of candump + NMEA logs, outage masks, solution outputs.
 //! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
 //! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, metrics).
 
@@ -21,4 +22,5 @@ pub mod gnss;
 pub mod nav;
 pub mod service;
 pub mod sim;
+pub mod replay;
 pub mod vehicle;

@@ -1,9 +1,213 @@
-//! `canav replay`.
+//! `canav replay`: candump + NMEA logs through the navigator, as fast as the machine allows.
+//!
+//! With no arguments it replays the bundled sample drive (`data/sample/`) with both
+//! RISS/GNSS and Mag/RISS/GNSS and prints the evaluation table against its truth.
+
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use canav::nav::{NavConfig, SystemKind};
+use canav::replay::{run_replay, write_solution_csv, Outage, ReplayInput, ReplayOutput};
+use canav::vehicle::VehicleProfile;
 
 /// Arguments of `canav replay`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Vehicle profile (TOML), e.g. config/vehicles/toyota_rav4_2017.toml.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+    /// candump -L log; repeat for several buses/files (merged by timestamp).
+    #[arg(long = "can")]
+    pub can: Vec<PathBuf>,
+    /// NMEA 0183 log of the GNSS receiver (fix epochs must be on the CAN log's UTC clock).
+    #[arg(long)]
+    pub nmea: Option<PathBuf>,
+    /// Date for GGA-only NMEA logs (YYYY-MM-DD); RMC sentences supply it otherwise.
+    #[arg(long)]
+    pub date: Option<chrono::NaiveDate>,
+    /// Integrated system: riss-gnss | mag-riss-gnss.
+    #[arg(long, default_value = "riss-gnss")]
+    pub system: String,
+    /// Remove GNSS in a window, START_UNIX:SECONDS (repeatable).
+    #[arg(long = "outage")]
+    pub outages: Vec<String>,
+    /// Navigator tuning (TOML with NavConfig fields); --system overrides its `system`.
+    #[arg(long)]
+    pub nav_config: Option<PathBuf>,
+    /// Output directory for solution.csv and summary.json.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also write canav's CAN output frames (dbc/canav.dbc) to this candump log.
+    #[arg(long)]
+    pub can_out: Option<PathBuf>,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`canav replay` is not available in this build yet")
+pub fn run(args: Args) -> Result<()> {
+    if args.vehicle.is_none() && args.can.is_empty() && args.nmea.is_none() {
+        return demo(args.out.as_deref());
+    }
+    let Some(vehicle) = &args.vehicle else { bail!("--vehicle PROFILE.toml is required (or give no arguments for the demo)") };
+    if args.can.is_empty() {
+        bail!("at least one --can CANDUMP log is required");
+    }
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out/replay"));
+    let system = SystemKind::parse(&args.system).with_context(|| format!("unknown --system '{}'", args.system))?;
+    let mut nav = load_nav_config(args.nav_config.as_deref())?;
+    nav.system = system;
+    let outages = args.outages.iter().map(|s| Outage::parse(s)).collect::<Result<Vec<_>, _>>()?;
+    let profile = VehicleProfile::from_file(vehicle)?;
+    let input = ReplayInput { profile, can_logs: args.can.clone(), nmea: args.nmea.clone(), nmea_date: args.date, outages, nav };
+    let result = replay_to_dir(&input, &out, args.can_out.as_deref())?;
+    print_summary(&result, &out);
+    Ok(())
+}
+
+fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {
+    match path {
+        None => Ok(NavConfig::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("{} is not a valid navigator config", p.display()))
+        }
+    }
+}
+
+/// Runs one replay with a progress bar on a terminal and writes the outputs into `out`.
+pub fn replay_to_dir(input: &ReplayInput, out: &Path, can_out: Option<&Path>) -> Result<ReplayOutput> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(1);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} replay [{bar:40}] {bytes}/{total_bytes} {bytes_per_sec} eta {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let mut can_writer = match can_out {
+        Some(p) => Some(CanOutWriter::create(p)?),
+        None => None,
+    };
+    let result = run_replay(
+        input,
+        |s| {
+            if let Some(w) = can_writer.as_mut() {
+                w.push(s);
+            }
+        },
+        |done, total| {
+            if let Some(b) = &bar {
+                b.set_length(total.max(1));
+                b.set_position(done);
+            }
+        },
+    )?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if let Some(w) = can_writer {
+        w.finish()?;
+    }
+    let csv_path = out.join("solution.csv");
+    let mut w = BufWriter::new(File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?);
+    write_solution_csv(&mut w, &result.solutions)?;
+    w.flush()?;
+    let summary_path = out.join("summary.json");
+    let json = serde_json::to_string_pretty(&result.summary)?;
+    std::fs::write(&summary_path, json + "\n").with_context(|| format!("writing {}", summary_path.display()))?;
+    Ok(result)
+}
+
+fn print_summary(r: &ReplayOutput, out: &Path) {
+    let s = &r.summary;
+    for (bus, b) in &s.decoder.buses {
+        let rejected: u64 = b.rejected.values().sum();
+        eprintln!("{bus}: {} frames, {} decoded, {} unknown id, {rejected} rejected", b.frames, b.decoded, b.unknown_id);
+    }
+    if s.decoder.unknown_bus_frames > 0 {
+        eprintln!("{} frames on buses the profile does not declare", s.decoder.unknown_bus_frames);
+    }
+    if let Some(note) = &s.gnss.note {
+        eprintln!("GNSS: {note}");
+    } else {
+        eprintln!("GNSS: {} epochs read, {} used, {} removed by outages", s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages);
+    }
+    eprintln!("{} solutions ({}) in {:.2} s -> {}", s.solutions, s.system, s.run_time_s, out.display());
+}
+
+/// Writes canav's own output frames (the same ones `canav run` transmits) to a candump log.
+struct CanOutWriter {
+    path: PathBuf,
+    w: BufWriter<File>,
+    out: canav::canout::CanOutput,
+    frames: Vec<canav::bus::CanFrame>,
+    error: Option<std::io::Error>,
+}
+
+impl CanOutWriter {
+    fn create(path: &Path) -> Result<Self> {
+        let out = canav::canout::CanOutput::from_default_dbc().context("loading dbc/canav.dbc for --can-out")?;
+        let w = BufWriter::new(File::create(path).with_context(|| format!("creating {}", path.display()))?);
+        Ok(Self { path: path.to_path_buf(), w, out, frames: Vec::new(), error: None })
+    }
+
+    fn push(&mut self, s: &canav::nav::Solution) {
+        self.frames.clear();
+        self.out.push_solution(s, &mut self.frames);
+        for f in &self.frames {
+            if self.error.is_none() {
+                if let Err(e) = canav::bus::candump::write_frame(&mut self.w, f) {
+                    self.error = Some(e);
+                }
+            }
+        }
+    }
+
+    fn finish(mut self) -> Result<()> {
+        if let Some(e) = self.error.take() {
+            return Err(e).with_context(|| format!("writing {}", self.path.display()));
+        }
+        self.w.flush().with_context(|| format!("writing {}", self.path.display()))
+    }
+}
+
+/// The README demo: the bundled sample drive with both systems, evaluated against its truth.
+fn demo(out: Option<&Path>) -> Result<()> {
+    let root = sample_root()?;
+    let sample = root.join("data/sample");
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("out/sample"));
+    let profile = VehicleProfile::from_file(&root.join("config/vehicles/reference.toml"))?;
+    let outages = canav::sim::eval::read_outages(&sample)?;
+    eprintln!("canav demo: replaying the bundled sample drive ({}), outages: {}", sample.display(), outages.len());
+    let mut solutions = Vec::new();
+    for system in [SystemKind::RissGnss, SystemKind::MagRissGnss] {
+        let nav = NavConfig { system, ..NavConfig::default() };
+        let input = ReplayInput {
+            profile: profile.clone(),
+            can_logs: vec![sample.join("can.candump.log")],
+            nmea: Some(sample.join("gnss.nmea")),
+            nmea_date: None,
+            outages: outages.iter().map(|o| Outage { start_unix: o.start_unix, duration_s: o.duration_s }).collect(),
+            nav,
+        };
+        let dir = out.join(system.as_str());
+        let r = replay_to_dir(&input, &dir, None)?;
+        print_summary(&r, &dir);
+        solutions.push((system.as_str().to_string(), r.solutions));
+    }
+    let truth = canav::sim::eval::read_truth_csv(&sample.join("truth.csv"))?;
+    let report = canav::sim::eval::evaluate_many(&solutions, &truth, &outages);
+    print!("{}", canav::sim::eval::format_table(&report));
+    Ok(())
+}
+
+/// The repository root: the current directory when it holds the sample, else the build's.
+fn sample_root() -> Result<PathBuf> {
+    for root in [PathBuf::from("."), PathBuf::from(env!("CARGO_MANIFEST_DIR"))] {
+        if root.join("data/sample/can.candump.log").exists() {
+            return Ok(root);
+        }
+    }
+    bail!("the bundled sample drive (data/sample/) was not found; run from the repository root")
 }

@@ -1,0 +1,89 @@
+//! Time-ordered merge of several candump logs (one per bus, or any mix).
+//!
+//! Each log is streamed, never loaded whole, so hour-long drives replay in constant memory.
+//! The merge is a k-way pick of the earliest pending frame; ties go to the log given first,
+//! which keeps the order deterministic.
+
+use std::cell::Cell;
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::PathBuf;
+use std::rc::Rc;
+
+use super::{CanLogSummary, ReplayError};
+use crate::bus::candump::CandumpReader;
+use crate::bus::CanFrame;
+
+/// Counts bytes pulled through a reader (for the progress bar).
+struct Counting<R> {
+    inner: R,
+    count: Rc<Cell<u64>>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.count.set(self.count.get() + n as u64);
+        Ok(n)
+    }
+}
+
+struct Source {
+    path: PathBuf,
+    reader: CandumpReader<BufReader<Counting<File>>>,
+    pending: Option<CanFrame>,
+    count: Rc<Cell<u64>>,
+}
+
+/// Merges candump logs into one stream ordered by timestamp.
+pub struct FrameMerger {
+    sources: Vec<Source>,
+    total_bytes: u64,
+}
+
+impl FrameMerger {
+    pub fn open(paths: &[PathBuf]) -> Result<Self, ReplayError> {
+        let mut sources = Vec::with_capacity(paths.len());
+        let mut total_bytes = 0;
+        for path in paths {
+            let file = File::open(path).map_err(|source| ReplayError::Candump { path: path.clone(), source })?;
+            total_bytes += file.metadata().map(|m| m.len()).unwrap_or(0);
+            let count = Rc::new(Cell::new(0));
+            let counting = Counting { inner: file, count: count.clone() };
+            let mut reader = CandumpReader::new(BufReader::with_capacity(1 << 16, counting));
+            let pending = reader.next_frame();
+            sources.push(Source { path: path.clone(), reader, pending, count });
+        }
+        Ok(Self { sources, total_bytes })
+    }
+
+    /// The next frame in time order across all logs.
+    pub fn next_frame(&mut self) -> Option<CanFrame> {
+        let mut best: Option<usize> = None;
+        for (i, s) in self.sources.iter().enumerate() {
+            if let Some(f) = &s.pending {
+                if best.is_none_or(|b| f.t < self.sources[b].pending.as_ref().map_or(f64::INFINITY, |p| p.t)) {
+                    best = Some(i);
+                }
+            }
+        }
+        let s = &mut self.sources[best?];
+        let next = s.reader.next_frame();
+        std::mem::replace(&mut s.pending, next)
+    }
+
+    pub fn bytes_read(&self) -> u64 {
+        self.sources.iter().map(|s| s.count.get()).sum()
+    }
+
+    pub fn total_bytes(&self) -> u64 {
+        self.total_bytes
+    }
+
+    pub fn summaries(&self) -> Vec<CanLogSummary> {
+        self.sources
+            .iter()
+            .map(|s| CanLogSummary { path: s.path.display().to_string(), stats: s.reader.stats().clone() })
+            .collect()
+    }
+}

@@ -1,0 +1,227 @@
+//! Offline replay: candump logs + an NMEA log through the vehicle decoder and the navigator.
+//!
+//! Owns the time-ordered merge of several CAN logs with the GNSS fixes, the outage masks that
+//! remove GNSS in given windows (how the thesis evaluates outages), and the replay outputs
+//! (`solution.csv`, `summary.json`). Deterministic: the same inputs give byte-identical
+//! solutions, because nothing here reads a clock except the reported run time.
+
+mod conventions;
+mod merge;
+mod output;
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+pub use conventions::{ConventionCheck, ConventionReport};
+pub use merge::FrameMerger;
+pub use output::{write_solution_csv, write_solution_row, SOLUTION_CSV_HEADER};
+
+use crate::bus::candump::CandumpStats;
+use crate::gnss::nmea::NmeaStats;
+use crate::gnss::GnssFix;
+use crate::nav::{Event, Measurement, NavConfig, NavStats, Navigator, Solution};
+use crate::vehicle::{DecoderStats, VehicleDecoder, VehicleError, VehicleProfile};
+
+/// A GNSS outage window: GNSS fixes with `start_unix <= t < start_unix + duration_s` are dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Outage {
+    pub start_unix: f64,
+    pub duration_s: f64,
+}
+
+impl Outage {
+    /// Parses `START_UNIX:SECONDS`.
+    pub fn parse(s: &str) -> Result<Self, ReplayError> {
+        let bad = || ReplayError::Outage(s.to_string());
+        let (a, b) = s.split_once(':').ok_or_else(bad)?;
+        let start_unix: f64 = a.trim().parse().map_err(|_| bad())?;
+        let duration_s: f64 = b.trim().parse().map_err(|_| bad())?;
+        if !start_unix.is_finite() || !duration_s.is_finite() || duration_s <= 0.0 {
+            return Err(bad());
+        }
+        Ok(Self { start_unix, duration_s })
+    }
+
+    pub fn contains(&self, t: f64) -> bool {
+        t >= self.start_unix && t < self.start_unix + self.duration_s
+    }
+}
+
+/// Everything a replay needs.
+pub struct ReplayInput {
+    pub profile: VehicleProfile,
+    pub can_logs: Vec<PathBuf>,
+    pub nmea: Option<PathBuf>,
+    pub nmea_date: Option<chrono::NaiveDate>,
+    pub outages: Vec<Outage>,
+    pub nav: NavConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("{0}")]
+    Vehicle(#[from] VehicleError),
+    #[error("cannot read CAN log {path}: {source}")]
+    Candump { path: PathBuf, source: std::io::Error },
+    #[error("cannot read NMEA log {path}: {msg}")]
+    Nmea { path: PathBuf, msg: String },
+    #[error("bad --outage '{0}': expected START_UNIX:SECONDS with SECONDS > 0")]
+    Outage(String),
+    #[error("cannot write {path}: {source}")]
+    Write { path: PathBuf, source: std::io::Error },
+}
+
+/// GNSS bookkeeping of a replay.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct GnssSummary {
+    pub log: Option<String>,
+    /// Epochs the NMEA log produced (with or without a fix).
+    pub fixes_read: u64,
+    /// Epochs passed to the navigator.
+    pub fixes_used: u64,
+    /// Epochs removed by `--outage`.
+    pub fixes_in_outages: u64,
+    pub nmea: Option<NmeaStats>,
+    /// Human-readable note when there is no GNSS at all.
+    pub note: Option<String>,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplaySummary {
+    pub vehicle: String,
+    pub system: String,
+    pub can_logs: Vec<CanLogSummary>,
+    pub decoder: DecoderStats,
+    pub gnss: GnssSummary,
+    pub outages: Vec<Outage>,
+    pub navigator: NavStats,
+    pub solutions: u64,
+    pub conventions: ConventionReport,
+    /// Wall-clock seconds the replay took (the only non-deterministic field).
+    pub run_time_s: f64,
+    /// Time span of the input, seconds.
+    pub span_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CanLogSummary {
+    pub path: String,
+    pub stats: CandumpStats,
+}
+
+/// Result of a replay.
+pub struct ReplayOutput {
+    pub solutions: Vec<Solution>,
+    pub summary: ReplaySummary,
+}
+
+/// Runs the whole pipeline. `progress(done_bytes, total_bytes)` is called now and then.
+pub fn run_replay(
+    input: &ReplayInput,
+    mut on_solution: impl FnMut(&Solution),
+    mut progress: impl FnMut(u64, u64),
+) -> Result<ReplayOutput, ReplayError> {
+    let started = std::time::Instant::now();
+    let mut decoder = VehicleDecoder::new(&input.profile)?;
+    let mut merger = FrameMerger::open(&input.can_logs)?;
+
+    let mut gnss = GnssSummary::default();
+    let fixes: Vec<GnssFix> = match &input.nmea {
+        Some(path) => {
+            let (fixes, stats) = crate::gnss::log::read_nmea_file(path, input.nmea_date).map_err(|e| ReplayError::Nmea {
+                path: path.clone(),
+                msg: e.to_string(),
+            })?;
+            gnss.log = Some(path.display().to_string());
+            gnss.fixes_read = fixes.len() as u64;
+            gnss.nmea = Some(stats);
+            if fixes.is_empty() {
+                gnss.note = Some("the NMEA log produced no GNSS epochs: the navigator cannot initialize".into());
+            }
+            fixes
+        }
+        None => {
+            gnss.note = Some("no GNSS input (--nmea not given): CAN is decoded, but the navigator cannot initialize without a fix, so there is no solution".into());
+            Vec::new()
+        }
+    };
+
+    let mut nav = Navigator::new(input.nav.clone());
+    let mut conventions = ConventionCheck::default();
+    let mut solutions = Vec::new();
+    let mut events: Vec<Event> = Vec::with_capacity(64);
+    let mut sols: Vec<Solution> = Vec::with_capacity(16);
+    let mut fix_idx = 0usize;
+    let (mut t_first, mut t_last) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut n_frames = 0u64;
+
+    let mut feed = |ev: &Event, nav: &mut Navigator, conventions: &mut ConventionCheck, solutions: &mut Vec<Solution>, sols: &mut Vec<Solution>| {
+        conventions.observe(ev);
+        sols.clear();
+        nav.push(ev, sols);
+        for s in sols.iter() {
+            on_solution(s);
+        }
+        solutions.append(sols);
+    };
+
+    while let Some(frame) = merger.next_frame() {
+        n_frames += 1;
+        if n_frames % 65_536 == 0 {
+            progress(merger.bytes_read(), merger.total_bytes());
+        }
+        t_first = t_first.min(frame.t);
+        t_last = t_last.max(frame.t);
+        // GNSS epochs that happened before this frame go first, so the navigator sees one
+        // time-ordered stream.
+        while fix_idx < fixes.len() && fixes[fix_idx].t_unix <= frame.t {
+            let fix = &fixes[fix_idx];
+            fix_idx += 1;
+            if let Some(ev) = gnss_event(fix, &input.outages, &mut gnss) {
+                feed(&ev, &mut nav, &mut conventions, &mut solutions, &mut sols);
+            }
+        }
+        events.clear();
+        decoder.decode(&frame, &mut events);
+        for ev in &events {
+            feed(ev, &mut nav, &mut conventions, &mut solutions, &mut sols);
+        }
+    }
+    events.clear();
+    decoder.finish(&mut events);
+    for ev in &events {
+        feed(ev, &mut nav, &mut conventions, &mut solutions, &mut sols);
+    }
+    // GNSS after the last CAN frame cannot be propagated by the RISS, but the fixes still
+    // count as read; they are not fed so that no solution outlives the CAN data.
+    progress(merger.total_bytes(), merger.total_bytes());
+
+    let summary = ReplaySummary {
+        vehicle: input.profile.vehicle.name.clone(),
+        system: input.nav.system.as_str().to_string(),
+        can_logs: merger.summaries(),
+        decoder: decoder.stats().clone(),
+        gnss,
+        outages: input.outages.clone(),
+        navigator: nav.stats().clone(),
+        solutions: solutions.len() as u64,
+        conventions: conventions.report(),
+        run_time_s: started.elapsed().as_secs_f64(),
+        span_s: if t_last >= t_first { t_last - t_first } else { 0.0 },
+    };
+    Ok(ReplayOutput { solutions, summary })
+}
+
+fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Option<Event> {
+    if outages.iter().any(|o| o.contains(fix.t_unix)) {
+        gnss.fixes_in_outages += 1;
+        return None;
+    }
+    gnss.fixes_used += 1;
+    Some(Event { t: fix.t_unix, m: Measurement::Gnss(fix.clone()) })
+}
+
+/// Re-exported for callers that only need the counters' type.
+pub type FrameStats = CandumpStats;

@@ -1,1 +1,0 @@
-//! Vehicle profiles: which DBC signals become which navigation measurements.

@@ -1,0 +1,569 @@
+//! Frame → measurement decoding for one vehicle: the profile resolved against its DBC files.
+//!
+//! Resolution happens once (names → message and signal indices, units → SI factors), so the per
+//! frame path is a hash lookup plus the bit extraction of the few signals canav needs.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
+use super::VehicleError;
+use crate::bus::CanFrame;
+use crate::dbc::{Dbc, Message};
+use crate::nav::{Event, Measurement, RadarTarget};
+
+/// Plausibility limits: a decoded value outside them is a bad frame, not a measurement.
+const MAX_SPEED_MPS: f64 = 120.0;
+const MAX_YAW_RATE_RPS: f64 = 3.0;
+const MAX_ACCEL_MPS2: f64 = 50.0;
+
+/// Per-bus counters, as reported in `summary.json` and on `/metrics`.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct BusStats {
+    /// Frames seen on this bus.
+    pub frames: u64,
+    /// Frames whose id the DBC defines and that decoded.
+    pub decoded: u64,
+    /// Frames whose id the DBC does not define.
+    pub unknown_id: u64,
+    /// Frames the DBC defines but that failed to decode or gave implausible values, by reason.
+    pub rejected: BTreeMap<String, u64>,
+}
+
+/// Counters of the whole decoder.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct DecoderStats {
+    pub buses: BTreeMap<String, BusStats>,
+    /// Frames from interfaces the profile does not declare.
+    pub unknown_bus_frames: u64,
+    /// Measurement events produced, by kind.
+    pub events: BTreeMap<&'static str, u64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum ScalarKind {
+    VehicleSpeed,
+    YawRate,
+    AccelLon,
+    AccelLat,
+}
+
+impl ScalarKind {
+    fn dimension(self) -> Dimension {
+        match self {
+            ScalarKind::VehicleSpeed => Dimension::Speed,
+            ScalarKind::YawRate => Dimension::AngularRate,
+            ScalarKind::AccelLon | ScalarKind::AccelLat => Dimension::Accel,
+        }
+    }
+    fn limit(self) -> f64 {
+        match self {
+            ScalarKind::VehicleSpeed => MAX_SPEED_MPS,
+            ScalarKind::YawRate => MAX_YAW_RATE_RPS,
+            ScalarKind::AccelLon | ScalarKind::AccelLat => MAX_ACCEL_MPS2,
+        }
+    }
+    fn name(self) -> &'static str {
+        match self {
+            ScalarKind::VehicleSpeed => "vehicle_speed",
+            ScalarKind::YawRate => "yaw_rate",
+            ScalarKind::AccelLon => "accel_lon",
+            ScalarKind::AccelLat => "accel_lat",
+        }
+    }
+}
+
+/// A resolved signal: index into its message plus the affine map to SI.
+#[derive(Debug, Clone, Copy)]
+struct Lin {
+    sig: usize,
+    gain: f64,
+    offset: f64,
+}
+
+impl Lin {
+    fn apply(&self, msg: &Message, data: &[u8]) -> Result<Option<f64>, String> {
+        match msg.decode_signal(self.sig, data) {
+            Ok(Some(v)) if v.is_finite() => Ok(Some(v * self.gain + self.offset)),
+            Ok(Some(_)) => Err("non-finite value".into()),
+            Ok(None) => Ok(None),
+            Err(e) => Err(format!("decode: {e}")),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Route {
+    Scalar { kind: ScalarKind, lin: Lin },
+    Wheels { lins: [Option<Lin>; 4], differential_track_m: Option<f64> },
+    Mag { axes: [Lin; 3] },
+    Compass { lin: Lin, is_true: bool },
+    RadarTrack(Box<RadarRoute>),
+    RadarScore { slot: u16, lin: Lin },
+}
+
+#[derive(Debug, Clone)]
+struct RadarRoute {
+    slot: u16,
+    /// When set, the slot number is read from the frame (one shared message for all slots).
+    slot_lin: Option<Lin>,
+    range: Lin,
+    lateral: Lin,
+    rel_speed: Option<Lin>,
+    valid: Option<(Lin, f64)>,
+    new_track: Option<Lin>,
+    /// Score carried in the track message itself.
+    score: Option<Lin>,
+    max_range_m: Option<f64>,
+}
+
+struct BusDecoder {
+    name: Arc<str>,
+    dbc: Dbc,
+    /// (id, extended) → (message index in the DBC, what to extract).
+    routes: HashMap<(u32, bool), (usize, Vec<Route>)>,
+}
+
+/// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
+///
+/// Radars send their slots in order once per cycle; the cycle ends at the highest slot number or
+/// when a slot repeats (a lost frame must not merge two cycles).
+#[derive(Default)]
+struct RadarCycle {
+    last_slot: u16,
+    pending: Vec<RadarTarget>,
+    t_last: f64,
+    scores: HashMap<u16, f64>,
+}
+
+/// Turns CAN frames into navigation [`Event`]s according to a [`VehicleProfile`].
+pub struct VehicleDecoder {
+    buses: Vec<BusDecoder>,
+    stats: DecoderStats,
+    radar: RadarCycle,
+    last_t: f64,
+}
+
+impl VehicleDecoder {
+    /// Loads every bus's DBC and resolves the profile's signal names, units and signs.
+    pub fn new(profile: &VehicleProfile) -> Result<Self, VehicleError> {
+        let mut buses = Vec::with_capacity(profile.buses.len());
+        let mut stats = DecoderStats::default();
+        for b in &profile.buses {
+            let path = profile.dbc_path(b);
+            let dbc = Dbc::from_file(&path).map_err(|source| VehicleError::Dbc {
+                path: path.clone(),
+                source,
+            })?;
+            stats.buses.insert(b.name.clone(), BusStats::default());
+            buses.push(BusDecoder {
+                name: Arc::from(b.name.as_str()),
+                dbc,
+                routes: HashMap::new(),
+            });
+        }
+        let mut dec = VehicleDecoder {
+            buses,
+            stats,
+            radar: RadarCycle::default(),
+            last_t: f64::NEG_INFINITY,
+        };
+        dec.resolve(profile)?;
+        dec.radar.last_slot = profile.radar.as_ref().and_then(|r| r.slots).map(|s| s[1]).unwrap_or(0);
+        Ok(dec)
+    }
+
+    fn bus_index(&self, name: &str) -> Result<usize, VehicleError> {
+        self.buses
+            .iter()
+            .position(|b| &*b.name == name)
+            .ok_or_else(|| VehicleError::Invalid(format!("bus '{name}' is not declared")))
+    }
+
+    /// Resolves `message`.`signal` on `bus` with the dimension's SI factor, sign and scale.
+    fn lin(&self, bus: usize, message: &str, signal: &str, unit: Option<&str>, dim: Dimension, gain: f64, offset: f64) -> Result<(usize, Lin), VehicleError> {
+        let dbc = &self.buses[bus].dbc;
+        let msg_idx = dbc
+            .messages()
+            .iter()
+            .position(|m| m.name() == message)
+            .ok_or_else(|| VehicleError::Invalid(format!("message '{message}' is not in the DBC of bus '{}'", self.buses[bus].name)))?;
+        let msg = &dbc.messages()[msg_idx];
+        let sig = msg
+            .signal_index(signal)
+            .ok_or_else(|| VehicleError::Invalid(format!("signal '{signal}' is not in message '{message}'")))?;
+        let declared = msg.signals()[sig].unit();
+        let u = unit.unwrap_or(declared);
+        let f = si_factor(u, dim).ok_or_else(|| {
+            VehicleError::Invalid(format!(
+                "{message}.{signal}: unit '{u}' is not a known {dim:?} unit (set `unit = \"...\"` in the profile)"
+            ))
+        })?;
+        Ok((msg_idx, Lin { sig, gain: f * gain, offset }))
+    }
+
+    fn lin_map(&self, s: &SignalMap, dim: Dimension) -> Result<(usize, usize, Lin), VehicleError> {
+        let bus = self.bus_index(&s.bus)?;
+        let (msg, lin) = self.lin(bus, &s.message, &s.signal, s.unit.as_deref(), dim, s.sign * s.scale, s.offset)?;
+        Ok((bus, msg, lin))
+    }
+
+    fn add_route(&mut self, bus: usize, msg_idx: usize, route: Route) {
+        let b = &mut self.buses[bus];
+        let m = &b.dbc.messages()[msg_idx];
+        let key = (m.id(), m.extended());
+        b.routes.entry(key).or_insert_with(|| (msg_idx, Vec::new())).1.push(route);
+    }
+
+    fn resolve(&mut self, p: &VehicleProfile) -> Result<(), VehicleError> {
+        let mut scalars: Vec<(ScalarKind, &SignalMap)> = Vec::new();
+        if let Some(s) = &p.vehicle_speed {
+            // With wheel speeds mapped, they are the odometer; the speed signal stays unused.
+            if p.wheel_speeds.is_none() {
+                scalars.push((ScalarKind::VehicleSpeed, s));
+            }
+        }
+        if let Some(YawRateMap::Signal(s)) = &p.yaw_rate {
+            scalars.push((ScalarKind::YawRate, s));
+        }
+        if let Some(s) = &p.accel_lon {
+            scalars.push((ScalarKind::AccelLon, s));
+        }
+        if let Some(s) = &p.accel_lat {
+            scalars.push((ScalarKind::AccelLat, s));
+        }
+        for (kind, s) in scalars {
+            let (bus, msg, lin) = self.lin_map(s, kind.dimension())?;
+            self.add_route(bus, msg, Route::Scalar { kind, lin });
+        }
+        if let Some(w) = &p.wheel_speeds {
+            let bus = self.bus_index(&w.bus)?;
+            let mut lins = [None; 4];
+            let mut msg_idx = None;
+            for (i, name) in [&w.fl, &w.fr, &w.rl, &w.rr].into_iter().enumerate() {
+                if let Some(name) = name {
+                    let (m, lin) = self.lin(bus, &w.message, name, w.unit.as_deref(), Dimension::Speed, w.scale, 0.0)?;
+                    msg_idx = Some(m);
+                    lins[i] = Some(lin);
+                }
+            }
+            let differential_track_m = match &p.yaw_rate {
+                Some(YawRateMap::WheelDifferential { .. }) => p.vehicle.track_width_m,
+                _ => None,
+            };
+            if let Some(m) = msg_idx {
+                self.add_route(bus, m, Route::Wheels { lins, differential_track_m });
+            }
+        }
+        if let Some(mag) = &p.magnetometer {
+            let (bx, mx, lx) = self.lin_map(&mag.x, Dimension::Magnetic)?;
+            let (by, my, ly) = self.lin_map(&mag.y, Dimension::Magnetic)?;
+            let (bz, mz, lz) = self.lin_map(&mag.z, Dimension::Magnetic)?;
+            if (bx, mx) != (by, my) || (bx, mx) != (bz, mz) {
+                return Err(VehicleError::Invalid("magnetometer: x, y and z must come from one message".into()));
+            }
+            self.add_route(bx, mx, Route::Mag { axes: [lx, ly, lz] });
+        }
+        if let Some(c) = &p.compass {
+            let (bus, msg, lin) = self.lin_map(&c.signal, Dimension::Angle)?;
+            self.add_route(bus, msg, Route::Compass { lin, is_true: c.is_true });
+        }
+        if let Some(r) = &p.radar {
+            let bus = self.bus_index(&r.bus)?;
+            let slots: Vec<u16> = match (r.slots, &r.slot_signal) {
+                (Some([a, b]), None) => (a..=b).collect(),
+                _ => vec![0],
+            };
+            for slot in slots {
+                let name = r.message.replace("{i}", &slot.to_string());
+                let (m, range) = self.lin(bus, &name, &r.range, None, Dimension::Length, 1.0, 0.0)?;
+                let slot_lin = match &r.slot_signal {
+                    Some(s) => Some(self.lin(bus, &name, s, None, Dimension::Unitless, 1.0, 0.0)?.1),
+                    None => None,
+                };
+                let (_, lateral) = self.lin(bus, &name, &r.lateral, None, Dimension::Length, r.lateral_sign, 0.0)?;
+                let rel_speed = match &r.rel_speed {
+                    Some(s) => Some(self.lin(bus, &name, s, None, Dimension::Speed, 1.0, 0.0)?.1),
+                    None => None,
+                };
+                let valid = match &r.valid {
+                    Some(s) => Some((self.lin(bus, &name, s, None, Dimension::Unitless, 1.0, 0.0)?.1, r.valid_value)),
+                    None => None,
+                };
+                let new_track = match &r.new_track {
+                    Some(s) => Some(self.lin(bus, &name, s, None, Dimension::Unitless, 1.0, 0.0)?.1),
+                    None => None,
+                };
+                let mut score = None;
+                if let Some(s) = &r.score {
+                    let sname = r.score_message.as_deref().unwrap_or(&r.message).replace("{i}", &slot.to_string());
+                    let (m2, lin) = self.lin(bus, &sname, s, None, Dimension::Unitless, 1.0, 0.0)?;
+                    if m2 == m {
+                        score = Some(lin);
+                    } else {
+                        self.add_route(bus, m2, Route::RadarScore { slot, lin });
+                    }
+                }
+                self.add_route(
+                    bus,
+                    m,
+                    Route::RadarTrack(Box::new(RadarRoute { slot, slot_lin, range, lateral, rel_speed, valid, new_track, score, max_range_m: r.max_range_m })),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> &DecoderStats {
+        &self.stats
+    }
+
+    /// Names of the profile's buses, in declaration order.
+    pub fn bus_names(&self) -> impl Iterator<Item = &str> {
+        self.buses.iter().map(|b| &*b.name)
+    }
+
+    /// Decodes one frame and appends the measurements it carries to `out`.
+    ///
+    /// Unknown buses and ids are counted; frames that fail to decode or give implausible values
+    /// are counted by reason and produce nothing. Never panics on frame content.
+    pub fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
+        let Some(bi) = self.buses.iter().position(|b| Arc::ptr_eq(&b.name, &frame.bus) || *b.name == *frame.bus) else {
+            self.stats.unknown_bus_frames += 1;
+            return;
+        };
+        let t = frame.t;
+        if !t.is_finite() {
+            self.reject(bi, "non-finite timestamp");
+            return;
+        }
+        let bus = &self.buses[bi];
+        let bus_name = bus.name.clone();
+        let Some((msg_idx, routes)) = bus.routes.get(&(frame.id, frame.extended)) else {
+            let known = bus.dbc.message_by_id(frame.id, frame.extended).is_some();
+            let st = self.bus_stats(&bus_name);
+            st.frames += 1;
+            if known {
+                st.decoded += 1;
+            } else {
+                st.unknown_id += 1;
+            }
+            return;
+        };
+        let msg = &bus.dbc.messages()[*msg_idx];
+        let data = frame.data();
+        let mut produced: Vec<Event> = Vec::new();
+        let mut error: Option<String> = None;
+        let mut radar_tracks: Vec<(u16, RadarTarget, bool)> = Vec::new();
+        let mut radar_scores: Vec<(u16, f64)> = Vec::new();
+        for route in routes {
+            match route {
+                Route::Scalar { kind, lin } => match lin.apply(msg, data) {
+                    Ok(Some(v)) if v.abs() <= kind.limit() => {
+                        let m = match kind {
+                            ScalarKind::VehicleSpeed => Measurement::VehicleSpeed(v),
+                            ScalarKind::YawRate => Measurement::YawRate(v),
+                            ScalarKind::AccelLon => Measurement::AccelLon(v),
+                            ScalarKind::AccelLat => Measurement::AccelLat(v),
+                        };
+                        produced.push(Event { t, m });
+                    }
+                    Ok(Some(_)) => error = Some(format!("{} out of range", kind.name())),
+                    Ok(None) => {}
+                    Err(e) => error = Some(e),
+                },
+                Route::Wheels { lins, differential_track_m } => {
+                    let mut w = [None; 4];
+                    let mut bad = false;
+                    for (i, lin) in lins.iter().enumerate() {
+                        if let Some(lin) = lin {
+                            match lin.apply(msg, data) {
+                                Ok(Some(v)) if (-1.0..=MAX_SPEED_MPS).contains(&v) => w[i] = Some(v.max(0.0)),
+                                Ok(Some(_)) => bad = true,
+                                Ok(None) => {}
+                                Err(e) => error = Some(e),
+                            }
+                        }
+                    }
+                    if bad {
+                        error = Some("wheel speed out of range".into());
+                    } else if w.iter().any(Option::is_some) {
+                        // ω = (v_RR − v_RL)/track: the outer wheel runs faster; a left turn
+                        // (positive yaw) has the right wheel outside.
+                        if let (Some(tw), Some(rl), Some(rr)) = (differential_track_m, w[2], w[3]) {
+                            produced.push(Event { t, m: Measurement::YawRate((rr - rl) / tw) });
+                        }
+                        produced.push(Event { t, m: Measurement::WheelSpeeds(w) });
+                    }
+                }
+                Route::Mag { axes } => {
+                    let mut v = [0.0; 3];
+                    let mut ok = true;
+                    for (i, lin) in axes.iter().enumerate() {
+                        match lin.apply(msg, data) {
+                            Ok(Some(x)) => v[i] = x,
+                            Ok(None) => ok = false,
+                            Err(e) => {
+                                error = Some(e);
+                                ok = false;
+                            }
+                        }
+                    }
+                    if ok {
+                        produced.push(Event { t, m: Measurement::Magnetometer { x: v[0], y: v[1], z: v[2] } });
+                    }
+                }
+                Route::Compass { lin, is_true } => match lin.apply(msg, data) {
+                    Ok(Some(h)) => {
+                        let heading_rad = h.rem_euclid(std::f64::consts::TAU);
+                        produced.push(Event { t, m: Measurement::CompassHeading { heading_rad, is_true: *is_true } });
+                    }
+                    Ok(None) => {}
+                    Err(e) => error = Some(e),
+                },
+                Route::RadarTrack(r) => {
+                    let slot = match &r.slot_lin {
+                        None => Ok(r.slot),
+                        Some(l) => match l.apply(msg, data) {
+                            Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => Ok(v.round() as u16),
+                            Ok(_) => Err("radar slot out of range".to_string()),
+                            Err(e) => Err(e),
+                        },
+                    };
+                    match slot.and_then(|slot| decode_track(r, slot, msg, data).map(|d| (slot, d))) {
+                        Ok((slot, Some((target, is_new)))) => radar_tracks.push((slot, target, is_new)),
+                        Ok((slot, None)) => radar_tracks.push((slot, empty_target(slot), true)),
+                        Err(e) => error = Some(e),
+                    }
+                }
+                Route::RadarScore { slot, lin } => match lin.apply(msg, data) {
+                    Ok(Some(s)) => radar_scores.push((*slot, s)),
+                    Ok(None) => {}
+                    Err(e) => error = Some(e),
+                },
+            }
+        }
+        if let Some(reason) = error {
+            // A frame with any bad field is dropped whole: its other fields share its fate.
+            let st = self.bus_stats(&bus_name);
+            st.frames += 1;
+            *st.rejected.entry(reason).or_insert(0) += 1;
+            return;
+        }
+        let st = self.bus_stats(&bus_name);
+        st.frames += 1;
+        st.decoded += 1;
+        for (slot, s) in radar_scores {
+            self.radar.scores.insert(slot, s);
+        }
+        for (slot, mut target, skip) in radar_tracks {
+            if self.radar.pending.iter().any(|p| p.id == slot) {
+                self.flush_radar(out);
+            }
+            if target.score.is_none() {
+                target.score = self.radar.scores.get(&slot).copied();
+            }
+            if !skip {
+                self.radar.pending.push(target);
+            } else {
+                // Keep the slot as seen so the cycle boundary logic still works.
+                self.radar.pending.push(RadarTarget { valid: false, ..target });
+            }
+            self.radar.t_last = t;
+            if slot == self.radar.last_slot {
+                self.flush_radar(out);
+            }
+        }
+        for e in produced {
+            self.emit(e, out);
+        }
+    }
+
+    /// Emits a radar cycle that is still being assembled (call at end of input).
+    pub fn finish(&mut self, out: &mut Vec<Event>) {
+        self.flush_radar(out);
+    }
+
+    fn flush_radar(&mut self, out: &mut Vec<Event>) {
+        if self.radar.pending.is_empty() {
+            return;
+        }
+        let targets: Vec<RadarTarget> = self.radar.pending.drain(..).filter(|p| p.valid).collect();
+        let t = self.radar.t_last;
+        self.emit(Event { t, m: Measurement::Radar(targets) }, out);
+    }
+
+    fn emit(&mut self, mut e: Event, out: &mut Vec<Event>) {
+        // Events leave in time order even when a radar cycle closes late.
+        if e.t < self.last_t {
+            e.t = self.last_t;
+        }
+        self.last_t = e.t;
+        *self.stats.events.entry(measurement_name(&e.m)).or_insert(0) += 1;
+        out.push(e);
+    }
+
+    fn reject(&mut self, bi: usize, reason: &str) {
+        let name = self.buses[bi].name.clone();
+        let st = self.bus_stats(&name);
+        st.frames += 1;
+        *st.rejected.entry(reason.to_string()).or_insert(0) += 1;
+    }
+
+    fn bus_stats(&mut self, name: &str) -> &mut BusStats {
+        if !self.stats.buses.contains_key(name) {
+            self.stats.buses.insert(name.to_string(), BusStats::default());
+        }
+        self.stats.buses.get_mut(name).expect("inserted above")
+    }
+}
+
+fn empty_target(slot: u16) -> RadarTarget {
+    RadarTarget { id: slot, range_m: 0.0, lateral_m: 0.0, rel_speed_mps: None, valid: false, score: None }
+}
+
+/// Decodes one track message; `Ok(None)` when the slot is empty (invalid or no-object marker).
+fn decode_track(r: &RadarRoute, slot: u16, msg: &Message, data: &[u8]) -> Result<Option<(RadarTarget, bool)>, String> {
+    if let Some((lin, want)) = &r.valid {
+        match lin.apply(msg, data)? {
+            Some(v) if (v - want).abs() < 0.5 => {}
+            _ => return Ok(None),
+        }
+    }
+    let Some(range_m) = r.range.apply(msg, data)? else { return Ok(None) };
+    if range_m <= 0.0 || r.max_range_m.is_some_and(|m| range_m >= m) {
+        return Ok(None);
+    }
+    let lateral_m = r.lateral.apply(msg, data)?.unwrap_or(0.0);
+    let rel_speed_mps = match &r.rel_speed {
+        Some(l) => l.apply(msg, data)?,
+        None => None,
+    };
+    let is_new = match &r.new_track {
+        Some(l) => l.apply(msg, data)?.is_some_and(|v| v > 0.5),
+        None => false,
+    };
+    let score = match &r.score {
+        Some(l) => l.apply(msg, data)?,
+        None => None,
+    };
+    Ok(Some((RadarTarget { id: slot, range_m, lateral_m, rel_speed_mps, valid: true, score }, is_new)))
+}
+
+/// Short stable name of a measurement kind (for counters).
+pub fn measurement_name(m: &Measurement) -> &'static str {
+    match m {
+        Measurement::WheelSpeeds(_) => "wheel_speeds",
+        Measurement::VehicleSpeed(_) => "vehicle_speed",
+        Measurement::YawRate(_) => "yaw_rate",
+        Measurement::AccelLon(_) => "accel_lon",
+        Measurement::AccelLat(_) => "accel_lat",
+        Measurement::Magnetometer { .. } => "magnetometer",
+        Measurement::CompassHeading { .. } => "compass",
+        Measurement::Radar(_) => "radar",
+        Measurement::Gnss(_) => "gnss",
+    }
+}
