@@ -1,1 +1,568 @@
 //! candump `-L` text format reader and writer.
+//!
+//! One frame per line: `(<seconds>.<micros>) <interface> <frame>`, where `<frame>` is
+//! - `123#DEADBEEF` classic data frame (3 hex digits = 11-bit id, 8 hex digits = 29-bit id),
+//!   bytes optionally separated by `.`, an optional `_<dlc>` suffix for 8-byte frames with a raw
+//!   DLC of 9..15 (accepted, not kept);
+//! - `123##<flags><data>` CAN FD (flags nibble: 1 = BRS, 2 = ESI, 4 = FDF);
+//! - `123#R` / `123#R8` remote request, optionally with its DLC;
+//! - an 8-digit id carrying `CAN_ERR_FLAG` (0x20000000): an error frame, counted and skipped.
+//!
+//! This follows `parse_canframe()`/`sprint_canframe()` of can-utils' `lib.c`. The reader never
+//! panics: malformed lines are counted with their line number and reason, and blank lines and
+//! `#`/`;` comment lines are ignored.
+
+use std::fmt;
+use std::io::{self, BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use super::frame::{CanFrame, FrameKind, MAX_DATA_LEN};
+
+/// Linux `CAN_ERR_FLAG`: set in the id of error frames.
+pub const CAN_ERR_FLAG: u32 = 0x2000_0000;
+const CAN_EFF_MASK: u32 = 0x1FFF_FFFF;
+const CANFD_BRS: u8 = 0x01;
+const CANFD_ESI: u8 = 0x02;
+/// How many malformed lines [`CandumpStats`] keeps the details of.
+pub const MAX_KEPT_MALFORMED: usize = 100;
+
+/// One error frame (controller/bus error report), with its error class bits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ErrorFrame {
+    pub t: f64,
+    pub bus: Arc<str>,
+    /// Error class (id without `CAN_ERR_FLAG`), see linux/can/error.h.
+    pub class: u32,
+    pub data: Vec<u8>,
+}
+
+/// What one line of a candump log holds.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Line {
+    Frame(CanFrame),
+    Error(ErrorFrame),
+    /// Blank or comment line.
+    Empty,
+}
+
+/// Why a line is not a candump `-L` line.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LineError {
+    #[error("line is not valid UTF-8")]
+    NotUtf8,
+    #[error("missing '(' timestamp ')'")]
+    NoTimestamp,
+    #[error("bad timestamp {0:?}")]
+    BadTimestamp(String),
+    #[error("missing interface name")]
+    NoInterface,
+    #[error("missing frame after interface")]
+    NoFrame,
+    #[error("missing '#' between id and data")]
+    NoSeparator,
+    #[error("id {0:?} is neither 3 nor 8 hex digits")]
+    BadId(String),
+    #[error("standard id {0:#X} is above 0x7FF")]
+    StdIdTooLarge(u32),
+    #[error("extended id {0:#010X} carries flag bits")]
+    IdFlags(u32),
+    #[error("bad hex data: {0}")]
+    BadData(&'static str),
+    #[error("payload of {0} bytes is too long for this frame kind")]
+    TooLong(usize),
+    #[error("CAN FD payload of {0} bytes is not a valid CAN FD length")]
+    BadFdLength(usize),
+    #[error("bad remote-frame DLC {0:?}")]
+    BadRemoteDlc(String),
+    #[error("unexpected text after the frame: {0:?}")]
+    Trailing(String),
+}
+
+/// A malformed line: its 1-based number and what was wrong.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Malformed {
+    pub line: usize,
+    pub reason: LineError,
+}
+
+impl fmt::Display for Malformed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "line {}: {}", self.line, self.reason)
+    }
+}
+
+/// Counters of a candump reader.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CandumpStats {
+    /// Lines read (including blank, comment and malformed ones).
+    pub lines: usize,
+    /// Data and remote frames returned.
+    pub frames: usize,
+    /// Error frames seen and skipped.
+    pub error_frames: usize,
+    /// Blank and comment lines.
+    pub empty: usize,
+    /// Malformed lines skipped.
+    pub malformed: usize,
+    /// The first [`MAX_KEPT_MALFORMED`] malformed lines.
+    pub malformed_lines: Vec<Malformed>,
+    /// An I/O error that ended reading early.
+    pub io_error: Option<String>,
+}
+
+/// Failure to read a candump file at all.
+#[derive(Debug, thiserror::Error)]
+pub enum CandumpError {
+    #[error("cannot read candump log {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+}
+
+/// Hands out one shared `Arc<str>` per interface name, so a log of a million frames on two
+/// buses allocates two names.
+#[derive(Debug, Default, Clone)]
+pub struct BusNames {
+    names: Vec<Arc<str>>,
+}
+
+impl BusNames {
+    pub fn intern(&mut self, name: &str) -> Arc<str> {
+        if let Some(n) = self.names.iter().find(|n| &***n == name) {
+            return n.clone();
+        }
+        let n: Arc<str> = Arc::from(name);
+        self.names.push(n.clone());
+        n
+    }
+}
+
+/// Streaming reader of a candump `-L` log.
+pub struct CandumpReader<R> {
+    input: R,
+    buf: Vec<u8>,
+    names: BusNames,
+    stats: CandumpStats,
+    done: bool,
+}
+
+impl<R: BufRead> CandumpReader<R> {
+    pub fn new(input: R) -> Self {
+        Self {
+            input,
+            buf: Vec::with_capacity(128),
+            names: BusNames::default(),
+            stats: CandumpStats::default(),
+            done: false,
+        }
+    }
+
+    /// The next data or remote frame; `None` at end of input (or after an I/O error, which
+    /// is recorded in [`CandumpStats::io_error`]). Error frames and bad lines are counted and
+    /// skipped.
+    pub fn next_frame(&mut self) -> Option<CanFrame> {
+        while !self.done {
+            self.buf.clear();
+            match self.input.read_until(b'\n', &mut self.buf) {
+                Ok(0) => self.done = true,
+                Ok(_) => {
+                    self.stats.lines += 1;
+                    let parsed = match std::str::from_utf8(&self.buf) {
+                        Ok(text) => parse_line_with(text, &mut self.names),
+                        Err(_) => Err(LineError::NotUtf8),
+                    };
+                    match parsed {
+                        Ok(Line::Frame(f)) => {
+                            self.stats.frames += 1;
+                            return Some(f);
+                        }
+                        Ok(Line::Error(_)) => self.stats.error_frames += 1,
+                        Ok(Line::Empty) => self.stats.empty += 1,
+                        Err(reason) => {
+                            self.stats.malformed += 1;
+                            if self.stats.malformed_lines.len() < MAX_KEPT_MALFORMED {
+                                self.stats.malformed_lines.push(Malformed {
+                                    line: self.stats.lines,
+                                    reason,
+                                });
+                            }
+                        }
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    self.stats.io_error = Some(e.to_string());
+                    self.done = true;
+                }
+            }
+        }
+        None
+    }
+
+    pub fn stats(&self) -> &CandumpStats {
+        &self.stats
+    }
+}
+
+impl<R: BufRead> Iterator for CandumpReader<R> {
+    type Item = CanFrame;
+    fn next(&mut self) -> Option<CanFrame> {
+        self.next_frame()
+    }
+}
+
+/// Reads a whole candump log into memory.
+pub fn read_candump_file(path: &Path) -> Result<(Vec<CanFrame>, CandumpStats), CandumpError> {
+    let io_err = |source| CandumpError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io_err)?;
+    let mut reader = CandumpReader::new(io::BufReader::with_capacity(1 << 16, file));
+    let mut frames = Vec::new();
+    while let Some(f) = reader.next_frame() {
+        frames.push(f);
+    }
+    let stats = reader.stats.clone();
+    if let Some(e) = &stats.io_error {
+        return Err(io_err(io::Error::other(e.clone())));
+    }
+    Ok((frames, stats))
+}
+
+/// Parses one line (a fresh bus name allocation per call; readers intern instead).
+pub fn parse_line(line: &str) -> Result<Line, LineError> {
+    parse_line_with(line, &mut BusNames::default())
+}
+
+/// Parses one line, taking the interface name from `names`.
+pub fn parse_line_with(line: &str, names: &mut BusNames) -> Result<Line, LineError> {
+    let line = line.trim();
+    if line.is_empty() || line.starts_with('#') || line.starts_with(';') {
+        return Ok(Line::Empty);
+    }
+    let rest = line.strip_prefix('(').ok_or(LineError::NoTimestamp)?;
+    let (ts, rest) = rest.split_once(')').ok_or(LineError::NoTimestamp)?;
+    let t = parse_timestamp(ts)
+        .ok_or_else(|| LineError::BadTimestamp(ts.chars().take(40).collect()))?;
+    let mut tokens = rest.split_ascii_whitespace();
+    let iface = tokens.next().ok_or(LineError::NoInterface)?;
+    let frame = tokens.next().ok_or(LineError::NoFrame)?;
+    // Newer can-utils may append the direction (R = received, T = transmitted).
+    if let Some(extra) = tokens.next() {
+        if !matches!(extra, "R" | "T") || tokens.next().is_some() {
+            return Err(LineError::Trailing(extra.chars().take(40).collect()));
+        }
+    }
+    let (id_text, payload) = frame.split_once('#').ok_or(LineError::NoSeparator)?;
+    let (id, extended) = match id_text.len() {
+        3 | 8 => {
+            let id = u32::from_str_radix(id_text, 16)
+                .map_err(|_| LineError::BadId(id_text.chars().take(12).collect()))?;
+            (id, id_text.len() == 8)
+        }
+        _ => return Err(LineError::BadId(id_text.chars().take(12).collect())),
+    };
+    if !id_text.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(LineError::BadId(id_text.chars().take(12).collect()));
+    }
+    let bus = names.intern(iface);
+
+    if extended && id & CAN_ERR_FLAG != 0 {
+        let mut data = [0u8; MAX_DATA_LEN];
+        let n = parse_hex_bytes(payload, &mut data[..8])?;
+        return Ok(Line::Error(ErrorFrame {
+            t,
+            bus,
+            class: id & !CAN_ERR_FLAG & CAN_EFF_MASK,
+            data: data[..n].to_vec(),
+        }));
+    }
+    if extended && id > CAN_EFF_MASK {
+        return Err(LineError::IdFlags(id));
+    }
+    if !extended && id > 0x7FF {
+        return Err(LineError::StdIdTooLarge(id));
+    }
+
+    let frame = if let Some(fd) = payload.strip_prefix('#') {
+        let mut chars = fd.chars();
+        let flags = chars
+            .next()
+            .and_then(|c| c.to_digit(16))
+            .ok_or(LineError::BadData("missing CAN FD flags nibble"))? as u8;
+        let mut data = [0u8; MAX_DATA_LEN];
+        let n = parse_hex_bytes(chars.as_str(), &mut data)?;
+        if !is_fd_length(n) {
+            return Err(LineError::BadFdLength(n));
+        }
+        let kind = FrameKind::Fd {
+            brs: flags & CANFD_BRS != 0,
+            esi: flags & CANFD_ESI != 0,
+        };
+        CanFrame::new(t, bus, id, extended, kind, &data[..n])
+    } else if let Some(dlc) = payload.strip_prefix(['R', 'r']) {
+        let len = match dlc {
+            "" => 0,
+            d if d.len() == 1 => d
+                .parse::<u8>()
+                .ok()
+                .filter(|l| *l <= 8)
+                .ok_or_else(|| LineError::BadRemoteDlc(d.into()))?,
+            // `R8_<raw dlc>` form for raw DLCs above 8: keep the length 8.
+            d => match d.split_once('_') {
+                Some(("8", raw))
+                    if raw.len() == 1 && raw.chars().all(|c| c.is_ascii_hexdigit()) =>
+                {
+                    8
+                }
+                _ => return Err(LineError::BadRemoteDlc(d.chars().take(12).collect())),
+            },
+        };
+        CanFrame::remote(t, bus, id, extended, len)
+    } else {
+        let (hex, raw_dlc) = match payload.split_once('_') {
+            Some((hex, dlc)) => (hex, Some(dlc)),
+            None => (payload, None),
+        };
+        let mut data = [0u8; 8];
+        let n = parse_hex_bytes(hex, &mut data)?;
+        if let Some(dlc) = raw_dlc {
+            let ok = n == 8 && dlc.len() == 1 && u8::from_str_radix(dlc, 16).is_ok_and(|d| d > 8);
+            if !ok {
+                return Err(LineError::BadData(
+                    "bad _<dlc> suffix (only 8-byte frames with DLC 9..F)",
+                ));
+            }
+        }
+        CanFrame::new(t, bus, id, extended, FrameKind::Classic, &data[..n])
+    };
+    frame
+        .map(Line::Frame)
+        .ok_or(LineError::TooLong(payload.len() / 2))
+}
+
+/// `seconds.fraction`, digits only (no sign, exponent, inf or nan).
+fn parse_timestamp(ts: &str) -> Option<f64> {
+    let (secs, frac) = ts.split_once('.').unwrap_or((ts, ""));
+    let digits = |s: &str| s.bytes().all(|b| b.is_ascii_digit());
+    if secs.is_empty() || !digits(secs) || !digits(frac) {
+        return None;
+    }
+    ts.parse::<f64>().ok()
+}
+
+fn is_fd_length(n: usize) -> bool {
+    matches!(n, 0..=8 | 12 | 16 | 20 | 24 | 32 | 48 | 64)
+}
+
+/// Hex byte pairs, optionally separated by single dots, into `out`; returns the byte count.
+fn parse_hex_bytes(text: &str, out: &mut [u8]) -> Result<usize, LineError> {
+    let b = text.as_bytes();
+    let mut i = 0;
+    let mut n = 0;
+    while i < b.len() {
+        if b[i] == b'.' {
+            i += 1;
+            continue;
+        }
+        let hi = hex_val(b[i]).ok_or(LineError::BadData("non-hex character"))?;
+        let lo = b
+            .get(i + 1)
+            .copied()
+            .and_then(hex_val)
+            .ok_or(LineError::BadData("odd number of hex digits"))?;
+        if n >= out.len() {
+            return Err(LineError::TooLong(n + 1));
+        }
+        out[n] = (hi << 4) | lo;
+        n += 1;
+        i += 2;
+    }
+    Ok(n)
+}
+
+#[inline]
+fn hex_val(c: u8) -> Option<u8> {
+    match c {
+        b'0'..=b'9' => Some(c - b'0'),
+        b'a'..=b'f' => Some(c - b'a' + 10),
+        b'A'..=b'F' => Some(c - b'A' + 10),
+        _ => None,
+    }
+}
+
+const HEX_UPPER: &[u8; 16] = b"0123456789ABCDEF";
+
+/// Writes a frame as one candump `-L` line (with the trailing newline), byte for byte as
+/// can-utils' `candump -L` does.
+pub fn write_frame(w: &mut impl Write, frame: &CanFrame) -> io::Result<()> {
+    write!(w, "({:.6}) {} ", frame.t, frame.bus)?;
+    // Id and payload go through one stack buffer: one write call instead of one per byte.
+    let mut line = [0u8; 16 + 2 * MAX_DATA_LEN];
+    let mut n = 0;
+    let mut push = |bytes: &[u8]| {
+        line[n..n + bytes.len()].copy_from_slice(bytes);
+        n += bytes.len();
+    };
+    let digits = if frame.extended { 8 } else { 3 };
+    for k in (0..digits).rev() {
+        push(&[HEX_UPPER[((frame.id >> (4 * k)) & 0xF) as usize]]);
+    }
+    push(b"#");
+    match frame.kind {
+        FrameKind::Remote => {
+            push(b"R");
+            if (1..=8).contains(&frame.len()) {
+                push(&[HEX_UPPER[frame.len()]]);
+            }
+        }
+        FrameKind::Fd { brs, esi } => {
+            let flags = (u8::from(brs) * CANFD_BRS) | (u8::from(esi) * CANFD_ESI);
+            push(&[b'#', HEX_UPPER[flags as usize]]);
+        }
+        FrameKind::Classic => {}
+    }
+    for &b in frame.data() {
+        push(&[HEX_UPPER[(b >> 4) as usize], HEX_UPPER[(b & 0xF) as usize]]);
+    }
+    push(b"\n");
+    w.write_all(&line[..n])
+}
+
+/// The candump `-L` line of a frame, without the newline.
+pub fn format_frame(frame: &CanFrame) -> String {
+    let mut out = Vec::with_capacity(48);
+    // Writing into a Vec cannot fail.
+    let _ = write_frame(&mut out, frame);
+    out.pop();
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(line: &str) -> CanFrame {
+        match parse_line(line) {
+            Ok(Line::Frame(f)) => f,
+            other => panic!("{line}: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn classic_frame() {
+        let f = frame("(1436509052.249713) can0 123#DEADBEEF");
+        assert_eq!(f.id, 0x123);
+        assert!(!f.extended);
+        assert_eq!(&*f.bus, "can0");
+        assert_eq!(f.data(), &[0xDE, 0xAD, 0xBE, 0xEF]);
+        assert_eq!(format!("{:.6}", f.t), "1436509052.249713");
+        assert_eq!(format_frame(&f), "(1436509052.249713) can0 123#DEADBEEF");
+    }
+
+    #[test]
+    fn extended_fd_remote_and_empty() {
+        let f = frame("(1.000000) vcan1 1ABCDEF0#0102");
+        assert!(f.extended);
+        assert_eq!(f.id, 0x1ABC_DEF0);
+        let f = frame("(1.000000) can0 123##3001122334455667788990011");
+        assert_eq!(
+            f.kind,
+            FrameKind::Fd {
+                brs: true,
+                esi: true
+            }
+        );
+        assert_eq!(f.len(), 12);
+        assert_eq!(
+            format_frame(&f),
+            "(1.000000) can0 123##3001122334455667788990011"
+        );
+        let f = frame("(1.000000) can0 123#R");
+        assert_eq!((f.kind, f.len()), (FrameKind::Remote, 0));
+        let f = frame("(1.000000) can0 123#R8");
+        assert_eq!((f.kind, f.len()), (FrameKind::Remote, 8));
+        assert_eq!(format_frame(&f), "(1.000000) can0 123#R8");
+        let f = frame("(2.5) can0 7FF#");
+        assert!(f.data().is_empty());
+        assert_eq!(format_frame(&f), "(2.500000) can0 7FF#");
+        let f = frame("(2.5) can0 100#11.22.33");
+        assert_eq!(f.data(), &[0x11, 0x22, 0x33]);
+    }
+
+    #[test]
+    fn error_frames_and_comments() {
+        assert!(matches!(
+            parse_line("(1.0) can0 20000080#0000000000000000"),
+            Ok(Line::Error(ErrorFrame { class: 0x80, .. }))
+        ));
+        assert_eq!(parse_line("  "), Ok(Line::Empty));
+        assert_eq!(parse_line("# comment"), Ok(Line::Empty));
+    }
+
+    #[test]
+    fn malformed_lines_have_reasons() {
+        assert_eq!(parse_line("can0 123#00"), Err(LineError::NoTimestamp));
+        assert!(matches!(
+            parse_line("(x) can0 123#00"),
+            Err(LineError::BadTimestamp(_))
+        ));
+        assert!(matches!(
+            parse_line("(1.0) can0 12#00"),
+            Err(LineError::BadId(_))
+        ));
+        assert_eq!(
+            parse_line("(1.0) can0 800#00"),
+            Err(LineError::StdIdTooLarge(0x800))
+        );
+        assert!(matches!(
+            parse_line("(1.0) can0 123#0"),
+            Err(LineError::BadData(_))
+        ));
+        assert!(matches!(
+            parse_line("(1.0) can0 123#001122334455667788"),
+            Err(LineError::TooLong(_))
+        ));
+        assert_eq!(
+            parse_line("(1.0) can0 123##0112233445566778899"),
+            Err(LineError::BadFdLength(9))
+        );
+        assert!(matches!(
+            parse_line("(1.0) can0 123#R9"),
+            Err(LineError::BadRemoteDlc(_))
+        ));
+        assert_eq!(parse_line("(1.0) can0"), Err(LineError::NoFrame));
+        assert_eq!(parse_line("(1.0) can0 12300"), Err(LineError::NoSeparator));
+        assert!(matches!(
+            parse_line("(1.0) can0 123#00 junk"),
+            Err(LineError::Trailing(_))
+        ));
+    }
+
+    #[test]
+    fn reader_counts_and_interns() {
+        let log: &[u8] = b"(1.000000) can0 123#00\n\nbad line\n(2.000000) can0 20000004#0000000000000000\n(3.000000) can0 124#01\n\xff\xfe\n";
+        let mut r = CandumpReader::new(log);
+        let a = r.next_frame().unwrap();
+        let b = r.next_frame().unwrap();
+        assert!(r.next_frame().is_none());
+        assert!(Arc::ptr_eq(&a.bus, &b.bus));
+        let s = r.stats();
+        assert_eq!(
+            (s.lines, s.frames, s.error_frames, s.empty, s.malformed),
+            (6, 2, 1, 1, 2)
+        );
+        assert_eq!(s.malformed_lines[0].line, 3);
+        assert_eq!(
+            s.malformed_lines[1],
+            Malformed {
+                line: 6,
+                reason: LineError::NotUtf8
+            }
+        );
+    }
+}

@@ -1,1 +1,17 @@
 //! DBC files: loading (via `can-dbc`) and per-message compiled decode/encode plans.
+//!
+//! [`Dbc`] indexes [`Message`]s by id and name; each message owns its [`Signal`]s, whose bit
+//! layouts are compiled once at load so that decoding a frame is a few shifts and masks per
+//! signal. Encoding is the exact inverse (physical -> raw rounded to the nearest step, with
+//! range checks). [`check`] lints a database for `canav dbc check`.
+
+pub mod check;
+mod error;
+mod load;
+mod message;
+mod signal;
+
+pub use error::{DbcError, DecodeError, EncodeError};
+pub use load::Dbc;
+pub use message::Message;
+pub use signal::{ByteOrder, MuxRole, RangeCheck, Signal, ValueKind};
