@@ -37,12 +37,17 @@ fn expected_value(v: &Value) -> f64 {
         Value::String(s) if s == "NaN" => f64::NAN,
         Value::String(s) if s == "Infinity" => f64::INFINITY,
         Value::String(s) if s == "-Infinity" => f64::NEG_INFINITY,
-        other => other.as_f64().unwrap_or_else(|| panic!("bad expected value {other}")),
+        other => other
+            .as_f64()
+            .unwrap_or_else(|| panic!("bad expected value {other}")),
     }
 }
 
 fn hex(s: &str) -> Vec<u8> {
-    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect()
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
 }
 
 #[derive(Default, Debug)]
@@ -57,7 +62,8 @@ struct Tally {
 fn compare_file(dbc_name: &str, tally: &mut Tally) {
     let dbc = Dbc::from_file(&dbc_path(dbc_name)).unwrap();
     let stem = dbc_name.trim_end_matches(".dbc");
-    let text = std::fs::read_to_string(data_dir().join("cantools").join(format!("{stem}.jsonl"))).unwrap();
+    let text =
+        std::fs::read_to_string(data_dir().join("cantools").join(format!("{stem}.jsonl"))).unwrap();
     let mut out = Vec::new();
     for (lineno, line) in text.lines().enumerate() {
         let rec: Value = serde_json::from_str(line).unwrap();
@@ -67,7 +73,9 @@ fn compare_file(dbc_name: &str, tally: &mut Tally) {
         let whence = format!("{dbc_name}:{} id {id:#X} data {}", lineno + 1, rec["data"]);
         tally.frames += 1;
         let Some(msg) = dbc.message_by_id(id, ext) else {
-            tally.disagreements.push(format!("{whence}: message not found"));
+            tally
+                .disagreements
+                .push(format!("{whence}: message not found"));
             continue;
         };
         out.clear();
@@ -76,38 +84,60 @@ fn compare_file(dbc_name: &str, tally: &mut Tally) {
             if err.starts_with("Wrong data size") {
                 tally.short_frames += 1;
                 if !matches!(res, Err(DecodeError::TooShort { .. })) {
-                    tally.disagreements.push(format!("{whence}: cantools: {err}; canav: {res:?}"));
+                    tally
+                        .disagreements
+                        .push(format!("{whence}: cantools: {err}; canav: {res:?}"));
                 }
             } else if err.starts_with("expected multiplexer id") {
                 // cantools refuses a page it does not know; canav decodes the signals every
                 // page has (the plain ones and the switch).
                 tally.undefined_pages += 1;
-                let all_plain = out.iter().all(|(i, _)| !matches!(msg.signals()[*i].mux(), MuxRole::Multiplexed(_)));
-                let n_plain = msg.signals().iter().filter(|s| !matches!(s.mux(), MuxRole::Multiplexed(_))).count();
+                let all_plain = out
+                    .iter()
+                    .all(|(i, _)| !matches!(msg.signals()[*i].mux(), MuxRole::Multiplexed(_)));
+                let n_plain = msg
+                    .signals()
+                    .iter()
+                    .filter(|s| !matches!(s.mux(), MuxRole::Multiplexed(_)))
+                    .count();
                 if res.is_err() || !all_plain || out.len() != n_plain {
-                    tally.disagreements.push(format!("{whence}: undefined page, canav gave {out:?} / {res:?}"));
+                    tally.disagreements.push(format!(
+                        "{whence}: undefined page, canav gave {out:?} / {res:?}"
+                    ));
                 }
             } else {
-                tally.disagreements.push(format!("{whence}: unexpected cantools error {err}"));
+                tally
+                    .disagreements
+                    .push(format!("{whence}: unexpected cantools error {err}"));
             }
             continue;
         }
         if let Err(e) = res {
-            tally.disagreements.push(format!("{whence}: canav error {e}"));
+            tally
+                .disagreements
+                .push(format!("{whence}: canav error {e}"));
             continue;
         }
         let expected = rec["signals"].as_object().unwrap();
-        let ours: BTreeMap<&str, f64> = out.iter().map(|&(i, v)| (msg.signals()[i].name(), v)).collect();
+        let ours: BTreeMap<&str, f64> = out
+            .iter()
+            .map(|&(i, v)| (msg.signals()[i].name(), v))
+            .collect();
         if ours.len() != expected.len() {
             let names: Vec<&String> = expected.keys().collect();
-            tally.disagreements.push(format!("{whence}: signals differ: canav {:?} cantools {names:?}", ours.keys()));
+            tally.disagreements.push(format!(
+                "{whence}: signals differ: canav {:?} cantools {names:?}",
+                ours.keys()
+            ));
         }
         for (name, v) in expected {
             let theirs = expected_value(v);
             tally.values += 1;
             match ours.get(name.as_str()) {
                 Some(&mine) if agrees(mine, theirs) => {}
-                other => tally.disagreements.push(format!("{whence}: {name}: canav {other:?} cantools {theirs}")),
+                other => tally.disagreements.push(format!(
+                    "{whence}: {name}: canav {other:?} cantools {theirs}"
+                )),
             }
         }
     }
@@ -115,8 +145,10 @@ fn compare_file(dbc_name: &str, tally: &mut Tally) {
 
 #[test]
 fn zero_disagreements_with_cantools() {
-    let meta: Value =
-        serde_json::from_str(&std::fs::read_to_string(data_dir().join("cantools/meta.json")).unwrap()).unwrap();
+    let meta: Value = serde_json::from_str(
+        &std::fs::read_to_string(data_dir().join("cantools/meta.json")).unwrap(),
+    )
+    .unwrap();
     let files = meta["files"].as_object().unwrap();
     assert!(files.len() >= 4);
     let mut total = Tally::default();
@@ -131,7 +163,11 @@ fn zero_disagreements_with_cantools() {
             t.undefined_pages,
             t.disagreements.len()
         );
-        assert_eq!(t.values as u64, info["values"].as_u64().unwrap(), "{name}: value count");
+        assert_eq!(
+            t.values as u64,
+            info["values"].as_u64().unwrap(),
+            "{name}: value count"
+        );
         total.frames += t.frames;
         total.values += t.values;
         total.short_frames += t.short_frames;
@@ -149,5 +185,9 @@ fn zero_disagreements_with_cantools() {
     }
     assert!(total.values >= 10_000);
     assert!(total.short_frames > 0 && total.undefined_pages > 0);
-    assert!(total.disagreements.is_empty(), "{} disagreements with cantools", total.disagreements.len());
+    assert!(
+        total.disagreements.is_empty(),
+        "{} disagreements with cantools",
+        total.disagreements.len()
+    );
 }
