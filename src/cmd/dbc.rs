@@ -1,9 +1,346 @@
-//! `canav dbc`.
+//! `canav dbc`: decode a candump log with a DBC file, or check a DBC file.
+
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use canav::bus::candump::CandumpReader;
+use canav::bus::CanFrame;
+use canav::dbc::{check, ByteOrder, Dbc, Message, MuxRole, ValueKind};
 
 /// Arguments of `canav dbc`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`canav dbc` is not available in this build yet")
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Decode a candump -L log: one line per frame whose id the DBC defines.
+    ///
+    /// jsonl: one object per line,
+    /// {"t":1436509052.249713,"bus":"can0","id":464,"message":"WHEEL_SPEEDS","signals":{"WHEEL_SPEED_FL":28.86,...}}
+    /// with t as in the log (6 decimals), id in decimal, signals in DBC order (only the active
+    /// page of a multiplexed message); non-finite float values are null.
+    ///
+    /// csv: a header `t,bus,id,message,signals` then one row per frame, id in hex as candump
+    /// writes it, followed by one `NAME=value` field per signal (the number of fields varies
+    /// with the message), e.g. `1436509052.249713,can0,1D0,WHEEL_SPEEDS,WHEEL_SPEED_FL=28.86,...`.
+    ///
+    /// Frames with ids the DBC does not define, frames shorter than their message and
+    /// malformed log lines are skipped and counted on stderr at the end.
+    Decode(DecodeArgs),
+    /// Validate a DBC file and list its messages and signals as canav compiles them
+    /// (byte order, signedness, factor/offset, unit, range, multiplexing), with warnings.
+    Check(CheckArgs),
+}
+
+#[derive(clap::Args)]
+struct DecodeArgs {
+    /// DBC file.
+    #[arg(long)]
+    dbc: PathBuf,
+    /// candump -L log file (`-` for stdin).
+    #[arg(long)]
+    log: PathBuf,
+    /// Only decode frames of this interface (as named in the log, e.g. can0).
+    #[arg(long)]
+    bus: Option<String>,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Jsonl)]
+    format: Format,
+    /// Print value-table (VAL_) names instead of numbers where the DBC has one.
+    #[arg(long)]
+    choices: bool,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Format {
+    Csv,
+    Jsonl,
+}
+
+#[derive(clap::Args)]
+struct CheckArgs {
+    /// DBC file.
+    file: PathBuf,
+    /// Exit with an error when there are warnings.
+    #[arg(long)]
+    deny_warnings: bool,
+    /// Only print the summary and warnings, not every signal.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Command::Decode(a) => decode(a),
+        Command::Check(a) => check_file(a),
+    }
+}
+
+#[derive(Default)]
+struct Counts {
+    frames: u64,
+    decoded: u64,
+    unknown_id: u64,
+    other_bus: u64,
+    too_short: u64,
+}
+
+fn decode(args: DecodeArgs) -> anyhow::Result<()> {
+    let dbc = Dbc::from_file(&args.dbc)?;
+    let input: Box<dyn BufRead> = if args.log == Path::new("-") {
+        Box::new(BufReader::with_capacity(1 << 16, io::stdin()))
+    } else {
+        let f =
+            File::open(&args.log).with_context(|| format!("cannot open {}", args.log.display()))?;
+        Box::new(BufReader::with_capacity(1 << 16, f))
+    };
+    let mut reader = CandumpReader::new(input);
+    let stdout = io::stdout();
+    let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
+    let mut counts = Counts::default();
+    let result =
+        decode_stream(&dbc, &mut reader, &mut out, &args, &mut counts).and_then(|()| out.flush());
+    match result {
+        Ok(()) => {}
+        // `| head` closed the pipe: stop quietly, the reader got what it wanted.
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => return Ok(()),
+        Err(e) => return Err(e).context("writing output"),
+    }
+    let s = reader.stats();
+    eprintln!(
+        "canav dbc decode: {} frames, {} decoded, {} unknown id (skipped), {} shorter than their message, {} on other buses; \
+         {} error frames, {} malformed lines",
+        counts.frames, counts.decoded, counts.unknown_id, counts.too_short, counts.other_bus, s.error_frames, s.malformed
+    );
+    for m in s.malformed_lines.iter().take(10) {
+        eprintln!("  {m}");
+    }
+    if let Some(e) = &s.io_error {
+        anyhow::bail!("reading {}: {e}", args.log.display());
+    }
+    Ok(())
+}
+
+fn decode_stream<R: BufRead>(
+    dbc: &Dbc,
+    reader: &mut CandumpReader<R>,
+    out: &mut impl Write,
+    args: &DecodeArgs,
+    counts: &mut Counts,
+) -> io::Result<()> {
+    let mut values = Vec::with_capacity(64);
+    if matches!(args.format, Format::Csv) {
+        out.write_all(b"t,bus,id,message,signals\n")?;
+    }
+    while let Some(f) = reader.next_frame() {
+        counts.frames += 1;
+        if args.bus.as_deref().is_some_and(|b| b != &*f.bus) {
+            counts.other_bus += 1;
+            continue;
+        }
+        let Some(m) = dbc.message_by_id(f.id, f.extended) else {
+            counts.unknown_id += 1;
+            continue;
+        };
+        values.clear();
+        if m.decode(f.data(), &mut values).is_err() {
+            counts.too_short += 1;
+            continue;
+        }
+        counts.decoded += 1;
+        match args.format {
+            Format::Jsonl => write_jsonl(out, &f, m, &values, args.choices)?,
+            Format::Csv => write_csv(out, &f, m, &values, args.choices)?,
+        }
+    }
+    Ok(())
+}
+
+/// The value-table name of a decoded signal, when asked for and defined.
+fn choice<'a>(m: &'a Message, f: &CanFrame, i: usize, enabled: bool) -> Option<&'a str> {
+    if !enabled {
+        return None;
+    }
+    let s = &m.signals()[i];
+    if s.value_names().is_empty() {
+        return None;
+    }
+    s.raw_bits(f.data())
+        .and_then(|b| s.value_name(s.raw_value(b)))
+}
+
+fn write_json_str(out: &mut impl Write, s: &str) -> io::Result<()> {
+    out.write_all(b"\"")?;
+    let mut start = 0;
+    for (i, c) in s.char_indices() {
+        let esc: Option<&[u8]> = match c {
+            '"' => Some(b"\\\""),
+            '\\' => Some(b"\\\\"),
+            '\n' => Some(b"\\n"),
+            '\r' => Some(b"\\r"),
+            '\t' => Some(b"\\t"),
+            c if (c as u32) < 0x20 => None,
+            _ => continue,
+        };
+        out.write_all(&s.as_bytes()[start..i])?;
+        match esc {
+            Some(e) => out.write_all(e)?,
+            None => write!(out, "\\u{:04x}", c as u32)?,
+        }
+        start = i + c.len_utf8();
+    }
+    out.write_all(&s.as_bytes()[start..])?;
+    out.write_all(b"\"")
+}
+
+fn write_jsonl(
+    out: &mut impl Write,
+    f: &CanFrame,
+    m: &Message,
+    values: &[(usize, f64)],
+    choices: bool,
+) -> io::Result<()> {
+    write!(out, "{{\"t\":{:.6},\"bus\":", f.t)?;
+    write_json_str(out, &f.bus)?;
+    write!(out, ",\"id\":{},\"message\":", f.id)?;
+    write_json_str(out, m.name())?;
+    out.write_all(b",\"signals\":{")?;
+    for (k, &(i, v)) in values.iter().enumerate() {
+        if k > 0 {
+            out.write_all(b",")?;
+        }
+        write_json_str(out, m.signals()[i].name())?;
+        out.write_all(b":")?;
+        match choice(m, f, i, choices) {
+            Some(name) => write_json_str(out, name)?,
+            // Rust's f64 Display is the shortest text that reads back to the same value.
+            None if v.is_finite() => write!(out, "{v}")?,
+            None => out.write_all(b"null")?,
+        }
+    }
+    out.write_all(b"}}\n")
+}
+
+fn write_csv(
+    out: &mut impl Write,
+    f: &CanFrame,
+    m: &Message,
+    values: &[(usize, f64)],
+    choices: bool,
+) -> io::Result<()> {
+    let width = if f.extended { 8 } else { 3 };
+    write!(out, "{:.6},{},{:0width$X},{}", f.t, f.bus, f.id, m.name())?;
+    for &(i, v) in values {
+        match choice(m, f, i, choices) {
+            // Quote value names: they may contain commas or spaces.
+            Some(name) => write!(
+                out,
+                ",\"{}={}\"",
+                m.signals()[i].name(),
+                name.replace('"', "\"\"")
+            )?,
+            None => write!(out, ",{}={v}", m.signals()[i].name())?,
+        }
+    }
+    out.write_all(b"\n")
+}
+
+fn check_file(args: CheckArgs) -> anyhow::Result<()> {
+    let dbc = Dbc::from_file(&args.file)?;
+    let stdout = io::stdout();
+    let mut out = BufWriter::new(stdout.lock());
+    let lints = check::lint(&dbc);
+    match print_check(&mut out, &args, &dbc, &lints).and_then(|()| out.flush()) {
+        Ok(()) => {}
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => return Ok(()),
+        Err(e) => return Err(e).context("writing output"),
+    }
+    if args.deny_warnings && !lints.is_empty() {
+        anyhow::bail!("{}: {} warnings", args.file.display(), lints.len());
+    }
+    Ok(())
+}
+
+fn print_check(
+    out: &mut impl Write,
+    args: &CheckArgs,
+    dbc: &Dbc,
+    lints: &[check::Lint],
+) -> io::Result<()> {
+    let msgs = dbc.messages();
+    let n_signals: usize = msgs.iter().map(|m| m.signals().len()).sum();
+    let n_mux = msgs.iter().filter(|m| m.multiplexor().is_some()).count();
+    let n_ext = msgs.iter().filter(|m| m.extended()).count();
+    let n_fd = msgs.iter().filter(|m| m.size() > 8).count();
+    writeln!(
+        out,
+        "{}: OK, {} messages ({n_ext} with 29-bit ids, {n_mux} multiplexed, {n_fd} longer than 8 bytes), {n_signals} signals",
+        args.file.display(),
+        msgs.len()
+    )?;
+    if !args.quiet {
+        for m in msgs {
+            let id = if m.extended() {
+                format!("0x{:08X} (29-bit)", m.id())
+            } else {
+                format!("0x{:03X}", m.id())
+            };
+            write!(out, "\n{} id {id}, {} bytes", m.name(), m.size())?;
+            if let Some(tx) = m.transmitter() {
+                write!(out, ", from {tx}")?;
+            }
+            if let Some(i) = m.multiplexor() {
+                write!(out, ", multiplexed by {}", m.signals()[i].name())?;
+            }
+            writeln!(out)?;
+            for s in m.signals() {
+                let order = match s.byte_order() {
+                    ByteOrder::Intel => "intel",
+                    ByteOrder::Motorola => "motorola",
+                };
+                let kind = match s.kind() {
+                    ValueKind::Unsigned => "unsigned",
+                    ValueKind::Signed => "signed",
+                    ValueKind::Float32 => "float32",
+                    ValueKind::Float64 => "float64",
+                };
+                let mux = match s.mux() {
+                    MuxRole::Plain => String::new(),
+                    MuxRole::Multiplexor => " mux-switch".into(),
+                    MuxRole::Multiplexed(p) => format!(" page {p}"),
+                };
+                let encodable = match s.encodable_range() {
+                    Some(r) if r == s.encode_range() => String::new(),
+                    Some((lo, hi)) => format!(" (encodable [{lo}|{hi}])"),
+                    None => " (nothing encodable)".into(),
+                };
+                write!(
+                    out,
+                    "  {:<28} {:>3}|{:<2} {order:<8} {kind:<8} x{} {:+} [{}|{}] \"{}\"{encodable}{mux}",
+                    s.name(),
+                    s.start_bit(),
+                    s.size(),
+                    s.factor(),
+                    s.offset(),
+                    s.min(),
+                    s.max(),
+                    s.unit()
+                )?;
+                if !s.value_names().is_empty() {
+                    write!(out, " {} value names", s.value_names().len())?;
+                }
+                writeln!(out)?;
+            }
+        }
+    }
+    writeln!(out, "\n{} warnings", lints.len())?;
+    for l in lints {
+        writeln!(out, "  warning: {l}")?;
+    }
+    Ok(())
 }

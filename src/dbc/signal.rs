@@ -292,6 +292,20 @@ impl Signal {
         }
     }
 
+    /// The physical values an encoder can actually produce: [`Self::encode_range`] narrowed to
+    /// what the signal's bits hold (DBCs often declare more, e.g. `[0|255]` on a 1-bit flag).
+    /// `None` when the two do not intersect.
+    pub fn encodable_range(&self) -> Option<(f64, f64)> {
+        let (dlo, dhi) = self.encode_range();
+        let (rlo, rhi) = self.raw_range();
+        let (a, b) = (
+            rlo * self.factor + self.offset,
+            rhi * self.factor + self.offset,
+        );
+        let (lo, hi) = (dlo.max(a.min(b)), dhi.min(a.max(b)));
+        (lo <= hi).then_some((lo, hi))
+    }
+
     /// Raw bits encoding the physical `value`: the inverse of [`Self::physical`], rounding to
     /// the nearest raw step.
     pub fn to_bits(&self, value: f64, check: RangeCheck) -> Result<u64, EncodeError> {
