@@ -6,7 +6,11 @@ mod cmd;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "canav", version, about = "Navigation gateway for road vehicles: CAN + GNSS -> RISS/EKF")]
+#[command(
+    name = "canav",
+    version,
+    about = "Navigation gateway for road vehicles: CAN + GNSS -> RISS/EKF"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

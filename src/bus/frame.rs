@@ -49,13 +49,25 @@ impl CanFrame {
             FrameKind::Classic | FrameKind::Remote => 8,
             FrameKind::Fd { .. } => MAX_DATA_LEN,
         };
-        let id_ok = if extended { id <= 0x1FFF_FFFF } else { id <= 0x7FF };
+        let id_ok = if extended {
+            id <= 0x1FFF_FFFF
+        } else {
+            id <= 0x7FF
+        };
         if data.len() > max || !id_ok {
             return None;
         }
         let mut buf = [0u8; MAX_DATA_LEN];
         buf[..data.len()].copy_from_slice(data);
-        Some(Self { t, bus, id, extended, kind, len: data.len() as u8, data: buf })
+        Some(Self {
+            t,
+            bus,
+            id,
+            extended,
+            kind,
+            len: data.len() as u8,
+            data: buf,
+        })
     }
 
     /// Builds a remote frame requesting `dlc` bytes.
@@ -88,7 +100,15 @@ impl CanFrame {
 
 impl std::fmt::Debug for CanFrame {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "CanFrame({:.6} {} {:X}{} {:?} [", self.t, self.bus, self.id, if self.extended { "x" } else { "" }, self.kind)?;
+        write!(
+            f,
+            "CanFrame({:.6} {} {:X}{} {:?} [",
+            self.t,
+            self.bus,
+            self.id,
+            if self.extended { "x" } else { "" },
+            self.kind
+        )?;
         for b in self.data() {
             write!(f, "{b:02X}")?;
         }

@@ -1,0 +1,208 @@
+//! NMEA 0183 framing: one text line -> address + comma-separated fields, checksum verified.
+//!
+//! Owns only the envelope (`$<address>,<fields>*<hh>`), not the meaning of any field. The rules
+//! follow gpsd's packet layer where the standard is silent:
+//! - the sentence starts at the LAST `$` of the line, so a line that begins with a truncated
+//!   sentence (serial resync) or with a logger's timestamp prefix still yields the complete one;
+//! - the checksum is the XOR of every byte between `$` and `*`, two hex digits in either case;
+//! - a sentence WITHOUT `*hh` is accepted (gpsd accepts it too; some old receivers and many
+//!   simulators omit it) but reported as [`Checksum::Missing`] so callers can count it or, with
+//!   `require_checksum`, reject it;
+//! - the body must be printable ASCII and at most [`MAX_SENTENCE_LEN`] bytes. The standard says
+//!   82, but survey receivers (Trimble, NovAtel) legitimately send ~100-byte GGAs with 8-digit
+//!   minutes, so the limit only guards against run-away garbage.
+
+use std::fmt;
+
+/// Longest accepted sentence, `$` to the end of the checksum.
+pub const MAX_SENTENCE_LEN: usize = 256;
+
+/// Whether the sentence carried a checksum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Checksum {
+    Valid,
+    Missing,
+}
+
+/// One framed sentence, borrowing from the input line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame<'a> {
+    /// Two-letter talker (`GP`, `GN`, `GL`, `GA`, `GB`, `BD`, `QZ`, ...); empty for proprietary
+    /// sentences.
+    pub talker: &'a str,
+    /// Sentence formatter (`GGA`, `RMC`, ...), or the whole address of a proprietary sentence
+    /// (`PASHR`, `PUBX`).
+    pub kind: &'a str,
+    /// Data fields after the address; empty fields are empty strings.
+    pub fields: Vec<&'a str>,
+    pub checksum: Checksum,
+}
+
+/// Why a line is not a usable sentence.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FrameError {
+    /// No `$` in the line.
+    NoStart,
+    TooLong(usize),
+    /// A byte outside printable ASCII inside the sentence.
+    NonPrintable,
+    /// `*` not followed by exactly two hex digits.
+    BadChecksumField,
+    /// The checksum does not match the body.
+    ChecksumMismatch {
+        expected: u8,
+        computed: u8,
+    },
+    /// Missing checksum while the caller requires one.
+    ChecksumRequired,
+    /// Address field empty, too short, or not upper-case alphanumeric.
+    BadAddress,
+}
+
+impl fmt::Display for FrameError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FrameError::NoStart => write!(f, "no '$' sentence start"),
+            FrameError::TooLong(n) => write!(f, "sentence of {n} bytes exceeds {MAX_SENTENCE_LEN}"),
+            FrameError::NonPrintable => write!(f, "non-printable byte in sentence"),
+            FrameError::BadChecksumField => write!(f, "'*' not followed by two hex digits"),
+            FrameError::ChecksumMismatch { expected, computed } => {
+                write!(f, "checksum {expected:02X} but body gives {computed:02X}")
+            }
+            FrameError::ChecksumRequired => write!(f, "checksum missing"),
+            FrameError::BadAddress => write!(f, "bad address field"),
+        }
+    }
+}
+
+/// XOR checksum of a sentence body (the bytes between `$` and `*`).
+pub fn checksum(body: &[u8]) -> u8 {
+    body.iter().fold(0u8, |acc, b| acc ^ b)
+}
+
+fn hex_digit(b: u8) -> Option<u8> {
+    match b {
+        b'0'..=b'9' => Some(b - b'0'),
+        b'A'..=b'F' => Some(b - b'A' + 10),
+        b'a'..=b'f' => Some(b - b'a' + 10),
+        _ => None,
+    }
+}
+
+/// Frame one line (trailing CR/LF and surrounding whitespace allowed).
+pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError> {
+    let line = line.trim();
+    let start = line.rfind('$').ok_or(FrameError::NoStart)?;
+    let sentence = &line[start + 1..];
+    if sentence.len() + 1 > MAX_SENTENCE_LEN {
+        return Err(FrameError::TooLong(sentence.len() + 1));
+    }
+    if !sentence.bytes().all(|b| (0x20..=0x7e).contains(&b)) {
+        return Err(FrameError::NonPrintable);
+    }
+    let (body, cs) = match sentence.rfind('*') {
+        Some(star) => {
+            let tail = &sentence.as_bytes()[star + 1..];
+            let expected = match tail {
+                [h, l] => match (hex_digit(*h), hex_digit(*l)) {
+                    (Some(h), Some(l)) => (h << 4) | l,
+                    _ => return Err(FrameError::BadChecksumField),
+                },
+                _ => return Err(FrameError::BadChecksumField),
+            };
+            let body = &sentence[..star];
+            let computed = checksum(body.as_bytes());
+            if computed != expected {
+                return Err(FrameError::ChecksumMismatch { expected, computed });
+            }
+            (body, Checksum::Valid)
+        }
+        None if require_checksum => return Err(FrameError::ChecksumRequired),
+        None => (sentence, Checksum::Missing),
+    };
+    let mut parts = body.split(',');
+    let address = parts.next().unwrap_or("");
+    if address.len() < 3
+        || !address
+            .bytes()
+            .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit())
+    {
+        return Err(FrameError::BadAddress);
+    }
+    let (talker, kind) = if address.starts_with('P') || address.len() != 5 {
+        ("", address)
+    } else {
+        address.split_at(2)
+    };
+    Ok(Frame {
+        talker,
+        kind,
+        fields: parts.collect(),
+        checksum: cs,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn valid_sentence_is_split_into_talker_kind_fields() {
+        let f = frame("$GPHDT,25.50,T*37\r\n", true).unwrap();
+        assert_eq!(f.talker, "GP");
+        assert_eq!(f.kind, "HDT");
+        assert_eq!(f.fields, vec!["25.50", "T"]);
+        assert_eq!(f.checksum, Checksum::Valid);
+    }
+
+    #[test]
+    fn checksum_is_case_insensitive_and_verified() {
+        // Same body, checksum 0x3E written in lower case.
+        assert!(frame("$GNVTG,,T,,M,0.040,N,0.075,K,D*3e", true).is_ok());
+        assert_eq!(
+            frame("$GNVTG,,T,,M,0.040,N,0.075,K,D*3F", true),
+            Err(FrameError::ChecksumMismatch {
+                expected: 0x3F,
+                computed: 0x3E
+            })
+        );
+    }
+
+    #[test]
+    fn missing_checksum_is_accepted_unless_required() {
+        let f = frame("$GPHDT,25.50,T", false).unwrap();
+        assert_eq!(f.checksum, Checksum::Missing);
+        assert_eq!(
+            frame("$GPHDT,25.50,T", true),
+            Err(FrameError::ChecksumRequired)
+        );
+    }
+
+    #[test]
+    fn resyncs_on_last_dollar() {
+        let f = frame("$GPGGA,1234$GPHDT,25.50,T*37", true).unwrap();
+        assert_eq!(f.kind, "HDT");
+    }
+
+    #[test]
+    fn proprietary_address_is_kept_whole() {
+        let line = "$PASHR,204132.000,010.51,T,+00.39,-00.79,-00.84,0.151,0.075,0.555,1,0*03";
+        let f = frame(line, true).unwrap();
+        assert_eq!(f.talker, "");
+        assert_eq!(f.kind, "PASHR");
+    }
+
+    #[test]
+    fn rejects_garbage() {
+        assert_eq!(frame("hello", false), Err(FrameError::NoStart));
+        assert_eq!(
+            frame("$GPHDT,1*3", false),
+            Err(FrameError::BadChecksumField)
+        );
+        assert_eq!(frame("$gphdt,1", false), Err(FrameError::BadAddress));
+        assert_eq!(
+            frame("$GPHDT,\u{7f}1", false),
+            Err(FrameError::NonPrintable)
+        );
+    }
+}
