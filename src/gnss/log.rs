@@ -50,6 +50,12 @@ impl<R: BufRead> NmeaLogReader<R> {
         }
     }
 
+    /// Reject sentences without a checksum (see [`NmeaParser::require_checksum`]).
+    pub fn require_checksum(mut self, yes: bool) -> Self {
+        self.parser = self.parser.require_checksum(yes);
+        self
+    }
+
     /// The next completed fix; `Ok(None)` at the end of input (after the last epoch).
     pub fn next_fix(&mut self) -> std::io::Result<Option<GnssFix>> {
         while !self.done {
