@@ -47,7 +47,11 @@ fn jsonl_output_matches_gpsd() {
         .arg(data(log))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stderr = String::from_utf8(out.stderr).unwrap();
     assert!(stderr.contains("61 fixes"), "{stderr}");
     let gpsd = gpsd_tpvs(log);
@@ -63,7 +67,14 @@ fn jsonl_output_matches_gpsd() {
         assert!((v["lon"].as_f64().unwrap() - lon).abs() < 1e-6, "{line}");
         assert_eq!(v["mode"].as_u64().unwrap(), mode, "{line}");
         // Sent by this receiver in every cycle.
-        for key in ["alt_hae", "quality", "sats", "hdop", "speed_mps", "sigma_lat_m"] {
+        for key in [
+            "alt_hae",
+            "quality",
+            "sats",
+            "hdop",
+            "speed_mps",
+            "sigma_lat_m",
+        ] {
             assert!(v.get(key).is_some(), "{key} missing in {line}");
         }
         // Never sent by this receiver: omitted, not null.
@@ -123,13 +134,18 @@ fn date_option_dates_a_gga_only_log() {
         .unwrap();
     let text = String::from_utf8(dated.stdout).unwrap();
     assert_eq!(text.lines().count(), 40);
-    assert!(text.starts_with("{\"time\":\"2014-02-19T20:41:32.100Z\""), "{text}");
+    assert!(
+        text.starts_with("{\"time\":\"2014-02-19T20:41:32.100Z\""),
+        "{text}"
+    );
 }
 
 #[test]
 fn closed_stdout_ends_quietly() {
     // Enough fixes to overflow the pipe and the output buffer many times over.
-    let log: String = std::fs::read_to_string(data("nmea-rtk.log")).unwrap().repeat(400);
+    let log: String = std::fs::read_to_string(data("nmea-rtk.log"))
+        .unwrap()
+        .repeat(400);
     let mut child = canav()
         .args(["nmea", "decode", "--log", "-"])
         .stdin(Stdio::piped())

@@ -18,6 +18,10 @@
 //! Fix mode, as gpsd derives it: any explicit invalidity in the cycle (GGA quality 0, RMC or GLL
 //! status `V` / mode `N`, GSA mode 1) means no fix; otherwise the GSA mode when a GSA was sent
 //! (the highest over per-constellation GSAs), else 3D when GGA gave an altitude, else 2D.
+//! One deliberate difference: for a cycle with only RMC/GLL after 3D cycles, gpsd keeps the
+//! previous 3D mode (its fix state is sticky across sentences); canav judges each cycle on its
+//! own sentences and says 2D, because that cycle carries no altitude. None of the gpsd
+//! regression logs contains such a cycle after a 3D one.
 
 use chrono::{Days, NaiveDate};
 
