@@ -157,6 +157,13 @@ impl NmeaParser {
         }
     }
 
+    /// [`Self::push_line`] for raw bytes from a serial port or socket: invalid UTF-8 (line
+    /// noise) is replaced, so the line fails its checksum and is counted, instead of the caller
+    /// having to reject it before the parser sees it.
+    pub fn push_line_bytes(&mut self, line: &[u8]) -> Option<GnssFix> {
+        self.push_line(&String::from_utf8_lossy(line))
+    }
+
     /// Feed an already decoded sentence (e.g. from a simulator), bypassing the text layer.
     pub fn push_sentence(&mut self, s: Sentence) -> Option<GnssFix> {
         let line_no = self.stats.lines;
@@ -361,6 +368,38 @@ mod tests {
         );
         assert_eq!(fixes[1].t_unix - fixes[0].t_unix, 1.0);
         assert_eq!(fixes[1].t_unix, unix(2022, 1, 1, 0, 0, 0.0));
+    }
+
+    #[test]
+    fn data_date_beats_the_callers_date_and_late_sentences_step_back_a_day() {
+        let (fixes, _) = run(
+            Some(ymd(2000, 1, 1)),
+            &[
+                "$GPRMC,000001.00,A,4807.038,N,01131.000,E,0.0,,010122,,,A",
+                "$GPGGA,235959.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,",
+            ],
+        );
+        assert_eq!(fixes[0].t_unix, unix(2022, 1, 1, 0, 0, 1.0));
+        assert_eq!(fixes[1].t_unix, unix(2021, 12, 31, 23, 59, 59.0));
+    }
+
+    #[test]
+    fn timeless_sentences_after_a_flush_join_the_next_cycle() {
+        let mut p = NmeaParser::new(Some(ymd(2021, 5, 4)));
+        p.push_line(&cs(
+            "$GPGGA,102031.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,,M,,",
+        ));
+        assert!(p.flush().is_some());
+        p.push_line(&cs("$GPHDT,12.5,T"));
+        assert_eq!(p.flush(), None, "a time-less epoch is not closed");
+        p.push_line(&cs(
+            "$GPGGA,102032.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,,M,,",
+        ));
+        let f = p.finish().unwrap();
+        assert_eq!(f.t_unix, unix(2021, 5, 4, 10, 20, 32.0));
+        assert_eq!(f.heading_deg, Some(12.5));
+        assert_eq!(p.push_line_bytes(b"\xff$GPHDT,1*00"), None);
+        assert_eq!(p.stats().bad_checksum, 1);
     }
 
     #[test]
