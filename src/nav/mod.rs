@@ -4,8 +4,10 @@
 //! x right, y forward, z up) and produces [`Solution`]s. Everything that touches files, sockets
 //! or time lives outside this module, so live runs and replays behave identically.
 
+pub mod earth;
 mod event;
 pub mod mag;
+pub mod riss;
 mod solution;
 
 pub use event::{Event, Measurement, RadarTarget};
