@@ -5,6 +5,7 @@
 //! or time lives outside this module, so live runs and replays behave identically.
 
 pub mod earth;
+pub mod ekf;
 mod event;
 pub mod mag;
 pub mod riss;

@@ -1,0 +1,559 @@
+//! Closed-loop error-state EKF on the 3D-RISS (spec §3): state layout, F (§3.3), Gauss–Markov
+//! discretization and Q (§3.4, §3.9), a generic gated Joseph-form update (§3.6) and the
+//! covariance bookkeeping. Measurement construction lives with the navigator; feedback of the
+//! estimate into the mechanization is [`Ekf::take_correction`] (§3.7).
+//!
+//! Sign convention (spec §3.1): δx = estimate − truth, innovation δz = x_RISS − x_meas, and the
+//! correction is x ← x − δx̂.
+//!
+//! Two error models share one fixed 10-state layout (no allocation, one `SMatrix` size):
+//! - [`ErrorModel::Thesis9`]: the thesis's 9 states with F exactly as the §3.3 table; the
+//!   10th state (odometer scale) is frozen at zero variance, so the filter is the 9-state one.
+//! - [`ErrorModel::Extended`] [D]: adds δk (odometer scale error, v_est = v_true(1 + δk)) and
+//!   treats the velocity errors caused by δA and δk *algebraically*: the RISS recomputes
+//!   velocity from the odometer every epoch, so its true velocity error is
+//!   `v·δk + [v_N, −v_E, 0]·δA + δv_residual`. In the thesis model δA reaches velocity only
+//!   through a_od (zero at constant speed), which leaves heading unobservable from GNSS velocity
+//!   on a straight road; in the extended model GNSS velocity observes δA and δk directly, and the
+//!   position rows integrate the same algebraic terms. δv then only carries the residual error
+//!   driven by δa_od and odometer noise.
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use super::earth::{r_m, r_n, OMEGA_IE};
+use super::riss::RissState;
+
+/// Number of error states in the shared layout.
+pub const N: usize = 10;
+pub type StateVec = SVector<f64, N>;
+pub type StateMat = SMatrix<f64, N, N>;
+
+/// State indices (spec §3.1; `SCALE` is the extended model's odometer scale error).
+pub mod idx {
+    pub const LAT: usize = 0;
+    pub const LON: usize = 1;
+    pub const H: usize = 2;
+    pub const VE: usize = 3;
+    pub const VN: usize = 4;
+    pub const VU: usize = 5;
+    pub const AZ: usize = 6;
+    pub const AOD: usize = 7;
+    pub const BZ: usize = 8;
+    pub const SCALE: usize = 9;
+}
+
+/// Which error model the filter runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ErrorModel {
+    /// The thesis's 9-state model (reference).
+    Thesis9,
+    /// 9 states + odometer scale, algebraic velocity errors [D].
+    #[default]
+    Extended,
+}
+
+/// Process-noise and Gauss–Markov parameters (spec §3.4, §3.9 [D]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ProcessNoise {
+    /// Gyro angle random walk on δA, rad/√s. [D] The thesis puts no noise on δA (spec §8 #8);
+    /// 0 reproduces that.
+    pub gyro_arw_rad_per_sqrt_s: f64,
+    /// GM gyro drift σ_z, rad/s, and correlation time 1/β_z, s.
+    pub gyro_gm_sigma_rps: f64,
+    pub gyro_gm_tau_s: f64,
+    /// GM odometer-acceleration error σ_od, m/s², and correlation time 1/γ_od, s.
+    pub aod_gm_sigma_mps2: f64,
+    pub aod_gm_tau_s: f64,
+    /// Odometer speed noise on δv (random-walk PSD), m/s/√s. [D] 0 = thesis-literal.
+    pub velocity_noise_mps_per_sqrt_s: f64,
+    /// Odometer scale random walk (extended model), 1/√s.
+    pub odo_scale_rw_per_sqrt_s: f64,
+    /// Tiny horizontal position random walk, m/√s, that keeps P well conditioned.
+    pub position_noise_m_per_sqrt_s: f64,
+}
+
+impl Default for ProcessNoise {
+    fn default() -> Self {
+        ProcessNoise {
+            gyro_arw_rad_per_sqrt_s: 3.0e-4,
+            gyro_gm_sigma_rps: 0.01f64.to_radians(),
+            gyro_gm_tau_s: 300.0,
+            aod_gm_sigma_mps2: 0.05,
+            aod_gm_tau_s: 100.0,
+            velocity_noise_mps_per_sqrt_s: 0.02,
+            odo_scale_rw_per_sqrt_s: 2.0e-5,
+            position_noise_m_per_sqrt_s: 0.01,
+        }
+    }
+}
+
+/// Outcome of one gated update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum UpdateOutcome {
+    /// Applied; normalized innovation squared.
+    Accepted { nis: f64 },
+    /// Failed the chi-square gate.
+    Rejected { nis: f64 },
+    /// Non-finite input or a singular innovation covariance.
+    Invalid,
+}
+
+/// The error-state filter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ekf {
+    pub model: ErrorModel,
+    pub noise: ProcessNoise,
+    /// Error-state estimate (zero after every feedback in closed loop).
+    pub x: StateVec,
+    pub p: StateMat,
+}
+
+/// Continuous-time F (spec §3.3) at the mechanization state `s`.
+pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> StateMat {
+    use idx::*;
+    let mut f = StateMat::zeros();
+    let lat = s.lat_rad;
+    let (sl, cl) = lat.sin_cos();
+    let tl = sl / cl;
+    let rm_h = r_m(lat) + s.height_m;
+    let rn_h = r_n(lat) + s.height_m;
+    let (sa, ca) = s.azimuth_rad.sin_cos();
+    let (sp, cp) = s.pitch_rad.sin_cos();
+    let (ve, vn, vu) = (s.v_e, s.v_n, s.v_u);
+    let a_dot = s.azimuth_rate_rps;
+    let sec2 = 1.0 / (cl * cl);
+    let f71 = OMEGA_IE * cl + ve * sec2 / rn_h;
+
+    // Position block.
+    f[(LAT, VN)] = 1.0 / rm_h;
+    f[(LON, LAT)] = ve * tl / (rn_h * cl);
+    f[(LON, VE)] = 1.0 / (rn_h * cl);
+    f[(H, VU)] = 1.0;
+    // Velocity rows: odometer-acceleration error.
+    f[(VE, AOD)] = sa * cp;
+    f[(VN, AOD)] = ca * cp;
+    f[(VU, AOD)] = sp;
+    // Azimuth row.
+    f[(AZ, LAT)] = f71;
+    f[(AZ, VE)] = tl / rn_h;
+    f[(AZ, BZ)] = 1.0;
+    // Gauss–Markov sensor errors.
+    f[(AOD, AOD)] = -1.0 / noise.aod_gm_tau_s;
+    f[(BZ, BZ)] = -1.0 / noise.gyro_gm_tau_s;
+
+    match model {
+        ErrorModel::Thesis9 => {
+            // Derivative form of the heading/bias coupling (spec §3.3 table).
+            f[(VE, LAT)] = vn * f71;
+            f[(VN, LAT)] = -ve * f71;
+            f[(VE, VE)] = vn * tl / rn_h;
+            f[(VE, VN)] = a_dot;
+            f[(VN, VE)] = -a_dot - ve * tl / rn_h;
+            f[(VE, AZ)] = s.a_od * ca * cp;
+            f[(VN, AZ)] = -s.a_od * sa * cp;
+            f[(VE, BZ)] = vn;
+            f[(VN, BZ)] = -ve;
+        }
+        ErrorModel::Extended => {
+            // Algebraic heading and scale errors enter the position rates directly.
+            f[(LAT, AZ)] = -ve / rm_h;
+            f[(LAT, SCALE)] = vn / rm_h;
+            f[(LON, AZ)] = vn / (rn_h * cl);
+            f[(LON, SCALE)] = ve / (rn_h * cl);
+            f[(H, SCALE)] = vu;
+        }
+    }
+    f
+}
+
+impl Ekf {
+    pub fn new(model: ErrorModel, noise: ProcessNoise, p0_diag: &[f64; N]) -> Self {
+        let mut p = StateMat::zeros();
+        for i in 0..N {
+            p[(i, i)] = p0_diag[i];
+        }
+        if model == ErrorModel::Thesis9 {
+            p[(idx::SCALE, idx::SCALE)] = 0.0;
+        }
+        Ekf {
+            model,
+            noise,
+            x: StateVec::zeros(),
+            p,
+        }
+    }
+
+    /// Discrete transition Φ ≈ I + FΔt, with the exact Gauss–Markov factor e^{−βΔt} on the
+    /// sensor-error diagonal (spec §3.4 [T-fix]).
+    pub fn transition(&self, s: &RissState, dt: f64) -> StateMat {
+        let f = f_matrix(s, self.model, &self.noise);
+        let mut phi = StateMat::identity() + f * dt;
+        phi[(idx::AOD, idx::AOD)] = (-dt / self.noise.aod_gm_tau_s).exp();
+        phi[(idx::BZ, idx::BZ)] = (-dt / self.noise.gyro_gm_tau_s).exp();
+        phi
+    }
+
+    /// Discrete process noise Q_k (diagonal; GM terms exact: σ²(1 − e^{−2βΔt})).
+    pub fn process_noise(&self, s: &RissState, dt: f64) -> StateVec {
+        use idx::*;
+        let n = &self.noise;
+        let mut q = StateVec::zeros();
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let qp = n.position_noise_m_per_sqrt_s.powi(2) * dt;
+        q[LAT] = qp / (rm_h * rm_h);
+        q[LON] = qp / (rn_h * rn_h);
+        q[H] = qp;
+        let qv = n.velocity_noise_mps_per_sqrt_s.powi(2) * dt;
+        q[VE] = qv;
+        q[VN] = qv;
+        q[VU] = qv;
+        q[AZ] = n.gyro_arw_rad_per_sqrt_s.powi(2) * dt;
+        q[AOD] = n.aod_gm_sigma_mps2.powi(2) * (1.0 - (-2.0 * dt / n.aod_gm_tau_s).exp());
+        q[BZ] = n.gyro_gm_sigma_rps.powi(2) * (1.0 - (-2.0 * dt / n.gyro_gm_tau_s).exp());
+        if self.model == ErrorModel::Extended {
+            q[SCALE] = n.odo_scale_rw_per_sqrt_s.powi(2) * dt;
+        }
+        q
+    }
+
+    /// Time update over `dt` at mechanization state `s`.
+    pub fn predict(&mut self, s: &RissState, dt: f64) {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return;
+        }
+        let phi = self.transition(s, dt);
+        let q = self.process_noise(s, dt);
+        self.x = phi * self.x;
+        self.p = phi * self.p * phi.transpose();
+        for i in 0..N {
+            self.p[(i, i)] += q[i];
+        }
+        self.symmetrize();
+    }
+
+    /// Inflate the variance of state `i` to at least `var` (and drop its correlations when it is
+    /// raised), used after a reset.
+    pub fn reset_state_variance(&mut self, i: usize, var: f64) {
+        for j in 0..N {
+            self.p[(i, j)] = 0.0;
+            self.p[(j, i)] = 0.0;
+        }
+        self.p[(i, i)] = var;
+    }
+
+    fn symmetrize(&mut self) {
+        let pt = self.p.transpose();
+        self.p = (self.p + pt) * 0.5;
+        if self.model == ErrorModel::Thesis9 {
+            // Keep the frozen state exactly out of the filter.
+            for j in 0..N {
+                self.p[(idx::SCALE, j)] = 0.0;
+                self.p[(j, idx::SCALE)] = 0.0;
+            }
+        }
+    }
+
+    /// Gated measurement update δz = H δx + ε, ε ~ N(0, R), Joseph form. `gate` is the
+    /// chi-square threshold for M degrees of freedom (≤ 0 disables the gate).
+    pub fn update<const M: usize>(
+        &mut self,
+        dz: &SVector<f64, M>,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+        gate: f64,
+    ) -> UpdateOutcome {
+        if !dz.iter().all(|v| v.is_finite())
+            || !h.iter().all(|v| v.is_finite())
+            || !r.iter().all(|v| v.is_finite())
+        {
+            return UpdateOutcome::Invalid;
+        }
+        let y = dz - h * self.x;
+        let pht = self.p * h.transpose();
+        let s = h * pht + r;
+        let Some(chol) = s.cholesky() else {
+            return UpdateOutcome::Invalid;
+        };
+        let s_inv = chol.inverse();
+        let nis = (y.transpose() * s_inv * y)[(0, 0)];
+        if !nis.is_finite() {
+            return UpdateOutcome::Invalid;
+        }
+        if gate > 0.0 && nis > gate {
+            return UpdateOutcome::Rejected { nis };
+        }
+        let k = pht * s_inv;
+        self.x += k * y;
+        let i_kh = StateMat::identity() - k * h;
+        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
+        self.symmetrize();
+        UpdateOutcome::Accepted { nis }
+    }
+
+    /// Hand the estimate to the mechanization and zero it (closed loop, spec §3.7).
+    pub fn take_correction(&mut self) -> StateVec {
+        let x = self.x;
+        self.x = StateVec::zeros();
+        x
+    }
+
+    /// Horizontal 1-sigma position, metres: sqrt(σ_N² + σ_E²).
+    pub fn horizontal_std_m(&self, s: &RissState) -> f64 {
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let v = self.p[(idx::LAT, idx::LAT)] * rm_h * rm_h + self.p[(idx::LON, idx::LON)] * rn_h * rn_h;
+        v.max(0.0).sqrt()
+    }
+
+    /// Smallest eigenvalue of the active block of P (the 9×9 block in the thesis model).
+    pub fn min_eigenvalue(&self) -> f64 {
+        let n_active = match self.model {
+            ErrorModel::Thesis9 => N - 1,
+            ErrorModel::Extended => N,
+        };
+        let m = nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(i, j)]);
+        m.symmetric_eigenvalues().iter().cloned().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Chi-square quantile for `dof` degrees of freedom at probability `prob`, by bisection on the
+/// exact CDF P(k/2, x/2) (regularized lower incomplete gamma, power series; exact Γ for the
+/// integer and half-integer shapes that occur).
+pub fn chi2_quantile(dof: usize, prob: f64) -> f64 {
+    let k = dof.max(1) as f64;
+    let prob = prob.clamp(1e-9, 1.0 - 1e-12);
+    let (mut lo, mut hi) = (0.0, 10.0 * k + 100.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if chi2_cdf(k, mid) < prob {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Chi-square CDF for k degrees of freedom.
+pub fn chi2_cdf(k: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    let a = 0.5 * k;
+    let z = 0.5 * x;
+    // Γ(a + 1) for a a positive multiple of 1/2: Γ(½)·½·(3/2)…a or 1·2…a.
+    let half = (a.fract() - 0.5).abs() < 1e-12;
+    let mut gamma = if half { std::f64::consts::PI.sqrt() } else { 1.0 };
+    let mut v = if half { 0.5 } else { 1.0 };
+    while v <= a + 1e-9 {
+        gamma *= v;
+        v += 1.0;
+    }
+    let mut term = 1.0 / gamma;
+    let mut sum = term;
+    for n in 1..2000 {
+        term *= z / (a + n as f64);
+        sum += term;
+        if term < sum * 1e-17 {
+            break;
+        }
+    }
+    ((-z + a * z.ln()).exp() * sum).clamp(0.0, 1.0)
+}
+
+/// Standard normal quantile (Acklam's rational approximation, relative error < 1.2e-9).
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    let p_low = 0.02425;
+    if p < p_low {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    } else if p <= 1.0 - p_low {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        let q = (-2.0 * (1.0 - p).ln()).sqrt();
+        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use idx::*;
+
+    fn sample_state() -> RissState {
+        RissState {
+            lat_rad: 0.77,
+            lon_rad: -1.3,
+            height_m: 120.0,
+            v_e: 12.0 * 0.6f64.sin() * 0.02f64.cos(),
+            v_n: 12.0 * 0.6f64.cos() * 0.02f64.cos(),
+            v_u: 12.0 * 0.02f64.sin(),
+            azimuth_rad: 0.6,
+            pitch_rad: 0.02,
+            roll_rad: 0.0,
+            v_od: 12.0,
+            a_od: 0.8,
+            azimuth_rate_rps: 0.0,
+        }
+    }
+
+    /// The continuous-time kinematics the thesis linearizes (§2.4–2.6), as a function of the
+    /// 9 states (φ, λ, h, v_E, v_N, v_U, A, a_od, b_z); radii frozen at the nominal latitude, as
+    /// the thesis's F neglects dR/dφ.
+    fn kinematics(x: &[f64; 9], omega: f64, rm_h: f64, rn_h: f64, p: f64) -> [f64; 9] {
+        let (lat, ve, vn, az, aod, bz) = (x[0], x[3], x[4], x[6], x[7], x[8]);
+        let a_dot = -(omega - bz - OMEGA_IE * lat.sin() - ve * lat.tan() / rn_h);
+        [
+            vn / rm_h,
+            ve / (rn_h * lat.cos()),
+            x[5],
+            aod * az.sin() * p.cos() + vn * a_dot,
+            aod * az.cos() * p.cos() - ve * a_dot,
+            aod * p.sin(),
+            a_dot,
+            0.0,
+            0.0,
+        ]
+    }
+
+    #[test]
+    fn thesis_f_matches_numerical_jacobian() {
+        let mut s = sample_state();
+        let omega = 0.05;
+        let bz = 0.003;
+        s.azimuth_rate_rps = -(omega - bz
+            - OMEGA_IE * s.lat_rad.sin()
+            - s.v_e * s.lat_rad.tan() / (r_n(s.lat_rad) + s.height_m));
+        let noise = ProcessNoise::default();
+        let f = f_matrix(&s, ErrorModel::Thesis9, &noise);
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = r_n(s.lat_rad) + s.height_m;
+        let x0 = [
+            s.lat_rad, s.lon_rad, s.height_m, s.v_e, s.v_n, s.v_u, s.azimuth_rad, s.a_od, bz,
+        ];
+        let steps = [1e-7, 1e-7, 1e-3, 1e-5, 1e-5, 1e-5, 1e-7, 1e-5, 1e-8];
+        for j in 0..9 {
+            let mut xp = x0;
+            let mut xm = x0;
+            xp[j] += steps[j];
+            xm[j] -= steps[j];
+            let fp = kinematics(&xp, omega, rm_h, rn_h, s.pitch_rad);
+            let fm = kinematics(&xm, omega, rm_h, rn_h, s.pitch_rad);
+            for i in 0..7 {
+                let num = (fp[i] - fm[i]) / (2.0 * steps[j]);
+                let ana = f[(i, j)];
+                let scale = num.abs().max(ana.abs()).max(1e-12);
+                assert!(
+                    (num - ana).abs() / scale < 1e-4 || (num - ana).abs() < 1e-12,
+                    "F({},{}) analytic {ana} numeric {num}",
+                    i + 1,
+                    j + 1
+                );
+            }
+        }
+        assert_eq!(f[(AOD, AOD)], -1.0 / noise.aod_gm_tau_s);
+        assert_eq!(f[(BZ, BZ)], -1.0 / noise.gyro_gm_tau_s);
+        assert!(f.column(SCALE).iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn extended_position_rows_match_algebraic_velocity_error() {
+        // Position rate as a function of (φ, A, k) with v = k·v_od along the heading.
+        let s = sample_state();
+        let f = f_matrix(&s, ErrorModel::Extended, &ProcessNoise::default());
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = r_n(s.lat_rad) + s.height_m;
+        let rate = |az: f64, k: f64| {
+            let v = s.v_od * k;
+            let ve = v * az.sin() * s.pitch_rad.cos();
+            let vn = v * az.cos() * s.pitch_rad.cos();
+            [vn / rm_h, ve / (rn_h * s.lat_rad.cos()), v * s.pitch_rad.sin()]
+        };
+        let da = 1e-6;
+        let (p, m) = (rate(s.azimuth_rad + da, 1.0), rate(s.azimuth_rad - da, 1.0));
+        for i in 0..2 {
+            let num = (p[i] - m[i]) / (2.0 * da);
+            assert!((num - f[(i, AZ)]).abs() < 1e-6 * num.abs().max(1e-9));
+        }
+        let dk = 1e-6;
+        let (p, m) = (rate(s.azimuth_rad, 1.0 + dk), rate(s.azimuth_rad, 1.0 - dk));
+        for i in 0..3 {
+            let num = (p[i] - m[i]) / (2.0 * dk);
+            assert!((num - f[(i, SCALE)]).abs() < 1e-6 * num.abs().max(1e-9));
+        }
+    }
+
+    #[test]
+    fn joseph_update_keeps_p_spd_and_reduces_variance() {
+        let s = sample_state();
+        let mut p0 = [0.0; N];
+        for (i, v) in p0.iter_mut().enumerate() {
+            *v = [1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4][i];
+        }
+        let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
+        for _ in 0..100 {
+            ekf.predict(&s, 0.01);
+        }
+        let before = ekf.p[(LAT, LAT)];
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[(0, LAT)] = 1.0;
+        let r = SMatrix::<f64, 1, 1>::new(1e-13);
+        let out = ekf.update(&SVector::<f64, 1>::new(1e-7), &h, &r, 0.0);
+        assert!(matches!(out, UpdateOutcome::Accepted { .. }));
+        assert!(ekf.p[(LAT, LAT)] < before);
+        assert!(ekf.min_eigenvalue() > 0.0);
+        assert!((ekf.p - ekf.p.transpose()).abs().max() == 0.0);
+        // NaN is refused, not propagated.
+        let out = ekf.update(&SVector::<f64, 1>::new(f64::NAN), &h, &r, 0.0);
+        assert_eq!(out, UpdateOutcome::Invalid);
+        assert!(ekf.p.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn chi2_quantiles_close_to_tables() {
+        // Published chi-square 99.9 % points.
+        for (dof, q) in [(1, 10.828), (2, 13.816), (3, 16.266), (5, 20.515), (6, 22.458)] {
+            let a = chi2_quantile(dof, 0.999);
+            assert!((a - q).abs() / q < 1e-3, "dof {dof}: {a} vs {q}");
+        }
+        assert!((normal_quantile(0.975) - 1.959_964).abs() < 1e-5);
+    }
+}
