@@ -1,6 +1,6 @@
 //! The navigator's output.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Which source is currently constraining the solution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -27,7 +27,7 @@ impl NavMode {
 }
 
 /// The integrated systems of the thesis (spec §1.1).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SystemKind {
     RissGnss,

@@ -1,0 +1,255 @@
+//! Every tunable of the navigator ([`NavConfig`], serde with defaults for every field), plus
+//! the "thesis-literal" preset that reproduces the thesis's choices where our defaults deviate.
+//!
+//! [D] choices recorded here (spec §8): rates (#10: predict at every yaw-rate sample, GNSS at its
+//! own rate, magnetic azimuth at ≤ 1 Hz), GM/Q/R values (#1, §3.9 adjusted to automotive ESC
+//! sensors), ARW and odometer noise (#8), ZUPT/ZARU at stops (#14), GNSS validity (#41: HDOP and
+//! satellite limits), initial bias from a standstill (#13).
+
+use serde::{Deserialize, Serialize};
+
+use super::ekf::{ErrorModel, ProcessNoise};
+use super::mag::MagConfig;
+use super::odometer::OdometerSource;
+use super::riss::{RissConfig, RollCompensation};
+use super::SystemKind;
+
+/// GNSS measurement model and validity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GnssConfig {
+    /// User-equivalent range error for σ = HDOP × UERE when no GST sigmas are present, m.
+    pub uere_m: f64,
+    /// HDOP assumed when the receiver reports none.
+    pub default_hdop: f64,
+    /// σ multiplier for DGPS / SBAS fixes (quality 2, 9).
+    pub dgps_factor: f64,
+    /// Horizontal σ for RTK fixed (4) and float (5), m.
+    pub rtk_fixed_sigma_m: f64,
+    pub rtk_float_sigma_m: f64,
+    /// Vertical σ = factor × horizontal σ when no GST altitude σ.
+    pub vertical_factor: f64,
+    /// Lower bound on any position σ (GST can be optimistic), m.
+    pub min_sigma_m: f64,
+    /// Velocity σ for course/speed-derived ENU velocity, m/s.
+    pub velocity_sigma_mps: f64,
+    pub use_velocity: bool,
+    pub use_height: bool,
+    /// Below this GNSS speed the course is meaningless; velocity is then used as 0 if speed is
+    /// below `standstill_speed_mps`, else skipped.
+    pub min_course_speed_mps: f64,
+    pub standstill_speed_mps: f64,
+    /// Reject fixes with HDOP above this or fewer satellites than `min_sats` (spec §8 #41).
+    pub max_hdop: f64,
+    pub min_sats: u8,
+    /// Chi-square gate probability for the GNSS update.
+    pub gate_prob: f64,
+    /// Added to the fix epoch t_unix to put it on the event time base, s.
+    pub time_offset_s: f64,
+    /// When |t_unix − event time| exceeds this, the fix epoch is not on our time base and the
+    /// measurement time is taken as event time − `latency_s`.
+    pub max_clock_skew_s: f64,
+    pub latency_s: f64,
+    /// After this long without an accepted GNSS update, a rejected fix re-anchors the position
+    /// (the filter has diverged or the gate is too tight for the grown error), s.
+    pub reanchor_after_s: f64,
+}
+
+impl Default for GnssConfig {
+    fn default() -> Self {
+        GnssConfig {
+            uere_m: 2.5,
+            default_hdop: 1.5,
+            dgps_factor: 0.6,
+            rtk_fixed_sigma_m: 0.05,
+            rtk_float_sigma_m: 0.5,
+            vertical_factor: 2.0,
+            min_sigma_m: 0.3,
+            velocity_sigma_mps: 0.15,
+            use_velocity: true,
+            use_height: true,
+            min_course_speed_mps: 1.0,
+            standstill_speed_mps: 0.2,
+            max_hdop: 5.0,
+            min_sats: 4,
+            gate_prob: 0.9999,
+            time_offset_s: 0.0,
+            max_clock_skew_s: 1.0,
+            latency_s: 0.1,
+            reanchor_after_s: 10.0,
+        }
+    }
+}
+
+/// Initialization without truth (issue 3 part 4).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct InitConfig {
+    /// Start only once moving faster than this (GNSS course is meaningful), m/s.
+    pub min_speed_mps: f64,
+    /// Oldest usable fix for initialization, s.
+    pub max_fix_age_s: f64,
+    /// 1-sigma of the initial azimuth from the GNSS course, degrees.
+    pub azimuth_sigma_deg: f64,
+    /// Estimate b_z = mean(ω_z) − ω_ie sin φ over a standstill before the start (spec §2.8).
+    pub bias_from_standstill: bool,
+    /// Standstill needed for that estimate, s.
+    pub min_standstill_s: f64,
+    /// Initial 1-sigmas: velocity, a_od, gyro bias (when not learned), odometer scale.
+    pub velocity_sigma_mps: f64,
+    pub a_od_sigma_mps2: f64,
+    pub gyro_bias_sigma_rps: f64,
+    pub odo_scale_sigma: f64,
+}
+
+impl Default for InitConfig {
+    fn default() -> Self {
+        InitConfig {
+            min_speed_mps: 2.0,
+            max_fix_age_s: 1.0,
+            azimuth_sigma_deg: 3.0,
+            bias_from_standstill: true,
+            min_standstill_s: 1.0,
+            velocity_sigma_mps: 0.2,
+            a_od_sigma_mps2: 0.1,
+            gyro_bias_sigma_rps: 0.5f64.to_radians(),
+            odo_scale_sigma: 0.02,
+        }
+    }
+}
+
+/// Stop handling (spec §8 #14).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StopConfig {
+    /// Zero-velocity update when v_od = 0 for longer than `after_s`.
+    pub zupt: bool,
+    /// Zero-angular-rate update of b_z at stops.
+    pub zaru: bool,
+    pub after_s: f64,
+    /// |v_od| below this counts as stopped, m/s.
+    pub speed_threshold_mps: f64,
+    pub zupt_sigma_mps: f64,
+    /// Floor on the ZARU σ (quantized gyros average to a biased value), rad/s.
+    pub zaru_min_sigma_rps: f64,
+    /// Update interval while stopped, s.
+    pub interval_s: f64,
+}
+
+impl Default for StopConfig {
+    fn default() -> Self {
+        StopConfig {
+            zupt: true,
+            zaru: true,
+            after_s: 1.0,
+            speed_threshold_mps: 0.01,
+            zupt_sigma_mps: 0.02,
+            zaru_min_sigma_rps: 0.02f64.to_radians(),
+            interval_s: 1.0,
+        }
+    }
+}
+
+/// Navigator configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NavConfig {
+    pub system: SystemKind,
+    pub model: ErrorModel,
+    /// Solution rate on the event time base (epochs at multiples of 1/rate), Hz.
+    pub output_rate_hz: f64,
+    pub riss: RissConfig,
+    pub noise: ProcessNoise,
+    pub odometer: OdometerSource,
+    /// Time constant of the a_od / f_x / f_y low-pass, s.
+    pub attitude_smoothing_s: f64,
+    pub gnss: GnssConfig,
+    pub init: InitConfig,
+    pub stops: StopConfig,
+    pub mag: MagConfig,
+    /// Gate probability for magnetic-azimuth updates.
+    pub mag_gate_prob: f64,
+    /// Gate probability for generic (radar) position updates.
+    pub position_gate_prob: f64,
+    /// Length of the mechanized-state history for delayed measurements, s.
+    pub history_s: f64,
+    /// Yaw-rate gaps longer than this are counted (they are still integrated with held inputs).
+    pub max_imu_gap_s: f64,
+    /// The mode reads `gnss` while the last accepted GNSS update is younger than this, s.
+    pub gnss_mode_timeout_s: f64,
+}
+
+impl Default for NavConfig {
+    fn default() -> Self {
+        NavConfig {
+            system: SystemKind::RissGnss,
+            model: ErrorModel::Extended,
+            output_rate_hz: 10.0,
+            riss: RissConfig::default(),
+            noise: ProcessNoise::default(),
+            odometer: OdometerSource::Auto,
+            attitude_smoothing_s: 0.5,
+            gnss: GnssConfig::default(),
+            init: InitConfig::default(),
+            stops: StopConfig::default(),
+            mag: MagConfig::default(),
+            mag_gate_prob: 0.999,
+            position_gate_prob: 0.999,
+            history_s: 2.0,
+            max_imu_gap_s: 0.25,
+            gnss_mode_timeout_s: 2.5,
+        }
+    }
+}
+
+impl NavConfig {
+    /// The thesis as written: 9 states, no noise on δA/δv, no ZUPT/ZARU, velocity-free δA
+    /// coupling; roll sign kept at the [T-fix] (the printed sign is wrong for this frame).
+    pub fn thesis_literal(system: SystemKind) -> Self {
+        let mut c = NavConfig {
+            system,
+            model: ErrorModel::Thesis9,
+            ..NavConfig::default()
+        };
+        c.noise.gyro_arw_rad_per_sqrt_s = 0.0;
+        c.noise.velocity_noise_mps_per_sqrt_s = 0.0;
+        c.noise.gyro_gm_sigma_rps = 0.02f64.to_radians();
+        c.stops.zupt = false;
+        c.stops.zaru = false;
+        c.gnss.latency_s = 0.0;
+        c.riss.roll_compensation = RollCompensation::Add;
+        c
+    }
+
+    /// Whether the configured system uses magnetic-azimuth updates.
+    pub fn uses_mag(&self) -> bool {
+        matches!(
+            self.system,
+            SystemKind::MagRissGnss | SystemKind::MagRadRissGnss | SystemKind::FosRadRissGnss
+        )
+    }
+
+    /// Parse from TOML text (every field optional).
+    pub fn from_toml(s: &str) -> Result<Self, toml::de::Error> {
+        toml::from_str(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_toml_fills_defaults() {
+        let c = NavConfig::from_toml(
+            "system = \"mag-riss-gnss\"\nmodel = \"thesis9\"\n[gnss]\nuere_m = 3.0\n",
+        )
+        .expect("parse");
+        assert_eq!(c.system, SystemKind::MagRissGnss);
+        assert_eq!(c.model, ErrorModel::Thesis9);
+        assert_eq!(c.gnss.uere_m, 3.0);
+        assert_eq!(c.gnss.max_hdop, GnssConfig::default().max_hdop);
+        assert_eq!(c.output_rate_hz, 10.0);
+        assert!(NavConfig::from_toml("model = \"nine\"").is_err());
+    }
+}

@@ -1,0 +1,997 @@
+//! [`Navigator`]: the one object that turns time-ordered [`Event`]s into [`Solution`]s — input
+//! conditioning, initialization, 3D-RISS mechanization, EKF prediction/updates with closed-loop
+//! feedback, magnetometer integration, and output at a fixed rate.
+//!
+//! **Clocks [D] (spec §8 #11, #12).** The yaw-rate stream is the IMU clock: every `YawRate`
+//! event is one mechanization epoch and one EKF prediction over the time since the previous
+//! yaw-rate sample (trapezoid of the two rates). Accelerations and the odometer arrive on their
+//! own messages and rates and are held (zero-order) at their latest, low-passed values (see
+//! [`super::odometer`]). Measurements (GNSS, magnetic azimuth, position) are applied when they
+//! arrive, but compared with the mechanized state *at their own epoch*, interpolated from a
+//! short state history, so a GNSS fix time-stamped t_fix and delivered 0.1 s later is not
+//! mistaken for a 2 m position error at 20 m/s. The correction is then applied to the current
+//! state (and the history), the usual delayed-measurement approximation for errors that change
+//! slowly over the delay.
+//!
+//! **Output.** Solutions are emitted at epochs n / `output_rate_hz` on the event time base,
+//! interpolated between the two mechanization epochs that bracket them, so the output is
+//! deterministic and independent of how events happen to be batched.
+
+use std::collections::VecDeque;
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use super::config::NavConfig;
+use super::earth::{self, r_m, r_n, OMEGA_IE};
+use super::ekf::{chi2_quantile, idx, ErrorModel, Ekf, StateVec, UpdateOutcome, N};
+use super::mag::{decimal_year_from_unix, MagAzimuth, MagCalibration, MagContext, MagProcessor};
+use super::odometer::{Lowpass, Odometer};
+use super::riss::{Riss, RissCorrections, RissInput, RissState};
+use super::{Event, Measurement, NavMode, Solution};
+use crate::gnss::{FixMode, GnssFix};
+
+/// Accepted / rejected counters of one update source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct SourceStats {
+    pub accepted: u64,
+    /// Failed the chi-square innovation gate.
+    pub rejected_gate: u64,
+    /// Refused before the gate: NaN, out of range, no fix, HDOP/satellites, singular S.
+    pub rejected_invalid: u64,
+}
+
+/// Navigator counters.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct NavStats {
+    pub events: u64,
+    pub out_of_order: u64,
+    pub imu_epochs: u64,
+    pub imu_gaps: u64,
+    /// Non-finite / implausible samples per input stream.
+    pub invalid_yaw_rate: u64,
+    pub invalid_accel: u64,
+    pub invalid_speed: u64,
+    pub gnss: SourceStats,
+    pub mag: SourceStats,
+    pub position: SourceStats,
+    pub zupt: u64,
+    pub zaru: u64,
+    /// Times a diverged solution was re-anchored to GNSS.
+    pub gnss_reanchors: u64,
+    pub radar_ignored: u64,
+    pub initialized_at: Option<f64>,
+    pub solutions: u64,
+}
+
+/// What survives a restart (serde): sensor-error estimates and the magnetometer calibration.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct NavState {
+    pub gyro_bias_rps: Option<f64>,
+    pub gyro_bias_sigma_rps: Option<f64>,
+    pub odo_scale: Option<f64>,
+    pub odo_scale_sigma: Option<f64>,
+    pub mag_calibration: Option<MagCalibration>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Stamped {
+    t: f64,
+    s: RissState,
+}
+
+/// Standstill bookkeeping for the initial bias, ZUPT and ZARU.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Standstill {
+    since: Option<f64>,
+    sum_w: f64,
+    sum_w2: f64,
+    n: u64,
+    last_update_t: f64,
+    t_first: f64,
+    t_last: f64,
+}
+
+impl Standstill {
+    fn mean_std(&self) -> Option<(f64, f64)> {
+        (self.n >= 2).then(|| {
+            let n = self.n as f64;
+            let m = self.sum_w / n;
+            (m, (self.sum_w2 / n - m * m).max(0.0).sqrt())
+        })
+    }
+}
+
+/// The navigator.
+#[derive(Debug, Clone)]
+pub struct Navigator {
+    cfg: NavConfig,
+    gate_gnss: [f64; 6],
+    gate_mag: f64,
+    gate_pos: [f64; 3],
+    riss: Option<Riss>,
+    ekf: Ekf,
+    corr: RissCorrections,
+    odo: Odometer,
+    f_x: Lowpass,
+    f_y: Lowpass,
+    last_yaw: Option<(f64, f64)>,
+    history: VecDeque<Stamped>,
+    last_t: f64,
+    next_out: Option<i64>,
+    pending_fix: Option<GnssFix>,
+    last_fix: Option<GnssFix>,
+    last_gnss_accept_t: Option<f64>,
+    last_mag: Option<MagAzimuth>,
+    stand: Standstill,
+    restored: NavState,
+    mag: MagProcessor,
+    stats: NavStats,
+}
+
+fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
+    let span = b.t - a.t;
+    let w = if span > 0.0 {
+        ((t - a.t) / span).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let l = |x: f64, y: f64| x + w * (y - x);
+    let (sa, sb) = (&a.s, &b.s);
+    RissState {
+        lat_rad: l(sa.lat_rad, sb.lat_rad),
+        lon_rad: sa.lon_rad + w * earth::wrap_pi(sb.lon_rad - sa.lon_rad),
+        height_m: l(sa.height_m, sb.height_m),
+        v_e: l(sa.v_e, sb.v_e),
+        v_n: l(sa.v_n, sb.v_n),
+        v_u: l(sa.v_u, sb.v_u),
+        azimuth_rad: earth::wrap_2pi(sa.azimuth_rad + w * earth::wrap_pi(sb.azimuth_rad - sa.azimuth_rad)),
+        pitch_rad: l(sa.pitch_rad, sb.pitch_rad),
+        roll_rad: l(sa.roll_rad, sb.roll_rad),
+        v_od: l(sa.v_od, sb.v_od),
+        a_od: l(sa.a_od, sb.a_od),
+        azimuth_rate_rps: l(sa.azimuth_rate_rps, sb.azimuth_rate_rps),
+    }
+}
+
+impl Navigator {
+    pub fn new(cfg: NavConfig) -> Navigator {
+        let gate = |k: usize, p: f64| if p > 0.0 && p < 1.0 { chi2_quantile(k, p) } else { 0.0 };
+        let gp = cfg.gnss.gate_prob;
+        let gate_gnss = [
+            gate(1, gp),
+            gate(2, gp),
+            gate(3, gp),
+            gate(4, gp),
+            gate(5, gp),
+            gate(6, gp),
+        ];
+        let gate_mag = gate(1, cfg.mag_gate_prob);
+        let pp = cfg.position_gate_prob;
+        let gate_pos = [gate(1, pp), gate(2, pp), gate(3, pp)];
+        let hist_cap = ((cfg.history_s.max(0.1) * 200.0) as usize).min(4096);
+        Navigator {
+            gate_gnss,
+            gate_mag,
+            gate_pos,
+            riss: None,
+            ekf: Ekf::new(cfg.model, cfg.noise, &[0.0; N]),
+            corr: RissCorrections::default(),
+            odo: Odometer::new(cfg.odometer, cfg.attitude_smoothing_s),
+            f_x: Lowpass::new(cfg.attitude_smoothing_s),
+            f_y: Lowpass::new(cfg.attitude_smoothing_s),
+            last_yaw: None,
+            history: VecDeque::with_capacity(hist_cap),
+            last_t: f64::NEG_INFINITY,
+            next_out: None,
+            pending_fix: None,
+            last_fix: None,
+            last_gnss_accept_t: None,
+            last_mag: None,
+            stand: Standstill::default(),
+            restored: NavState::default(),
+            mag: MagProcessor::new(cfg.mag.clone()),
+            stats: NavStats::default(),
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &NavConfig {
+        &self.cfg
+    }
+
+    pub fn stats(&self) -> &NavStats {
+        &self.stats
+    }
+
+    /// The magnetometer processor (its own counters and calibration).
+    pub fn mag(&self) -> &MagProcessor {
+        &self.mag
+    }
+
+    /// The current mechanization state (None before initialization).
+    pub fn state(&self) -> Option<&RissState> {
+        self.riss.as_ref().map(|r| &r.state)
+    }
+
+    /// The sensor-error corrections currently applied in the mechanization.
+    pub fn corrections(&self) -> &RissCorrections {
+        &self.corr
+    }
+
+    pub fn ekf(&self) -> &Ekf {
+        &self.ekf
+    }
+
+    /// Sensor-error estimates and mag calibration for the next run.
+    pub fn persistent_state(&self) -> NavState {
+        let init = self.riss.is_some();
+        NavState {
+            gyro_bias_rps: if init { Some(self.corr.gyro_bias_rps) } else { self.restored.gyro_bias_rps },
+            gyro_bias_sigma_rps: if init {
+                Some(self.ekf.p[(idx::BZ, idx::BZ)].max(0.0).sqrt())
+            } else {
+                self.restored.gyro_bias_sigma_rps
+            },
+            odo_scale: if init { Some(self.corr.odo_scale) } else { self.restored.odo_scale },
+            odo_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
+                Some(self.ekf.p[(idx::SCALE, idx::SCALE)].max(0.0).sqrt())
+            } else {
+                self.restored.odo_scale_sigma
+            },
+            mag_calibration: self.mag.calibration().cloned().or(self.restored.mag_calibration.clone()),
+        }
+    }
+
+    /// Restore a previous run's estimates (applied at initialization, or now if running).
+    pub fn restore(&mut self, st: NavState) {
+        if let Some(cal) = st.mag_calibration.clone() {
+            self.mag.set_calibration(cal);
+        }
+        let ok = |v: Option<f64>| v.filter(|x| x.is_finite());
+        if self.riss.is_some() {
+            if let Some(b) = ok(st.gyro_bias_rps) {
+                self.corr.gyro_bias_rps = b;
+            }
+            if let Some(k) = ok(st.odo_scale).filter(|k| (0.8..1.2).contains(k)) {
+                self.corr.odo_scale = k;
+            }
+        }
+        self.restored = st;
+    }
+
+    /// Consume one event; append any solutions whose epochs have passed.
+    pub fn push(&mut self, ev: &Event, out: &mut Vec<Solution>) {
+        self.stats.events += 1;
+        if !ev.t.is_finite() || ev.t < self.last_t - 1e-9 {
+            self.stats.out_of_order += 1;
+            return;
+        }
+        self.last_t = ev.t;
+        let t = ev.t;
+        match &ev.m {
+            Measurement::WheelSpeeds(w) => {
+                let before = self.odo.rejected;
+                self.odo.push_wheels(t, w);
+                self.stats.invalid_speed += self.odo.rejected - before;
+            }
+            Measurement::VehicleSpeed(v) => {
+                let before = self.odo.rejected;
+                self.odo.push_vehicle_speed(t, *v);
+                self.stats.invalid_speed += self.odo.rejected - before;
+            }
+            Measurement::AccelLon(a) => {
+                if a.is_finite() && a.abs() < 50.0 {
+                    self.f_y.push(t, *a);
+                } else {
+                    self.stats.invalid_accel += 1;
+                }
+            }
+            Measurement::AccelLat(a) => {
+                if a.is_finite() && a.abs() < 50.0 {
+                    self.f_x.push(t, *a);
+                } else {
+                    self.stats.invalid_accel += 1;
+                }
+            }
+            Measurement::YawRate(w) => self.on_yaw_rate(t, *w, out),
+            Measurement::Gnss(fix) => self.on_gnss(t, fix),
+            Measurement::Magnetometer { x, y, z } => {
+                if self.cfg.uses_mag() {
+                    let ctx = self.mag_context(t);
+                    if let Some(az) = self.mag.push_raw(t, [*x, *y, *z], &ctx) {
+                        self.on_mag_azimuth(az);
+                    }
+                }
+            }
+            Measurement::CompassHeading { heading_rad, is_true } => {
+                if self.cfg.uses_mag() {
+                    let ctx = self.mag_context(t);
+                    if let Some(az) = self.mag.push_compass(t, *heading_rad, *is_true, &ctx) {
+                        self.on_mag_azimuth(az);
+                    }
+                }
+            }
+            Measurement::Radar(_) => self.stats.radar_ignored += 1,
+        }
+        if self.riss.is_none() {
+            self.emit_uninitialized(t, out);
+        }
+    }
+
+    fn mag_context(&self, t: f64) -> MagContext {
+        let good_gnss = self.gnss_mode(t);
+        let (s, have) = match &self.riss {
+            Some(r) => (r.state, true),
+            None => (RissState::default(), false),
+        };
+        let (lat, lon, h) = if have {
+            (s.lat_rad, s.lon_rad, s.height_m)
+        } else if let Some(f) = &self.last_fix {
+            (f.lat_deg.to_radians(), f.lon_deg.to_radians(), f.alt_hae_m.or(f.alt_msl_m).unwrap_or(0.0))
+        } else {
+            (0.0, 0.0, 0.0)
+        };
+        MagContext {
+            pitch_rad: s.pitch_rad,
+            roll_rad: s.roll_rad,
+            lat_rad: lat,
+            lon_rad: lon,
+            height_m: h,
+            decimal_year: decimal_year_from_unix(t),
+            yaw_rate_rps: self.last_yaw.map(|(_, w)| w - self.corr.gyro_bias_rps).unwrap_or(0.0),
+            reference_azimuth_rad: (have && good_gnss && s.v_od > self.cfg.init.min_speed_mps)
+                .then_some(s.azimuth_rad),
+        }
+    }
+
+    fn gnss_mode(&self, t: f64) -> bool {
+        self.last_gnss_accept_t
+            .is_some_and(|tg| t - tg <= self.cfg.gnss_mode_timeout_s)
+    }
+
+    fn mode(&self, t: f64) -> NavMode {
+        if self.riss.is_none() {
+            NavMode::Init
+        } else if self.gnss_mode(t) {
+            NavMode::Gnss
+        } else {
+            NavMode::DeadReckoning
+        }
+    }
+
+    fn period(&self) -> f64 {
+        1.0 / self.cfg.output_rate_hz.clamp(1e-3, 1e3)
+    }
+
+    /// Before initialization: report the last GNSS fix (mode `init`) so the output has no hole.
+    fn emit_uninitialized(&mut self, t: f64, out: &mut Vec<Solution>) {
+        let Some(fix) = self.last_fix.clone() else {
+            return;
+        };
+        let period = self.period();
+        let mut n = self.next_out.unwrap_or_else(|| (t / period).ceil() as i64);
+        while (n as f64) * period <= t {
+            let course = fix.course_deg.unwrap_or(0.0).to_radians();
+            let sp = fix.speed_mps.unwrap_or(0.0);
+            let sigma = self.gnss_sigmas(&fix).0;
+            out.push(Solution {
+                t: n as f64 * period,
+                lat_deg: fix.lat_deg,
+                lon_deg: fix.lon_deg,
+                height_m: fix.alt_hae_m.or(fix.alt_msl_m).unwrap_or(0.0),
+                vel_e_mps: sp * course.sin(),
+                vel_n_mps: sp * course.cos(),
+                vel_u_mps: 0.0,
+                azimuth_deg: earth::wrap_2pi(course).to_degrees(),
+                pitch_deg: 0.0,
+                roll_deg: 0.0,
+                h_std_m: sigma * std::f64::consts::SQRT_2,
+                mode: NavMode::Init,
+                system: self.cfg.system,
+            });
+            self.stats.solutions += 1;
+            n += 1;
+        }
+        self.next_out = Some(n);
+    }
+
+    fn emit(&mut self, prev: &Stamped, cur: &Stamped, out: &mut Vec<Solution>) {
+        let period = self.period();
+        let mut n = self
+            .next_out
+            .unwrap_or_else(|| (cur.t / period).ceil() as i64);
+        while (n as f64) * period <= cur.t {
+            let te = n as f64 * period;
+            let s = if te <= prev.t { prev.s } else { lerp_state(prev, cur, te) };
+            out.push(Solution {
+                t: te,
+                lat_deg: s.lat_rad.to_degrees(),
+                lon_deg: s.lon_rad.to_degrees(),
+                height_m: s.height_m,
+                vel_e_mps: s.v_e,
+                vel_n_mps: s.v_n,
+                vel_u_mps: s.v_u,
+                azimuth_deg: earth::wrap_2pi(s.azimuth_rad).to_degrees() % 360.0,
+                pitch_deg: s.pitch_rad.to_degrees(),
+                roll_deg: s.roll_rad.to_degrees(),
+                h_std_m: self.ekf.horizontal_std_m(&s),
+                mode: self.mode(te),
+                system: self.cfg.system,
+            });
+            self.stats.solutions += 1;
+            n += 1;
+        }
+        self.next_out = Some(n);
+    }
+
+    fn on_yaw_rate(&mut self, t: f64, w: f64, out: &mut Vec<Solution>) {
+        if !w.is_finite() || w.abs() > 5.0 {
+            self.stats.invalid_yaw_rate += 1;
+            return;
+        }
+        let Some((t_prev, w_prev)) = self.last_yaw.replace((t, w)) else {
+            return;
+        };
+        let dt = t - t_prev;
+        if dt <= 0.0 {
+            return;
+        }
+        if dt > self.cfg.max_imu_gap_s {
+            self.stats.imu_gaps += 1;
+        }
+        self.track_standstill(t, w);
+        if self.riss.is_none() {
+            self.try_init(t, w);
+            return;
+        }
+        self.stats.imu_epochs += 1;
+        let u = RissInput {
+            yaw_rate_rps: w,
+            yaw_rate_prev_rps: w_prev,
+            f_x: self.f_x.get(),
+            f_y: self.f_y.get(),
+            v_od: self.odo.v_mps.unwrap_or(0.0),
+            a_od: self.odo.a_od(),
+        };
+        let prev = Stamped {
+            t: t_prev,
+            s: self.riss.as_ref().map(|r| r.state).unwrap_or_default(),
+        };
+        if let Some(r) = self.riss.as_mut() {
+            r.step(dt, &u, &self.corr);
+        }
+        let cur_state = self.riss.as_ref().map(|r| r.state).unwrap_or_default();
+        self.ekf.predict(&cur_state, dt);
+        let cur = Stamped { t, s: cur_state };
+        self.history.push_back(cur);
+        while self
+            .history
+            .front()
+            .is_some_and(|h| t - h.t > self.cfg.history_s)
+        {
+            self.history.pop_front();
+        }
+        self.stop_updates(t);
+        // Feedback may have changed the current state.
+        let cur = Stamped {
+            t,
+            s: self.riss.as_ref().map(|r| r.state).unwrap_or_default(),
+        };
+        self.emit(&prev, &cur, out);
+    }
+
+    fn track_standstill(&mut self, t: f64, w: f64) {
+        let stopped = self
+            .odo
+            .v_mps
+            .is_some_and(|v| v.abs() <= self.cfg.stops.speed_threshold_mps);
+        if stopped {
+            if self.stand.since.is_none() {
+                self.stand = Standstill {
+                    since: Some(t),
+                    last_update_t: t,
+                    t_first: t,
+                    ..Standstill::default()
+                };
+            }
+            self.stand.t_last = t;
+            self.stand.sum_w += w;
+            self.stand.sum_w2 += w * w;
+            self.stand.n += 1;
+        } else {
+            self.stand.since = None;
+        }
+    }
+
+    fn stop_updates(&mut self, t: f64) {
+        let st = self.cfg.stops;
+        let Some(since) = self.stand.since else {
+            return;
+        };
+        if t - since < st.after_s || t - self.stand.last_update_t < st.interval_s {
+            return;
+        }
+        self.stand.last_update_t = t;
+        let Some(s) = self.riss.as_ref().map(|r| r.state) else {
+            return;
+        };
+        if st.zupt {
+            let dz = SVector::<f64, 3>::new(s.v_e, s.v_n, s.v_u);
+            let mut h = SMatrix::<f64, 3, N>::zeros();
+            h[(0, idx::VE)] = 1.0;
+            h[(1, idx::VN)] = 1.0;
+            h[(2, idx::VU)] = 1.0;
+            let r = SMatrix::<f64, 3, 3>::identity() * st.zupt_sigma_mps.powi(2);
+            if let UpdateOutcome::Accepted { .. } = self.ekf.update(&dz, &h, &r, 0.0) {
+                self.stats.zupt += 1;
+                self.feedback();
+            }
+        }
+        if st.zaru {
+            if let Some((mean, std)) = self.stand.mean_std() {
+                let b_meas = mean - OMEGA_IE * s.lat_rad.sin();
+                let sigma = (std / (self.stand.n as f64).sqrt()).max(st.zaru_min_sigma_rps);
+                let dz = SVector::<f64, 1>::new(self.corr.gyro_bias_rps - b_meas);
+                let mut h = SMatrix::<f64, 1, N>::zeros();
+                h[(0, idx::BZ)] = 1.0;
+                let r = SMatrix::<f64, 1, 1>::new(sigma * sigma);
+                if let UpdateOutcome::Accepted { .. } = self.ekf.update(&dz, &h, &r, 0.0) {
+                    self.stats.zaru += 1;
+                    self.feedback();
+                }
+            }
+        }
+    }
+
+    fn fix_valid(&self, fix: &GnssFix) -> bool {
+        let g = &self.cfg.gnss;
+        fix.quality > 0
+            && fix.mode >= FixMode::Fix2d
+            && fix.lat_deg.is_finite()
+            && fix.lon_deg.is_finite()
+            && fix.lat_deg.abs() <= 90.0
+            && fix.lon_deg.abs() <= 180.0
+            && fix.hdop.is_none_or(|h| h.is_finite() && h <= g.max_hdop)
+            && fix.sats.is_none_or(|n| n >= g.min_sats)
+    }
+
+    /// Horizontal and vertical 1-sigma of a fix: GST sigmas where present, else HDOP × UERE
+    /// scaled by fix quality.
+    fn gnss_sigmas(&self, fix: &GnssFix) -> (f64, f64, f64) {
+        let g = &self.cfg.gnss;
+        let pos = |v: Option<f64>| v.filter(|x| x.is_finite() && *x > 0.0);
+        let hdop_sigma = {
+            let hdop = pos(fix.hdop).unwrap_or(g.default_hdop);
+            match fix.quality {
+                4 => g.rtk_fixed_sigma_m,
+                5 => g.rtk_float_sigma_m,
+                2 | 9 => hdop * g.uere_m * g.dgps_factor,
+                _ => hdop * g.uere_m,
+            }
+        };
+        let s_n = pos(fix.sigma_lat_m).unwrap_or(hdop_sigma).max(g.min_sigma_m);
+        let s_e = pos(fix.sigma_lon_m).unwrap_or(hdop_sigma).max(g.min_sigma_m);
+        let s_h = pos(fix.sigma_alt_m)
+            .unwrap_or(g.vertical_factor * s_n.max(s_e))
+            .max(g.min_sigma_m);
+        (s_n, s_e, s_h)
+    }
+
+    /// GNSS ENU velocity (E, N) from speed and course, when meaningful.
+    fn gnss_velocity(&self, fix: &GnssFix) -> Option<(f64, f64)> {
+        let g = &self.cfg.gnss;
+        let sp = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
+        if sp < g.standstill_speed_mps {
+            return Some((0.0, 0.0));
+        }
+        if sp < g.min_course_speed_mps {
+            return None;
+        }
+        let c = fix.course_deg.filter(|c| c.is_finite())?.to_radians();
+        Some((sp * c.sin(), sp * c.cos()))
+    }
+
+    /// The event-time epoch a fix refers to.
+    fn fix_time(&self, t_event: f64, fix: &GnssFix) -> f64 {
+        let g = &self.cfg.gnss;
+        let t_fix = fix.t_unix + g.time_offset_s;
+        if t_fix.is_finite() && (t_fix - t_event).abs() <= g.max_clock_skew_s {
+            t_fix.min(t_event)
+        } else {
+            t_event - g.latency_s
+        }
+    }
+
+    /// Mechanized state at time `t` from the history (clamped to its span).
+    fn state_at(&self, t: f64) -> Option<RissState> {
+        let last = self.history.back()?;
+        if t >= last.t {
+            return Some(last.s);
+        }
+        let first = self.history.front()?;
+        if t <= first.t {
+            return Some(first.s);
+        }
+        let i = self.history.partition_point(|h| h.t <= t);
+        let a = self.history.get(i.checked_sub(1)?)?;
+        let b = self.history.get(i)?;
+        Some(lerp_state(a, b, t))
+    }
+
+    fn on_gnss(&mut self, t: f64, fix: &GnssFix) {
+        if !self.fix_valid(fix) {
+            self.stats.gnss.rejected_invalid += 1;
+            return;
+        }
+        self.last_fix = Some(fix.clone());
+        if self.riss.is_none() {
+            self.pending_fix = Some(fix.clone());
+            return;
+        }
+        let t_meas = self.fix_time(t, fix);
+        let Some(s) = self.state_at(t_meas) else {
+            self.stats.gnss.rejected_invalid += 1;
+            return;
+        };
+        let (s_n, s_e, s_h) = self.gnss_sigmas(fix);
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let height = fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite());
+        let (dh, var_h) = match (height, self.cfg.gnss.use_height) {
+            (Some(h), true) => (s.height_m - h, s_h * s_h),
+            _ => (0.0, 1e8),
+        };
+        let d_lat = s.lat_rad - fix.lat_deg.to_radians();
+        let d_lon = earth::wrap_pi(s.lon_rad - fix.lon_deg.to_radians());
+        let vel = if self.cfg.gnss.use_velocity {
+            self.gnss_velocity(fix)
+        } else {
+            None
+        };
+        let extended = self.cfg.model == ErrorModel::Extended;
+        let outcome = if let Some((ve, vn)) = vel {
+            let dz = SVector::<f64, 5>::new(d_lat, d_lon, dh, s.v_e - ve, s.v_n - vn);
+            let mut h = SMatrix::<f64, 5, N>::zeros();
+            h[(0, idx::LAT)] = 1.0;
+            h[(1, idx::LON)] = 1.0;
+            h[(2, idx::H)] = 1.0;
+            h[(3, idx::VE)] = 1.0;
+            h[(4, idx::VN)] = 1.0;
+            if extended {
+                h[(3, idx::AZ)] = s.v_n;
+                h[(4, idx::AZ)] = -s.v_e;
+                h[(3, idx::SCALE)] = s.v_e;
+                h[(4, idx::SCALE)] = s.v_n;
+            }
+            let sv = self.cfg.gnss.velocity_sigma_mps.powi(2);
+            let r = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::<f64, 5>::new(
+                (s_n / rm_h).powi(2),
+                (s_e / rn_h).powi(2),
+                var_h,
+                sv,
+                sv,
+            ));
+            self.ekf.update(&dz, &h, &r, self.gate_gnss[4])
+        } else {
+            let dz = SVector::<f64, 3>::new(d_lat, d_lon, dh);
+            let mut h = SMatrix::<f64, 3, N>::zeros();
+            h[(0, idx::LAT)] = 1.0;
+            h[(1, idx::LON)] = 1.0;
+            h[(2, idx::H)] = 1.0;
+            let r = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(
+                (s_n / rm_h).powi(2),
+                (s_e / rn_h).powi(2),
+                var_h,
+            ));
+            self.ekf.update(&dz, &h, &r, self.gate_gnss[2])
+        };
+        match outcome {
+            UpdateOutcome::Accepted { .. } => {
+                self.stats.gnss.accepted += 1;
+                self.last_gnss_accept_t = Some(t);
+                self.feedback();
+            }
+            UpdateOutcome::Rejected { .. } => {
+                self.stats.gnss.rejected_gate += 1;
+                let stale = self
+                    .last_gnss_accept_t
+                    .is_none_or(|ta| t - ta > self.cfg.gnss.reanchor_after_s);
+                if stale {
+                    self.reanchor(fix, t_meas, (s_n, s_e, s_h), vel);
+                }
+            }
+            UpdateOutcome::Invalid => self.stats.gnss.rejected_invalid += 1,
+        }
+    }
+
+    /// Re-anchor position (and heading from the course) to a fix after a long run of gate
+    /// rejections: the filter has diverged beyond what its covariance admits.
+    fn reanchor(&mut self, fix: &GnssFix, t_meas: f64, sig: (f64, f64, f64), vel: Option<(f64, f64)>) {
+        let Some(s_then) = self.state_at(t_meas) else {
+            return;
+        };
+        let Some(r) = self.riss.as_mut() else {
+            return;
+        };
+        // Shift by the innovation so the motion since t_meas is kept.
+        let d_lat = fix.lat_deg.to_radians() - s_then.lat_rad;
+        let d_lon = earth::wrap_pi(fix.lon_deg.to_radians() - s_then.lon_rad);
+        r.state.lat_rad += d_lat;
+        r.state.lon_rad += d_lon;
+        if let Some(h) = fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite()) {
+            r.state.height_m += h - s_then.height_m;
+        }
+        if let Some((ve, vn)) = vel {
+            if ve.hypot(vn) > self.cfg.init.min_speed_mps {
+                r.state.azimuth_rad = earth::wrap_2pi(ve.atan2(vn));
+                r.refresh_velocity();
+            }
+        }
+        let s = r.state;
+        for h in self.history.iter_mut() {
+            h.s.lat_rad += d_lat;
+            h.s.lon_rad += d_lon;
+        }
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        self.ekf.reset_state_variance(idx::LAT, (sig.0 / rm_h).powi(2));
+        self.ekf.reset_state_variance(idx::LON, (sig.1 / rn_h).powi(2));
+        self.ekf.reset_state_variance(idx::H, sig.2.powi(2));
+        self.ekf
+            .reset_state_variance(idx::AZ, self.cfg.init.azimuth_sigma_deg.to_radians().powi(2));
+        let sv = self.cfg.init.velocity_sigma_mps.powi(2);
+        for i in [idx::VE, idx::VN, idx::VU] {
+            self.ekf.reset_state_variance(i, sv);
+        }
+        self.stats.gnss_reanchors += 1;
+    }
+
+    fn on_mag_azimuth(&mut self, az: MagAzimuth) {
+        if !(az.azimuth_rad.is_finite() && az.sigma_rad.is_finite() && az.sigma_rad > 0.0) {
+            self.stats.mag.rejected_invalid += 1;
+            return;
+        }
+        self.last_mag = Some(az);
+        if self.riss.is_none() {
+            return;
+        }
+        let t = az.t.min(self.last_t);
+        let Some(s) = self.state_at(t) else {
+            self.stats.mag.rejected_invalid += 1;
+            return;
+        };
+        let dz = SVector::<f64, 1>::new(earth::wrap_pi(s.azimuth_rad - az.azimuth_rad));
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[(0, idx::AZ)] = 1.0;
+        let r = SMatrix::<f64, 1, 1>::new(az.sigma_rad * az.sigma_rad);
+        match self.ekf.update(&dz, &h, &r, self.gate_mag) {
+            UpdateOutcome::Accepted { .. } => {
+                self.stats.mag.accepted += 1;
+                self.feedback();
+            }
+            UpdateOutcome::Rejected { .. } => self.stats.mag.rejected_gate += 1,
+            UpdateOutcome::Invalid => self.stats.mag.rejected_invalid += 1,
+        }
+    }
+
+    /// A true-azimuth measurement from any source (magnetic azimuth computed elsewhere, a
+    /// dual-antenna heading), referring to time `t`.
+    pub fn push_azimuth(&mut self, t: f64, azimuth_rad: f64, sigma_rad: f64) {
+        self.on_mag_azimuth(MagAzimuth {
+            t,
+            azimuth_rad,
+            sigma_rad,
+        });
+    }
+
+    /// Generic position update (radar-derived position later): geodetic position at time `t`,
+    /// horizontal and vertical 1-sigma in metres (`None` height drops that row).
+    pub fn push_position(
+        &mut self,
+        t: f64,
+        lat_deg: f64,
+        lon_deg: f64,
+        height_m: Option<f64>,
+        sigma_h_m: f64,
+        sigma_v_m: f64,
+    ) -> bool {
+        let finite = lat_deg.is_finite() && lon_deg.is_finite() && sigma_h_m > 0.0 && sigma_h_m.is_finite();
+        let Some(s) = self.state_at(t.min(self.last_t)).filter(|_| finite && self.riss.is_some()) else {
+            self.stats.position.rejected_invalid += 1;
+            return false;
+        };
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let (dh, var_h) = match height_m.filter(|h| h.is_finite()) {
+            Some(h) if sigma_v_m > 0.0 => (s.height_m - h, sigma_v_m * sigma_v_m),
+            _ => (0.0, 1e8),
+        };
+        let dz = SVector::<f64, 3>::new(
+            s.lat_rad - lat_deg.to_radians(),
+            earth::wrap_pi(s.lon_rad - lon_deg.to_radians()),
+            dh,
+        );
+        let mut h = SMatrix::<f64, 3, N>::zeros();
+        h[(0, idx::LAT)] = 1.0;
+        h[(1, idx::LON)] = 1.0;
+        h[(2, idx::H)] = 1.0;
+        let r = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(
+            (sigma_h_m / rm_h).powi(2),
+            (sigma_h_m / rn_h).powi(2),
+            var_h,
+        ));
+        match self.ekf.update(&dz, &h, &r, self.gate_pos[2]) {
+            UpdateOutcome::Accepted { .. } => {
+                self.stats.position.accepted += 1;
+                self.feedback();
+                true
+            }
+            UpdateOutcome::Rejected { .. } => {
+                self.stats.position.rejected_gate += 1;
+                false
+            }
+            UpdateOutcome::Invalid => {
+                self.stats.position.rejected_invalid += 1;
+                false
+            }
+        }
+    }
+
+    /// Closed-loop feedback (spec §3.7): subtract the error estimate from the mechanization,
+    /// fold the sensor-error states into the corrections, zero the error state.
+    fn feedback(&mut self) {
+        let dx: StateVec = self.ekf.take_correction();
+        let Some(r) = self.riss.as_mut() else {
+            return;
+        };
+        let s = &mut r.state;
+        s.lat_rad -= dx[idx::LAT];
+        s.lon_rad -= dx[idx::LON];
+        s.height_m -= dx[idx::H];
+        s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad - dx[idx::AZ]);
+        self.corr.gyro_bias_rps -= dx[idx::BZ];
+        self.corr.a_od_bias_mps2 += dx[idx::AOD];
+        match self.cfg.model {
+            ErrorModel::Thesis9 => {
+                s.v_e -= dx[idx::VE];
+                s.v_n -= dx[idx::VN];
+                s.v_u -= dx[idx::VU];
+            }
+            ErrorModel::Extended => {
+                let k = 1.0 / (1.0 + dx[idx::SCALE]);
+                self.corr.odo_scale = (self.corr.odo_scale * k).clamp(0.8, 1.2);
+                s.v_od *= k;
+                r.refresh_velocity();
+                let s = &mut r.state;
+                s.v_e -= dx[idx::VE];
+                s.v_n -= dx[idx::VN];
+                s.v_u -= dx[idx::VU];
+            }
+        }
+        // Keep the history consistent with the corrected trajectory for delayed measurements.
+        for h in self.history.iter_mut() {
+            h.s.lat_rad -= dx[idx::LAT];
+            h.s.lon_rad -= dx[idx::LON];
+            h.s.height_m -= dx[idx::H];
+            h.s.azimuth_rad = earth::wrap_2pi(h.s.azimuth_rad - dx[idx::AZ]);
+        }
+        if let (Some(last), Some(r)) = (self.history.back_mut(), self.riss.as_ref()) {
+            last.s = r.state;
+        }
+    }
+
+    /// Start once a valid, fresh fix exists while moving (spec §2.8 initialization).
+    fn try_init(&mut self, t: f64, w: f64) {
+        let Some(fix) = self.pending_fix.clone() else {
+            return;
+        };
+        let v_od = self.odo.v_mps.unwrap_or(0.0);
+        let ic = self.cfg.init;
+        let t_fix = self.fix_time(t, &fix);
+        if t - t_fix > ic.max_fix_age_s || v_od < ic.min_speed_mps {
+            return;
+        }
+        // Azimuth: GNSS course, else a dual-antenna heading, else a recent magnetic azimuth.
+        let course = self
+            .gnss_velocity(&fix)
+            .filter(|(e, n)| e.hypot(*n) >= ic.min_speed_mps)
+            .map(|(e, n)| (e.atan2(n), ic.azimuth_sigma_deg.to_radians()));
+        let heading = fix
+            .heading_deg
+            .filter(|h| h.is_finite())
+            .map(|h| (h.to_radians(), 1f64.to_radians()));
+        let mag = self
+            .last_mag
+            .filter(|m| t - m.t < 2.0 && self.cfg.uses_mag())
+            .map(|m| (m.azimuth_rad, m.sigma_rad));
+        let Some((az, az_sigma)) = course.or(heading).or(mag) else {
+            return;
+        };
+        let lat = fix.lat_deg.to_radians();
+        let (s_n, s_e, s_h) = self.gnss_sigmas(&fix);
+
+        // Gyro bias: standstill estimate, else restored, else zero.
+        let mut bias_sigma = ic.gyro_bias_sigma_rps;
+        self.corr = RissCorrections::default();
+        if let Some(b) = self.restored.gyro_bias_rps.filter(|b| b.is_finite()) {
+            self.corr.gyro_bias_rps = b;
+            bias_sigma = self.restored.gyro_bias_sigma_rps.filter(|s| s.is_finite() && *s > 0.0).unwrap_or(bias_sigma).max(1e-5);
+        }
+        if let Some(k) = self.restored.odo_scale.filter(|k| (0.8..1.2).contains(k)) {
+            self.corr.odo_scale = k;
+        }
+        if ic.bias_from_standstill {
+            if let Some(b) = self.last_standstill_bias(lat) {
+                self.corr.gyro_bias_rps = b.0;
+                bias_sigma = b.1.max(self.cfg.stops.zaru_min_sigma_rps);
+            }
+        }
+        let scale_sigma = match self.restored.odo_scale_sigma.filter(|s| s.is_finite() && *s > 0.0) {
+            Some(s) if self.restored.odo_scale.is_some() => s.max(1e-4),
+            _ => ic.odo_scale_sigma,
+        };
+
+        let mut state = RissState {
+            lat_rad: lat,
+            lon_rad: fix.lon_deg.to_radians(),
+            height_m: fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite()).unwrap_or(0.0),
+            azimuth_rad: earth::wrap_2pi(az),
+            v_od: v_od * self.corr.odo_scale,
+            ..RissState::default()
+        };
+        let g = earth::gravity(lat, state.height_m);
+        let a_od = self.odo.a_od() * self.corr.odo_scale;
+        state.pitch_rad = super::riss::pitch_from_accel(self.f_y.get(), a_od, g, self.cfg.riss.max_tilt_rad);
+        state.roll_rad = super::riss::roll_from_accel(
+            self.f_x.get(),
+            state.v_od,
+            w - self.corr.gyro_bias_rps,
+            state.pitch_rad,
+            g,
+            self.cfg.riss.roll_compensation,
+            self.cfg.riss.max_tilt_rad,
+        );
+        let mut riss = Riss::new(state, self.cfg.riss);
+        riss.refresh_velocity();
+        // Carry the fix forward to now along the initial heading.
+        let lead = (t - t_fix).max(0.0);
+        let rm_h = r_m(lat) + riss.state.height_m;
+        let rn_h = (r_n(lat) + riss.state.height_m) * lat.cos();
+        riss.state.lat_rad += lead * riss.state.v_n / rm_h;
+        riss.state.lon_rad += lead * riss.state.v_e / rn_h;
+
+        let sv = ic.velocity_sigma_mps.powi(2);
+        let p0 = [
+            (s_n / rm_h).powi(2),
+            (s_e / rn_h).powi(2),
+            s_h * s_h,
+            sv,
+            sv,
+            sv,
+            az_sigma * az_sigma,
+            ic.a_od_sigma_mps2.powi(2),
+            bias_sigma * bias_sigma,
+            scale_sigma * scale_sigma,
+        ];
+        self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
+        self.history.clear();
+        self.history.push_back(Stamped { t, s: riss.state });
+        self.riss = Some(riss);
+        self.stats.initialized_at = Some(t);
+        self.last_gnss_accept_t = Some(t);
+        self.pending_fix = None;
+    }
+
+    /// b_z = mean(ω_z) − ω_ie sin φ over the current or most recent standstill, with its σ.
+    fn last_standstill_bias(&self, lat: f64) -> Option<(f64, f64)> {
+        let (mean, std) = self.stand.mean_std()?;
+        let long_enough = self.stand.t_last - self.stand.t_first >= self.cfg.init.min_standstill_s;
+        long_enough.then(|| {
+            (
+                mean - OMEGA_IE * lat.sin(),
+                std / (self.stand.n as f64).sqrt(),
+            )
+        })
+    }
+}

@@ -1,0 +1,315 @@
+//! A small deterministic drive generator for the navigator's own tests (the full simulator is
+//! `crate::sim`). It integrates a truth trajectory on the ellipsoid from piecewise-constant
+//! longitudinal acceleration and turn rate, and synthesizes ESC-grade sensors: a quantized,
+//! biased yaw rate, quantized wheel speeds with a scale error, noisy accelerations, 10 Hz GNSS
+//! with correlated position error and delivery latency, and a 1 Hz magnetic-azimuth stream.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use super::earth::{self, gravity, r_m, r_n, Geodetic, OMEGA_IE};
+use super::{Event, Measurement};
+use crate::gnss::{FixMode, GnssFix};
+
+/// One piece of the trajectory: hold a longitudinal acceleration and a turn rate (relative to
+/// the local level, positive left) for a duration. Speed is clamped at zero.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    pub dur_s: f64,
+    pub accel_mps2: f64,
+    pub turn_rate_rps: f64,
+}
+
+pub fn seg(dur_s: f64, accel_mps2: f64, turn_rate_dps: f64) -> Segment {
+    Segment {
+        dur_s,
+        accel_mps2,
+        turn_rate_rps: turn_rate_dps.to_radians(),
+    }
+}
+
+/// Sensor characteristics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorSpec {
+    pub yaw_rate_hz: f64,
+    pub yaw_bias_rps: f64,
+    pub yaw_noise_rps: f64,
+    /// Quantization step of the yaw rate (0 = none), rad/s.
+    pub yaw_quantum_rps: f64,
+    pub wheel_hz: f64,
+    /// Wheel speeds read (1 + scale_error) × true.
+    pub wheel_scale_error: f64,
+    pub wheel_quantum_mps: f64,
+    pub wheel_noise_mps: f64,
+    pub track_m: f64,
+    pub accel_hz: f64,
+    pub accel_noise_mps2: f64,
+    pub gnss_hz: f64,
+    /// GNSS delivery delay after the fix epoch, s.
+    pub gnss_latency_s: f64,
+    /// White + first-order GM horizontal position error, m (per axis), and GM time constant.
+    pub gnss_white_m: f64,
+    pub gnss_gm_m: f64,
+    pub gnss_gm_tau_s: f64,
+    pub gnss_vel_noise_mps: f64,
+    pub gnss_hdop: f64,
+    /// Magnetic azimuth: white σ and slowly varying (GM, 20 s) error σ, rad; rate Hz.
+    pub mag_hz: f64,
+    pub mag_white_rad: f64,
+    pub mag_gm_rad: f64,
+    /// Road grade amplitude (rad) and period (s) of a sinusoidal pitch profile.
+    pub grade_rad: f64,
+    pub grade_period_s: f64,
+}
+
+impl SensorSpec {
+    /// A production car's ESC sensors and a 10 Hz consumer GNSS.
+    pub fn esc_car() -> Self {
+        SensorSpec {
+            yaw_rate_hz: 50.0,
+            yaw_bias_rps: 0.3f64.to_radians(),
+            yaw_noise_rps: 0.1f64.to_radians(),
+            yaw_quantum_rps: 0.25f64.to_radians(),
+            wheel_hz: 50.0,
+            wheel_scale_error: 0.01,
+            wheel_quantum_mps: 0.01 / 3.6,
+            wheel_noise_mps: 0.005,
+            track_m: 1.55,
+            accel_hz: 50.0,
+            accel_noise_mps2: 0.05,
+            gnss_hz: 10.0,
+            gnss_latency_s: 0.1,
+            gnss_white_m: 0.3,
+            gnss_gm_m: 0.5,
+            gnss_gm_tau_s: 60.0,
+            gnss_vel_noise_mps: 0.05,
+            gnss_hdop: 0.9,
+            mag_hz: 1.0,
+            mag_white_rad: 3f64.to_radians(),
+            mag_gm_rad: 1f64.to_radians(),
+            grade_rad: 0.02,
+            grade_period_s: 120.0,
+        }
+    }
+
+    /// Perfect sensors (no bias, noise, quantization, latency).
+    pub fn perfect() -> Self {
+        SensorSpec {
+            yaw_bias_rps: 0.0,
+            yaw_noise_rps: 0.0,
+            yaw_quantum_rps: 0.0,
+            wheel_scale_error: 0.0,
+            wheel_quantum_mps: 0.0,
+            wheel_noise_mps: 0.0,
+            accel_noise_mps2: 0.0,
+            gnss_latency_s: 0.0,
+            gnss_white_m: 0.0,
+            gnss_gm_m: 0.0,
+            gnss_vel_noise_mps: 0.0,
+            mag_white_rad: 0.0,
+            mag_gm_rad: 0.0,
+            grade_rad: 0.0,
+            ..SensorSpec::esc_car()
+        }
+    }
+}
+
+/// Truth at one 100 Hz epoch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    pub t: f64,
+    pub pos: Geodetic,
+    pub azimuth_rad: f64,
+    pub speed_mps: f64,
+}
+
+/// A generated drive.
+#[derive(Debug, Clone)]
+pub struct Drive {
+    pub t0: f64,
+    pub dt: f64,
+    pub truth: Vec<Truth>,
+    /// All measurement events in time order (GNSS at delivery time).
+    pub events: Vec<Event>,
+    /// Magnetic azimuth measurements (t, true azimuth, σ).
+    pub mag: Vec<(f64, f64, f64)>,
+}
+
+impl Drive {
+    /// Truth at time t (nearest 100 Hz sample).
+    pub fn truth_at(&self, t: f64) -> Option<&Truth> {
+        let i = ((t - self.t0) / self.dt).round();
+        if i < 0.0 {
+            return None;
+        }
+        self.truth.get(i as usize)
+    }
+}
+
+fn quantize(x: f64, q: f64) -> f64 {
+    if q > 0.0 {
+        (x / q).round() * q
+    } else {
+        x
+    }
+}
+
+/// Generate a drive starting at `t0` (unix seconds) from `start` heading `azimuth0`.
+pub fn generate(
+    seed: u64,
+    t0: f64,
+    start: Geodetic,
+    azimuth0_rad: f64,
+    speed0_mps: f64,
+    segments: &[Segment],
+    sp: &SensorSpec,
+) -> Drive {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let std = Normal::new(0.0, 1.0).unwrap_or_else(|_| unreachable!());
+    let mut n01 = move || std.sample(&mut rng);
+    let dt = 0.01;
+    let total: f64 = segments.iter().map(|s| s.dur_s).sum();
+    let steps = (total / dt).round() as usize;
+    let mut truth = Vec::with_capacity(steps + 1);
+    let mut events = Vec::new();
+    let mut mag = Vec::new();
+    let (mut lat, mut lon, mut h) = (start.lat_rad, start.lon_rad, start.height_m);
+    let mut az = azimuth0_rad;
+    let mut v = speed0_mps;
+    let mut seg_i = 0;
+    let mut seg_end = segments.first().map(|s| s.dur_s).unwrap_or(0.0);
+    let (mut gm_n, mut gm_e, mut mag_gm) = (0.0, 0.0, 0.0);
+    let every = |hz: f64| ((1.0 / (hz * dt)).round() as usize).max(1);
+    let (k_yaw, k_wheel, k_acc, k_gnss, k_mag) = (
+        every(sp.yaw_rate_hz),
+        every(sp.wheel_hz),
+        every(sp.accel_hz),
+        every(sp.gnss_hz),
+        every(sp.mag_hz),
+    );
+    let mut pending_gnss: Vec<Event> = Vec::new();
+    for k in 0..=steps {
+        let tt = k as f64 * dt;
+        while seg_i + 1 < segments.len() && tt >= seg_end - 1e-9 {
+            seg_i += 1;
+            seg_end += segments[seg_i].dur_s;
+        }
+        let sgm = segments.get(seg_i).copied().unwrap_or(seg(0.0, 0.0, 0.0));
+        let accel = if v <= 0.0 && sgm.accel_mps2 < 0.0 { 0.0 } else { sgm.accel_mps2 };
+        let turn = if v > 0.1 { sgm.turn_rate_rps } else { 0.0 };
+        let pitch = if sp.grade_rad > 0.0 {
+            sp.grade_rad * (std::f64::consts::TAU * tt / sp.grade_period_s).sin()
+        } else {
+            0.0
+        };
+        let t = t0 + tt;
+        truth.push(Truth {
+            t,
+            pos: Geodetic {
+                lat_rad: lat,
+                lon_rad: lon,
+                height_m: h,
+            },
+            azimuth_rad: az,
+            speed_mps: v,
+        });
+        let v_e = v * az.sin() * pitch.cos();
+        let v_n = v * az.cos() * pitch.cos();
+        // Sensors at this instant.
+        if k % k_yaw == 0 {
+            let w_true = turn + OMEGA_IE * lat.sin() + v_e * lat.tan() / (r_n(lat) + h);
+            let w = quantize(w_true + sp.yaw_bias_rps + sp.yaw_noise_rps * n01(), sp.yaw_quantum_rps);
+            events.push(Event { t, m: Measurement::YawRate(w) });
+        }
+        if k % k_wheel == 0 {
+            let s = 1.0 + sp.wheel_scale_error;
+            let half = 0.5 * sp.track_m * turn;
+            let mut wheel = |vw: f64| {
+                Some(quantize((vw * s + sp.wheel_noise_mps * n01()).max(0.0), sp.wheel_quantum_mps))
+            };
+            let ws = [wheel(v - half), wheel(v + half), wheel(v - half), wheel(v + half)];
+            events.push(Event { t, m: Measurement::WheelSpeeds(ws) });
+        }
+        if k % k_acc == 0 {
+            let g = gravity(lat, h);
+            events.push(Event {
+                t,
+                m: Measurement::AccelLon(accel + g * pitch.sin() + sp.accel_noise_mps2 * n01()),
+            });
+            events.push(Event {
+                t,
+                m: Measurement::AccelLat(-v * turn + sp.accel_noise_mps2 * n01()),
+            });
+        }
+        if k % k_gnss == 0 {
+            let a = (-1.0 / (sp.gnss_hz * sp.gnss_gm_tau_s)).exp();
+            let b = sp.gnss_gm_m * (1.0 - a * a).sqrt();
+            gm_n = a * gm_n + b * n01();
+            gm_e = a * gm_e + b * n01();
+            let en = [gm_e + sp.gnss_white_m * n01(), gm_n + sp.gnss_white_m * n01(), 0.0];
+            let here = Geodetic { lat_rad: lat, lon_rad: lon, height_m: h };
+            let p = earth::geodetic_from_enu(&here, en);
+            let ve = v_e + sp.gnss_vel_noise_mps * n01();
+            let vn = v_n + sp.gnss_vel_noise_mps * n01();
+            let fix = GnssFix {
+                t_unix: t,
+                lat_deg: p.lat_rad.to_degrees(),
+                lon_deg: p.lon_rad.to_degrees(),
+                alt_msl_m: Some(h + 0.5 * n01()),
+                alt_hae_m: Some(h + 0.5 * n01()),
+                geoid_sep_m: Some(0.0),
+                mode: FixMode::Fix3d,
+                quality: 1,
+                sats: Some(10),
+                hdop: Some(sp.gnss_hdop),
+                speed_mps: Some(ve.hypot(vn)),
+                course_deg: Some(earth::wrap_2pi(ve.atan2(vn)).to_degrees()),
+                heading_deg: None,
+                sigma_lat_m: None,
+                sigma_lon_m: None,
+                sigma_alt_m: None,
+            };
+            pending_gnss.push(Event {
+                t: t + sp.gnss_latency_s,
+                m: Measurement::Gnss(fix),
+            });
+        }
+        // Deliver GNSS whose delivery time has come (keeps events time-ordered).
+        pending_gnss.retain(|e| {
+            if e.t <= t + 1e-9 {
+                events.push(e.clone());
+                false
+            } else {
+                true
+            }
+        });
+        if k % k_mag == 0 {
+            let a = (-1.0 / (sp.mag_hz * 20.0)).exp();
+            mag_gm = a * mag_gm + sp.mag_gm_rad * (1.0 - a * a).sqrt() * n01();
+            let sigma = (sp.mag_white_rad.powi(2) + sp.mag_gm_rad.powi(2)).sqrt().max(1e-3);
+            mag.push((t, earth::wrap_2pi(az + mag_gm + sp.mag_white_rad * n01()), sigma));
+        }
+        // Truth propagation (midpoint in speed, same kinematics as §2.4–2.6).
+        let v_new = (v + accel * dt).max(0.0);
+        let v_mid = 0.5 * (v + v_new);
+        let a_dot = -turn;
+        let az_mid = az + 0.5 * dt * a_dot;
+        let vn_mid = v_mid * az_mid.cos() * pitch.cos();
+        let ve_mid = v_mid * az_mid.sin() * pitch.cos();
+        let lat_mid = lat + 0.5 * dt * vn_mid / (r_m(lat) + h);
+        lat += dt * vn_mid / (r_m(lat_mid) + h);
+        lon += dt * ve_mid / ((r_n(lat_mid) + h) * lat_mid.cos());
+        h += dt * v_mid * pitch.sin();
+        az = earth::wrap_2pi(az + dt * a_dot);
+        v = v_new;
+    }
+    events.sort_by(|a, b| a.t.total_cmp(&b.t));
+    Drive {
+        t0,
+        dt,
+        truth,
+        events,
+        mag,
+    }
+}
