@@ -101,3 +101,52 @@ fn smoke_highway() {
     eprintln!("outages {:?} gnss rmse {}", r.outages, r.gnss_rmse);
     assert!(!r.sols.is_empty());
 }
+
+#[test]
+#[ignore]
+fn debug_trace() {
+    let sp = SensorSpec::esc_car();
+    let segs = match std::env::var("SEGS").ok().as_deref() {
+        Some("decel") => vec![seg(80.0, 0.0, 0.0), seg(15.0, -0.6, 0.0), seg(30.0, 0.0, 0.0)],
+        Some("turn") => vec![seg(80.0, 0.0, 0.0), seg(15.0, 0.0, -1.5), seg(30.0, 0.0, 0.0)],
+        Some("both") => vec![seg(80.0, 0.0, 0.0), seg(15.0, -0.6, -1.5), seg(30.0, 0.0, 0.0)],
+        _ => highway(),
+    };
+    let d = generate(1, T0, start(), 0.3, 15.0, &segs, &sp);
+    let mut cfg = NavConfig::default();
+    if std::env::var("NOVRES").is_ok() {
+        cfg.noise.velocity_noise_mps_per_sqrt_s = 1e-4;
+        cfg.init.velocity_sigma_mps = 1e-3;
+    }
+    if std::env::var("NOLAT").is_ok() {
+        cfg.gnss.latency_s = 0.0;
+        cfg.gnss.max_clock_skew_s = 0.0;
+    }
+    let mut nav = Navigator::new(cfg);
+    let mut sols = Vec::new();
+    let mut next = T0;
+    for ev in &d.events {
+        if let Measurement::Gnss(f) = &ev.m {
+            if f.t_unix >= T0 + 25.0 && f.t_unix < T0 + 55.0 {
+                continue;
+            }
+        }
+        nav.push(ev, &mut sols);
+        if ev.t >= next {
+            next += 2.0;
+            if let (Some(s), Some(tr)) = (nav.state(), d.truth_at(ev.t)) {
+                let p = Geodetic { lat_rad: s.lat_rad, lon_rad: s.lon_rad, height_m: s.height_m };
+                let e = horizontal_distance_m(&tr.pos, &p);
+                let daz = canav::nav::earth::wrap_pi(s.azimuth_rad - tr.azimuth_rad).to_degrees();
+                let pk = nav.ekf().p;
+                eprintln!(
+                    "t={:6.1} err={:6.2} daz={:6.2}deg sAz={:5.2}deg b={:7.4}dps sb={:6.4} k={:.4} sk={:.4} pitch={:.3} aodb={:.3} v={:.2}/{:.2}",
+                    ev.t - T0, e, daz, pk[(6, 6)].sqrt().to_degrees(),
+                    nav.corrections().gyro_bias_rps.to_degrees(), pk[(8, 8)].sqrt().to_degrees(),
+                    nav.corrections().odo_scale, pk[(9, 9)].sqrt(), s.pitch_rad, nav.corrections().a_od_bias_mps2, s.v_od, tr.speed_mps
+                );
+            }
+        }
+    }
+    eprintln!("{:?}", nav.stats());
+}

@@ -15,8 +15,13 @@
 //!   `v·δk + [v_N, −v_E, 0]·δA + δv_residual`. In the thesis model δA reaches velocity only
 //!   through a_od (zero at constant speed), which leaves heading unobservable from GNSS velocity
 //!   on a straight road; in the extended model GNSS velocity observes δA and δk directly, and the
-//!   position rows integrate the same algebraic terms. δv then only carries the residual error
-//!   driven by δa_od and odometer noise.
+//!   position rows integrate the same algebraic terms. The δv states are frozen (zero variance):
+//!   a velocity error the closed loop "corrects" for one epoch reappears at the next, because
+//!   velocity is recomputed from the odometer, so a δv state would be reset without its cause
+//!   being removed — measured on simulated decelerations, that inconsistency flips the sign of
+//!   the heading gain and the filter diverges. Odometer speed noise enters as position process
+//!   noise instead. δa_od, which the mechanization uses only for pitch (Eq. 2.5), couples
+//!   through the pitch error into the height rate instead of integrating into velocity.
 
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -132,10 +137,6 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
     f[(LON, LAT)] = ve * tl / (rn_h * cl);
     f[(LON, VE)] = 1.0 / (rn_h * cl);
     f[(H, VU)] = 1.0;
-    // Velocity rows: odometer-acceleration error.
-    f[(VE, AOD)] = sa * cp;
-    f[(VN, AOD)] = ca * cp;
-    f[(VU, AOD)] = sp;
     // Azimuth row.
     f[(AZ, LAT)] = f71;
     f[(AZ, VE)] = tl / rn_h;
@@ -146,6 +147,10 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
 
     match model {
         ErrorModel::Thesis9 => {
+            // Odometer-acceleration error integrates into velocity (F48, F58, F68).
+            f[(VE, AOD)] = sa * cp;
+            f[(VN, AOD)] = ca * cp;
+            f[(VU, AOD)] = sp;
             // Derivative form of the heading/bias coupling (spec §3.3 table).
             f[(VE, LAT)] = vn * f71;
             f[(VN, LAT)] = -ve * f71;
@@ -164,9 +169,28 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
             f[(LON, AZ)] = vn / (rn_h * cl);
             f[(LON, SCALE)] = ve / (rn_h * cl);
             f[(H, SCALE)] = vu;
+            // a_od enters the mechanization only through pitch (Eq. 2.5):
+            // δp = −δa_od/(g cos p), so δv_U = −v_od δa_od / g and the height drifts.
+            let g = super::earth::gravity(lat, s.height_m);
+            f[(H, AOD)] = -s.v_od / g;
         }
     }
     f
+}
+
+impl ErrorModel {
+    /// States held at zero variance in this model.
+    pub fn frozen(self) -> &'static [usize] {
+        match self {
+            ErrorModel::Thesis9 => &[idx::SCALE],
+            ErrorModel::Extended => &[idx::VE, idx::VN, idx::VU],
+        }
+    }
+
+    /// Number of active error states.
+    pub fn active_states(self) -> usize {
+        N - self.frozen().len()
+    }
 }
 
 impl Ekf {
@@ -175,8 +199,8 @@ impl Ekf {
         for i in 0..N {
             p[(i, i)] = p0_diag[i];
         }
-        if model == ErrorModel::Thesis9 {
-            p[(idx::SCALE, idx::SCALE)] = 0.0;
+        for &i in model.frozen() {
+            p[(i, i)] = 0.0;
         }
         Ekf {
             model,
@@ -203,14 +227,19 @@ impl Ekf {
         let mut q = StateVec::zeros();
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let qp = n.position_noise_m_per_sqrt_s.powi(2) * dt;
+        let qv = n.velocity_noise_mps_per_sqrt_s.powi(2) * dt;
+        let mut qp = n.position_noise_m_per_sqrt_s.powi(2) * dt;
+        if self.model == ErrorModel::Extended {
+            // White odometer speed noise integrates into a position random walk.
+            qp += qv;
+        } else {
+            q[VE] = qv;
+            q[VN] = qv;
+            q[VU] = qv;
+        }
         q[LAT] = qp / (rm_h * rm_h);
         q[LON] = qp / (rn_h * rn_h);
         q[H] = qp;
-        let qv = n.velocity_noise_mps_per_sqrt_s.powi(2) * dt;
-        q[VE] = qv;
-        q[VN] = qv;
-        q[VU] = qv;
         q[AZ] = n.gyro_arw_rad_per_sqrt_s.powi(2) * dt;
         q[AOD] = n.aod_gm_sigma_mps2.powi(2) * (1.0 - (-2.0 * dt / n.aod_gm_tau_s).exp());
         q[BZ] = n.gyro_gm_sigma_rps.powi(2) * (1.0 - (-2.0 * dt / n.gyro_gm_tau_s).exp());
@@ -248,11 +277,11 @@ impl Ekf {
     fn symmetrize(&mut self) {
         let pt = self.p.transpose();
         self.p = (self.p + pt) * 0.5;
-        if self.model == ErrorModel::Thesis9 {
-            // Keep the frozen state exactly out of the filter.
+        // Keep the frozen states exactly out of the filter.
+        for &i in self.model.frozen() {
             for j in 0..N {
-                self.p[(idx::SCALE, j)] = 0.0;
-                self.p[(j, idx::SCALE)] = 0.0;
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
             }
         }
     }
@@ -309,13 +338,11 @@ impl Ekf {
         v.max(0.0).sqrt()
     }
 
-    /// Smallest eigenvalue of the active block of P (the 9×9 block in the thesis model).
+    /// Smallest eigenvalue of the active block of P (frozen states removed).
     pub fn min_eigenvalue(&self) -> f64 {
-        let n_active = match self.model {
-            ErrorModel::Thesis9 => N - 1,
-            ErrorModel::Extended => N,
-        };
-        let m = nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(i, j)]);
+        let active: Vec<usize> = (0..N).filter(|i| !self.model.frozen().contains(i)).collect();
+        let n_active = active.len();
+        let m = nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
         m.symmetric_eigenvalues().iter().cloned().fold(f64::INFINITY, f64::min)
     }
 }

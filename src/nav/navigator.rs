@@ -869,12 +869,28 @@ impl Navigator {
                 s.v_u -= dx[idx::VU];
             }
         }
-        // Keep the history consistent with the corrected trajectory for delayed measurements.
+        // Keep the history consistent with the corrected trajectory for delayed measurements:
+        // a fix compared with an uncorrected past velocity would re-apply the same heading or
+        // scale correction at every 10 Hz epoch.
+        let k = 1.0 / (1.0 + dx[idx::SCALE]);
+        let extended = self.cfg.model == ErrorModel::Extended;
         for h in self.history.iter_mut() {
-            h.s.lat_rad -= dx[idx::LAT];
-            h.s.lon_rad -= dx[idx::LON];
-            h.s.height_m -= dx[idx::H];
-            h.s.azimuth_rad = earth::wrap_2pi(h.s.azimuth_rad - dx[idx::AZ]);
+            let hs = &mut h.s;
+            hs.lat_rad -= dx[idx::LAT];
+            hs.lon_rad -= dx[idx::LON];
+            hs.height_m -= dx[idx::H];
+            hs.azimuth_rad = earth::wrap_2pi(hs.azimuth_rad - dx[idx::AZ]);
+            if extended {
+                hs.v_od *= k;
+                let (sa, ca) = hs.azimuth_rad.sin_cos();
+                let (sp, cp) = hs.pitch_rad.sin_cos();
+                hs.v_e = hs.v_od * sa * cp;
+                hs.v_n = hs.v_od * ca * cp;
+                hs.v_u = hs.v_od * sp;
+            }
+            hs.v_e -= dx[idx::VE];
+            hs.v_n -= dx[idx::VN];
+            hs.v_u -= dx[idx::VU];
         }
         if let (Some(last), Some(r)) = (self.history.back_mut(), self.riss.as_ref()) {
             last.s = r.state;
