@@ -83,7 +83,7 @@ impl FrameMerger {
     pub fn summaries(&self) -> Vec<CanLogSummary> {
         self.sources
             .iter()
-            .map(|s| CanLogSummary { path: s.path.display().to_string(), stats: s.reader.stats().clone() })
+            .map(|s| CanLogSummary::new(s.path.display().to_string(), s.reader.stats()))
             .collect()
     }
 }

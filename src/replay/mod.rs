@@ -108,7 +108,27 @@ pub struct ReplaySummary {
 #[derive(Debug, Clone, Serialize)]
 pub struct CanLogSummary {
     pub path: String,
-    pub stats: CandumpStats,
+    pub lines: usize,
+    pub frames: usize,
+    pub error_frames: usize,
+    pub malformed: usize,
+    /// The first malformed lines, `line N: reason`.
+    pub first_malformed: Vec<String>,
+    pub io_error: Option<String>,
+}
+
+impl CanLogSummary {
+    pub fn new(path: String, s: &CandumpStats) -> Self {
+        Self {
+            path,
+            lines: s.lines,
+            frames: s.frames,
+            error_frames: s.error_frames,
+            malformed: s.malformed,
+            first_malformed: s.malformed_lines.iter().map(|m| m.to_string()).collect(),
+            io_error: s.io_error.clone(),
+        }
+    }
 }
 
 /// Result of a replay.
@@ -223,5 +243,3 @@ fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Opti
     Some(Event { t: fix.t_unix, m: Measurement::Gnss(fix.clone()) })
 }
 
-/// Re-exported for callers that only need the counters' type.
-pub type FrameStats = CandumpStats;
