@@ -1,1 +1,366 @@
-//! Service configuration (`canav.toml`).
+//! Service configuration (`canav.toml`) for `canav run`.
+//!
+//! Owns the schema of the live gateway's configuration: which SocketCAN interfaces to read,
+//! which serial device carries NMEA, where and how fast canav transmits its own messages
+//! (`dbc/canav.dbc`), stale-input thresholds, channel sizes, the state directory and the metrics
+//! bind address. The navigator's own settings live under `[nav]` and are handed to
+//! `nav::NavConfig` unchanged. Unknown keys are errors, so a typo never silently falls back to a
+//! default. Relative paths are resolved against the directory of the configuration file.
+//! See `config/canav.toml` for a documented example.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// Why a configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {source}")]
+    Parse { path: PathBuf, source: toml::de::Error },
+    #[error("{path}: {msg}")]
+    Invalid { path: PathBuf, msg: String },
+}
+
+/// The whole `canav.toml`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Vehicle profile (TOML) that maps the car's DBC signals to measurements.
+    pub vehicle: PathBuf,
+    /// CAN interfaces to read, one receive task each.
+    #[serde(default)]
+    pub can: Vec<CanBusConfig>,
+    /// Serial NMEA receiver; absent = no live GNSS.
+    pub gnss: Option<GnssConfig>,
+    #[serde(default)]
+    pub output: OutputConfig,
+    #[serde(default)]
+    pub faults: FaultConfig,
+    #[serde(default)]
+    pub state: StateConfig,
+    #[serde(default)]
+    pub metrics: MetricsConfig,
+    #[serde(default)]
+    pub channels: ChannelConfig,
+    /// Passed through to `nav::NavConfig` (its own schema and defaults).
+    #[serde(default)]
+    pub nav: toml::Table,
+}
+
+/// One SocketCAN input.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanBusConfig {
+    /// Kernel interface name (`can0`, `vcan0`).
+    pub iface: String,
+    /// Bus name the vehicle profile uses for this interface; defaults to `iface`, so a profile
+    /// written for `can0` can run on `vcan0` by setting `bus = "can0"`.
+    pub bus: Option<String>,
+    /// Open the socket in CAN FD mode (receives FD and classic frames).
+    #[serde(default)]
+    pub fd: bool,
+}
+
+impl CanBusConfig {
+    /// The name frames from this interface carry (`CanFrame::bus`).
+    pub fn bus_name(&self) -> &str {
+        self.bus.as_deref().unwrap_or(&self.iface)
+    }
+}
+
+/// The serial NMEA source. A pseudo-terminal path works as a device (tests use one).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GnssConfig {
+    pub device: PathBuf,
+    #[serde(default = "default_baud")]
+    pub baud: u32,
+    /// Receiver output latency subtracted from the line's receive time (seconds). Live GNSS
+    /// events are stamped with the receive time of the sentence that completed the epoch, on
+    /// the same clock as the kernel CAN timestamps (the fix keeps its own UTC epoch).
+    #[serde(default)]
+    pub latency_s: f64,
+    /// Date for receivers that send no RMC/ZDA (otherwise taken from the sentences).
+    pub date: Option<chrono::NaiveDate>,
+}
+
+fn default_baud() -> u32 {
+    9600
+}
+
+/// What canav transmits, where, and how often.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Interface to transmit on (may be one of the inputs).
+    #[serde(default = "default_out_iface")]
+    pub iface: String,
+    /// DBC that defines the transmitted messages.
+    #[serde(default = "default_out_dbc")]
+    pub dbc: PathBuf,
+    #[serde(default)]
+    pub rates: OutputRates,
+    /// Message name -> CAN id, overriding the DBC's ids (ids above 0x7FF are extended).
+    #[serde(default)]
+    pub ids: BTreeMap<String, u32>,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_out_iface() -> String {
+    "can1".into()
+}
+fn default_out_dbc() -> PathBuf {
+    PathBuf::from("dbc/canav.dbc")
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            iface: default_out_iface(),
+            dbc: default_out_dbc(),
+            rates: OutputRates::default(),
+            ids: BTreeMap::new(),
+        }
+    }
+}
+
+/// Transmit rates in Hz per message (0 = do not send). Messages are scheduled on the solution
+/// time base, so a rate above the navigator's output rate sends one frame per solution.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputRates {
+    pub position_hz: f64,
+    pub velocity_hz: f64,
+    pub height_attitude_hz: f64,
+    pub accuracy_hz: f64,
+    pub status_hz: f64,
+}
+
+impl Default for OutputRates {
+    fn default() -> Self {
+        Self { position_hz: 10.0, velocity_hz: 10.0, height_attitude_hz: 5.0, accuracy_hz: 5.0, status_hz: 10.0 }
+    }
+}
+
+/// Stale-input thresholds and reopen backoff.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultConfig {
+    /// No wheel/vehicle speed for this long sets HealthWheelSpeedStale.
+    pub wheel_speed_stale_s: f64,
+    /// No yaw rate for this long sets HealthYawRateStale.
+    pub yaw_rate_stale_s: f64,
+    /// No valid GNSS fix for this long sets HealthGnssStale and starts the outage clock.
+    pub gnss_stale_s: f64,
+    /// First reopen delay after a CAN interface or the serial device fails.
+    pub reopen_min_s: f64,
+    /// Backoff doubles up to this delay.
+    pub reopen_max_s: f64,
+}
+
+impl Default for FaultConfig {
+    fn default() -> Self {
+        Self { wheel_speed_stale_s: 0.5, yaw_rate_stale_s: 0.5, gnss_stale_s: 2.0, reopen_min_s: 0.1, reopen_max_s: 5.0 }
+    }
+}
+
+/// Where calibration state persists.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StateConfig {
+    /// systemd's StateDirectory=canav gives /var/lib/canav ($STATE_DIRECTORY).
+    pub dir: PathBuf,
+    /// Periodic save interval (seconds of wall time); state is also saved at shutdown.
+    pub save_interval_s: f64,
+}
+
+impl Default for StateConfig {
+    fn default() -> Self {
+        Self { dir: PathBuf::from("/var/lib/canav"), save_interval_s: 60.0 }
+    }
+}
+
+/// The HTTP endpoint serving /metrics, /healthz, /readyz.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsConfig {
+    pub bind: SocketAddr,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self { bind: SocketAddr::from(([127, 0, 0, 1], 9898)) }
+    }
+}
+
+/// Bounded channel sizes. When a consumer lags, producers drop and count (never grow).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChannelConfig {
+    /// Frames + GNSS fixes waiting for the navigator.
+    pub input_capacity: usize,
+    /// Solution frame batches waiting for the transmit task.
+    pub output_capacity: usize,
+}
+
+impl Default for ChannelConfig {
+    fn default() -> Self {
+        Self { input_capacity: 8192, output_capacity: 256 }
+    }
+}
+
+impl ServiceConfig {
+    /// Reads, parses, validates, and resolves relative paths against the file's directory.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
+        let base = path.parent().unwrap_or_else(|| Path::new("."));
+        Self::parse(&text, base).map_err(|e| match e {
+            ConfigError::Parse { source, .. } => ConfigError::Parse { path: path.to_owned(), source },
+            ConfigError::Invalid { msg, .. } => ConfigError::Invalid { path: path.to_owned(), msg },
+            other => other,
+        })
+    }
+
+    /// Parses TOML text; relative paths are resolved against `base`.
+    pub fn parse(text: &str, base: &Path) -> Result<Self, ConfigError> {
+        let mut cfg: ServiceConfig =
+            toml::from_str(text).map_err(|source| ConfigError::Parse { path: PathBuf::new(), source })?;
+        cfg.validate().map_err(|msg| ConfigError::Invalid { path: PathBuf::new(), msg })?;
+        let resolve = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        resolve(&mut cfg.vehicle);
+        resolve(&mut cfg.output.dbc);
+        resolve(&mut cfg.state.dir);
+        if let Some(g) = cfg.gnss.as_mut() {
+            resolve(&mut g.device);
+        }
+        Ok(cfg)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let iface_ok = |s: &str| !s.is_empty() && s.len() < 16 && !s.contains(['/', ' ', '\0']);
+        let mut seen = std::collections::BTreeSet::new();
+        for c in &self.can {
+            if !iface_ok(&c.iface) {
+                return Err(format!("can.iface {:?} is not a valid interface name (1..15 chars)", c.iface));
+            }
+            if !seen.insert(c.iface.as_str()) {
+                return Err(format!("can.iface {:?} is listed twice", c.iface));
+            }
+        }
+        if self.output.enabled && !iface_ok(&self.output.iface) {
+            return Err(format!("output.iface {:?} is not a valid interface name", self.output.iface));
+        }
+        let r = &self.output.rates;
+        for (name, v) in [
+            ("position_hz", r.position_hz),
+            ("velocity_hz", r.velocity_hz),
+            ("height_attitude_hz", r.height_attitude_hz),
+            ("accuracy_hz", r.accuracy_hz),
+            ("status_hz", r.status_hz),
+        ] {
+            if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
+                return Err(format!("output.rates.{name} = {v} must be in 0..=1000 Hz"));
+            }
+        }
+        for (name, id) in &self.output.ids {
+            if *id > 0x1FFF_FFFF {
+                return Err(format!("output.ids.{name} = {id:#x} does not fit a 29-bit CAN id"));
+            }
+        }
+        let f = &self.faults;
+        for (name, v) in [
+            ("wheel_speed_stale_s", f.wheel_speed_stale_s),
+            ("yaw_rate_stale_s", f.yaw_rate_stale_s),
+            ("gnss_stale_s", f.gnss_stale_s),
+            ("reopen_min_s", f.reopen_min_s),
+            ("reopen_max_s", f.reopen_max_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("faults.{name} = {v} must be a positive number of seconds"));
+            }
+        }
+        if f.reopen_max_s < f.reopen_min_s {
+            return Err("faults.reopen_max_s must be >= reopen_min_s".into());
+        }
+        if !(self.state.save_interval_s.is_finite() && self.state.save_interval_s > 0.0) {
+            return Err("state.save_interval_s must be positive".into());
+        }
+        if self.channels.input_capacity == 0 || self.channels.output_capacity == 0 {
+            return Err("channels capacities must be at least 1".into());
+        }
+        if let Some(g) = &self.gnss {
+            if g.baud == 0 {
+                return Err("gnss.baud must be positive".into());
+            }
+            if !(g.latency_s.is_finite() && (0.0..=1.0).contains(&g.latency_s)) {
+                return Err("gnss.latency_s must be in 0..=1 s".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+vehicle = "vehicles/reference.toml"
+[[can]]
+iface = "vcan0"
+bus = "can0"
+[gnss]
+device = "/dev/ttyACM0"
+baud = 115200
+[output]
+iface = "vcan1"
+ids = { CANAV_Position = 0x18FF0100 }
+"#;
+
+    #[test]
+    fn parses_and_resolves_relative_paths() {
+        let cfg = ServiceConfig::parse(MINIMAL, Path::new("/etc/canav")).unwrap();
+        assert_eq!(cfg.vehicle, Path::new("/etc/canav/vehicles/reference.toml"));
+        assert_eq!(cfg.output.dbc, Path::new("/etc/canav/dbc/canav.dbc"));
+        assert_eq!(cfg.gnss.as_ref().unwrap().device, Path::new("/dev/ttyACM0"));
+        assert_eq!(cfg.can[0].bus_name(), "can0");
+        assert_eq!(cfg.output.ids["CANAV_Position"], 0x18FF0100);
+        assert_eq!(cfg.metrics.bind.port(), 9898);
+        assert_eq!(cfg.faults.wheel_speed_stale_s, 0.5);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_errors() {
+        let typo = MINIMAL.replace("baud", "baudrate");
+        assert!(matches!(ServiceConfig::parse(&typo, Path::new(".")), Err(ConfigError::Parse { .. })));
+        let bad_rate = format!("{MINIMAL}\n[output.rates]\nposition_hz = -1\n");
+        // [output.rates] after [output] table keys is valid TOML; the value is not.
+        assert!(matches!(ServiceConfig::parse(&bad_rate, Path::new(".")), Err(ConfigError::Invalid { .. })));
+        let long_iface = MINIMAL.replace("iface = \"vcan0\"", "iface = \"a-very-long-interface\"");
+        assert!(matches!(ServiceConfig::parse(&long_iface, Path::new(".")), Err(ConfigError::Invalid { .. })));
+        let dup = format!("{MINIMAL}\n[[can]]\niface = \"vcan0\"\n");
+        assert!(ServiceConfig::parse(&dup, Path::new(".")).is_err());
+    }
+
+    #[test]
+    fn shipped_example_config_parses() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/canav.toml");
+        let cfg = ServiceConfig::from_file(&path).unwrap();
+        assert!(!cfg.can.is_empty());
+        assert!(cfg.output.dbc.exists(), "{}", cfg.output.dbc.display());
+    }
+}

@@ -1,1 +1,223 @@
 //! The live gateway: tokio tasks for SocketCAN, serial GNSS, navigation, CAN output and metrics.
+//!
+//! Task and channel structure (all channels bounded; a full channel drops and counts, it never
+//! grows):
+//!
+//! ```text
+//!  can_io::rx_task (one per [[can]]) ──┐ Input::Frame        ┌─> can_io::tx_task ─> SocketCAN
+//!                                      ├─> mpsc(input) ─> nav_task (decoder, Navigator,
+//!  serial::serial_task (NMEA) ─────────┘ Input::Gnss          CanOutput, state) ─ mpsc(output)
+//!  http::serve (/metrics /healthz /readyz) reads metrics::Metrics + http::Readiness
+//! ```
+//!
+//! Faults never stop the process: inputs and the output reopen with backoff, stale inputs only
+//! change status bits. SIGINT/SIGTERM (or [`Running::shutdown`]) stops the sources, lets the
+//! navigator drain its queue and save state, lets the transmitter flush, then returns.
+
+pub mod can_io;
+pub mod http;
+pub mod metrics;
+mod nav_task;
+pub mod pipeline;
+pub mod serial;
+pub mod state;
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+
+use crate::bus::CanFrame;
+use crate::canout::CanOutput;
+use crate::config::ServiceConfig;
+use crate::nav::Event;
+pub use nav_task::NAV_STATE;
+use pipeline::{FrameDecoder, LineParser, NavEngine};
+
+/// What the sources send the navigator task.
+#[derive(Debug)]
+pub enum Input {
+    /// A received CAN frame (`t` = kernel receive timestamp, unix seconds).
+    Frame(CanFrame),
+    /// A completed GNSS epoch (`t` = receive time of its last sentence).
+    Gnss(Event),
+}
+
+/// Frames of one or more solutions for the transmit task; `t_in` = kernel timestamp of the
+/// frame that triggered them (for the loop latency histogram), None for heartbeats/GNSS.
+#[derive(Debug)]
+pub struct OutBatch {
+    pub frames: Vec<CanFrame>,
+    pub t_in: Option<f64>,
+}
+
+/// Totals of one run, returned at shutdown.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    pub frames_in: u64,
+    pub solutions: u64,
+    pub frames_out: u64,
+    pub state_saves: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error("cannot bind the metrics endpoint {addr}: {source}")]
+    Bind { addr: SocketAddr, source: std::io::Error },
+    #[error("a service task failed: {0}")]
+    Task(String),
+}
+
+/// Wall clock as unix seconds (CLOCK_REALTIME, the clock of SO_TIMESTAMPNS).
+pub fn now_unix() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+/// The synchronous parts the service drives.
+pub struct Parts<N, D, P> {
+    pub nav: N,
+    pub decoder: D,
+    /// NMEA parser for `[gnss]`; ignored when the config has no `[gnss]`.
+    pub parser: P,
+    /// The CAN output; `None` = transmit nothing.
+    pub canout: Option<CanOutput>,
+}
+
+/// A started service.
+pub struct Running {
+    /// Where /metrics is served (the real port when the config asked for port 0).
+    pub http_addr: SocketAddr,
+    pub metrics: metrics::Metrics,
+    shutdown: watch::Sender<bool>,
+    join: JoinHandle<Result<RunSummary, ServiceError>>,
+}
+
+impl Running {
+    /// Asks every task to stop (idempotent).
+    pub fn shutdown(&self) {
+        let _ = self.shutdown.send(true);
+    }
+
+    /// Waits for the service to finish (after [`Running::shutdown`] or a signal).
+    pub async fn wait(self) -> Result<RunSummary, ServiceError> {
+        self.join.await.map_err(|e| ServiceError::Task(e.to_string()))?
+    }
+}
+
+/// Starts every task; returns once the HTTP endpoint is bound.
+pub async fn start<N, D, P>(cfg: &ServiceConfig, parts: Parts<N, D, P>) -> Result<Running, ServiceError>
+where
+    N: NavEngine,
+    D: FrameDecoder,
+    P: LineParser,
+{
+    let (metrics, registry) = metrics::Metrics::new();
+    let registry = Arc::new(registry);
+    let output_on = cfg.output.enabled && parts.canout.is_some();
+    let ready = Arc::new(http::Readiness::new(cfg.can.len(), output_on));
+    let (shutdown_tx, shutdown_rx) = watch::channel(false);
+
+    let listener = http::bind(cfg.metrics.bind)
+        .await
+        .map_err(|source| ServiceError::Bind { addr: cfg.metrics.bind, source })?;
+    let http_addr = listener.local_addr().map_err(|source| ServiceError::Bind { addr: cfg.metrics.bind, source })?;
+    tracing::info!(%http_addr, "serving /metrics, /healthz, /readyz");
+
+    let backoff = || can_io::Backoff::new(cfg.faults.reopen_min_s, cfg.faults.reopen_max_s);
+    let (in_tx, in_rx) = mpsc::channel(cfg.channels.input_capacity);
+    let mut sources: Vec<JoinHandle<()>> = Vec::new();
+    for (i, c) in cfg.can.iter().enumerate() {
+        sources.push(tokio::spawn(can_io::rx_task(
+            i,
+            c.iface.clone(),
+            Arc::from(c.bus_name()),
+            c.fd,
+            in_tx.clone(),
+            metrics.clone(),
+            ready.clone(),
+            backoff(),
+            shutdown_rx.clone(),
+        )));
+    }
+    if let Some(g) = &cfg.gnss {
+        sources.push(tokio::spawn(serial::serial_task(
+            g.device.clone(),
+            g.baud,
+            g.latency_s,
+            parts.parser,
+            in_tx.clone(),
+            metrics.clone(),
+            ready.clone(),
+            backoff(),
+            shutdown_rx.clone(),
+        )));
+    }
+    drop(in_tx);
+
+    let (out_tx, tx_join) = if output_on {
+        let (tx, rx) = mpsc::channel(cfg.channels.output_capacity);
+        let join = tokio::spawn(can_io::tx_task(cfg.output.iface.clone(), rx, metrics.clone(), ready.clone(), backoff()));
+        (Some(tx), Some(join))
+    } else {
+        (None, None)
+    };
+
+    let mut nav = nav_task::NavLoop::new(
+        parts.nav,
+        parts.decoder,
+        if output_on { parts.canout } else { None },
+        metrics.clone(),
+        ready.clone(),
+        state::StateStore::new(&cfg.state.dir),
+        Duration::from_secs_f64(cfg.state.save_interval_s),
+        out_tx,
+        cfg.gnss.is_some(),
+    );
+    nav.restore_state();
+    let nav_join = tokio::spawn(nav.run(in_rx, shutdown_rx.clone()));
+
+    let mut http_shutdown = shutdown_rx.clone();
+    let http_join = tokio::spawn(http::serve(listener, registry, ready, async move {
+        let _ = http_shutdown.wait_for(|v| *v).await;
+    }));
+
+    let join = tokio::spawn(async move {
+        let summary = nav_join.await.map_err(|e| ServiceError::Task(format!("navigator: {e}")))?;
+        for s in sources {
+            let _ = s.await;
+        }
+        if let Some(t) = tx_join {
+            t.await.map_err(|e| ServiceError::Task(format!("transmit: {e}")))?;
+        }
+        match http_join.await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::warn!(error = %e, "metrics endpoint ended with an error"),
+            Err(e) => return Err(ServiceError::Task(format!("http: {e}"))),
+        }
+        Ok(summary)
+    });
+    Ok(Running { http_addr, metrics, shutdown: shutdown_tx, join })
+}
+
+/// Resolves on the first SIGINT or SIGTERM.
+pub async fn termination_signal() {
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut term = match signal(SignalKind::terminate()) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot install a SIGTERM handler; only Ctrl-C stops the service");
+            let _ = tokio::signal::ctrl_c().await;
+            return;
+        }
+    };
+    tokio::select! {
+        _ = term.recv() => tracing::info!("SIGTERM: shutting down"),
+        r = tokio::signal::ctrl_c() => {
+            if r.is_ok() {
+                tracing::info!("SIGINT: shutting down");
+            }
+        }
+    }
+}

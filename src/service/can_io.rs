@@ -1,0 +1,401 @@
+//! SocketCAN tasks: one receive task per input interface and the transmit task.
+//!
+//! Owns sockets, kernel receive timestamps, error-frame accounting and the reopen loop. A
+//! receive task never ends on a fault: when the interface goes down (ENETDOWN), disappears
+//! (ENODEV: `ip link del`) or cannot be opened, it marks the bus down and reopens by name with
+//! exponential backoff, so a recreated interface (new ifindex) is picked up again.
+//!
+//! Timestamps: SO_TIMESTAMPNS (socketcan's `set_recv_timestamp`) gives the time the frame
+//! entered the socket layer, on CLOCK_REALTIME, which is the time base of the whole live
+//! pipeline (GNSS lines are stamped on the same clock). A frame that arrives without the
+//! control message is stamped with the user-space receive time and counted in
+//! `canav_can_rx_timestamp_fallback_total`.
+
+use std::io;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, SystemTime};
+
+use socketcan::tokio::{CanFdSocket, CanSocket};
+use socketcan::{CanAnyFrame, CanTimestamps, EmbeddedFrame, ExtendedId, Frame, Id, SocketOptions, StandardId};
+use tokio::sync::{mpsc, watch};
+
+use super::http::Readiness;
+use super::metrics::{BusClassLabel, BusReasonLabel, Metrics};
+use super::{Input, OutBatch};
+use crate::bus::{CanFrame, FrameKind};
+
+/// Exponential reopen delay.
+#[derive(Debug, Clone)]
+pub struct Backoff {
+    min: Duration,
+    max: Duration,
+    next: Duration,
+}
+
+impl Backoff {
+    pub fn new(min_s: f64, max_s: f64) -> Self {
+        let min = Duration::from_secs_f64(min_s);
+        Self { min, max: Duration::from_secs_f64(max_s), next: min }
+    }
+
+    /// The delay to wait now; doubles the following one up to `max`.
+    pub fn next_delay(&mut self) -> Duration {
+        let d = self.next;
+        self.next = (self.next * 2).min(self.max);
+        d
+    }
+
+    pub fn reset(&mut self) {
+        self.next = self.min;
+    }
+}
+
+/// Error classes of a SocketCAN error frame (linux/can/error.h, bits of can_id).
+pub fn error_classes(bits: u32) -> impl Iterator<Item = &'static str> {
+    const CLASSES: [(u32, &str); 10] = [
+        (0x001, "tx_timeout"),
+        (0x002, "lost_arbitration"),
+        (0x004, "controller"),
+        (0x008, "protocol"),
+        (0x010, "transceiver"),
+        (0x020, "no_ack"),
+        (0x040, "bus_off"),
+        (0x080, "bus_error"),
+        (0x100, "restarted"),
+        (0x200, "counters"),
+    ];
+    CLASSES.into_iter().filter(move |(b, _)| bits & b != 0).map(|(_, n)| n)
+}
+
+/// Whether the interface exists and is administratively up (IFF_UP in sysfs flags).
+pub fn iface_up(iface: &str) -> io::Result<bool> {
+    let flags = std::fs::read_to_string(format!("/sys/class/net/{iface}/flags"))?;
+    let v = u32::from_str_radix(flags.trim().trim_start_matches("0x"), 16)
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))?;
+    Ok(v & 0x1 != 0)
+}
+
+/// The interface's current ifindex (changes when it is deleted and recreated).
+pub fn iface_index(iface: &str) -> io::Result<u32> {
+    let s = std::fs::read_to_string(format!("/sys/class/net/{iface}/ifindex"))?;
+    s.trim().parse().map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
+}
+
+/// Still the same interface, and up? A socket stays bound to the ifindex it was opened on, and
+/// whether epoll wakes a reader for the socket error of a deleted device depends on the
+/// kernel, so the receive loop also polls this and reopens when it turns false.
+fn same_and_up(iface: &str, ifindex: u32) -> bool {
+    iface_index(iface).ok() == Some(ifindex) && iface_up(iface).unwrap_or(false)
+}
+
+/// How often a receive task re-checks its interface (see [`same_and_up`]).
+const LINK_CHECK: Duration = Duration::from_millis(250);
+
+fn to_unix(t: SystemTime) -> f64 {
+    t.duration_since(SystemTime::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+enum RxSocket {
+    Classic(CanSocket),
+    Fd(CanFdSocket),
+}
+
+impl RxSocket {
+    fn open(iface: &str, fd: bool) -> io::Result<Self> {
+        if !iface_up(iface)? {
+            return Err(io::Error::new(io::ErrorKind::NotConnected, format!("{iface} is down")));
+        }
+        let s = if fd { RxSocket::Fd(CanFdSocket::open(iface)?) } else { RxSocket::Classic(CanSocket::open(iface)?) };
+        match &s {
+            RxSocket::Classic(x) => {
+                x.set_recv_timestamp(true)?;
+                x.set_error_filter_accept_all()?;
+            }
+            RxSocket::Fd(x) => {
+                x.set_recv_timestamp(true)?;
+                x.set_error_filter_accept_all()?;
+            }
+        }
+        Ok(s)
+    }
+
+    async fn read(&self) -> io::Result<(CanAnyFrame, CanTimestamps)> {
+        match self {
+            RxSocket::Classic(s) => s.read_frame_with_timestamps().await.map(|(f, t)| (CanAnyFrame::from(f), t)),
+            RxSocket::Fd(s) => s.read_frame_with_timestamps().await,
+        }
+    }
+}
+
+/// Converts a received frame; `Err(bits)` for an error frame.
+pub fn convert(frame: &CanAnyFrame, t: f64, bus: &Arc<str>) -> Result<Option<CanFrame>, u32> {
+    match frame {
+        CanAnyFrame::Normal(f) => {
+            Ok(CanFrame::new(t, bus.clone(), f.raw_id(), f.is_extended(), FrameKind::Classic, f.data()))
+        }
+        CanAnyFrame::Remote(f) => {
+            Ok(CanFrame::remote(t, bus.clone(), f.raw_id(), f.is_extended(), f.dlc().min(8) as u8))
+        }
+        CanAnyFrame::Fd(f) => Ok(CanFrame::new(
+            t,
+            bus.clone(),
+            f.raw_id(),
+            f.is_extended(),
+            FrameKind::Fd { brs: f.is_brs(), esi: f.is_esi() },
+            f.data(),
+        )),
+        CanAnyFrame::Error(e) => Err(e.error_bits()),
+    }
+}
+
+/// Receive task of one interface. `bus` is the name frames carry (profile bus name).
+#[allow(clippy::too_many_arguments)]
+pub async fn rx_task(
+    index: usize,
+    iface: String,
+    bus: Arc<str>,
+    fd: bool,
+    tx: mpsc::Sender<Input>,
+    metrics: Metrics,
+    ready: Arc<Readiness>,
+    mut backoff: Backoff,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let label = Metrics::bus(&bus);
+    let received = metrics.can_frames_received.get_or_create(&label).clone();
+    let fallback = metrics.can_rx_timestamp_fallback.get_or_create(&label).clone();
+    let up = metrics.can_bus_up.get_or_create(&label).clone();
+    let reopens = metrics.can_reopens.get_or_create(&label).clone();
+    let bus_off = metrics.can_bus_off.get_or_create(&label).clone();
+    let dropped = metrics.drop_counter("input", &bus);
+    let set_up = |v: bool| {
+        up.set(i64::from(v));
+        if let Some(flag) = ready.inputs.get(index) {
+            flag.store(v, Ordering::Relaxed);
+        }
+    };
+    set_up(false);
+    let mut last_err: Option<String> = None;
+    let mut first = true;
+    while !*shutdown.borrow() {
+        if !first {
+            reopens.inc();
+        }
+        first = false;
+        match iface_index(&iface).and_then(|ix| RxSocket::open(&iface, fd).map(|s| (ix, s))) {
+            Ok((ifindex, sock)) => {
+                tracing::info!(%iface, bus = %bus, fd, "CAN interface open");
+                last_err = None;
+                set_up(true);
+                backoff.reset();
+                let mut check = tokio::time::interval(LINK_CHECK);
+                loop {
+                    let r = tokio::select! {
+                        _ = shutdown.changed() => break,
+                        _ = check.tick() => {
+                            if same_and_up(&iface, ifindex) {
+                                continue;
+                            }
+                            tracing::warn!(%iface, "CAN interface went down or was replaced; reopening");
+                            break;
+                        }
+                        r = sock.read() => r,
+                    };
+                    match r {
+                        Ok((frame, ts)) => {
+                            let t = match ts.socket {
+                                Some(st) => to_unix(st),
+                                None => {
+                                    fallback.inc();
+                                    super::now_unix()
+                                }
+                            };
+                            match convert(&frame, t, &bus) {
+                                Ok(Some(f)) => {
+                                    received.inc();
+                                    if tx.try_send(Input::Frame(f)).is_err() {
+                                        dropped.inc();
+                                        ready.input_drops.fetch_add(1, Ordering::Relaxed);
+                                    }
+                                }
+                                Ok(None) => {}
+                                Err(bits) => {
+                                    for class in error_classes(bits) {
+                                        metrics
+                                            .can_error_frames
+                                            .get_or_create(&BusClassLabel { bus: bus.to_string(), class: class.into() })
+                                            .inc();
+                                        if class == "bus_off" {
+                                            bus_off.inc();
+                                            tracing::warn!(%iface, "CAN bus-off reported by the controller");
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                        Err(e) if e.kind() == io::ErrorKind::Interrupted || e.kind() == io::ErrorKind::WouldBlock => {}
+                        Err(e) => {
+                            tracing::warn!(%iface, error = %e, "CAN receive failed; reopening");
+                            break;
+                        }
+                    }
+                }
+                set_up(false);
+            }
+            Err(e) => {
+                // Log a failure once per distinct error, not at every retry.
+                let msg = e.to_string();
+                if last_err.as_deref() != Some(&msg) {
+                    tracing::warn!(%iface, error = %msg, "cannot open CAN interface; retrying with backoff");
+                    last_err = Some(msg);
+                }
+            }
+        }
+        if *shutdown.borrow() {
+            break;
+        }
+        let delay = backoff.next_delay();
+        tokio::select! {
+            _ = shutdown.changed() => {}
+            _ = tokio::time::sleep(delay) => {}
+        }
+    }
+    set_up(false);
+}
+
+fn to_socketcan(f: &CanFrame) -> Option<socketcan::CanFrame> {
+    let id: Id = if f.extended { ExtendedId::new(f.id)?.into() } else { StandardId::new(f.id as u16)?.into() };
+    match f.kind {
+        FrameKind::Classic => socketcan::CanFrame::new(id, f.data()),
+        FrameKind::Remote => socketcan::CanFrame::new_remote(id, f.len()),
+        FrameKind::Fd { .. } => None,
+    }
+}
+
+fn open_tx(iface: &str) -> io::Result<CanSocket> {
+    if !iface_up(iface)? {
+        return Err(io::Error::new(io::ErrorKind::NotConnected, format!("{iface} is down")));
+    }
+    CanSocket::open(iface)
+}
+
+/// Transmit task: writes solution frame batches; reopens the interface on ENODEV/ENETDOWN.
+/// Ends when the navigator drops its sender (after draining what is queued).
+pub async fn tx_task(
+    iface: String,
+    mut rx: mpsc::Receiver<OutBatch>,
+    metrics: Metrics,
+    ready: Arc<Readiness>,
+    mut backoff: Backoff,
+) {
+    let label = Metrics::bus(&iface);
+    let sent = metrics.can_tx_frames.get_or_create(&label).clone();
+    let up = metrics.can_bus_up.get_or_create(&label).clone();
+    let reopens = metrics.can_reopens.get_or_create(&label).clone();
+    let err = |reason: &str| {
+        metrics.can_tx_errors.get_or_create(&BusReasonLabel { bus: iface.clone(), reason: reason.into() }).inc();
+    };
+    let mut sock: Option<CanSocket> = None;
+    let mut retry_at = tokio::time::Instant::now();
+    let mut last_err: Option<String> = None;
+    while let Some(batch) = rx.recv().await {
+        if sock.is_none() && tokio::time::Instant::now() >= retry_at {
+            match open_tx(&iface) {
+                Ok(s) => {
+                    tracing::info!(%iface, "CAN output interface open");
+                    sock = Some(s);
+                    last_err = None;
+                    backoff.reset();
+                }
+                Err(e) => {
+                    reopens.inc();
+                    let msg = e.to_string();
+                    if last_err.as_deref() != Some(&msg) {
+                        tracing::warn!(%iface, error = %msg, "cannot open CAN output interface; frames are dropped until it returns");
+                        last_err = Some(msg);
+                    }
+                    retry_at = tokio::time::Instant::now() + backoff.next_delay();
+                }
+            }
+        }
+        up.set(i64::from(sock.is_some()));
+        ready.output_up.store(sock.is_some(), Ordering::Relaxed);
+        let Some(s) = sock.as_ref() else {
+            err("interface_down");
+            continue;
+        };
+        let mut failed = false;
+        for f in &batch.frames {
+            let Some(frame) = to_socketcan(f) else {
+                err("unsupported_frame");
+                continue;
+            };
+            match s.write_frame(frame).await {
+                Ok(()) => sent.inc(),
+                // Queue full (no ACK on a real bus, bus-off): count and drop; the next
+                // solution replaces this one anyway.
+                Err(e) if e.raw_os_error() == Some(libc_enobufs()) => err("no_buffer_space"),
+                Err(e) => {
+                    tracing::warn!(%iface, error = %e, "CAN transmit failed; reopening");
+                    err("io");
+                    failed = true;
+                    break;
+                }
+            }
+        }
+        if failed {
+            sock = None;
+            up.set(0);
+            ready.output_up.store(false, Ordering::Relaxed);
+            retry_at = tokio::time::Instant::now() + backoff.next_delay();
+        } else if let Some(t_in) = batch.t_in {
+            metrics.loop_latency_seconds.observe((super::now_unix() - t_in).max(0.0));
+        }
+    }
+}
+
+/// ENOBUFS on Linux (asm-generic/errno.h).
+const fn libc_enobufs() -> i32 {
+    105
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_bits_map_to_classes() {
+        let v: Vec<_> = error_classes(0x040 | 0x004).collect();
+        assert_eq!(v, vec!["controller", "bus_off"]);
+        assert_eq!(error_classes(0).count(), 0);
+        assert_eq!(error_classes(0x3FF).count(), 10);
+    }
+
+    #[test]
+    fn backoff_doubles_and_caps() {
+        let mut b = Backoff::new(0.1, 0.5);
+        let d: Vec<f64> = (0..5).map(|_| b.next_delay().as_secs_f64()).collect();
+        assert_eq!(d, vec![0.1, 0.2, 0.4, 0.5, 0.5]);
+        b.reset();
+        assert_eq!(b.next_delay().as_secs_f64(), 0.1);
+    }
+
+    #[test]
+    fn frames_convert_both_ways() {
+        let bus: Arc<str> = Arc::from("can0");
+        let f = CanFrame::new(1.5, bus.clone(), 0x18DAF110, true, FrameKind::Classic, &[1, 2, 3]).unwrap();
+        let sc = to_socketcan(&f).unwrap();
+        let back = convert(&CanAnyFrame::from(sc), 1.5, &bus).unwrap().unwrap();
+        assert_eq!(back, f);
+        let f = CanFrame::new(2.0, bus.clone(), 0x7FF, false, FrameKind::Classic, &[]).unwrap();
+        let back = convert(&CanAnyFrame::from(to_socketcan(&f).unwrap()), 2.0, &bus).unwrap().unwrap();
+        assert_eq!(back, f);
+    }
+
+    #[test]
+    fn missing_interface_is_an_error_not_a_panic() {
+        assert!(iface_up("canav-none0").is_err());
+        assert!(RxSocket::open("canav-none0", false).is_err());
+    }
+}

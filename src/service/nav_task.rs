@@ -1,0 +1,301 @@
+//! The navigator task: the only owner of the decoder, the navigator and the CAN output encoder.
+//!
+//! Owns the order of work on one input: decode the frame, keep event time monotonic, feed the
+//! events to [`CanOutput::observe`] and to the navigator (synchronously; the nav code is pure),
+//! turn the solutions into frames and hand them to the transmit task. A 100 ms wall-clock tick
+//! keeps the status message alive when no solution flows, refreshes gauges, mirrors the
+//! decoder's and navigator's cumulative counters into metrics, and saves state periodically.
+//! On shutdown it drains what is already queued, saves state and returns.
+
+use std::collections::HashMap;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use prometheus_client::metrics::counter::Counter;
+use tokio::sync::{mpsc, watch};
+
+use super::http::Readiness;
+use super::metrics::{BusReasonLabel, FlagLabel, Metrics, UpdateLabel, UpdateResult};
+use super::pipeline::{ErrorCount, FrameDecoder, NavEngine, UpdateCount};
+use super::state::{StateError, StateStore};
+use super::{Input, OutBatch, RunSummary};
+use crate::bus::CanFrame;
+use crate::canout::{CanOutput, HealthFlags};
+use crate::nav::{Event, Solution};
+
+/// Name of the navigator's state file in the state directory.
+pub const NAV_STATE: &str = "nav";
+
+const TICK: Duration = Duration::from_millis(100);
+
+pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
+    pub nav: N,
+    pub decoder: D,
+    pub canout: Option<CanOutput>,
+    pub metrics: Metrics,
+    pub ready: Arc<Readiness>,
+    pub store: StateStore,
+    pub save_interval: Duration,
+    pub out_tx: Option<mpsc::Sender<OutBatch>>,
+    pub gnss_configured: bool,
+    pub state_restored: bool,
+    last_t: f64,
+    events: Vec<Event>,
+    sols: Vec<Solution>,
+    frames: Vec<CanFrame>,
+    per_bus: HashMap<Arc<str>, (Counter, Counter)>,
+    err_seen: HashMap<(String, String), u64>,
+    upd_seen: HashMap<String, (u64, u64)>,
+    err_buf: Vec<ErrorCount>,
+    upd_buf: Vec<UpdateCount>,
+    drops_seen: u64,
+    out_dropped: Counter,
+    summary: RunSummary,
+}
+
+impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        nav: N,
+        decoder: D,
+        canout: Option<CanOutput>,
+        metrics: Metrics,
+        ready: Arc<Readiness>,
+        store: StateStore,
+        save_interval: Duration,
+        out_tx: Option<mpsc::Sender<OutBatch>>,
+        gnss_configured: bool,
+    ) -> Self {
+        let out_dropped = metrics.drop_counter("output", "nav");
+        Self {
+            nav,
+            decoder,
+            canout,
+            metrics,
+            ready,
+            store,
+            save_interval,
+            out_tx,
+            gnss_configured,
+            state_restored: false,
+            last_t: f64::NEG_INFINITY,
+            events: Vec::new(),
+            sols: Vec::new(),
+            frames: Vec::new(),
+            per_bus: HashMap::new(),
+            err_seen: HashMap::new(),
+            upd_seen: HashMap::new(),
+            err_buf: Vec::new(),
+            upd_buf: Vec::new(),
+            drops_seen: 0,
+            out_dropped,
+            summary: RunSummary::default(),
+        }
+    }
+
+    /// Loads persisted state into the navigator; a corrupt file is reported, moved aside and
+    /// ignored.
+    pub fn restore_state(&mut self) {
+        match self.store.load::<N::State>(NAV_STATE) {
+            Ok(Some(s)) => {
+                self.nav.restore(s);
+                self.state_restored = true;
+                self.metrics.state_restored.set(1);
+                tracing::info!(path = %self.store.path(NAV_STATE).display(), "restored navigator state");
+            }
+            Ok(None) => tracing::info!(dir = %self.store.dir().display(), "no saved navigator state; starting fresh"),
+            Err(e @ StateError::Corrupt { .. }) => {
+                tracing::error!(error = %e, "ignoring corrupt navigator state; starting fresh");
+                match self.store.quarantine(NAV_STATE) {
+                    Ok(p) => tracing::warn!(moved_to = %p.display(), "corrupt state file kept for inspection"),
+                    Err(e) => tracing::warn!(error = %e, "could not move the corrupt state file aside"),
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "cannot read navigator state; starting fresh"),
+        }
+    }
+
+    pub fn save_state(&mut self) {
+        let state = self.nav.persistent_state();
+        let label = match self.store.save(NAV_STATE, &state, super::now_unix()) {
+            Ok(()) => {
+                self.summary.state_saves += 1;
+                "ok"
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "saving navigator state failed");
+                "error"
+            }
+        };
+        self.metrics.state_saves.get_or_create(&super::metrics::ResultLabel { result: label.into() }).inc();
+    }
+
+    pub async fn run(mut self, mut rx: mpsc::Receiver<Input>, mut shutdown: watch::Receiver<bool>) -> RunSummary {
+        let mut tick = tokio::time::interval(TICK);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut last_save = Instant::now();
+        loop {
+            tokio::select! {
+                biased;
+                _ = shutdown.changed() => break,
+                msg = rx.recv() => match msg {
+                    Some(input) => self.handle(input),
+                    None => break,
+                },
+                _ = tick.tick() => {
+                    self.on_tick();
+                    if last_save.elapsed() >= self.save_interval {
+                        self.save_state();
+                        last_save = Instant::now();
+                    }
+                }
+            }
+        }
+        // Flush: what is already queued is processed (the queue is bounded), then state saved.
+        rx.close();
+        while let Ok(input) = rx.try_recv() {
+            self.handle(input);
+        }
+        self.on_tick();
+        self.save_state();
+        self.out_tx = None;
+        self.summary
+    }
+
+    fn handle(&mut self, input: Input) {
+        match input {
+            Input::Frame(f) => {
+                self.summary.frames_in += 1;
+                self.events.clear();
+                self.decoder.decode(&f, &mut self.events);
+                let (decoded, undecodable) = self.per_bus.entry(f.bus.clone()).or_insert_with(|| {
+                    let l = Metrics::bus(&f.bus);
+                    (
+                        self.metrics.can_frames_decoded.get_or_create(&l).clone(),
+                        self.metrics.can_frames_undecodable.get_or_create(&l).clone(),
+                    )
+                });
+                if self.events.is_empty() {
+                    undecodable.inc();
+                } else {
+                    decoded.inc();
+                }
+                let events = std::mem::take(&mut self.events);
+                for ev in &events {
+                    self.process(ev.clone(), Some(f.t));
+                }
+                self.events = events;
+            }
+            Input::Gnss(ev) => self.process(ev, None),
+        }
+    }
+
+    fn process(&mut self, mut ev: Event, t_in: Option<f64>) {
+        if !ev.t.is_finite() {
+            return;
+        }
+        // Sources are merged as they arrive: a GNSS line stamped at receive time can be newer
+        // than a CAN frame still queued. The navigator needs monotonic time; clamping by the
+        // (sub-millisecond) difference is cheaper than a reorder buffer's added latency.
+        if ev.t < self.last_t {
+            self.metrics.nav_events_reordered.inc();
+            ev.t = self.last_t;
+        }
+        self.last_t = ev.t;
+        if let Some(c) = self.canout.as_mut() {
+            c.observe(&ev);
+        }
+        self.sols.clear();
+        self.nav.push(&ev, &mut self.sols);
+        if self.sols.is_empty() {
+            return;
+        }
+        self.frames.clear();
+        for s in &self.sols {
+            self.summary.solutions += 1;
+            self.metrics.nav_solutions.inc();
+            self.metrics.nav_horizontal_std_meters.set(s.h_std_m);
+            if let Some(c) = self.canout.as_mut() {
+                c.push(s, &mut self.frames);
+            }
+        }
+        self.ready.solution_at(super::now_unix());
+        self.send_frames(t_in);
+    }
+
+    fn send_frames(&mut self, t_in: Option<f64>) {
+        if self.frames.is_empty() {
+            return;
+        }
+        let Some(tx) = self.out_tx.as_ref() else { return };
+        let frames = std::mem::take(&mut self.frames);
+        let n = frames.len() as u64;
+        match tx.try_send(OutBatch { frames, t_in }) {
+            Ok(()) => self.summary.frames_out += n,
+            Err(_) => self.out_dropped.inc_by(n),
+        }
+    }
+
+    fn on_tick(&mut self) {
+        let now = super::now_unix();
+        let mut ext = HealthFlags::default();
+        if self.ready.inputs.iter().any(|f| !f.load(Ordering::Relaxed)) {
+            ext |= HealthFlags::INPUT_BUS_DOWN;
+        }
+        if self.gnss_configured && !self.ready.serial_up.load(Ordering::Relaxed) {
+            ext |= HealthFlags::GNSS_SERIAL_DOWN;
+        }
+        if self.state_restored {
+            ext |= HealthFlags::STATE_RESTORED;
+        }
+        let drops = self.ready.input_drops.load(Ordering::Relaxed);
+        if drops != self.drops_seen {
+            ext |= HealthFlags::INPUT_DROPS;
+            self.drops_seen = drops;
+        }
+        if let Some(c) = self.canout.as_mut() {
+            c.set_external_health(ext);
+            self.frames.clear();
+            c.heartbeat(now, &mut self.frames);
+            let st = c.status(now);
+            self.metrics.set_mode(st.mode);
+            self.metrics.gnss_fix_age_seconds.set(st.gnss_age_s.unwrap_or(f64::INFINITY));
+            self.metrics.nav_gnss_outage_seconds.set(st.outage_s);
+            for (flag, _, label) in HealthFlags::ALL {
+                self.metrics
+                    .health_flag
+                    .get_or_create(&FlagLabel { flag: label.into() })
+                    .set(i64::from(st.health.contains(flag)));
+            }
+            self.send_frames(None);
+        }
+        // Mirror cumulative counters of the pure code into Prometheus counters (by delta).
+        self.decoder.error_counts(&mut self.err_buf);
+        for e in &self.err_buf {
+            let seen = self.err_seen.entry((e.bus.clone(), e.reason.clone())).or_insert(0);
+            if e.count > *seen {
+                self.metrics
+                    .can_decode_errors
+                    .get_or_create(&BusReasonLabel { bus: e.bus.clone(), reason: e.reason.clone() })
+                    .inc_by(e.count - *seen);
+                *seen = e.count;
+            }
+        }
+        self.nav.update_counts(&mut self.upd_buf);
+        for u in &self.upd_buf {
+            let seen = self.upd_seen.entry(u.source.clone()).or_insert((0, 0));
+            for (now_v, seen_v, result) in
+                [(u.accepted, &mut seen.0, UpdateResult::Accepted), (u.rejected, &mut seen.1, UpdateResult::Rejected)]
+            {
+                if now_v > *seen_v {
+                    self.metrics
+                        .nav_updates
+                        .get_or_create(&UpdateLabel { source: u.source.clone(), result })
+                        .inc_by(now_v - *seen_v);
+                    *seen_v = now_v;
+                }
+            }
+        }
+    }
+}

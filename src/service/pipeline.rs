@@ -1,0 +1,52 @@
+//! The synchronous pieces the service drives, seen through small traits: a frame decoder
+//! (the vehicle profile), a navigator, and an NMEA line parser.
+//!
+//! The service owns the async plumbing and faults; these traits are the seam to the pure code
+//! (`vehicle::VehicleDecoder`, `nav::Navigator`, `gnss::nmea::NmeaParser`, implemented in
+//! `impls`), and let the plumbing be tested with small deterministic stand-ins.
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::bus::CanFrame;
+use crate::gnss::GnssFix;
+use crate::nav::{Event, Solution};
+
+/// Cumulative decode error count for one (bus, reason).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ErrorCount {
+    pub bus: String,
+    pub reason: String,
+    pub count: u64,
+}
+
+/// Cumulative accepted/rejected measurement updates for one source (gnss, mag, radar, ...).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UpdateCount {
+    pub source: String,
+    pub accepted: u64,
+    pub rejected: u64,
+}
+
+/// CAN frames -> measurement events.
+pub trait FrameDecoder: Send + 'static {
+    /// Appends the events the frame carries (none for unknown ids / errors).
+    fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>);
+    /// Cumulative error counts by bus and reason (replaced, not appended, into `out`).
+    fn error_counts(&self, out: &mut Vec<ErrorCount>);
+}
+
+/// Events -> solutions, with persistent calibration state.
+pub trait NavEngine: Send + 'static {
+    type State: Serialize + DeserializeOwned + Send + 'static;
+    fn push(&mut self, ev: &Event, out: &mut Vec<Solution>);
+    fn persistent_state(&self) -> Self::State;
+    fn restore(&mut self, state: Self::State);
+    /// Cumulative update counts per source (replaced into `out`).
+    fn update_counts(&self, out: &mut Vec<UpdateCount>);
+}
+
+/// NMEA lines -> completed GNSS epochs.
+pub trait LineParser: Send + 'static {
+    fn push_line(&mut self, line: &str) -> Option<GnssFix>;
+}
