@@ -84,8 +84,15 @@ pub struct GnssConfig {
     /// the same clock as the kernel CAN timestamps (the fix keeps its own UTC epoch).
     #[serde(default)]
     pub latency_s: f64,
-    /// Date for receivers that send no RMC/ZDA (otherwise taken from the sentences).
-    pub date: Option<chrono::NaiveDate>,
+    /// Date (`YYYY-MM-DD`) for receivers that send no RMC/ZDA (otherwise from the sentences).
+    pub date: Option<String>,
+}
+
+impl GnssConfig {
+    /// The configured date, validated at load time.
+    pub fn date(&self) -> Option<chrono::NaiveDate> {
+        self.date.as_deref().and_then(|d| chrono::NaiveDate::parse_from_str(d, "%Y-%m-%d").ok())
+    }
 }
 
 fn default_baud() -> u32 {
@@ -308,6 +315,11 @@ impl ServiceConfig {
             }
             if !(g.latency_s.is_finite() && (0.0..=1.0).contains(&g.latency_s)) {
                 return Err("gnss.latency_s must be in 0..=1 s".into());
+            }
+            if let Some(d) = &g.date {
+                if g.date().is_none() {
+                    return Err(format!("gnss.date {d:?} is not a YYYY-MM-DD date"));
+                }
             }
         }
         Ok(())

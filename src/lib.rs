@@ -6,6 +6,7 @@
 //!
 //! Module map (each module's own `//!` says what it owns):
 //! - [`bus`]: CAN frames, candump `-L` reader/writer.
+//! - [`canout`]: solutions -> canav.dbc frames (live CAN output and `replay --can-out`).
 //! - [`dbc`]: DBC loading and compiled decode/encode plans.
 //! - [`gnss`]: NMEA 0183 parsing into [`gnss::GnssFix`], NMEA log reading.
 //! - [`vehicle`]: vehicle profiles that map DBC signals to navigation measurements.
@@ -15,6 +16,7 @@
 //! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, metrics).
 
 pub mod bus;
+pub mod canout;
 pub mod config;
 pub mod dbc;
 pub mod gnss;

@@ -332,7 +332,9 @@ pub async fn tx_task(
                 continue;
             };
             match s.write_frame(frame).await {
-                Ok(()) => sent.inc(),
+                Ok(()) => {
+                    sent.inc();
+                }
                 // Queue full (no ACK on a real bus, bus-off): count and drop; the next
                 // solution replaces this one anyway.
                 Err(e) if e.raw_os_error() == Some(libc_enobufs()) => err("no_buffer_space"),

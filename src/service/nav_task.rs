@@ -233,7 +233,9 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         let n = frames.len() as u64;
         match tx.try_send(OutBatch { frames, t_in }) {
             Ok(()) => self.summary.frames_out += n,
-            Err(_) => self.out_dropped.inc_by(n),
+            Err(_) => {
+                self.out_dropped.inc_by(n);
+            }
         }
     }
 
