@@ -36,10 +36,21 @@ pub struct SourceLabel {
     pub source: String,
 }
 
-#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelValue)]
+/// `result` label of `canav_nav_updates_total`.
+#[derive(Clone, Debug, Hash, PartialEq, Eq)]
 pub enum UpdateResult {
     Accepted,
     Rejected,
+}
+
+impl EncodeLabelValue for UpdateResult {
+    fn encode(&self, e: &mut prometheus_client::encoding::LabelValueEncoder) -> Result<(), std::fmt::Error> {
+        use std::fmt::Write;
+        e.write_str(match self {
+            UpdateResult::Accepted => "accepted",
+            UpdateResult::Rejected => "rejected",
+        })
+    }
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]

@@ -81,7 +81,8 @@ pub struct Parts<N, D, P> {
     pub decoder: D,
     /// NMEA parser for `[gnss]`; ignored when the config has no `[gnss]`.
     pub parser: P,
-    /// The CAN output; `None` = transmit nothing.
+    /// The CAN output encoder (also the status tracker behind the mode/outage/health gauges);
+    /// frames are only transmitted when `[output] enabled`.
     pub canout: Option<CanOutput>,
 }
 
@@ -167,7 +168,8 @@ where
     let mut nav = nav_task::NavLoop::new(
         parts.nav,
         parts.decoder,
-        if output_on { parts.canout } else { None },
+        // Kept even when output is disabled: it also tracks staleness for the status gauges.
+        parts.canout,
         metrics.clone(),
         ready.clone(),
         state::StateStore::new(&cfg.state.dir),

@@ -50,3 +50,9 @@ pub trait NavEngine: Send + 'static {
 pub trait LineParser: Send + 'static {
     fn push_line(&mut self, line: &str) -> Option<GnssFix>;
 }
+
+impl LineParser for crate::gnss::NmeaParser {
+    fn push_line(&mut self, line: &str) -> Option<GnssFix> {
+        crate::gnss::NmeaParser::push_line(self, line)
+    }
+}

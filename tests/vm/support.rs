@@ -1,0 +1,121 @@
+//! Helpers shared by canav's service and vcan integration tests (included with `#[path]`):
+//! a pseudo-terminal standing in for the GNSS receiver's serial port, NMEA sentence
+//! formatting with checksums, and a minimal HTTP GET for scraping /metrics.
+#![allow(dead_code)]
+
+use std::ffi::CStr;
+use std::fs::File;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::os::fd::FromRawFd;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// A pty pair: write NMEA into `master`; the service opens `slave_path` as its serial device.
+pub struct Pty {
+    pub master: File,
+    /// Held open so the pty does not hang up between service restarts.
+    _slave: File,
+    pub slave_path: PathBuf,
+}
+
+impl Pty {
+    pub fn open() -> std::io::Result<Pty> {
+        let (mut m, mut s) = (0, 0);
+        // SAFETY: openpty writes two fds into the out-pointers; the NULL name/termios/winsize
+        // arguments are allowed.
+        let rc = unsafe { libc::openpty(&mut m, &mut s, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: ttyname returns a pointer to a static buffer valid until the next call.
+        let name = unsafe { libc::ttyname(s) };
+        if name.is_null() {
+            return Err(std::io::Error::last_os_error());
+        }
+        let slave_path = PathBuf::from(unsafe { CStr::from_ptr(name) }.to_string_lossy().into_owned());
+        // SAFETY: both fds were just returned by openpty and are owned by nobody else.
+        let (master, slave) = unsafe { (File::from_raw_fd(m), File::from_raw_fd(s)) };
+        // Raw mode on the slave so CR/LF arrive unchanged even before the service sets it.
+        let mut tio: libc::termios = unsafe { std::mem::zeroed() };
+        unsafe {
+            libc::tcgetattr(s, &mut tio);
+            libc::cfmakeraw(&mut tio);
+            libc::tcsetattr(s, libc::TCSANOW, &tio);
+        }
+        Ok(Pty { master, _slave: slave, slave_path })
+    }
+
+    pub fn write_line(&mut self, line: &str) -> std::io::Result<()> {
+        self.master.write_all(line.as_bytes())?;
+        self.master.write_all(b"\r\n")
+    }
+}
+
+/// `$<body>*HH` with the NMEA XOR checksum.
+pub fn nmea(body: &str) -> String {
+    let ck = body.bytes().fold(0u8, |a, b| a ^ b);
+    format!("${body}*{ck:02X}")
+}
+
+/// ddmm.mmmmm,N / dddmm.mmmmm,E fields for a coordinate in degrees.
+pub fn nmea_coord(deg: f64, lat: bool) -> String {
+    let hemi = match (lat, deg >= 0.0) {
+        (true, true) => "N",
+        (true, false) => "S",
+        (false, true) => "E",
+        (false, false) => "W",
+    };
+    let a = deg.abs();
+    let d = a.floor();
+    let m = (a - d) * 60.0;
+    if lat {
+        format!("{:02}{:08.5},{hemi}", d as u32, m)
+    } else {
+        format!("{:03}{:08.5},{hemi}", d as u32, m)
+    }
+}
+
+/// A GGA + RMC epoch at `sod` seconds of day on 2024-05-01.
+pub fn epoch(sod: f64, lat: f64, lon: f64) -> [String; 2] {
+    let h = (sod / 3600.0).floor();
+    let mi = ((sod - h * 3600.0) / 60.0).floor();
+    let s = sod - h * 3600.0 - mi * 60.0;
+    let t = format!("{:02}{:02}{:05.2}", h as u32, mi as u32, s);
+    let (la, lo) = (nmea_coord(lat, true), nmea_coord(lon, false));
+    [
+        nmea(&format!("GPGGA,{t},{la},{lo},1,09,0.9,100.0,M,-30.0,M,,")),
+        nmea(&format!("GPRMC,{t},A,{la},{lo},0.0,0.0,010524,,,A")),
+    ]
+}
+
+/// GET `path`; returns (status code, body).
+pub fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, String)> {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
+    s.set_read_timeout(Some(Duration::from_secs(10)))?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")?;
+    let mut resp = String::new();
+    s.read_to_string(&mut resp)?;
+    let status = resp.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    let body = resp.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    Ok((status, body))
+}
+
+/// Value of the first sample line starting with `series` (exact name + labels), if present.
+pub fn sample(exposition: &str, series: &str) -> Option<f64> {
+    exposition.lines().find_map(|l| {
+        let rest = l.strip_prefix(series)?;
+        let v = rest.strip_prefix(' ')?;
+        v.split(' ').next()?.parse().ok()
+    })
+}
+
+/// Family names declared by `# TYPE` lines.
+pub fn declared_families(exposition: &str) -> Vec<String> {
+    exposition
+        .lines()
+        .filter_map(|l| l.strip_prefix("# TYPE "))
+        .filter_map(|l| l.split(' ').next())
+        .map(str::to_string)
+        .collect()
+}
