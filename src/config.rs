@@ -84,6 +84,10 @@ pub struct GnssConfig {
     /// the same clock as the kernel CAN timestamps (the fix keeps its own UTC epoch).
     #[serde(default)]
     pub latency_s: f64,
+    /// Silence after which the open epoch is complete (seconds): shorter than the gap
+    /// between two epochs' bursts, longer than the gaps between sentences inside a burst.
+    #[serde(default = "default_epoch_gap")]
+    pub epoch_gap_s: f64,
     /// Date (`YYYY-MM-DD`) for receivers that send no RMC/ZDA (otherwise from the sentences).
     pub date: Option<String>,
 }
@@ -97,6 +101,9 @@ impl GnssConfig {
 
 fn default_baud() -> u32 {
     9600
+}
+fn default_epoch_gap() -> f64 {
+    0.03
 }
 
 /// What canav transmits, where, and how often.
@@ -315,6 +322,9 @@ impl ServiceConfig {
             }
             if !(g.latency_s.is_finite() && (0.0..=1.0).contains(&g.latency_s)) {
                 return Err("gnss.latency_s must be in 0..=1 s".into());
+            }
+            if !(g.epoch_gap_s.is_finite() && (0.001..=1.0).contains(&g.epoch_gap_s)) {
+                return Err("gnss.epoch_gap_s must be in 0.001..=1 s".into());
             }
             if let Some(d) = &g.date {
                 if g.date().is_none() {

@@ -115,8 +115,8 @@ async fn metrics_readiness_state_and_dashboard() {
     let mut pty = Pty::open().unwrap();
     let cfg = config(&pty.slave_path, dir.path());
 
-    // Run 1: 6 epochs (12 lines); the parser completes an epoch when the next one starts, so
-    // at least 5 fixes come out while the service runs.
+    // Run 1: 6 epochs (12 lines). The parser alone closes an epoch only when the next one
+    // starts; the serial task's quiet-gap flush must deliver the 6th one too.
     let run = service::start(
         &cfg,
         Parts { nav: EchoNav { fixes: 0 }, decoder: NoFrames, parser: canav::gnss::NmeaParser::new(None), canout: None },
@@ -138,9 +138,10 @@ async fn metrics_readiness_state_and_dashboard() {
             pty.write_line(&line).unwrap();
         }
     }
-    let m = wait_for(addr, "5 fixes", |m| sample(m, "canav_nav_solutions_total").unwrap_or(0.0) >= 5.0).await;
+    let m = wait_for(addr, "6 fixes", |m| sample(m, "canav_nav_solutions_total").unwrap_or(0.0) >= 6.0).await;
     assert_eq!(sample(&m, "canav_gnss_lines_total"), Some(12.0));
     let fixes = sample(&m, "canav_gnss_fixes_total{source=\"serial\"}").unwrap();
+    assert_eq!(fixes, 6.0);
     assert_eq!(sample(&m, "canav_nav_solutions_total"), Some(fixes));
     assert!(sample(&m, "canav_nav_horizontal_std_meters") == Some(1.5));
     // The missing interface is retried with backoff and reported down; nothing stops.

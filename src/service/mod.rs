@@ -147,6 +147,7 @@ where
             g.device.clone(),
             g.baud,
             g.latency_s,
+            Duration::from_secs_f64(g.epoch_gap_s),
             parts.parser,
             in_tx.clone(),
             metrics.clone(),

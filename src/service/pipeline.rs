@@ -49,10 +49,16 @@ pub trait NavEngine: Send + 'static {
 /// NMEA lines -> completed GNSS epochs.
 pub trait LineParser: Send + 'static {
     fn push_line(&mut self, line: &str) -> Option<GnssFix>;
+    /// Closes the open epoch (the serial task calls this after a quiet gap, so an epoch is
+    /// delivered when its burst of sentences ends, not when the next epoch begins).
+    fn flush(&mut self) -> Option<GnssFix>;
 }
 
 impl LineParser for crate::gnss::NmeaParser {
     fn push_line(&mut self, line: &str) -> Option<GnssFix> {
         crate::gnss::NmeaParser::push_line(self, line)
+    }
+    fn flush(&mut self) -> Option<GnssFix> {
+        crate::gnss::NmeaParser::flush(self)
     }
 }

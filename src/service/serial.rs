@@ -6,9 +6,13 @@
 //! backoff, so a re-plugged receiver is picked up. Lines longer than any NMEA sentence are cut
 //! and counted as malformed by the parser, so garbage without newlines cannot grow memory.
 //!
-//! Time: an epoch's event time is the receive time of the line that completed it (minus the
-//! configured receiver latency), on CLOCK_REALTIME like the CAN kernel timestamps. The fix
-//! keeps its own UTC epoch in `GnssFix::t_unix`.
+//! Epochs: a receiver sends each epoch as a burst of sentences. The parser only knows an epoch
+//! is complete when the next one starts, a full GNSS period later; so after `epoch_gap` of
+//! silence the task flushes the parser and the epoch is delivered right after its burst.
+//!
+//! Time: an epoch's event time is the receive time of its last line (minus the configured
+//! receiver latency), on CLOCK_REALTIME like the CAN kernel timestamps. The fix keeps its own
+//! UTC epoch in `GnssFix::t_unix`.
 
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -68,6 +72,7 @@ pub async fn serial_task<P: LineParser>(
     device: PathBuf,
     baud: u32,
     latency_s: f64,
+    epoch_gap: std::time::Duration,
     mut parser: P,
     tx: mpsc::Sender<Input>,
     metrics: Metrics,
@@ -99,9 +104,31 @@ pub async fn serial_task<P: LineParser>(
                 set_up(true);
                 backoff.reset();
                 lines.reset();
+                // Receive time of the last line of the open epoch; Some = a flush is pending.
+                let mut open_epoch_t: Option<f64> = None;
+                let send = |fix, t: f64| {
+                    fixes.inc();
+                    let ev = Event { t: t - latency_s, m: Measurement::Gnss(fix) };
+                    if tx.try_send(Input::Gnss(ev)).is_err() {
+                        dropped.inc();
+                        ready.input_drops.fetch_add(1, Ordering::Relaxed);
+                    }
+                };
                 loop {
+                    let gap = async {
+                        match open_epoch_t {
+                            Some(_) => tokio::time::sleep(epoch_gap).await,
+                            None => std::future::pending().await,
+                        }
+                    };
                     let r = tokio::select! {
                         _ = shutdown.changed() => break,
+                        _ = gap => {
+                            if let (Some(t), Some(fix)) = (open_epoch_t.take(), parser.flush()) {
+                                send(fix, t);
+                            }
+                            continue;
+                        }
                         r = port.read(&mut buf) => r,
                     };
                     match r {
@@ -111,16 +138,14 @@ pub async fn serial_task<P: LineParser>(
                         }
                         Ok(n) => {
                             let now = super::now_unix();
+                            let prev_t = open_epoch_t;
                             lines.push(&buf[..n], |line| {
                                 metrics.gnss_lines.inc();
+                                // A fix closed by this line belongs to the previous burst.
                                 if let Some(fix) = parser.push_line(line) {
-                                    fixes.inc();
-                                    let ev = Event { t: now - latency_s, m: Measurement::Gnss(fix) };
-                                    if tx.try_send(Input::Gnss(ev)).is_err() {
-                                        dropped.inc();
-                                        ready.input_drops.fetch_add(1, Ordering::Relaxed);
-                                    }
+                                    send(fix, prev_t.unwrap_or(now));
                                 }
+                                open_epoch_t = Some(now);
                             });
                         }
                         Err(e) if e.kind() == std::io::ErrorKind::Interrupted || e.kind() == std::io::ErrorKind::WouldBlock => {}
