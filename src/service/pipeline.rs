@@ -62,3 +62,27 @@ impl LineParser for crate::gnss::NmeaParser {
         crate::gnss::NmeaParser::flush(self)
     }
 }
+
+impl NavEngine for crate::nav::Navigator {
+    type State = crate::nav::NavState;
+    fn push(&mut self, ev: &Event, out: &mut Vec<Solution>) {
+        crate::nav::Navigator::push(self, ev, out)
+    }
+    fn persistent_state(&self) -> Self::State {
+        crate::nav::Navigator::persistent_state(self)
+    }
+    fn restore(&mut self, state: Self::State) {
+        crate::nav::Navigator::restore(self, state)
+    }
+    fn update_counts(&self, out: &mut Vec<UpdateCount>) {
+        let s = self.stats();
+        out.clear();
+        for (source, st) in [("gnss", &s.gnss), ("mag", &s.mag), ("position", &s.position)] {
+            out.push(UpdateCount {
+                source: source.into(),
+                accepted: st.accepted,
+                rejected: st.rejected_gate + st.rejected_invalid,
+            });
+        }
+    }
+}

@@ -1,0 +1,475 @@
+//! `canav run` on real SocketCAN (vcan0 in, vcan1 out), end to end. One test binary, so one VM
+//! boot runs all of it (`tests/vm/run-vcan-tests.sh`).
+//!
+//! Where vcan0 is missing (this host's kernel has no CAN) the tests print a SKIPPED line and
+//! pass, unless `VCAN_VM_GUEST=1` (set inside the VM), where a missing vcan is a failure.
+//!
+//! The test drive: the sample drive in `data/sample/` (candump + NMEA + its vehicle profile),
+//! cut to its first `CANAV_VCAN_SECONDS` (default 30) seconds of CAN traffic on the profile's
+//! first bus. It runs in three phases against one live service:
+//! 1. canplayer replays the log on vcan0 in real time while a pty feeds the NMEA epochs at the
+//!    matching wall-clock times; canav's output on vcan1 is captured with `candump -L` and its
+//!    CANAV_Position frames must decode (through dbc/canav.dbc) to the positions
+//!    `canav replay --can-out` writes for the same log, within a small tolerance; /metrics must
+//!    count exactly the frames canplayer sent and canav transmitted.
+//! 2. Fault: vcan0 is deleted and recreated while frames flow; the service reopens it, counts
+//!    the reopen, and keeps publishing afterwards.
+//! 3. Restart: SIGTERM (exit 0, state saved), start again: the state is restored (metric and
+//!    the HealthStateRestored bit on the bus).
+
+#[path = "vm/support.rs"]
+mod support;
+
+use std::fs;
+use std::io::{BufRead, Write};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant, SystemTime};
+
+use canav::bus::candump::read_candump_file;
+use canav::bus::CanFrame;
+use canav::dbc::Dbc;
+use support::{http_get, sample, Pty};
+
+const METRICS: &str = "127.0.0.1:19898";
+
+fn crate_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Some(()) when vcan0/vcan1 exist; None (after printing why) when the test must skip.
+fn vcan_or_skip() -> Option<()> {
+    let guest = std::env::var("VCAN_VM_GUEST").as_deref() == Ok("1");
+    for i in ["vcan0", "vcan1"] {
+        if !Path::new("/sys/class/net").join(i).exists() {
+            if guest {
+                // In the VM a missing interface is a failure; try to create it first.
+                let ok = sh(&format!("ip link add dev {i} type vcan && ip link set up {i}"));
+                assert!(ok, "VCAN_VM_GUEST=1 but {i} is missing and cannot be created");
+            } else {
+                eprintln!("SKIPPED: no {i} on this machine (run tests/vm/run-vcan-tests.sh)");
+                return None;
+            }
+        }
+    }
+    Some(())
+}
+
+fn sh(cmd: &str) -> bool {
+    Command::new("sh").arg("-c").arg(cmd).status().map(|s| s.success()).unwrap_or(false)
+}
+
+fn canav_bin() -> PathBuf {
+    std::env::var_os("CANAV_BIN").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_canav")))
+}
+
+/// The test drive: (candump log, NMEA log, vehicle profile, profile bus name played on vcan0).
+struct Drive {
+    can_log: PathBuf,
+    nmea_log: PathBuf,
+    vehicle: PathBuf,
+    bus: String,
+}
+
+fn find_drive() -> Drive {
+    let dir = crate_dir().join("data/sample");
+    let pick = |exts: &[&str]| -> Option<PathBuf> {
+        let mut v: Vec<PathBuf> = fs::read_dir(&dir)
+            .ok()?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| exts.iter().any(|x| n.ends_with(x))))
+            .collect();
+        v.sort();
+        v.into_iter().next()
+    };
+    let can_log = std::env::var_os("CANAV_VCAN_CAN_LOG")
+        .map(PathBuf::from)
+        .or_else(|| pick(&[".candump", "can.log"]))
+        .expect("no candump log in data/sample (or CANAV_VCAN_CAN_LOG)");
+    let nmea_log = std::env::var_os("CANAV_VCAN_NMEA_LOG")
+        .map(PathBuf::from)
+        .or_else(|| pick(&[".nmea"]))
+        .expect("no NMEA log in data/sample (or CANAV_VCAN_NMEA_LOG)");
+    let vehicle = std::env::var_os("CANAV_VCAN_VEHICLE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| crate_dir().join("config/vehicles/reference.toml"));
+    let bus = std::env::var("CANAV_VCAN_BUS").unwrap_or_else(|_| "can0".into());
+    Drive { can_log, nmea_log, vehicle, bus }
+}
+
+/// Writes the first `seconds` of `bus` traffic as a candump file; returns (path, frames, t0).
+fn cut_log(d: &Drive, seconds: f64, out: &Path) -> (usize, f64) {
+    let (frames, _) = read_candump_file(&d.can_log).unwrap();
+    let frames: Vec<&CanFrame> = frames.iter().filter(|f| &*f.bus == d.bus).collect();
+    let t0 = frames.first().expect("no frames on the test bus").t;
+    let mut w = std::io::BufWriter::new(fs::File::create(out).unwrap());
+    let mut n = 0;
+    for f in frames.iter().take_while(|f| f.t < t0 + seconds) {
+        canav::bus::candump::write_frame(&mut w, f).unwrap();
+        n += 1;
+    }
+    w.flush().unwrap();
+    (n, t0)
+}
+
+/// NMEA epochs of the log: (UTC epoch seconds, lines), in order.
+fn nmea_epochs(path: &Path) -> Vec<(f64, Vec<String>)> {
+    let text = fs::read_to_string(path).unwrap();
+    let mut parser = canav::gnss::NmeaParser::new(None);
+    let mut epochs: Vec<(f64, Vec<String>)> = Vec::new();
+    let mut pending: Vec<String> = Vec::new();
+    for line in text.lines() {
+        if let Some(fix) = parser.push_line(line) {
+            // This line opened the next epoch; the lines before it were the closed one.
+            epochs.push((fix.t_unix, std::mem::take(&mut pending)));
+        }
+        pending.push(line.to_string());
+    }
+    if let Some(fix) = parser.finish() {
+        epochs.push((fix.t_unix, pending));
+    }
+    epochs
+}
+
+fn write_config(dir: &Path, d: &Drive, pty: &Path) -> PathBuf {
+    let cfg = format!(
+        r#"
+vehicle = "{vehicle}"
+[[can]]
+iface = "vcan0"
+bus = "{bus}"
+[gnss]
+device = "{pty}"
+baud = 115200
+[output]
+iface = "vcan1"
+dbc = "{dbc}"
+[state]
+dir = "{state}"
+save_interval_s = 5
+[metrics]
+bind = "{METRICS}"
+[faults]
+reopen_min_s = 0.05
+reopen_max_s = 0.5
+[nav.gnss]
+latency_s = 0.0
+"#,
+        vehicle = d.vehicle.display(),
+        bus = d.bus,
+        pty = pty.display(),
+        dbc = crate_dir().join("dbc/canav.dbc").display(),
+        state = dir.join("state").display(),
+    );
+    let p = dir.join("canav.toml");
+    fs::write(&p, cfg).unwrap();
+    p
+}
+
+struct Service {
+    child: Child,
+    log: PathBuf,
+}
+
+impl Service {
+    fn start(cfg: &Path, log: &Path) -> Service {
+        let f = fs::File::create(log).unwrap();
+        let child = Command::new(canav_bin())
+            .args(["run", "--config"])
+            .arg(cfg)
+            .env("RUST_LOG", "info")
+            .stdout(f.try_clone().unwrap())
+            .stderr(f)
+            .spawn()
+            .unwrap();
+        let s = Service { child, log: log.to_owned() };
+        s.wait_metrics("metrics endpoint", |_| true);
+        s
+    }
+
+    fn addr() -> SocketAddr {
+        METRICS.parse().unwrap()
+    }
+
+    fn metrics(&self) -> Option<String> {
+        match http_get(Self::addr(), "/metrics") {
+            Ok((200, body)) => Some(body),
+            _ => None,
+        }
+    }
+
+    fn wait_metrics(&self, what: &str, ok: impl Fn(&str) -> bool) -> String {
+        let t0 = Instant::now();
+        loop {
+            if let Some(m) = self.metrics() {
+                if ok(&m) {
+                    return m;
+                }
+            }
+            if t0.elapsed() > Duration::from_secs(60) {
+                panic!("timed out waiting for {what}; canav log:\n{}", fs::read_to_string(&self.log).unwrap_or_default());
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// SIGTERM, then the exit status.
+    fn stop(mut self) -> std::process::ExitStatus {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return st;
+            }
+            if t0.elapsed() > Duration::from_secs(20) {
+                let _ = self.child.kill();
+                panic!("canav did not exit within 20 s of SIGTERM");
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+fn spawn_candump(args: &[&str], out: &Path) -> Child {
+    Command::new("candump")
+        .args(args)
+        .stdout(fs::File::create(out).unwrap())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("candump (can-utils) not found")
+}
+
+fn stop_child(mut c: Child) {
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
+    let _ = c.wait();
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).unwrap().as_secs_f64()
+}
+
+/// First capture line of `iface`: its timestamp (polls the file while candump writes it).
+fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Ok(f) = fs::File::open(path) {
+            for line in std::io::BufReader::new(f).lines().map_while(Result::ok) {
+                let mut it = line.split_whitespace();
+                let (Some(ts), Some(i)) = (it.next(), it.next()) else { continue };
+                if i == iface {
+                    return ts.trim_matches(|c| c == '(' || c == ')').parse().ok();
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    None
+}
+
+/// (t, lat, lon) of every CANAV_Position frame in a candump log.
+fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64)> {
+    let (frames, _) = read_candump_file(log).unwrap();
+    let msg = dbc.message_by_name("CANAV_Position").unwrap();
+    let (ilat, ilon) = (msg.signal_index("Latitude").unwrap(), msg.signal_index("Longitude").unwrap());
+    frames
+        .iter()
+        .filter(|f| f.id == msg.id() && bus.is_none_or(|b| &*f.bus == b))
+        .map(|f| {
+            (f.t, msg.decode_signal(ilat, f.data()).unwrap().unwrap(), msg.decode_signal(ilon, f.data()).unwrap().unwrap())
+        })
+        .collect()
+}
+
+/// Horizontal distance in metres between two nearby geodetic points (local flat earth).
+fn dist_m(lat1: f64, lon1: f64, lat2: f64, lon2: f64) -> f64 {
+    let r = 6_371_000.0;
+    let dn = (lat2 - lat1).to_radians() * r;
+    let de = (lon2 - lon1).to_radians() * r * lat1.to_radians().cos();
+    dn.hypot(de)
+}
+
+fn count_frames(log: &Path, iface: &str, id: Option<u32>) -> usize {
+    let (frames, _) = read_candump_file(log).unwrap();
+    frames.iter().filter(|f| &*f.bus == iface && id.is_none_or(|i| f.id == i)).count()
+}
+
+#[test]
+fn live_gateway_on_vcan() {
+    if vcan_or_skip().is_none() {
+        return;
+    }
+    let drive = find_drive();
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(30.0);
+    let cut = dir.join("input.log");
+    let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
+    let epochs: Vec<(f64, Vec<String>)> =
+        nmea_epochs(&drive.nmea_log).into_iter().filter(|(t, _)| *t >= log_t0 - 1.0 && *t < log_t0 + seconds).collect();
+    assert!(epochs.len() as f64 >= seconds * 0.5, "too few GNSS epochs in the test window: {}", epochs.len());
+    let nmea_cut = dir.join("input.nmea");
+    fs::write(&nmea_cut, epochs.iter().flat_map(|(_, l)| l.iter().map(|x| format!("{x}\r\n"))).collect::<String>())
+        .unwrap();
+    let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
+
+    // Reference: the same input through `canav replay --can-out`.
+    let replay_out = dir.join("replay-out.log");
+    let st = Command::new(canav_bin())
+        .arg("replay")
+        .arg("--can")
+        .arg(&cut)
+        .arg("--nmea")
+        .arg(&nmea_cut)
+        .arg("--vehicle")
+        .arg(&drive.vehicle)
+        .arg("--can-out")
+        .arg(&replay_out)
+        .arg("--out")
+        .arg(dir.join("replay"))
+        .status()
+        .unwrap();
+    assert!(st.success(), "canav replay failed");
+    let reference = positions(&dbc, &replay_out, None);
+    assert!(reference.len() as f64 > seconds * 5.0, "replay produced only {} positions", reference.len());
+
+    // ---- Phase 1: live run over the same input.
+    let mut pty = Pty::open().unwrap();
+    let cfg = write_config(dir, &drive, &pty.slave_path);
+    let svc = Service::start(&cfg, &dir.join("canav-1.log"));
+    svc.wait_metrics("vcan0 up and serial open", |m| {
+        sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(1.0)
+            && sample(m, "canav_gnss_serial_up") == Some(1.0)
+    });
+    let capture = dir.join("capture-1.log");
+    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
+    std::thread::sleep(Duration::from_millis(300)); // receiver first (see the recipe's pitfalls)
+    let player = Command::new("canplayer")
+        .arg("-I")
+        .arg(&cut)
+        .arg(format!("vcan0={}", drive.bus))
+        .spawn()
+        .expect("canplayer (can-utils) not found");
+    // GNSS paced on the replay's own clock: offset = first replayed frame's kernel time − log t0.
+    let first_rx = first_capture_time(&capture, "vcan0", Duration::from_secs(10)).expect("no frame seen on vcan0");
+    let offset = first_rx - log_t0;
+    for (t, lines) in &epochs {
+        let due = t + offset;
+        let wait = due - unix_now();
+        if wait > 0.0 {
+            std::thread::sleep(Duration::from_secs_f64(wait));
+        }
+        for l in lines {
+            pty.write_line(l).unwrap();
+        }
+    }
+    let st = player.wait_with_output().unwrap();
+    assert!(st.status.success(), "canplayer failed");
+    std::thread::sleep(Duration::from_millis(1500));
+    let m = svc.metrics().unwrap();
+    stop_child(dump);
+
+    let played = count_frames(&capture, "vcan0", None);
+    assert_eq!(played, n_frames, "candump saw {played} of {n_frames} replayed frames");
+    let rx = sample(&m, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
+    assert_eq!(rx as usize, n_frames, "canav counted {rx} frames, canplayer sent {n_frames}");
+    let decoded = sample(&m, &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
+    assert!(decoded > 0.9 * n_frames as f64, "only {decoded} of {n_frames} frames decoded");
+    let tx_live = count_frames(&capture, "vcan1", None);
+    let tx_metric = sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap();
+    assert_eq!(tx_metric as usize, tx_live, "tx metric vs frames seen on vcan1");
+    assert!(sample(&m, "canav_loop_latency_seconds_count").unwrap() > 0.0);
+
+    // Live positions vs replay positions on the replay's time base (live t − offset),
+    // interpolating the live track linearly to each reference epoch.
+    let live: Vec<(f64, f64, f64)> =
+        positions(&dbc, &capture, Some("vcan1")).into_iter().map(|(t, a, b)| (t - offset, a, b)).collect();
+    assert!(live.len() as f64 > 0.8 * reference.len() as f64, "live {} vs replay {} positions", live.len(), reference.len());
+    let mut errs = Vec::new();
+    for &(t, lat, lon) in &reference {
+        let i = live.partition_point(|p| p.0 <= t);
+        if i == 0 || i >= live.len() {
+            continue;
+        }
+        let (a, b) = (live[i - 1], live[i]);
+        if b.0 - a.0 > 0.25 {
+            continue; // a gap in the live output: nothing to interpolate
+        }
+        let w = (t - a.0) / (b.0 - a.0);
+        let (la, lo) = (a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2));
+        errs.push(dist_m(lat, lon, la, lo));
+    }
+    assert!(errs.len() as f64 > 0.8 * reference.len() as f64, "only {} comparable epochs", errs.len());
+    errs.sort_by(f64::total_cmp);
+    let med = errs[errs.len() / 2];
+    let p95 = errs[errs.len() * 95 / 100];
+    let max = *errs.last().unwrap();
+    eprintln!("live vs replay position difference: median {med:.3} m, p95 {p95:.3} m, max {max:.3} m over {} epochs", errs.len());
+    assert!(med < 0.25 && p95 < 1.0 && max < 3.0, "live and replay positions differ: median {med} p95 {p95} max {max}");
+
+    // ---- Phase 2: vcan0 deleted and recreated while frames flow.
+    let capture2 = dir.join("capture-2.log");
+    let dump2 = spawn_candump(&["-L", "vcan1"], &capture2);
+    let reopens0 = sample(&m, &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
+    let loop_player = || {
+        Command::new("canplayer")
+            .args(["-l", "i", "-I"])
+            .arg(&cut)
+            .arg(format!("vcan0={}", drive.bus))
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let p = loop_player();
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(sh("ip link del dev vcan0"), "ip link del vcan0");
+    svc.wait_metrics("vcan0 reported down", |m| {
+        sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(0.0)
+    });
+    stop_child(p); // canplayer exits by itself on ENODEV; make sure
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(sh("ip link add dev vcan0 type vcan && ip link set up vcan0"), "recreate vcan0");
+    let t_back = unix_now();
+    let m2 = svc.wait_metrics("vcan0 reopened", |m| {
+        sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(1.0)
+            && sample(m, &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0) > reopens0
+    });
+    let rx_before = sample(&m2, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
+    let p = loop_player();
+    std::thread::sleep(Duration::from_secs(4));
+    stop_child(p);
+    std::thread::sleep(Duration::from_millis(500));
+    let m3 = svc.metrics().unwrap();
+    stop_child(dump2);
+    let rx_after = sample(&m3, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
+    assert!(rx_after > rx_before + 100.0, "no frames received after vcan0 came back ({rx_before} -> {rx_after})");
+    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1")).into_iter().filter(|p| p.0 > t_back + 0.5).collect();
+    assert!(after.len() >= 10, "only {} position frames published after vcan0 came back", after.len());
+
+    // ---- Phase 3: graceful stop saves state; a restart restores it.
+    let st = svc.stop();
+    assert!(st.success(), "canav exited with {st:?} on SIGTERM");
+    let state_file = dir.join("state/nav.json");
+    let saved: serde_json::Value = serde_json::from_str(&fs::read_to_string(&state_file).unwrap()).unwrap();
+    assert_eq!(saved["format"], "canav-state");
+    let svc = Service::start(&cfg, &dir.join("canav-2.log"));
+    let capture3 = dir.join("capture-3.log");
+    let dump3 = spawn_candump(&["-L", "vcan1"], &capture3);
+    let m = svc.wait_metrics("state restored", |m| sample(m, "canav_state_restored") == Some(1.0));
+    assert_eq!(sample(&m, "canav_state_restored"), Some(1.0));
+    std::thread::sleep(Duration::from_millis(800));
+    stop_child(dump3);
+    let status = dbc.message_by_name("CANAV_Status").unwrap();
+    let bit = status.signal_index("HealthStateRestored").unwrap();
+    let (frames, _) = read_candump_file(&capture3).unwrap();
+    let flags: Vec<f64> = frames
+        .iter()
+        .filter(|f| f.id == status.id())
+        .filter_map(|f| status.decode_signal(bit, f.data()).ok().flatten())
+        .collect();
+    assert!(!flags.is_empty() && flags.iter().all(|&v| v == 1.0), "HealthStateRestored on the bus: {flags:?}");
+    let st = svc.stop();
+    assert!(st.success());
+}
