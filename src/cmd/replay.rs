@@ -85,17 +85,13 @@ pub fn replay_to_dir(input: &ReplayInput, out: &Path, can_out: Option<&Path>) ->
         );
         b
     });
-    let mut can_writer = match can_out {
+    let mut can_writer = CanOutSink(match can_out {
         Some(p) => Some(CanOutWriter::create(p)?),
         None => None,
-    };
+    });
     let result = run_replay(
         input,
-        |s| {
-            if let Some(w) = can_writer.as_mut() {
-                w.push(s);
-            }
-        },
+        &mut can_writer,
         |done, total| {
             if let Some(b) = &bar {
                 b.set_length(total.max(1));
@@ -106,7 +102,7 @@ pub fn replay_to_dir(input: &ReplayInput, out: &Path, can_out: Option<&Path>) ->
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    if let Some(w) = can_writer {
+    if let Some(w) = can_writer.0 {
         w.finish()?;
     }
     let csv_path = out.join("solution.csv");
@@ -147,23 +143,41 @@ struct CanOutWriter {
 
 impl CanOutWriter {
     fn create(path: &Path) -> Result<Self> {
-        let out = canav::canout::CanOutput::from_default_dbc().context("loading dbc/canav.dbc for --can-out")?;
+        let dbc_path = repo_file("dbc/canav.dbc");
+        let dbc = canav::dbc::Dbc::from_file(&dbc_path).with_context(|| format!("loading {} for --can-out", dbc_path.display()))?;
+        let out = canav::canout::CanOutput::new(dbc, canav::canout::CanOutConfig::default())?;
         let w = BufWriter::new(File::create(path).with_context(|| format!("creating {}", path.display()))?);
         Ok(Self { path: path.to_path_buf(), w, out, frames: Vec::new(), error: None })
     }
 
-    fn push(&mut self, s: &canav::nav::Solution) {
-        self.frames.clear();
-        self.out.push_solution(s, &mut self.frames);
-        for f in &self.frames {
-            if self.error.is_none() {
-                if let Err(e) = canav::bus::candump::write_frame(&mut self.w, f) {
-                    self.error = Some(e);
+}
+
+/// The replay's sink: the optional CAN output.
+struct CanOutSink(Option<CanOutWriter>);
+
+impl canav::replay::ReplaySink for CanOutSink {
+    fn event(&mut self, ev: &canav::nav::Event) {
+        if let Some(w) = &mut self.0 {
+            w.out.observe(ev);
+        }
+    }
+
+    fn solution(&mut self, s: &canav::nav::Solution) {
+        let Some(w) = &mut self.0 else { return };
+        w.frames.clear();
+        w.out.push(s, &mut w.frames);
+        let (frames, writer, error) = (&w.frames, &mut w.w, &mut w.error);
+        for f in frames {
+            if error.is_none() {
+                if let Err(e) = canav::bus::candump::write_frame(writer, f) {
+                    *error = Some(e);
                 }
             }
         }
     }
+}
 
+impl CanOutWriter {
     fn finish(mut self) -> Result<()> {
         if let Some(e) = self.error.take() {
             return Err(e).with_context(|| format!("writing {}", self.path.display()));
@@ -200,6 +214,17 @@ fn demo(out: Option<&Path>) -> Result<()> {
     let report = canav::sim::eval::evaluate_many(&solutions, &truth, &outages);
     print!("{}", canav::sim::eval::format_table(&report));
     Ok(())
+}
+
+/// A repository file: relative to the current directory when it exists there, else to the
+/// source tree canav was built from.
+fn repo_file(rel: &str) -> PathBuf {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        here
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+    }
 }
 
 /// The repository root: the current directory when it holds the sample, else the build's.

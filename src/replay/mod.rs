@@ -137,10 +137,21 @@ pub struct ReplayOutput {
     pub summary: ReplaySummary,
 }
 
+/// Receives what flows through the replay, in order (e.g. the CAN output encoder).
+pub trait ReplaySink {
+    /// Every event given to the navigator, just before it is given.
+    fn event(&mut self, _ev: &Event) {}
+    /// Every solution, as the navigator emits it.
+    fn solution(&mut self, _s: &Solution) {}
+}
+
+/// A sink that ignores everything.
+impl ReplaySink for () {}
+
 /// Runs the whole pipeline. `progress(done_bytes, total_bytes)` is called now and then.
 pub fn run_replay(
     input: &ReplayInput,
-    mut on_solution: impl FnMut(&Solution),
+    sink: &mut impl ReplaySink,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<ReplayOutput, ReplayError> {
     let started = std::time::Instant::now();
@@ -179,10 +190,11 @@ pub fn run_replay(
 
     let mut feed = |ev: &Event, nav: &mut Navigator, conventions: &mut ConventionCheck, solutions: &mut Vec<Solution>, sols: &mut Vec<Solution>| {
         conventions.observe(ev);
+        sink.event(ev);
         sols.clear();
         nav.push(ev, sols);
         for s in sols.iter() {
-            on_solution(s);
+            sink.solution(s);
         }
         solutions.append(sols);
     };
