@@ -1,0 +1,326 @@
+//! Evaluation of navigation solutions against truth (spec §7.3): per-outage 2D RMSE, 2D max,
+//! error at the end of the outage, along-/cross-track split, and whole-run and while-GNSS
+//! figures. Truth is interpolated to the solution epochs; errors are solution − truth in a local
+//! east/north frame at the truth point.
+
+use serde::Serialize;
+
+use super::geo::{en_offset_m, wrap_180};
+use super::truth::{interpolate, NavRow};
+use super::SimError;
+
+/// Error of one solution epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ErrorSample {
+    pub t_unix: f64,
+    pub east_m: f64,
+    pub north_m: f64,
+    pub up_m: f64,
+    /// Horizontal error magnitude.
+    pub e2d_m: f64,
+    /// Component along the truth direction of travel (positive = ahead).
+    pub along_m: f64,
+    /// Component across it (positive = right of the truth track).
+    pub cross_m: f64,
+    pub azimuth_err_deg: f64,
+    /// Solution reported it was initialized (mode != "init").
+    pub initialized: bool,
+}
+
+/// Errors of every solution epoch inside the truth's time span.
+pub fn errors(solution: &[NavRow], truth: &[NavRow]) -> Vec<ErrorSample> {
+    let mut out = Vec::with_capacity(solution.len());
+    for s in solution {
+        let Some(r) = interpolate(truth, s.t_unix) else { continue };
+        let (de, dn) = en_offset_m(r.lat_deg, r.lon_deg, r.height_m, s.lat_deg, s.lon_deg);
+        let speed = r.vel_e_mps.hypot(r.vel_n_mps);
+        let (ue, un) = if speed > 0.3 {
+            (r.vel_e_mps / speed, r.vel_n_mps / speed)
+        } else {
+            let a = r.azimuth_deg.to_radians();
+            (a.sin(), a.cos())
+        };
+        out.push(ErrorSample {
+            t_unix: s.t_unix,
+            east_m: de,
+            north_m: dn,
+            up_m: s.height_m - r.height_m,
+            e2d_m: de.hypot(dn),
+            along_m: de * ue + dn * un,
+            cross_m: de * un - dn * ue,
+            azimuth_err_deg: wrap_180(s.azimuth_deg - r.azimuth_deg),
+            initialized: s.mode.as_deref() != Some("init"),
+        });
+    }
+    out
+}
+
+/// Summary of a set of error samples.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Metrics {
+    pub n: usize,
+    pub rmse_2d_m: f64,
+    pub max_2d_m: f64,
+    pub mean_2d_m: f64,
+    /// 2D error at the last epoch of the set (the end of an outage).
+    pub end_2d_m: f64,
+    pub along_rms_m: f64,
+    pub cross_rms_m: f64,
+    pub along_end_m: f64,
+    pub cross_end_m: f64,
+    pub up_rms_m: f64,
+    pub azimuth_rms_deg: f64,
+}
+
+/// Metrics of `samples` (None when empty).
+pub fn metrics<'a>(samples: impl IntoIterator<Item = &'a ErrorSample>) -> Option<Metrics> {
+    let mut n = 0usize;
+    let (mut s2, mut smax, mut s1, mut sa, mut sc, mut su, mut saz) = (0.0, 0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut last: Option<&ErrorSample> = None;
+    for e in samples {
+        n += 1;
+        s2 += e.e2d_m * e.e2d_m;
+        s1 += e.e2d_m;
+        smax = smax.max(e.e2d_m);
+        sa += e.along_m * e.along_m;
+        sc += e.cross_m * e.cross_m;
+        su += e.up_m * e.up_m;
+        saz += e.azimuth_err_deg * e.azimuth_err_deg;
+        last = Some(e);
+    }
+    let last = last?;
+    let nf = n as f64;
+    Some(Metrics {
+        n,
+        rmse_2d_m: (s2 / nf).sqrt(),
+        max_2d_m: smax,
+        mean_2d_m: s1 / nf,
+        end_2d_m: last.e2d_m,
+        along_rms_m: (sa / nf).sqrt(),
+        cross_rms_m: (sc / nf).sqrt(),
+        along_end_m: last.along_m,
+        cross_end_m: last.cross_m,
+        up_rms_m: (su / nf).sqrt(),
+        azimuth_rms_deg: (saz / nf).sqrt(),
+    })
+}
+
+/// An outage window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Outage {
+    pub start_unix: f64,
+    pub duration_s: f64,
+}
+
+impl Outage {
+    pub fn contains(&self, t: f64) -> bool {
+        t >= self.start_unix && t <= self.start_unix + self.duration_s
+    }
+}
+
+/// Metrics of one outage.
+#[derive(Debug, Clone, Serialize)]
+pub struct OutageResult {
+    pub outage: Outage,
+    pub metrics: Option<Metrics>,
+}
+
+/// The evaluation of one solution.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub system: String,
+    pub outages: Vec<OutageResult>,
+    /// All initialized epochs.
+    pub whole: Option<Metrics>,
+    /// Initialized epochs outside every outage.
+    pub with_gnss: Option<Metrics>,
+    /// Error time series (not serialized; for plots).
+    #[serde(skip)]
+    pub samples: Vec<ErrorSample>,
+}
+
+/// Evaluates one solution against truth over the given outages.
+pub fn evaluate(system: &str, solution: &[NavRow], truth: &[NavRow], outages: &[Outage]) -> Result<Report, SimError> {
+    let samples = errors(solution, truth);
+    if samples.is_empty() {
+        return Err(SimError::Eval(format!("solution `{system}` has no epoch inside the truth's time span")));
+    }
+    let init: Vec<&ErrorSample> = samples.iter().filter(|e| e.initialized).collect();
+    let outs = outages
+        .iter()
+        .map(|o| OutageResult { outage: *o, metrics: metrics(init.iter().copied().filter(|e| o.contains(e.t_unix))) })
+        .collect();
+    Ok(Report {
+        system: system.to_string(),
+        outages: outs,
+        whole: metrics(init.iter().copied()),
+        with_gnss: metrics(init.iter().copied().filter(|e| !outages.iter().any(|o| o.contains(e.t_unix)))),
+        samples,
+    })
+}
+
+/// System label of a solution: its `system` column, else the file stem.
+pub fn system_label(rows: &[NavRow], fallback: &str) -> String {
+    rows.iter().find_map(|r| r.system.clone()).filter(|s| !s.is_empty()).unwrap_or_else(|| fallback.to_string())
+}
+
+fn fmt_m(m: Option<f64>) -> String {
+    m.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into())
+}
+
+/// Plain-text table of the reports: one block per outage, one row per system.
+pub fn format_table(reports: &[Report], t0_unix: f64) -> String {
+    let mut s = String::new();
+    let head = format!(
+        "{:<20} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}\n",
+        "system", "n", "RMSE2D m", "max2D m", "end2D m", "along m", "cross m", "az° rms"
+    );
+    let row = |s: &mut String, name: &str, m: &Option<Metrics>| {
+        s.push_str(&format!(
+            "{:<20} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}\n",
+            name,
+            m.map(|m| m.n).unwrap_or(0),
+            fmt_m(m.map(|m| m.rmse_2d_m)),
+            fmt_m(m.map(|m| m.max_2d_m)),
+            fmt_m(m.map(|m| m.end_2d_m)),
+            fmt_m(m.map(|m| m.along_rms_m)),
+            fmt_m(m.map(|m| m.cross_rms_m)),
+            fmt_m(m.map(|m| m.azimuth_rms_deg)),
+        ));
+    };
+    let n_out = reports.iter().map(|r| r.outages.len()).max().unwrap_or(0);
+    for i in 0..n_out {
+        let Some(o) = reports.iter().find_map(|r| r.outages.get(i)).map(|o| o.outage) else { continue };
+        s.push_str(&format!(
+            "Outage {} (t0+{:.0} s, {:.0} s)\n",
+            i + 1,
+            o.start_unix - t0_unix,
+            o.duration_s
+        ));
+        s.push_str(&head);
+        for r in reports {
+            row(&mut s, &r.system, &r.outages.get(i).and_then(|o| o.metrics));
+        }
+        s.push('\n');
+    }
+    if n_out > 0 {
+        s.push_str("Mean over outages\n");
+        s.push_str(&format!("{:<20} {:>9} {:>9} {:>9}\n", "system", "RMSE2D m", "max2D m", "end2D m"));
+        for r in reports {
+            let ms: Vec<Metrics> = r.outages.iter().filter_map(|o| o.metrics).collect();
+            let mean = |f: fn(&Metrics) -> f64| {
+                if ms.is_empty() {
+                    None
+                } else {
+                    Some(ms.iter().map(f).sum::<f64>() / ms.len() as f64)
+                }
+            };
+            s.push_str(&format!(
+                "{:<20} {:>9} {:>9} {:>9}\n",
+                r.system,
+                fmt_m(mean(|m| m.rmse_2d_m)),
+                fmt_m(mean(|m| m.max_2d_m)),
+                fmt_m(mean(|m| m.end_2d_m))
+            ));
+        }
+        s.push('\n');
+    }
+    s.push_str("Whole run\n");
+    s.push_str(&head);
+    for r in reports {
+        row(&mut s, &r.system, &r.whole);
+    }
+    s.push_str("\nWhile GNSS available (outside outages)\n");
+    s.push_str(&head);
+    for r in reports {
+        row(&mut s, &r.system, &r.with_gnss);
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t: f64, lat: f64, lon: f64, ve: f64, vn: f64, az: f64) -> NavRow {
+        NavRow {
+            t_unix: t,
+            lat_deg: lat,
+            lon_deg: lon,
+            height_m: 0.0,
+            vel_e_mps: ve,
+            vel_n_mps: vn,
+            vel_u_mps: 0.0,
+            azimuth_deg: az,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+            h_std_m: None,
+            mode: None,
+            system: None,
+        }
+    }
+
+    #[test]
+    fn constant_offset_gives_equal_rmse_max_end() {
+        // Truth driving north at 10 m/s along a meridian at the equator; solution 3 m east.
+        let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
+        let m_per_deg_lon = super::super::geo::r_n(0.0).to_radians();
+        let truth: Vec<NavRow> = (0..=100).map(|i| row(i as f64, 10.0 * i as f64 / m_per_deg_lat, 0.0, 0.0, 10.0, 0.0)).collect();
+        let sol: Vec<NavRow> = (0..200)
+            .map(|i| {
+                let t = i as f64 * 0.5;
+                row(t, 10.0 * t / m_per_deg_lat, 3.0 / m_per_deg_lon, 0.0, 10.0, 0.0)
+            })
+            .collect();
+        let o = Outage { start_unix: 20.0, duration_s: 30.0 };
+        let r = evaluate("x", &sol, &truth, &[o]).unwrap();
+        let m = r.outages[0].metrics.unwrap();
+        assert_eq!(m.n, 61);
+        for v in [m.rmse_2d_m, m.max_2d_m, m.end_2d_m, m.mean_2d_m] {
+            assert!((v - 3.0).abs() < 1e-6, "{v}");
+        }
+        // Heading north, 3 m east = 3 m to the right, zero along-track.
+        assert!((m.cross_rms_m - 3.0).abs() < 1e-6 && m.along_rms_m < 1e-6);
+        assert!((m.cross_end_m - 3.0).abs() < 1e-6);
+        let w = r.with_gnss.unwrap();
+        assert_eq!(w.n + m.n, r.whole.unwrap().n);
+    }
+
+    #[test]
+    fn along_cross_split_on_known_geometry() {
+        // Truth heading east (az 90°); solution 4 m east and 3 m north of it:
+        // 4 m ahead, 3 m to the left (cross = −3).
+        let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
+        let m_per_deg_lon = super::super::geo::r_n(0.0).to_radians();
+        let truth = vec![row(0.0, 0.0, 0.0, 5.0, 0.0, 90.0), row(10.0, 0.0, 50.0 / m_per_deg_lon, 5.0, 0.0, 90.0)];
+        let sol = vec![row(5.0, 3.0 / m_per_deg_lat, (25.0 + 4.0) / m_per_deg_lon, 5.0, 0.0, 92.0)];
+        let e = errors(&sol, &truth);
+        assert_eq!(e.len(), 1);
+        assert!((e[0].along_m - 4.0).abs() < 1e-6, "{}", e[0].along_m);
+        assert!((e[0].cross_m + 3.0).abs() < 1e-6, "{}", e[0].cross_m);
+        assert!((e[0].e2d_m - 5.0).abs() < 1e-6);
+        assert!((e[0].azimuth_err_deg - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn linearly_growing_error_rmse() {
+        // Error e(t) = t m over t = 0..=N samples: RMSE = sqrt(Σt²/(N+1)), max = N, end = N.
+        let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
+        let truth = vec![row(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), row(100.0, 0.0, 0.0, 0.0, 0.0, 0.0)];
+        let sol: Vec<NavRow> = (0..=10).map(|i| row(i as f64, i as f64 / m_per_deg_lat, 0.0, 0.0, 0.0, 0.0)).collect();
+        let r = evaluate("x", &sol, &truth, &[Outage { start_unix: 0.0, duration_s: 10.0 }]).unwrap();
+        let m = r.outages[0].metrics.unwrap();
+        let expect = ((0..=10).map(|i| (i * i) as f64).sum::<f64>() / 11.0).sqrt();
+        assert!((m.rmse_2d_m - expect).abs() < 1e-6);
+        assert!((m.max_2d_m - 10.0).abs() < 1e-6 && (m.end_2d_m - 10.0).abs() < 1e-6);
+        // Stationary truth with azimuth 0: the north error is all along-track.
+        assert!((m.along_end_m - 10.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn solution_outside_truth_is_an_error() {
+        let truth = vec![row(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), row(1.0, 0.0, 0.0, 0.0, 0.0, 0.0)];
+        let sol = vec![row(5.0, 0.0, 0.0, 0.0, 0.0, 0.0)];
+        assert!(evaluate("x", &sol, &truth, &[]).is_err());
+    }
+}
