@@ -308,6 +308,10 @@ pub fn generate(start: &Start, route: &Route, veh: &Vehicle, rng: &mut ChaCha20R
     let mut prev_vel = [0.0; 3];
     let k_roll = veh.roll_per_lat_accel_deg.to_radians();
     let k_pitch = veh.pitch_per_lon_accel_deg.to_radians();
+    // Suspension dynamics: body pitch/roll follow the accelerations through a first-order lag
+    // (τ = 0.3 s) instead of stepping with the planned acceleration.
+    let lag = 1.0 - (-dt / 0.3f64).exp();
+    let (mut susp_pitch, mut susp_roll) = (0.0f64, 0.0f64);
     for k in 0..n {
         let t = k as f64 * dt;
         // Advance to the phase containing t.
@@ -350,6 +354,8 @@ pub fn generate(start: &Start, route: &Route, veh: &Vehicle, rng: &mut ChaCha20R
         }
         prev_vel = vel;
         let lat_acc = speed * speed * kappa;
+        susp_pitch += lag * (k_pitch * accel - susp_pitch);
+        susp_roll += lag * (k_roll * lat_acc - susp_roll);
         out.push(TruthSample {
             t,
             lat_rad: lat,
@@ -357,8 +363,8 @@ pub fn generate(start: &Start, route: &Route, veh: &Vehicle, rng: &mut ChaCha20R
             h_m: h,
             vel,
             azimuth: az,
-            pitch: theta + k_pitch * accel,
-            roll: k_roll * lat_acc,
+            pitch: theta + susp_pitch,
+            roll: susp_roll,
             speed_mps: speed,
             accel_mps2: accel,
             kappa,
