@@ -6,19 +6,23 @@
 //!
 //! Module map (each module's own `//!` says what it owns):
 //! - [`bus`]: CAN frames, candump `-L` reader/writer.
+//! - [`canout`]: solutions -> canav.dbc frames (live CAN output and `replay --can-out`).
 //! - [`dbc`]: DBC loading and compiled decode/encode plans.
 //! - [`gnss`]: NMEA 0183 parsing into [`gnss::GnssFix`], NMEA log reading.
 //! - [`vehicle`]: vehicle profiles that map DBC signals to navigation measurements.
 //! - [`config`]: service configuration (`canav.toml`).
 //! - [`nav`]: the pure navigation core (no I/O, no clock, no async).
+//! - [`replay`]: offline replay of candump + NMEA logs, outage masks, solution outputs.
 //! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
 //! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, metrics).
 
 pub mod bus;
+pub mod canout;
 pub mod config;
 pub mod dbc;
 pub mod gnss;
 pub mod nav;
 pub mod service;
 pub mod sim;
+pub mod replay;
 pub mod vehicle;
