@@ -69,8 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&reports)?);
     } else {
-        let t0 = truth.first().map(|r| r.t_unix).unwrap_or(0.0);
-        print!("{}", format_table(&reports, t0));
+        print!("{}", format_table(&reports));
     }
     Ok(())
 }

@@ -5,6 +5,10 @@
 
 use serde::Serialize;
 
+use std::path::Path;
+
+use crate::nav::Solution;
+
 use super::geo::{en_offset_m, wrap_180};
 use super::truth::{interpolate, NavRow};
 use super::SimError;
@@ -129,6 +133,8 @@ pub struct OutageResult {
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     pub system: String,
+    /// First truth epoch (outages are labelled relative to it).
+    pub truth_start_unix: f64,
     pub outages: Vec<OutageResult>,
     /// All initialized epochs.
     pub whole: Option<Metrics>,
@@ -152,11 +158,65 @@ pub fn evaluate(system: &str, solution: &[NavRow], truth: &[NavRow], outages: &[
         .collect();
     Ok(Report {
         system: system.to_string(),
+        truth_start_unix: truth.first().map(|r| r.t_unix).unwrap_or(0.0),
         outages: outs,
         whole: metrics(init.iter().copied()),
         with_gnss: metrics(init.iter().copied().filter(|e| !outages.iter().any(|o| o.contains(e.t_unix)))),
         samples,
     })
+}
+
+/// Navigator solutions as rows (for [`evaluate`]).
+pub fn solution_rows(sols: &[Solution]) -> Vec<NavRow> {
+    sols.iter()
+        .map(|s| NavRow {
+            t_unix: s.t,
+            lat_deg: s.lat_deg,
+            lon_deg: s.lon_deg,
+            height_m: s.height_m,
+            vel_e_mps: s.vel_e_mps,
+            vel_n_mps: s.vel_n_mps,
+            vel_u_mps: s.vel_u_mps,
+            azimuth_deg: s.azimuth_deg,
+            pitch_deg: s.pitch_deg,
+            roll_deg: s.roll_deg,
+            h_std_m: Some(s.h_std_m),
+            mode: Some(s.mode.as_str().to_string()),
+            system: Some(s.system.as_str().to_string()),
+        })
+        .collect()
+}
+
+/// Evaluates several in-memory solutions (label, epochs). A solution with no epoch inside the
+/// truth span yields a report without metrics rather than an error, so a table still prints.
+pub fn evaluate_many(solutions: &[(String, Vec<Solution>)], truth: &[NavRow], outages: &[Outage]) -> Vec<Report> {
+    solutions
+        .iter()
+        .map(|(name, sols)| {
+            evaluate(name, &solution_rows(sols), truth, outages).unwrap_or_else(|_| Report {
+                system: name.clone(),
+                truth_start_unix: truth.first().map(|r| r.t_unix).unwrap_or(0.0),
+                outages: outages.iter().map(|o| OutageResult { outage: *o, metrics: None }).collect(),
+                whole: None,
+                with_gnss: None,
+                samples: Vec::new(),
+            })
+        })
+        .collect()
+}
+
+/// Reads the truth CSV of a simulated drive.
+pub fn read_truth_csv(path: &Path) -> Result<Vec<NavRow>, SimError> {
+    super::truth::read_nav_csv(path)
+}
+
+/// Reads the outages of a simulated drive: `path` is an `outages.txt` or a directory holding one.
+pub fn read_outages(path: &Path) -> Result<Vec<Outage>, SimError> {
+    let file = if path.is_dir() { path.join("outages.txt") } else { path.to_path_buf() };
+    Ok(super::output::read_outages(&file)?
+        .into_iter()
+        .map(|(start_unix, duration_s)| Outage { start_unix, duration_s })
+        .collect())
 }
 
 /// System label of a solution: its `system` column, else the file stem.
@@ -169,7 +229,8 @@ fn fmt_m(m: Option<f64>) -> String {
 }
 
 /// Plain-text table of the reports: one block per outage, one row per system.
-pub fn format_table(reports: &[Report], t0_unix: f64) -> String {
+pub fn format_table(reports: &[Report]) -> String {
+    let t0_unix = reports.first().map(|r| r.truth_start_unix).unwrap_or(0.0);
     let mut s = String::new();
     let head = format!(
         "{:<20} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}\n",

@@ -7,6 +7,7 @@
 //! manifest. [`eval`] computes the thesis's metrics (spec §7.3) of solutions against truth, and
 //! [`plot`] draws them. Everything is deterministic for a given seed.
 
+pub mod can_out;
 pub mod eval;
 pub mod geo;
 pub mod gnss;

@@ -129,7 +129,11 @@ pub fn write_text_outputs(sim: &SimOutput, dir: &Path) -> Result<(), SimError> {
     Ok(())
 }
 
-/// Writes the CAN log. Encoding through the DBC lands with `canav::dbc`'s encoder.
-pub fn write_can(_sim: &SimOutput, _dbc: &Path, _path: &Path) -> Result<usize, SimError> {
-    Err(SimError::Dbc("the DBC encoder is not merged into this build yet".into()))
+/// Writes the CAN log, encoding every record through the DBC at `dbc`; returns the frame count.
+pub fn write_can(sim: &SimOutput, dbc: &Path, path: &Path) -> Result<usize, SimError> {
+    let dbc = crate::dbc::Dbc::from_file(dbc).map_err(|e| SimError::Dbc(format!("{}: {e}", dbc.display())))?;
+    let mut w = BufWriter::new(std::fs::File::create(path).map_err(io_err(path))?);
+    let n = super::can_out::write_candump(&sim.records, sim.start_unix, &dbc, &mut w)?;
+    w.flush().map_err(io_err(path))?;
+    Ok(n)
 }

@@ -104,7 +104,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
     let mut slots: BTreeMap<u32, u8> = BTreeMap::new();
     let half_fov = 0.5 * r.fov_deg.to_radians();
     let mut outlier_n = 0u32;
-    for k in (1..truth.len()).step_by(stride) {
+    for k in (stride..truth.len()).step_by(stride) {
         let s = &truth[k];
         let tau = (r.time_gap_s + gap_gm.step(&mut rng)).max(0.3);
         // (object id, body position now, body position 1 truth step earlier, moving, score)
