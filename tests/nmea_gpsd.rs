@@ -11,7 +11,8 @@
 //! - TPVs without `time` (gpsd's report of a GGA before any RMC supplied a date) cannot be
 //!   placed on an epoch; they are counted and skipped.
 //! - For every time whose last TPV has mode 2 or 3: canav must have a fix at the same time
-//!   (millisecond), lat and lon within 1e-6 deg, the same mode; altMSL within 1e-4 m when gpsd
+//!   (millisecond), lat and lon within 1e-6 deg, the same mode; the GGA quality must map to
+//!   gpsd's `status` (1 GPS, 2 DGPS, 4 RTK fixed -> 3, 5 RTK float -> 4, 6 DR -> 5); altMSL within 1e-4 m when gpsd
 //!   reports it; altHAE within 1e-4 m when gpsd reports it; speed within 6e-4 m/s and course
 //!   within 1e-4 deg when the TPV has `track` (i.e. gpsd took them from RMC/VTG rather than
 //!   differencing positions); gpsd prints 3-4 decimals, hence the tolerances.
@@ -143,6 +144,8 @@ fn listed(log: &str, kind: Kind) -> BTreeSet<i64> {
 #[derive(Debug, Clone)]
 struct Tpv {
     mode: u64,
+    /// gpsd omits `status` for a plain GPS fix (1).
+    status: u64,
     lat: Option<f64>,
     lon: Option<f64>,
     alt_hae: Option<f64>,
@@ -182,6 +185,7 @@ fn read_chk(log: &str) -> Chk {
                     t,
                     Tpv {
                         mode: v["mode"].as_u64().unwrap(),
+                        status: v["status"].as_u64().unwrap_or(1),
                         lat: v["lat"].as_f64(),
                         lon: v["lon"].as_f64(),
                         alt_hae: v["altHAE"].as_f64(),
@@ -209,6 +213,19 @@ fn read_chk(log: &str) -> Chk {
 
 fn mode_num(m: FixMode) -> u64 {
     m as u64
+}
+
+/// GGA quality -> gpsd TPV `status` (gpsd.h STATUS_*): GPS 1, DGPS 2, RTK fixed 3, RTK float 4,
+/// dead reckoning 5. Other qualities have no fixed counterpart and are not compared.
+fn gpsd_status(quality: u8) -> Option<u64> {
+    match quality {
+        1 => Some(1),
+        2 => Some(2),
+        4 => Some(3),
+        5 => Some(4),
+        6 => Some(5),
+        _ => None,
+    }
 }
 
 fn close(a: Option<f64>, b: Option<f64>, tol: f64) -> bool {
@@ -294,6 +311,12 @@ fn compare_log(log: &str, failures: &mut Vec<String>) -> Figures {
             mode_num(f.mode) == g.mode,
             format!("mode {:?} vs gpsd {}", f.mode, g.mode),
         );
+        if let Some(status) = gpsd_status(f.quality) {
+            check(
+                status == g.status,
+                format!("quality {} vs gpsd status {}", f.quality, g.status),
+            );
+        }
         if g.alt_msl.is_some() {
             check(
                 close(f.alt_msl_m, g.alt_msl, 1e-4),
