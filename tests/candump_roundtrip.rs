@@ -61,7 +61,7 @@ fn parse_frame(line: &str) -> CanFrame {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(2000))]
+    #![proptest_config(ProptestConfig::with_cases(5000))]
 
     #[test]
     fn format_parse_round_trip(f in arb_frame()) {

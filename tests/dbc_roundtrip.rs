@@ -73,7 +73,7 @@ fn the_files_cover_what_the_properties_need() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(4000))]
+    #![proptest_config(ProptestConfig::with_cases(20_000))]
 
     #[test]
     fn encode_of_decode_is_bit_exact(k in any::<prop::sample::Index>(), bytes in prop::collection::vec(any::<u8>(), 64)) {

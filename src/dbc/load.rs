@@ -47,7 +47,11 @@ impl Dbc {
 
     /// Parses DBC text.
     pub fn parse(text: &str) -> Result<Dbc, DbcError> {
-        let ast = can_dbc::Dbc::try_from(text).map_err(|e| DbcError::Parse(e.to_string()))?;
+        // can-dbc asserts some grammar invariants with `expect`; a file that trips one must be
+        // a load error, not a crash of the gateway.
+        let ast = std::panic::catch_unwind(|| can_dbc::Dbc::try_from(text))
+            .map_err(|_| DbcError::Parse("the DBC parser failed on this input".into()))?
+            .map_err(|e| DbcError::Parse(e.to_string()))?;
         let mut warnings = Vec::new();
 
         // can-dbc narrows standard ids to u16, so an out-of-range id such as 1075054137 would
