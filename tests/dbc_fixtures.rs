@@ -98,6 +98,12 @@ fn honda_wheel_speeds_compiled_as_declared() {
     );
     assert!(std::ptr::eq(dbc.message_by_id(0x1D0, false).unwrap(), m));
     assert!(dbc.message_by_id(0x1D0, true).is_none());
+    // The file has `VAL_ 545 ECON_ON_2 ...` for a signal message 545 does not have (cantools
+    // refuses the file for it); canav loads it and says so.
+    assert!(dbc
+        .load_warnings()
+        .iter()
+        .any(|w| w.starts_with("VAL_ 545 ECON_ON_2: no such signal")));
 }
 
 #[test]

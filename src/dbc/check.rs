@@ -9,6 +9,7 @@ use super::signal::{MuxRole, Signal, ValueKind};
 /// One finding of [`lint`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Lint {
+    /// The message concerned; empty for database-level findings.
     pub message: String,
     /// The signal concerned, when the finding is about one.
     pub signal: Option<String>,
@@ -19,6 +20,7 @@ impl std::fmt::Display for Lint {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match &self.signal {
             Some(s) => write!(f, "{}.{}: {}", self.message, s, self.text),
+            None if self.message.is_empty() => f.write_str(&self.text),
             None => write!(f, "{}: {}", self.message, self.text),
         }
     }

@@ -259,6 +259,32 @@ impl Dbc {
             });
         }
 
+        let defined: std::collections::HashSet<(MessageId, &str)> = ast
+            .messages
+            .iter()
+            .flat_map(|m| m.signals.iter().map(move |s| (m.id, s.name.as_str())))
+            .collect();
+        let mut dangling: Vec<String> = value_names
+            .keys()
+            .filter(|k| !defined.contains(*k))
+            .map(|(id, name)| {
+                format!(
+                    "VAL_ {} {name}: no such signal; value table ignored",
+                    id.raw()
+                )
+            })
+            .chain(
+                valtypes
+                    .keys()
+                    .filter(|k| !defined.contains(*k))
+                    .map(|(id, name)| {
+                        format!("SIG_VALTYPE_ {} {name}: no such signal; ignored", id.raw())
+                    }),
+            )
+            .collect();
+        dangling.sort();
+        warnings.extend(dangling);
+
         let mut std_index = vec![NO_MESSAGE; STD_ID_COUNT];
         let mut other_index = HashMap::new();
         let mut by_name = HashMap::new();
