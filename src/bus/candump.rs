@@ -10,7 +10,10 @@
 //!
 //! This follows `parse_canframe()`/`sprint_canframe()` of can-utils' `lib.c`. The reader never
 //! panics: malformed lines are counted with their line number and reason, and blank lines and
-//! `#`/`;` comment lines are ignored.
+//! `#`/`;` comment lines are ignored. It knows nothing of DBC semantics or of SocketCAN.
+//!
+//! The writer emits BRS/ESI in the CAN FD flags nibble (not FDF, which newer kernels add and
+//! the reader accepts), so its output parses back to the same frame.
 
 use std::fmt;
 use std::io::{self, BufRead, Write};
