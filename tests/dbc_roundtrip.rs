@@ -129,3 +129,124 @@ proptest! {
         }
     }
 }
+
+/// Re-encodes one frame from its decoded values and compares the covered bits.
+fn reencode_matches(m: &Message, frame: &[u8]) -> Result<(), String> {
+    let page = m.active_page(frame).map_err(|e| e.to_string())?;
+    let mut phys = Vec::new();
+    m.decode(frame, &mut phys).map_err(|e| e.to_string())?;
+    if phys.iter().any(|(_, v)| v.is_nan()) {
+        return Ok(());
+    }
+    let (exact, wide): (Vec<_>, Vec<_>) = phys
+        .into_iter()
+        .partition(|(i, _)| exact_in_f64(&m.signals()[*i]));
+    let mut buf = vec![0u8; m.size()];
+    m.encode_with(&exact, &mut buf, RangeCheck::RawOnly)
+        .map_err(|e| e.to_string())?;
+    let mut raw = Vec::new();
+    m.decode_raw(frame, &mut raw).map_err(|e| e.to_string())?;
+    raw.retain(|(i, _)| wide.iter().any(|(j, _)| i == j));
+    m.encode_raw(&raw, &mut buf).map_err(|e| e.to_string())?;
+    let mask = m.covered_bits(page);
+    for b in 0..m.size() {
+        if buf[b] & mask[b] != frame[b] & mask[b] || buf[b] & !mask[b] != 0 {
+            return Err(format!(
+                "{} byte {b} page {page:?}: {:02X?} -> {:02X?}",
+                m.name(),
+                frame,
+                buf
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Deterministic complement of the property tests: every message with fixed bit patterns on
+/// every multiplexer page, every signal at both ends and the middle of its encodable range.
+#[test]
+fn every_message_and_signal_round_trips() {
+    let mut failures = Vec::new();
+    let mut checked = 0;
+    for m in messages() {
+        let pages: Vec<Option<u64>> = match m.multiplexor() {
+            None => vec![None],
+            Some(_) => {
+                let mut p: Vec<u64> = m
+                    .signals()
+                    .iter()
+                    .filter_map(|s| match s.mux() {
+                        MuxRole::Multiplexed(p) => Some(p),
+                        _ => None,
+                    })
+                    .collect();
+                p.sort();
+                p.dedup();
+                p.into_iter().map(Some).collect()
+            }
+        };
+        for page in pages {
+            for pattern in [0x00u8, 0xFF, 0x55, 0xAA, 0x0F, 0xF0] {
+                let mut frame = vec![pattern; m.size()];
+                if let (Some(p), Some(mux)) = (page, m.multiplexor()) {
+                    let ms = &m.signals()[mux];
+                    m.encode_with(
+                        &[(mux, p as f64 * ms.factor() + ms.offset())],
+                        &mut frame,
+                        RangeCheck::RawOnly,
+                    )
+                    .unwrap();
+                    assert_eq!(m.active_page(&frame).unwrap(), Some(p));
+                }
+                checked += 1;
+                if let Err(e) = reencode_matches(m, &frame) {
+                    failures.push(e);
+                }
+            }
+        }
+        for (i, s) in m.signals().iter().enumerate() {
+            let Some((lo, hi)) = s.encodable_range() else {
+                continue;
+            };
+            if s.factor() == 0.0 || !exact_in_f64(s) && s.kind() != ValueKind::Float64 {
+                continue;
+            }
+            for v in [lo, hi, 0.5 * (lo + hi)] {
+                let mut buf = vec![0u8; m.size()];
+                if let (MuxRole::Multiplexed(p), Some(mux)) = (s.mux(), m.multiplexor()) {
+                    let ms = &m.signals()[mux];
+                    m.encode_with(
+                        &[(mux, p as f64 * ms.factor() + ms.offset())],
+                        &mut buf,
+                        RangeCheck::RawOnly,
+                    )
+                    .unwrap();
+                }
+                checked += 1;
+                match m.encode_indexed(&[(i, v)], &mut buf) {
+                    Ok(()) => {
+                        let back = m.decode_signal(i, &buf).unwrap().unwrap();
+                        let step = if matches!(s.kind(), ValueKind::Float32 | ValueKind::Float64) {
+                            1e-6 * v.abs()
+                        } else {
+                            0.5 * s.factor().abs() * (1.0 + 1e-9)
+                        };
+                        if (back - v).abs() > step {
+                            failures.push(format!("{}.{}: {v} -> {back}", m.name(), s.name()));
+                        }
+                    }
+                    Err(e) => failures.push(format!("{}.{}: {v}: {e}", m.name(), s.name())),
+                }
+            }
+        }
+    }
+    println!(
+        "{checked} frames/values checked, {} failures",
+        failures.len()
+    );
+    assert!(
+        failures.is_empty(),
+        "{:#?}",
+        &failures[..failures.len().min(20)]
+    );
+}
