@@ -47,7 +47,11 @@ impl Dbc {
 
     /// Parses DBC text.
     pub fn parse(text: &str) -> Result<Dbc, DbcError> {
-        let ast = can_dbc::Dbc::try_from(text).map_err(|e| DbcError::Parse(e.to_string()))?;
+        // can-dbc asserts some grammar invariants with `expect`; a file that trips one must be
+        // a load error, not a crash of the gateway.
+        let ast = std::panic::catch_unwind(|| can_dbc::Dbc::try_from(text))
+            .map_err(|_| DbcError::Parse("the DBC parser failed on this input".into()))?
+            .map_err(|e| DbcError::Parse(e.to_string()))?;
         let mut warnings = Vec::new();
 
         // can-dbc narrows standard ids to u16, so an out-of-range id such as 1075054137 would
@@ -254,6 +258,32 @@ impl Dbc {
                 multiplexor,
             });
         }
+
+        let defined: std::collections::HashSet<(MessageId, &str)> = ast
+            .messages
+            .iter()
+            .flat_map(|m| m.signals.iter().map(move |s| (m.id, s.name.as_str())))
+            .collect();
+        let mut dangling: Vec<String> = value_names
+            .keys()
+            .filter(|k| !defined.contains(*k))
+            .map(|(id, name)| {
+                format!(
+                    "VAL_ {} {name}: no such signal; value table ignored",
+                    id.raw()
+                )
+            })
+            .chain(
+                valtypes
+                    .keys()
+                    .filter(|k| !defined.contains(*k))
+                    .map(|(id, name)| {
+                        format!("SIG_VALTYPE_ {} {name}: no such signal; ignored", id.raw())
+                    }),
+            )
+            .collect();
+        dangling.sort();
+        warnings.extend(dangling);
 
         let mut std_index = vec![NO_MESSAGE; STD_ID_COUNT];
         let mut other_index = HashMap::new();
