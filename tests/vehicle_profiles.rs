@@ -48,7 +48,7 @@ fn garbage_profiles_are_clear_errors() {
     let cases: &[(&str, &str)] = &[
         ("not toml at all [[[", "not valid TOML"),
         ("[vehicle]\nname='x'\n", "missing field"),
-        ("[vehicle]\nname='x'\nbus=[]\n", "at least one"),
+        ("bus=[]\n[vehicle]\nname='x'\n", "at least one"),
         (
             "[vehicle]\nname='x'\n[[bus]]\nname='can0'\ndbc='../../dbc/opendbc/toyota_rav4_2017_pt_generated.dbc'\n[vehicle_speed]\nbus='can9'\nmessage='SPEED'\nsignal='SPEED'\n",
             "not declared",
@@ -103,8 +103,9 @@ fn honda_civic_log_decodes_with_physical_conventions() {
     let (events, dec) = decode_all(&root().join("config/vehicles/honda_civic_hatchback_2017.toml"), &log);
     let st = dec.stats();
     let bus = &st.buses["can0"];
-    assert!(bus.frames > 28_000, "{bus:?}");
-    assert!(bus.decoded > 20_000, "{bus:?}");
+    // Counts from cantools on the same log (tests/data/cantools/honda_real_stats.json): 28,835
+    // frames of which 16,032 have an id the DBC defines.
+    assert_eq!((bus.frames, bus.decoded, bus.unknown_id), (28_835, 16_032, 12_803), "{bus:?}");
     assert_eq!(bus.rejected.values().sum::<u64>(), 0, "no Honda frame should be rejected: {bus:?}");
     // Events are time-ordered.
     assert!(events.windows(2).all(|w| w[0].t <= w[1].t));

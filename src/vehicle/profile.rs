@@ -188,7 +188,7 @@ impl VehicleProfile {
     /// Parses a profile from text; relative DBC paths resolve against `base_dir`.
     pub fn parse(text: &str, base_dir: &Path) -> Result<Self, VehicleError> {
         let mut p: VehicleProfile = toml::from_str(text).map_err(|source| VehicleError::Toml {
-            path: PathBuf::new(),
+            path: PathBuf::from("<text>"),
             source: Box::new(source),
         })?;
         p.base_dir = base_dir.to_path_buf();
