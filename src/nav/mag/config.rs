@@ -1,34 +1,187 @@
-//! Tunables of the magnetometer pipeline.
+//! Tunables of the magnetometer pipeline (spec §4, §8 rows 15-21), all with serde defaults so a
+//! profile or config file only names what it changes.
 
 use serde::{Deserialize, Serialize};
 
-/// Configuration of [`super::MagProcessor`]. Every field has a serde default.
+use super::calibration::CalibrationMethod;
+
+/// How the sensor axes map into the body frame (x right, y forward, z up). Applied to every raw
+/// sample before anything else. This is the fix for an axis-check failure
+/// ([`super::AxisCheck`] in [`super::MagStats::axis_check`]):
+/// `reversed` → `flip_x = flip_y = true`; `mirrored` → flip the one wrong axis (usually the
+/// one whose sign the DBC got wrong; if the heading then reads reversed, flip the other one instead);
+/// `rotated` by +90° / −90° → `swap_xy` plus one flip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(default)]
+pub struct MagMounting {
+    /// Exchange the x and y inputs (before the flips). Default false.
+    pub swap_xy: bool,
+    /// Negate x. Default false.
+    pub flip_x: bool,
+    /// Negate y. Default false.
+    pub flip_y: bool,
+    /// Negate z. Default false.
+    pub flip_z: bool,
+}
+
+impl MagMounting {
+    pub fn apply(&self, h: [f64; 3]) -> [f64; 3] {
+        let (mut x, mut y, mut z) = if self.swap_xy {
+            (h[1], h[0], h[2])
+        } else {
+            (h[0], h[1], h[2])
+        };
+        if self.flip_x {
+            x = -x;
+        }
+        if self.flip_y {
+            y = -y;
+        }
+        if self.flip_z {
+            z = -z;
+        }
+        [x, y, z]
+    }
+}
+
+/// Configuration of [`super::MagProcessor`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct MagConfig {
-    /// Nominal magnetometer sample rate, Hz. Default 50 (the thesis's HMC5883L rate).
-    pub sample_rate_hz: f64,
-    /// DCT window length N, samples. Default 64 (1.28 s at 50 Hz).
+    // --- de-noising (spec §4.2 stage 1) ---
+    /// DCT window length N, samples. Default 64 (1.28 s at 50 Hz). Longer windows cost latency.
     pub dct_window: usize,
-    /// DCT cut-off f_c, Hz. Default 5 (spec §4.2 [D]).
+    /// Samples between window transforms. Default 8. Latency ≤ N/2 + hop/2 − 1 samples
+    /// (35 samples = 0.70 s at the defaults); [`super::MagAzimuth::t`] carries it.
+    pub dct_hop: usize,
+    /// DCT cut-off f_c, Hz: keep coefficients k ≤ 2N·f_c/f_s. Default 5 (thesis: vehicle dynamics
+    /// 0-5 Hz). f_s is measured from the window's timestamps.
     pub cutoff_hz: f64,
-    /// Maximum emitted azimuth rate, Hz. Default 1.
+    /// Hard-threshold kept DCT coefficients at or above this frequency at `shrink_k` robust noise
+    /// sigmas (outlier/spike suppression); `None` disables it. Default `Some(1.0)`.
+    pub shrink_from_hz: Option<f64>,
+    /// Shrinkage threshold in noise sigmas. Default 3.
+    pub shrink_k: f64,
+    /// A larger time step than this resets the DCT window (it assumes uniform sampling), s.
+    /// Default 0.25.
+    pub max_gap_s: f64,
+
+    // --- calibration (spec §4.2 stage 2, §4.3) ---
+    /// Heading bins of the learning set. Default 36 (10° each).
+    pub cal_bins: usize,
+    /// De-noised samples needed in every bin. Default 25 (0.5 s at 50 Hz per 10°: a full turn at
+    /// ≤ 20°/s; ≥ 900 samples = 18 s of 50 Hz data in total).
+    pub cal_min_samples_per_bin: u64,
+    /// Samples kept per bin (most recent). Default 100.
+    pub cal_max_samples_per_bin: usize,
+    /// Samples with |pitch| or |roll| above this are not learned, degrees. Default 5.
+    pub cal_max_tilt_deg: f64,
+    /// Bins not updated for this long are emptied, s. Default 1800.
+    pub cal_max_bin_age_s: f64,
+    /// Ellipse estimator. Default `least-squares`; `min-max` is the thesis-literal method.
+    pub cal_method: CalibrationMethod,
+    /// A learned calibration is rejected if its radial residual RMS (normalised) exceeds this.
+    /// Default 0.05.
+    pub cal_max_fit_rms: f64,
+    /// … or if s_x/s_y is outside [1/r, r]. Default 2.
+    pub cal_max_axis_ratio: f64,
+    /// Learn a constant heading offset (mounting yaw) from the axis check. Default false: the
+    /// offset also contains the reference's own errors (GNSS course), so it is opt-in.
+    pub cal_learn_heading_offset: bool,
+    /// Learn calibrations online at all (false: only `set_calibration`). Default true.
+    pub learn_online: bool,
+    /// Sensor axis mapping into the body frame. Default identity.
+    pub mounting: MagMounting,
+
+    // --- gating (spec §4.4) ---
+    /// Accepted range of the normalised levelled horizontal norm. Default [0.8, 1.2].
+    pub norm_gate: [f64; 2],
+    /// Reject samples while |ω_z| exceeds this, °/s. Default 30 (sharp turns: tilt and lag
+    /// errors, thesis §4.4).
+    pub max_yaw_rate_dps: f64,
+    /// Reject when the de-noised heading rate disagrees with −ω_z by more than this, °/s (the field
+    /// moved, not the car: trucks, bridges). Default 10.
+    pub max_heading_rate_mismatch_dps: f64,
+    /// Reject when the normalised horizontal norm changes faster than this, 1/s. Default 0.5.
+    pub max_norm_rate_per_s: f64,
+    /// After a field-rate rejection keep rejecting for this long, s. Default 1.
+    pub disturbance_holdoff_s: f64,
+
+    // --- output ---
+    /// Maximum emitted azimuth rate, Hz; samples of one interval are averaged. Default 1
+    /// (spec §8 row 10).
     pub update_rate_hz: f64,
-    /// Base 1-sigma of the magnetic azimuth, degrees. Default 3.
+    /// An interval emits only with at least this fraction of the samples expected at the measured
+    /// rate. Default 0.25.
+    pub min_interval_fill: f64,
+    /// Base 1-sigma of one magnetic azimuth, degrees. Default 3. Inflated near the gate limits and
+    /// by the spread within the interval; the WMM declination σ is added in quadrature.
     pub sigma_deg: f64,
     /// 1-sigma of a CAN compass heading, degrees. Default 5.
     pub compass_sigma_deg: f64,
+    /// Outside the bundled WMM epochs (2020-2029) evaluate at the nearest valid date (σ_D inflated
+    /// by 0.2°/year) instead of emitting nothing. Default true.
+    pub clamp_wmm_date: bool,
 }
 
 impl Default for MagConfig {
     fn default() -> Self {
         MagConfig {
-            sample_rate_hz: 50.0,
             dct_window: 64,
+            dct_hop: 8,
             cutoff_hz: 5.0,
+            shrink_from_hz: Some(1.0),
+            shrink_k: 3.0,
+            max_gap_s: 0.25,
+            cal_bins: 36,
+            cal_min_samples_per_bin: 25,
+            cal_max_samples_per_bin: 100,
+            cal_max_tilt_deg: 5.0,
+            cal_max_bin_age_s: 1800.0,
+            cal_method: CalibrationMethod::LeastSquares,
+            cal_max_fit_rms: 0.05,
+            cal_max_axis_ratio: 2.0,
+            cal_learn_heading_offset: false,
+            learn_online: true,
+            mounting: MagMounting::default(),
+            norm_gate: [0.8, 1.2],
+            max_yaw_rate_dps: 30.0,
+            max_heading_rate_mismatch_dps: 10.0,
+            max_norm_rate_per_s: 0.5,
+            disturbance_holdoff_s: 1.0,
             update_rate_hz: 1.0,
+            min_interval_fill: 0.25,
             sigma_deg: 3.0,
             compass_sigma_deg: 5.0,
+            clamp_wmm_date: true,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_toml_keeps_defaults() {
+        let c: MagConfig = toml::from_str("dct_window = 128\n[mounting]\nflip_x = true\n").unwrap();
+        assert_eq!(c.dct_window, 128);
+        assert!(c.mounting.flip_x && !c.mounting.flip_y);
+        assert_eq!(c.update_rate_hz, 1.0);
+        assert!(toml::from_str::<MagConfig>("dct_window = \"x\"").is_err());
+    }
+
+    #[test]
+    fn mounting_maps_axes() {
+        let m = MagMounting {
+            swap_xy: true,
+            flip_x: true,
+            ..Default::default()
+        };
+        assert_eq!(m.apply([1.0, 2.0, 3.0]), [-2.0, 1.0, 3.0]);
+        assert_eq!(
+            MagMounting::default().apply([1.0, 2.0, 3.0]),
+            [1.0, 2.0, 3.0]
+        );
     }
 }

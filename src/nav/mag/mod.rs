@@ -1,40 +1,42 @@
-//! Magnetometer processing (spec §4): raw body-frame field → de-noised (DCT-IDCT, §4.2 stage 1)
-//! → 2D hard/soft-iron normalisation learned online (§4.2 stage 2, §4.3) → tilt compensation with
-//! the RISS pitch/roll → magnetic heading → true azimuth with the WMM declination → gating and
-//! decimation into [`MagAzimuth`] measurements for the EKF (§3.5 (b)).
+//! Magnetometer processing (spec §4, thesis Chapter 3): raw body-frame field → DCT-IDCT de-noising
+//! ([`dct`], §4.2 stage 1) → 2D hard/soft-iron normalisation learned online while GNSS is good or
+//! loaded from a file ([`calibration`], §4.2 stage 2, §4.3) → tilt compensation with the RISS pitch
+//! and roll and magnetic heading ([`azimuth`]) → true azimuth with the World Magnetic Model
+//! declination ([`declination`]) → norm / turn-rate / field-rate gating and decimation
+//! ([`decimate`]) into [`MagAzimuth`] measurements for the EKF azimuth update (§3.5 (b)).
+//! A compass-heading-only CAN signal takes the short path through [`MagProcessor::push_compass`].
 //!
-//! The module is pure (no I/O, no clock): time comes with every sample, and the calibration can be
+//! How much data calibration needs: one full 360° of heading while the navigator supplies a
+//! reference azimuth, with every 10° bin holding ≥ 25 de-noised samples (0.5 s at 50 Hz), i.e. a
+//! loop or circle driven at ≤ 20°/s — at least 18 s of turning, typically 30-60 s of town driving.
+//! Until then no magnetic azimuth is emitted (`rejected_not_calibrated`).
+//!
+//! The module is pure (no I/O, no clock): time comes with every sample, and the calibration is
 //! persisted by the caller through serde ([`MagCalibration`]).
 
+pub mod azimuth;
+pub mod calibration;
 mod config;
+pub mod dct;
+pub mod decimate;
+pub mod declination;
 mod processor;
 
-pub use config::MagConfig;
-pub use processor::{MagAzimuth, MagCalibration, MagContext, MagProcessor, MagStats};
+pub use calibration::{AxisCheck, CalibrationMethod, MagCalibration};
+pub use config::{MagConfig, MagMounting};
+pub use declination::{decimal_year_from_unix, declination_rad, wmm_field, WmmField};
+pub use processor::{MagAzimuth, MagContext, MagProcessor, MagStats};
 
 use thiserror::Error;
 
 /// Errors of the magnetometer module.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MagError {
-    /// The World Magnetic Model could not be evaluated (date outside the bundled epochs,
-    /// invalid latitude/longitude/height, NaN input).
+    /// The World Magnetic Model refused the query (date outside the bundled 2020-2029 epochs,
+    /// latitude or height out of range).
     #[error("world magnetic model: {0}")]
-    Wmm(String),
-}
-
-/// Magnetic declination D (radians, east positive) from the World Magnetic Model.
-pub fn declination_rad(
-    lat_rad: f64,
-    lon_rad: f64,
-    height_m: f64,
-    decimal_year: f64,
-) -> Result<f64, MagError> {
-    let _ = (lat_rad, lon_rad, height_m, decimal_year);
-    Err(MagError::Wmm("not yet implemented".into()))
-}
-
-/// Decimal year (e.g. 2026.95) of a unix time, proleptic Gregorian UTC, without leap seconds.
-pub fn decimal_year_from_unix(t_unix: f64) -> f64 {
-    1970.0 + t_unix / (365.2425 * 86400.0)
+    Wmm(#[from] world_magnetic_model::Error),
+    /// A NaN/infinite or out-of-range input.
+    #[error("invalid {0}")]
+    InvalidInput(&'static str),
 }
