@@ -17,17 +17,20 @@
 //!   be extreme, and degrades gracefully with noise; min/max of bin means is kept as the
 //!   thesis-literal option and as a cross-check.
 //!
-//! Learning (spec §4.3 [D]): while the navigator supplies a reference azimuth (GNSS good), samples
-//! with small tilt (the 2D model ignores the vertical field leaking into the horizontal axes when the
-//! vehicle is tilted: 1° of roll moves `h_x` by `tan(dip)·1.7 %` of H) are binned by reference
-//! heading. A set is complete when every bin (36 × 10° by default) holds at least
-//! `min_samples_per_bin` samples (25 by default = 0.5 s of 50 Hz data per bin), i.e. at least one
-//! full 360° turn: 900 de-noised samples (18 s at 50 Hz) at the very least, in practice one loop or
-//! two to four 90° turns of each direction, driven at most at 20°/s so that every 10° bin gets its
-//! half second. Bins older than `max_bin_age_s` are emptied so a set is never mixed from very
-//! different magnetic environments (load changes, different vehicle configuration). A complete set
-//! produces a calibration, which replaces the active one if it passes the quality and axis checks,
-//! and learning starts over (re-learning whenever a new full-coverage set exists).
+//! Learning (spec §4.3 [D]): while the navigator supplies a reference azimuth (GNSS good), nearly
+//! level samples (|pitch|, |roll| ≤ 5° by default) are binned by reference heading; each bin keeps
+//! its most recent 100 samples. A set is complete when every bin (36 × 10° by default) holds at
+//! least `min_samples_per_bin` samples (25 by default = 0.5 s of 50 Hz data per bin), i.e. at least
+//! one full 360° turn: 900 de-noised samples (18 s at 50 Hz) at the very least, in practice one loop
+//! or circle, or several 90° turns covering all headings, driven at ≤ 20°/s so that every 10° bin
+//! gets its half second. Bins older than `max_bin_age_s` are emptied so a set is never mixed from
+//! very different magnetic environments. A complete set produces a calibration, which replaces the
+//! active one if it passes the quality and axis checks, and learning starts over (re-learning
+//! whenever a new full-coverage set exists).
+//!
+//! Tilt: the vertical field leaks into the horizontal body axes (see [`CalibrationLearner::estimate`]);
+//! the leak is predicted from the WMM and removed before the fit, so the ellipse is that of the
+//! level field even on cambered roads.
 //!
 //! `c_z` (needed only for tilt compensation): the hard-iron offset of the vertical axis, from the
 //! mean `h_z` of the same (nearly level) samples minus the expected vertical field
