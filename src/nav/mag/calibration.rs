@@ -265,13 +265,14 @@ impl CalibrationLearner {
 
     /// Add a sample; returns false if it was not usable for learning (tilt, NaN).
     pub fn add(&mut self, s: &LearnSample) -> bool {
-        if !(s.pitch_rad.abs() <= self.spec.max_tilt_rad
-            && s.roll_rad.abs() <= self.spec.max_tilt_rad)
-            || !s.reference_azimuth_rad.is_finite()
-            || !s.declination_rad.is_finite()
-            || !s.t.is_finite()
-            || s.h.iter().any(|v| !v.is_finite())
-        {
+        // Written so that NaN attitudes fail the test.
+        let level = s.pitch_rad.abs() <= self.spec.max_tilt_rad
+            && s.roll_rad.abs() <= self.spec.max_tilt_rad;
+        let finite = s.reference_azimuth_rad.is_finite()
+            && s.declination_rad.is_finite()
+            && s.t.is_finite()
+            && s.h.iter().all(|v| v.is_finite());
+        if !(level && finite) {
             return false;
         }
         for b in self.bins.iter_mut() {
@@ -318,7 +319,7 @@ impl CalibrationLearner {
             .flat_map(|b| b.samples.iter())
             .map(|s| s.h[0].abs().max(s.h[1].abs()))
             .fold(0.0, f64::max);
-        if !(scale > 0.0) {
+        if !positive(scale) {
             return None;
         }
         let mut s_xy: Option<[f64; 2]> = None;
@@ -450,9 +451,10 @@ impl CalibrationLearner {
             return (LearnOutcome::BadFit, None);
         };
         let ratio = cal.half_range[0] / cal.half_range[1];
-        if !(cal.fit_rms <= self.spec.max_fit_rms)
-            || !(ratio <= self.spec.max_axis_ratio && ratio >= 1.0 / self.spec.max_axis_ratio)
-        {
+        let plausible = cal.fit_rms <= self.spec.max_fit_rms
+            && ratio <= self.spec.max_axis_ratio
+            && ratio >= 1.0 / self.spec.max_axis_ratio;
+        if !plausible {
             return (LearnOutcome::BadFit, Some(cal));
         }
         match cal.axis_check {
@@ -466,6 +468,11 @@ impl CalibrationLearner {
             None => (LearnOutcome::BadFit, Some(cal)),
         }
     }
+}
+
+/// `x > 0`, false for NaN.
+fn positive(x: f64) -> bool {
+    x > 0.0
 }
 
 fn mean2(v: &[[f64; 2]]) -> [f64; 2] {
@@ -512,11 +519,11 @@ fn fit_ellipse(
             }
             let p = m.lu().solve(&v)?;
             let (bb, c, d, e) = (p[0], p[1], p[2], p[3]);
-            if !(bb > 0.0) {
+            if !positive(bb) {
                 return None;
             }
             let g = c * c / 4.0 + d * d / (4.0 * bb) - e;
-            if !(g > 0.0) {
+            if !positive(g) {
                 return None;
             }
             (
@@ -609,6 +616,12 @@ mod tests {
             let s_true = GAIN[i] * H_NT;
             let e_c = (cal.center[i] - HARD[i]).abs() / s_true;
             let e_s = (cal.half_range[i] / s_true - 1.0).abs();
+            eprintln!(
+                "{:?} axis {i}: centre {:.3} %, half range {:.3} %",
+                cal.method,
+                100.0 * e_c,
+                100.0 * e_s
+            );
             assert!(e_c < tol, "axis {i}: centre error {:.3} %", 100.0 * e_c);
             assert!(e_s < tol, "axis {i}: half-range error {:.3} %", 100.0 * e_s);
         }

@@ -180,11 +180,12 @@ impl MagProcessor {
     /// Feed one raw sample (body frame x right, y forward, z up, any consistent unit).
     pub fn push_raw(&mut self, t: f64, xyz: [f64; 3], ctx: &MagContext) -> Option<MagAzimuth> {
         self.stats.samples += 1;
-        if !t.is_finite()
-            || xyz.iter().any(|v| !v.is_finite())
-            || !(ctx.pitch_rad.is_finite() && ctx.roll_rad.is_finite())
-            || !ctx.yaw_rate_rps.is_finite()
-        {
+        let finite = t.is_finite()
+            && xyz.iter().all(|v| v.is_finite())
+            && ctx.pitch_rad.is_finite()
+            && ctx.roll_rad.is_finite()
+            && ctx.yaw_rate_rps.is_finite();
+        if !finite {
             self.stats.rejected_nan += 1;
             return self.pending.pop_front();
         }
