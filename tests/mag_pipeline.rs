@@ -490,3 +490,29 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn mounting_yaw_is_learned_when_enabled() {
+    // Sensor yawed by 4° in its mount: rotate the horizontal sensor axes.
+    fn yawed(h: [f64; 3]) -> [f64; 3] {
+        let (s, c) = 4f64.to_radians().sin_cos();
+        [c * h[0] - s * h[1], s * h[0] + c * h[1], h[2]]
+    }
+    let d = town_drive();
+    let e = env();
+    let mean_abs = |cfg: MagConfig| {
+        let mut p = MagProcessor::new(cfg);
+        let out = run(&mut p, &d, &e, 70.0, 200.0, yawed, |_| [0.0; 3]);
+        let errs = errors_deg(&d, &out, 0.0);
+        assert!(!errs.is_empty());
+        errs.iter().map(|x| x.abs()).sum::<f64>() / errs.len() as f64
+    };
+    let plain = mean_abs(MagConfig::default());
+    let learned = mean_abs(MagConfig {
+        cal_learn_heading_offset: true,
+        ..Default::default()
+    });
+    eprintln!("mean |error|: {plain:.2}° fixed mount, {learned:.2}° with learned offset");
+    assert!(plain > 2.5, "{plain}");
+    assert!(learned < 1.0, "{learned}");
+}

@@ -584,6 +584,18 @@ mod tests {
     /// One full turn at `rate_dps` sampled at 50 Hz with white noise of `noise_nt` per axis
     /// (the residual noise after DCT de-noising) and ±1° of road tilt.
     fn turn(learner: &mut CalibrationLearner, rate_dps: f64, noise_nt: f64, seed: u64) -> f64 {
+        turn_tilted(learner, rate_dps, noise_nt, seed, 0.0, true)
+    }
+
+    /// As [`turn`], with a constant crossfall roll added and the WMM vertical field optional.
+    fn turn_tilted(
+        learner: &mut CalibrationLearner,
+        rate_dps: f64,
+        noise_nt: f64,
+        seed: u64,
+        crossfall_deg: f64,
+        with_wmm: bool,
+    ) -> f64 {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let nd = Normal::new(0.0, noise_nt).unwrap();
         let n = (360.0 / rate_dps * 50.0) as usize + 10;
@@ -592,7 +604,7 @@ mod tests {
             t = i as f64 / 50.0;
             let az = wrap_2pi((30.0 + rate_dps * t).to_radians());
             let pitch = (1.0f64).to_radians() * (0.3 * t).sin();
-            let roll = (1.0f64).to_radians() * (0.5 * t).cos();
+            let roll = (crossfall_deg + (0.5 * t).cos()).to_radians();
             let mut h = sensor(az, pitch, roll);
             for v in h.iter_mut() {
                 *v += nd.sample(&mut rng);
@@ -604,7 +616,7 @@ mod tests {
                 roll_rad: roll,
                 reference_azimuth_rad: az,
                 declination_rad: D_DEG.to_radians(),
-                expected_u_z: Some(-Z_NT / H_NT),
+                expected_u_z: with_wmm.then_some(-Z_NT / H_NT),
             });
         }
         t
@@ -654,6 +666,22 @@ mod tests {
         }
         // Learning restarts after a finished set.
         assert_eq!(l.coverage_deg(), 0.0);
+    }
+
+    #[test]
+    fn tilt_leak_correction_handles_road_crossfall() {
+        // 2.5° of constant crossfall leaks sin(2.5°)·Z = 15 % of H into h_x on every heading.
+        let mut l = CalibrationLearner::new(spec(CalibrationMethod::LeastSquares));
+        let t = turn_tilted(&mut l, 15.0, 150.0, 21, 2.5, true);
+        let (outcome, cal) = l.finish(t);
+        assert_eq!(outcome, LearnOutcome::Accepted);
+        assert_recovered(&cal.unwrap(), 0.01);
+        // Without the WMM vertical field the leak lands in the hard iron.
+        let mut l = CalibrationLearner::new(spec(CalibrationMethod::LeastSquares));
+        let t = turn_tilted(&mut l, 15.0, 150.0, 21, 2.5, false);
+        let cal = l.finish(t).1.unwrap();
+        let e_cx = (cal.center[0] - HARD[0]).abs() / (GAIN[0] * H_NT);
+        assert!(e_cx > 0.05, "uncorrected centre error only {e_cx}");
     }
 
     #[test]

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::calibration::CalibrationMethod;
+use super::MagError;
 
 /// How the sensor axes map into the body frame (x right, y forward, z up). Applied to every raw
 /// sample before anything else. This is the fix for an axis-check failure
@@ -158,6 +159,91 @@ impl Default for MagConfig {
     }
 }
 
+/// Valid range of the DCT window, samples.
+const DCT_WINDOW_RANGE: (usize, usize) = (8, 4096);
+
+impl MagConfig {
+    /// Report the first value outside its valid range (for config loaders).
+    pub fn validate(&self) -> Result<(), MagError> {
+        let bad = |what: &str| Err(MagError::InvalidConfig(what.to_string()));
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        if !(DCT_WINDOW_RANGE.0..=DCT_WINDOW_RANGE.1).contains(&self.dct_window) {
+            return bad("dct_window must be within 8..=4096");
+        }
+        if self.dct_hop == 0 || self.dct_hop > self.dct_window / 2 {
+            return bad("dct_hop must be within 1..=dct_window/2");
+        }
+        if !pos(self.cutoff_hz) || !pos(self.shrink_k) || !pos(self.max_gap_s) {
+            return bad("cutoff_hz, shrink_k and max_gap_s must be positive");
+        }
+        if self.shrink_from_hz.is_some_and(|f| !pos(f)) {
+            return bad("shrink_from_hz must be positive");
+        }
+        if !(4..=360).contains(&self.cal_bins)
+            || self.cal_min_samples_per_bin == 0
+            || self.cal_max_samples_per_bin < self.cal_min_samples_per_bin as usize
+            || self.cal_max_samples_per_bin > 10_000
+        {
+            return bad(
+                "cal_bins 4..=360, 1 ≤ cal_min_samples_per_bin ≤ cal_max_samples_per_bin ≤ 10000",
+            );
+        }
+        if !pos(self.cal_max_tilt_deg) || !pos(self.cal_max_bin_age_s) || !pos(self.cal_max_fit_rms)
+        {
+            return bad("cal_max_tilt_deg, cal_max_bin_age_s and cal_max_fit_rms must be positive");
+        }
+        if !(self.cal_max_axis_ratio.is_finite() && self.cal_max_axis_ratio >= 1.0) {
+            return bad("cal_max_axis_ratio must be ≥ 1");
+        }
+        let [lo, hi] = self.norm_gate;
+        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < 1.0 && hi > 1.0) {
+            return bad("norm_gate must satisfy 0 ≤ lo < 1 < hi");
+        }
+        if !pos(self.max_yaw_rate_dps)
+            || !pos(self.max_heading_rate_mismatch_dps)
+            || !pos(self.max_norm_rate_per_s)
+            || !(self.disturbance_holdoff_s.is_finite() && self.disturbance_holdoff_s >= 0.0)
+        {
+            return bad("gate limits must be positive");
+        }
+        if !pos(self.update_rate_hz)
+            || !pos(self.sigma_deg)
+            || !pos(self.compass_sigma_deg)
+            || !(0.0..=1.0).contains(&self.min_interval_fill)
+        {
+            return bad(
+                "update_rate_hz, sigma_deg, compass_sigma_deg > 0 and min_interval_fill in [0, 1]",
+            );
+        }
+        Ok(())
+    }
+
+    /// The sizes that drive allocations forced into range, NaN tunables back to their defaults:
+    /// a garbage config degrades, it never panics or exhausts memory.
+    pub fn clamped(&self) -> MagConfig {
+        let d = MagConfig::default();
+        let fix = |x: f64, def: f64| if x.is_finite() && x > 0.0 { x } else { def };
+        let dct_window = self
+            .dct_window
+            .clamp(DCT_WINDOW_RANGE.0, DCT_WINDOW_RANGE.1);
+        let cal_min = self.cal_min_samples_per_bin.clamp(1, 10_000);
+        MagConfig {
+            dct_window,
+            dct_hop: self.dct_hop.clamp(1, dct_window / 2),
+            cutoff_hz: fix(self.cutoff_hz, d.cutoff_hz),
+            shrink_k: fix(self.shrink_k, d.shrink_k),
+            max_gap_s: fix(self.max_gap_s, d.max_gap_s),
+            cal_bins: self.cal_bins.clamp(4, 360),
+            cal_min_samples_per_bin: cal_min,
+            cal_max_samples_per_bin: self.cal_max_samples_per_bin.clamp(cal_min as usize, 10_000),
+            update_rate_hz: fix(self.update_rate_hz, d.update_rate_hz),
+            sigma_deg: fix(self.sigma_deg, d.sigma_deg),
+            compass_sigma_deg: fix(self.compass_sigma_deg, d.compass_sigma_deg),
+            ..self.clone()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,6 +255,28 @@ mod tests {
         assert!(c.mounting.flip_x && !c.mounting.flip_y);
         assert_eq!(c.update_rate_hz, 1.0);
         assert!(toml::from_str::<MagConfig>("dct_window = \"x\"").is_err());
+    }
+
+    #[test]
+    fn validation_and_clamping() {
+        assert!(MagConfig::default().validate().is_ok());
+        let bad = MagConfig {
+            dct_window: 1 << 30,
+            dct_hop: 0,
+            sigma_deg: f64::NAN,
+            ..Default::default()
+        };
+        assert!(matches!(bad.validate(), Err(MagError::InvalidConfig(_))));
+        let c = bad.clamped();
+        assert_eq!(c.dct_window, 4096);
+        assert_eq!(c.dct_hop, 1);
+        assert_eq!(c.sigma_deg, 3.0);
+        assert!(c.validate().is_ok());
+        let gate = MagConfig {
+            norm_gate: [1.1, 0.9],
+            ..Default::default()
+        };
+        assert!(gate.validate().is_err());
     }
 
     #[test]

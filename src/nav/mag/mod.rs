@@ -36,6 +36,9 @@ pub enum MagError {
     /// latitude or height out of range).
     #[error("world magnetic model: {0}")]
     Wmm(#[from] world_magnetic_model::Error),
+    /// A configuration value outside its valid range.
+    #[error("invalid magnetometer config: {0}")]
+    InvalidConfig(String),
     /// A NaN/infinite or out-of-range input.
     #[error("invalid {0}")]
     InvalidInput(&'static str),

@@ -132,7 +132,10 @@ pub struct MagProcessor {
 }
 
 impl MagProcessor {
+    /// Build a processor. Out-of-range values are clamped into their valid ranges (see
+    /// [`MagConfig::validate`] to report them instead).
     pub fn new(cfg: MagConfig) -> Self {
+        let cfg = cfg.clamped();
         let spec = LowPassSpec {
             cutoff_hz: cfg.cutoff_hz,
             shrink_from_hz: cfg.shrink_from_hz,
@@ -388,6 +391,11 @@ impl MagProcessor {
             }
             return;
         };
+        let fit_rms = if cal.fit_rms.is_finite() {
+            cal.fit_rms
+        } else {
+            0.0
+        };
         let u = cal.normalize(d.xyz);
         let (h_right, h_fwd) = level(u, ctx.pitch_rad, ctx.roll_rad);
         let norm = h_right.hypot(h_fwd);
@@ -450,7 +458,10 @@ impl MagProcessor {
         };
         let c_w = ctx.yaw_rate_rps.abs() / w_max.max(1e-9);
         let inflation = 1.0 + 2.0 * c_n * c_n + c_w * c_w + c_f.min(1.0).powi(2);
-        let sigma = (self.cfg.sigma_deg.to_radians() * inflation).hypot(f.sigma_declination_rad);
+        // The calibration's radial residual (normalised units) is, to first order, a heading
+        // error in radians; it adds to the base σ.
+        let sigma_base = self.cfg.sigma_deg.to_radians().hypot(fit_rms);
+        let sigma = (sigma_base * inflation).hypot(f.sigma_declination_rad);
         let azimuth = wrap_2pi(heading + f.declination_rad);
         self.mag_decimator
             .add(d.t, azimuth, sigma, ctx.yaw_rate_rps);
