@@ -196,14 +196,15 @@ impl MagConfig {
             return bad("cal_max_axis_ratio must be ≥ 1");
         }
         let [lo, hi] = self.norm_gate;
-        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < 1.0 && hi > 1.0) {
+        if !((0.0..1.0).contains(&lo) && hi.is_finite() && hi > 1.0) {
             return bad("norm_gate must satisfy 0 ≤ lo < 1 < hi");
         }
-        if !pos(self.max_yaw_rate_dps)
-            || !pos(self.max_heading_rate_mismatch_dps)
-            || !pos(self.max_norm_rate_per_s)
-            || !(self.disturbance_holdoff_s.is_finite() && self.disturbance_holdoff_s >= 0.0)
-        {
+        let gates_ok = pos(self.max_yaw_rate_dps)
+            && pos(self.max_heading_rate_mismatch_dps)
+            && pos(self.max_norm_rate_per_s)
+            && self.disturbance_holdoff_s.is_finite()
+            && self.disturbance_holdoff_s >= 0.0;
+        if !gates_ok {
             return bad("gate limits must be positive");
         }
         if !pos(self.update_rate_hz)
