@@ -17,6 +17,10 @@
 //!   be extreme, and degrades gracefully with noise; min/max of bin means is kept as the
 //!   thesis-literal option and as a cross-check.
 //!
+//! Both are refitted after dropping samples whose radial residual exceeds
+//! `max(0.05, 4 robust sigmas)` (a truck passing during the loop), as long as 7/8 of the bins keep
+//! samples.
+//!
 //! Learning (spec §4.3 [D]): while the navigator supplies a reference azimuth (GNSS good), nearly
 //! level samples (|pitch|, |roll| ≤ 5° by default) are binned by reference heading; each bin keeps
 //! its most recent 100 samples. A set is complete when every bin (36 × 10° by default) holds at
@@ -323,9 +327,12 @@ impl CalibrationLearner {
             return None;
         }
         let mut s_xy: Option<[f64; 2]> = None;
-        let mut ellipse = None;
-        let iterations = if all_uz { 4 } else { 1 };
-        for _ in 0..iterations {
+        let mut ellipse: Option<(f64, f64, f64, f64)> = None;
+        let mut kept: Vec<Vec<[f64; 2]>> = Vec::new();
+        // Pass 1 fits everything; later passes drop outliers (radial residual beyond
+        // max(0.05, 4 robust sigmas) of the previous fit: a truck passing during the loop) and
+        // refine the tilt-leak correction with the previous pass's scales.
+        for _ in 0..4 {
             let corrected: Vec<Vec<[f64; 2]>> = self
                 .bins
                 .iter()
@@ -353,11 +360,16 @@ impl CalibrationLearner {
                         .collect()
                 })
                 .collect();
-            let e = fit_ellipse(&corrected, scale, self.spec.method)?;
+            kept = match ellipse {
+                Some(e) => reject_outliers(&corrected, e)?,
+                None => corrected,
+            };
+            let e = fit_ellipse(&kept, scale, self.spec.method)?;
             s_xy = Some([e.2, e.3]);
-            ellipse = Some((e, corrected));
+            ellipse = Some(e);
         }
-        let ((cx, cy, sx, sy), corrected) = ellipse?;
+        let corrected = kept;
+        let (cx, cy, sx, sy) = ellipse?;
         let s_z = (sx + sy) / 2.0;
         // c_z = mean over bins of mean(h_z − s_z·b_z), b_z the predicted vertical body component.
         let (cz, cz_wmm) = if all_uz {
@@ -389,9 +401,14 @@ impl CalibrationLearner {
             fit_rms: 0.0,
             axis_check: None,
         };
-        let means: Vec<[f64; 2]> = corrected.iter().map(|c| mean2(c)).collect();
+        // Bins emptied by the outlier rejection take no part in the residual and the axis check.
+        let means: Vec<Option<[f64; 2]>> = corrected
+            .iter()
+            .map(|c| (!c.is_empty()).then(|| mean2(c)))
+            .collect();
         let radial: Vec<f64> = means
             .iter()
+            .flatten()
             .map(|m| {
                 let u = cal.normalize([m[0], m[1], 0.0]);
                 u[0].hypot(u[1]) - 1.0
@@ -402,9 +419,16 @@ impl CalibrationLearner {
         Some(cal)
     }
 
-    fn axis_check(&self, cal: &MagCalibration, means: &[[f64; 2]]) -> AxisCheck {
+    fn axis_check(&self, cal: &MagCalibration, means: &[Option<[f64; 2]>]) -> AxisCheck {
         let (mut ds, mut dc, mut ss, mut sc) = (0.0, 0.0, 0.0, 0.0);
-        for (b, m) in self.bins.iter().zip(means) {
+        let mut k = 0usize;
+        for (b, m) in self
+            .bins
+            .iter()
+            .zip(means)
+            .filter_map(|(b, m)| m.map(|m| (b, m)))
+        {
+            k += 1;
             let u = cal.normalize([m[0], m[1], 0.0]);
             // Samples are nearly level (and leak-corrected): the heading of the bin mean without tilt compensation.
             let a_mag = (-u[0]).atan2(u[1]);
@@ -418,7 +442,7 @@ impl CalibrationLearner {
             ss += (a_mag + a_ref).sin();
             sc += (a_mag + a_ref).cos();
         }
-        let k = means.len() as f64;
+        let k = k.max(1) as f64;
         let r_same = ds.hypot(dc) / k;
         let r_mirror = ss.hypot(sc) / k;
         const MIN_R: f64 = 0.9;
@@ -470,6 +494,38 @@ impl CalibrationLearner {
     }
 }
 
+/// Radial residual of a point against an ellipse `(c_x, c_y, s_x, s_y)`.
+fn radial_residual(p: [f64; 2], e: (f64, f64, f64, f64)) -> f64 {
+    ((p[0] - e.0) / e.2).hypot((p[1] - e.1) / e.3) - 1.0
+}
+
+/// Keep the points within `max(0.05, 4·1.4826·MAD)` of the ellipse; `None` if fewer than 7/8 of
+/// the bins keep a sample (the coverage would no longer support the fit).
+fn reject_outliers(bins: &[Vec<[f64; 2]>], e: (f64, f64, f64, f64)) -> Option<Vec<Vec<[f64; 2]>>> {
+    let mut abs_res: Vec<f64> = bins
+        .iter()
+        .flatten()
+        .map(|p| radial_residual(*p, e).abs())
+        .collect();
+    if abs_res.is_empty() {
+        return None;
+    }
+    let mid = abs_res.len() / 2;
+    let (_, median, _) = abs_res.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    let tau = (4.0 * 1.4826 * *median).max(0.05);
+    let kept: Vec<Vec<[f64; 2]>> = bins
+        .iter()
+        .map(|b| {
+            b.iter()
+                .copied()
+                .filter(|p| radial_residual(*p, e).abs() <= tau)
+                .collect()
+        })
+        .collect();
+    let filled = kept.iter().filter(|b| !b.is_empty()).count();
+    (8 * filled >= 7 * bins.len()).then_some(kept)
+}
+
 /// `x > 0`, false for NaN.
 fn positive(x: f64) -> bool {
     x > 0.0
@@ -489,7 +545,11 @@ fn fit_ellipse(
 ) -> Option<(f64, f64, f64, f64)> {
     let r = match method {
         CalibrationMethod::MinMax => {
-            let means: Vec<[f64; 2]> = bins.iter().map(|b| mean2(b)).collect();
+            let means: Vec<[f64; 2]> = bins
+                .iter()
+                .filter(|b| !b.is_empty())
+                .map(|b| mean2(b))
+                .collect();
             let ext = |i: usize| {
                 means.iter().fold((f64::MAX, f64::MIN), |(lo, hi), m| {
                     (lo.min(m[i]), hi.max(m[i]))
@@ -584,7 +644,7 @@ mod tests {
     /// One full turn at `rate_dps` sampled at 50 Hz with white noise of `noise_nt` per axis
     /// (the residual noise after DCT de-noising) and ±1° of road tilt.
     fn turn(learner: &mut CalibrationLearner, rate_dps: f64, noise_nt: f64, seed: u64) -> f64 {
-        turn_tilted(learner, rate_dps, noise_nt, seed, 0.0, true)
+        turn_tilted(learner, rate_dps, noise_nt, seed, 0.0, true, |_| 0.0)
     }
 
     /// As [`turn`], with a constant crossfall roll added and the WMM vertical field optional.
@@ -595,6 +655,7 @@ mod tests {
         seed: u64,
         crossfall_deg: f64,
         with_wmm: bool,
+        bump_x_nt: fn(f64) -> f64,
     ) -> f64 {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let nd = Normal::new(0.0, noise_nt).unwrap();
@@ -609,6 +670,7 @@ mod tests {
             for v in h.iter_mut() {
                 *v += nd.sample(&mut rng);
             }
+            h[0] += bump_x_nt(t);
             learner.add(&LearnSample {
                 t,
                 h,
@@ -672,16 +734,33 @@ mod tests {
     fn tilt_leak_correction_handles_road_crossfall() {
         // 2.5° of constant crossfall leaks sin(2.5°)·Z = 15 % of H into h_x on every heading.
         let mut l = CalibrationLearner::new(spec(CalibrationMethod::LeastSquares));
-        let t = turn_tilted(&mut l, 15.0, 150.0, 21, 2.5, true);
+        let t = turn_tilted(&mut l, 15.0, 150.0, 21, 2.5, true, |_| 0.0);
         let (outcome, cal) = l.finish(t);
         assert_eq!(outcome, LearnOutcome::Accepted);
         assert_recovered(&cal.unwrap(), 0.01);
         // Without the WMM vertical field the leak lands in the hard iron.
         let mut l = CalibrationLearner::new(spec(CalibrationMethod::LeastSquares));
-        let t = turn_tilted(&mut l, 15.0, 150.0, 21, 2.5, false);
+        let t = turn_tilted(&mut l, 15.0, 150.0, 21, 2.5, false, |_| 0.0);
         let cal = l.finish(t).1.unwrap();
         let e_cx = (cal.center[0] - HARD[0]).abs() / (GAIN[0] * H_NT);
         assert!(e_cx > 0.05, "uncorrected centre error only {e_cx}");
+    }
+
+    #[test]
+    fn a_truck_during_the_loop_is_rejected_as_outlier() {
+        // 0.5 H on x for 1.2 s (≈ 18° of the turn, two bins) at t = 10 s.
+        let bump = |t: f64| {
+            if (10.0..11.2).contains(&t) {
+                0.5 * H_NT
+            } else {
+                0.0
+            }
+        };
+        let mut l = CalibrationLearner::new(spec(CalibrationMethod::LeastSquares));
+        let t = turn_tilted(&mut l, 15.0, 150.0, 31, 0.0, true, bump);
+        let (outcome, cal) = l.finish(t);
+        assert_eq!(outcome, LearnOutcome::Accepted);
+        assert_recovered(&cal.unwrap(), 0.01);
     }
 
     #[test]
