@@ -516,3 +516,50 @@ fn mounting_yaw_is_learned_when_enabled() {
     assert!(plain > 2.5, "{plain}");
     assert!(learned < 1.0, "{learned}");
 }
+
+#[test]
+fn broadband_interference_is_gated() {
+    let d = drive(100.0, &[(5.0, 0.0), (30.0, 12.0), (60.0, 0.0)]);
+    let e = env();
+    let h = e.enu_nt[0].hypot(e.enu_nt[1]);
+    // 50-70 s: white interference, uniform ±0.5 H per sample (an LCG on the sample index).
+    let noise = move |t: f64| {
+        if (50.0..70.0).contains(&t) {
+            let k = (t * FS).round() as u64;
+            let r = |salt: u64| {
+                let x = (k ^ salt)
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (x >> 33) as f64 / (1u64 << 31) as f64 - 0.5
+            };
+            [h * r(1), h * r(2), 0.0]
+        } else {
+            [0.0; 3]
+        }
+    };
+    // With every gate, and with the noise gate alone (field-rate gate disabled).
+    let only_noise_gate = MagConfig {
+        max_heading_rate_mismatch_dps: 1e9,
+        max_norm_rate_per_s: 1e9,
+        ..Default::default()
+    };
+    for (cfg, noise_gate_alone) in [(MagConfig::default(), false), (only_noise_gate, true)] {
+        let mut p = MagProcessor::new(cfg);
+        let out = run(&mut p, &d, &e, 40.0, 150.0, |x| x, noise);
+        let s = p.stats();
+        if noise_gate_alone {
+            assert!(s.rejected_noise > 800, "{s:?}");
+        } else {
+            assert!(s.rejected_noise + s.rejected_field_rate > 800, "{s:?}");
+        }
+        for (_, m) in &out {
+            assert!(
+                !(50.8..69.5).contains(&(m.t - T0)),
+                "emitted at {}",
+                m.t - T0
+            );
+        }
+        // Emission resumes afterwards.
+        assert!(out.iter().any(|(_, m)| m.t - T0 > 72.0));
+    }
+}

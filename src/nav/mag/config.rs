@@ -107,6 +107,9 @@ pub struct MagConfig {
     pub max_norm_rate_per_s: f64,
     /// After a field-rate rejection keep rejecting for this long, s. Default 1.
     pub disturbance_holdoff_s: f64,
+    /// Reject samples whose DCT window's robust wideband noise exceeds this fraction of H.
+    /// Default 0.1 (a consumer magnetometer shows 0.01-0.03).
+    pub max_noise_norm: f64,
 
     // --- output ---
     /// Maximum emitted azimuth rate, Hz; samples of one interval are averaged. Default 1
@@ -150,6 +153,7 @@ impl Default for MagConfig {
             max_heading_rate_mismatch_dps: 10.0,
             max_norm_rate_per_s: 0.5,
             disturbance_holdoff_s: 1.0,
+            max_noise_norm: 0.1,
             update_rate_hz: 1.0,
             min_interval_fill: 0.25,
             sigma_deg: 3.0,
@@ -202,6 +206,7 @@ impl MagConfig {
         let gates_ok = pos(self.max_yaw_rate_dps)
             && pos(self.max_heading_rate_mismatch_dps)
             && pos(self.max_norm_rate_per_s)
+            && pos(self.max_noise_norm)
             && self.disturbance_holdoff_s.is_finite()
             && self.disturbance_holdoff_s >= 0.0;
         if !gates_ok {

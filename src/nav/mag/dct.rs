@@ -111,12 +111,20 @@ pub struct LowPassSpec {
 }
 
 /// Low-pass (and optionally shrink) one block in place; returns the robust noise sigma σ̂ of the
-/// zeroed band (0 when that band is empty).
-pub fn denoise_block(dct: &mut OrthoDct, x: &mut [f64], fs_hz: f64, spec: &LowPassSpec) -> f64 {
+/// zeroed band (0 when that band is empty). `scratch` is reused working memory.
+pub fn denoise_block(
+    dct: &mut OrthoDct,
+    x: &mut [f64],
+    fs_hz: f64,
+    spec: &LowPassSpec,
+    scratch: &mut Vec<f64>,
+) -> f64 {
     let n = x.len();
     dct.forward(x);
     let keep = keep_index(n, fs_hz, spec.cutoff_hz);
-    let mut discarded: Vec<f64> = x[keep + 1..].iter().map(|v| v.abs()).collect();
+    scratch.clear();
+    scratch.extend(x[keep + 1..].iter().map(|v| v.abs()));
+    let discarded = scratch;
     let sigma = if discarded.is_empty() {
         0.0
     } else {
@@ -173,6 +181,8 @@ pub struct SlidingDct<P> {
     ring: VecDeque<(f64, [f64; 3], P)>,
     since_output: usize,
     work: Vec<f64>,
+    coef_scratch: Vec<f64>,
+    filtered: Vec<[f64; 3]>,
 }
 
 impl<P: Copy> SlidingDct<P> {
@@ -188,6 +198,8 @@ impl<P: Copy> SlidingDct<P> {
             ring: VecDeque::with_capacity(n + 1),
             since_output: 0,
             work: vec![0.0; n],
+            coef_scratch: Vec::with_capacity(n),
+            filtered: vec![[0.0; 3]; hop],
         }
     }
 
@@ -230,19 +242,25 @@ impl<P: Copy> SlidingDct<P> {
             return;
         };
         let c0 = self.first_out();
-        let mut filtered = vec![[0.0f64; 3]; self.hop];
+        let filtered = &mut self.filtered;
         let mut noise_sigma = 0.0f64;
         for axis in 0..3 {
             for (w, s) in self.work.iter_mut().zip(self.ring.iter()) {
                 *w = s.1[axis];
             }
-            let sigma = denoise_block(&mut self.dct, &mut self.work, fs_hz, &self.spec);
+            let sigma = denoise_block(
+                &mut self.dct,
+                &mut self.work,
+                fs_hz,
+                &self.spec,
+                &mut self.coef_scratch,
+            );
             noise_sigma = noise_sigma.max(sigma);
             for (i, f) in filtered.iter_mut().enumerate() {
                 f[axis] = self.work[c0 + i];
             }
         }
-        for (i, f) in filtered.into_iter().enumerate() {
+        for (i, f) in self.filtered.iter().copied().enumerate() {
             let (t, _, payload) = self.ring[c0 + i];
             out.push(Denoised {
                 t,

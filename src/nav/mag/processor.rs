@@ -11,8 +11,13 @@
 //!   not change faster than `max_norm_rate_per_s`; a violation also blocks the next
 //!   `disturbance_holdoff_s` (passing trucks, steel bridges: thesis.txt L2340-2364).
 //!
-//! Per-sample σ = σ₀·(1 + 2c_n² + c_ω² + c_f²) ⊕ σ_D, with c_n, c_ω, c_f ∈ [0, 1] the closeness of
-//! the norm, yaw-rate and field-rate tests to their limits, so samples that barely pass weigh less.
+//! - wideband noise: the robust noise sigma of the sample's DCT window (zeroed band), in units of
+//!   H, must stay ≤ `max_noise_norm` (electrical interference, vibration).
+//!
+//! Per-sample σ = (σ₀ ⊕ fit_rms ⊕ noise)·(1 + 2c_n² + c_ω² + c_f²) ⊕ σ_D, with c_n, c_ω, c_f ∈
+//! [0, 1] the closeness of the norm, yaw-rate and field-rate tests to their limits (samples that
+//! barely pass weigh less), fit_rms the calibration's radial residual and noise the window's
+//! wideband noise (both in units of H, i.e. radians of heading to first order).
 
 use std::collections::VecDeque;
 
@@ -74,6 +79,8 @@ pub struct MagStats {
     pub rejected_norm_gate: u64,
     pub rejected_turn_rate: u64,
     pub rejected_field_rate: u64,
+    /// The DCT window's wideband noise exceeded `max_noise_norm`.
+    pub rejected_noise: u64,
     /// No WMM value (bad position or date outside the model with clamping off).
     pub rejected_no_declination: u64,
     /// Learned calibration suppressed because of an axis-check failure.
@@ -396,6 +403,9 @@ impl MagProcessor {
         } else {
             0.0
         };
+        // Wideband noise of this sample's DCT window in units of H (robust: a single spike does not
+        // move the median of the zeroed band, a broadband interference does).
+        let noise_norm = d.noise_sigma / (0.5 * (cal.half_range[0] + cal.half_range[1]));
         let u = cal.normalize(d.xyz);
         let (h_right, h_fwd) = level(u, ctx.pitch_rad, ctx.roll_rad);
         let norm = h_right.hypot(h_fwd);
@@ -444,6 +454,10 @@ impl MagProcessor {
             self.stats.rejected_field_rate += 1;
             return;
         }
+        if !(noise_norm <= self.cfg.max_noise_norm) {
+            self.stats.rejected_noise += 1;
+            return;
+        }
         let f = match field {
             Ok(f) => f.field,
             Err(_) => {
@@ -460,7 +474,12 @@ impl MagProcessor {
         let inflation = 1.0 + 2.0 * c_n * c_n + c_w * c_w + c_f.min(1.0).powi(2);
         // The calibration's radial residual (normalised units) is, to first order, a heading
         // error in radians; it adds to the base σ.
-        let sigma_base = self.cfg.sigma_deg.to_radians().hypot(fit_rms);
+        let sigma_base = self
+            .cfg
+            .sigma_deg
+            .to_radians()
+            .hypot(fit_rms)
+            .hypot(noise_norm);
         let sigma = (sigma_base * inflation).hypot(f.sigma_declination_rad);
         let azimuth = wrap_2pi(heading + f.declination_rad);
         self.mag_decimator
