@@ -454,7 +454,8 @@ impl MagProcessor {
             self.stats.rejected_field_rate += 1;
             return;
         }
-        if !(noise_norm <= self.cfg.max_noise_norm) {
+        let quiet = noise_norm <= self.cfg.max_noise_norm; // false for NaN
+        if !quiet {
             self.stats.rejected_noise += 1;
             return;
         }
