@@ -563,3 +563,45 @@ fn broadband_interference_is_gated() {
         assert!(out.iter().any(|(_, m)| m.t - T0 > 72.0));
     }
 }
+
+#[test]
+fn relative_timestamps_use_the_date_override_or_a_clamped_date() {
+    let lat = LAT_DEG.to_radians();
+    let lon = LON_DEG.to_radians();
+    // A candump without -L: t counts from 0, i.e. "1970".
+    let c = MagContext {
+        lat_rad: lat,
+        lon_rad: lon,
+        decimal_year: decimal_year_from_unix(12.0),
+        ..Default::default()
+    };
+    let mut p = MagProcessor::new(MagConfig {
+        decimal_year_override: Some(2026.5),
+        ..Default::default()
+    });
+    p.push_compass(12.0, 0.0, false, &c);
+    p.flush();
+    let m = p.pop_pending().unwrap();
+    let d2026 = declination_rad(lat, lon, 0.0, 2026.5).unwrap();
+    assert!((wrap_pi(m.azimuth_rad - d2026)).abs() < 1e-9);
+    assert_eq!(p.stats().declination_clamped, 0);
+
+    let mut p = MagProcessor::new(MagConfig::default());
+    p.push_compass(12.0, 0.0, false, &c);
+    p.flush();
+    let m = p.pop_pending().unwrap();
+    let d2020 = declination_rad(lat, lon, 0.0, 2020.0).unwrap();
+    assert!((wrap_pi(m.azimuth_rad - d2020)).abs() < 1e-9);
+    assert_eq!(p.stats().declination_clamped, 1);
+    // σ: compass 5° ⊕ WMM σ_D ⊕ the capped clamping inflation (2°).
+    assert!(m.sigma_rad.to_degrees() > 5.3 && m.sigma_rad.to_degrees() < 5.8);
+
+    let mut strict = MagProcessor::new(MagConfig {
+        clamp_wmm_date: false,
+        ..Default::default()
+    });
+    assert!(strict.push_compass(12.0, 0.0, false, &c).is_none());
+    strict.flush();
+    assert!(strict.pop_pending().is_none());
+    assert_eq!(strict.stats().rejected_no_declination, 1);
+}

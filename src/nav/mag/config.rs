@@ -126,6 +126,9 @@ pub struct MagConfig {
     /// Outside the bundled WMM epochs (2020-2029) evaluate at the nearest valid date (σ_D inflated
     /// by 0.2°/year) instead of emitting nothing. Default true.
     pub clamp_wmm_date: bool,
+    /// Use this decimal year for the WMM instead of the context's (logs whose timestamps are not
+    /// unix time). Default none.
+    pub decimal_year_override: Option<f64>,
 }
 
 impl Default for MagConfig {
@@ -159,6 +162,7 @@ impl Default for MagConfig {
             sigma_deg: 3.0,
             compass_sigma_deg: 5.0,
             clamp_wmm_date: true,
+            decimal_year_override: None,
         }
     }
 }

@@ -7,7 +7,8 @@
 //!
 //! Dates outside the bundled epochs (e.g. the thesis's 2016-2017 drives) are an error of
 //! [`wmm_field`]; [`DeclinationCache`] can instead clamp the date to the nearest valid day and
-//! inflate σ_D by [`CLAMP_SIGMA_DEG_PER_YEAR`] per year of extrapolation (secular change of D is
+//! inflate σ_D by [`CLAMP_SIGMA_DEG_PER_YEAR`] per year of extrapolation (at most
+//! [`CLAMP_SIGMA_MAX_YEARS`] worth) (secular change of D is
 //! typically below 0.2°/yr at mid latitudes), which is better than no azimuth at all.
 
 use std::f64::consts::PI;
@@ -24,6 +25,10 @@ use super::MagError;
 
 /// σ_D added per year of date clamping.
 pub const CLAMP_SIGMA_DEG_PER_YEAR: f64 = 0.2;
+/// The σ_D inflation stops growing after this many years: a date decades off is a clock or log
+/// timestamp problem (relative CAN timestamps read as 1970), and the current-epoch declination is
+/// still the best available guess. The clamping is counted in the processor's stats.
+pub const CLAMP_SIGMA_MAX_YEARS: f64 = 10.0;
 
 /// The WMM field at one place and date.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -202,7 +207,8 @@ impl DeclinationCache {
                 let y = decimal_year.clamp(lo, hi);
                 let mut field = wmm_field(lat_rad, lon_rad, height_m, y)?;
                 let years = (decimal_year - y).abs();
-                let extra = (CLAMP_SIGMA_DEG_PER_YEAR * years).to_radians();
+                let extra =
+                    (CLAMP_SIGMA_DEG_PER_YEAR * years.min(CLAMP_SIGMA_MAX_YEARS)).to_radians();
                 field.sigma_declination_rad = field.sigma_declination_rad.hypot(extra);
                 Ok(CachedField {
                     field,

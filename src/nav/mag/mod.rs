@@ -11,6 +11,38 @@
 //! loop or circle driven at ≤ 20°/s — at least 18 s of turning, typically 30-60 s of town driving.
 //! Until then no magnetic azimuth is emitted (`rejected_not_calibrated`).
 //!
+//! Example: a level vehicle heading magnetic east with a known calibration (here the sensor reads
+//! the field in µT with a hard-iron offset); the output is the true azimuth 90° + D.
+//!
+//! ```
+//! use canav::nav::mag::{declination_rad, MagCalibration, MagConfig, MagContext, MagProcessor};
+//!
+//! let mut p = MagProcessor::new(MagConfig { learn_online: false, ..Default::default() });
+//! p.set_calibration(MagCalibration {
+//!     center: [5.0, -3.0, 0.0],
+//!     half_range: [15.0, 15.0],
+//!     s_z: 15.0,
+//!     ..Default::default()
+//! });
+//! let ctx = MagContext {
+//!     lat_rad: 44.23f64.to_radians(),
+//!     lon_rad: (-76.49f64).to_radians(),
+//!     decimal_year: 2026.5,
+//!     ..Default::default()
+//! };
+//! // Heading magnetic east: the horizontal field points to the vehicle's left (−x).
+//! let raw = [5.0 - 15.0, -3.0, -50.0];
+//! let mut out = Vec::new();
+//! for i in 0..200 {
+//!     out.extend(p.push_raw(1.78e9 + i as f64 / 50.0, raw, &ctx));
+//! }
+//! let d = declination_rad(ctx.lat_rad, ctx.lon_rad, 0.0, 2026.5).unwrap();
+//! assert!(out.len() >= 2);
+//! for m in out {
+//!     assert!((m.azimuth_rad - (90f64.to_radians() + d)).abs() < 1e-6);
+//! }
+//! ```
+//!
 //! The module is pure (no I/O, no clock): time comes with every sample, and the calibration is
 //! persisted by the caller through serde ([`MagCalibration`]).
 

@@ -309,9 +309,10 @@ impl MagProcessor {
     }
 
     fn field(&mut self, ctx: &MagContext) -> Result<CachedField, MagError> {
+        let year = self.cfg.decimal_year_override.unwrap_or(ctx.decimal_year);
         let f = self
             .declination
-            .get(ctx.lat_rad, ctx.lon_rad, ctx.height_m, ctx.decimal_year)?;
+            .get(ctx.lat_rad, ctx.lon_rad, ctx.height_m, year)?;
         if f.clamped_years > 0.0 {
             self.stats.declination_clamped += 1;
         }
