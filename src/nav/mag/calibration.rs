@@ -11,11 +11,17 @@
 //!   against outliers we take the extremes of the per-bin means of de-noised samples, never of raw
 //!   samples; the bins are 10° wide, so the extremes are under-estimated by at most
 //!   `1 − cos 5° = 0.4 %`.
-//! - `LeastSquares` (default): a linear least-squares fit of `x² + B y² + C x + D y + E = 0` to all
+//! - `LeastSquares`: a linear least-squares fit of `x² + B y² + C x + D y + E = 0` to all
 //!   samples with equal total weight per heading bin (so that long straight stretches do not
 //!   dominate). It uses every sample, is unbiased by the bin width and by which sample happened to
 //!   be extreme, and degrades gracefully with noise; min/max of bin means is kept as the
 //!   thesis-literal option and as a cross-check.
+//! - `Ellipse` (default): the general conic `a x² + b xy + c y² + d x + e y + f = 0` (normalised
+//!   by `a + c = 1`, which is rotation invariant), giving a full symmetric 2×2 soft-iron correction
+//!   `u = W (h − c)`, `W = √M` for the ellipse `(h − c)ᵀ M (h − c) = 1`. Soft iron couples the
+//!   axes in real installations (a 3 % cross term is a ±1.7° heading error the axis-aligned model
+//!   cannot remove); the symmetric square root adds no rotation, so the heading reference stays the
+//!   sensor's own axes. With no cross coupling it reduces to the axis-aligned fit.
 //!
 //! Both are refitted after dropping samples whose radial residual exceeds
 //! `max(0.05, 4 robust sigmas)` (a truck passing during the loop), as long as 7/8 of the bins keep
@@ -52,7 +58,7 @@
 
 use std::f64::consts::PI;
 
-use nalgebra::{Matrix4, Vector4};
+use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 use serde::{Deserialize, Serialize};
 
 use std::collections::VecDeque;
@@ -63,8 +69,11 @@ use super::azimuth::{body_from_level, wrap_2pi, wrap_pi};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum CalibrationMethod {
-    /// Least-squares axis-aligned ellipse, equal weight per heading bin.
+    /// Least-squares general (rotated) ellipse: full symmetric 2×2 soft iron, equal weight per
+    /// heading bin.
     #[default]
+    Ellipse,
+    /// Least-squares axis-aligned ellipse (the spec's model), equal weight per heading bin.
     LeastSquares,
     /// Thesis-literal min/max (of per-bin means of de-noised data).
     MinMax,
@@ -101,6 +110,10 @@ pub struct MagCalibration {
     pub center: [f64; 3],
     /// Soft-iron half ranges s_x, s_y (the horizontal intensity as seen by each axis).
     pub half_range: [f64; 2],
+    /// Full horizontal soft-iron correction W (sensor units → normalised, `u = W (h − c)`), from
+    /// the `ellipse` method; when present it supersedes `half_range` (which then reports the
+    /// ellipse's axis-aligned extents).
+    pub soft_iron_xy: Option<[[f64; 2]; 2]>,
     /// Scale of the vertical axis, `(s_x + s_y)/2` unless loaded otherwise.
     pub s_z: f64,
     /// Whether `center[2]` came from the WMM vertical field (false: c_z = 0).
@@ -125,13 +138,14 @@ impl Default for MagCalibration {
         MagCalibration {
             center: [0.0; 3],
             half_range: [1.0, 1.0],
+            soft_iron_xy: None,
             s_z: 1.0,
             c_z_from_wmm: false,
             heading_offset_rad: 0.0,
             heading_coverage_deg: 0.0,
             samples: 0,
             learned_at_t: f64::NAN,
-            method: CalibrationMethod::LeastSquares,
+            method: CalibrationMethod::Ellipse,
             fit_rms: f64::NAN,
             axis_check: None,
         }
@@ -146,15 +160,21 @@ impl MagCalibration {
             && self.s_z.is_finite()
             && self.s_z > 0.0
             && self.heading_offset_rad.is_finite()
+            && self.soft_iron_xy.is_none_or(|w| {
+                w.iter().flatten().all(|v| v.is_finite())
+                    && w[0][0] * w[1][1] - w[0][1] * w[1][0] > 0.0
+            })
     }
 
     /// Normalised body-frame field `u` (units of the horizontal intensity).
     pub fn normalize(&self, h: [f64; 3]) -> [f64; 3] {
-        [
-            (h[0] - self.center[0]) / self.half_range[0],
-            (h[1] - self.center[1]) / self.half_range[1],
-            (h[2] - self.center[2]) / self.s_z,
-        ]
+        let dx = h[0] - self.center[0];
+        let dy = h[1] - self.center[1];
+        let uz = (h[2] - self.center[2]) / self.s_z;
+        match self.soft_iron_xy {
+            Some(w) => [w[0][0] * dx + w[0][1] * dy, w[1][0] * dx + w[1][1] * dy, uz],
+            None => [dx / self.half_range[0], dy / self.half_range[1], uz],
+        }
     }
 }
 
@@ -326,8 +346,7 @@ impl CalibrationLearner {
         if !positive(scale) {
             return None;
         }
-        let mut s_xy: Option<[f64; 2]> = None;
-        let mut ellipse: Option<(f64, f64, f64, f64)> = None;
+        let mut ellipse: Option<Ellipse> = None;
         let mut kept: Vec<Vec<[f64; 2]>> = Vec::new();
         // Pass 1 fits everything; later passes drop outliers (radial residual beyond
         // max(0.05, 4 robust sigmas) of the previous fit: a truck passing during the loop) and
@@ -339,37 +358,40 @@ impl CalibrationLearner {
                 .map(|b| {
                     b.samples
                         .iter()
-                        .map(|s| match (s_xy, s.expected_u_z) {
-                            (Some(sc), Some(uz)) if all_uz => {
-                                let tilted = predicted_body(s, uz);
-                                let level = predicted_body(
-                                    &LearnSample {
-                                        pitch_rad: 0.0,
-                                        roll_rad: 0.0,
-                                        ..*s
-                                    },
-                                    uz,
-                                );
-                                [
-                                    s.h[0] - sc[0] * (tilted[0] - level[0]),
-                                    s.h[1] - sc[1] * (tilted[1] - level[1]),
-                                ]
-                            }
-                            _ => [s.h[0], s.h[1]],
-                        })
+                        .map(
+                            |s| match (ellipse.and_then(|e| e.inverse()), s.expected_u_z) {
+                                (Some(wi), Some(uz)) if all_uz => {
+                                    let tilted = predicted_body(s, uz);
+                                    let level = predicted_body(
+                                        &LearnSample {
+                                            pitch_rad: 0.0,
+                                            roll_rad: 0.0,
+                                            ..*s
+                                        },
+                                        uz,
+                                    );
+                                    let (dx, dy) = (tilted[0] - level[0], tilted[1] - level[1]);
+                                    [
+                                        s.h[0] - (wi[0][0] * dx + wi[0][1] * dy),
+                                        s.h[1] - (wi[1][0] * dx + wi[1][1] * dy),
+                                    ]
+                                }
+                                _ => [s.h[0], s.h[1]],
+                            },
+                        )
                         .collect()
                 })
                 .collect();
             kept = match ellipse {
-                Some(e) => reject_outliers(&corrected, e)?,
+                Some(e) => reject_outliers(&corrected, &e)?,
                 None => corrected,
             };
-            let e = fit_ellipse(&kept, scale, self.spec.method)?;
-            s_xy = Some([e.2, e.3]);
-            ellipse = Some(e);
+            ellipse = Some(fit_ellipse(&kept, scale, self.spec.method)?);
         }
         let corrected = kept;
-        let (cx, cy, sx, sy) = ellipse?;
+        let e = ellipse?;
+        let [cx, cy] = e.c;
+        let [sx, sy] = e.half_ranges()?;
         let s_z = (sx + sy) / 2.0;
         // c_z = mean over bins of mean(h_z − s_z·b_z), b_z the predicted vertical body component.
         let (cz, cz_wmm) = if all_uz {
@@ -391,6 +413,7 @@ impl CalibrationLearner {
         let mut cal = MagCalibration {
             center: [cx, cy, cz],
             half_range: [sx, sy],
+            soft_iron_xy: (self.spec.method == CalibrationMethod::Ellipse).then_some(e.w),
             s_z,
             c_z_from_wmm: cz_wmm,
             heading_offset_rad: 0.0,
@@ -494,14 +517,58 @@ impl CalibrationLearner {
     }
 }
 
-/// Radial residual of a point against an ellipse `(c_x, c_y, s_x, s_y)`.
-fn radial_residual(p: [f64; 2], e: (f64, f64, f64, f64)) -> f64 {
-    ((p[0] - e.0) / e.2).hypot((p[1] - e.1) / e.3) - 1.0
+/// A fitted ellipse: `u = W (h − c)` lies on the unit circle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ellipse {
+    c: [f64; 2],
+    w: [[f64; 2]; 2],
+}
+
+impl Ellipse {
+    fn axis_aligned(cx: f64, cy: f64, sx: f64, sy: f64) -> Option<Ellipse> {
+        (positive(sx) && positive(sy) && cx.is_finite() && cy.is_finite()).then_some(Ellipse {
+            c: [cx, cy],
+            w: [[1.0 / sx, 0.0], [0.0, 1.0 / sy]],
+        })
+    }
+
+    fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let (dx, dy) = (p[0] - self.c[0], p[1] - self.c[1]);
+        [
+            self.w[0][0] * dx + self.w[0][1] * dy,
+            self.w[1][0] * dx + self.w[1][1] * dy,
+        ]
+    }
+
+    /// W⁻¹ (normalised → sensor units).
+    fn inverse(&self) -> Option<[[f64; 2]; 2]> {
+        let w = &self.w;
+        let det = w[0][0] * w[1][1] - w[0][1] * w[1][0];
+        positive(det.abs()).then(|| {
+            [
+                [w[1][1] / det, -w[0][1] / det],
+                [-w[1][0] / det, w[0][0] / det],
+            ]
+        })
+    }
+
+    /// Axis-aligned half extents of the ellipse: √diag(W⁻¹W⁻ᵀ).
+    fn half_ranges(&self) -> Option<[f64; 2]> {
+        let wi = self.inverse()?;
+        let r = [wi[0][0].hypot(wi[0][1]), wi[1][0].hypot(wi[1][1])];
+        (positive(r[0]) && positive(r[1])).then_some(r)
+    }
+}
+
+/// Radial residual of a point against an ellipse.
+fn radial_residual(p: [f64; 2], e: &Ellipse) -> f64 {
+    let u = e.apply(p);
+    u[0].hypot(u[1]) - 1.0
 }
 
 /// Keep the points within `max(0.05, 4·1.4826·MAD)` of the ellipse; `None` if fewer than 7/8 of
 /// the bins keep a sample (the coverage would no longer support the fit).
-fn reject_outliers(bins: &[Vec<[f64; 2]>], e: (f64, f64, f64, f64)) -> Option<Vec<Vec<[f64; 2]>>> {
+fn reject_outliers(bins: &[Vec<[f64; 2]>], e: &Ellipse) -> Option<Vec<Vec<[f64; 2]>>> {
     let mut abs_res: Vec<f64> = bins
         .iter()
         .flatten()
@@ -537,13 +604,9 @@ fn mean2(v: &[[f64; 2]]) -> [f64; 2] {
     [x / n, y / n]
 }
 
-/// Fit `(c_x, c_y, s_x, s_y)` to per-bin horizontal samples (equal total weight per bin).
-fn fit_ellipse(
-    bins: &[Vec<[f64; 2]>],
-    scale: f64,
-    method: CalibrationMethod,
-) -> Option<(f64, f64, f64, f64)> {
-    let r = match method {
+/// Fit an ellipse to per-bin horizontal samples (equal total weight per bin).
+fn fit_ellipse(bins: &[Vec<[f64; 2]>], scale: f64, method: CalibrationMethod) -> Option<Ellipse> {
+    match method {
         CalibrationMethod::MinMax => {
             let means: Vec<[f64; 2]> = bins
                 .iter()
@@ -557,7 +620,7 @@ fn fit_ellipse(
             };
             let (xmin, xmax) = ext(0);
             let (ymin, ymax) = ext(1);
-            (
+            Ellipse::axis_aligned(
                 (xmax + xmin) / 2.0,
                 (ymax + ymin) / 2.0,
                 (xmax - xmin) / 2.0,
@@ -586,15 +649,66 @@ fn fit_ellipse(
             if !positive(g) {
                 return None;
             }
-            (
+            Ellipse::axis_aligned(
                 -c / 2.0 * scale,
                 -d / (2.0 * bb) * scale,
                 g.sqrt() * scale,
                 (g / bb).sqrt() * scale,
             )
         }
-    };
-    (r.2 > 0.0 && r.3 > 0.0 && r.0.is_finite() && r.1.is_finite()).then_some(r)
+        CalibrationMethod::Ellipse => {
+            // General conic a x² + b xy + c y² + d x + e y + f = 0 with the rotation-invariant
+            // normalisation a + c = 1: a(x² − y²) + b xy + d x + e y + f = −y², linear in
+            // (a, b, d, e, f).
+            let mut m = SMatrix::<f64, 5, 5>::zeros();
+            let mut v = SVector::<f64, 5>::zeros();
+            for bin in bins {
+                let w = 1.0 / bin.len().max(1) as f64;
+                for p in bin {
+                    let (x, y) = (p[0] / scale, p[1] / scale);
+                    let phi = SVector::<f64, 5>::new(x * x - y * y, x * y, x, y, 1.0);
+                    m += w * phi * phi.transpose();
+                    v += w * (-y * y) * phi;
+                }
+            }
+            let p = m.lu().solve(&v)?;
+            let (a, b, d, e, f) = (p[0], p[1], p[2], p[3], p[4]);
+            let c = 1.0 - a;
+            // Q = [[a, b/2], [b/2, c]] must be positive definite (trace 1 > 0, so det > 0).
+            let det_q = a * c - b * b / 4.0;
+            if !positive(det_q) {
+                return None;
+            }
+            // Centre: −½ Q⁻¹ [d, e].
+            let cx = -0.5 * (c * d - 0.5 * b * e) / det_q;
+            let cy = -0.5 * (a * e - 0.5 * b * d) / det_q;
+            let g = a * cx * cx + b * cx * cy + c * cy * cy - f;
+            if !positive(g) {
+                return None;
+            }
+            // M = Q/g; W = √M (symmetric square root of a 2×2 SPD matrix:
+            // √M = (M + √det M · I) / √(tr M + 2√det M)).
+            let (m00, m01, m11) = (a / g, 0.5 * b / g, c / g);
+            let sd = (m00 * m11 - m01 * m01).sqrt();
+            let k = (m00 + m11 + 2.0 * sd).sqrt();
+            if !positive(k) {
+                return None;
+            }
+            let w = [[(m00 + sd) / k, m01 / k], [m01 / k, (m11 + sd) / k]];
+            let e = Ellipse {
+                c: [cx * scale, cy * scale],
+                w: [
+                    [w[0][0] / scale, w[0][1] / scale],
+                    [w[1][0] / scale, w[1][1] / scale],
+                ],
+            };
+            let finite =
+                e.c.iter()
+                    .chain(e.w.iter().flatten())
+                    .all(|v| v.is_finite());
+            finite.then_some(e)
+        }
+    }
 }
 
 #[cfg(test)]
@@ -703,7 +817,13 @@ mod tests {
 
     #[test]
     fn least_squares_recovers_hard_and_soft_iron_from_a_full_turn() {
-        let mut l = CalibrationLearner::new(spec(CalibrationMethod::LeastSquares));
+        for method in [CalibrationMethod::LeastSquares, CalibrationMethod::Ellipse] {
+            recover_with(method);
+        }
+    }
+
+    fn recover_with(method: CalibrationMethod) {
+        let mut l = CalibrationLearner::new(spec(method));
         let t = turn(&mut l, 15.0, 150.0, 11);
         assert!(l.is_complete(), "coverage {}", l.coverage_deg());
         let (outcome, cal) = l.finish(t);
@@ -728,6 +848,76 @@ mod tests {
         }
         // Learning restarts after a finished set.
         assert_eq!(l.coverage_deg(), 0.0);
+    }
+
+    #[test]
+    fn general_ellipse_removes_cross_coupled_soft_iron() {
+        // Symmetric soft iron with 3 % cross coupling (the simulator's default).
+        let s_xy = [[1.06, 0.03], [0.03, 0.95]];
+        let hard = [8_000.0, -5_000.0];
+        let d = D_DEG.to_radians();
+        let distorted = |az: f64| {
+            let b = body_field(enu(), az, 0.0, 0.0);
+            [
+                hard[0] + s_xy[0][0] * b[0] + s_xy[0][1] * b[1],
+                hard[1] + s_xy[1][0] * b[0] + s_xy[1][1] * b[1],
+                b[2],
+            ]
+        };
+        let mut worst = [0.0f64; 2];
+        for (k, method) in [CalibrationMethod::LeastSquares, CalibrationMethod::Ellipse]
+            .into_iter()
+            .enumerate()
+        {
+            let mut l = CalibrationLearner::new(spec(method));
+            let mut rng = ChaCha8Rng::seed_from_u64(41);
+            let nd = Normal::new(0.0, 100.0).unwrap();
+            for i in 0..1300 {
+                let az = (360.0 * i as f64 / 1200.0).to_radians();
+                let mut h = distorted(az);
+                h[0] += nd.sample(&mut rng);
+                h[1] += nd.sample(&mut rng);
+                l.add(&LearnSample {
+                    t: i as f64 / 50.0,
+                    h,
+                    pitch_rad: 0.0,
+                    roll_rad: 0.0,
+                    reference_azimuth_rad: az,
+                    declination_rad: d,
+                    expected_u_z: None,
+                });
+            }
+            let (outcome, cal) = l.finish(26.0);
+            assert_eq!(outcome, LearnOutcome::Accepted);
+            let cal = cal.unwrap();
+            for a_deg in 0..360 {
+                let az = (a_deg as f64).to_radians();
+                let u = cal.normalize(distorted(az));
+                let heading = (-u[0]).atan2(u[1]);
+                worst[k] = worst[k].max(wrap_pi(heading - (az - d)).abs().to_degrees());
+            }
+            if method == CalibrationMethod::Ellipse {
+                // W = S⁻¹/H for a symmetric S.
+                let w = cal.soft_iron_xy.unwrap();
+                let det = s_xy[0][0] * s_xy[1][1] - s_xy[0][1] * s_xy[1][0];
+                let s_inv = [
+                    [s_xy[1][1] / det, -s_xy[0][1] / det],
+                    [-s_xy[1][0] / det, s_xy[0][0] / det],
+                ];
+                for i in 0..2 {
+                    for j in 0..2 {
+                        assert!((w[i][j] * H_NT - s_inv[i][j]).abs() < 0.01, "{w:?}");
+                    }
+                    assert!((cal.center[i] - hard[i]).abs() < 0.01 * H_NT);
+                }
+            }
+        }
+        eprintln!(
+            "max heading error: axis-aligned {:.2}°, general ellipse {:.2}°",
+            worst[0], worst[1]
+        );
+        assert!(worst[0] > 1.0, "axis-aligned {}", worst[0]);
+        assert!(worst[1] < 0.3, "ellipse {}", worst[1]);
     }
 
     #[test]

@@ -79,7 +79,9 @@ pub struct MagConfig {
     pub cal_max_tilt_deg: f64,
     /// Bins not updated for this long are emptied, s. Default 1800.
     pub cal_max_bin_age_s: f64,
-    /// Ellipse estimator. Default `least-squares`; `min-max` is the thesis-literal method.
+    /// Ellipse estimator. Default `ellipse` (general least-squares ellipse, full symmetric 2×2 soft
+    /// iron: real installations have cross-axis coupling); `least-squares` is the spec's
+    /// axis-aligned model, `min-max` the thesis-literal method.
     pub cal_method: CalibrationMethod,
     /// A learned calibration is rejected if its radial residual RMS (normalised) exceeds this.
     /// Default 0.05.
@@ -145,7 +147,7 @@ impl Default for MagConfig {
             cal_max_samples_per_bin: 100,
             cal_max_tilt_deg: 5.0,
             cal_max_bin_age_s: 1800.0,
-            cal_method: CalibrationMethod::LeastSquares,
+            cal_method: CalibrationMethod::Ellipse,
             cal_max_fit_rms: 0.05,
             cal_max_axis_ratio: 2.0,
             cal_learn_heading_offset: false,
