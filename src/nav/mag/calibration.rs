@@ -29,11 +29,12 @@
 //!
 //! Learning (spec §4.3 [D]): while the navigator supplies a reference azimuth (GNSS good), nearly
 //! level samples (|pitch|, |roll| ≤ 5° by default) are binned by reference heading; each bin keeps
-//! its most recent 100 samples. A set is complete when every bin (36 × 10° by default) holds at
-//! least `min_samples_per_bin` samples (25 by default = 0.5 s of 50 Hz data per bin), i.e. at least
-//! one full 360° turn: 900 de-noised samples (18 s at 50 Hz) at the very least, in practice one loop
-//! or circle, or several 90° turns covering all headings, driven at ≤ 20°/s so that every 10° bin
-//! gets its half second. Bins older than `max_bin_age_s` are emptied so a set is never mixed from
+//! its most recent 100 samples. A set is complete when the bins holding at least
+//! `min_samples_per_bin` samples (10 by default = 0.2 s of 50 Hz data per 10° bin, i.e. turns at
+//! up to 50°/s fill their bins) cover `min_coverage_deg` (360° by default, as the spec requires):
+//! at least one full 360° of heading, 360 de-noised samples (7.2 s of turning at 50 Hz) at the very
+//! least; in practice one loop, a roundabout, or four 90° turns of the same direction — a drive
+//! that never heads into some directions never completes a set. Bins older than `max_bin_age_s` are emptied so a set is never mixed from
 //! very different magnetic environments. A complete set produces a calibration, which replaces the
 //! active one if it passes the quality and axis checks, and learning starts over (re-learning
 //! whenever a new full-coverage set exists).
@@ -183,6 +184,8 @@ impl MagCalibration {
 pub struct LearnSpec {
     pub bins: usize,
     pub min_samples_per_bin: u64,
+    /// Heading coverage (filled bins) that completes a set, degrees.
+    pub min_coverage_deg: f64,
     /// Samples kept per bin (the most recent ones).
     pub max_samples_per_bin: usize,
     pub max_tilt_rad: f64,
@@ -282,9 +285,7 @@ impl CalibrationLearner {
     }
 
     pub fn is_complete(&self) -> bool {
-        self.bins
-            .iter()
-            .all(|b| b.samples.len() as u64 >= self.spec.min_samples_per_bin)
+        self.coverage_deg() >= self.spec.min_coverage_deg.min(360.0) - 1e-9
     }
 
     /// Add a sample; returns false if it was not usable for learning (tilt, NaN).
@@ -329,7 +330,10 @@ impl CalibrationLearner {
     /// before fitting, `h − s·(b(p, r) − b(0, 0))`; since the leak scales with the unknown s, the fit
     /// is iterated (it converges geometrically, with the leak fraction as the ratio).
     pub fn estimate(&self, t: f64) -> Option<MagCalibration> {
-        if self.bins.iter().any(|b| b.samples.is_empty()) {
+        // Bins with any sample take part; together they must span the required coverage.
+        let nonempty = self.bins.iter().filter(|b| !b.samples.is_empty()).count();
+        let span_deg = 360.0 * nonempty as f64 / self.bins.len() as f64;
+        if span_deg < self.spec.min_coverage_deg.min(360.0) - 1e-9 {
             return None;
         }
         let all_uz = self.bins.iter().all(|b| {
@@ -398,6 +402,7 @@ impl CalibrationLearner {
             let per_bin: Vec<f64> = self
                 .bins
                 .iter()
+                .filter(|b| !b.samples.is_empty())
                 .map(|b| {
                     b.samples
                         .iter()
@@ -567,7 +572,7 @@ fn radial_residual(p: [f64; 2], e: &Ellipse) -> f64 {
 }
 
 /// Keep the points within `max(0.05, 4·1.4826·MAD)` of the ellipse; `None` if fewer than 7/8 of
-/// the bins keep a sample (the coverage would no longer support the fit).
+/// the occupied bins keep a sample (the coverage would no longer support the fit).
 fn reject_outliers(bins: &[Vec<[f64; 2]>], e: &Ellipse) -> Option<Vec<Vec<[f64; 2]>>> {
     let mut abs_res: Vec<f64> = bins
         .iter()
@@ -589,8 +594,9 @@ fn reject_outliers(bins: &[Vec<[f64; 2]>], e: &Ellipse) -> Option<Vec<Vec<[f64; 
                 .collect()
         })
         .collect();
+    let before = bins.iter().filter(|b| !b.is_empty()).count();
     let filled = kept.iter().filter(|b| !b.is_empty()).count();
-    (8 * filled >= 7 * bins.len()).then_some(kept)
+    (8 * filled >= 7 * before).then_some(kept)
 }
 
 /// `x > 0`, false for NaN.
@@ -723,6 +729,7 @@ mod tests {
         LearnSpec {
             bins: 36,
             min_samples_per_bin: 25,
+            min_coverage_deg: 360.0,
             max_samples_per_bin: 100,
             max_tilt_rad: 4f64.to_radians(),
             max_bin_age_s: 1800.0,
@@ -986,6 +993,41 @@ mod tests {
         assert!(!l.is_complete());
         assert!(l.coverage_deg() < 310.0 && l.coverage_deg() > 280.0);
         assert!(l.estimate(20.0).is_none());
+    }
+
+    #[test]
+    fn partial_coverage_calibrates_only_when_allowed() {
+        let arc = |min_cov: f64| {
+            let mut l = CalibrationLearner::new(LearnSpec {
+                min_coverage_deg: min_cov,
+                ..spec(CalibrationMethod::Ellipse)
+            });
+            let mut rng = ChaCha8Rng::seed_from_u64(8);
+            let nd = Normal::new(0.0, 100.0).unwrap();
+            // 285° of heading, never pointing between 285° and 360° (magnetic ≈ true + 12.5°).
+            for i in 0..2000 {
+                let az = (285.0 * i as f64 / 2000.0).to_radians();
+                let mut h = sensor(az, 0.0, 0.0);
+                h[0] += nd.sample(&mut rng);
+                h[1] += nd.sample(&mut rng);
+                l.add(&LearnSample {
+                    t: i as f64 / 50.0,
+                    h,
+                    pitch_rad: 0.0,
+                    roll_rad: 0.0,
+                    reference_azimuth_rad: az,
+                    declination_rad: D_DEG.to_radians(),
+                    expected_u_z: None,
+                });
+            }
+            l
+        };
+        assert!(!arc(360.0).is_complete());
+        let mut l = arc(270.0);
+        assert!(l.is_complete(), "{}", l.coverage_deg());
+        let (outcome, cal) = l.finish(40.0);
+        assert_eq!(outcome, LearnOutcome::Accepted);
+        assert_recovered(&cal.unwrap(), 0.02);
     }
 
     #[test]

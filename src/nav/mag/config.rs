@@ -70,9 +70,13 @@ pub struct MagConfig {
     // --- calibration (spec §4.2 stage 2, §4.3) ---
     /// Heading bins of the learning set. Default 36 (10° each).
     pub cal_bins: usize,
-    /// De-noised samples needed in every bin. Default 25 (0.5 s at 50 Hz per 10°: a full turn at
-    /// ≤ 20°/s; ≥ 900 samples = 18 s of 50 Hz data in total).
+    /// De-noised samples that make a bin count as covered. Default 10 (0.2 s at 50 Hz per 10°:
+    /// turns up to 50°/s fill their bins; ≥ 360 samples = 7.2 s of turning in total).
     pub cal_min_samples_per_bin: u64,
+    /// Heading coverage that completes a learning set, degrees. Default 360 (spec §4.3). Lower
+    /// values (≥ 270 with the `ellipse` method) let drives that never head into some directions
+    /// calibrate, at some cost in accuracy.
+    pub cal_min_coverage_deg: f64,
     /// Samples kept per bin (most recent). Default 100.
     pub cal_max_samples_per_bin: usize,
     /// Samples with |pitch| or |roll| above this are not learned, degrees. Default 5.
@@ -143,7 +147,8 @@ impl Default for MagConfig {
             shrink_k: 3.0,
             max_gap_s: 0.25,
             cal_bins: 36,
-            cal_min_samples_per_bin: 25,
+            cal_min_samples_per_bin: 10,
+            cal_min_coverage_deg: 360.0,
             cal_max_samples_per_bin: 100,
             cal_max_tilt_deg: 5.0,
             cal_max_bin_age_s: 1800.0,
@@ -247,6 +252,11 @@ impl MagConfig {
             max_gap_s: fix(self.max_gap_s, d.max_gap_s),
             cal_bins: self.cal_bins.clamp(4, 360),
             cal_min_samples_per_bin: cal_min,
+            cal_min_coverage_deg: if (90.0..=360.0).contains(&self.cal_min_coverage_deg) {
+                self.cal_min_coverage_deg
+            } else {
+                d.cal_min_coverage_deg
+            },
             cal_max_samples_per_bin: self.cal_max_samples_per_bin.clamp(cal_min as usize, 10_000),
             update_rate_hz: fix(self.update_rate_hz, d.update_rate_hz),
             sigma_deg: fix(self.sigma_deg, d.sigma_deg),

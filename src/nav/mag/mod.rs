@@ -7,9 +7,11 @@
 //! A compass-heading-only CAN signal takes the short path through [`MagProcessor::push_compass`].
 //!
 //! How much data calibration needs: one full 360° of heading while the navigator supplies a
-//! reference azimuth, with every 10° bin holding ≥ 25 de-noised samples (0.5 s at 50 Hz), i.e. a
-//! loop or circle driven at ≤ 20°/s — at least 18 s of turning, typically 30-60 s of town driving.
-//! Until then no magnetic azimuth is emitted (`rejected_not_calibrated`).
+//! reference azimuth, with every 10° bin holding ≥ 10 de-noised samples (0.2 s at 50 Hz, so turns
+//! up to 50°/s count) — at least 7.2 s of turning, in practice a loop, a roundabout or four
+//! same-direction 90° turns, typically within 1-3 minutes of town driving. A drive that never
+//! heads into some directions never calibrates unless `cal_min_coverage_deg` is lowered or a saved
+//! calibration is loaded. Until then no magnetic azimuth is emitted (`rejected_not_calibrated`).
 //!
 //! Example: a level vehicle heading magnetic east with a known calibration (here the sensor reads
 //! the field in µT with a hard-iron offset); the output is the true azimuth 90° + D.

@@ -151,6 +151,7 @@ impl MagProcessor {
         let learn = LearnSpec {
             bins: cfg.cal_bins,
             min_samples_per_bin: cfg.cal_min_samples_per_bin,
+            min_coverage_deg: cfg.cal_min_coverage_deg,
             max_samples_per_bin: cfg.cal_max_samples_per_bin,
             max_tilt_rad: cfg.cal_max_tilt_deg.to_radians(),
             max_bin_age_s: cfg.cal_max_bin_age_s,
