@@ -1,4 +1,4 @@
-//! Tilt compensation and magnetic heading (spec §4.2 steps 3-4, [T-fix] for thesis Eqs. 3.5, 3.9,
+//! Tilt compensation and magnetic heading (spec §4.2 steps 3-4, \[T-fix\] for thesis Eqs. 3.5, 3.9,
 //! 3.10; spec §8 rows 17-18).
 //!
 //! The thesis's "leveling matrix" (Eq. 3.5) is the ECEF→ENU rotation with renamed angles; we use the

@@ -4,7 +4,7 @@
 //! Model: the de-noised horizontal body axes trace an axis-aligned ellipse as the vehicle turns,
 //! `h_x = c_x + s_x·u_x`, `h_y = c_y + s_y·u_y`, with `(u_x, u_y)` the levelled field in units of the
 //! horizontal intensity. Normalising by the half ranges is the spec's equivalent of the classic
-//! Honeywell `max(1, Δy/Δx)` scale factors ([T-fix] 1-2 of §4.2).
+//! Honeywell `max(1, Δy/Δx)` scale factors (\[T-fix\] 1-2 of §4.2).
 //!
 //! Two estimators are available ([`CalibrationMethod`]):
 //! - `MinMax`, the thesis's method: centres and half ranges from the extremes. To make it robust
@@ -27,7 +27,7 @@
 //! `max(0.05, 4 robust sigmas)` (a truck passing during the loop), as long as 7/8 of the bins keep
 //! samples.
 //!
-//! Learning (spec §4.3 [D]): while the navigator supplies a reference azimuth (GNSS good), nearly
+//! Learning (spec §4.3 \[D\]): while the navigator supplies a reference azimuth (GNSS good), nearly
 //! level samples (|pitch|, |roll| ≤ 5° by default) are binned by reference heading; each bin keeps
 //! its most recent 100 samples. A set is complete when the bins holding at least
 //! `min_samples_per_bin` samples (10 by default = 0.2 s of 50 Hz data per 10° bin, i.e. turns at

@@ -1,6 +1,6 @@
 //! DCT-IDCT de-noising of the magnetometer axes (spec §4.2 stage 1, thesis Eq. 3.4).
 //!
-//! [D] (spec §8 row 19) The transform pair is the orthonormal DCT-II,
+//! \[D\] (spec §8 row 19) The transform pair is the orthonormal DCT-II,
 //! `y(k) = w(k) Σ x(n) cos(π k (2n+1) / 2N)` with `w(0) = √(1/N)`, `w(k) = √(2/N)`, and its exact
 //! inverse DCT-III. Coefficient k corresponds to `f_k = k·f_s/(2N)`, so the low-pass keeps
 //! `k ≤ 2N·f_c/f_s` (the lowest 20 % at f_c = 5 Hz, f_s = 50 Hz) and zeroes the rest.
@@ -12,7 +12,7 @@
 //! (each input sample is output exactly once, from the window in which it is most central) and
 //! delayed by `N/2 + hop/2` samples at most (see [`SlidingDct::latency_samples`]).
 //!
-//! Optional shrinkage [D]: the thesis says the DCT "downgrades the coefficients related to quick
+//! Optional shrinkage \[D\]: the thesis says the DCT "downgrades the coefficients related to quick
 //! and sudden changes with high amplitude" (thesis.txt L2360-2364). Inside the kept band, the
 //! coefficients above `shrink_from_hz` are hard-thresholded at `shrink_k · σ̂`, where σ̂ is a robust
 //! (median / 0.6745) noise estimate from the zeroed band of the same window. White noise has the

@@ -1,4 +1,4 @@
-//! Magnetic declination and reference field from the World Magnetic Model (spec §4.3 [D]), and the
+//! Magnetic declination and reference field from the World Magnetic Model (spec §4.3 \[D\]), and the
 //! pure unix-time → decimal-year conversion it needs.
 //!
 //! The thesis took D from the NOAA calculator (thesis.txt L1786-1790); we evaluate the WMM (the

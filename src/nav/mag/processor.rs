@@ -2,7 +2,7 @@
 //! calibration learning, normalisation, tilt compensation, declination, gating and decimation, and
 //! owns the statistics. Also turns a CAN compass-heading signal into the same measurements.
 //!
-//! Gates (spec §4.4 [D]; the innovation gate against the filter azimuth is the navigator's, which
+//! Gates (spec §4.4 \[D\]; the innovation gate against the filter azimuth is the navigator's, which
 //! uses our σ):
 //! - field norm: the normalised levelled horizontal norm must lie in `norm_gate` ([0.8, 1.2]);
 //! - turn rate: |ω_z| ≤ `max_yaw_rate_dps`;
