@@ -454,6 +454,10 @@ fn gaps_and_bad_samples_are_counted_not_fatal() {
     assert_eq!(s.rejected_nan, 1);
     assert_eq!(s.rejected_time_order, 1);
     assert_eq!(s.window_resets, 1);
+    // Flushing with nothing accumulated neither emits nor counts a dropped interval.
+    p.flush();
+    assert!(p.pop_pending().is_none());
+    assert_eq!(p.stats().intervals_dropped, 0);
 }
 
 proptest! {

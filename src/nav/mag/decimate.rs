@@ -59,6 +59,10 @@ impl Decimator {
         });
     }
 
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
     pub fn clear(&mut self) {
         self.samples.clear();
     }

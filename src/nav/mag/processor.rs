@@ -46,8 +46,10 @@ pub struct MagContext {
     pub decimal_year: f64,
     /// Vertical gyro, rad/s, positive counter-clockwise.
     pub yaw_rate_rps: f64,
-    /// The filter's true azimuth while GNSS is good (online calibration, axis checks); `None`
-    /// otherwise.
+    /// The filter's true azimuth while it is trustworthy — GNSS good and the vehicle moving, so that
+    /// the azimuth is observed — for online calibration and the axis check; `None` otherwise. Its
+    /// errors only move samples between 10° heading bins (and enter the axis check's offset), so
+    /// a degree or two is harmless.
     pub reference_azimuth_rad: Option<f64>,
 }
 
@@ -327,6 +329,9 @@ impl MagProcessor {
     }
 
     fn flush_mag(&mut self) {
+        if self.mag_decimator.is_empty() {
+            return;
+        }
         let min = self.min_interval_samples();
         match self.mag_decimator.flush(min) {
             Some(m) => {
