@@ -1,17 +1,21 @@
-//! Navigator on simulated drives (nav::testgen): initialization, bias/scale convergence, GNSS
-//! outages with and without magnetic azimuth, covariance health over a long run.
+//! Navigator on simulated drives (`canav::nav::testgen`): the real-car target (30 s outage
+//! after 25 s of GNSS), bias and odometer-scale convergence, GNSS latency handling, covariance
+//! health over an hour, standstill start, determinism, garbage input, and Mag/RISS/GNSS versus
+//! RISS/GNSS through 60 s and 10 min outages.
 
+use canav::gnss::{FixMode, GnssFix};
 use canav::nav::earth::{horizontal_distance_m, Geodetic};
 use canav::nav::ekf::ErrorModel;
 use canav::nav::testgen::{generate, seg, Drive, Segment, SensorSpec};
-use canav::nav::{Measurement, NavConfig, NavMode, Navigator, Solution, SystemKind};
+use canav::nav::{Event, Measurement, NavConfig, NavMode, Navigator, Solution, SystemKind};
 
 struct RunResult {
     sols: Vec<Solution>,
-    /// (rmse, max) of 2D error inside each outage.
+    /// (rmse, max) of the 2D error inside each outage.
     outages: Vec<(f64, f64)>,
-    /// RMSE while GNSS is present (after the first 10 s).
+    /// RMSE and max while GNSS is present (mode gnss, after the first 10 s).
     gnss_rmse: f64,
+    gnss_max: f64,
     nav: Navigator,
 }
 
@@ -21,8 +25,15 @@ fn in_outage(t: f64, t0: f64, outages: &[(f64, f64)]) -> Option<usize> {
         .position(|&(s, d)| t >= t0 + s && t < t0 + s + d)
 }
 
-fn run(drive: &Drive, cfg: NavConfig, outages: &[(f64, f64)], use_mag: bool) -> RunResult {
-    let mut nav = Navigator::new(cfg);
+/// Replays a drive, dropping GNSS fixes whose epoch falls in an outage (as `canav replay
+/// --outage` does), and optionally feeding the simulated magnetic azimuth.
+fn run_with(
+    drive: &Drive,
+    mut nav: Navigator,
+    outages: &[(f64, f64)],
+    mut probe: impl FnMut(&Navigator, f64),
+) -> RunResult {
+    let use_mag = nav.config().uses_mag();
     let mut sols = Vec::new();
     let mut mi = 0;
     for ev in &drive.events {
@@ -39,11 +50,14 @@ fn run(drive: &Drive, cfg: NavConfig, outages: &[(f64, f64)], use_mag: bool) -> 
             }
         }
         nav.push(ev, &mut sols);
+        probe(&nav, ev.t);
     }
     let mut acc = vec![(0.0, 0.0, 0usize); outages.len()];
-    let (mut g_sum, mut g_n) = (0.0, 0usize);
+    let (mut g_sum, mut g_max, mut g_n) = (0.0, 0.0f64, 0usize);
     for s in &sols {
-        let Some(tr) = drive.truth_at(s.t) else { continue };
+        let Some(tr) = drive.truth_at(s.t) else {
+            continue;
+        };
         let p = Geodetic::from_deg(s.lat_deg, s.lon_deg, s.height_m);
         let e = horizontal_distance_m(&tr.pos, &p);
         match in_outage(s.t, drive.t0, outages) {
@@ -54,6 +68,7 @@ fn run(drive: &Drive, cfg: NavConfig, outages: &[(f64, f64)], use_mag: bool) -> 
             }
             None if s.mode == NavMode::Gnss && s.t > drive.t0 + 10.0 => {
                 g_sum += e * e;
+                g_max = g_max.max(e);
                 g_n += 1;
             }
             None => {}
@@ -65,9 +80,14 @@ fn run(drive: &Drive, cfg: NavConfig, outages: &[(f64, f64)], use_mag: bool) -> 
             .map(|&(s, m, n)| ((s / n.max(1) as f64).sqrt(), m))
             .collect(),
         gnss_rmse: (g_sum / g_n.max(1) as f64).sqrt(),
+        gnss_max: g_max,
         sols,
         nav,
     }
+}
+
+fn run(drive: &Drive, cfg: NavConfig, outages: &[(f64, f64)]) -> RunResult {
+    run_with(drive, Navigator::new(cfg), outages, |_, _| {})
 }
 
 fn start() -> Geodetic {
@@ -76,77 +96,390 @@ fn start() -> Geodetic {
 
 const T0: f64 = 1_786_000_000.0;
 
-fn highway() -> Vec<Segment> {
+/// Highway at 8–20 m/s with gentle curves and speed changes.
+fn highway(variant: u64) -> Vec<Segment> {
+    let s = if variant.is_multiple_of(2) { 1.0 } else { -1.0 };
     vec![
         seg(20.0, 0.0, 0.0),
-        seg(10.0, 0.5, 0.0),
-        seg(30.0, 0.0, 1.0),
-        seg(20.0, 0.0, 0.0),
-        seg(15.0, -0.6, -1.5),
+        seg(10.0, 0.5, 0.3 * s),
+        seg(30.0, 0.0, 1.0 * s),
+        seg(20.0, -0.2, 0.0),
+        seg(15.0, -0.6, -1.5 * s),
         seg(40.0, 0.0, 0.0),
-        seg(20.0, 0.4, 2.0),
-        seg(30.0, 0.0, -1.0),
+        seg(20.0, 0.4, 2.0 * s),
+        seg(30.0, 0.0, -s),
         seg(25.0, -0.3, 0.0),
-        seg(40.0, 0.2, 0.5),
+        seg(40.0, 0.2, 0.5 * s),
     ]
 }
 
 #[test]
-fn smoke_highway() {
+fn highway_30s_outage_after_25s_of_gnss_meets_real_car_target() {
     let sp = SensorSpec::esc_car();
-    let d = generate(1, T0, start(), 0.3, 15.0, &highway(), &sp);
-    let r = run(&d, NavConfig::default(), &[(25.0, 30.0), (150.0, 30.0)], false);
-    eprintln!("stats {:?}", r.nav.stats());
-    eprintln!("corr {:?} true bias {}", r.nav.corrections(), sp.yaw_bias_rps);
-    eprintln!("outages {:?} gnss rmse {}", r.outages, r.gnss_rmse);
-    assert!(!r.sols.is_empty());
+    for seed in 1..=4u64 {
+        let d = generate(
+            seed,
+            T0,
+            start(),
+            0.3 * seed as f64,
+            15.0,
+            &highway(seed),
+            &sp,
+        );
+        // The outage starts 25 s after the first fix (cold start: no learned bias or scale),
+        // and a second one later in the drive.
+        let r = run(&d, NavConfig::default(), &[(25.0, 30.0), (150.0, 30.0)]);
+        eprintln!(
+            "seed {seed}: outage1 rmse/max {:.2}/{:.2} m, outage2 {:.2}/{:.2} m, gnss rmse {:.2} max {:.2} m",
+            r.outages[0].0, r.outages[0].1, r.outages[1].0, r.outages[1].1, r.gnss_rmse, r.gnss_max
+        );
+        assert!(
+            r.outages[0].1 <= 2.0,
+            "seed {seed}: outage 1 max {}",
+            r.outages[0].1
+        );
+        assert!(
+            r.outages[1].1 <= 2.0,
+            "seed {seed}: outage 2 max {}",
+            r.outages[1].1
+        );
+        assert!(r.gnss_rmse <= 1.0, "seed {seed}: gnss rmse {}", r.gnss_rmse);
+        assert_eq!(r.nav.stats().gnss.rejected_gate, 0);
+    }
 }
 
 #[test]
-#[ignore]
-fn debug_trace() {
+fn gyro_bias_and_odometer_scale_converge() {
     let sp = SensorSpec::esc_car();
-    let segs = match std::env::var("SEGS").ok().as_deref() {
-        Some("decel") => vec![seg(80.0, 0.0, 0.0), seg(15.0, -0.6, 0.0), seg(30.0, 0.0, 0.0)],
-        Some("turn") => vec![seg(80.0, 0.0, 0.0), seg(15.0, 0.0, -1.5), seg(30.0, 0.0, 0.0)],
-        Some("both") => vec![seg(80.0, 0.0, 0.0), seg(15.0, -0.6, -1.5), seg(30.0, 0.0, 0.0)],
-        _ => highway(),
+    let d = generate(7, T0, start(), 1.0, 15.0, &highway(0), &sp);
+    let mut bias_err_at_60 = f64::NAN;
+    let r = run_with(&d, Navigator::new(NavConfig::default()), &[], |nav, t| {
+        if bias_err_at_60.is_nan() && t >= T0 + 60.0 {
+            bias_err_at_60 = nav.corrections().gyro_bias_rps - sp.yaw_bias_rps;
+        }
+    });
+    let c = r.nav.corrections();
+    let bias_err = (c.gyro_bias_rps - sp.yaw_bias_rps).to_degrees();
+    // Wheel speeds read 1 % high, so the learned scale must be 1/1.01.
+    let scale_err = c.odo_scale * (1.0 + sp.wheel_scale_error) - 1.0;
+    eprintln!(
+        "bias error {:.4} °/s at 60 s, {bias_err:.4} °/s at end (true 0.3 °/s); scale error {:.5}",
+        bias_err_at_60.to_degrees(),
+        scale_err
+    );
+    assert!(bias_err_at_60.to_degrees().abs() < 0.02);
+    assert!(bias_err.abs() < 0.01);
+    assert!(scale_err.abs() < 1e-3);
+
+    // The thesis's 9-state model also converges to the bias (no scale state).
+    let r9 = run(&d, NavConfig::thesis_literal(SystemKind::RissGnss), &[]);
+    let bias_err9 = (r9.nav.corrections().gyro_bias_rps - sp.yaw_bias_rps).to_degrees();
+    eprintln!("thesis9 bias error {bias_err9:.4} °/s");
+    // Its δA reaches velocity only through a_od and the derivative terms, and the δv reset
+    // discards part of that information, so it gets less than halfway in this drive.
+    assert!(bias_err9.abs() < 0.15, "thesis9 bias error {bias_err9}");
+}
+
+#[test]
+fn gnss_latency_is_compensated() {
+    // Fixes arrive 0.1 s after their epoch; comparing them with the state at arrival instead
+    // of at the epoch costs ~2 m at 20 m/s.
+    let sp = SensorSpec::esc_car();
+    let d = generate(3, T0, start(), 0.5, 15.0, &highway(0), &sp);
+    let good = run(&d, NavConfig::default(), &[(150.0, 30.0)]);
+    let mut naive_cfg = NavConfig::default();
+    naive_cfg.gnss.max_clock_skew_s = 0.0; // treat every fix as belonging to its arrival time
+    naive_cfg.gnss.latency_s = 0.0;
+    let naive = run(&d, naive_cfg, &[(150.0, 30.0)]);
+    eprintln!(
+        "latency-aware gnss rmse {:.2} m, outage max {:.2}; naive {:.2} m, {:.2}",
+        good.gnss_rmse, good.outages[0].1, naive.gnss_rmse, naive.outages[0].1
+    );
+    assert!(good.gnss_rmse < 0.7 * naive.gnss_rmse);
+}
+
+#[test]
+fn covariance_stays_symmetric_positive_definite_over_an_hour() {
+    let mut sp = SensorSpec::esc_car();
+    sp.yaw_bias_rw_rps_per_sqrt_s = 0.0005f64.to_radians();
+    let mut segs = Vec::new();
+    for i in 0..60 {
+        let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+        segs.extend([
+            seg(15.0, 0.3 * s, 0.0),
+            seg(20.0, 0.0, 3.0 * s),
+            seg(10.0, -0.5 * s.max(0.0), 0.0),
+            seg(15.0, 0.0, -2.0 * s),
+        ]);
+    }
+    let d = generate(11, T0, start(), 0.2, 12.0, &segs, &sp);
+    let outages: Vec<(f64, f64)> = (1..6).map(|k| (k as f64 * 600.0, 60.0)).collect();
+    for model in [ErrorModel::Extended, ErrorModel::Thesis9] {
+        let cfg = NavConfig {
+            model,
+            ..NavConfig::default()
+        };
+        let mut next = T0 + 5.0;
+        let mut checks = 0;
+        let mut min_eig = f64::INFINITY;
+        let r = run_with(&d, Navigator::new(cfg), &outages, |nav, t| {
+            if t >= next && nav.state().is_some() {
+                next += 10.0;
+                let p = nav.ekf().p;
+                assert_eq!(p, p.transpose(), "P not symmetric at {t}");
+                let e = nav.ekf().min_eigenvalue();
+                assert!(e > 0.0, "P not positive definite at {t}: {e}");
+                min_eig = min_eig.min(e);
+                checks += 1;
+            }
+        });
+        assert!(checks >= 350, "{checks}");
+        assert!(r.nav.stats().solutions >= 35_000);
+        eprintln!("{model:?}: {checks} checks, min eigenvalue {min_eig:e}");
+    }
+}
+
+#[test]
+fn standstill_start_learns_bias_then_initializes_when_moving() {
+    let sp = SensorSpec::esc_car();
+    let segs = [
+        seg(30.0, 0.0, 0.0),
+        seg(10.0, 1.5, 0.0),
+        seg(60.0, 0.0, 1.0),
+    ];
+    let d = generate(5, T0, start(), 2.0, 0.0, &segs, &sp);
+    let mut bias_at_init = None;
+    let r = run_with(&d, Navigator::new(NavConfig::default()), &[], |nav, _| {
+        if bias_at_init.is_none() && nav.state().is_some() {
+            bias_at_init = Some(nav.corrections().gyro_bias_rps);
+        }
+    });
+    let t_init = r.nav.stats().initialized_at.expect("initialized");
+    // Moving faster than 2 m/s happens 30 + 2/1.5 s after the start.
+    assert!(
+        (T0 + 31.3..T0 + 32.5).contains(&t_init),
+        "init at {}",
+        t_init - T0
+    );
+    let b0 = bias_at_init.expect("bias");
+    eprintln!("standstill bias {:.4} °/s (true 0.3)", b0.to_degrees());
+    // Quantized at 0.25 °/s with 0.1 °/s noise: the mean is good to a few hundredths.
+    assert!((b0 - sp.yaw_bias_rps).abs().to_degrees() < 0.03);
+    assert!(r
+        .sols
+        .iter()
+        .take_while(|s| s.t < T0 + 31.0)
+        .all(|s| s.mode == NavMode::Init));
+    assert!(r.sols.iter().any(|s| s.mode == NavMode::Gnss));
+}
+
+#[test]
+fn output_is_deterministic_on_fixed_epochs() {
+    let sp = SensorSpec::esc_car();
+    let segs = [seg(40.0, 0.0, 2.0), seg(20.0, 0.0, 0.0)];
+    let d = generate(9, T0 + 0.037, start(), 0.0, 10.0, &segs, &sp);
+    let a = run(&d, NavConfig::default(), &[(30.0, 10.0)]);
+    let b = run(&d, NavConfig::default(), &[(30.0, 10.0)]);
+    assert_eq!(a.sols, b.sols);
+    for w in a.sols.windows(2) {
+        assert!((w[1].t - w[0].t - 0.1).abs() < 1e-6);
+    }
+    for s in &a.sols {
+        assert!((s.t * 10.0 - (s.t * 10.0).round()).abs() < 1e-4, "{}", s.t);
+    }
+    assert!(a.sols.iter().any(|s| s.mode == NavMode::DeadReckoning));
+    let dr: Vec<_> = a
+        .sols
+        .iter()
+        .filter(|s| s.mode == NavMode::DeadReckoning)
+        .collect();
+    // Covariance grows through the outage.
+    assert!(dr.last().map(|s| s.h_std_m) > dr.first().map(|s| s.h_std_m));
+}
+
+#[test]
+fn garbage_inputs_are_counted_not_fatal() {
+    let sp = SensorSpec::esc_car();
+    let segs = [seg(30.0, 0.0, 1.0)];
+    let d = generate(2, T0, start(), 0.0, 10.0, &segs, &sp);
+    let mut nav = Navigator::new(NavConfig::default());
+    let mut out = Vec::new();
+    let bad_fix = GnssFix {
+        t_unix: T0 + 10.0,
+        lat_deg: f64::NAN,
+        lon_deg: 500.0,
+        alt_msl_m: None,
+        alt_hae_m: None,
+        geoid_sep_m: None,
+        mode: FixMode::Fix3d,
+        quality: 1,
+        sats: Some(8),
+        hdop: Some(1.0),
+        speed_mps: Some(f64::INFINITY),
+        course_deg: Some(f64::NAN),
+        heading_deg: None,
+        sigma_lat_m: None,
+        sigma_lon_m: None,
+        sigma_alt_m: None,
     };
-    let d = generate(1, T0, start(), 0.3, 15.0, &segs, &sp);
-    let mut cfg = NavConfig::default();
-    if std::env::var("NOVRES").is_ok() {
-        cfg.noise.velocity_noise_mps_per_sqrt_s = 1e-4;
-        cfg.init.velocity_sigma_mps = 1e-3;
-    }
-    if std::env::var("NOLAT").is_ok() {
-        cfg.gnss.latency_s = 0.0;
-        cfg.gnss.max_clock_skew_s = 0.0;
-    }
-    let mut nav = Navigator::new(cfg);
-    let mut sols = Vec::new();
-    let mut next = T0;
-    for ev in &d.events {
-        if let Measurement::Gnss(f) = &ev.m {
-            if f.t_unix >= T0 + 25.0 && f.t_unix < T0 + 55.0 {
-                continue;
+    for (i, ev) in d.events.iter().enumerate() {
+        nav.push(ev, &mut out);
+        if i % 500 == 250 {
+            for m in [
+                Measurement::YawRate(f64::NAN),
+                Measurement::AccelLon(f64::INFINITY),
+                Measurement::WheelSpeeds([Some(f64::NAN), Some(1e9), None, None]),
+                Measurement::VehicleSpeed(-f64::NAN),
+                Measurement::Gnss(bad_fix.clone()),
+            ] {
+                nav.push(&Event { t: ev.t, m }, &mut out);
             }
-        }
-        nav.push(ev, &mut sols);
-        if ev.t >= next {
-            next += 2.0;
-            if let (Some(s), Some(tr)) = (nav.state(), d.truth_at(ev.t)) {
-                let p = Geodetic { lat_rad: s.lat_rad, lon_rad: s.lon_rad, height_m: s.height_m };
-                let e = horizontal_distance_m(&tr.pos, &p);
-                let daz = canav::nav::earth::wrap_pi(s.azimuth_rad - tr.azimuth_rad).to_degrees();
-                let pk = nav.ekf().p;
-                eprintln!(
-                    "t={:6.1} err={:6.2} daz={:6.2}deg sAz={:5.2}deg b={:7.4}dps sb={:6.4} k={:.4} sk={:.4} pitch={:.3} aodb={:.3} v={:.2}/{:.2}",
-                    ev.t - T0, e, daz, pk[(6, 6)].sqrt().to_degrees(),
-                    nav.corrections().gyro_bias_rps.to_degrees(), pk[(8, 8)].sqrt().to_degrees(),
-                    nav.corrections().odo_scale, pk[(9, 9)].sqrt(), s.pitch_rad, nav.corrections().a_od_bias_mps2, s.v_od, tr.speed_mps
-                );
-            }
+            // Out of order and non-finite times.
+            nav.push(
+                &Event {
+                    t: ev.t - 5.0,
+                    m: Measurement::YawRate(0.0),
+                },
+                &mut out,
+            );
+            nav.push(
+                &Event {
+                    t: f64::NAN,
+                    m: Measurement::YawRate(0.0),
+                },
+                &mut out,
+            );
         }
     }
-    eprintln!("{:?}", nav.stats());
+    let st = nav.stats();
+    assert!(st.invalid_yaw_rate > 0 && st.invalid_accel > 0 && st.invalid_speed > 0);
+    assert!(st.gnss.rejected_invalid > 0 && st.out_of_order > 0);
+    assert!(out
+        .iter()
+        .all(|s| s.lat_deg.is_finite() && s.h_std_m.is_finite()));
+    assert!(out.iter().any(|s| s.mode == NavMode::Gnss));
+}
+
+/// Urban drive: turns every few seconds at 5–12 m/s, stops, a gyro whose bias also drifts.
+fn urban() -> Vec<Segment> {
+    let mut v = vec![seg(20.0, 0.4, 0.0)];
+    for i in 0..40 {
+        let s = if i % 3 == 0 { -1.0 } else { 1.0 };
+        v.extend([
+            seg(12.0, 0.0, 0.0),
+            seg(6.0, -0.8, 0.0),
+            seg(9.0, 0.0, 10.0 * s),
+            seg(6.0, 0.8, 0.0),
+            seg(15.0, 0.0, -1.5 * s),
+        ]);
+    }
+    v
+}
+
+/// Runs RISS/GNSS and Mag/RISS/GNSS (both error models) through 4 × 60 s and one 10 min outage
+/// and returns the markdown rows plus, per model, whether Mag/RISS/GNSS won (avg 60 s RMSE,
+/// 10 min RMSE, 10 min max).
+/// Per model: Mag/RISS/GNSS better in (avg 60 s RMSE, 10 min RMSE, 10 min max).
+type Verdict = (ErrorModel, bool, bool, bool);
+
+fn compare_mag(label: &str, sp: &SensorSpec) -> (Vec<String>, Vec<Verdict>) {
+    let d = generate(21, T0, start(), 0.8, 0.0, &urban(), sp);
+    let outages = [
+        (120.0, 60.0),
+        (300.0, 60.0),
+        (480.0, 60.0),
+        (660.0, 60.0),
+        (900.0, 600.0),
+    ];
+    let mut table = Vec::new();
+    let mut verdicts = Vec::new();
+    for model in [ErrorModel::Extended, ErrorModel::Thesis9] {
+        let base = match model {
+            ErrorModel::Extended => NavConfig::default(),
+            ErrorModel::Thesis9 => NavConfig::thesis_literal(SystemKind::RissGnss),
+        };
+        let riss = run(
+            &d,
+            NavConfig {
+                system: SystemKind::RissGnss,
+                ..base.clone()
+            },
+            &outages,
+        );
+        let mag = run(
+            &d,
+            NavConfig {
+                system: SystemKind::MagRissGnss,
+                ..base
+            },
+            &outages,
+        );
+        assert!(mag.nav.stats().mag.accepted > 500);
+        assert_eq!(riss.nav.stats().mag.accepted, 0);
+        for (i, &(s, dur)) in outages.iter().enumerate() {
+            table.push(format!(
+                "| {label} | {model:?} | {} | {:.0} s @ {:.0} s | {:.2} | {:.2} | {:.2} | {:.2} |",
+                i + 1,
+                dur,
+                s,
+                riss.outages[i].0,
+                riss.outages[i].1,
+                mag.outages[i].0,
+                mag.outages[i].1
+            ));
+        }
+        let avg = |r: &RunResult, k: usize| {
+            r.outages[..4]
+                .iter()
+                .map(|o| if k == 0 { o.0 } else { o.1 })
+                .sum::<f64>()
+                / 4.0
+        };
+        table.push(format!(
+            "| {label} | {model:?} | avg of 1-4 | 60 s | {:.2} | {:.2} | {:.2} | {:.2} |",
+            avg(&riss, 0),
+            avg(&riss, 1),
+            avg(&mag, 0),
+            avg(&mag, 1)
+        ));
+        verdicts.push((
+            model,
+            avg(&mag, 0) < avg(&riss, 0),
+            mag.outages[4].0 < riss.outages[4].0,
+            mag.outages[4].1 < riss.outages[4].1,
+        ));
+    }
+    eprintln!("| gyro | model | outage | duration @ start | RISS/GNSS RMSE | RISS/GNSS max | Mag/RISS/GNSS RMSE | Mag/RISS/GNSS max |");
+    for l in &table {
+        eprintln!("{l}");
+    }
+    (table, verdicts)
+}
+
+#[test]
+fn mag_riss_gnss_beats_riss_gnss_in_60s_and_10min_outages_with_mems_gyro() {
+    // The thesis's setting: a MEMS gyro whose bias wanders (0.01 °/s/√s random walk), so the
+    // bias learned before an outage goes stale within it; magnetic azimuth 3 ° white + 1 ° slow.
+    let mut sp = SensorSpec::esc_car();
+    sp.yaw_bias_rw_rps_per_sqrt_s = 0.01f64.to_radians();
+    let (_, verdicts) = compare_mag("MEMS", &sp);
+    for (model, avg60, rmse10, max10) in verdicts {
+        assert!(avg60, "{model:?} 60 s rmse");
+        assert!(rmse10, "{model:?} 10 min rmse");
+        assert!(max10, "{model:?} 10 min max");
+    }
+}
+
+#[test]
+fn mag_riss_gnss_bounds_10min_outage_with_esc_gyro() {
+    // A production ESC yaw-rate sensor with a slowly drifting bias: its learned bias keeps
+    // 60 s outages near a metre, where a 3 ° magnetic azimuth cannot help (it adds a few
+    // decimetres); over 10 min the bias drift dominates and the magnetometer wins.
+    let mut sp = SensorSpec::esc_car();
+    sp.yaw_bias_rw_rps_per_sqrt_s = 0.002f64.to_radians();
+    let (_, verdicts) = compare_mag("ESC", &sp);
+    for (model, _avg60, rmse10, max10) in verdicts {
+        assert!(rmse10, "{model:?} 10 min rmse");
+        assert!(max10, "{model:?} 10 min max");
+    }
 }

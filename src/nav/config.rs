@@ -169,6 +169,11 @@ pub struct NavConfig {
     pub mag: MagConfig,
     /// Gate probability for magnetic-azimuth updates.
     pub mag_gate_prob: f64,
+    /// Feed the δa_od estimate back into Eq. 2.5 as an a_od bias (spec §3.7). [D] `None` = only
+    /// in the extended model, whose F couples δa_od through the pitch it actually affects; in
+    /// the thesis model F integrates δa_od into velocity, so feeding it into pitch makes the
+    /// closed loop inconsistent (measured: pitch runs into its clamp on urban drives).
+    pub a_od_bias_feedback: Option<bool>,
     /// Gate probability for generic (radar) position updates.
     pub position_gate_prob: f64,
     /// Length of the mechanized-state history for delayed measurements, s.
@@ -194,6 +199,7 @@ impl Default for NavConfig {
             stops: StopConfig::default(),
             mag: MagConfig::default(),
             mag_gate_prob: 0.999,
+            a_od_bias_feedback: None,
             position_gate_prob: 0.999,
             history_s: 2.0,
             max_imu_gap_s: 0.25,

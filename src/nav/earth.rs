@@ -191,7 +191,11 @@ mod tests {
         // Equator / prime meridian on the ellipsoid is (a, 0, 0).
         let x = geodetic_to_ecef(&Geodetic::from_deg(0.0, 0.0, 0.0));
         assert!((x[0] - A_M).abs() < 1e-6 && x[1].abs() < 1e-6 && x[2].abs() < 1e-6);
-        for &(lat, lon, h) in &[(44.23, -76.48, 95.0), (-33.9, 151.2, 10.0), (89.9, 10.0, 0.0)] {
+        for &(lat, lon, h) in &[
+            (44.23, -76.48, 95.0),
+            (-33.9, 151.2, 10.0),
+            (89.9, 10.0, 0.0),
+        ] {
             let g = Geodetic::from_deg(lat, lon, h);
             let back = ecef_to_geodetic(geodetic_to_ecef(&g));
             assert!((back.lat_rad - g.lat_rad).abs() < 1e-11);
@@ -220,7 +224,9 @@ mod tests {
 
     #[test]
     fn wraps() {
-        assert!((wrap_pi(3.0 * std::f64::consts::PI / 2.0) + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!(
+            (wrap_pi(3.0 * std::f64::consts::PI / 2.0) + std::f64::consts::FRAC_PI_2).abs() < 1e-12
+        );
         assert!((wrap_2pi(-0.1) - (std::f64::consts::TAU - 0.1)).abs() < 1e-12);
     }
 }

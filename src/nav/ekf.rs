@@ -334,16 +334,23 @@ impl Ekf {
     pub fn horizontal_std_m(&self, s: &RissState) -> f64 {
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let v = self.p[(idx::LAT, idx::LAT)] * rm_h * rm_h + self.p[(idx::LON, idx::LON)] * rn_h * rn_h;
+        let v =
+            self.p[(idx::LAT, idx::LAT)] * rm_h * rm_h + self.p[(idx::LON, idx::LON)] * rn_h * rn_h;
         v.max(0.0).sqrt()
     }
 
     /// Smallest eigenvalue of the active block of P (frozen states removed).
     pub fn min_eigenvalue(&self) -> f64 {
-        let active: Vec<usize> = (0..N).filter(|i| !self.model.frozen().contains(i)).collect();
+        let active: Vec<usize> = (0..N)
+            .filter(|i| !self.model.frozen().contains(i))
+            .collect();
         let n_active = active.len();
-        let m = nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
-        m.symmetric_eigenvalues().iter().cloned().fold(f64::INFINITY, f64::min)
+        let m =
+            nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
+        m.symmetric_eigenvalues()
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -374,7 +381,11 @@ pub fn chi2_cdf(k: f64, x: f64) -> f64 {
     let z = 0.5 * x;
     // Γ(a + 1) for a a positive multiple of 1/2: Γ(½)·½·(3/2)…a or 1·2…a.
     let half = (a.fract() - 0.5).abs() < 1e-12;
-    let mut gamma = if half { std::f64::consts::PI.sqrt() } else { 1.0 };
+    let mut gamma = if half {
+        std::f64::consts::PI.sqrt()
+    } else {
+        1.0
+    };
     let mut v = if half { 0.5 } else { 1.0 };
     while v <= a + 1e-9 {
         gamma *= v;
@@ -486,7 +497,8 @@ mod tests {
         let mut s = sample_state();
         let omega = 0.05;
         let bz = 0.003;
-        s.azimuth_rate_rps = -(omega - bz
+        s.azimuth_rate_rps = -(omega
+            - bz
             - OMEGA_IE * s.lat_rad.sin()
             - s.v_e * s.lat_rad.tan() / (r_n(s.lat_rad) + s.height_m));
         let noise = ProcessNoise::default();
@@ -494,7 +506,15 @@ mod tests {
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = r_n(s.lat_rad) + s.height_m;
         let x0 = [
-            s.lat_rad, s.lon_rad, s.height_m, s.v_e, s.v_n, s.v_u, s.azimuth_rad, s.a_od, bz,
+            s.lat_rad,
+            s.lon_rad,
+            s.height_m,
+            s.v_e,
+            s.v_n,
+            s.v_u,
+            s.azimuth_rad,
+            s.a_od,
+            bz,
         ];
         let steps = [1e-7, 1e-7, 1e-3, 1e-5, 1e-5, 1e-5, 1e-7, 1e-5, 1e-8];
         for j in 0..9 {
@@ -532,7 +552,11 @@ mod tests {
             let v = s.v_od * k;
             let ve = v * az.sin() * s.pitch_rad.cos();
             let vn = v * az.cos() * s.pitch_rad.cos();
-            [vn / rm_h, ve / (rn_h * s.lat_rad.cos()), v * s.pitch_rad.sin()]
+            [
+                vn / rm_h,
+                ve / (rn_h * s.lat_rad.cos()),
+                v * s.pitch_rad.sin(),
+            ]
         };
         let da = 1e-6;
         let (p, m) = (rate(s.azimuth_rad + da, 1.0), rate(s.azimuth_rad - da, 1.0));
@@ -577,7 +601,13 @@ mod tests {
     #[test]
     fn chi2_quantiles_close_to_tables() {
         // Published chi-square 99.9 % points.
-        for (dof, q) in [(1, 10.828), (2, 13.816), (3, 16.266), (5, 20.515), (6, 22.458)] {
+        for (dof, q) in [
+            (1, 10.828),
+            (2, 13.816),
+            (3, 16.266),
+            (5, 20.515),
+            (6, 22.458),
+        ] {
             let a = chi2_quantile(dof, 0.999);
             assert!((a - q).abs() / q < 1e-3, "dof {dof}: {a} vs {q}");
         }

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::NavConfig;
 use super::earth::{self, r_m, r_n, OMEGA_IE};
-use super::ekf::{chi2_quantile, idx, ErrorModel, Ekf, StateVec, UpdateOutcome, N};
+use super::ekf::{chi2_quantile, idx, Ekf, ErrorModel, StateVec, UpdateOutcome, N};
 use super::mag::{decimal_year_from_unix, MagAzimuth, MagCalibration, MagContext, MagProcessor};
 use super::odometer::{Lowpass, Odometer};
 use super::riss::{Riss, RissCorrections, RissInput, RissState};
@@ -145,7 +145,9 @@ fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
         v_e: l(sa.v_e, sb.v_e),
         v_n: l(sa.v_n, sb.v_n),
         v_u: l(sa.v_u, sb.v_u),
-        azimuth_rad: earth::wrap_2pi(sa.azimuth_rad + w * earth::wrap_pi(sb.azimuth_rad - sa.azimuth_rad)),
+        azimuth_rad: earth::wrap_2pi(
+            sa.azimuth_rad + w * earth::wrap_pi(sb.azimuth_rad - sa.azimuth_rad),
+        ),
         pitch_rad: l(sa.pitch_rad, sb.pitch_rad),
         roll_rad: l(sa.roll_rad, sb.roll_rad),
         v_od: l(sa.v_od, sb.v_od),
@@ -156,7 +158,13 @@ fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
 
 impl Navigator {
     pub fn new(cfg: NavConfig) -> Navigator {
-        let gate = |k: usize, p: f64| if p > 0.0 && p < 1.0 { chi2_quantile(k, p) } else { 0.0 };
+        let gate = |k: usize, p: f64| {
+            if p > 0.0 && p < 1.0 {
+                chi2_quantile(k, p)
+            } else {
+                0.0
+            }
+        };
         let gp = cfg.gnss.gate_prob;
         let gate_gnss = [
             gate(1, gp),
@@ -227,19 +235,31 @@ impl Navigator {
     pub fn persistent_state(&self) -> NavState {
         let init = self.riss.is_some();
         NavState {
-            gyro_bias_rps: if init { Some(self.corr.gyro_bias_rps) } else { self.restored.gyro_bias_rps },
+            gyro_bias_rps: if init {
+                Some(self.corr.gyro_bias_rps)
+            } else {
+                self.restored.gyro_bias_rps
+            },
             gyro_bias_sigma_rps: if init {
                 Some(self.ekf.p[(idx::BZ, idx::BZ)].max(0.0).sqrt())
             } else {
                 self.restored.gyro_bias_sigma_rps
             },
-            odo_scale: if init { Some(self.corr.odo_scale) } else { self.restored.odo_scale },
+            odo_scale: if init {
+                Some(self.corr.odo_scale)
+            } else {
+                self.restored.odo_scale
+            },
             odo_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
                 Some(self.ekf.p[(idx::SCALE, idx::SCALE)].max(0.0).sqrt())
             } else {
                 self.restored.odo_scale_sigma
             },
-            mag_calibration: self.mag.calibration().cloned().or(self.restored.mag_calibration.clone()),
+            mag_calibration: self
+                .mag
+                .calibration()
+                .cloned()
+                .or(self.restored.mag_calibration.clone()),
         }
     }
 
@@ -304,7 +324,10 @@ impl Navigator {
                     }
                 }
             }
-            Measurement::CompassHeading { heading_rad, is_true } => {
+            Measurement::CompassHeading {
+                heading_rad,
+                is_true,
+            } => {
                 if self.cfg.uses_mag() {
                     let ctx = self.mag_context(t);
                     if let Some(az) = self.mag.push_compass(t, *heading_rad, *is_true, &ctx) {
@@ -328,7 +351,11 @@ impl Navigator {
         let (lat, lon, h) = if have {
             (s.lat_rad, s.lon_rad, s.height_m)
         } else if let Some(f) = &self.last_fix {
-            (f.lat_deg.to_radians(), f.lon_deg.to_radians(), f.alt_hae_m.or(f.alt_msl_m).unwrap_or(0.0))
+            (
+                f.lat_deg.to_radians(),
+                f.lon_deg.to_radians(),
+                f.alt_hae_m.or(f.alt_msl_m).unwrap_or(0.0),
+            )
         } else {
             (0.0, 0.0, 0.0)
         };
@@ -339,7 +366,10 @@ impl Navigator {
             lon_rad: lon,
             height_m: h,
             decimal_year: decimal_year_from_unix(t),
-            yaw_rate_rps: self.last_yaw.map(|(_, w)| w - self.corr.gyro_bias_rps).unwrap_or(0.0),
+            yaw_rate_rps: self
+                .last_yaw
+                .map(|(_, w)| w - self.corr.gyro_bias_rps)
+                .unwrap_or(0.0),
             reference_azimuth_rad: (have && good_gnss && s.v_od > self.cfg.init.min_speed_mps)
                 .then_some(s.azimuth_rad),
         }
@@ -403,7 +433,11 @@ impl Navigator {
             .unwrap_or_else(|| (cur.t / period).ceil() as i64);
         while (n as f64) * period <= cur.t {
             let te = n as f64 * period;
-            let s = if te <= prev.t { prev.s } else { lerp_state(prev, cur, te) };
+            let s = if te <= prev.t {
+                prev.s
+            } else {
+                lerp_state(prev, cur, te)
+            };
             out.push(Solution {
                 t: te,
                 lat_deg: s.lat_rad.to_degrees(),
@@ -570,8 +604,12 @@ impl Navigator {
                 _ => hdop * g.uere_m,
             }
         };
-        let s_n = pos(fix.sigma_lat_m).unwrap_or(hdop_sigma).max(g.min_sigma_m);
-        let s_e = pos(fix.sigma_lon_m).unwrap_or(hdop_sigma).max(g.min_sigma_m);
+        let s_n = pos(fix.sigma_lat_m)
+            .unwrap_or(hdop_sigma)
+            .max(g.min_sigma_m);
+        let s_e = pos(fix.sigma_lon_m)
+            .unwrap_or(hdop_sigma)
+            .max(g.min_sigma_m);
         let s_h = pos(fix.sigma_alt_m)
             .unwrap_or(g.vertical_factor * s_n.max(s_e))
             .max(g.min_sigma_m);
@@ -581,7 +619,9 @@ impl Navigator {
     /// GNSS ENU velocity (E, N) from speed and course, when meaningful.
     fn gnss_velocity(&self, fix: &GnssFix) -> Option<(f64, f64)> {
         let g = &self.cfg.gnss;
-        let sp = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
+        let sp = fix
+            .speed_mps
+            .filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
         if sp < g.standstill_speed_mps {
             return Some((0.0, 0.0));
         }
@@ -707,7 +747,13 @@ impl Navigator {
 
     /// Re-anchor position (and heading from the course) to a fix after a long run of gate
     /// rejections: the filter has diverged beyond what its covariance admits.
-    fn reanchor(&mut self, fix: &GnssFix, t_meas: f64, sig: (f64, f64, f64), vel: Option<(f64, f64)>) {
+    fn reanchor(
+        &mut self,
+        fix: &GnssFix,
+        t_meas: f64,
+        sig: (f64, f64, f64),
+        vel: Option<(f64, f64)>,
+    ) {
         let Some(s_then) = self.state_at(t_meas) else {
             return;
         };
@@ -735,11 +781,15 @@ impl Navigator {
         }
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        self.ekf.reset_state_variance(idx::LAT, (sig.0 / rm_h).powi(2));
-        self.ekf.reset_state_variance(idx::LON, (sig.1 / rn_h).powi(2));
-        self.ekf.reset_state_variance(idx::H, sig.2.powi(2));
         self.ekf
-            .reset_state_variance(idx::AZ, self.cfg.init.azimuth_sigma_deg.to_radians().powi(2));
+            .reset_state_variance(idx::LAT, (sig.0 / rm_h).powi(2));
+        self.ekf
+            .reset_state_variance(idx::LON, (sig.1 / rn_h).powi(2));
+        self.ekf.reset_state_variance(idx::H, sig.2.powi(2));
+        self.ekf.reset_state_variance(
+            idx::AZ,
+            self.cfg.init.azimuth_sigma_deg.to_radians().powi(2),
+        );
         let sv = self.cfg.init.velocity_sigma_mps.powi(2);
         for i in [idx::VE, idx::VN, idx::VU] {
             self.ekf.reset_state_variance(i, sv);
@@ -796,8 +846,12 @@ impl Navigator {
         sigma_h_m: f64,
         sigma_v_m: f64,
     ) -> bool {
-        let finite = lat_deg.is_finite() && lon_deg.is_finite() && sigma_h_m > 0.0 && sigma_h_m.is_finite();
-        let Some(s) = self.state_at(t.min(self.last_t)).filter(|_| finite && self.riss.is_some()) else {
+        let finite =
+            lat_deg.is_finite() && lon_deg.is_finite() && sigma_h_m > 0.0 && sigma_h_m.is_finite();
+        let Some(s) = self
+            .state_at(t.min(self.last_t))
+            .filter(|_| finite && self.riss.is_some())
+        else {
             self.stats.position.rejected_invalid += 1;
             return false;
         };
@@ -851,7 +905,13 @@ impl Navigator {
         s.height_m -= dx[idx::H];
         s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad - dx[idx::AZ]);
         self.corr.gyro_bias_rps -= dx[idx::BZ];
-        self.corr.a_od_bias_mps2 += dx[idx::AOD];
+        let aod_feedback = self
+            .cfg
+            .a_od_bias_feedback
+            .unwrap_or(self.cfg.model == ErrorModel::Extended);
+        if aod_feedback {
+            self.corr.a_od_bias_mps2 = (self.corr.a_od_bias_mps2 + dx[idx::AOD]).clamp(-1.0, 1.0);
+        }
         match self.cfg.model {
             ErrorModel::Thesis9 => {
                 s.v_e -= dx[idx::VE];
@@ -932,7 +992,12 @@ impl Navigator {
         self.corr = RissCorrections::default();
         if let Some(b) = self.restored.gyro_bias_rps.filter(|b| b.is_finite()) {
             self.corr.gyro_bias_rps = b;
-            bias_sigma = self.restored.gyro_bias_sigma_rps.filter(|s| s.is_finite() && *s > 0.0).unwrap_or(bias_sigma).max(1e-5);
+            bias_sigma = self
+                .restored
+                .gyro_bias_sigma_rps
+                .filter(|s| s.is_finite() && *s > 0.0)
+                .unwrap_or(bias_sigma)
+                .max(1e-5);
         }
         if let Some(k) = self.restored.odo_scale.filter(|k| (0.8..1.2).contains(k)) {
             self.corr.odo_scale = k;
@@ -943,7 +1008,11 @@ impl Navigator {
                 bias_sigma = b.1.max(self.cfg.stops.zaru_min_sigma_rps);
             }
         }
-        let scale_sigma = match self.restored.odo_scale_sigma.filter(|s| s.is_finite() && *s > 0.0) {
+        let scale_sigma = match self
+            .restored
+            .odo_scale_sigma
+            .filter(|s| s.is_finite() && *s > 0.0)
+        {
             Some(s) if self.restored.odo_scale.is_some() => s.max(1e-4),
             _ => ic.odo_scale_sigma,
         };
@@ -951,14 +1020,19 @@ impl Navigator {
         let mut state = RissState {
             lat_rad: lat,
             lon_rad: fix.lon_deg.to_radians(),
-            height_m: fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite()).unwrap_or(0.0),
+            height_m: fix
+                .alt_hae_m
+                .or(fix.alt_msl_m)
+                .filter(|h| h.is_finite())
+                .unwrap_or(0.0),
             azimuth_rad: earth::wrap_2pi(az),
             v_od: v_od * self.corr.odo_scale,
             ..RissState::default()
         };
         let g = earth::gravity(lat, state.height_m);
         let a_od = self.odo.a_od() * self.corr.odo_scale;
-        state.pitch_rad = super::riss::pitch_from_accel(self.f_y.get(), a_od, g, self.cfg.riss.max_tilt_rad);
+        state.pitch_rad =
+            super::riss::pitch_from_accel(self.f_y.get(), a_od, g, self.cfg.riss.max_tilt_rad);
         state.roll_rad = super::riss::roll_from_accel(
             self.f_x.get(),
             state.v_od,

@@ -123,7 +123,10 @@ impl Odometer {
             (vals.1 == sel.len()).then(|| vals.0 / vals.1 as f64)
         };
         let any = {
-            let (s, n) = w.iter().flatten().fold((0.0, 0), |(s, n), v| (s + v, n + 1));
+            let (s, n) = w
+                .iter()
+                .flatten()
+                .fold((0.0, 0), |(s, n), v| (s + v, n + 1));
             (n > 0).then(|| s / n as f64)
         };
         let v = match self.source {

@@ -137,9 +137,7 @@ pub fn roll_from_accel(
 
 /// Azimuth rate of Eq. 2.8: dA/dt = −(ω_z − b_z − ω_ie sin φ − v_E tan φ/(R_N + h)).
 pub fn azimuth_rate(omega_corr_rps: f64, lat_rad: f64, height_m: f64, v_e: f64) -> f64 {
-    -(omega_corr_rps
-        - OMEGA_IE * lat_rad.sin()
-        - v_e * lat_rad.tan() / (r_n(lat_rad) + height_m))
+    -(omega_corr_rps - OMEGA_IE * lat_rad.sin() - v_e * lat_rad.tan() / (r_n(lat_rad) + height_m))
 }
 
 /// The mechanization.
@@ -290,7 +288,10 @@ mod tests {
             w_prev = w;
         }
         let arc = meridian_arc(44f64.to_radians(), r.state.lat_rad, 100.0);
-        assert!((arc - v * dt * steps as f64).abs() < 0.01, "along-track {arc}");
+        assert!(
+            (arc - v * dt * steps as f64).abs() < 0.01,
+            "along-track {arc}"
+        );
         let (e, _) = earth::dlatlon_to_en_m(
             r.state.lat_rad,
             100.0,
@@ -324,12 +325,8 @@ mod tests {
         }
         let t = dt * steps as f64;
         let lon_true = (-76f64).to_radians() + v * t / ((r_n(lat) + h) * lat.cos());
-        let (de, dn) = earth::dlatlon_to_en_m(
-            lat,
-            h,
-            r.state.lat_rad - lat,
-            r.state.lon_rad - lon_true,
-        );
+        let (de, dn) =
+            earth::dlatlon_to_en_m(lat, h, r.state.lat_rad - lat, r.state.lon_rad - lon_true);
         assert!(de.abs() < 0.01 && dn.abs() < 0.01, "de {de} dn {dn}");
     }
 
@@ -358,7 +355,11 @@ mod tests {
             let th = omega_c * t; // angle swept counter-clockwise
             geodetic_from_enu(
                 &o,
-                [centre[0] + radius * th.cos(), centre[1] + radius * th.sin(), 0.0],
+                [
+                    centre[0] + radius * th.cos(),
+                    centre[1] + radius * th.sin(),
+                    0.0,
+                ],
             )
         };
         let gyro = |t: f64| omega_c + OMEGA_IE * truth(t).lat_rad.sin();

@@ -34,6 +34,8 @@ pub fn seg(dur_s: f64, accel_mps2: f64, turn_rate_dps: f64) -> Segment {
 pub struct SensorSpec {
     pub yaw_rate_hz: f64,
     pub yaw_bias_rps: f64,
+    /// Random walk of the yaw-rate bias, rad/s/√s (temperature drift).
+    pub yaw_bias_rw_rps_per_sqrt_s: f64,
     pub yaw_noise_rps: f64,
     /// Quantization step of the yaw rate (0 = none), rad/s.
     pub yaw_quantum_rps: f64,
@@ -69,6 +71,7 @@ impl SensorSpec {
         SensorSpec {
             yaw_rate_hz: 50.0,
             yaw_bias_rps: 0.3f64.to_radians(),
+            yaw_bias_rw_rps_per_sqrt_s: 0.0,
             yaw_noise_rps: 0.1f64.to_radians(),
             yaw_quantum_rps: 0.25f64.to_radians(),
             wheel_hz: 50.0,
@@ -97,6 +100,7 @@ impl SensorSpec {
     pub fn perfect() -> Self {
         SensorSpec {
             yaw_bias_rps: 0.0,
+            yaw_bias_rw_rps_per_sqrt_s: 0.0,
             yaw_noise_rps: 0.0,
             yaw_quantum_rps: 0.0,
             wheel_scale_error: 0.0,
@@ -134,6 +138,8 @@ pub struct Drive {
     pub events: Vec<Event>,
     /// Magnetic azimuth measurements (t, true azimuth, σ).
     pub mag: Vec<(f64, f64, f64)>,
+    /// True yaw-rate bias at every truth epoch, rad/s.
+    pub yaw_bias_rps: Vec<f64>,
 }
 
 impl Drive {
@@ -189,6 +195,8 @@ pub fn generate(
         every(sp.mag_hz),
     );
     let mut pending_gnss: Vec<Event> = Vec::new();
+    let mut bias = sp.yaw_bias_rps;
+    let mut bias_log = Vec::with_capacity(steps + 1);
     for k in 0..=steps {
         let tt = k as f64 * dt;
         while seg_i + 1 < segments.len() && tt >= seg_end - 1e-9 {
@@ -196,7 +204,11 @@ pub fn generate(
             seg_end += segments[seg_i].dur_s;
         }
         let sgm = segments.get(seg_i).copied().unwrap_or(seg(0.0, 0.0, 0.0));
-        let accel = if v <= 0.0 && sgm.accel_mps2 < 0.0 { 0.0 } else { sgm.accel_mps2 };
+        let accel = if v <= 0.0 && sgm.accel_mps2 < 0.0 {
+            0.0
+        } else {
+            sgm.accel_mps2
+        };
         let turn = if v > 0.1 { sgm.turn_rate_rps } else { 0.0 };
         let pitch = if sp.grade_rad > 0.0 {
             sp.grade_rad * (std::f64::consts::TAU * tt / sp.grade_period_s).sin()
@@ -216,20 +228,36 @@ pub fn generate(
         });
         let v_e = v * az.sin() * pitch.cos();
         let v_n = v * az.cos() * pitch.cos();
+        bias += sp.yaw_bias_rw_rps_per_sqrt_s * dt.sqrt() * n01();
+        bias_log.push(bias);
         // Sensors at this instant.
         if k % k_yaw == 0 {
             let w_true = turn + OMEGA_IE * lat.sin() + v_e * lat.tan() / (r_n(lat) + h);
-            let w = quantize(w_true + sp.yaw_bias_rps + sp.yaw_noise_rps * n01(), sp.yaw_quantum_rps);
-            events.push(Event { t, m: Measurement::YawRate(w) });
+            let w = quantize(w_true + bias + sp.yaw_noise_rps * n01(), sp.yaw_quantum_rps);
+            events.push(Event {
+                t,
+                m: Measurement::YawRate(w),
+            });
         }
         if k % k_wheel == 0 {
             let s = 1.0 + sp.wheel_scale_error;
             let half = 0.5 * sp.track_m * turn;
             let mut wheel = |vw: f64| {
-                Some(quantize((vw * s + sp.wheel_noise_mps * n01()).max(0.0), sp.wheel_quantum_mps))
+                Some(quantize(
+                    (vw * s + sp.wheel_noise_mps * n01()).max(0.0),
+                    sp.wheel_quantum_mps,
+                ))
             };
-            let ws = [wheel(v - half), wheel(v + half), wheel(v - half), wheel(v + half)];
-            events.push(Event { t, m: Measurement::WheelSpeeds(ws) });
+            let ws = [
+                wheel(v - half),
+                wheel(v + half),
+                wheel(v - half),
+                wheel(v + half),
+            ];
+            events.push(Event {
+                t,
+                m: Measurement::WheelSpeeds(ws),
+            });
         }
         if k % k_acc == 0 {
             let g = gravity(lat, h);
@@ -247,8 +275,16 @@ pub fn generate(
             let b = sp.gnss_gm_m * (1.0 - a * a).sqrt();
             gm_n = a * gm_n + b * n01();
             gm_e = a * gm_e + b * n01();
-            let en = [gm_e + sp.gnss_white_m * n01(), gm_n + sp.gnss_white_m * n01(), 0.0];
-            let here = Geodetic { lat_rad: lat, lon_rad: lon, height_m: h };
+            let en = [
+                gm_e + sp.gnss_white_m * n01(),
+                gm_n + sp.gnss_white_m * n01(),
+                0.0,
+            ];
+            let here = Geodetic {
+                lat_rad: lat,
+                lon_rad: lon,
+                height_m: h,
+            };
             let p = earth::geodetic_from_enu(&here, en);
             let ve = v_e + sp.gnss_vel_noise_mps * n01();
             let vn = v_n + sp.gnss_vel_noise_mps * n01();
@@ -287,8 +323,14 @@ pub fn generate(
         if k % k_mag == 0 {
             let a = (-1.0 / (sp.mag_hz * 20.0)).exp();
             mag_gm = a * mag_gm + sp.mag_gm_rad * (1.0 - a * a).sqrt() * n01();
-            let sigma = (sp.mag_white_rad.powi(2) + sp.mag_gm_rad.powi(2)).sqrt().max(1e-3);
-            mag.push((t, earth::wrap_2pi(az + mag_gm + sp.mag_white_rad * n01()), sigma));
+            let sigma = (sp.mag_white_rad.powi(2) + sp.mag_gm_rad.powi(2))
+                .sqrt()
+                .max(1e-3);
+            mag.push((
+                t,
+                earth::wrap_2pi(az + mag_gm + sp.mag_white_rad * n01()),
+                sigma,
+            ));
         }
         // Truth propagation (midpoint in speed, same kinematics as §2.4–2.6).
         let v_new = (v + accel * dt).max(0.0);
@@ -311,5 +353,6 @@ pub fn generate(
         truth,
         events,
         mag,
+        yaw_bias_rps: bias_log,
     }
 }
