@@ -483,3 +483,46 @@ fn mag_riss_gnss_bounds_10min_outage_with_esc_gyro() {
         assert!(max10, "{model:?} 10 min max");
     }
 }
+
+#[test]
+fn persistent_state_roundtrips_and_seeds_the_next_run() {
+    let sp = SensorSpec::esc_car();
+    let first = generate(31, T0, start(), 0.4, 15.0, &highway(0), &sp);
+    let r = run(&first, NavConfig::default(), &[]);
+    let st = r.nav.persistent_state();
+    let json = serde_json::to_string(&st).expect("serialize");
+    let back: canav::nav::NavState = serde_json::from_str(&json).expect("deserialize");
+    // serde_json's default float parsing may differ in the last ulp.
+    let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => (a - b).abs() <= 1e-12 * a.abs().max(1e-300),
+        (None, None) => true,
+        _ => false,
+    };
+    assert!(close(back.gyro_bias_rps, st.gyro_bias_rps));
+    assert!(close(back.gyro_bias_sigma_rps, st.gyro_bias_sigma_rps));
+    assert!(close(back.odo_scale, st.odo_scale));
+    assert!(close(back.odo_scale_sigma, st.odo_scale_sigma));
+    let b = back.gyro_bias_rps.expect("bias");
+    let k = back.odo_scale.expect("scale");
+    assert!((b - sp.yaw_bias_rps).abs() < 0.01f64.to_radians());
+    assert!((k * (1.0 + sp.wheel_scale_error) - 1.0).abs() < 1e-3);
+
+    // Next drive starts with the learned bias and scale instead of zero and one.
+    let second = generate(32, T0 + 5000.0, start(), 2.0, 18.0, &highway(1), &sp);
+    let mut nav = Navigator::new(NavConfig::default());
+    nav.restore(back);
+    let mut at_init = None;
+    let r2 = run_with(&second, nav, &[(25.0, 30.0)], |nav, _| {
+        if at_init.is_none() && nav.state().is_some() {
+            at_init = Some(*nav.corrections());
+        }
+    });
+    let c = at_init.expect("initialized");
+    assert_eq!(c.gyro_bias_rps, b);
+    assert_eq!(c.odo_scale, k);
+    eprintln!(
+        "warm start: outage rmse/max {:.2}/{:.2} m",
+        r2.outages[0].0, r2.outages[0].1
+    );
+    assert!(r2.outages[0].1 <= 2.0);
+}

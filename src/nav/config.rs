@@ -235,10 +235,83 @@ impl NavConfig {
         )
     }
 
-    /// Parse from TOML text (every field optional).
-    pub fn from_toml(s: &str) -> Result<Self, toml::de::Error> {
-        toml::from_str(s)
+    /// Parse from TOML text (every field optional), then [`NavConfig::validate`].
+    pub fn from_toml(s: &str) -> Result<Self, NavConfigError> {
+        let c: NavConfig = toml::from_str(s).map_err(|e| NavConfigError::Parse(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
     }
+
+    /// Reject values the filter cannot run with (non-finite, non-positive rates and time
+    /// constants, probabilities outside (0, 1]).
+    pub fn validate(&self) -> Result<(), NavConfigError> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        let nonneg = |name: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        let prob = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 && v <= 1.0 {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        pos("output_rate_hz", self.output_rate_hz)?;
+        nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
+        pos("noise.gyro_gm_tau_s", self.noise.gyro_gm_tau_s)?;
+        pos("noise.aod_gm_tau_s", self.noise.aod_gm_tau_s)?;
+        nonneg(
+            "noise.gyro_arw_rad_per_sqrt_s",
+            self.noise.gyro_arw_rad_per_sqrt_s,
+        )?;
+        nonneg("noise.gyro_gm_sigma_rps", self.noise.gyro_gm_sigma_rps)?;
+        nonneg("noise.aod_gm_sigma_mps2", self.noise.aod_gm_sigma_mps2)?;
+        nonneg(
+            "noise.velocity_noise_mps_per_sqrt_s",
+            self.noise.velocity_noise_mps_per_sqrt_s,
+        )?;
+        nonneg(
+            "noise.odo_scale_rw_per_sqrt_s",
+            self.noise.odo_scale_rw_per_sqrt_s,
+        )?;
+        nonneg(
+            "noise.position_noise_m_per_sqrt_s",
+            self.noise.position_noise_m_per_sqrt_s,
+        )?;
+        pos("gnss.uere_m", self.gnss.uere_m)?;
+        pos("gnss.default_hdop", self.gnss.default_hdop)?;
+        pos("gnss.min_sigma_m", self.gnss.min_sigma_m)?;
+        pos("gnss.velocity_sigma_mps", self.gnss.velocity_sigma_mps)?;
+        prob("gnss.gate_prob", self.gnss.gate_prob)?;
+        prob("mag_gate_prob", self.mag_gate_prob)?;
+        prob("position_gate_prob", self.position_gate_prob)?;
+        pos("history_s", self.history_s)?;
+        pos("init.azimuth_sigma_deg", self.init.azimuth_sigma_deg)?;
+        pos("init.gyro_bias_sigma_rps", self.init.gyro_bias_sigma_rps)?;
+        pos("init.odo_scale_sigma", self.init.odo_scale_sigma)?;
+        pos("stops.zupt_sigma_mps", self.stops.zupt_sigma_mps)?;
+        pos("stops.zaru_min_sigma_rps", self.stops.zaru_min_sigma_rps)?;
+        Ok(())
+    }
+}
+
+/// A navigator configuration that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NavConfigError {
+    #[error("navigator config: {0}")]
+    Parse(String),
+    #[error("navigator config: {0} = {1} is out of range")]
+    Invalid(&'static str, f64),
 }
 
 #[cfg(test)]
@@ -257,5 +330,14 @@ mod tests {
         assert_eq!(c.gnss.max_hdop, GnssConfig::default().max_hdop);
         assert_eq!(c.output_rate_hz, 10.0);
         assert!(NavConfig::from_toml("model = \"nine\"").is_err());
+        assert!(matches!(
+            NavConfig::from_toml("output_rate_hz = -1.0"),
+            Err(NavConfigError::Invalid("output_rate_hz", _))
+        ));
+        assert!(NavConfig::from_toml("[gnss]\ngate_prob = 1.5").is_err());
+        assert!(NavConfig::default().validate().is_ok());
+        assert!(NavConfig::thesis_literal(SystemKind::RissGnss)
+            .validate()
+            .is_ok());
     }
 }

@@ -614,3 +614,67 @@ mod tests {
         assert!((normal_quantile(0.975) - 1.959_964).abs() < 1e-5);
     }
 }
+
+#[cfg(test)]
+mod feedback_sign_tests {
+    use super::*;
+    use crate::nav::riss::{Riss, RissConfig, RissCorrections, RissInput};
+
+    /// Spec §3.7: with dA/dt = −(ω_z − b_z − …), F(7,9) = +1 means δb_z = b_est − b_true, so
+    /// the feedback must be b_z ← b_z − δb̂_z. Mechanize with a wrong bias, let the filter see
+    /// the azimuth error, and check the feedback moves the bias toward the truth.
+    #[test]
+    fn gyro_bias_feedback_sign() {
+        let b_true = 0.01;
+        let start = RissState {
+            lat_rad: 0.8,
+            v_od: 10.0,
+            ..RissState::default()
+        };
+        let mut truth = Riss::new(start, RissConfig::default());
+        let mut est = Riss::new(start, RissConfig::default());
+        let c_true = RissCorrections {
+            gyro_bias_rps: b_true,
+            ..RissCorrections::default()
+        };
+        let c_est = RissCorrections::default();
+        let mut p0 = [0.0; N];
+        p0[idx::LAT] = 1e-12;
+        p0[idx::LON] = 1e-12;
+        p0[idx::H] = 1.0;
+        p0[idx::AZ] = 1e-6;
+        p0[idx::AOD] = 1e-4;
+        p0[idx::BZ] = (0.02f64).powi(2);
+        p0[idx::SCALE] = 1e-4;
+        let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
+        let w = b_true; // true rate zero (apart from Earth rate, identical in both)
+        for _ in 0..1000 {
+            let u = RissInput {
+                yaw_rate_rps: w,
+                yaw_rate_prev_rps: w,
+                v_od: 10.0,
+                ..RissInput::default()
+            };
+            truth.step(0.01, &u, &c_true);
+            est.step(0.01, &u, &c_est);
+            ekf.predict(&est.state, 0.01);
+        }
+        let d_az = crate::nav::earth::wrap_pi(est.state.azimuth_rad - truth.state.azimuth_rad);
+        // δA rate = δb = b_est − b_true = −0.01 rad/s over 10 s.
+        assert!((d_az + 0.1).abs() < 1e-6, "{d_az}");
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[(0, idx::AZ)] = 1.0;
+        let out = ekf.update(
+            &SVector::<f64, 1>::new(d_az),
+            &h,
+            &SMatrix::<f64, 1, 1>::new(1e-8),
+            0.0,
+        );
+        assert!(matches!(out, UpdateOutcome::Accepted { .. }));
+        let dx = ekf.take_correction();
+        assert!(dx[idx::BZ] < 0.0);
+        let b_new = c_est.gyro_bias_rps - dx[idx::BZ];
+        assert!((b_new - b_true).abs() < 0.3 * b_true, "b_new {b_new}");
+        assert_eq!(ekf.x, StateVec::zeros());
+    }
+}

@@ -15,7 +15,7 @@ pub mod riss;
 mod solution;
 pub mod testgen;
 
-pub use config::NavConfig;
+pub use config::{NavConfig, NavConfigError};
 pub use event::{Event, Measurement, RadarTarget};
 pub use navigator::{NavState, NavStats, Navigator, SourceStats};
 pub use solution::{NavMode, Solution, SystemKind};

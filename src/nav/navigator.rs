@@ -391,7 +391,12 @@ impl Navigator {
     }
 
     fn period(&self) -> f64 {
-        1.0 / self.cfg.output_rate_hz.clamp(1e-3, 1e3)
+        let r = self.cfg.output_rate_hz;
+        1.0 / if r.is_finite() {
+            r.clamp(1e-3, 1e3)
+        } else {
+            10.0
+        }
     }
 
     /// Before initialization: report the last GNSS fix (mode `init`) so the output has no hole.
