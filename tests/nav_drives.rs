@@ -115,8 +115,11 @@ fn highway(variant: u64) -> Vec<Segment> {
 
 #[test]
 fn highway_30s_outage_after_25s_of_gnss_meets_real_car_target() {
-    let sp = SensorSpec::esc_car();
+    let mut sp = SensorSpec::esc_car();
     for seed in 1..=4u64 {
+        // Fixes delivered 0.1 s late (a live receiver) or at their epoch (as `canav replay`
+        // orders them).
+        sp.gnss_latency_s = if seed % 2 == 0 { 0.1 } else { 0.0 };
         let d = generate(
             seed,
             T0,

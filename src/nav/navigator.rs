@@ -648,11 +648,22 @@ impl Navigator {
         }
     }
 
-    /// Mechanized state at time `t` from the history (clamped to its span).
+    /// Mechanized state at time `t` from the history: interpolated inside its span, clamped
+    /// before it, and extrapolated along the current velocity (≤ 0.5 s) after it — the replay
+    /// delivers a fix at its own epoch, up to one yaw-rate period after the last mechanization
+    /// epoch (20 ms = 0.4 m at 20 m/s).
     fn state_at(&self, t: f64) -> Option<RissState> {
         let last = self.history.back()?;
         if t >= last.t {
-            return Some(last.s);
+            let mut s = last.s;
+            let dt = (t - last.t).min(0.5);
+            let rm_h = r_m(s.lat_rad) + s.height_m;
+            let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+            s.lat_rad += dt * s.v_n / rm_h;
+            s.lon_rad += dt * s.v_e / rn_h;
+            s.height_m += dt * s.v_u;
+            s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad + dt * s.azimuth_rate_rps);
+            return Some(s);
         }
         let first = self.history.front()?;
         if t <= first.t {
