@@ -116,6 +116,9 @@ fn highway(variant: u64) -> Vec<Segment> {
 #[test]
 fn highway_30s_outage_after_25s_of_gnss_meets_real_car_target() {
     let mut sp = SensorSpec::esc_car();
+    // The brief's ESC characteristics: bias and quantization, no yaw-rate scale error. (With
+    // an unknown 1 % scale error a cold start cannot learn it before the first curve; seed 4
+    // then reaches 2.3 m. The learned scale persists through `NavState` for warm starts.)
     for seed in 1..=4u64 {
         // Fixes delivered 0.1 s late (a live receiver) or at their epoch (as `canav replay`
         // orders them).
@@ -153,7 +156,8 @@ fn highway_30s_outage_after_25s_of_gnss_meets_real_car_target() {
 
 #[test]
 fn gyro_bias_and_odometer_scale_converge() {
-    let sp = SensorSpec::esc_car();
+    let mut sp = SensorSpec::esc_car();
+    sp.yaw_scale_error = 0.02;
     let d = generate(7, T0, start(), 1.0, 15.0, &highway(0), &sp);
     let mut bias_err_at_60 = f64::NAN;
     let r = run_with(&d, Navigator::new(NavConfig::default()), &[], |nav, t| {
@@ -173,14 +177,18 @@ fn gyro_bias_and_odometer_scale_converge() {
     assert!(bias_err_at_60.to_degrees().abs() < 0.02);
     assert!(bias_err.abs() < 0.01);
     assert!(scale_err.abs() < 1e-3);
+    // The yaw-rate reads 2 % high; turns make its scale observable.
+    let gyro_scale_err = c.gyro_scale * (1.0 + sp.yaw_scale_error) - 1.0;
+    eprintln!("gyro scale error {gyro_scale_err:.4}");
+    assert!(gyro_scale_err.abs() < 3e-3);
 
     // The thesis's 9-state model also converges to the bias (no scale state).
     let r9 = run(&d, NavConfig::thesis_literal(SystemKind::RissGnss), &[]);
     let bias_err9 = (r9.nav.corrections().gyro_bias_rps - sp.yaw_bias_rps).to_degrees();
     eprintln!("thesis9 bias error {bias_err9:.4} °/s");
-    // Its δA reaches velocity only through a_od and the derivative terms, and the δv reset
-    // discards part of that information, so it gets less than halfway in this drive.
-    assert!(bias_err9.abs() < 0.15, "thesis9 bias error {bias_err9}");
+    // Its δA reaches velocity only through a_od and the derivative terms (and the δv reset
+    // discards part of that), so it converges more loosely than the extended model.
+    assert!(bias_err9.abs() < 0.03, "thesis9 bias error {bias_err9}");
 }
 
 #[test]
@@ -528,4 +536,36 @@ fn persistent_state_roundtrips_and_seeds_the_next_run() {
         r2.outages[0].0, r2.outages[0].1
     );
     assert!(r2.outages[0].1 <= 2.0);
+}
+
+#[test]
+#[ignore]
+fn explore_undithered_quantization() {
+    let mut sp = SensorSpec::esc_car();
+    sp.yaw_noise_rps = std::env::var("YAWN")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+        .unwrap_or(0.02)
+        .to_radians();
+    for seed in 1..=4u64 {
+        let d = generate(
+            seed,
+            T0,
+            start(),
+            0.3 * seed as f64,
+            15.0,
+            &highway(seed),
+            &sp,
+        );
+        let r = run(&d, NavConfig::default(), &[(25.0, 30.0), (150.0, 30.0)]);
+        eprintln!(
+            "seed {seed}: outage1 {:.2}/{:.2} outage2 {:.2}/{:.2} gnss {:.2} rej {}",
+            r.outages[0].0,
+            r.outages[0].1,
+            r.outages[1].0,
+            r.outages[1].1,
+            r.gnss_rmse,
+            r.nav.stats().gnss.rejected_gate
+        );
+    }
 }

@@ -95,11 +95,13 @@ pub struct InitConfig {
     pub bias_from_standstill: bool,
     /// Standstill needed for that estimate, s.
     pub min_standstill_s: f64,
-    /// Initial 1-sigmas: velocity, a_od, gyro bias (when not learned), odometer scale.
+    /// Initial 1-sigmas: velocity, a_od, gyro bias (when not learned), odometer scale, gyro
+    /// scale.
     pub velocity_sigma_mps: f64,
     pub a_od_sigma_mps2: f64,
     pub gyro_bias_sigma_rps: f64,
     pub odo_scale_sigma: f64,
+    pub gyro_scale_sigma: f64,
 }
 
 impl Default for InitConfig {
@@ -114,6 +116,7 @@ impl Default for InitConfig {
             a_od_sigma_mps2: 0.1,
             gyro_bias_sigma_rps: 0.5f64.to_radians(),
             odo_scale_sigma: 0.02,
+            gyro_scale_sigma: 0.02,
         }
     }
 }
@@ -299,6 +302,11 @@ impl NavConfig {
         pos("init.azimuth_sigma_deg", self.init.azimuth_sigma_deg)?;
         pos("init.gyro_bias_sigma_rps", self.init.gyro_bias_sigma_rps)?;
         pos("init.odo_scale_sigma", self.init.odo_scale_sigma)?;
+        pos("init.gyro_scale_sigma", self.init.gyro_scale_sigma)?;
+        nonneg(
+            "noise.gyro_scale_rw_per_sqrt_s",
+            self.noise.gyro_scale_rw_per_sqrt_s,
+        )?;
         pos("stops.zupt_sigma_mps", self.stops.zupt_sigma_mps)?;
         pos("stops.zaru_min_sigma_rps", self.stops.zaru_min_sigma_rps)?;
         Ok(())

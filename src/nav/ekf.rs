@@ -8,8 +8,11 @@
 //!
 //! Two error models share one fixed 10-state layout (no allocation, one `SMatrix` size):
 //! - [`ErrorModel::Thesis9`]: the thesis's 9 states with F exactly as the §3.3 table; the
-//!   10th state (odometer scale) is frozen at zero variance, so the filter is the 9-state one.
-//! - [`ErrorModel::Extended`] [D]: adds δk (odometer scale error, v_est = v_true(1 + δk)) and
+//!   extra states (odometer and gyro scale) are frozen at zero variance, so the filter is the
+//!   9-state one.
+//! - [`ErrorModel::Extended`] [D]: adds δk (odometer scale error, v_est = v_true(1 + δk)), δs_g
+//!   (yaw-rate scale error, ω_est = ω_true(1 + δs_g); ESC yaw sensors are specified to a few
+//!   percent, which in a 90° turn is several degrees of heading), and
 //!   treats the velocity errors caused by δA and δk *algebraically*: the RISS recomputes
 //!   velocity from the odometer every epoch, so its true velocity error is
 //!   `v·δk + [v_N, −v_E, 0]·δA + δv_residual`. In the thesis model δA reaches velocity only
@@ -30,11 +33,12 @@ use super::earth::{r_m, r_n, OMEGA_IE};
 use super::riss::RissState;
 
 /// Number of error states in the shared layout.
-pub const N: usize = 10;
+pub const N: usize = 11;
 pub type StateVec = SVector<f64, N>;
 pub type StateMat = SMatrix<f64, N, N>;
 
-/// State indices (spec §3.1; `SCALE` is the extended model's odometer scale error).
+/// State indices (spec §3.1; `SCALE` and `GSCALE` are the extended model's odometer and
+/// gyro scale errors).
 pub mod idx {
     pub const LAT: usize = 0;
     pub const LON: usize = 1;
@@ -46,6 +50,7 @@ pub mod idx {
     pub const AOD: usize = 7;
     pub const BZ: usize = 8;
     pub const SCALE: usize = 9;
+    pub const GSCALE: usize = 10;
 }
 
 /// Which error model the filter runs.
@@ -54,7 +59,7 @@ pub mod idx {
 pub enum ErrorModel {
     /// The thesis's 9-state model (reference).
     Thesis9,
-    /// 9 states + odometer scale, algebraic velocity errors [D].
+    /// 9 states + odometer and gyro scale, algebraic velocity errors [D].
     #[default]
     Extended,
 }
@@ -76,6 +81,8 @@ pub struct ProcessNoise {
     pub velocity_noise_mps_per_sqrt_s: f64,
     /// Odometer scale random walk (extended model), 1/√s.
     pub odo_scale_rw_per_sqrt_s: f64,
+    /// Yaw-rate scale random walk (extended model), 1/√s.
+    pub gyro_scale_rw_per_sqrt_s: f64,
     /// Tiny horizontal position random walk, m/√s, that keeps P well conditioned.
     pub position_noise_m_per_sqrt_s: f64,
 }
@@ -90,6 +97,7 @@ impl Default for ProcessNoise {
             aod_gm_tau_s: 100.0,
             velocity_noise_mps_per_sqrt_s: 0.02,
             odo_scale_rw_per_sqrt_s: 2.0e-5,
+            gyro_scale_rw_per_sqrt_s: 1.0e-5,
             position_noise_m_per_sqrt_s: 0.01,
         }
     }
@@ -169,6 +177,8 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
             f[(LON, AZ)] = vn / (rn_h * cl);
             f[(LON, SCALE)] = ve / (rn_h * cl);
             f[(H, SCALE)] = vu;
+            // δ(dA/dt) = −ω_c δs_g.
+            f[(AZ, GSCALE)] = -s.yaw_rate_corr_rps;
             // a_od enters the mechanization only through pitch (Eq. 2.5):
             // δp = −δa_od/(g cos p), so δv_U = −v_od δa_od / g and the height drifts.
             let g = super::earth::gravity(lat, s.height_m);
@@ -182,7 +192,7 @@ impl ErrorModel {
     /// States held at zero variance in this model.
     pub fn frozen(self) -> &'static [usize] {
         match self {
-            ErrorModel::Thesis9 => &[idx::SCALE],
+            ErrorModel::Thesis9 => &[idx::SCALE, idx::GSCALE],
             ErrorModel::Extended => &[idx::VE, idx::VN, idx::VU],
         }
     }
@@ -245,6 +255,7 @@ impl Ekf {
         q[BZ] = n.gyro_gm_sigma_rps.powi(2) * (1.0 - (-2.0 * dt / n.gyro_gm_tau_s).exp());
         if self.model == ErrorModel::Extended {
             q[SCALE] = n.odo_scale_rw_per_sqrt_s.powi(2) * dt;
+            q[GSCALE] = n.gyro_scale_rw_per_sqrt_s.powi(2) * dt;
         }
         q
     }
@@ -470,6 +481,7 @@ mod tests {
             v_od: 12.0,
             a_od: 0.8,
             azimuth_rate_rps: 0.0,
+            yaw_rate_corr_rps: 0.0,
         }
     }
 
@@ -539,6 +551,7 @@ mod tests {
         assert_eq!(f[(AOD, AOD)], -1.0 / noise.aod_gm_tau_s);
         assert_eq!(f[(BZ, BZ)], -1.0 / noise.gyro_gm_tau_s);
         assert!(f.column(SCALE).iter().all(|v| *v == 0.0));
+        assert!(f.column(GSCALE).iter().all(|v| *v == 0.0));
     }
 
     #[test]
@@ -564,6 +577,13 @@ mod tests {
             let num = (p[i] - m[i]) / (2.0 * da);
             assert!((num - f[(i, AZ)]).abs() < 1e-6 * num.abs().max(1e-9));
         }
+        // Azimuth rate −(ω_c(1 + δs_g) − …) as a function of the gyro scale error.
+        let mut s2 = s;
+        s2.yaw_rate_corr_rps = 0.12;
+        let f2 = f_matrix(&s2, ErrorModel::Extended, &ProcessNoise::default());
+        let a_dot = |ds: f64| -(0.12 * (1.0 + ds));
+        let num = (a_dot(1e-6) - a_dot(-1e-6)) / 2e-6;
+        assert!((num - f2[(AZ, GSCALE)]).abs() < 1e-9);
         let dk = 1e-6;
         let (p, m) = (rate(s.azimuth_rad, 1.0 + dk), rate(s.azimuth_rad, 1.0 - dk));
         for i in 0..3 {
@@ -577,7 +597,9 @@ mod tests {
         let s = sample_state();
         let mut p0 = [0.0; N];
         for (i, v) in p0.iter_mut().enumerate() {
-            *v = [1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4][i];
+            *v = [
+                1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4, 1e-4,
+            ][i];
         }
         let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
         for _ in 0..100 {
@@ -646,6 +668,7 @@ mod feedback_sign_tests {
         p0[idx::AOD] = 1e-4;
         p0[idx::BZ] = (0.02f64).powi(2);
         p0[idx::SCALE] = 1e-4;
+        p0[idx::GSCALE] = 1e-4;
         let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
         let w = b_true; // true rate zero (apart from Earth rate, identical in both)
         for _ in 0..1000 {

@@ -71,6 +71,10 @@ pub struct NavState {
     pub gyro_bias_sigma_rps: Option<f64>,
     pub odo_scale: Option<f64>,
     pub odo_scale_sigma: Option<f64>,
+    #[serde(default)]
+    pub gyro_scale: Option<f64>,
+    #[serde(default)]
+    pub gyro_scale_sigma: Option<f64>,
     pub mag_calibration: Option<MagCalibration>,
 }
 
@@ -153,6 +157,7 @@ fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
         v_od: l(sa.v_od, sb.v_od),
         a_od: l(sa.a_od, sb.a_od),
         azimuth_rate_rps: l(sa.azimuth_rate_rps, sb.azimuth_rate_rps),
+        yaw_rate_corr_rps: l(sa.yaw_rate_corr_rps, sb.yaw_rate_corr_rps),
     }
 }
 
@@ -255,6 +260,16 @@ impl Navigator {
             } else {
                 self.restored.odo_scale_sigma
             },
+            gyro_scale: if init {
+                Some(self.corr.gyro_scale)
+            } else {
+                self.restored.gyro_scale
+            },
+            gyro_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
+                Some(self.ekf.p[(idx::GSCALE, idx::GSCALE)].max(0.0).sqrt())
+            } else {
+                self.restored.gyro_scale_sigma
+            },
             mag_calibration: self
                 .mag
                 .calibration()
@@ -275,6 +290,9 @@ impl Navigator {
             }
             if let Some(k) = ok(st.odo_scale).filter(|k| (0.8..1.2).contains(k)) {
                 self.corr.odo_scale = k;
+            }
+            if let Some(g) = ok(st.gyro_scale).filter(|g| (0.8..1.2).contains(g)) {
+                self.corr.gyro_scale = g;
             }
         }
         self.restored = st;
@@ -937,6 +955,8 @@ impl Navigator {
             ErrorModel::Extended => {
                 let k = 1.0 / (1.0 + dx[idx::SCALE]);
                 self.corr.odo_scale = (self.corr.odo_scale * k).clamp(0.8, 1.2);
+                self.corr.gyro_scale =
+                    (self.corr.gyro_scale / (1.0 + dx[idx::GSCALE])).clamp(0.8, 1.2);
                 s.v_od *= k;
                 r.refresh_velocity();
                 let s = &mut r.state;
@@ -1018,6 +1038,17 @@ impl Navigator {
         if let Some(k) = self.restored.odo_scale.filter(|k| (0.8..1.2).contains(k)) {
             self.corr.odo_scale = k;
         }
+        let mut gyro_scale_sigma = ic.gyro_scale_sigma;
+        if let Some(g) = self.restored.gyro_scale.filter(|g| (0.8..1.2).contains(g)) {
+            self.corr.gyro_scale = g;
+            if let Some(sg) = self
+                .restored
+                .gyro_scale_sigma
+                .filter(|s| s.is_finite() && *s > 0.0)
+            {
+                gyro_scale_sigma = sg.max(1e-4);
+            }
+        }
         if ic.bias_from_standstill {
             if let Some(b) = self.last_standstill_bias(lat) {
                 self.corr.gyro_bias_rps = b.0;
@@ -1079,6 +1110,7 @@ impl Navigator {
             ic.a_od_sigma_mps2.powi(2),
             bias_sigma * bias_sigma,
             scale_sigma * scale_sigma,
+            gyro_scale_sigma * gyro_scale_sigma,
         ];
         self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
         self.history.clear();

@@ -65,6 +65,8 @@ pub struct RissState {
     pub a_od: f64,
     /// Azimuth rate dA/dt of this epoch (rad/s), needed by the EKF's F matrix.
     pub azimuth_rate_rps: f64,
+    /// Bias- and scale-corrected yaw rate ω_c of this epoch (rad/s).
+    pub yaw_rate_corr_rps: f64,
 }
 
 /// Sensor inputs of one IMU epoch, already on the IMU clock.
@@ -93,6 +95,8 @@ pub struct RissCorrections {
     pub a_od_bias_mps2: f64,
     /// Odometer scale k: v = k · v_od,raw.
     pub odo_scale: f64,
+    /// Yaw-rate scale g: ω_c = g · (ω_z − b_z).
+    pub gyro_scale: f64,
 }
 
 impl Default for RissCorrections {
@@ -101,6 +105,7 @@ impl Default for RissCorrections {
             gyro_bias_rps: 0.0,
             a_od_bias_mps2: 0.0,
             odo_scale: 1.0,
+            gyro_scale: 1.0,
         }
     }
 }
@@ -173,7 +178,7 @@ impl Riss {
 
         // Attitude (Eqs. 2.5, 2.7).
         s.pitch_rad = pitch_from_accel(u.f_y, a, g, self.cfg.max_tilt_rad);
-        let omega_now = u.yaw_rate_rps - c.gyro_bias_rps;
+        let omega_now = (u.yaw_rate_rps - c.gyro_bias_rps) * c.gyro_scale;
         s.roll_rad = roll_from_accel(
             u.f_x,
             v,
@@ -186,7 +191,9 @@ impl Riss {
 
         // Azimuth (Eq. 2.8): trapezoid of the two gyro samples bounding the interval; the
         // Earth- and transport-rate terms are evaluated at the start of the interval.
-        let omega_mean = 0.5 * (u.yaw_rate_rps + u.yaw_rate_prev_rps) - c.gyro_bias_rps;
+        let omega_mean =
+            (0.5 * (u.yaw_rate_rps + u.yaw_rate_prev_rps) - c.gyro_bias_rps) * c.gyro_scale;
+        s.yaw_rate_corr_rps = omega_mean;
         let a_dot = azimuth_rate(omega_mean, prev.lat_rad, prev.height_m, prev.v_e);
         s.azimuth_rate_rps = a_dot;
         s.azimuth_rad = earth::wrap_2pi(prev.azimuth_rad + dt * a_dot);

@@ -34,6 +34,8 @@ pub fn seg(dur_s: f64, accel_mps2: f64, turn_rate_dps: f64) -> Segment {
 pub struct SensorSpec {
     pub yaw_rate_hz: f64,
     pub yaw_bias_rps: f64,
+    /// Yaw-rate scale error: the sensor reads (1 + e)·ω_true + bias.
+    pub yaw_scale_error: f64,
     /// Random walk of the yaw-rate bias, rad/s/√s (temperature drift).
     pub yaw_bias_rw_rps_per_sqrt_s: f64,
     pub yaw_noise_rps: f64,
@@ -71,6 +73,7 @@ impl SensorSpec {
         SensorSpec {
             yaw_rate_hz: 50.0,
             yaw_bias_rps: 0.3f64.to_radians(),
+            yaw_scale_error: 0.0,
             yaw_bias_rw_rps_per_sqrt_s: 0.0,
             yaw_noise_rps: 0.1f64.to_radians(),
             yaw_quantum_rps: 0.25f64.to_radians(),
@@ -100,6 +103,7 @@ impl SensorSpec {
     pub fn perfect() -> Self {
         SensorSpec {
             yaw_bias_rps: 0.0,
+            yaw_scale_error: 0.0,
             yaw_bias_rw_rps_per_sqrt_s: 0.0,
             yaw_noise_rps: 0.0,
             yaw_quantum_rps: 0.0,
@@ -233,7 +237,10 @@ pub fn generate(
         // Sensors at this instant.
         if k % k_yaw == 0 {
             let w_true = turn + OMEGA_IE * lat.sin() + v_e * lat.tan() / (r_n(lat) + h);
-            let w = quantize(w_true + bias + sp.yaw_noise_rps * n01(), sp.yaw_quantum_rps);
+            let w = quantize(
+                w_true * (1.0 + sp.yaw_scale_error) + bias + sp.yaw_noise_rps * n01(),
+                sp.yaw_quantum_rps,
+            );
             events.push(Event {
                 t,
                 m: Measurement::YawRate(w),
