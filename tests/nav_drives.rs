@@ -537,35 +537,3 @@ fn persistent_state_roundtrips_and_seeds_the_next_run() {
     );
     assert!(r2.outages[0].1 <= 2.0);
 }
-
-#[test]
-#[ignore]
-fn explore_undithered_quantization() {
-    let mut sp = SensorSpec::esc_car();
-    sp.yaw_noise_rps = std::env::var("YAWN")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-        .unwrap_or(0.02)
-        .to_radians();
-    for seed in 1..=4u64 {
-        let d = generate(
-            seed,
-            T0,
-            start(),
-            0.3 * seed as f64,
-            15.0,
-            &highway(seed),
-            &sp,
-        );
-        let r = run(&d, NavConfig::default(), &[(25.0, 30.0), (150.0, 30.0)]);
-        eprintln!(
-            "seed {seed}: outage1 {:.2}/{:.2} outage2 {:.2}/{:.2} gnss {:.2} rej {}",
-            r.outages[0].0,
-            r.outages[0].1,
-            r.outages[1].0,
-            r.outages[1].1,
-            r.gnss_rmse,
-            r.nav.stats().gnss.rejected_gate
-        );
-    }
-}

@@ -1,7 +1,7 @@
 //! Every tunable of the navigator ([`NavConfig`], serde with defaults for every field), plus
 //! the "thesis-literal" preset that reproduces the thesis's choices where our defaults deviate.
 //!
-//! [D] choices recorded here (spec §8): rates (#10: predict at every yaw-rate sample, GNSS at its
+//! \[D\] choices recorded here (spec §8): rates (#10: predict at every yaw-rate sample, GNSS at its
 //! own rate, magnetic azimuth at ≤ 1 Hz), GM/Q/R values (#1, §3.9 adjusted to automotive ESC
 //! sensors), ARW and odometer noise (#8), ZUPT/ZARU at stops (#14), GNSS validity (#41: HDOP and
 //! satellite limits), initial bias from a standstill (#13).
@@ -172,7 +172,7 @@ pub struct NavConfig {
     pub mag: MagConfig,
     /// Gate probability for magnetic-azimuth updates.
     pub mag_gate_prob: f64,
-    /// Feed the δa_od estimate back into Eq. 2.5 as an a_od bias (spec §3.7). [D] `None` = only
+    /// Feed the δa_od estimate back into Eq. 2.5 as an a_od bias (spec §3.7). \[D\] `None` = only
     /// in the extended model, whose F couples δa_od through the pitch it actually affects; in
     /// the thesis model F integrates δa_od into velocity, so feeding it into pitch makes the
     /// closed loop inconsistent (measured: pitch runs into its clamp on urban drives).
@@ -213,7 +213,7 @@ impl Default for NavConfig {
 
 impl NavConfig {
     /// The thesis as written: 9 states, no noise on δA/δv, no ZUPT/ZARU, velocity-free δA
-    /// coupling; roll sign kept at the [T-fix] (the printed sign is wrong for this frame).
+    /// coupling; roll sign kept at the \[T-fix\] (the printed sign is wrong for this frame).
     pub fn thesis_literal(system: SystemKind) -> Self {
         let mut c = NavConfig {
             system,

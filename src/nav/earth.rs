@@ -1,7 +1,7 @@
 //! WGS84 Earth model: constants, radii of curvature, normal gravity, and the geodetic <-> local
 //! ENU conversions everyone uses to express errors in metres.
 //!
-//! Spec §2.3. Gravity is the [T-fix] form (sin²φ, √(1 − e² sin²φ), and the 0.072e-12·h² term);
+//! Spec §2.3. Gravity is the \[T-fix\] form (sin²φ, √(1 − e² sin²φ), and the 0.072e-12·h² term);
 //! R_M is used for latitude terms and R_N for longitude and transport-rate terms (spec §8 #2).
 
 /// WGS84 semi-major axis a, metres [D: not printed in the thesis].
@@ -29,7 +29,7 @@ pub fn r_n(lat_rad: f64) -> f64 {
     A_M / (1.0 - E2 * s * s).sqrt()
 }
 
-/// Normal gravity magnitude g(φ, h), m/s² (spec §2.3 [T-fix]).
+/// Normal gravity magnitude g(φ, h), m/s² (spec §2.3 \[T-fix\]).
 pub fn gravity(lat_rad: f64, height_m: f64) -> f64 {
     let s2 = lat_rad.sin().powi(2);
     G0 * (1.0 + G1 * s2) / (1.0 - E2 * s2).sqrt() - (3.0877e-6 - 0.0044e-6 * s2) * height_m

@@ -10,7 +10,7 @@
 //! - [`ErrorModel::Thesis9`]: the thesis's 9 states with F exactly as the §3.3 table; the
 //!   extra states (odometer and gyro scale) are frozen at zero variance, so the filter is the
 //!   9-state one.
-//! - [`ErrorModel::Extended`] [D]: adds δk (odometer scale error, v_est = v_true(1 + δk)), δs_g
+//! - [`ErrorModel::Extended`] \[D\]: adds δk (odometer scale error, v_est = v_true(1 + δk)), δs_g
 //!   (yaw-rate scale error, ω_est = ω_true(1 + δs_g); ESC yaw sensors are specified to a few
 //!   percent, which in a 90° turn is several degrees of heading), and
 //!   treats the velocity errors caused by δA and δk *algebraically*: the RISS recomputes
@@ -59,16 +59,16 @@ pub mod idx {
 pub enum ErrorModel {
     /// The thesis's 9-state model (reference).
     Thesis9,
-    /// 9 states + odometer and gyro scale, algebraic velocity errors [D].
+    /// 9 states + odometer and gyro scale, algebraic velocity errors \[D\].
     #[default]
     Extended,
 }
 
-/// Process-noise and Gauss–Markov parameters (spec §3.4, §3.9 [D]).
+/// Process-noise and Gauss–Markov parameters (spec §3.4, §3.9 \[D\]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ProcessNoise {
-    /// Gyro angle random walk on δA, rad/√s. [D] The thesis puts no noise on δA (spec §8 #8);
+    /// Gyro angle random walk on δA, rad/√s. \[D\] The thesis puts no noise on δA (spec §8 #8);
     /// 0 reproduces that.
     pub gyro_arw_rad_per_sqrt_s: f64,
     /// GM gyro drift σ_z, rad/s, and correlation time 1/β_z, s.
@@ -77,7 +77,7 @@ pub struct ProcessNoise {
     /// GM odometer-acceleration error σ_od, m/s², and correlation time 1/γ_od, s.
     pub aod_gm_sigma_mps2: f64,
     pub aod_gm_tau_s: f64,
-    /// Odometer speed noise on δv (random-walk PSD), m/s/√s. [D] 0 = thesis-literal.
+    /// Odometer speed noise on δv (random-walk PSD), m/s/√s. \[D\] 0 = thesis-literal.
     pub velocity_noise_mps_per_sqrt_s: f64,
     /// Odometer scale random walk (extended model), 1/√s.
     pub odo_scale_rw_per_sqrt_s: f64,
@@ -221,7 +221,7 @@ impl Ekf {
     }
 
     /// Discrete transition Φ ≈ I + FΔt, with the exact Gauss–Markov factor e^{−βΔt} on the
-    /// sensor-error diagonal (spec §3.4 [T-fix]).
+    /// sensor-error diagonal (spec §3.4 \[T-fix\]).
     pub fn transition(&self, s: &RissState, dt: f64) -> StateMat {
         let f = f_matrix(s, self.model, &self.noise);
         let mut phi = StateMat::identity() + f * dt;

@@ -3,6 +3,26 @@
 //! It consumes time-ordered [`Event`]s (measurements in SI units in the vehicle body frame:
 //! x right, y forward, z up) and produces [`Solution`]s. Everything that touches files, sockets
 //! or time lives outside this module, so live runs and replays behave identically.
+//!
+//! Pipeline: [`odometer`] conditions the speed and acceleration streams, [`riss`] mechanizes
+//! (spec §2), [`ekf`] estimates and feeds back the errors (spec §3), [`mag`] turns the
+//! magnetometer into azimuth measurements (spec §4), [`navigator::Navigator`] ties them to the
+//! event stream, and [`earth`] holds the WGS84 model and the metre conversions used for errors.
+//!
+//! Implementer decisions \[D\] (spec §8), each documented where it is made:
+//! - #2/#3/#4 radii, gravity, WGS84 constants: [`earth`].
+//! - #5 roll sign: [`riss::RollCompensation`] (default the \[T-fix\] "add").
+//! - #6 F matrix: [`ekf::f_matrix`], unit-tested against a numerical Jacobian.
+//! - #7/#8 GM discretization (exact e^{−βΔt}) and extra process noise: [`ekf::ProcessNoise`].
+//! - #9 closed-loop feedback: `Navigator::feedback`; the a_od bias only in models where it is
+//!   consistent ([`config::NavConfig::a_od_bias_feedback`]).
+//! - #10/#11/#12 rates, odometer source, clocks and latency: [`navigator`], [`odometer`].
+//! - #13/#14 initial bias from a standstill, ZUPT/ZARU: [`config::InitConfig`],
+//!   [`config::StopConfig`].
+//! - #41 GNSS validity (HDOP, satellites, fix quality) and R from GST or HDOP × UERE:
+//!   [`config::GnssConfig`].
+//! - Extended error model (odometer and yaw-rate scale, algebraic velocity errors) versus the
+//!   thesis's 9 states: [`ekf::ErrorModel`].
 
 pub mod config;
 pub mod earth;

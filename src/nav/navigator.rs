@@ -2,7 +2,7 @@
 //! conditioning, initialization, 3D-RISS mechanization, EKF prediction/updates with closed-loop
 //! feedback, magnetometer integration, and output at a fixed rate.
 //!
-//! **Clocks [D] (spec §8 #11, #12).** The yaw-rate stream is the IMU clock: every `YawRate`
+//! **Clocks \[D\] (spec §8 #11, #12).** The yaw-rate stream is the IMU clock: every `YawRate`
 //! event is one mechanization epoch and one EKF prediction over the time since the previous
 //! yaw-rate sample (trapezoid of the two rates). Accelerations and the odometer arrive on their
 //! own messages and rates and are held (zero-order) at their latest, low-passed values (see
@@ -573,7 +573,9 @@ impl Navigator {
         let Some(s) = self.riss.as_ref().map(|r| r.state) else {
             return;
         };
-        if st.zupt {
+        // In the extended model velocity is algebraic in v_od (exactly 0 here) and the δv
+        // states are frozen, so a ZUPT carries no information; ZARU still does.
+        if st.zupt && !self.cfg.model.frozen().contains(&idx::VE) {
             let dz = SVector::<f64, 3>::new(s.v_e, s.v_n, s.v_u);
             let mut h = SMatrix::<f64, 3, N>::zeros();
             h[(0, idx::VE)] = 1.0;

@@ -2,7 +2,7 @@
 //! acceleration streams (each at its own rate) into the held, smoothed inputs the 3D-RISS reads
 //! at every IMU epoch.
 //!
-//! [D] Odometer speed v_od: by default the mean of the two rear wheels. On a turning car the
+//! \[D\] Odometer speed v_od: by default the mean of the two rear wheels. On a turning car the
 //! rear-axle centre moves at the kinematic vehicle speed (no steering angle, no sideslip at low
 //! lateral acceleration), while the front-axle centre travels a larger radius; rear wheels are
 //! also non-driven on most cars, so they slip less under traction. When the rear pair is

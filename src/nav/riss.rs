@@ -15,12 +15,12 @@ use super::earth::{self, gravity, r_m, r_n, OMEGA_IE};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum RollCompensation {
-    /// [T-fix] r = −asin((f_x + v_od(ω_z − b_z)) / (g cos p)), correct for x-right/y-forward/z-up
+    /// \[T-fix\] r = −asin((f_x + v_od(ω_z − b_z)) / (g cos p)), correct for x-right/y-forward/z-up
     /// with ω_z positive counter-clockwise: in a left turn the centripetal specific force is
     /// −v ω_z along x.
     #[default]
     Add,
-    /// [T] as printed in the thesis: r = −asin((f_x − v_od(ω_z − b_z)) / (g cos p)). Only right
+    /// \[T\] as printed in the thesis: r = −asin((f_x − v_od(ω_z − b_z)) / (g cos p)). Only right
     /// for sensors whose x or z axis sign is flipped.
     Subtract,
     /// No compensation (roll then spikes with turn rate; for diagnosis).
