@@ -537,3 +537,48 @@ fn persistent_state_roundtrips_and_seeds_the_next_run() {
     );
     assert!(r2.outages[0].1 <= 2.0);
 }
+
+#[test]
+fn time_jump_restarts_with_learned_errors() {
+    // Two logs concatenated: the second starts 1000 s *before* the first one's time base.
+    let sp = SensorSpec::esc_car();
+    let a = generate(41, T0, start(), 0.2, 15.0, &highway(0)[..4], &sp);
+    let b = generate(42, T0 - 1000.0, start(), 1.2, 12.0, &highway(1)[..3], &sp);
+    let mut nav = Navigator::new(NavConfig::default());
+    let mut out = Vec::new();
+    for ev in &a.events {
+        nav.push(ev, &mut out);
+    }
+    let learned = *nav.corrections();
+    let n_a = out.len();
+    let mut at_init = None;
+    for ev in &b.events {
+        nav.push(ev, &mut out);
+        if at_init.is_none() && nav.state().is_some() {
+            at_init = Some(*nav.corrections());
+        }
+    }
+    let st = nav.stats();
+    assert_eq!(st.time_restarts, 1);
+    assert_eq!(st.out_of_order, 0);
+    assert!(st.initialized_at.is_some_and(|t| t < T0 - 900.0));
+    assert_eq!(
+        at_init.map(|c| c.gyro_bias_rps),
+        Some(learned.gyro_bias_rps)
+    );
+    let second = &out[n_a..];
+    assert!(second.iter().any(|s| s.mode == NavMode::Gnss));
+    // The second log's solutions track its own truth.
+    let worst = second
+        .iter()
+        .filter(|s| s.mode == NavMode::Gnss)
+        .filter_map(|s| {
+            let tr = b.truth_at(s.t)?;
+            Some(horizontal_distance_m(
+                &tr.pos,
+                &Geodetic::from_deg(s.lat_deg, s.lon_deg, s.height_m),
+            ))
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 3.0, "{worst}");
+}

@@ -185,6 +185,9 @@ pub struct NavConfig {
     pub max_imu_gap_s: f64,
     /// The mode reads `gnss` while the last accepted GNSS update is younger than this, s.
     pub gnss_mode_timeout_s: f64,
+    /// An event time jumping backwards or forwards by more than this restarts the navigator
+    /// (keeping the learned sensor errors), s.
+    pub time_jump_s: f64,
 }
 
 impl Default for NavConfig {
@@ -207,6 +210,7 @@ impl Default for NavConfig {
             history_s: 2.0,
             max_imu_gap_s: 0.25,
             gnss_mode_timeout_s: 2.5,
+            time_jump_s: 30.0,
         }
     }
 }
@@ -299,6 +303,7 @@ impl NavConfig {
         prob("mag_gate_prob", self.mag_gate_prob)?;
         prob("position_gate_prob", self.position_gate_prob)?;
         pos("history_s", self.history_s)?;
+        pos("time_jump_s", self.time_jump_s)?;
         pos("init.azimuth_sigma_deg", self.init.azimuth_sigma_deg)?;
         pos("init.gyro_bias_sigma_rps", self.init.gyro_bias_sigma_rps)?;
         pos("init.odo_scale_sigma", self.init.odo_scale_sigma)?;

@@ -60,6 +60,8 @@ pub struct NavStats {
     /// Times a diverged solution was re-anchored to GNSS.
     pub gnss_reanchors: u64,
     pub radar_ignored: u64,
+    /// Restarts after a time jump (see `NavConfig::time_jump_s`).
+    pub time_restarts: u64,
     pub initialized_at: Option<f64>,
     pub solutions: u64,
 }
@@ -278,6 +280,20 @@ impl Navigator {
         }
     }
 
+    /// Start over (new time base) keeping the learned sensor errors, calibration and counters.
+    fn restart(&mut self, t: f64) {
+        let learned = self.persistent_state();
+        let mut stats = std::mem::take(&mut self.stats);
+        let mag = self.mag.clone();
+        *self = Navigator::new(self.cfg.clone());
+        self.mag = mag;
+        self.restore(learned);
+        stats.time_restarts += 1;
+        stats.initialized_at = None;
+        self.stats = stats;
+        self.last_t = t;
+    }
+
     /// Restore a previous run's estimates (applied at initialization, or now if running).
     pub fn restore(&mut self, st: NavState) {
         if let Some(cal) = st.mag_calibration.clone() {
@@ -301,7 +317,17 @@ impl Navigator {
     /// Consume one event; append any solutions whose epochs have passed.
     pub fn push(&mut self, ev: &Event, out: &mut Vec<Solution>) {
         self.stats.events += 1;
-        if !ev.t.is_finite() || ev.t < self.last_t - 1e-9 {
+        if !ev.t.is_finite() {
+            self.stats.out_of_order += 1;
+            return;
+        }
+        // A jump back by more than `time_jump_s` (concatenated logs, a logger clock reset) or a
+        // silence longer than that starts over from the learned sensor errors; small reorderings
+        // are dropped and counted.
+        let jump = self.cfg.time_jump_s;
+        if self.last_t.is_finite() && (ev.t < self.last_t - jump || ev.t > self.last_t + jump) {
+            self.restart(ev.t);
+        } else if ev.t < self.last_t - 1e-9 {
             self.stats.out_of_order += 1;
             return;
         }
