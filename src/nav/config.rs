@@ -277,6 +277,8 @@ impl NavConfig {
         nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
         pos("noise.gyro_gm_tau_s", self.noise.gyro_gm_tau_s)?;
         pos("noise.aod_gm_tau_s", self.noise.aod_gm_tau_s)?;
+        pos("noise.mag_gm_tau_s", self.noise.mag_gm_tau_s)?;
+        nonneg("noise.mag_gm_sigma_rad", self.noise.mag_gm_sigma_rad)?;
         nonneg(
             "noise.gyro_arw_rad_per_sqrt_s",
             self.noise.gyro_arw_rad_per_sqrt_s,

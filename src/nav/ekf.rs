@@ -33,7 +33,7 @@ use super::earth::{r_m, r_n, OMEGA_IE};
 use super::riss::RissState;
 
 /// Number of error states in the shared layout.
-pub const N: usize = 11;
+pub const N: usize = 12;
 pub type StateVec = SVector<f64, N>;
 pub type StateMat = SMatrix<f64, N, N>;
 
@@ -51,6 +51,8 @@ pub mod idx {
     pub const BZ: usize = 8;
     pub const SCALE: usize = 9;
     pub const GSCALE: usize = 10;
+    /// Slowly varying magnetic-azimuth error (Gauss–Markov), a measurement-error state.
+    pub const MAG: usize = 11;
 }
 
 /// Which error model the filter runs.
@@ -85,6 +87,16 @@ pub struct ProcessNoise {
     pub gyro_scale_rw_per_sqrt_s: f64,
     /// Tiny horizontal position random walk, m/√s, that keeps P well conditioned.
     pub position_noise_m_per_sqrt_s: f64,
+    /// Correlated part of the magnetic-azimuth error (spec §3.5 (b), Eq. 3.15, augmented as a
+    /// state \[D\]): σ in rad and correlation time in s. Residual calibration errors depend on
+    /// heading and local disturbances on place, so the error persists for tens of seconds; a
+    /// filter that treats it as white over-trusts 1 Hz azimuths. σ = 0 (default, the thesis's
+    /// choice: σ²_Amag in R only) disables the state. Measured on the simulated urban drive with
+    /// 3° white + 1° (20 s) magnetic error: σ = 2°, τ = 30 s makes the magnetometer harmless in
+    /// 60 s outages (0.59 vs 0.60 m average RMSE without it, 0.73 m with the white model) but
+    /// trusts it less over 10 min (14.5 m vs 4.5 m RMSE), so it is off by default.
+    pub mag_gm_sigma_rad: f64,
+    pub mag_gm_tau_s: f64,
 }
 
 impl Default for ProcessNoise {
@@ -99,6 +111,8 @@ impl Default for ProcessNoise {
             odo_scale_rw_per_sqrt_s: 2.0e-5,
             gyro_scale_rw_per_sqrt_s: 1.0e-5,
             position_noise_m_per_sqrt_s: 0.01,
+            mag_gm_sigma_rad: 0.0,
+            mag_gm_tau_s: 30.0,
         }
     }
 }
@@ -118,6 +132,8 @@ pub enum UpdateOutcome {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ekf {
     pub model: ErrorModel,
+    /// States held at zero variance (the model's, plus any frozen by the caller).
+    pub frozen: [bool; N],
     pub noise: ProcessNoise,
     /// Error-state estimate (zero after every feedback in closed loop).
     pub x: StateVec,
@@ -152,6 +168,7 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
     // Gauss–Markov sensor errors.
     f[(AOD, AOD)] = -1.0 / noise.aod_gm_tau_s;
     f[(BZ, BZ)] = -1.0 / noise.gyro_gm_tau_s;
+    f[(MAG, MAG)] = -1.0 / noise.mag_gm_tau_s;
 
     match model {
         ErrorModel::Thesis9 => {
@@ -192,7 +209,7 @@ impl ErrorModel {
     /// States held at zero variance in this model.
     pub fn frozen(self) -> &'static [usize] {
         match self {
-            ErrorModel::Thesis9 => &[idx::SCALE, idx::GSCALE],
+            ErrorModel::Thesis9 => &[idx::SCALE, idx::GSCALE, idx::MAG],
             ErrorModel::Extended => &[idx::VE, idx::VN, idx::VU],
         }
     }
@@ -209,11 +226,21 @@ impl Ekf {
         for i in 0..N {
             p[(i, i)] = p0_diag[i];
         }
+        let mut frozen = [false; N];
         for &i in model.frozen() {
-            p[(i, i)] = 0.0;
+            frozen[i] = true;
+        }
+        if noise.mag_gm_sigma_rad.is_nan() || noise.mag_gm_sigma_rad <= 0.0 {
+            frozen[idx::MAG] = true;
+        }
+        for i in 0..N {
+            if frozen[i] {
+                p[(i, i)] = 0.0;
+            }
         }
         Ekf {
             model,
+            frozen,
             noise,
             x: StateVec::zeros(),
             p,
@@ -227,6 +254,7 @@ impl Ekf {
         let mut phi = StateMat::identity() + f * dt;
         phi[(idx::AOD, idx::AOD)] = (-dt / self.noise.aod_gm_tau_s).exp();
         phi[(idx::BZ, idx::BZ)] = (-dt / self.noise.gyro_gm_tau_s).exp();
+        phi[(idx::MAG, idx::MAG)] = (-dt / self.noise.mag_gm_tau_s).exp();
         phi
     }
 
@@ -253,6 +281,7 @@ impl Ekf {
         q[AZ] = n.gyro_arw_rad_per_sqrt_s.powi(2) * dt;
         q[AOD] = n.aod_gm_sigma_mps2.powi(2) * (1.0 - (-2.0 * dt / n.aod_gm_tau_s).exp());
         q[BZ] = n.gyro_gm_sigma_rps.powi(2) * (1.0 - (-2.0 * dt / n.gyro_gm_tau_s).exp());
+        q[MAG] = n.mag_gm_sigma_rad.powi(2) * (1.0 - (-2.0 * dt / n.mag_gm_tau_s).exp());
         if self.model == ErrorModel::Extended {
             q[SCALE] = n.odo_scale_rw_per_sqrt_s.powi(2) * dt;
             q[GSCALE] = n.gyro_scale_rw_per_sqrt_s.powi(2) * dt;
@@ -275,6 +304,14 @@ impl Ekf {
         self.symmetrize();
     }
 
+    /// Take state `i` out of the filter (zero variance and correlations from now on).
+    pub fn freeze(&mut self, i: usize) {
+        if i < N {
+            self.frozen[i] = true;
+            self.reset_state_variance(i, 0.0);
+        }
+    }
+
     /// Inflate the variance of state `i` to at least `var` (and drop its correlations when it is
     /// raised), used after a reset.
     pub fn reset_state_variance(&mut self, i: usize, var: f64) {
@@ -289,7 +326,7 @@ impl Ekf {
         let pt = self.p.transpose();
         self.p = (self.p + pt) * 0.5;
         // Keep the frozen states exactly out of the filter.
-        for &i in self.model.frozen() {
+        for i in (0..N).filter(|&i| self.frozen[i]) {
             for j in 0..N {
                 self.p[(i, j)] = 0.0;
                 self.p[(j, i)] = 0.0;
@@ -352,9 +389,7 @@ impl Ekf {
 
     /// Smallest eigenvalue of the active block of P (frozen states removed).
     pub fn min_eigenvalue(&self) -> f64 {
-        let active: Vec<usize> = (0..N)
-            .filter(|i| !self.model.frozen().contains(i))
-            .collect();
+        let active: Vec<usize> = (0..N).filter(|&i| !self.frozen[i]).collect();
         let n_active = active.len();
         let m =
             nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
@@ -598,7 +633,7 @@ mod tests {
         let mut p0 = [0.0; N];
         for (i, v) in p0.iter_mut().enumerate() {
             *v = [
-                1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4, 1e-4,
+                1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4, 1e-4, 1e-3,
             ][i];
         }
         let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
@@ -669,6 +704,7 @@ mod feedback_sign_tests {
         p0[idx::BZ] = (0.02f64).powi(2);
         p0[idx::SCALE] = 1e-4;
         p0[idx::GSCALE] = 1e-4;
+        p0[idx::MAG] = 1e-3;
         let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
         let w = b_true; // true rate zero (apart from Earth rate, identical in both)
         for _ in 0..1000 {

@@ -129,6 +129,8 @@ pub struct Navigator {
     last_fix: Option<GnssFix>,
     last_gnss_accept_t: Option<f64>,
     last_mag: Option<MagAzimuth>,
+    /// Estimated slowly varying magnetic-azimuth error, removed from each measurement.
+    mag_bias_rad: f64,
     stand: Standstill,
     restored: NavState,
     mag: MagProcessor,
@@ -203,6 +205,7 @@ impl Navigator {
             last_fix: None,
             last_gnss_accept_t: None,
             last_mag: None,
+            mag_bias_rad: 0.0,
             stand: Standstill::default(),
             restored: NavState::default(),
             mag: MagProcessor::new(cfg.mag.clone()),
@@ -546,6 +549,8 @@ impl Navigator {
         }
         let cur_state = self.riss.as_ref().map(|r| r.state).unwrap_or_default();
         self.ekf.predict(&cur_state, dt);
+        // The magnetic error is Gauss–Markov: its estimate decays like the state would.
+        self.mag_bias_rad *= (-dt / self.cfg.noise.mag_gm_tau_s).exp();
         let cur = Stamped { t, s: cur_state };
         self.history.push_back(cur);
         while self
@@ -873,9 +878,12 @@ impl Navigator {
             self.stats.mag.rejected_invalid += 1;
             return;
         };
-        let dz = SVector::<f64, 1>::new(earth::wrap_pi(s.azimuth_rad - az.azimuth_rad));
+        let a_mag = az.azimuth_rad - self.mag_bias_rad;
+        let dz = SVector::<f64, 1>::new(earth::wrap_pi(s.azimuth_rad - a_mag));
         let mut h = SMatrix::<f64, 1, N>::zeros();
         h[(0, idx::AZ)] = 1.0;
+        // δz = δA − e_mag (+ white): the correlated magnetic error state.
+        h[(0, idx::MAG)] = -1.0;
         let r = SMatrix::<f64, 1, 1>::new(az.sigma_rad * az.sigma_rad);
         match self.ekf.update(&dz, &h, &r, self.gate_mag) {
             UpdateOutcome::Accepted { .. } => {
@@ -967,6 +975,7 @@ impl Navigator {
         s.height_m -= dx[idx::H];
         s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad - dx[idx::AZ]);
         self.corr.gyro_bias_rps -= dx[idx::BZ];
+        self.mag_bias_rad = earth::wrap_pi(self.mag_bias_rad + dx[idx::MAG]);
         let aod_feedback = self
             .cfg
             .a_od_bias_feedback
@@ -1139,8 +1148,13 @@ impl Navigator {
             bias_sigma * bias_sigma,
             scale_sigma * scale_sigma,
             gyro_scale_sigma * gyro_scale_sigma,
+            self.cfg.noise.mag_gm_sigma_rad.powi(2),
         ];
         self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
+        if !self.cfg.uses_mag() {
+            self.ekf.freeze(idx::MAG);
+        }
+        self.mag_bias_rad = 0.0;
         self.history.clear();
         self.history.push_back(Stamped { t, s: riss.state });
         self.riss = Some(riss);
