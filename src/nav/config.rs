@@ -179,7 +179,8 @@ pub struct NavConfig {
     pub a_od_bias_feedback: Option<bool>,
     /// Gate probability for generic (radar) position updates.
     pub position_gate_prob: f64,
-    /// Length of the mechanized-state history for delayed measurements, s.
+    /// Length of the mechanized-state history for delayed measurements, s (magnetic azimuths
+    /// refer up to ~1.7 s back: DCT latency plus the 1 Hz averaging interval).
     pub history_s: f64,
     /// Yaw-rate gaps longer than this are counted (they are still integrated with held inputs).
     pub max_imu_gap_s: f64,
@@ -207,7 +208,7 @@ impl Default for NavConfig {
             mag_gate_prob: 0.999,
             a_od_bias_feedback: None,
             position_gate_prob: 0.999,
-            history_s: 2.0,
+            history_s: 3.0,
             max_imu_gap_s: 0.25,
             gnss_mode_timeout_s: 2.5,
             time_jump_s: 30.0,
