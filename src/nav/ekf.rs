@@ -8,8 +8,11 @@
 //!
 //! Two error models share one fixed 10-state layout (no allocation, one `SMatrix` size):
 //! - [`ErrorModel::Thesis9`]: the thesis's 9 states with F exactly as the §3.3 table; the
-//!   10th state (odometer scale) is frozen at zero variance, so the filter is the 9-state one.
-//! - [`ErrorModel::Extended`] [D]: adds δk (odometer scale error, v_est = v_true(1 + δk)) and
+//!   extra states (odometer and gyro scale) are frozen at zero variance, so the filter is the
+//!   9-state one.
+//! - [`ErrorModel::Extended`] \[D\]: adds δk (odometer scale error, v_est = v_true(1 + δk)), δs_g
+//!   (yaw-rate scale error, ω_est = ω_true(1 + δs_g); ESC yaw sensors are specified to a few
+//!   percent, which in a 90° turn is several degrees of heading), and
 //!   treats the velocity errors caused by δA and δk *algebraically*: the RISS recomputes
 //!   velocity from the odometer every epoch, so its true velocity error is
 //!   `v·δk + [v_N, −v_E, 0]·δA + δv_residual`. In the thesis model δA reaches velocity only
@@ -30,11 +33,12 @@ use super::earth::{r_m, r_n, OMEGA_IE};
 use super::riss::RissState;
 
 /// Number of error states in the shared layout.
-pub const N: usize = 10;
+pub const N: usize = 12;
 pub type StateVec = SVector<f64, N>;
 pub type StateMat = SMatrix<f64, N, N>;
 
-/// State indices (spec §3.1; `SCALE` is the extended model's odometer scale error).
+/// State indices (spec §3.1; `SCALE` and `GSCALE` are the extended model's odometer and
+/// gyro scale errors).
 pub mod idx {
     pub const LAT: usize = 0;
     pub const LON: usize = 1;
@@ -46,6 +50,9 @@ pub mod idx {
     pub const AOD: usize = 7;
     pub const BZ: usize = 8;
     pub const SCALE: usize = 9;
+    pub const GSCALE: usize = 10;
+    /// Slowly varying magnetic-azimuth error (Gauss–Markov), a measurement-error state.
+    pub const MAG: usize = 11;
 }
 
 /// Which error model the filter runs.
@@ -54,16 +61,16 @@ pub mod idx {
 pub enum ErrorModel {
     /// The thesis's 9-state model (reference).
     Thesis9,
-    /// 9 states + odometer scale, algebraic velocity errors [D].
+    /// 9 states + odometer and gyro scale, algebraic velocity errors \[D\].
     #[default]
     Extended,
 }
 
-/// Process-noise and Gauss–Markov parameters (spec §3.4, §3.9 [D]).
+/// Process-noise and Gauss–Markov parameters (spec §3.4, §3.9 \[D\]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ProcessNoise {
-    /// Gyro angle random walk on δA, rad/√s. [D] The thesis puts no noise on δA (spec §8 #8);
+    /// Gyro angle random walk on δA, rad/√s. \[D\] The thesis puts no noise on δA (spec §8 #8);
     /// 0 reproduces that.
     pub gyro_arw_rad_per_sqrt_s: f64,
     /// GM gyro drift σ_z, rad/s, and correlation time 1/β_z, s.
@@ -72,12 +79,24 @@ pub struct ProcessNoise {
     /// GM odometer-acceleration error σ_od, m/s², and correlation time 1/γ_od, s.
     pub aod_gm_sigma_mps2: f64,
     pub aod_gm_tau_s: f64,
-    /// Odometer speed noise on δv (random-walk PSD), m/s/√s. [D] 0 = thesis-literal.
+    /// Odometer speed noise on δv (random-walk PSD), m/s/√s. \[D\] 0 = thesis-literal.
     pub velocity_noise_mps_per_sqrt_s: f64,
     /// Odometer scale random walk (extended model), 1/√s.
     pub odo_scale_rw_per_sqrt_s: f64,
+    /// Yaw-rate scale random walk (extended model), 1/√s.
+    pub gyro_scale_rw_per_sqrt_s: f64,
     /// Tiny horizontal position random walk, m/√s, that keeps P well conditioned.
     pub position_noise_m_per_sqrt_s: f64,
+    /// Correlated part of the magnetic-azimuth error (spec §3.5 (b), Eq. 3.15, augmented as a
+    /// state \[D\]): σ in rad and correlation time in s. Residual calibration errors depend on
+    /// heading and local disturbances on place, so the error persists for tens of seconds; a
+    /// filter that treats it as white over-trusts 1 Hz azimuths. σ = 0 (default, the thesis's
+    /// choice: σ²_Amag in R only) disables the state. Measured on the simulated urban drive with
+    /// 3° white + 1° (20 s) magnetic error: σ = 2°, τ = 30 s makes the magnetometer harmless in
+    /// 60 s outages (0.59 vs 0.60 m average RMSE without it, 0.73 m with the white model) but
+    /// trusts it less over 10 min (14.5 m vs 4.5 m RMSE), so it is off by default.
+    pub mag_gm_sigma_rad: f64,
+    pub mag_gm_tau_s: f64,
 }
 
 impl Default for ProcessNoise {
@@ -90,7 +109,10 @@ impl Default for ProcessNoise {
             aod_gm_tau_s: 100.0,
             velocity_noise_mps_per_sqrt_s: 0.02,
             odo_scale_rw_per_sqrt_s: 2.0e-5,
+            gyro_scale_rw_per_sqrt_s: 1.0e-5,
             position_noise_m_per_sqrt_s: 0.01,
+            mag_gm_sigma_rad: 0.0,
+            mag_gm_tau_s: 30.0,
         }
     }
 }
@@ -110,6 +132,8 @@ pub enum UpdateOutcome {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ekf {
     pub model: ErrorModel,
+    /// States held at zero variance (the model's, plus any frozen by the caller).
+    pub frozen: [bool; N],
     pub noise: ProcessNoise,
     /// Error-state estimate (zero after every feedback in closed loop).
     pub x: StateVec,
@@ -144,6 +168,7 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
     // Gauss–Markov sensor errors.
     f[(AOD, AOD)] = -1.0 / noise.aod_gm_tau_s;
     f[(BZ, BZ)] = -1.0 / noise.gyro_gm_tau_s;
+    f[(MAG, MAG)] = -1.0 / noise.mag_gm_tau_s;
 
     match model {
         ErrorModel::Thesis9 => {
@@ -169,6 +194,8 @@ pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> State
             f[(LON, AZ)] = vn / (rn_h * cl);
             f[(LON, SCALE)] = ve / (rn_h * cl);
             f[(H, SCALE)] = vu;
+            // δ(dA/dt) = −ω_c δs_g.
+            f[(AZ, GSCALE)] = -s.yaw_rate_corr_rps;
             // a_od enters the mechanization only through pitch (Eq. 2.5):
             // δp = −δa_od/(g cos p), so δv_U = −v_od δa_od / g and the height drifts.
             let g = super::earth::gravity(lat, s.height_m);
@@ -182,7 +209,7 @@ impl ErrorModel {
     /// States held at zero variance in this model.
     pub fn frozen(self) -> &'static [usize] {
         match self {
-            ErrorModel::Thesis9 => &[idx::SCALE],
+            ErrorModel::Thesis9 => &[idx::SCALE, idx::GSCALE, idx::MAG],
             ErrorModel::Extended => &[idx::VE, idx::VN, idx::VU],
         }
     }
@@ -199,11 +226,21 @@ impl Ekf {
         for i in 0..N {
             p[(i, i)] = p0_diag[i];
         }
+        let mut frozen = [false; N];
         for &i in model.frozen() {
-            p[(i, i)] = 0.0;
+            frozen[i] = true;
+        }
+        if noise.mag_gm_sigma_rad.is_nan() || noise.mag_gm_sigma_rad <= 0.0 {
+            frozen[idx::MAG] = true;
+        }
+        for i in 0..N {
+            if frozen[i] {
+                p[(i, i)] = 0.0;
+            }
         }
         Ekf {
             model,
+            frozen,
             noise,
             x: StateVec::zeros(),
             p,
@@ -211,12 +248,13 @@ impl Ekf {
     }
 
     /// Discrete transition Φ ≈ I + FΔt, with the exact Gauss–Markov factor e^{−βΔt} on the
-    /// sensor-error diagonal (spec §3.4 [T-fix]).
+    /// sensor-error diagonal (spec §3.4 \[T-fix\]).
     pub fn transition(&self, s: &RissState, dt: f64) -> StateMat {
         let f = f_matrix(s, self.model, &self.noise);
         let mut phi = StateMat::identity() + f * dt;
         phi[(idx::AOD, idx::AOD)] = (-dt / self.noise.aod_gm_tau_s).exp();
         phi[(idx::BZ, idx::BZ)] = (-dt / self.noise.gyro_gm_tau_s).exp();
+        phi[(idx::MAG, idx::MAG)] = (-dt / self.noise.mag_gm_tau_s).exp();
         phi
     }
 
@@ -243,8 +281,10 @@ impl Ekf {
         q[AZ] = n.gyro_arw_rad_per_sqrt_s.powi(2) * dt;
         q[AOD] = n.aod_gm_sigma_mps2.powi(2) * (1.0 - (-2.0 * dt / n.aod_gm_tau_s).exp());
         q[BZ] = n.gyro_gm_sigma_rps.powi(2) * (1.0 - (-2.0 * dt / n.gyro_gm_tau_s).exp());
+        q[MAG] = n.mag_gm_sigma_rad.powi(2) * (1.0 - (-2.0 * dt / n.mag_gm_tau_s).exp());
         if self.model == ErrorModel::Extended {
             q[SCALE] = n.odo_scale_rw_per_sqrt_s.powi(2) * dt;
+            q[GSCALE] = n.gyro_scale_rw_per_sqrt_s.powi(2) * dt;
         }
         q
     }
@@ -264,6 +304,14 @@ impl Ekf {
         self.symmetrize();
     }
 
+    /// Take state `i` out of the filter (zero variance and correlations from now on).
+    pub fn freeze(&mut self, i: usize) {
+        if i < N {
+            self.frozen[i] = true;
+            self.reset_state_variance(i, 0.0);
+        }
+    }
+
     /// Inflate the variance of state `i` to at least `var` (and drop its correlations when it is
     /// raised), used after a reset.
     pub fn reset_state_variance(&mut self, i: usize, var: f64) {
@@ -278,7 +326,7 @@ impl Ekf {
         let pt = self.p.transpose();
         self.p = (self.p + pt) * 0.5;
         // Keep the frozen states exactly out of the filter.
-        for &i in self.model.frozen() {
+        for i in (0..N).filter(|&i| self.frozen[i]) {
             for j in 0..N {
                 self.p[(i, j)] = 0.0;
                 self.p[(j, i)] = 0.0;
@@ -334,16 +382,21 @@ impl Ekf {
     pub fn horizontal_std_m(&self, s: &RissState) -> f64 {
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let v = self.p[(idx::LAT, idx::LAT)] * rm_h * rm_h + self.p[(idx::LON, idx::LON)] * rn_h * rn_h;
+        let v =
+            self.p[(idx::LAT, idx::LAT)] * rm_h * rm_h + self.p[(idx::LON, idx::LON)] * rn_h * rn_h;
         v.max(0.0).sqrt()
     }
 
     /// Smallest eigenvalue of the active block of P (frozen states removed).
     pub fn min_eigenvalue(&self) -> f64 {
-        let active: Vec<usize> = (0..N).filter(|i| !self.model.frozen().contains(i)).collect();
+        let active: Vec<usize> = (0..N).filter(|&i| !self.frozen[i]).collect();
         let n_active = active.len();
-        let m = nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
-        m.symmetric_eigenvalues().iter().cloned().fold(f64::INFINITY, f64::min)
+        let m =
+            nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
+        m.symmetric_eigenvalues()
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -374,7 +427,11 @@ pub fn chi2_cdf(k: f64, x: f64) -> f64 {
     let z = 0.5 * x;
     // Γ(a + 1) for a a positive multiple of 1/2: Γ(½)·½·(3/2)…a or 1·2…a.
     let half = (a.fract() - 0.5).abs() < 1e-12;
-    let mut gamma = if half { std::f64::consts::PI.sqrt() } else { 1.0 };
+    let mut gamma = if half {
+        std::f64::consts::PI.sqrt()
+    } else {
+        1.0
+    };
     let mut v = if half { 0.5 } else { 1.0 };
     while v <= a + 1e-9 {
         gamma *= v;
@@ -459,6 +516,7 @@ mod tests {
             v_od: 12.0,
             a_od: 0.8,
             azimuth_rate_rps: 0.0,
+            yaw_rate_corr_rps: 0.0,
         }
     }
 
@@ -486,7 +544,8 @@ mod tests {
         let mut s = sample_state();
         let omega = 0.05;
         let bz = 0.003;
-        s.azimuth_rate_rps = -(omega - bz
+        s.azimuth_rate_rps = -(omega
+            - bz
             - OMEGA_IE * s.lat_rad.sin()
             - s.v_e * s.lat_rad.tan() / (r_n(s.lat_rad) + s.height_m));
         let noise = ProcessNoise::default();
@@ -494,7 +553,15 @@ mod tests {
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = r_n(s.lat_rad) + s.height_m;
         let x0 = [
-            s.lat_rad, s.lon_rad, s.height_m, s.v_e, s.v_n, s.v_u, s.azimuth_rad, s.a_od, bz,
+            s.lat_rad,
+            s.lon_rad,
+            s.height_m,
+            s.v_e,
+            s.v_n,
+            s.v_u,
+            s.azimuth_rad,
+            s.a_od,
+            bz,
         ];
         let steps = [1e-7, 1e-7, 1e-3, 1e-5, 1e-5, 1e-5, 1e-7, 1e-5, 1e-8];
         for j in 0..9 {
@@ -519,6 +586,7 @@ mod tests {
         assert_eq!(f[(AOD, AOD)], -1.0 / noise.aod_gm_tau_s);
         assert_eq!(f[(BZ, BZ)], -1.0 / noise.gyro_gm_tau_s);
         assert!(f.column(SCALE).iter().all(|v| *v == 0.0));
+        assert!(f.column(GSCALE).iter().all(|v| *v == 0.0));
     }
 
     #[test]
@@ -532,7 +600,11 @@ mod tests {
             let v = s.v_od * k;
             let ve = v * az.sin() * s.pitch_rad.cos();
             let vn = v * az.cos() * s.pitch_rad.cos();
-            [vn / rm_h, ve / (rn_h * s.lat_rad.cos()), v * s.pitch_rad.sin()]
+            [
+                vn / rm_h,
+                ve / (rn_h * s.lat_rad.cos()),
+                v * s.pitch_rad.sin(),
+            ]
         };
         let da = 1e-6;
         let (p, m) = (rate(s.azimuth_rad + da, 1.0), rate(s.azimuth_rad - da, 1.0));
@@ -540,6 +612,13 @@ mod tests {
             let num = (p[i] - m[i]) / (2.0 * da);
             assert!((num - f[(i, AZ)]).abs() < 1e-6 * num.abs().max(1e-9));
         }
+        // Azimuth rate −(ω_c(1 + δs_g) − …) as a function of the gyro scale error.
+        let mut s2 = s;
+        s2.yaw_rate_corr_rps = 0.12;
+        let f2 = f_matrix(&s2, ErrorModel::Extended, &ProcessNoise::default());
+        let a_dot = |ds: f64| -(0.12 * (1.0 + ds));
+        let num = (a_dot(1e-6) - a_dot(-1e-6)) / 2e-6;
+        assert!((num - f2[(AZ, GSCALE)]).abs() < 1e-9);
         let dk = 1e-6;
         let (p, m) = (rate(s.azimuth_rad, 1.0 + dk), rate(s.azimuth_rad, 1.0 - dk));
         for i in 0..3 {
@@ -553,7 +632,9 @@ mod tests {
         let s = sample_state();
         let mut p0 = [0.0; N];
         for (i, v) in p0.iter_mut().enumerate() {
-            *v = [1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4][i];
+            *v = [
+                1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4, 1e-4, 1e-3,
+            ][i];
         }
         let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
         for _ in 0..100 {
@@ -577,10 +658,82 @@ mod tests {
     #[test]
     fn chi2_quantiles_close_to_tables() {
         // Published chi-square 99.9 % points.
-        for (dof, q) in [(1, 10.828), (2, 13.816), (3, 16.266), (5, 20.515), (6, 22.458)] {
+        for (dof, q) in [
+            (1, 10.828),
+            (2, 13.816),
+            (3, 16.266),
+            (5, 20.515),
+            (6, 22.458),
+        ] {
             let a = chi2_quantile(dof, 0.999);
             assert!((a - q).abs() / q < 1e-3, "dof {dof}: {a} vs {q}");
         }
         assert!((normal_quantile(0.975) - 1.959_964).abs() < 1e-5);
+    }
+}
+
+#[cfg(test)]
+mod feedback_sign_tests {
+    use super::*;
+    use crate::nav::riss::{Riss, RissConfig, RissCorrections, RissInput};
+
+    /// Spec §3.7: with dA/dt = −(ω_z − b_z − …), F(7,9) = +1 means δb_z = b_est − b_true, so
+    /// the feedback must be b_z ← b_z − δb̂_z. Mechanize with a wrong bias, let the filter see
+    /// the azimuth error, and check the feedback moves the bias toward the truth.
+    #[test]
+    fn gyro_bias_feedback_sign() {
+        let b_true = 0.01;
+        let start = RissState {
+            lat_rad: 0.8,
+            v_od: 10.0,
+            ..RissState::default()
+        };
+        let mut truth = Riss::new(start, RissConfig::default());
+        let mut est = Riss::new(start, RissConfig::default());
+        let c_true = RissCorrections {
+            gyro_bias_rps: b_true,
+            ..RissCorrections::default()
+        };
+        let c_est = RissCorrections::default();
+        let mut p0 = [0.0; N];
+        p0[idx::LAT] = 1e-12;
+        p0[idx::LON] = 1e-12;
+        p0[idx::H] = 1.0;
+        p0[idx::AZ] = 1e-6;
+        p0[idx::AOD] = 1e-4;
+        p0[idx::BZ] = (0.02f64).powi(2);
+        p0[idx::SCALE] = 1e-4;
+        p0[idx::GSCALE] = 1e-4;
+        p0[idx::MAG] = 1e-3;
+        let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0);
+        let w = b_true; // true rate zero (apart from Earth rate, identical in both)
+        for _ in 0..1000 {
+            let u = RissInput {
+                yaw_rate_rps: w,
+                yaw_rate_prev_rps: w,
+                v_od: 10.0,
+                ..RissInput::default()
+            };
+            truth.step(0.01, &u, &c_true);
+            est.step(0.01, &u, &c_est);
+            ekf.predict(&est.state, 0.01);
+        }
+        let d_az = crate::nav::earth::wrap_pi(est.state.azimuth_rad - truth.state.azimuth_rad);
+        // δA rate = δb = b_est − b_true = −0.01 rad/s over 10 s.
+        assert!((d_az + 0.1).abs() < 1e-6, "{d_az}");
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[(0, idx::AZ)] = 1.0;
+        let out = ekf.update(
+            &SVector::<f64, 1>::new(d_az),
+            &h,
+            &SMatrix::<f64, 1, 1>::new(1e-8),
+            0.0,
+        );
+        assert!(matches!(out, UpdateOutcome::Accepted { .. }));
+        let dx = ekf.take_correction();
+        assert!(dx[idx::BZ] < 0.0);
+        let b_new = c_est.gyro_bias_rps - dx[idx::BZ];
+        assert!((b_new - b_true).abs() < 0.3 * b_true, "b_new {b_new}");
+        assert_eq!(ekf.x, StateVec::zeros());
     }
 }

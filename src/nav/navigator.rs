@@ -2,7 +2,7 @@
 //! conditioning, initialization, 3D-RISS mechanization, EKF prediction/updates with closed-loop
 //! feedback, magnetometer integration, and output at a fixed rate.
 //!
-//! **Clocks [D] (spec §8 #11, #12).** The yaw-rate stream is the IMU clock: every `YawRate`
+//! **Clocks \[D\] (spec §8 #11, #12).** The yaw-rate stream is the IMU clock: every `YawRate`
 //! event is one mechanization epoch and one EKF prediction over the time since the previous
 //! yaw-rate sample (trapezoid of the two rates). Accelerations and the odometer arrive on their
 //! own messages and rates and are held (zero-order) at their latest, low-passed values (see
@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::NavConfig;
 use super::earth::{self, r_m, r_n, OMEGA_IE};
-use super::ekf::{chi2_quantile, idx, ErrorModel, Ekf, StateVec, UpdateOutcome, N};
+use super::ekf::{chi2_quantile, idx, Ekf, ErrorModel, StateVec, UpdateOutcome, N};
 use super::mag::{decimal_year_from_unix, MagAzimuth, MagCalibration, MagContext, MagProcessor};
 use super::odometer::{Lowpass, Odometer};
 use super::riss::{Riss, RissCorrections, RissInput, RissState};
@@ -60,6 +60,8 @@ pub struct NavStats {
     /// Times a diverged solution was re-anchored to GNSS.
     pub gnss_reanchors: u64,
     pub radar_ignored: u64,
+    /// Restarts after a time jump (see `NavConfig::time_jump_s`).
+    pub time_restarts: u64,
     pub initialized_at: Option<f64>,
     pub solutions: u64,
 }
@@ -71,6 +73,10 @@ pub struct NavState {
     pub gyro_bias_sigma_rps: Option<f64>,
     pub odo_scale: Option<f64>,
     pub odo_scale_sigma: Option<f64>,
+    #[serde(default)]
+    pub gyro_scale: Option<f64>,
+    #[serde(default)]
+    pub gyro_scale_sigma: Option<f64>,
     pub mag_calibration: Option<MagCalibration>,
 }
 
@@ -123,6 +129,8 @@ pub struct Navigator {
     last_fix: Option<GnssFix>,
     last_gnss_accept_t: Option<f64>,
     last_mag: Option<MagAzimuth>,
+    /// Estimated slowly varying magnetic-azimuth error, removed from each measurement.
+    mag_bias_rad: f64,
     stand: Standstill,
     restored: NavState,
     mag: MagProcessor,
@@ -145,18 +153,27 @@ fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
         v_e: l(sa.v_e, sb.v_e),
         v_n: l(sa.v_n, sb.v_n),
         v_u: l(sa.v_u, sb.v_u),
-        azimuth_rad: earth::wrap_2pi(sa.azimuth_rad + w * earth::wrap_pi(sb.azimuth_rad - sa.azimuth_rad)),
+        azimuth_rad: earth::wrap_2pi(
+            sa.azimuth_rad + w * earth::wrap_pi(sb.azimuth_rad - sa.azimuth_rad),
+        ),
         pitch_rad: l(sa.pitch_rad, sb.pitch_rad),
         roll_rad: l(sa.roll_rad, sb.roll_rad),
         v_od: l(sa.v_od, sb.v_od),
         a_od: l(sa.a_od, sb.a_od),
         azimuth_rate_rps: l(sa.azimuth_rate_rps, sb.azimuth_rate_rps),
+        yaw_rate_corr_rps: l(sa.yaw_rate_corr_rps, sb.yaw_rate_corr_rps),
     }
 }
 
 impl Navigator {
     pub fn new(cfg: NavConfig) -> Navigator {
-        let gate = |k: usize, p: f64| if p > 0.0 && p < 1.0 { chi2_quantile(k, p) } else { 0.0 };
+        let gate = |k: usize, p: f64| {
+            if p > 0.0 && p < 1.0 {
+                chi2_quantile(k, p)
+            } else {
+                0.0
+            }
+        };
         let gp = cfg.gnss.gate_prob;
         let gate_gnss = [
             gate(1, gp),
@@ -188,6 +205,7 @@ impl Navigator {
             last_fix: None,
             last_gnss_accept_t: None,
             last_mag: None,
+            mag_bias_rad: 0.0,
             stand: Standstill::default(),
             restored: NavState::default(),
             mag: MagProcessor::new(cfg.mag.clone()),
@@ -227,20 +245,56 @@ impl Navigator {
     pub fn persistent_state(&self) -> NavState {
         let init = self.riss.is_some();
         NavState {
-            gyro_bias_rps: if init { Some(self.corr.gyro_bias_rps) } else { self.restored.gyro_bias_rps },
+            gyro_bias_rps: if init {
+                Some(self.corr.gyro_bias_rps)
+            } else {
+                self.restored.gyro_bias_rps
+            },
             gyro_bias_sigma_rps: if init {
                 Some(self.ekf.p[(idx::BZ, idx::BZ)].max(0.0).sqrt())
             } else {
                 self.restored.gyro_bias_sigma_rps
             },
-            odo_scale: if init { Some(self.corr.odo_scale) } else { self.restored.odo_scale },
+            odo_scale: if init {
+                Some(self.corr.odo_scale)
+            } else {
+                self.restored.odo_scale
+            },
             odo_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
                 Some(self.ekf.p[(idx::SCALE, idx::SCALE)].max(0.0).sqrt())
             } else {
                 self.restored.odo_scale_sigma
             },
-            mag_calibration: self.mag.calibration().cloned().or(self.restored.mag_calibration.clone()),
+            gyro_scale: if init {
+                Some(self.corr.gyro_scale)
+            } else {
+                self.restored.gyro_scale
+            },
+            gyro_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
+                Some(self.ekf.p[(idx::GSCALE, idx::GSCALE)].max(0.0).sqrt())
+            } else {
+                self.restored.gyro_scale_sigma
+            },
+            mag_calibration: self
+                .mag
+                .calibration()
+                .cloned()
+                .or(self.restored.mag_calibration.clone()),
         }
+    }
+
+    /// Start over (new time base) keeping the learned sensor errors, calibration and counters.
+    fn restart(&mut self, t: f64) {
+        let learned = self.persistent_state();
+        let mut stats = std::mem::take(&mut self.stats);
+        let mag = self.mag.clone();
+        *self = Navigator::new(self.cfg.clone());
+        self.mag = mag;
+        self.restore(learned);
+        stats.time_restarts += 1;
+        stats.initialized_at = None;
+        self.stats = stats;
+        self.last_t = t;
     }
 
     /// Restore a previous run's estimates (applied at initialization, or now if running).
@@ -256,6 +310,9 @@ impl Navigator {
             if let Some(k) = ok(st.odo_scale).filter(|k| (0.8..1.2).contains(k)) {
                 self.corr.odo_scale = k;
             }
+            if let Some(g) = ok(st.gyro_scale).filter(|g| (0.8..1.2).contains(g)) {
+                self.corr.gyro_scale = g;
+            }
         }
         self.restored = st;
     }
@@ -263,7 +320,17 @@ impl Navigator {
     /// Consume one event; append any solutions whose epochs have passed.
     pub fn push(&mut self, ev: &Event, out: &mut Vec<Solution>) {
         self.stats.events += 1;
-        if !ev.t.is_finite() || ev.t < self.last_t - 1e-9 {
+        if !ev.t.is_finite() {
+            self.stats.out_of_order += 1;
+            return;
+        }
+        // A jump back by more than `time_jump_s` (concatenated logs, a logger clock reset) or a
+        // silence longer than that starts over from the learned sensor errors; small reorderings
+        // are dropped and counted.
+        let jump = self.cfg.time_jump_s;
+        if self.last_t.is_finite() && (ev.t < self.last_t - jump || ev.t > self.last_t + jump) {
+            self.restart(ev.t);
+        } else if ev.t < self.last_t - 1e-9 {
             self.stats.out_of_order += 1;
             return;
         }
@@ -304,7 +371,10 @@ impl Navigator {
                     }
                 }
             }
-            Measurement::CompassHeading { heading_rad, is_true } => {
+            Measurement::CompassHeading {
+                heading_rad,
+                is_true,
+            } => {
                 if self.cfg.uses_mag() {
                     let ctx = self.mag_context(t);
                     if let Some(az) = self.mag.push_compass(t, *heading_rad, *is_true, &ctx) {
@@ -328,7 +398,11 @@ impl Navigator {
         let (lat, lon, h) = if have {
             (s.lat_rad, s.lon_rad, s.height_m)
         } else if let Some(f) = &self.last_fix {
-            (f.lat_deg.to_radians(), f.lon_deg.to_radians(), f.alt_hae_m.or(f.alt_msl_m).unwrap_or(0.0))
+            (
+                f.lat_deg.to_radians(),
+                f.lon_deg.to_radians(),
+                f.alt_hae_m.or(f.alt_msl_m).unwrap_or(0.0),
+            )
         } else {
             (0.0, 0.0, 0.0)
         };
@@ -339,7 +413,10 @@ impl Navigator {
             lon_rad: lon,
             height_m: h,
             decimal_year: decimal_year_from_unix(t),
-            yaw_rate_rps: self.last_yaw.map(|(_, w)| w - self.corr.gyro_bias_rps).unwrap_or(0.0),
+            yaw_rate_rps: self
+                .last_yaw
+                .map(|(_, w)| w - self.corr.gyro_bias_rps)
+                .unwrap_or(0.0),
             reference_azimuth_rad: (have && good_gnss && s.v_od > self.cfg.init.min_speed_mps)
                 .then_some(s.azimuth_rad),
         }
@@ -361,7 +438,12 @@ impl Navigator {
     }
 
     fn period(&self) -> f64 {
-        1.0 / self.cfg.output_rate_hz.clamp(1e-3, 1e3)
+        let r = self.cfg.output_rate_hz;
+        1.0 / if r.is_finite() {
+            r.clamp(1e-3, 1e3)
+        } else {
+            10.0
+        }
     }
 
     /// Before initialization: report the last GNSS fix (mode `init`) so the output has no hole.
@@ -403,7 +485,11 @@ impl Navigator {
             .unwrap_or_else(|| (cur.t / period).ceil() as i64);
         while (n as f64) * period <= cur.t {
             let te = n as f64 * period;
-            let s = if te <= prev.t { prev.s } else { lerp_state(prev, cur, te) };
+            let s = if te <= prev.t {
+                prev.s
+            } else {
+                lerp_state(prev, cur, te)
+            };
             out.push(Solution {
                 t: te,
                 lat_deg: s.lat_rad.to_degrees(),
@@ -463,6 +549,8 @@ impl Navigator {
         }
         let cur_state = self.riss.as_ref().map(|r| r.state).unwrap_or_default();
         self.ekf.predict(&cur_state, dt);
+        // The magnetic error is Gauss–Markov: its estimate decays like the state would.
+        self.mag_bias_rad *= (-dt / self.cfg.noise.mag_gm_tau_s).exp();
         let cur = Stamped { t, s: cur_state };
         self.history.push_back(cur);
         while self
@@ -516,7 +604,9 @@ impl Navigator {
         let Some(s) = self.riss.as_ref().map(|r| r.state) else {
             return;
         };
-        if st.zupt {
+        // In the extended model velocity is algebraic in v_od (exactly 0 here) and the δv
+        // states are frozen, so a ZUPT carries no information; ZARU still does.
+        if st.zupt && !self.cfg.model.frozen().contains(&idx::VE) {
             let dz = SVector::<f64, 3>::new(s.v_e, s.v_n, s.v_u);
             let mut h = SMatrix::<f64, 3, N>::zeros();
             h[(0, idx::VE)] = 1.0;
@@ -570,8 +660,12 @@ impl Navigator {
                 _ => hdop * g.uere_m,
             }
         };
-        let s_n = pos(fix.sigma_lat_m).unwrap_or(hdop_sigma).max(g.min_sigma_m);
-        let s_e = pos(fix.sigma_lon_m).unwrap_or(hdop_sigma).max(g.min_sigma_m);
+        let s_n = pos(fix.sigma_lat_m)
+            .unwrap_or(hdop_sigma)
+            .max(g.min_sigma_m);
+        let s_e = pos(fix.sigma_lon_m)
+            .unwrap_or(hdop_sigma)
+            .max(g.min_sigma_m);
         let s_h = pos(fix.sigma_alt_m)
             .unwrap_or(g.vertical_factor * s_n.max(s_e))
             .max(g.min_sigma_m);
@@ -581,7 +675,9 @@ impl Navigator {
     /// GNSS ENU velocity (E, N) from speed and course, when meaningful.
     fn gnss_velocity(&self, fix: &GnssFix) -> Option<(f64, f64)> {
         let g = &self.cfg.gnss;
-        let sp = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
+        let sp = fix
+            .speed_mps
+            .filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
         if sp < g.standstill_speed_mps {
             return Some((0.0, 0.0));
         }
@@ -603,11 +699,22 @@ impl Navigator {
         }
     }
 
-    /// Mechanized state at time `t` from the history (clamped to its span).
+    /// Mechanized state at time `t` from the history: interpolated inside its span, clamped
+    /// before it, and extrapolated along the current velocity (≤ 0.5 s) after it — the replay
+    /// delivers a fix at its own epoch, up to one yaw-rate period after the last mechanization
+    /// epoch (20 ms = 0.4 m at 20 m/s).
     fn state_at(&self, t: f64) -> Option<RissState> {
         let last = self.history.back()?;
         if t >= last.t {
-            return Some(last.s);
+            let mut s = last.s;
+            let dt = (t - last.t).min(0.5);
+            let rm_h = r_m(s.lat_rad) + s.height_m;
+            let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+            s.lat_rad += dt * s.v_n / rm_h;
+            s.lon_rad += dt * s.v_e / rn_h;
+            s.height_m += dt * s.v_u;
+            s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad + dt * s.azimuth_rate_rps);
+            return Some(s);
         }
         let first = self.history.front()?;
         if t <= first.t {
@@ -707,7 +814,13 @@ impl Navigator {
 
     /// Re-anchor position (and heading from the course) to a fix after a long run of gate
     /// rejections: the filter has diverged beyond what its covariance admits.
-    fn reanchor(&mut self, fix: &GnssFix, t_meas: f64, sig: (f64, f64, f64), vel: Option<(f64, f64)>) {
+    fn reanchor(
+        &mut self,
+        fix: &GnssFix,
+        t_meas: f64,
+        sig: (f64, f64, f64),
+        vel: Option<(f64, f64)>,
+    ) {
         let Some(s_then) = self.state_at(t_meas) else {
             return;
         };
@@ -735,11 +848,15 @@ impl Navigator {
         }
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        self.ekf.reset_state_variance(idx::LAT, (sig.0 / rm_h).powi(2));
-        self.ekf.reset_state_variance(idx::LON, (sig.1 / rn_h).powi(2));
-        self.ekf.reset_state_variance(idx::H, sig.2.powi(2));
         self.ekf
-            .reset_state_variance(idx::AZ, self.cfg.init.azimuth_sigma_deg.to_radians().powi(2));
+            .reset_state_variance(idx::LAT, (sig.0 / rm_h).powi(2));
+        self.ekf
+            .reset_state_variance(idx::LON, (sig.1 / rn_h).powi(2));
+        self.ekf.reset_state_variance(idx::H, sig.2.powi(2));
+        self.ekf.reset_state_variance(
+            idx::AZ,
+            self.cfg.init.azimuth_sigma_deg.to_radians().powi(2),
+        );
         let sv = self.cfg.init.velocity_sigma_mps.powi(2);
         for i in [idx::VE, idx::VN, idx::VU] {
             self.ekf.reset_state_variance(i, sv);
@@ -761,9 +878,12 @@ impl Navigator {
             self.stats.mag.rejected_invalid += 1;
             return;
         };
-        let dz = SVector::<f64, 1>::new(earth::wrap_pi(s.azimuth_rad - az.azimuth_rad));
+        let a_mag = az.azimuth_rad - self.mag_bias_rad;
+        let dz = SVector::<f64, 1>::new(earth::wrap_pi(s.azimuth_rad - a_mag));
         let mut h = SMatrix::<f64, 1, N>::zeros();
         h[(0, idx::AZ)] = 1.0;
+        // δz = δA − e_mag (+ white): the correlated magnetic error state.
+        h[(0, idx::MAG)] = -1.0;
         let r = SMatrix::<f64, 1, 1>::new(az.sigma_rad * az.sigma_rad);
         match self.ekf.update(&dz, &h, &r, self.gate_mag) {
             UpdateOutcome::Accepted { .. } => {
@@ -796,8 +916,12 @@ impl Navigator {
         sigma_h_m: f64,
         sigma_v_m: f64,
     ) -> bool {
-        let finite = lat_deg.is_finite() && lon_deg.is_finite() && sigma_h_m > 0.0 && sigma_h_m.is_finite();
-        let Some(s) = self.state_at(t.min(self.last_t)).filter(|_| finite && self.riss.is_some()) else {
+        let finite =
+            lat_deg.is_finite() && lon_deg.is_finite() && sigma_h_m > 0.0 && sigma_h_m.is_finite();
+        let Some(s) = self
+            .state_at(t.min(self.last_t))
+            .filter(|_| finite && self.riss.is_some())
+        else {
             self.stats.position.rejected_invalid += 1;
             return false;
         };
@@ -851,7 +975,14 @@ impl Navigator {
         s.height_m -= dx[idx::H];
         s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad - dx[idx::AZ]);
         self.corr.gyro_bias_rps -= dx[idx::BZ];
-        self.corr.a_od_bias_mps2 += dx[idx::AOD];
+        self.mag_bias_rad = earth::wrap_pi(self.mag_bias_rad + dx[idx::MAG]);
+        let aod_feedback = self
+            .cfg
+            .a_od_bias_feedback
+            .unwrap_or(self.cfg.model == ErrorModel::Extended);
+        if aod_feedback {
+            self.corr.a_od_bias_mps2 = (self.corr.a_od_bias_mps2 + dx[idx::AOD]).clamp(-1.0, 1.0);
+        }
         match self.cfg.model {
             ErrorModel::Thesis9 => {
                 s.v_e -= dx[idx::VE];
@@ -861,6 +992,8 @@ impl Navigator {
             ErrorModel::Extended => {
                 let k = 1.0 / (1.0 + dx[idx::SCALE]);
                 self.corr.odo_scale = (self.corr.odo_scale * k).clamp(0.8, 1.2);
+                self.corr.gyro_scale =
+                    (self.corr.gyro_scale / (1.0 + dx[idx::GSCALE])).clamp(0.8, 1.2);
                 s.v_od *= k;
                 r.refresh_velocity();
                 let s = &mut r.state;
@@ -932,10 +1065,26 @@ impl Navigator {
         self.corr = RissCorrections::default();
         if let Some(b) = self.restored.gyro_bias_rps.filter(|b| b.is_finite()) {
             self.corr.gyro_bias_rps = b;
-            bias_sigma = self.restored.gyro_bias_sigma_rps.filter(|s| s.is_finite() && *s > 0.0).unwrap_or(bias_sigma).max(1e-5);
+            bias_sigma = self
+                .restored
+                .gyro_bias_sigma_rps
+                .filter(|s| s.is_finite() && *s > 0.0)
+                .unwrap_or(bias_sigma)
+                .max(1e-5);
         }
         if let Some(k) = self.restored.odo_scale.filter(|k| (0.8..1.2).contains(k)) {
             self.corr.odo_scale = k;
+        }
+        let mut gyro_scale_sigma = ic.gyro_scale_sigma;
+        if let Some(g) = self.restored.gyro_scale.filter(|g| (0.8..1.2).contains(g)) {
+            self.corr.gyro_scale = g;
+            if let Some(sg) = self
+                .restored
+                .gyro_scale_sigma
+                .filter(|s| s.is_finite() && *s > 0.0)
+            {
+                gyro_scale_sigma = sg.max(1e-4);
+            }
         }
         if ic.bias_from_standstill {
             if let Some(b) = self.last_standstill_bias(lat) {
@@ -943,7 +1092,11 @@ impl Navigator {
                 bias_sigma = b.1.max(self.cfg.stops.zaru_min_sigma_rps);
             }
         }
-        let scale_sigma = match self.restored.odo_scale_sigma.filter(|s| s.is_finite() && *s > 0.0) {
+        let scale_sigma = match self
+            .restored
+            .odo_scale_sigma
+            .filter(|s| s.is_finite() && *s > 0.0)
+        {
             Some(s) if self.restored.odo_scale.is_some() => s.max(1e-4),
             _ => ic.odo_scale_sigma,
         };
@@ -951,14 +1104,19 @@ impl Navigator {
         let mut state = RissState {
             lat_rad: lat,
             lon_rad: fix.lon_deg.to_radians(),
-            height_m: fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite()).unwrap_or(0.0),
+            height_m: fix
+                .alt_hae_m
+                .or(fix.alt_msl_m)
+                .filter(|h| h.is_finite())
+                .unwrap_or(0.0),
             azimuth_rad: earth::wrap_2pi(az),
             v_od: v_od * self.corr.odo_scale,
             ..RissState::default()
         };
         let g = earth::gravity(lat, state.height_m);
         let a_od = self.odo.a_od() * self.corr.odo_scale;
-        state.pitch_rad = super::riss::pitch_from_accel(self.f_y.get(), a_od, g, self.cfg.riss.max_tilt_rad);
+        state.pitch_rad =
+            super::riss::pitch_from_accel(self.f_y.get(), a_od, g, self.cfg.riss.max_tilt_rad);
         state.roll_rad = super::riss::roll_from_accel(
             self.f_x.get(),
             state.v_od,
@@ -989,8 +1147,14 @@ impl Navigator {
             ic.a_od_sigma_mps2.powi(2),
             bias_sigma * bias_sigma,
             scale_sigma * scale_sigma,
+            gyro_scale_sigma * gyro_scale_sigma,
+            self.cfg.noise.mag_gm_sigma_rad.powi(2),
         ];
         self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
+        if !self.cfg.uses_mag() {
+            self.ekf.freeze(idx::MAG);
+        }
+        self.mag_bias_rad = 0.0;
         self.history.clear();
         self.history.push_back(Stamped { t, s: riss.state });
         self.riss = Some(riss);
