@@ -364,9 +364,15 @@ impl Navigator {
             Measurement::YawRate(w) => self.on_yaw_rate(t, *w, out),
             Measurement::Gnss(fix) => self.on_gnss(t, fix),
             Measurement::Magnetometer { x, y, z } => {
-                if self.cfg.uses_mag() {
+                // Without any position the declination (WMM at lat/lon) is unknown: the
+                // sample is useless until the first fix.
+                if self.cfg.uses_mag() && (self.riss.is_some() || self.last_fix.is_some()) {
                     let ctx = self.mag_context(t);
                     if let Some(az) = self.mag.push_raw(t, [*x, *y, *z], &ctx) {
+                        self.on_mag_azimuth(az);
+                    }
+                    // One sample can close more than one decimation interval.
+                    while let Some(az) = self.mag.pop_pending() {
                         self.on_mag_azimuth(az);
                     }
                 }
@@ -375,9 +381,12 @@ impl Navigator {
                 heading_rad,
                 is_true,
             } => {
-                if self.cfg.uses_mag() {
+                if self.cfg.uses_mag() && (self.riss.is_some() || self.last_fix.is_some()) {
                     let ctx = self.mag_context(t);
                     if let Some(az) = self.mag.push_compass(t, *heading_rad, *is_true, &ctx) {
+                        self.on_mag_azimuth(az);
+                    }
+                    while let Some(az) = self.mag.pop_pending() {
                         self.on_mag_azimuth(az);
                     }
                 }
