@@ -504,14 +504,16 @@ impl Sensors {
     pub fn preset(name: &str) -> Option<Sensors> {
         let (gyro, accel) = match name {
             "xbow" => (
+                // IMU300CC-100 datasheet: bias < ±2 °/s (over temperature), resolution
+                // < 0.025 °/s; the in-run Gauss-Markov drift (thermal, cabin warm-up) is our choice.
                 Gyro {
                     rate_hz: 100.0,
                     turn_on_bias_dps: 2.0,
-                    bias_instability_dps: 0.02,
-                    bias_tau_s: 300.0,
+                    bias_instability_dps: 0.05,
+                    bias_tau_s: 600.0,
                     arw_dph: 2.22,
                     scale_factor: 0.01,
-                    quant_dps: 0.0,
+                    quant_dps: 0.025,
                 },
                 Accel {
                     bias_mps2: 0.030 * G0,
@@ -523,11 +525,13 @@ impl Sensors {
                 },
             ),
             "vti" => (
+                // SCC1300-D04: a much more stable gyro than the IMU300 (bias instability of a
+                // few °/h in the datasheet); in-run drift 0.005 °/s (18 °/h) over 10 min.
                 Gyro {
                     rate_hz: 20.0,
                     turn_on_bias_dps: 1.5,
                     bias_instability_dps: 0.005,
-                    bias_tau_s: 300.0,
+                    bias_tau_s: 600.0,
                     arw_dph: 0.86,
                     scale_factor: 0.02,
                     quant_dps: 0.0,
