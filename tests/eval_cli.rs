@@ -45,14 +45,21 @@ fn eval_json_on_constant_offset() {
         .arg(d.path().join("plots"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let r = &v[0];
     assert_eq!(r["system"], "riss-gnss");
     assert_eq!(r["outages"].as_array().unwrap().len(), 2);
     for o in r["outages"].as_array().unwrap() {
         for k in ["rmse_2d_m", "max_2d_m", "end_2d_m", "cross_rms_m"] {
-            assert!((o["metrics"][k].as_f64().unwrap() - 3.0).abs() < 1e-4, "{k}: {o}");
+            assert!(
+                (o["metrics"][k].as_f64().unwrap() - 3.0).abs() < 1e-4,
+                "{k}: {o}"
+            );
         }
         assert!(o["metrics"]["along_rms_m"].as_f64().unwrap() < 1e-4);
     }
@@ -79,7 +86,10 @@ fn eval_table_with_explicit_outage_and_bad_input() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("Outage 1 (t0+10 s, 5 s)"), "{text}");
-    assert!(!text.contains("Outage 2"), "explicit --outage replaces outages.txt");
+    assert!(
+        !text.contains("Outage 2"),
+        "explicit --outage replaces outages.txt"
+    );
     write(&d.path().join("bad.csv"), "t_unix,lat_deg\n1,abc\n");
     let out = Command::new(env!("CARGO_BIN_EXE_canav"))
         .args(["eval", "--solution"])

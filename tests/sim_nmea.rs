@@ -17,14 +17,25 @@ fn nmea_round_trip_through_the_gnss_parser() {
     let dir = tempfile::tempdir().unwrap();
     write_text_outputs(&sim, dir.path()).unwrap();
     let (fixes, stats) = read_nmea_file(&dir.path().join("gnss.nmea"), None).unwrap();
-    let written: Vec<_> = sim.gnss.iter().filter_map(|e| e.fix.map(|f| (e.t_unix, f))).collect();
-    assert_eq!(sim.gnss.len() - written.len(), 20, "4 s of blackout at 5 Hz");
+    let written: Vec<_> = sim
+        .gnss
+        .iter()
+        .filter_map(|e| e.fix.map(|f| (e.t_unix, f)))
+        .collect();
+    assert_eq!(
+        sim.gnss.len() - written.len(),
+        20,
+        "4 s of blackout at 5 Hz"
+    );
     let valid: Vec<_> = fixes.iter().filter(|f| f.quality > 0).collect();
     assert_eq!(valid.len(), written.len(), "stats {stats:?}");
     for (f, (t, w)) in valid.iter().zip(&written) {
         assert!((f.t_unix - t).abs() < 1e-3, "{} vs {t}", f.t_unix);
         assert!((f.lat_deg - w.lat_deg).abs() < 1e-8 && (f.lon_deg - w.lon_deg).abs() < 1e-8);
-        let hae = f.alt_hae_m.or_else(|| Some(f.alt_msl_m? + f.geoid_sep_m?)).unwrap();
+        let hae = f
+            .alt_hae_m
+            .or_else(|| Some(f.alt_msl_m? + f.geoid_sep_m?))
+            .unwrap();
         assert!((hae - w.h_m).abs() < 2e-3, "{hae} vs {}", w.h_m);
         assert!((f.sigma_lat_m.unwrap() - w.sigma_lat_m).abs() < 1e-3);
         assert!((f.sigma_alt_m.unwrap() - w.sigma_alt_m).abs() < 1e-3);
@@ -32,6 +43,9 @@ fn nmea_round_trip_through_the_gnss_parser() {
         if w.speed_mps > 1.0 {
             assert!((f.course_deg.unwrap() - w.course_deg).abs() < 0.01);
         }
-        assert_eq!(f.sats, Some(sim.gnss.iter().find(|e| e.t_unix == *t).unwrap().sats));
+        assert_eq!(
+            f.sats,
+            Some(sim.gnss.iter().find(|e| e.t_unix == *t).unwrap().sats)
+        );
     }
 }

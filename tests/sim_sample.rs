@@ -15,12 +15,27 @@ fn bundled_sample_is_reproducible_from_its_scenario() {
     let sim = simulate(&scn, None, None).unwrap();
     let dir = tempfile::tempdir().unwrap();
     write_text_outputs(&sim, dir.path()).unwrap();
-    write_can(&sim, &root.join("dbc/reference_vehicle.dbc"), &dir.path().join("can.candump.log")).unwrap();
+    write_can(
+        &sim,
+        &root.join("dbc/reference_vehicle.dbc"),
+        &dir.path().join("can.candump.log"),
+    )
+    .unwrap();
     let mut total = 0;
-    for f in ["can.candump.log", "gnss.nmea", "truth.csv", "outages.txt", "sim.json", "scenario.toml"] {
+    for f in [
+        "can.candump.log",
+        "gnss.nmea",
+        "truth.csv",
+        "outages.txt",
+        "sim.json",
+        "scenario.toml",
+    ] {
         let want = std::fs::read(root.join("data/sample").join(f)).unwrap();
         let got = std::fs::read(dir.path().join(f)).unwrap();
-        assert!(want == got, "data/sample/{f} differs from a fresh run of sample.toml (regenerate it)");
+        assert!(
+            want == got,
+            "data/sample/{f} differs from a fresh run of sample.toml (regenerate it)"
+        );
         total += want.len();
     }
     assert!(total < 5 << 20, "sample is {total} bytes");

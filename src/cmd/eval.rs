@@ -32,7 +32,11 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let truth = read_nav_csv(&args.truth)?;
-    let mut outs: Vec<(f64, f64)> = args.outage.iter().map(|s| parse_outage(s)).collect::<Result<_, _>>()?;
+    let mut outs: Vec<(f64, f64)> = args
+        .outage
+        .iter()
+        .map(|s| parse_outage(s))
+        .collect::<Result<_, _>>()?;
     if let Some(f) = &args.outages_file {
         outs.extend(read_outages(f)?);
     } else if args.outage.is_empty() {
@@ -41,7 +45,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             outs.extend(read_outages(&f)?);
         }
     }
-    let outages: Vec<Outage> = outs.iter().map(|&(s, d)| Outage { start_unix: s, duration_s: d }).collect();
+    let outages: Vec<Outage> = outs
+        .iter()
+        .map(|&(s, d)| Outage {
+            start_unix: s,
+            duration_s: d,
+        })
+        .collect();
     let mut reports = Vec::new();
     let mut sols = Vec::new();
     for p in &args.solution {
@@ -49,13 +59,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let stem = p
             .parent()
             .and_then(|d| d.file_name())
-            .map(|d| format!("{}/{}", d.to_string_lossy(), p.file_stem().unwrap_or_default().to_string_lossy()))
+            .map(|d| {
+                format!(
+                    "{}/{}",
+                    d.to_string_lossy(),
+                    p.file_stem().unwrap_or_default().to_string_lossy()
+                )
+            })
             .unwrap_or_else(|| p.display().to_string());
         let mut label = system_label(&rows, &stem);
-        if reports.iter().any(|r: &canav::sim::eval::Report| r.system == label) {
+        if reports
+            .iter()
+            .any(|r: &canav::sim::eval::Report| r.system == label)
+        {
             label = format!("{label} ({stem})");
         }
-        reports.push(evaluate(&label, &rows, &truth, &outages).with_context(|| format!("evaluating {}", p.display()))?);
+        reports.push(
+            evaluate(&label, &rows, &truth, &outages)
+                .with_context(|| format!("evaluating {}", p.display()))?,
+        );
         sols.push((label, rows));
     }
     if let Some(dir) = &args.plot {

@@ -26,7 +26,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let scn = Scenario::from_file(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
+    let scn = Scenario::from_file(&args.scenario)
+        .with_context(|| format!("reading {}", args.scenario.display()))?;
     let sim = simulate(&scn, args.preset.as_deref(), args.seed)?;
     output::write_text_outputs(&sim, &args.out)?;
     let frames = output::write_can(&sim, &args.dbc, &args.out.join("can.candump.log"))

@@ -25,10 +25,15 @@ struct Msg<'a> {
 
 impl<'a> Msg<'a> {
     fn new(dbc: &'a Dbc, name: &str, signals: &[&str]) -> Result<Self, SimError> {
-        let m = dbc.message_by_name(name).ok_or_else(|| SimError::Dbc(format!("message {name} missing")))?;
+        let m = dbc
+            .message_by_name(name)
+            .ok_or_else(|| SimError::Dbc(format!("message {name} missing")))?;
         let idx = signals
             .iter()
-            .map(|s| m.signal_index(s).ok_or_else(|| SimError::Dbc(format!("signal {name}.{s} missing"))))
+            .map(|s| {
+                m.signal_index(s)
+                    .ok_or_else(|| SimError::Dbc(format!("signal {name}.{s} missing")))
+            })
             .collect::<Result<_, _>>()?;
         Ok(Self { m, idx })
     }
@@ -42,12 +47,18 @@ impl<'a> Msg<'a> {
             .zip(values)
             .map(|(&i, &v)| {
                 let s = &sigs[i];
-                let v = if s.min() < s.max() { v.clamp(s.min(), s.max()) } else { v };
+                let v = if s.min() < s.max() {
+                    v.clamp(s.min(), s.max())
+                } else {
+                    v
+                };
                 (i, v)
             })
             .collect();
         let mut buf = vec![0u8; self.m.size()];
-        self.m.encode_indexed(&vals, &mut buf).map_err(|e| SimError::Dbc(e.to_string()))?;
+        self.m
+            .encode_indexed(&vals, &mut buf)
+            .map_err(|e| SimError::Dbc(e.to_string()))?;
         Ok(buf)
     }
 }
@@ -58,29 +69,77 @@ pub fn yaw_accel_checksum(data: &[u8]) -> u8 {
 }
 
 /// Encodes and writes every record; returns the number of frames.
-pub fn write_candump(records: &[Record], start_unix: f64, dbc: &Dbc, w: &mut impl Write) -> Result<usize, SimError> {
+pub fn write_candump(
+    records: &[Record],
+    start_unix: f64,
+    dbc: &Dbc,
+    w: &mut impl Write,
+) -> Result<usize, SimError> {
     let can0: Arc<str> = Arc::from("can0");
     let can1: Arc<str> = Arc::from("can1");
-    let wheels = Msg::new(dbc, "WHEEL_SPEEDS", &["WHL_SPD_FL", "WHL_SPD_FR", "WHL_SPD_RL", "WHL_SPD_RR"])?;
-    let vspeed = Msg::new(dbc, "VEHICLE_SPEED", &["VEH_SPEED", "VEH_SPEED_COUNTER", "VEH_STANDSTILL"])?;
-    let yaw = Msg::new(dbc, "YAW_ACCEL", &["YAW_RATE", "ACCEL_LON", "ACCEL_LAT", "YAW_ACCEL_COUNTER", "YAW_ACCEL_CHECKSUM"])?;
+    let wheels = Msg::new(
+        dbc,
+        "WHEEL_SPEEDS",
+        &["WHL_SPD_FL", "WHL_SPD_FR", "WHL_SPD_RL", "WHL_SPD_RR"],
+    )?;
+    let vspeed = Msg::new(
+        dbc,
+        "VEHICLE_SPEED",
+        &["VEH_SPEED", "VEH_SPEED_COUNTER", "VEH_STANDSTILL"],
+    )?;
+    let yaw = Msg::new(
+        dbc,
+        "YAW_ACCEL",
+        &[
+            "YAW_RATE",
+            "ACCEL_LON",
+            "ACCEL_LAT",
+            "YAW_ACCEL_COUNTER",
+            "YAW_ACCEL_CHECKSUM",
+        ],
+    )?;
     let mag = Msg::new(dbc, "MAGNETOMETER", &["MAG_X", "MAG_Y", "MAG_Z"])?;
     let compass = Msg::new(dbc, "COMPASS", &["COMPASS_HEADING", "COMPASS_VALID"])?;
-    let status = Msg::new(dbc, "RADAR_STATUS", &["RADAR_NUM_TRACKS", "RADAR_STATUS_CYCLE"])?;
+    let status = Msg::new(
+        dbc,
+        "RADAR_STATUS",
+        &["RADAR_NUM_TRACKS", "RADAR_STATUS_CYCLE"],
+    )?;
     let track = Msg::new(
         dbc,
         "RADAR_TRACK",
-        &["TRACK_ID", "TRACK_VALID", "TRACK_MOVING", "TRACK_DIST", "TRACK_REL_SPEED", "TRACK_LAT_OFFSET", "TRACK_SCORE", "TRACK_CYCLE"],
+        &[
+            "TRACK_ID",
+            "TRACK_VALID",
+            "TRACK_MOVING",
+            "TRACK_DIST",
+            "TRACK_REL_SPEED",
+            "TRACK_LAT_OFFSET",
+            "TRACK_SCORE",
+            "TRACK_CYCLE",
+        ],
     )?;
     let (mut c_yaw, mut c_vs, mut c_radar) = (0u32, 0u32, 0u32);
     let mut n = 0usize;
     let io = |e: std::io::Error| SimError::Io("can.candump.log".into(), e);
     let mut frames: Vec<CanFrame> = Vec::with_capacity(records.len() * 2);
-    let mut emit = |t: f64, bus: &Arc<str>, m: &Message, data: &[u8], frames: &mut Vec<CanFrame>| -> Result<(), SimError> {
+    let mut emit = |t: f64,
+                    bus: &Arc<str>,
+                    m: &Message,
+                    data: &[u8],
+                    frames: &mut Vec<CanFrame>|
+     -> Result<(), SimError> {
         // Microsecond timestamps, as candump prints them.
         let t = (t * 1e6).round() / 1e6;
-        let f = CanFrame::new(t, bus.clone(), m.id(), m.extended(), FrameKind::Classic, data)
-            .ok_or_else(|| SimError::Dbc(format!("{} does not fit a classic frame", m.name())))?;
+        let f = CanFrame::new(
+            t,
+            bus.clone(),
+            m.id(),
+            m.extended(),
+            FrameKind::Classic,
+            data,
+        )
+        .ok_or_else(|| SimError::Dbc(format!("{} does not fit a classic frame", m.name())))?;
         n += 1;
         frames.push(f);
         Ok(())
@@ -89,8 +148,13 @@ pub fn write_candump(records: &[Record], start_unix: f64, dbc: &Dbc, w: &mut imp
     for r in records {
         let t0 = start_unix + r.t;
         match &r.kind {
-            RecordKind::YawAccel { yaw_dps, lon_mps2, lat_mps2 } => {
-                let mut d = yaw.encode(&[*yaw_dps, *lon_mps2, *lat_mps2, f64::from(c_yaw % 16), 0.0])?;
+            RecordKind::YawAccel {
+                yaw_dps,
+                lon_mps2,
+                lat_mps2,
+            } => {
+                let mut d =
+                    yaw.encode(&[*yaw_dps, *lon_mps2, *lat_mps2, f64::from(c_yaw % 16), 0.0])?;
                 d[7] = yaw_accel_checksum(&d);
                 c_yaw += 1;
                 emit(t0 + 0.0008, &can0, yaw.m, &d, sink)?;
@@ -128,9 +192,17 @@ pub fn write_candump(records: &[Record], start_unix: f64, dbc: &Dbc, w: &mut imp
                             tr.score.round(),
                             cyc,
                         ])?,
-                        None => track.encode(&[f64::from(slot), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, cyc])?,
+                        None => {
+                            track.encode(&[f64::from(slot), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, cyc])?
+                        }
                     };
-                    emit(t0 + 0.0030 + 0.00025 * f64::from(slot + 1), &can1, track.m, &d, sink)?;
+                    emit(
+                        t0 + 0.0030 + 0.00025 * f64::from(slot + 1),
+                        &can1,
+                        track.m,
+                        &d,
+                        sink,
+                    )?;
                 }
             }
         }

@@ -35,7 +35,9 @@ pub struct ErrorSample {
 pub fn errors(solution: &[NavRow], truth: &[NavRow]) -> Vec<ErrorSample> {
     let mut out = Vec::with_capacity(solution.len());
     for s in solution {
-        let Some(r) = interpolate(truth, s.t_unix) else { continue };
+        let Some(r) = interpolate(truth, s.t_unix) else {
+            continue;
+        };
         let (de, dn) = en_offset_m(r.lat_deg, r.lon_deg, r.height_m, s.lat_deg, s.lon_deg);
         let speed = r.vel_e_mps.hypot(r.vel_n_mps);
         let (ue, un) = if speed > 0.3 {
@@ -79,7 +81,8 @@ pub struct Metrics {
 /// Metrics of `samples` (None when empty).
 pub fn metrics<'a>(samples: impl IntoIterator<Item = &'a ErrorSample>) -> Option<Metrics> {
     let mut n = 0usize;
-    let (mut s2, mut smax, mut s1, mut sa, mut sc, mut su, mut saz) = (0.0, 0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut s2, mut smax, mut s1, mut sa, mut sc, mut su, mut saz) =
+        (0.0, 0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
     let mut last: Option<&ErrorSample> = None;
     for e in samples {
         n += 1;
@@ -146,22 +149,36 @@ pub struct Report {
 }
 
 /// Evaluates one solution against truth over the given outages.
-pub fn evaluate(system: &str, solution: &[NavRow], truth: &[NavRow], outages: &[Outage]) -> Result<Report, SimError> {
+pub fn evaluate(
+    system: &str,
+    solution: &[NavRow],
+    truth: &[NavRow],
+    outages: &[Outage],
+) -> Result<Report, SimError> {
     let samples = errors(solution, truth);
     if samples.is_empty() {
-        return Err(SimError::Eval(format!("solution `{system}` has no epoch inside the truth's time span")));
+        return Err(SimError::Eval(format!(
+            "solution `{system}` has no epoch inside the truth's time span"
+        )));
     }
     let init: Vec<&ErrorSample> = samples.iter().filter(|e| e.initialized).collect();
     let outs = outages
         .iter()
-        .map(|o| OutageResult { outage: *o, metrics: metrics(init.iter().copied().filter(|e| o.contains(e.t_unix))) })
+        .map(|o| OutageResult {
+            outage: *o,
+            metrics: metrics(init.iter().copied().filter(|e| o.contains(e.t_unix))),
+        })
         .collect();
     Ok(Report {
         system: system.to_string(),
         truth_start_unix: truth.first().map(|r| r.t_unix).unwrap_or(0.0),
         outages: outs,
         whole: metrics(init.iter().copied()),
-        with_gnss: metrics(init.iter().copied().filter(|e| !outages.iter().any(|o| o.contains(e.t_unix)))),
+        with_gnss: metrics(
+            init.iter()
+                .copied()
+                .filter(|e| !outages.iter().any(|o| o.contains(e.t_unix))),
+        ),
         samples,
     })
 }
@@ -189,14 +206,24 @@ pub fn solution_rows(sols: &[Solution]) -> Vec<NavRow> {
 
 /// Evaluates several in-memory solutions (label, epochs). A solution with no epoch inside the
 /// truth span yields a report without metrics rather than an error, so a table still prints.
-pub fn evaluate_many(solutions: &[(String, Vec<Solution>)], truth: &[NavRow], outages: &[Outage]) -> Vec<Report> {
+pub fn evaluate_many(
+    solutions: &[(String, Vec<Solution>)],
+    truth: &[NavRow],
+    outages: &[Outage],
+) -> Vec<Report> {
     solutions
         .iter()
         .map(|(name, sols)| {
             evaluate(name, &solution_rows(sols), truth, outages).unwrap_or_else(|_| Report {
                 system: name.clone(),
                 truth_start_unix: truth.first().map(|r| r.t_unix).unwrap_or(0.0),
-                outages: outages.iter().map(|o| OutageResult { outage: *o, metrics: None }).collect(),
+                outages: outages
+                    .iter()
+                    .map(|o| OutageResult {
+                        outage: *o,
+                        metrics: None,
+                    })
+                    .collect(),
                 whole: None,
                 with_gnss: None,
                 samples: Vec::new(),
@@ -212,16 +239,26 @@ pub fn read_truth_csv(path: &Path) -> Result<Vec<NavRow>, SimError> {
 
 /// Reads the outages of a simulated drive: `path` is an `outages.txt` or a directory holding one.
 pub fn read_outages(path: &Path) -> Result<Vec<Outage>, SimError> {
-    let file = if path.is_dir() { path.join("outages.txt") } else { path.to_path_buf() };
+    let file = if path.is_dir() {
+        path.join("outages.txt")
+    } else {
+        path.to_path_buf()
+    };
     Ok(super::output::read_outages(&file)?
         .into_iter()
-        .map(|(start_unix, duration_s)| Outage { start_unix, duration_s })
+        .map(|(start_unix, duration_s)| Outage {
+            start_unix,
+            duration_s,
+        })
         .collect())
 }
 
 /// System label of a solution: its `system` column, else the file stem.
 pub fn system_label(rows: &[NavRow], fallback: &str) -> String {
-    rows.iter().find_map(|r| r.system.clone()).filter(|s| !s.is_empty()).unwrap_or_else(|| fallback.to_string())
+    rows.iter()
+        .find_map(|r| r.system.clone())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| fallback.to_string())
 }
 
 fn fmt_m(m: Option<f64>) -> String {
@@ -251,7 +288,13 @@ pub fn format_table(reports: &[Report]) -> String {
     };
     let n_out = reports.iter().map(|r| r.outages.len()).max().unwrap_or(0);
     for i in 0..n_out {
-        let Some(o) = reports.iter().find_map(|r| r.outages.get(i)).map(|o| o.outage) else { continue };
+        let Some(o) = reports
+            .iter()
+            .find_map(|r| r.outages.get(i))
+            .map(|o| o.outage)
+        else {
+            continue;
+        };
         s.push_str(&format!(
             "Outage {} (t0+{:.0} s, {:.0} s)\n",
             i + 1,
@@ -266,7 +309,10 @@ pub fn format_table(reports: &[Report]) -> String {
     }
     if n_out > 0 {
         s.push_str("Mean over outages\n");
-        s.push_str(&format!("{:<20} {:>9} {:>9} {:>9}\n", "system", "RMSE2D m", "max2D m", "end2D m"));
+        s.push_str(&format!(
+            "{:<20} {:>9} {:>9} {:>9}\n",
+            "system", "RMSE2D m", "max2D m", "end2D m"
+        ));
         for r in reports {
             let ms: Vec<Metrics> = r.outages.iter().filter_map(|o| o.metrics).collect();
             let mean = |f: fn(&Metrics) -> f64| {
@@ -326,14 +372,35 @@ mod tests {
         // Truth driving north at 10 m/s along a meridian at the equator; solution 3 m east.
         let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
         let m_per_deg_lon = super::super::geo::r_n(0.0).to_radians();
-        let truth: Vec<NavRow> = (0..=100).map(|i| row(i as f64, 10.0 * i as f64 / m_per_deg_lat, 0.0, 0.0, 10.0, 0.0)).collect();
+        let truth: Vec<NavRow> = (0..=100)
+            .map(|i| {
+                row(
+                    i as f64,
+                    10.0 * i as f64 / m_per_deg_lat,
+                    0.0,
+                    0.0,
+                    10.0,
+                    0.0,
+                )
+            })
+            .collect();
         let sol: Vec<NavRow> = (0..200)
             .map(|i| {
                 let t = i as f64 * 0.5;
-                row(t, 10.0 * t / m_per_deg_lat, 3.0 / m_per_deg_lon, 0.0, 10.0, 0.0)
+                row(
+                    t,
+                    10.0 * t / m_per_deg_lat,
+                    3.0 / m_per_deg_lon,
+                    0.0,
+                    10.0,
+                    0.0,
+                )
             })
             .collect();
-        let o = Outage { start_unix: 20.0, duration_s: 30.0 };
+        let o = Outage {
+            start_unix: 20.0,
+            duration_s: 30.0,
+        };
         let r = evaluate("x", &sol, &truth, &[o]).unwrap();
         let m = r.outages[0].metrics.unwrap();
         assert_eq!(m.n, 61);
@@ -353,8 +420,18 @@ mod tests {
         // 4 m ahead, 3 m to the left (cross = −3).
         let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
         let m_per_deg_lon = super::super::geo::r_n(0.0).to_radians();
-        let truth = vec![row(0.0, 0.0, 0.0, 5.0, 0.0, 90.0), row(10.0, 0.0, 50.0 / m_per_deg_lon, 5.0, 0.0, 90.0)];
-        let sol = vec![row(5.0, 3.0 / m_per_deg_lat, (25.0 + 4.0) / m_per_deg_lon, 5.0, 0.0, 92.0)];
+        let truth = vec![
+            row(0.0, 0.0, 0.0, 5.0, 0.0, 90.0),
+            row(10.0, 0.0, 50.0 / m_per_deg_lon, 5.0, 0.0, 90.0),
+        ];
+        let sol = vec![row(
+            5.0,
+            3.0 / m_per_deg_lat,
+            (25.0 + 4.0) / m_per_deg_lon,
+            5.0,
+            0.0,
+            92.0,
+        )];
         let e = errors(&sol, &truth);
         assert_eq!(e.len(), 1);
         assert!((e[0].along_m - 4.0).abs() < 1e-6, "{}", e[0].along_m);
@@ -367,9 +444,23 @@ mod tests {
     fn linearly_growing_error_rmse() {
         // Error e(t) = t m over t = 0..=N samples: RMSE = sqrt(Σt²/(N+1)), max = N, end = N.
         let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
-        let truth = vec![row(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), row(100.0, 0.0, 0.0, 0.0, 0.0, 0.0)];
-        let sol: Vec<NavRow> = (0..=10).map(|i| row(i as f64, i as f64 / m_per_deg_lat, 0.0, 0.0, 0.0, 0.0)).collect();
-        let r = evaluate("x", &sol, &truth, &[Outage { start_unix: 0.0, duration_s: 10.0 }]).unwrap();
+        let truth = vec![
+            row(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            row(100.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        ];
+        let sol: Vec<NavRow> = (0..=10)
+            .map(|i| row(i as f64, i as f64 / m_per_deg_lat, 0.0, 0.0, 0.0, 0.0))
+            .collect();
+        let r = evaluate(
+            "x",
+            &sol,
+            &truth,
+            &[Outage {
+                start_unix: 0.0,
+                duration_s: 10.0,
+            }],
+        )
+        .unwrap();
         let m = r.outages[0].metrics.unwrap();
         let expect = ((0..=10).map(|i| (i * i) as f64).sum::<f64>() / 11.0).sqrt();
         assert!((m.rmse_2d_m - expect).abs() < 1e-6);
@@ -380,7 +471,10 @@ mod tests {
 
     #[test]
     fn solution_outside_truth_is_an_error() {
-        let truth = vec![row(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), row(1.0, 0.0, 0.0, 0.0, 0.0, 0.0)];
+        let truth = vec![
+            row(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            row(1.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        ];
         let sol = vec![row(5.0, 0.0, 0.0, 0.0, 0.0, 0.0)];
         assert!(evaluate("x", &sol, &truth, &[]).is_err());
     }

@@ -31,7 +31,13 @@ pub fn gravity(lat_rad: f64, h_m: f64) -> f64 {
 
 /// Horizontal offset (east, north) in metres of `(lat, lon)` from a reference point, using the
 /// radii at the reference (accurate to mm over the few-hundred-metre errors we evaluate).
-pub fn en_offset_m(lat_ref_deg: f64, lon_ref_deg: f64, h_ref_m: f64, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
+pub fn en_offset_m(
+    lat_ref_deg: f64,
+    lon_ref_deg: f64,
+    h_ref_m: f64,
+    lat_deg: f64,
+    lon_deg: f64,
+) -> (f64, f64) {
     let lat0 = lat_ref_deg.to_radians();
     let mut dlon = lon_deg - lon_ref_deg;
     if dlon > 180.0 {
@@ -97,7 +103,11 @@ pub fn mat_t_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
 
 /// Cross product.
 pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 #[cfg(test)]

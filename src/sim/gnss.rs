@@ -46,14 +46,25 @@ pub fn gnss(truth: &[TruthSample], g: &Gnss, start_unix: f64, seed: u64) -> Vec<
     let mut sats = g.sats_mean;
     let mut out = Vec::new();
     for s in truth.iter().step_by(stride) {
-        let err = [gm[0].step(&mut rng), gm[1].step(&mut rng), gm[2].step(&mut rng)];
+        let err = [
+            gm[0].step(&mut rng),
+            gm[1].step(&mut rng),
+            gm[2].step(&mut rng),
+        ];
         let mpv = [mp[0].step(&mut rng), mp[1].step(&mut rng)];
         sats = (sats + 0.1 * (g.sats_mean - sats) + 0.5 * gauss(&mut rng)).clamp(4.0, 20.0);
         let in_burst = bursts.iter().any(|(t0, d)| s.t >= *t0 && s.t < t0 + d);
-        let blackout = g.blackouts.iter().any(|w| s.t >= w.start_s && s.t < w.start_s + w.duration_s);
+        let blackout = g
+            .blackouts
+            .iter()
+            .any(|w| s.t >= w.start_s && s.t < w.start_s + w.duration_s);
         let t_unix = start_unix + s.t;
         if blackout {
-            out.push(NmeaEpoch { t_unix, fix: None, sats: rng.gen_range(0..4) });
+            out.push(NmeaEpoch {
+                t_unix,
+                fix: None,
+                sats: rng.gen_range(0..4),
+            });
             continue;
         }
         let mut de = err[0] + g.white_h_m * gauss(&mut rng);
@@ -83,7 +94,11 @@ pub fn gnss(truth: &[TruthSample], g: &Gnss, start_unix: f64, seed: u64) -> Vec<
         let speed = (ve * ve + vn * vn).sqrt();
         let course = geo::wrap_360(ve.atan2(vn).to_degrees());
         let nominal_h = (g.sigma_h_m.powi(2) + g.white_h_m.powi(2)).sqrt();
-        let extra = if in_burst { 0.5 * g.multipath_sigma_m } else { 0.0 };
+        let extra = if in_burst {
+            0.5 * g.multipath_sigma_m
+        } else {
+            0.0
+        };
         let sig_h = (nominal_h * nominal_h + extra * extra).sqrt();
         let sig_v = (g.sigma_v_m.powi(2) + g.white_v_m.powi(2)).sqrt();
         let n_sats = sats.round() as u8;

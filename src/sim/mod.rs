@@ -60,19 +60,30 @@ pub struct SimOutput {
 const S_ROUTE: u64 = 1;
 
 /// Runs a scenario. `preset` and `seed` override the file's values when given.
-pub fn simulate(scn: &Scenario, preset: Option<&str>, seed: Option<u64>) -> Result<SimOutput, SimError> {
+pub fn simulate(
+    scn: &Scenario,
+    preset: Option<&str>,
+    seed: Option<u64>,
+) -> Result<SimOutput, SimError> {
     let mut scenario = scn.clone();
     if let Some(s) = seed {
         scenario.seed = s;
     }
     let sensors = Sensors::from_table(&scenario.sensors, preset)?;
     if let Some(p) = preset {
-        scenario.sensors.insert("preset".into(), toml::Value::String(p.to_string()));
+        scenario
+            .sensors
+            .insert("preset".into(), toml::Value::String(p.to_string()));
     }
     let start_unix = scenario.start_unix()?;
     let seed = scenario.seed;
     let mut route_rng = noise::stream(seed, S_ROUTE);
-    let traj = trajectory::generate(&scenario.start, &scenario.route, &scenario.vehicle, &mut route_rng);
+    let traj = trajectory::generate(
+        &scenario.start,
+        &scenario.route,
+        &scenario.vehicle,
+        &mut route_rng,
+    );
     let truth = traj.samples;
     let date = chrono::DateTime::from_timestamp(start_unix as i64, 0).unwrap_or_default();
     use chrono::Datelike;
@@ -83,7 +94,9 @@ pub fn simulate(scn: &Scenario, preset: Option<&str>, seed: Option<u64>) -> Resu
         date.year(),
         date.ordinal() as u16,
     )
-    .ok_or_else(|| SimError::Scenario("world magnetic model rejected the start position/date".into()))?;
+    .ok_or_else(|| {
+        SimError::Scenario("world magnetic model rejected the start position/date".into())
+    })?;
     let mut records = Vec::new();
     let imu = sensors::imu(&truth, &sensors, &scenario.vehicle, seed, &mut records);
     let wheel_scale = sensors::wheels(&truth, &sensors, &scenario.vehicle, seed, &mut records);
@@ -92,5 +105,15 @@ pub fn simulate(scn: &Scenario, preset: Option<&str>, seed: Option<u64>) -> Resu
     // Stable sort: same-time records keep their generation order (deterministic output).
     records.sort_by(|a, b| a.t.total_cmp(&b.t));
     let gnss = gnss::gnss(&truth, &scenario.gnss, start_unix, seed);
-    Ok(SimOutput { scenario, sensors, start_unix, truth, records, gnss, field, imu, wheel_scale })
+    Ok(SimOutput {
+        scenario,
+        sensors,
+        start_unix,
+        truth,
+        records,
+        gnss,
+        field,
+        imu,
+        wheel_scale,
+    })
 }

@@ -64,7 +64,12 @@ fn lat_field(lat: f64) -> String {
         d += 1.0;
         m = 0.0;
     }
-    format!("{:02}{:010.7},{}", d as u32, m, if lat >= 0.0 { 'N' } else { 'S' })
+    format!(
+        "{:02}{:010.7},{}",
+        d as u32,
+        m,
+        if lat >= 0.0 { 'N' } else { 'S' }
+    )
 }
 
 fn lon_field(lon: f64) -> String {
@@ -75,7 +80,12 @@ fn lon_field(lon: f64) -> String {
         d += 1.0;
         m = 0.0;
     }
-    format!("{:03}{:010.7},{}", d as u32, m, if lon >= 0.0 { 'E' } else { 'W' })
+    format!(
+        "{:03}{:010.7},{}",
+        d as u32,
+        m,
+        if lon >= 0.0 { 'E' } else { 'W' }
+    )
 }
 
 /// Appends the GGA, GST, RMC and VTG sentences of one epoch to `out`.
@@ -169,14 +179,27 @@ mod tests {
     fn epoch_fields_and_checksums() {
         let mut s = String::new();
         // 2017-08-21T21:00:05.5Z
-        write_epoch(&NmeaEpoch { t_unix: 1_503_349_205.5, fix: Some(fix()), sats: 9 }, &mut s);
+        write_epoch(
+            &NmeaEpoch {
+                t_unix: 1_503_349_205.5,
+                fix: Some(fix()),
+                sats: 9,
+            },
+            &mut s,
+        );
         let lines: Vec<&str> = s.split("\r\n").filter(|l| !l.is_empty()).collect();
         assert_eq!(lines.len(), 4);
         for l in &lines {
             let (body, cs) = l[1..].split_once('*').unwrap();
             assert_eq!(u8::from_str_radix(cs, 16).unwrap(), checksum(body), "{l}");
         }
-        assert!(lines[0].starts_with("$GPGGA,210005.50,4413.8720000,N,07629.1600000,W,1,09,0.9,95.000,M,-35.000,M,,"), "{}", lines[0]);
+        assert!(
+            lines[0].starts_with(
+                "$GPGGA,210005.50,4413.8720000,N,07629.1600000,W,1,09,0.9,95.000,M,-35.000,M,,"
+            ),
+            "{}",
+            lines[0]
+        );
         assert!(lines[2].contains(",210817,"), "{}", lines[2]);
         // 10 m/s = 19.438 kn = 36 km/h
         assert!(lines[3].contains("19.438,N,36.000,K"), "{}", lines[3]);
@@ -185,7 +208,14 @@ mod tests {
     #[test]
     fn no_fix_epoch_has_empty_position() {
         let mut s = String::new();
-        write_epoch(&NmeaEpoch { t_unix: 1_503_349_205.0, fix: None, sats: 2 }, &mut s);
+        write_epoch(
+            &NmeaEpoch {
+                t_unix: 1_503_349_205.0,
+                fix: None,
+                sats: 2,
+            },
+            &mut s,
+        );
         assert!(s.starts_with("$GPGGA,210005.00,,,,,0,02,"));
         assert!(s.contains("$GPRMC,210005.00,V,"));
     }

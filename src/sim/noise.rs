@@ -30,9 +30,17 @@ pub struct GaussMarkov {
 
 impl GaussMarkov {
     pub fn new(sigma: f64, tau_s: f64, dt_s: f64, rng: &mut ChaCha20Rng) -> Self {
-        let phi = if tau_s > 0.0 { (-dt_s / tau_s).exp() } else { 0.0 };
+        let phi = if tau_s > 0.0 {
+            (-dt_s / tau_s).exp()
+        } else {
+            0.0
+        };
         let drive = sigma * (1.0 - phi * phi).max(0.0).sqrt();
-        Self { x: sigma * gauss(rng), phi, drive }
+        Self {
+            x: sigma * gauss(rng),
+            phi,
+            drive,
+        }
     }
 
     pub fn step(&mut self, rng: &mut ChaCha20Rng) -> f64 {

@@ -42,7 +42,11 @@ pub fn truth_rows(sim: &SimOutput) -> Vec<NavRow> {
 
 /// Evaluation outages as (start Unix s, duration s).
 pub fn outages_unix(sim: &SimOutput) -> Vec<(f64, f64)> {
-    sim.scenario.outages.iter().map(|w| (sim.start_unix + w.start_s, w.duration_s)).collect()
+    sim.scenario
+        .outages
+        .iter()
+        .map(|w| (sim.start_unix + w.start_s, w.duration_s))
+        .collect()
 }
 
 /// Parses an `outages.txt` (or a `--outage` value): `START_UNIX:SECONDS`, `#` comments.
@@ -83,21 +87,27 @@ pub fn write_text_outputs(sim: &SimOutput, dir: &Path) -> Result<(), SimError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let p = dir.join("truth.csv");
     let mut w = BufWriter::new(std::fs::File::create(&p).map_err(io_err(&p))?);
-    write_truth(&mut w, &truth_rows(sim)).and_then(|_| w.flush()).map_err(io_err(&p))?;
+    write_truth(&mut w, &truth_rows(sim))
+        .and_then(|_| w.flush())
+        .map_err(io_err(&p))?;
 
     let p = dir.join("gnss.nmea");
     let mut w = BufWriter::new(std::fs::File::create(&p).map_err(io_err(&p))?);
-    write_nmea(sim, &mut w).and_then(|_| w.flush()).map_err(io_err(&p))?;
+    write_nmea(sim, &mut w)
+        .and_then(|_| w.flush())
+        .map_err(io_err(&p))?;
 
     let p = dir.join("outages.txt");
-    let mut txt = String::from("# Evaluation outages of this drive: START_UNIX:SECONDS (pass as --outage)\n");
+    let mut txt =
+        String::from("# Evaluation outages of this drive: START_UNIX:SECONDS (pass as --outage)\n");
     for (s, d) in outages_unix(sim) {
         txt.push_str(&format!("{s:.3}:{d}\n"));
     }
     std::fs::write(&p, txt).map_err(io_err(&p))?;
 
     let p = dir.join("scenario.toml");
-    let text = toml::to_string_pretty(&sim.scenario).map_err(|e| SimError::Scenario(e.to_string()))?;
+    let text =
+        toml::to_string_pretty(&sim.scenario).map_err(|e| SimError::Scenario(e.to_string()))?;
     std::fs::write(&p, text).map_err(io_err(&p))?;
 
     let p = dir.join("sim.json");
@@ -125,13 +135,18 @@ pub fn write_text_outputs(sim: &SimOutput, dir: &Path) -> Result<(), SimError> {
         "radar_ground_clutter_range_m": sim.scenario.radar.mount_height_m / (0.5 * sim.scenario.radar.beamwidth_deg.to_radians()).sin(),
         "files": ["can.candump.log", "gnss.nmea", "truth.csv", "outages.txt", "scenario.toml", "sim.json"],
     });
-    std::fs::write(&p, serde_json::to_string_pretty(&manifest).unwrap_or_default()).map_err(io_err(&p))?;
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(&manifest).unwrap_or_default(),
+    )
+    .map_err(io_err(&p))?;
     Ok(())
 }
 
 /// Writes the CAN log, encoding every record through the DBC at `dbc`; returns the frame count.
 pub fn write_can(sim: &SimOutput, dbc: &Path, path: &Path) -> Result<usize, SimError> {
-    let dbc = crate::dbc::Dbc::from_file(dbc).map_err(|e| SimError::Dbc(format!("{}: {e}", dbc.display())))?;
+    let dbc = crate::dbc::Dbc::from_file(dbc)
+        .map_err(|e| SimError::Dbc(format!("{}: {e}", dbc.display())))?;
     let mut w = BufWriter::new(std::fs::File::create(path).map_err(io_err(path))?);
     let n = super::can_out::write_candump(&sim.records, sim.start_unix, &dbc, &mut w)?;
     w.flush().map_err(io_err(path))?;

@@ -39,12 +39,20 @@ const S_RADAR: u64 = 13;
 
 /// Local ENU coordinates of every truth sample relative to the first one.
 fn local_enu(truth: &[TruthSample]) -> Vec<[f64; 3]> {
-    let Some(t0) = truth.first() else { return Vec::new() };
+    let Some(t0) = truth.first() else {
+        return Vec::new();
+    };
     let (lat0, lon0, h0) = (t0.lat_rad.to_degrees(), t0.lon_rad.to_degrees(), t0.h_m);
     truth
         .iter()
         .map(|s| {
-            let (e, n) = geo::en_offset_m(lat0, lon0, h0, s.lat_rad.to_degrees(), s.lon_rad.to_degrees());
+            let (e, n) = geo::en_offset_m(
+                lat0,
+                lon0,
+                h0,
+                s.lat_rad.to_degrees(),
+                s.lon_rad.to_degrees(),
+            );
             [e, n, s.h_m - h0]
         })
         .collect()
@@ -63,18 +71,38 @@ fn point_at_dist(truth: &[TruthSample], enu: &[[f64; 3]], d: f64) -> Option<[f64
     }
     let (a, b) = (&truth[i - 1], &truth[i]);
     let span = b.dist_m - a.dist_m;
-    let f = if span > 1e-9 { (d - a.dist_m) / span } else { 1.0 };
-    Some(std::array::from_fn(|j| enu[i - 1][j] + f * (enu[i][j] - enu[i - 1][j])))
+    let f = if span > 1e-9 {
+        (d - a.dist_m) / span
+    } else {
+        1.0
+    };
+    Some(std::array::from_fn(|j| {
+        enu[i - 1][j] + f * (enu[i][j] - enu[i - 1][j])
+    }))
 }
 
 /// Body-frame position (x right, y forward) of an ENU point seen from the radar at sample k.
-fn body_of(truth: &[TruthSample], enu: &[[f64; 3]], k: usize, p: [f64; 3], lever: [f64; 3]) -> [f64; 3] {
+fn body_of(
+    truth: &[TruthSample],
+    enu: &[[f64; 3]],
+    k: usize,
+    p: [f64; 3],
+    lever: [f64; 3],
+) -> [f64; 3] {
     let s = &truth[k];
     let c = r_b_l(s.azimuth, s.pitch, s.roll);
     let arm = mat_vec(&c, lever);
-    let rel = [p[0] - enu[k][0] - arm[0], p[1] - enu[k][1] - arm[1], p[2] - enu[k][2] - arm[2]];
+    let rel = [
+        p[0] - enu[k][0] - arm[0],
+        p[1] - enu[k][1] - arm[1],
+        p[2] - enu[k][2] - arm[2],
+    ];
     mat_t_vec(&c, rel)
 }
+
+/// A candidate object of one cycle: id, body position now, body position one truth step
+/// earlier (None = no range rate, an outlier), moving over ground, score.
+type Object = (u32, [f64; 3], Option<[f64; 3]>, bool, f64);
 
 /// Simulates the radar cycles.
 pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>) {
@@ -96,7 +124,11 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
         let i = truth.partition_point(|s| s.dist_m < d).min(truth.len() - 1);
         let a = truth[i].azimuth;
         // Perpendicular to the path, right = (cos A, −sin A).
-        roadside.push([enu[i][0] + off * a.cos(), enu[i][1] - off * a.sin(), enu[i][2] + 0.5]);
+        roadside.push([
+            enu[i][0] + off * a.cos(),
+            enu[i][1] - off * a.sin(),
+            enu[i][2] + 0.5,
+        ]);
     }
     let r2 = r.mount_height_m / (0.5 * r.beamwidth_deg.to_radians()).sin();
     let mut gap_gm = GaussMarkov::new(r.gap_variation_s, 20.0, dt, &mut rng);
@@ -108,10 +140,16 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
         let s = &truth[k];
         let tau = (r.time_gap_s + gap_gm.step(&mut rng)).max(0.3);
         // (object id, body position now, body position 1 truth step earlier, moving, score)
-        let mut objs: Vec<(u32, [f64; 3], Option<[f64; 3]>, bool, f64)> = Vec::new();
+        let mut objs: Vec<Object> = Vec::new();
         if r.lead {
-            lead_lost = if lead_lost { !rng.gen_bool(0.3) } else { rng.gen_bool(r.lead_dropout_prob.clamp(0.0, 1.0)) };
-            let lead_d = |j: usize| truth[j].dist_m + r.lever_arm_m[1] + r.standstill_gap_m + tau * truth[j].speed_mps;
+            lead_lost = if lead_lost {
+                !rng.gen_bool(0.3)
+            } else {
+                rng.gen_bool(r.lead_dropout_prob.clamp(0.0, 1.0))
+            };
+            let lead_d = |j: usize| {
+                truth[j].dist_m + r.lever_arm_m[1] + r.standstill_gap_m + tau * truth[j].speed_mps
+            };
             if let (Some(p), Some(pp)) = (
                 point_at_dist(truth, &enu, lead_d(k)),
                 point_at_dist(truth, &enu, lead_d(k - 1)),
@@ -126,7 +164,13 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
         if rng.gen_bool(r.clutter_prob.clamp(0.0, 1.0)) {
             // Ground reflection: fixed range, rel speed −v (the road is stationary).
             let v = s.speed_mps;
-            objs.push((CLUTTER_ID, [0.0, r2, 0.0], Some([0.0, r2 + v / TRUTH_HZ, 0.0]), false, rng.gen_range(15.0..35.0)));
+            objs.push((
+                CLUTTER_ID,
+                [0.0, r2, 0.0],
+                Some([0.0, r2 + v / TRUTH_HZ, 0.0]),
+                false,
+                rng.gen_range(15.0..35.0),
+            ));
         }
         for (i, p) in roadside.iter().enumerate() {
             let dx = p[0] - enu[k][0];
@@ -134,20 +178,33 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
             if dx * dx + dy * dy < (r.max_range_m + 5.0).powi(2) {
                 let b = body_of(truth, &enu, k, *p, r.lever_arm_m);
                 let bp = body_of(truth, &enu, k - 1, *p, r.lever_arm_m);
-                objs.push((ROADSIDE_BASE + i as u32, b, Some(bp), false, rng.gen_range(40.0..80.0)));
+                objs.push((
+                    ROADSIDE_BASE + i as u32,
+                    b,
+                    Some(bp),
+                    false,
+                    rng.gen_range(40.0..80.0),
+                ));
             }
         }
         if rng.gen_bool(r.outlier_prob.clamp(0.0, 1.0)) {
             outlier_n += 1;
             let rg = rng.gen_range(r.min_range_m..r.max_range_m.min(60.0).max(r.min_range_m + 1.0));
-            objs.push((OUTLIER_BASE + outlier_n, [rng.gen_range(-3.0..3.0), rg, 0.0], None, rng.gen_bool(0.5), rng.gen_range(5.0..50.0)));
+            objs.push((
+                OUTLIER_BASE + outlier_n,
+                [rng.gen_range(-3.0..3.0), rg, 0.0],
+                None,
+                rng.gen_bool(0.5),
+                rng.gen_range(5.0..50.0),
+            ));
         }
         // Field of view and range limits.
         let mut seen: Vec<(u32, Track)> = Vec::new();
         for (id, b, bp, moving, score) in objs {
             let range = (b[0] * b[0] + b[1] * b[1]).sqrt();
             let ang = b[0].atan2(b[1]);
-            if b[1] <= 0.0 || ang.abs() > half_fov || range < r.min_range_m || range > r.max_range_m {
+            if b[1] <= 0.0 || ang.abs() > half_fov || range < r.min_range_m || range > r.max_range_m
+            {
                 continue;
             }
             let rel = match bp {
@@ -187,6 +244,9 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
             tracks.push(tr);
         }
         tracks.sort_by_key(|t| t.slot);
-        out.push(Record { t: s.t, kind: RecordKind::Radar(tracks) });
+        out.push(Record {
+            t: s.t,
+            kind: RecordKind::Radar(tracks),
+        });
     }
 }

@@ -62,7 +62,12 @@ pub struct Start {
 impl Default for Start {
     fn default() -> Self {
         // Downtown Kingston, Ontario (the thesis's test area).
-        Self { lat_deg: 44.2312, lon_deg: -76.4860, height_m: 60.0, azimuth_deg: 0.0 }
+        Self {
+            lat_deg: 44.2312,
+            lon_deg: -76.4860,
+            height_m: 60.0,
+            azimuth_deg: 0.0,
+        }
     }
 }
 
@@ -93,7 +98,13 @@ pub struct Route {
 
 impl Default for Route {
     fn default() -> Self {
-        Self { initial_stop_s: 60.0, urban_grid: None, highway: None, segments: Vec::new(), final_stop_s: 10.0 }
+        Self {
+            initial_stop_s: 60.0,
+            urban_grid: None,
+            highway: None,
+            segments: Vec::new(),
+            final_stop_s: 10.0,
+        }
     }
 }
 
@@ -193,11 +204,26 @@ pub enum Segment {
     /// Full stop for `duration_s`.
     Stop { duration_s: f64 },
     /// Repeated stop-and-go (traffic jam): `cycles` × (drive `go_m` at `speed_kph`, stop `stop_s`).
-    StopAndGo { cycles: usize, go_m: f64, stop_s: f64, speed_kph: f64 },
+    StopAndGo {
+        cycles: usize,
+        go_m: f64,
+        stop_s: f64,
+        speed_kph: f64,
+    },
     /// Hill: ramps to `grade_pct` over `ramp_m`, holds, ramps back to level.
-    Hill { length_m: f64, grade_pct: f64, speed_kph: f64, #[serde(default = "d_ramp")] ramp_m: f64 },
+    Hill {
+        length_m: f64,
+        grade_pct: f64,
+        speed_kph: f64,
+        #[serde(default = "d_ramp")]
+        ramp_m: f64,
+    },
     /// Lane change by `offset_m` (> 0 to the left) over `length_m`.
-    LaneChange { offset_m: f64, length_m: f64, speed_kph: f64 },
+    LaneChange {
+        offset_m: f64,
+        length_m: f64,
+        speed_kph: f64,
+    },
 }
 
 fn d_turn_speed() -> f64 {
@@ -566,23 +592,38 @@ impl Sensors {
             ),
             _ => return None,
         };
-        Some(Sensors { preset: name.to_string(), gyro, accel, wheel: default_wheel(), mag: default_mag() })
+        Some(Sensors {
+            preset: name.to_string(),
+            gyro,
+            accel,
+            wheel: default_wheel(),
+            mag: default_mag(),
+        })
     }
 
     /// The preset named in `table["preset"]` (default `xbow`) with the table's other keys
     /// merged over it, one level deep per sensor (`[sensors.gyro] arw_dph = 1.0`).
-    pub fn from_table(table: &toml::Table, preset_override: Option<&str>) -> Result<Sensors, SimError> {
+    pub fn from_table(
+        table: &toml::Table,
+        preset_override: Option<&str>,
+    ) -> Result<Sensors, SimError> {
         let name = match preset_override {
             Some(p) => p.to_string(),
             None => match table.get("preset") {
                 Some(toml::Value::String(s)) => s.clone(),
-                Some(_) => return Err(SimError::Scenario("sensors.preset must be a string".into())),
+                Some(_) => {
+                    return Err(SimError::Scenario("sensors.preset must be a string".into()))
+                }
                 None => "xbow".to_string(),
             },
         };
-        let base = Sensors::preset(&name)
-            .ok_or_else(|| SimError::Scenario(format!("unknown sensor preset `{name}` (xbow, vti, automotive)")))?;
-        let mut merged = toml::Table::try_from(&base).map_err(|e| SimError::Scenario(e.to_string()))?;
+        let base = Sensors::preset(&name).ok_or_else(|| {
+            SimError::Scenario(format!(
+                "unknown sensor preset `{name}` (xbow, vti, automotive)"
+            ))
+        })?;
+        let mut merged =
+            toml::Table::try_from(&base).map_err(|e| SimError::Scenario(e.to_string()))?;
         for (k, v) in table {
             if k == "preset" {
                 continue;
@@ -591,15 +632,23 @@ impl Sensors {
                 (Some(toml::Value::Table(dst)), toml::Value::Table(src)) => {
                     for (kk, vv) in src {
                         if !dst.contains_key(kk) {
-                            return Err(SimError::Scenario(format!("unknown key sensors.{k}.{kk}")));
+                            return Err(SimError::Scenario(format!(
+                                "unknown key sensors.{k}.{kk}"
+                            )));
                         }
                         dst.insert(kk.clone(), vv.clone());
                     }
                 }
-                _ => return Err(SimError::Scenario(format!("unknown or malformed key sensors.{k}"))),
+                _ => {
+                    return Err(SimError::Scenario(format!(
+                        "unknown or malformed key sensors.{k}"
+                    )))
+                }
             }
         }
-        let s: Sensors = merged.try_into().map_err(|e: toml::de::Error| SimError::Scenario(e.to_string()))?;
+        let s: Sensors = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Scenario(e.to_string()))?;
         s.validate()?;
         Ok(s)
     }
@@ -608,7 +657,9 @@ impl Sensors {
         let rates = [self.gyro.rate_hz, self.wheel.rate_hz, self.mag.rate_hz];
         for r in rates {
             if !(r.is_finite() && r > 0.0 && r <= 200.0 && (200.0 / r).fract().abs() < 1e-9) {
-                return Err(SimError::Scenario(format!("sensor rate {r} Hz must divide 200 Hz")));
+                return Err(SimError::Scenario(format!(
+                    "sensor rate {r} Hz must divide 200 Hz"
+                )));
             }
         }
         Ok(())
@@ -617,7 +668,8 @@ impl Sensors {
 
 impl Scenario {
     pub fn from_file(path: &Path) -> Result<Scenario, SimError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io(path.display().to_string(), e))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SimError::Io(path.display().to_string(), e))?;
         Scenario::parse(&text)
     }
 
@@ -636,10 +688,14 @@ impl Scenario {
 
     fn validate(&self) -> Result<(), SimError> {
         let bad = |m: String| Err(SimError::Scenario(m));
-        if !(self.start.lat_deg.abs() < 85.0) || !(self.start.lon_deg.abs() <= 180.0) {
+        let (lat, lon) = (self.start.lat_deg, self.start.lon_deg);
+        if lat.is_nan() || lat.abs() >= 85.0 || lon.is_nan() || lon.abs() > 180.0 {
             return bad("start.lat_deg must be within ±85° and lon_deg within ±180°".into());
         }
-        if !(self.gnss.rate_hz >= 1.0 && self.gnss.rate_hz <= 10.0 && (200.0 / self.gnss.rate_hz).fract() == 0.0) {
+        if !(self.gnss.rate_hz >= 1.0
+            && self.gnss.rate_hz <= 10.0
+            && (200.0 / self.gnss.rate_hz).fract() == 0.0)
+        {
             return bad("gnss.rate_hz must be 1, 2, 4, 5, 8 or 10".into());
         }
         if !(self.radar.rate_hz > 0.0 && (200.0 / self.radar.rate_hz).fract() == 0.0) {

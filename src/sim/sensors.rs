@@ -22,7 +22,11 @@ pub struct Record {
 #[derive(Debug, Clone, PartialEq)]
 pub enum RecordKind {
     /// Yaw rate deg/s (positive left), forward and right specific force m/s².
-    YawAccel { yaw_dps: f64, lon_mps2: f64, lat_mps2: f64 },
+    YawAccel {
+        yaw_dps: f64,
+        lon_mps2: f64,
+        lat_mps2: f64,
+    },
     /// FL, FR, RL, RR in km/h, and the ESC vehicle speed (mean of the rear wheels).
     Wheels { kph: [f64; 4], vehicle_kph: f64 },
     /// Raw magnetometer, body frame, µT.
@@ -44,7 +48,13 @@ pub struct EarthField {
 
 impl EarthField {
     /// World Magnetic Model field at the position and date.
-    pub fn wmm(lat_deg: f64, lon_deg: f64, h_m: f64, year: i32, ordinal: u16) -> Option<EarthField> {
+    pub fn wmm(
+        lat_deg: f64,
+        lon_deg: f64,
+        h_m: f64,
+        year: i32,
+        ordinal: u16,
+    ) -> Option<EarthField> {
         use world_magnetic_model::time::Date;
         use world_magnetic_model::uom::si::angle::degree;
         use world_magnetic_model::uom::si::f32::{Angle, Length};
@@ -89,7 +99,13 @@ pub struct ImuDraw {
 }
 
 /// Gyro and accelerometers at the gyro rate.
-pub fn imu(truth: &[TruthSample], s: &Sensors, veh: &Vehicle, seed: u64, out: &mut Vec<Record>) -> ImuDraw {
+pub fn imu(
+    truth: &[TruthSample],
+    s: &Sensors,
+    veh: &Vehicle,
+    seed: u64,
+    out: &mut Vec<Record>,
+) -> ImuDraw {
     let mut rng = stream(seed, S_IMU);
     let g = &s.gyro;
     let a = &s.accel;
@@ -98,7 +114,10 @@ pub fn imu(truth: &[TruthSample], s: &Sensors, veh: &Vehicle, seed: u64, out: &m
         gyro_bias_dps: g.turn_on_bias_dps * gauss(&mut rng),
         gyro_scale: g.scale_factor * gauss(&mut rng),
         accel_bias_mps2: [a.bias_mps2 * gauss(&mut rng), a.bias_mps2 * gauss(&mut rng)],
-        accel_scale: [a.scale_factor * gauss(&mut rng), a.scale_factor * gauss(&mut rng)],
+        accel_scale: [
+            a.scale_factor * gauss(&mut rng),
+            a.scale_factor * gauss(&mut rng),
+        ],
     };
     let mut gyro_gm = GaussMarkov::new(g.bias_instability_dps, g.bias_tau_s, dt, &mut rng);
     let mut acc_gm = [
@@ -151,21 +170,40 @@ pub fn wheel_ground_speeds(ts: &TruthSample, veh: &Vehicle) -> [f64; 4] {
 }
 
 /// Wheel speeds and the ESC vehicle speed at the wheel rate.
-pub fn wheels(truth: &[TruthSample], s: &Sensors, veh: &Vehicle, seed: u64, out: &mut Vec<Record>) -> [f64; 4] {
+pub fn wheels(
+    truth: &[TruthSample],
+    s: &Sensors,
+    veh: &Vehicle,
+    seed: u64,
+    out: &mut Vec<Record>,
+) -> [f64; 4] {
     let mut rng = stream(seed, S_WHEEL);
     let w = &s.wheel;
-    let scale: [f64; 4] = std::array::from_fn(|_| 1.0 + w.scale_factor + w.wheel_spread * gauss(&mut rng));
+    let scale: [f64; 4] =
+        std::array::from_fn(|_| 1.0 + w.scale_factor + w.wheel_spread * gauss(&mut rng));
     let lag = (w.latency_s * TRUTH_HZ).round() as usize;
     for (k, ts) in truth.iter().enumerate().step_by(stride(w.rate_hz)) {
         let src = &truth[k.saturating_sub(lag)];
         let ground = wheel_ground_speeds(src, veh);
         let mut kph = [0.0; 4];
         for i in 0..4 {
-            let raw = ground[i] * 3.6 * scale[i] + if ground[i] > 0.0 { w.noise_kph * gauss(&mut rng) } else { 0.0 };
-            kph[i] = if raw < w.cutoff_kph { 0.0 } else { quantize(raw, w.quant_kph) };
+            let raw = ground[i] * 3.6 * scale[i]
+                + if ground[i] > 0.0 {
+                    w.noise_kph * gauss(&mut rng)
+                } else {
+                    0.0
+                };
+            kph[i] = if raw < w.cutoff_kph {
+                0.0
+            } else {
+                quantize(raw, w.quant_kph)
+            };
         }
         let vehicle_kph = quantize(0.5 * (kph[2] + kph[3]), w.quant_kph);
-        out.push(Record { t: ts.t, kind: RecordKind::Wheels { kph, vehicle_kph } });
+        out.push(Record {
+            t: ts.t,
+            kind: RecordKind::Wheels { kph, vehicle_kph },
+        });
     }
     scale
 }
@@ -191,27 +229,32 @@ pub fn magnetometer(
     let m = &s.mag;
     let dur_total = truth.last().map(|t| t.t).unwrap_or(0.0);
     let mut transients = Vec::new();
-    let mut poisson = |rate_per_h: f64, dur: f64, amp: f64, vertical: bool, rng: &mut ChaCha20Rng| {
-        if rate_per_h <= 0.0 {
-            return;
-        }
-        let mut t = 0.0;
-        loop {
-            let u: f64 = rng.gen_range(1e-12..1.0);
-            t += -u.ln() * 3600.0 / rate_per_h;
-            if t >= dur_total {
-                break;
+    let mut poisson =
+        |rate_per_h: f64, dur: f64, amp: f64, vertical: bool, rng: &mut ChaCha20Rng| {
+            if rate_per_h <= 0.0 {
+                return;
             }
-            let ang = rng.gen_range(0.0..std::f64::consts::TAU);
-            let a = amp * (0.5 + rng.gen_range(0.0..1.0));
-            let v = if vertical {
-                [0.3 * a * ang.cos(), 0.3 * a * ang.sin(), a]
-            } else {
-                [a * ang.cos(), a * ang.sin(), 0.3 * a * gauss(rng)]
-            };
-            transients.push(Transient { t0: t, dur, vec_ut: v });
-        }
-    };
+            let mut t = 0.0;
+            loop {
+                let u: f64 = rng.gen_range(1e-12..1.0);
+                t += -u.ln() * 3600.0 / rate_per_h;
+                if t >= dur_total {
+                    break;
+                }
+                let ang = rng.gen_range(0.0..std::f64::consts::TAU);
+                let a = amp * (0.5 + rng.gen_range(0.0..1.0));
+                let v = if vertical {
+                    [0.3 * a * ang.cos(), 0.3 * a * ang.sin(), a]
+                } else {
+                    [a * ang.cos(), a * ang.sin(), 0.3 * a * gauss(rng)]
+                };
+                transients.push(Transient {
+                    t0: t,
+                    dur,
+                    vec_ut: v,
+                });
+            }
+        };
     poisson(m.trucks_per_hour, 2.5, m.truck_ut, false, &mut rng);
     poisson(m.rails_per_hour, 0.6, m.rail_ut, true, &mut rng);
     let bridge_phase: [f64; 3] = std::array::from_fn(|_| rng.gen_range(0.0..std::f64::consts::TAU));
@@ -224,27 +267,37 @@ pub fn magnetometer(
             let x = (ts.t - tr.t0) / (0.25 * tr.dur);
             if x.abs() < 4.0 {
                 let bell = (-0.5 * x * x).exp();
-                for i in 0..3 {
-                    d[i] += tr.vec_ut[i] * bell;
+                for (di, v) in d.iter_mut().zip(tr.vec_ut) {
+                    *di += v * bell;
                 }
             }
         }
         if ts.bridge {
             // Steel girders: a field that varies with distance along the bridge (~10 m period).
             for (i, ph) in bridge_phase.iter().enumerate() {
-                d[i] += m.bridge_ut * (ts.dist_m * std::f64::consts::TAU / (9.0 + 3.0 * i as f64) + ph).sin();
+                d[i] += m.bridge_ut
+                    * (ts.dist_m * std::f64::consts::TAU / (9.0 + 3.0 * i as f64) + ph).sin();
             }
         }
         let hd = [h_b[0] + d[0], h_b[1] + d[1], h_b[2] + d[2]];
         let si = &m.soft_iron;
         let mut raw = [0.0; 3];
         for i in 0..3 {
-            raw[i] = si[3 * i] * hd[0] + si[3 * i + 1] * hd[1] + si[3 * i + 2] * hd[2]
+            raw[i] = si[3 * i] * hd[0]
+                + si[3 * i + 1] * hd[1]
+                + si[3 * i + 2] * hd[2]
                 + m.hard_iron_ut[i]
                 + m.noise_ut * gauss(&mut rng);
             raw[i] = quantize(raw[i], m.quant_ut);
         }
-        out.push(Record { t: ts.t, kind: RecordKind::Mag { x_ut: raw[0], y_ut: raw[1], z_ut: raw[2] } });
+        out.push(Record {
+            t: ts.t,
+            kind: RecordKind::Mag {
+                x_ut: raw[0],
+                y_ut: raw[1],
+                z_ut: raw[2],
+            },
+        });
         // Compass module at 10 Hz: calibrated for the vehicle's own iron, tilt-compensated with the
         // true attitude, so it sees the Earth field plus the transient disturbances only.
         if ts.t - comp_valid_t >= 0.1 - 1e-9 {
@@ -254,9 +307,16 @@ pub fn magnetometer(
             let n = field.enu_ut[1] + dl[1];
             // Heading of body y from magnetic north: true azimuth − declination, perturbed by the
             // horizontal disturbance rotating the apparent north.
-            let north_rot = e.atan2(n).to_degrees() - field.enu_ut[0].atan2(field.enu_ut[1]).to_degrees();
-            let hdg = ts.azimuth.to_degrees() - field.declination_deg - north_rot + m.compass_noise_deg * gauss(&mut rng);
-            out.push(Record { t: ts.t, kind: RecordKind::Compass { heading_deg: wrap_360(quantize(hdg, m.compass_quant_deg)) } });
+            let north_rot =
+                e.atan2(n).to_degrees() - field.enu_ut[0].atan2(field.enu_ut[1]).to_degrees();
+            let hdg = ts.azimuth.to_degrees() - field.declination_deg - north_rot
+                + m.compass_noise_deg * gauss(&mut rng);
+            out.push(Record {
+                t: ts.t,
+                kind: RecordKind::Compass {
+                    heading_deg: wrap_360(quantize(hdg, m.compass_quant_deg)),
+                },
+            });
         }
     }
 }

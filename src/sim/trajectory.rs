@@ -79,40 +79,77 @@ pub fn expand_route(route: &Route, rng: &mut ChaCha20Rng) -> Vec<Segment> {
             let len = rng.gen_range(u.block_m[0]..=u.block_m[1].max(u.block_m[0]));
             if rng.gen_bool(u.hill_prob.clamp(0.0, 1.0)) {
                 let g = rng.gen_range(-u.max_grade_pct..=u.max_grade_pct);
-                segs.push(Segment::Hill { length_m: len, grade_pct: g, speed_kph: u.speed_kph, ramp_m: 20.0 });
+                segs.push(Segment::Hill {
+                    length_m: len,
+                    grade_pct: g,
+                    speed_kph: u.speed_kph,
+                    ramp_m: 20.0,
+                });
             } else {
                 let bridge = rng.gen_bool(u.bridge_prob.clamp(0.0, 1.0));
-                segs.push(Segment::Straight { length_m: len, speed_kph: u.speed_kph, grade_pct: 0.0, bridge });
+                segs.push(Segment::Straight {
+                    length_m: len,
+                    speed_kph: u.speed_kph,
+                    grade_pct: 0.0,
+                    bridge,
+                });
             }
             if rng.gen_bool(u.stop_prob.clamp(0.0, 1.0)) {
-                segs.push(Segment::Stop { duration_s: rng.gen_range(u.stop_s[0]..=u.stop_s[1].max(u.stop_s[0])) });
+                segs.push(Segment::Stop {
+                    duration_s: rng.gen_range(u.stop_s[0]..=u.stop_s[1].max(u.stop_s[0])),
+                });
             }
             if rng.gen_bool(u.turn_prob.clamp(0.0, 1.0)) {
                 let left = rng.gen_bool(0.5);
-                let r = rng.gen_range(u.turn_radius_m[0]..=u.turn_radius_m[1].max(u.turn_radius_m[0]));
-                segs.push(Segment::Turn { angle_deg: if left { 90.0 } else { -90.0 }, radius_m: r, speed_kph: 25.0 });
+                let r =
+                    rng.gen_range(u.turn_radius_m[0]..=u.turn_radius_m[1].max(u.turn_radius_m[0]));
+                segs.push(Segment::Turn {
+                    angle_deg: if left { 90.0 } else { -90.0 },
+                    radius_m: r,
+                    speed_kph: 25.0,
+                });
             }
         }
     }
     if let Some(h) = &route.highway {
         let total = h.length_km * 1000.0;
         let mut done = 0.0;
-        segs.push(Segment::Straight { length_m: 400.0, speed_kph: h.speed_kph, grade_pct: 0.0, bridge: false });
+        segs.push(Segment::Straight {
+            length_m: 400.0,
+            speed_kph: h.speed_kph,
+            grade_pct: 0.0,
+            bridge: false,
+        });
         done += 400.0;
         while done < total {
             let len = rng.gen_range(300.0..1500.0);
             let g = rng.gen_range(-h.max_grade_pct..=h.max_grade_pct);
-            segs.push(Segment::Hill { length_m: len, grade_pct: g, speed_kph: h.speed_kph, ramp_m: 150.0 });
+            segs.push(Segment::Hill {
+                length_m: len,
+                grade_pct: g,
+                speed_kph: h.speed_kph,
+                ramp_m: 150.0,
+            });
             done += len;
             if rng.gen_bool((h.lane_changes_per_km * len / 1000.0).clamp(0.0, 1.0)) {
                 let off = if rng.gen_bool(0.5) { 3.5 } else { -3.5 };
-                segs.push(Segment::LaneChange { offset_m: off, length_m: 120.0, speed_kph: h.speed_kph });
+                segs.push(Segment::LaneChange {
+                    offset_m: off,
+                    length_m: 120.0,
+                    speed_kph: h.speed_kph,
+                });
                 done += 120.0;
             }
-            let ang = rng.gen_range(h.curve_angle_deg[0]..=h.curve_angle_deg[1].max(h.curve_angle_deg[0]));
-            let r = rng.gen_range(h.curve_radius_m[0]..=h.curve_radius_m[1].max(h.curve_radius_m[0]));
+            let ang = rng
+                .gen_range(h.curve_angle_deg[0]..=h.curve_angle_deg[1].max(h.curve_angle_deg[0]));
+            let r =
+                rng.gen_range(h.curve_radius_m[0]..=h.curve_radius_m[1].max(h.curve_radius_m[0]));
             let ang = if rng.gen_bool(0.5) { ang } else { -ang };
-            segs.push(Segment::Turn { angle_deg: ang, radius_m: r, speed_kph: h.speed_kph });
+            segs.push(Segment::Turn {
+                angle_deg: ang,
+                radius_m: r,
+                speed_kph: h.speed_kph,
+            });
             done += r * ang.to_radians().abs();
         }
     }
@@ -122,7 +159,15 @@ pub fn expand_route(route: &Route, rng: &mut ChaCha20Rng) -> Vec<Segment> {
 
 fn push_const(cells: &mut Vec<Cell>, len: f64, kappa: f64, grade: f64, vmax: f64, bridge: bool) {
     let n = (len / DS).round().max(1.0) as usize;
-    cells.extend(std::iter::repeat_n(Cell { kappa, grade, vmax, bridge }, n));
+    cells.extend(std::iter::repeat_n(
+        Cell {
+            kappa,
+            grade,
+            vmax,
+            bridge,
+        },
+        n,
+    ));
 }
 
 /// Builds the legs (separated by stops) on the distance grid.
@@ -140,10 +185,24 @@ fn build_phases(route: &Route, segs: &[Segment], veh: &Vehicle) -> Vec<Phase> {
     };
     for seg in segs {
         match *seg {
-            Segment::Straight { length_m, speed_kph, grade_pct, bridge } => {
-                push_const(&mut cells, length_m, 0.0, grade_pct / 100.0, speed_kph * kph, bridge)
-            }
-            Segment::Turn { angle_deg, radius_m, speed_kph } => {
+            Segment::Straight {
+                length_m,
+                speed_kph,
+                grade_pct,
+                bridge,
+            } => push_const(
+                &mut cells,
+                length_m,
+                0.0,
+                grade_pct / 100.0,
+                speed_kph * kph,
+                bridge,
+            ),
+            Segment::Turn {
+                angle_deg,
+                radius_m,
+                speed_kph,
+            } => {
                 let k = angle_deg.signum() / radius_m.max(1.0);
                 let ang = angle_deg.to_radians().abs();
                 // Transition length: short relative to the arc, so the heading change is exact.
@@ -154,25 +213,53 @@ fn build_phases(route: &Route, segs: &[Segment], veh: &Vehicle) -> Vec<Phase> {
                 // Integral of the two ramps is k·lt; the hold supplies the rest of the angle.
                 let hold_n = (((ang / k.abs()) - lt) / DS).round().max(0.0) as usize;
                 for i in 0..n {
-                    cells.push(Cell { kappa: k * (i as f64 + 0.5) / n as f64, grade: 0.0, vmax: v, bridge: false });
+                    cells.push(Cell {
+                        kappa: k * (i as f64 + 0.5) / n as f64,
+                        grade: 0.0,
+                        vmax: v,
+                        bridge: false,
+                    });
                 }
-                cells.extend(std::iter::repeat_n(Cell { kappa: k, grade: 0.0, vmax: v, bridge: false }, hold_n));
+                cells.extend(std::iter::repeat_n(
+                    Cell {
+                        kappa: k,
+                        grade: 0.0,
+                        vmax: v,
+                        bridge: false,
+                    },
+                    hold_n,
+                ));
                 for i in 0..n {
-                    cells.push(Cell { kappa: k * (n as f64 - i as f64 - 0.5) / n as f64, grade: 0.0, vmax: v, bridge: false });
+                    cells.push(Cell {
+                        kappa: k * (n as f64 - i as f64 - 0.5) / n as f64,
+                        grade: 0.0,
+                        vmax: v,
+                        bridge: false,
+                    });
                 }
             }
             Segment::Stop { duration_s } => {
                 flush(&mut cells, &mut phases);
                 phases.push(Phase::Stop(duration_s));
             }
-            Segment::StopAndGo { cycles, go_m, stop_s, speed_kph } => {
+            Segment::StopAndGo {
+                cycles,
+                go_m,
+                stop_s,
+                speed_kph,
+            } => {
                 for _ in 0..cycles {
                     push_const(&mut cells, go_m, 0.0, 0.0, speed_kph * kph, false);
                     flush(&mut cells, &mut phases);
                     phases.push(Phase::Stop(stop_s));
                 }
             }
-            Segment::Hill { length_m, grade_pct, speed_kph, ramp_m } => {
+            Segment::Hill {
+                length_m,
+                grade_pct,
+                speed_kph,
+                ramp_m,
+            } => {
                 let n = (length_m / DS).round().max(1.0) as usize;
                 let nr = ((ramp_m / DS).round() as usize).min(n / 2).max(1);
                 let g = grade_pct / 100.0;
@@ -184,10 +271,19 @@ fn build_phases(route: &Route, segs: &[Segment], veh: &Vehicle) -> Vec<Phase> {
                     } else {
                         1.0
                     };
-                    cells.push(Cell { kappa: 0.0, grade: g * f, vmax: speed_kph * kph, bridge: false });
+                    cells.push(Cell {
+                        kappa: 0.0,
+                        grade: g * f,
+                        vmax: speed_kph * kph,
+                        bridge: false,
+                    });
                 }
             }
-            Segment::LaneChange { offset_m, length_m, speed_kph } => {
+            Segment::LaneChange {
+                offset_m,
+                length_m,
+                speed_kph,
+            } => {
                 // y(s) = d/2 (1 − cos(π s / L)) ⇒ κ ≈ y'' = d π² / (2 L²) cos(π s / L); ∫κ = 0.
                 let n = (length_m / DS).round().max(1.0) as usize;
                 let l = n as f64 * DS;
@@ -195,7 +291,12 @@ fn build_phases(route: &Route, segs: &[Segment], veh: &Vehicle) -> Vec<Phase> {
                     let s = (i as f64 + 0.5) * DS;
                     let k = offset_m * std::f64::consts::PI.powi(2) / (2.0 * l * l)
                         * (std::f64::consts::PI * s / l).cos();
-                    cells.push(Cell { kappa: k, grade: 0.0, vmax: speed_kph * kph, bridge: false });
+                    cells.push(Cell {
+                        kappa: k,
+                        grade: 0.0,
+                        vmax: speed_kph * kph,
+                        bridge: false,
+                    });
                 }
             }
         }
@@ -234,16 +335,17 @@ fn plan_leg(mut cells: Vec<Cell>, veh: &Vehicle) -> Leg {
     let n = cells.len();
     // v[i] at the start of cell i; v[n] at the end (0: every leg ends in a stop).
     let mut v = vec![0.0; n + 1];
-    for i in 0..n {
-        let lim = cells[i].vmax.min(if cells[i].kappa.abs() > 1e-9 {
-            (veh.max_lat_accel_mps2 / cells[i].kappa.abs()).sqrt()
-        } else {
-            f64::INFINITY
-        });
-        cells[i].vmax = lim;
+    for c in cells.iter_mut() {
+        if c.kappa.abs() > 1e-9 {
+            c.vmax = c.vmax.min((veh.max_lat_accel_mps2 / c.kappa.abs()).sqrt());
+        }
     }
     for i in 0..n {
-        let lim = if i + 1 < n { cells[i + 1].vmax.min(cells[i].vmax) } else { 0.0 };
+        let lim = if i + 1 < n {
+            cells[i + 1].vmax.min(cells[i].vmax)
+        } else {
+            0.0
+        };
         v[i + 1] = lim.min((v[i] * v[i] + 2.0 * veh.max_accel_mps2 * DS).sqrt());
     }
     v[n] = 0.0;
@@ -299,7 +401,11 @@ pub fn generate(start: &Start, route: &Route, veh: &Vehicle, rng: &mut ChaCha20R
         .sum();
     let n = (total * TRUTH_HZ).ceil() as usize + 1;
     let mut out = Vec::with_capacity(n);
-    let (mut lat, mut lon, mut h) = (start.lat_deg.to_radians(), start.lon_deg.to_radians(), start.height_m);
+    let (mut lat, mut lon, mut h) = (
+        start.lat_deg.to_radians(),
+        start.lon_deg.to_radians(),
+        start.height_m,
+    );
     let mut az = start.azimuth_deg.to_radians();
     let mut dist_total = 0.0;
     let mut phase_idx = 0usize;
@@ -340,7 +446,11 @@ pub fn generate(start: &Start, route: &Route, veh: &Vehicle, rng: &mut ChaCha20R
         az = (az - kappa * ds).rem_euclid(std::f64::consts::TAU);
         dist_total += ds;
         let theta = grade.atan();
-        let vel = [speed * az.sin() * theta.cos(), speed * az.cos() * theta.cos(), speed * theta.sin()];
+        let vel = [
+            speed * az.sin() * theta.cos(),
+            speed * az.cos() * theta.cos(),
+            speed * theta.sin(),
+        ];
         if k > 0 {
             // Trapezoidal position update on the ellipsoid (spec §2.6 with the right radii).
             let ve = 0.5 * (prev_vel[0] + vel[0]);
@@ -404,22 +514,37 @@ fn derive_inertial(s: &mut [TruthSample]) {
                 w[i][j] = acc;
             }
         }
-        let omega_nb = [0.5 * (w[2][1] - w[1][2]), 0.5 * (w[0][2] - w[2][0]), 0.5 * (w[1][0] - w[0][1])];
+        let omega_nb = [
+            0.5 * (w[2][1] - w[1][2]),
+            0.5 * (w[0][2] - w[2][0]),
+            0.5 * (w[1][0] - w[0][1]),
+        ];
         let (lat, h) = (s[k].lat_rad, s[k].h_m);
         let v = s[k].vel;
         let rm = geo::r_m(lat) + h;
         let rn = geo::r_n(lat) + h;
         let w_ie = [0.0, OMEGA_IE * lat.cos(), OMEGA_IE * lat.sin()];
         let w_en = [-v[1] / rm, v[0] / rn, v[0] * lat.tan() / rn];
-        let w_in_b = mat_t_vec(&c, [w_ie[0] + w_en[0], w_ie[1] + w_en[1], w_ie[2] + w_en[2]]);
-        let mut vdot = [0.0; 3];
-        for i in 0..3 {
-            vdot[i] = (s[b].vel[i] - s[a].vel[i]) / span;
-        }
-        let cor = cross([2.0 * w_ie[0] + w_en[0], 2.0 * w_ie[1] + w_en[1], 2.0 * w_ie[2] + w_en[2]], v);
+        let w_in_b = mat_t_vec(
+            &c,
+            [w_ie[0] + w_en[0], w_ie[1] + w_en[1], w_ie[2] + w_en[2]],
+        );
+        let vdot: [f64; 3] = std::array::from_fn(|i| (s[b].vel[i] - s[a].vel[i]) / span);
+        let cor = cross(
+            [
+                2.0 * w_ie[0] + w_en[0],
+                2.0 * w_ie[1] + w_en[1],
+                2.0 * w_ie[2] + w_en[2],
+            ],
+            v,
+        );
         let g = geo::gravity(lat, h);
         let f_n = [vdot[0] + cor[0], vdot[1] + cor[1], vdot[2] + cor[2] + g];
-        s[k].omega_ib_b = [omega_nb[0] + w_in_b[0], omega_nb[1] + w_in_b[1], omega_nb[2] + w_in_b[2]];
+        s[k].omega_ib_b = [
+            omega_nb[0] + w_in_b[0],
+            omega_nb[1] + w_in_b[1],
+            omega_nb[2] + w_in_b[2],
+        ];
         s[k].f_b = mat_t_vec(&c, f_n);
     }
 }

@@ -39,7 +39,16 @@ pub fn write_truth(w: &mut impl Write, rows: &[NavRow]) -> std::io::Result<()> {
         writeln!(
             w,
             "{:.3},{:.10},{:.10},{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
-            r.t_unix, r.lat_deg, r.lon_deg, r.height_m, r.vel_e_mps, r.vel_n_mps, r.vel_u_mps, r.azimuth_deg, r.pitch_deg, r.roll_deg
+            r.t_unix,
+            r.lat_deg,
+            r.lon_deg,
+            r.height_m,
+            r.vel_e_mps,
+            r.vel_n_mps,
+            r.vel_u_mps,
+            r.azimuth_deg,
+            r.pitch_deg,
+            r.roll_deg
         )?;
     }
     Ok(())
@@ -54,14 +63,22 @@ pub fn read_nav_csv(path: &Path) -> Result<Vec<NavRow>, SimError> {
         .map_err(|e| SimError::Csv(path.display().to_string(), e.to_string()))?;
     let mut rows = Vec::new();
     for (i, rec) in rdr.deserialize::<NavRow>().enumerate() {
-        let r = rec.map_err(|e| SimError::Csv(path.display().to_string(), format!("row {}: {e}", i + 2)))?;
+        let r = rec.map_err(|e| {
+            SimError::Csv(path.display().to_string(), format!("row {}: {e}", i + 2))
+        })?;
         if !(r.t_unix.is_finite() && r.lat_deg.is_finite() && r.lon_deg.is_finite()) {
-            return Err(SimError::Csv(path.display().to_string(), format!("row {}: non-finite value", i + 2)));
+            return Err(SimError::Csv(
+                path.display().to_string(),
+                format!("row {}: non-finite value", i + 2),
+            ));
         }
         if let Some(prev) = rows.last() {
             let prev: &NavRow = prev;
             if r.t_unix < prev.t_unix {
-                return Err(SimError::Csv(path.display().to_string(), format!("row {}: time goes backwards", i + 2)));
+                return Err(SimError::Csv(
+                    path.display().to_string(),
+                    format!("row {}: time goes backwards", i + 2),
+                ));
             }
         }
         rows.push(r);
@@ -85,7 +102,11 @@ pub fn interpolate(rows: &[NavRow], t: f64) -> Option<NavRow> {
     }
     let (a, b) = (&rows[i - 1], &rows[i]);
     let span = b.t_unix - a.t_unix;
-    let f = if span > 0.0 { (t - a.t_unix) / span } else { 1.0 };
+    let f = if span > 0.0 {
+        (t - a.t_unix) / span
+    } else {
+        1.0
+    };
     let l = |x: f64, y: f64| x + f * (y - x);
     Some(NavRow {
         t_unix: t,
@@ -95,7 +116,9 @@ pub fn interpolate(rows: &[NavRow], t: f64) -> Option<NavRow> {
         vel_e_mps: l(a.vel_e_mps, b.vel_e_mps),
         vel_n_mps: l(a.vel_n_mps, b.vel_n_mps),
         vel_u_mps: l(a.vel_u_mps, b.vel_u_mps),
-        azimuth_deg: super::geo::wrap_360(a.azimuth_deg + f * wrap_180(b.azimuth_deg - a.azimuth_deg)),
+        azimuth_deg: super::geo::wrap_360(
+            a.azimuth_deg + f * wrap_180(b.azimuth_deg - a.azimuth_deg),
+        ),
         pitch_deg: l(a.pitch_deg, b.pitch_deg),
         roll_deg: l(a.roll_deg, b.roll_deg),
         h_std_m: None,
