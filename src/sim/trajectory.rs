@@ -460,6 +460,12 @@ pub fn generate(start: &Start, route: &Route, veh: &Vehicle, rng: &mut ChaCha20R
             let h_mid = h + 0.5 * dt * vu;
             lat += dt * vn / (geo::r_m(lat_mid) + h_mid);
             lon += dt * ve / ((geo::r_n(lat_mid) + h_mid) * lat_mid.cos());
+            // Keep longitude in (−π, π] across the antimeridian.
+            if lon > std::f64::consts::PI {
+                lon -= std::f64::consts::TAU;
+            } else if lon <= -std::f64::consts::PI {
+                lon += std::f64::consts::TAU;
+            }
             h += dt * vu;
         }
         prev_vel = vel;
