@@ -63,7 +63,7 @@ fn eval_json_on_constant_offset() {
         }
         assert!(o["metrics"]["along_rms_m"].as_f64().unwrap() < 1e-4);
     }
-    assert_eq!(r["outages"][0]["metrics"]["n"], 301);
+    assert_eq!(r["outages"][0]["metrics"]["n"], 300);
     // The five "init" epochs are excluded from the whole-run figures.
     assert_eq!(r["whole"]["n"], 996);
     for f in ["track.png", "error.png"] {

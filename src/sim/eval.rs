@@ -120,8 +120,10 @@ pub struct Outage {
 }
 
 impl Outage {
+    /// Half-open [start, start + duration), as the replay drops GNSS: the fix at the end
+    /// instant is already used, so the last epoch inside is the worst, uncorrected one.
     pub fn contains(&self, t: f64) -> bool {
-        t >= self.start_unix && t <= self.start_unix + self.duration_s
+        t >= self.start_unix && t < self.start_unix + self.duration_s
     }
 }
 
@@ -403,7 +405,7 @@ mod tests {
         };
         let r = evaluate("x", &sol, &truth, &[o]).unwrap();
         let m = r.outages[0].metrics.unwrap();
-        assert_eq!(m.n, 61);
+        assert_eq!(m.n, 60);
         for v in [m.rmse_2d_m, m.max_2d_m, m.end_2d_m, m.mean_2d_m] {
             assert!((v - 3.0).abs() < 1e-6, "{v}");
         }
@@ -457,7 +459,7 @@ mod tests {
             &truth,
             &[Outage {
                 start_unix: 0.0,
-                duration_s: 10.0,
+                duration_s: 10.5,
             }],
         )
         .unwrap();
