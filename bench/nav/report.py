@@ -102,7 +102,10 @@ def main():
       "(spec §7.3). Systems: %s. Sensor presets: %s (spec §7.1, `src/sim/scenario.rs`).\n\n"
       % (commit, ", ".join(seeds), len(seeds), ", ".join(THESIS_NAMES.get(s, s) for s in systems), ", ".join(presets)))
     w("The drives are simulated (the thesis's data are not available, spec §8 #45), so the comparison with the "
-      "thesis is about magnitudes and the ranking of systems, not about matching its numbers.\n\n")
+      "thesis is about magnitudes and the ranking of systems, not about matching its numbers. The simulator "
+      "(truth on the WGS84 ellipsoid, gyro/accelerometer/odometer/magnetometer/GNSS/radar error models, presets) "
+      "is described in `config/scenarios/README.md`; the same seed gives the same route for every preset and "
+      "system, so the comparisons are paired.\n\n")
     summary = {}
     for sc in scenarios:
         for preset in presets:
@@ -190,6 +193,16 @@ def main():
     w("\n")
 
     w("## Closing note\n\n")
+    # Flag systems that never differ from the baseline (an update that is not active in this build).
+    same = []
+    for s in systems[1:]:
+        keys = [k for k in summary if k[2] == s and k[3] != "mean"]
+        if keys and all(summary[k][0] == summary.get((k[0], k[1], systems[0], k[3]), (None,))[0] for k in keys):
+            same.append(THESIS_NAMES.get(s, s))
+    if same:
+        w("**Note:** %s gave exactly the %s numbers in every run: its extra measurement updates were not "
+          "active in the navigator this report was produced with, so its rows do not yet measure that system.\n\n"
+          % (", ".join(same), THESIS_NAMES.get(systems[0], systems[0])))
     parts = []
     for s in ["riss-gnss", "mag-riss-gnss"]:
         if s not in systems:
