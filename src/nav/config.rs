@@ -1,7 +1,7 @@
 //! Every tunable of the navigator ([`NavConfig`], serde with defaults for every field), plus
 //! the "thesis-literal" preset that reproduces the thesis's choices where our defaults deviate.
 //!
-//! [D] choices recorded here (spec §8): rates (#10: predict at every yaw-rate sample, GNSS at its
+//! \[D\] choices recorded here (spec §8): rates (#10: predict at every yaw-rate sample, GNSS at its
 //! own rate, magnetic azimuth at ≤ 1 Hz), GM/Q/R values (#1, §3.9 adjusted to automotive ESC
 //! sensors), ARW and odometer noise (#8), ZUPT/ZARU at stops (#14), GNSS validity (#41: HDOP and
 //! satellite limits), initial bias from a standstill (#13).
@@ -95,11 +95,13 @@ pub struct InitConfig {
     pub bias_from_standstill: bool,
     /// Standstill needed for that estimate, s.
     pub min_standstill_s: f64,
-    /// Initial 1-sigmas: velocity, a_od, gyro bias (when not learned), odometer scale.
+    /// Initial 1-sigmas: velocity, a_od, gyro bias (when not learned), odometer scale, gyro
+    /// scale.
     pub velocity_sigma_mps: f64,
     pub a_od_sigma_mps2: f64,
     pub gyro_bias_sigma_rps: f64,
     pub odo_scale_sigma: f64,
+    pub gyro_scale_sigma: f64,
 }
 
 impl Default for InitConfig {
@@ -114,6 +116,7 @@ impl Default for InitConfig {
             a_od_sigma_mps2: 0.1,
             gyro_bias_sigma_rps: 0.5f64.to_radians(),
             odo_scale_sigma: 0.02,
+            gyro_scale_sigma: 0.02,
         }
     }
 }
@@ -169,14 +172,23 @@ pub struct NavConfig {
     pub mag: MagConfig,
     /// Gate probability for magnetic-azimuth updates.
     pub mag_gate_prob: f64,
+    /// Feed the δa_od estimate back into Eq. 2.5 as an a_od bias (spec §3.7). \[D\] `None` = only
+    /// in the extended model, whose F couples δa_od through the pitch it actually affects; in
+    /// the thesis model F integrates δa_od into velocity, so feeding it into pitch makes the
+    /// closed loop inconsistent (measured: pitch runs into its clamp on urban drives).
+    pub a_od_bias_feedback: Option<bool>,
     /// Gate probability for generic (radar) position updates.
     pub position_gate_prob: f64,
-    /// Length of the mechanized-state history for delayed measurements, s.
+    /// Length of the mechanized-state history for delayed measurements, s (magnetic azimuths
+    /// refer up to ~1.7 s back: DCT latency plus the 1 Hz averaging interval).
     pub history_s: f64,
     /// Yaw-rate gaps longer than this are counted (they are still integrated with held inputs).
     pub max_imu_gap_s: f64,
     /// The mode reads `gnss` while the last accepted GNSS update is younger than this, s.
     pub gnss_mode_timeout_s: f64,
+    /// An event time jumping backwards or forwards by more than this restarts the navigator
+    /// (keeping the learned sensor errors), s.
+    pub time_jump_s: f64,
 }
 
 impl Default for NavConfig {
@@ -194,17 +206,19 @@ impl Default for NavConfig {
             stops: StopConfig::default(),
             mag: MagConfig::default(),
             mag_gate_prob: 0.999,
+            a_od_bias_feedback: None,
             position_gate_prob: 0.999,
-            history_s: 2.0,
+            history_s: 3.0,
             max_imu_gap_s: 0.25,
             gnss_mode_timeout_s: 2.5,
+            time_jump_s: 30.0,
         }
     }
 }
 
 impl NavConfig {
     /// The thesis as written: 9 states, no noise on δA/δv, no ZUPT/ZARU, velocity-free δA
-    /// coupling; roll sign kept at the [T-fix] (the printed sign is wrong for this frame).
+    /// coupling; roll sign kept at the \[T-fix\] (the printed sign is wrong for this frame).
     pub fn thesis_literal(system: SystemKind) -> Self {
         let mut c = NavConfig {
             system,
@@ -229,10 +243,91 @@ impl NavConfig {
         )
     }
 
-    /// Parse from TOML text (every field optional).
-    pub fn from_toml(s: &str) -> Result<Self, toml::de::Error> {
-        toml::from_str(s)
+    /// Parse from TOML text (every field optional), then [`NavConfig::validate`].
+    pub fn from_toml(s: &str) -> Result<Self, NavConfigError> {
+        let c: NavConfig = toml::from_str(s).map_err(|e| NavConfigError::Parse(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
     }
+
+    /// Reject values the filter cannot run with (non-finite, non-positive rates and time
+    /// constants, probabilities outside (0, 1]).
+    pub fn validate(&self) -> Result<(), NavConfigError> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        let nonneg = |name: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        let prob = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 && v <= 1.0 {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        pos("output_rate_hz", self.output_rate_hz)?;
+        nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
+        pos("noise.gyro_gm_tau_s", self.noise.gyro_gm_tau_s)?;
+        pos("noise.aod_gm_tau_s", self.noise.aod_gm_tau_s)?;
+        pos("noise.mag_gm_tau_s", self.noise.mag_gm_tau_s)?;
+        nonneg("noise.mag_gm_sigma_rad", self.noise.mag_gm_sigma_rad)?;
+        nonneg(
+            "noise.gyro_arw_rad_per_sqrt_s",
+            self.noise.gyro_arw_rad_per_sqrt_s,
+        )?;
+        nonneg("noise.gyro_gm_sigma_rps", self.noise.gyro_gm_sigma_rps)?;
+        nonneg("noise.aod_gm_sigma_mps2", self.noise.aod_gm_sigma_mps2)?;
+        nonneg(
+            "noise.velocity_noise_mps_per_sqrt_s",
+            self.noise.velocity_noise_mps_per_sqrt_s,
+        )?;
+        nonneg(
+            "noise.odo_scale_rw_per_sqrt_s",
+            self.noise.odo_scale_rw_per_sqrt_s,
+        )?;
+        nonneg(
+            "noise.position_noise_m_per_sqrt_s",
+            self.noise.position_noise_m_per_sqrt_s,
+        )?;
+        pos("gnss.uere_m", self.gnss.uere_m)?;
+        pos("gnss.default_hdop", self.gnss.default_hdop)?;
+        pos("gnss.min_sigma_m", self.gnss.min_sigma_m)?;
+        pos("gnss.velocity_sigma_mps", self.gnss.velocity_sigma_mps)?;
+        prob("gnss.gate_prob", self.gnss.gate_prob)?;
+        prob("mag_gate_prob", self.mag_gate_prob)?;
+        prob("position_gate_prob", self.position_gate_prob)?;
+        pos("history_s", self.history_s)?;
+        pos("time_jump_s", self.time_jump_s)?;
+        pos("init.azimuth_sigma_deg", self.init.azimuth_sigma_deg)?;
+        pos("init.gyro_bias_sigma_rps", self.init.gyro_bias_sigma_rps)?;
+        pos("init.odo_scale_sigma", self.init.odo_scale_sigma)?;
+        pos("init.gyro_scale_sigma", self.init.gyro_scale_sigma)?;
+        nonneg(
+            "noise.gyro_scale_rw_per_sqrt_s",
+            self.noise.gyro_scale_rw_per_sqrt_s,
+        )?;
+        pos("stops.zupt_sigma_mps", self.stops.zupt_sigma_mps)?;
+        pos("stops.zaru_min_sigma_rps", self.stops.zaru_min_sigma_rps)?;
+        Ok(())
+    }
+}
+
+/// A navigator configuration that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NavConfigError {
+    #[error("navigator config: {0}")]
+    Parse(String),
+    #[error("navigator config: {0} = {1} is out of range")]
+    Invalid(&'static str, f64),
 }
 
 #[cfg(test)]
@@ -251,5 +346,14 @@ mod tests {
         assert_eq!(c.gnss.max_hdop, GnssConfig::default().max_hdop);
         assert_eq!(c.output_rate_hz, 10.0);
         assert!(NavConfig::from_toml("model = \"nine\"").is_err());
+        assert!(matches!(
+            NavConfig::from_toml("output_rate_hz = -1.0"),
+            Err(NavConfigError::Invalid("output_rate_hz", _))
+        ));
+        assert!(NavConfig::from_toml("[gnss]\ngate_prob = 1.5").is_err());
+        assert!(NavConfig::default().validate().is_ok());
+        assert!(NavConfig::thesis_literal(SystemKind::RissGnss)
+            .validate()
+            .is_ok());
     }
 }
