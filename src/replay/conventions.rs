@@ -17,6 +17,8 @@ use crate::nav::{Event, Measurement};
 const MIN_TURN_RPS: f64 = 0.052;
 /// Minimum centripetal acceleration (m/s²) for a lateral-accel sample to count.
 const MIN_CENTRIPETAL_MPS2: f64 = 0.5;
+/// Shortest interval over which the course rate is formed.
+const COURSE_WINDOW_S: f64 = 1.0;
 /// Below this speed GNSS course is noise.
 const MIN_COURSE_SPEED_MPS: f64 = 4.0;
 
@@ -103,15 +105,23 @@ impl ConventionCheck {
                         return;
                     }
                 };
-                if let Some((t0, c0)) = self.last_course {
-                    let dt = fix.t_unix - t0;
-                    if dt > 0.05 && dt < 2.0 && self.yaw_n > 0 {
-                        let d = (course - c0 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-                        let course_rate = d / dt;
-                        if course_rate.abs() > MIN_TURN_RPS {
-                            self.yaw_pairs.push((self.yaw_sum / self.yaw_n as f64, -course_rate));
+                // Course is differenced over at least 1 s: at 10 Hz the per-epoch course
+                // noise would otherwise swamp the turn rate.
+                match self.last_course {
+                    Some((t0, c0)) => {
+                        let dt = fix.t_unix - t0;
+                        if dt < COURSE_WINDOW_S {
+                            return;
+                        }
+                        if dt <= 3.0 * COURSE_WINDOW_S && self.yaw_n > 0 {
+                            let d = (course - c0 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                            let course_rate = d / dt;
+                            if course_rate.abs() > MIN_TURN_RPS {
+                                self.yaw_pairs.push((self.yaw_sum / self.yaw_n as f64, -course_rate));
+                            }
                         }
                     }
+                    None => {}
                 }
                 self.last_course = Some((fix.t_unix, course));
                 self.reset_yaw();
