@@ -81,6 +81,29 @@ def by_system(run, system):
     return None
 
 
+def summarize(out, scenarios, presets, systems, seeds):
+    """(scenario, preset, system, outage index | "mean") -> (mean, sd) of the 2D RMSE."""
+    summary = {}
+    for sc in scenarios:
+        for preset in presets:
+            runs = load(out, sc, preset, seeds)
+            if not runs:
+                continue
+            n_out = len(runs[0][0]["outages"])
+            for s in systems:
+                rs = [by_system(run, s) for run in runs]
+                for i in range(n_out):
+                    summary[(sc, preset, s, i)] = mean_sd([metric(r, i, "rmse_2d_m") if r else None for r in rs])
+                per_seed = []
+                for r in rs:
+                    v = [metric(r, i, "rmse_2d_m") for i in range(n_out)] if r else []
+                    v = [x for x in v if x is not None]
+                    if v:
+                        per_seed.append(statistics.fmean(v))
+                summary[(sc, preset, s, "mean")] = mean_sd(per_seed)
+    return summary
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", required=True)
@@ -88,6 +111,7 @@ def main():
     ap.add_argument("--presets", required=True)
     ap.add_argument("--systems", required=True)
     ap.add_argument("--seeds", required=True)
+    ap.add_argument("--literal-out", help="evaluations of the thesis-literal navigator (same drives)")
     a = ap.parse_args()
     scenarios, presets, systems, seeds = a.scenarios.split(), a.presets.split(), a.systems.split(), a.seeds.split()
     try:
@@ -163,9 +187,14 @@ def main():
                 w(f"| {label} | " + " | ".join(cells) + " |\n")
             w("\n")
 
+    lit = summarize(a.literal_out, scenarios, presets, systems, seeds) if a.literal_out else {}
     w("## Next to the thesis (spec §7.4)\n\n")
-    w("| Case | Preset | System | This work: 2D RMSE | This work: 2D max | Thesis RMSE | Thesis max | Thesis source |\n")
-    w("|---|---|---|---|---|---|---|---|\n")
+    if lit:
+        w("\"Thesis-literal\" replays the same drives with `bench/nav/thesis_literal.toml`: the thesis's 9-state "
+          "model and no zero-velocity / zero-angular-rate updates at stops (spec §8 #8, #14), i.e. without canav's "
+          "[D] additions.\n\n")
+    w("| Case | Preset | System | This work: 2D RMSE | This work: 2D max | Thesis-literal nav: 2D RMSE | Thesis RMSE | Thesis max | Thesis source |\n")
+    w("|---|---|---|---|---|---|---|---|---|\n")
 
     def fmt(p):
         m, sd = p
@@ -177,7 +206,7 @@ def main():
             if ("urban_6x60", preset, s, "mean") in summary:
                 rm, mx = summary[("urban_6x60", preset, s, "mean")]
                 t = THESIS.get(("60s", preset, s)) or THESIS.get(("short-t4", preset, s)) or {}
-                rows.append(("6 × 60 s (mean)", preset, s, fmt(rm), fmt(mx), t))
+                rows.append(("6 × 60 s (mean)", preset, s, fmt(rm), fmt(mx), fmt(lit.get(("urban_6x60", preset, s, "mean"), (None, None))), t))
             for i, (case, tkey) in enumerate([("2 min", "120s"), ("5 min", "300s"), ("10 min", "600s")]):
                 if ("urban_extended", preset, s, i) in summary:
                     rm, mx, _ = summary[("urban_extended", preset, s, i)]
@@ -185,11 +214,11 @@ def main():
                     if tkey == "600s" and preset == "xbow" and s == "riss-gnss":
                         t = dict(t)
                         t["src"] += f"; T5.2 Table 5.7 gives {THESIS[('600s-t52', 'xbow', 'riss-gnss')]['rmse']}"
-                    rows.append((case, preset, s, fmt(rm), fmt(mx), t))
-    for case, preset, s, rm, mx, t in rows:
+                    rows.append((case, preset, s, fmt(rm), fmt(mx), fmt(lit.get(("urban_extended", preset, s, i), (None, None))), t))
+    for case, preset, s, rm, mx, lr, t in rows:
         tr = t.get("rmse")
         tm = t.get("max")
-        w(f"| {case} | {preset} | {THESIS_NAMES.get(s, s)} | {rm} | {mx} | {tr if tr is not None else '-'} | {tm if tm is not None else '-'} | {t.get('src', '-')} |\n")
+        w(f"| {case} | {preset} | {THESIS_NAMES.get(s, s)} | {rm} | {mx} | {lr} | {tr if tr is not None else '-'} | {tm if tm is not None else '-'} | {t.get('src', '-')} |\n")
     w("\n")
 
     w("## Closing note\n\n")
@@ -212,8 +241,12 @@ def main():
         t60 = THESIS.get(("60s", "xbow", s), {}).get("rmse")
         t600 = THESIS.get(("600s", "xbow", s), {}).get("rmse")
         if a60 and a600:
+            extra = ""
+            if lit:
+                extra = (f" [thesis-literal navigator: {fmt(lit.get(('urban_6x60', 'xbow', s, 'mean'), (None, None)))} m and "
+                         f"{fmt(lit.get(('urban_extended', 'xbow', s, 2), (None, None)))} m]")
             parts.append(f"{THESIS_NAMES[s]}: {fmt(a60[0])} m over the 60 s outages (thesis {t60} m) and "
-                         f"{fmt(a600[0])} m over the 10-min outage (thesis {t600} m)")
+                         f"{fmt(a600[0])} m over the 10-min outage (thesis {t600} m){extra}")
     if parts:
         w("With the `xbow` preset, 2D RMSE (mean ± sd over seeds): " + "; ".join(parts) + ".\n")
     else:

@@ -14,6 +14,8 @@
 #   OUT        work directory               (default: target/bench-nav)
 #   RESULTS    markdown report              (default: docs/results.md)
 #   NAV_CONFIG navigator tuning TOML passed to every replay (--nav-config), optional
+#   LITERAL    1 = also replay every drive with bench/nav/thesis_literal.toml (thesis 9-state
+#              model, no ZUPT/ZARU) into "$OUT-literal" and report it next to the default (default: 1)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -23,6 +25,7 @@ SCENARIOS=${SCENARIOS:-"urban_6x60 urban_extended"}
 SEEDS=${SEEDS:-"1 2 3"}
 OUT=${OUT:-target/bench-nav}
 RESULTS=${RESULTS:-docs/results.md}
+LITERAL=${LITERAL:-1}
 
 if [[ -z "${CANAV:-}" ]]; then
     CANAV=target/release/canav
@@ -58,11 +61,26 @@ for sc in $SCENARIOS; do
                 plot=(--plot "docs/results/$sc-$preset")
             fi
             "$CANAV" eval --json "${sols[@]}" --truth "$dir/truth.csv" --outages-file "$dir/outages.txt" "${plot[@]}" > "$dir/eval.json"
+            if [[ "$LITERAL" == 1 ]]; then
+                ldir="$OUT-literal/$sc/$preset/seed$seed"
+                mkdir -p "$ldir"
+                lsols=()
+                for sys in $SYSTEMS; do
+                    "$CANAV" replay --vehicle config/vehicles/reference.toml \
+                        --can "$dir/can.candump.log" --nmea "$dir/gnss.nmea" \
+                        --system "$sys" "${outage_args[@]}" --nav-config bench/nav/thesis_literal.toml \
+                        --out "$ldir/$sys" >&2
+                    lsols+=(--solution "$ldir/$sys/solution.csv")
+                done
+                "$CANAV" eval --json "${lsols[@]}" --truth "$dir/truth.csv" --outages-file "$dir/outages.txt" > "$ldir/eval.json"
+            fi
             echo "$sc $preset seed $seed: done" >&2
         done
     done
 done
 
-python3 bench/nav/report.py --out "$OUT" --scenarios "$SCENARIOS" --presets "$PRESETS" \
+literal_args=()
+[[ "$LITERAL" == 1 ]] && literal_args=(--literal-out "$OUT-literal")
+python3 bench/nav/report.py --out "$OUT" "${literal_args[@]}" --scenarios "$SCENARIOS" --presets "$PRESETS" \
     --systems "$SYSTEMS" --seeds "$SEEDS" > "$RESULTS"
 echo "wrote $RESULTS" >&2
