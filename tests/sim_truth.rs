@@ -387,3 +387,32 @@ fn presets_match_thesis_table_4_2_and_bad_keys_are_rejected() {
     assert!(Scenario::parse("[start]\nlat_deg = 95.0\n").is_err());
     assert!(Scenario::parse("bogus = 1\n").is_err());
 }
+
+#[test]
+fn compass_reads_true_azimuth_minus_declination() {
+    let s = urban(
+        5.0,
+        "[sensors.mag]\ntrucks_per_hour = 0.0\nrails_per_hour = 0.0\n",
+    );
+    let sim = simulate(&s, None, None).unwrap();
+    let m = &sim.sensors.mag;
+    // Kingston, ON: declination about 12° west.
+    assert!(sim.field.declination_deg < -10.0 && sim.field.declination_deg > -14.0);
+    let mut n = 0;
+    for r in &sim.records {
+        if let RecordKind::Compass { heading_deg } = r.kind {
+            let t = &sim.truth[(r.t * 200.0).round() as usize];
+            if t.bridge {
+                continue;
+            }
+            let expect = t.azimuth.to_degrees() - sim.field.declination_deg;
+            let err = geo::wrap_180(heading_deg - expect);
+            assert!(
+                err.abs() < 5.0 * m.compass_noise_deg + m.compass_quant_deg,
+                "{heading_deg} vs {expect}"
+            );
+            n += 1;
+        }
+    }
+    assert!(n > 1000);
+}
