@@ -253,7 +253,7 @@ def main():
         w("The xbow runs of urban_6x60 and urban_extended are missing from this report.\n")
     if lit and parts:
         w("\nThe default navigator differs from the thesis-literal one by canav's [D] additions (spec §8): "
-          "zero-velocity and zero-angular-rate updates at every stop (the urban drives stop at ~40 %% of the "
+          "zero-velocity and zero-angular-rate updates at every stop (the urban drives stop at ~40 % of the "
           "intersections, so the gyro bias is re-estimated during long outages) and the extended error model "
           "with odometer and gyro scale-factor states. Without them the same simulated drives give errors of "
           "the thesis's magnitude, which is the check that the simulator is not an easy case.\n")
