@@ -22,7 +22,7 @@ pub mod config;
 pub mod dbc;
 pub mod gnss;
 pub mod nav;
+pub mod replay;
 pub mod service;
 pub mod sim;
-pub mod replay;
 pub mod vehicle;

@@ -34,35 +34,73 @@ struct Encoder<'a> {
 
 impl<'a> Encoder<'a> {
     fn new(dbc: &'a Dbc, name: &str, signals: &[&str]) -> Self {
-        let msg = dbc.message_by_name(name).unwrap_or_else(|| panic!("{name} not in DBC"));
-        let idx = signals.iter().map(|s| msg.signal_index(s).unwrap_or_else(|| panic!("{name}.{s}"))).collect();
+        let msg = dbc
+            .message_by_name(name)
+            .unwrap_or_else(|| panic!("{name} not in DBC"));
+        let idx = signals
+            .iter()
+            .map(|s| msg.signal_index(s).unwrap_or_else(|| panic!("{name}.{s}")))
+            .collect();
         Self { msg, idx }
     }
 
     fn frame(&self, t: f64, bus: &std::sync::Arc<str>, values: &[f64]) -> CanFrame {
         let mut buf = vec![0u8; self.msg.size()];
-        let v: Vec<(usize, f64)> = self.idx.iter().copied().zip(values.iter().copied()).collect();
+        let v: Vec<(usize, f64)> = self
+            .idx
+            .iter()
+            .copied()
+            .zip(values.iter().copied())
+            .collect();
         // RAV4 DBC ranges are placeholders ([0|65535] for a signed m/s² value), so only the raw
         // width is enforced, as the real ECU does.
-        self.msg.encode_with(&v, &mut buf, RangeCheck::RawOnly).unwrap();
-        CanFrame::new(t, bus.clone(), self.msg.id(), self.msg.extended(), FrameKind::Classic, &buf).unwrap()
+        self.msg
+            .encode_with(&v, &mut buf, RangeCheck::RawOnly)
+            .unwrap();
+        CanFrame::new(
+            t,
+            bus.clone(),
+            self.msg.id(),
+            self.msg.extended(),
+            FrameKind::Classic,
+            &buf,
+        )
+        .unwrap()
     }
 }
 
 /// Re-encodes a reference-vehicle drive as RAV4 powertrain (can0) and radar (can1) logs.
 fn retarget_to_rav4(reference_log: &Path, can0: &Path, can1: &Path) -> (usize, usize) {
-    let profile = VehicleProfile::from_file(&root().join("config/vehicles/reference.toml")).unwrap();
+    let profile =
+        VehicleProfile::from_file(&root().join("config/vehicles/reference.toml")).unwrap();
     let mut dec = VehicleDecoder::new(&profile).unwrap();
     let (frames, _) = read_candump_file(reference_log).unwrap();
     let pt = Dbc::from_file(&root().join("dbc/opendbc/toyota_rav4_2017_pt_generated.dbc")).unwrap();
     let adas = Dbc::from_file(&root().join("dbc/opendbc/toyota_adas.dbc")).unwrap();
-    let wheels = Encoder::new(&pt, "WHEEL_SPEEDS", &["WHEEL_SPEED_FL", "WHEEL_SPEED_FR", "WHEEL_SPEED_RL", "WHEEL_SPEED_RR"]);
+    let wheels = Encoder::new(
+        &pt,
+        "WHEEL_SPEEDS",
+        &[
+            "WHEEL_SPEED_FL",
+            "WHEEL_SPEED_FR",
+            "WHEEL_SPEED_RL",
+            "WHEEL_SPEED_RR",
+        ],
+    );
     let kin = Encoder::new(&pt, "KINEMATICS", &["YAW_RATE", "ACCEL_Y"]);
     let acc = Encoder::new(&pt, "ACCELEROMETER", &["ACCEL_X"]);
     let tracks: Vec<Encoder> = (0..16)
-        .map(|i| Encoder::new(&adas, &format!("TRACK_A_{i}"), &["LONG_DIST", "LAT_DIST", "REL_SPEED", "VALID", "NEW_TRACK"]))
+        .map(|i| {
+            Encoder::new(
+                &adas,
+                &format!("TRACK_A_{i}"),
+                &["LONG_DIST", "LAT_DIST", "REL_SPEED", "VALID", "NEW_TRACK"],
+            )
+        })
         .collect();
-    let scores: Vec<Encoder> = (0..16).map(|i| Encoder::new(&adas, &format!("TRACK_B_{i}"), &["SCORE"])).collect();
+    let scores: Vec<Encoder> = (0..16)
+        .map(|i| Encoder::new(&adas, &format!("TRACK_B_{i}"), &["SCORE"]))
+        .collect();
     let (b0, b1): (std::sync::Arc<str>, std::sync::Arc<str>) = ("can0".into(), "can1".into());
     let mut w0 = BufWriter::new(std::fs::File::create(can0).unwrap());
     let mut w1 = BufWriter::new(std::fs::File::create(can1).unwrap());
@@ -80,7 +118,9 @@ fn retarget_to_rav4(reference_log: &Path, can0: &Path, can1: &Path) -> (usize, u
                     vec![(false, wheels.frame(e.t, &b0, &v))]
                 }
                 // ISO 8855 lateral (left-positive) = −(canav's right-positive f_x).
-                Measurement::YawRate(wz) => vec![(false, kin.frame(e.t, &b0, &[wz.to_degrees(), -f_x]))],
+                Measurement::YawRate(wz) => {
+                    vec![(false, kin.frame(e.t, &b0, &[wz.to_degrees(), -f_x]))]
+                }
                 Measurement::AccelLat(a) => {
                     f_x = *a;
                     vec![]
@@ -91,7 +131,13 @@ fn retarget_to_rav4(reference_log: &Path, can0: &Path, can1: &Path) -> (usize, u
                     for slot in 0..16u16 {
                         let t = targets.iter().find(|t| t.id == slot);
                         let vals = match t {
-                            Some(t) => [t.range_m.min(299.0), t.lateral_m, t.rel_speed_mps.unwrap_or(0.0), 1.0, 0.0],
+                            Some(t) => [
+                                t.range_m.min(299.0),
+                                t.lateral_m,
+                                t.rel_speed_mps.unwrap_or(0.0),
+                                1.0,
+                                0.0,
+                            ],
                             None => [255.0, 0.0, 0.0, 0.0, 0.0],
                         };
                         v.push((true, tracks[slot as usize].frame(e.t, &b1, &vals)));
@@ -130,23 +176,36 @@ fn rav4_profile_meets_the_real_car_target_on_a_rav4_like_drive() {
         .status()
         .unwrap();
     assert!(st.success());
-    let (can0, can1) = (dir.path().join("rav4_can0.log"), dir.path().join("rav4_can1.log"));
+    let (can0, can1) = (
+        dir.path().join("rav4_can0.log"),
+        dir.path().join("rav4_can1.log"),
+    );
     let (n0, n1) = retarget_to_rav4(&sim_dir.join("can.candump.log"), &can0, &can1);
-    assert!(n0 > 50_000 && n1 > 50_000, "{n0} powertrain, {n1} radar frames");
+    assert!(
+        n0 > 50_000 && n1 > 50_000,
+        "{n0} powertrain, {n1} radar frames"
+    );
 
     let outages: Vec<Outage> = eval::read_outages(&sim_dir)
         .unwrap()
         .iter()
-        .map(|o| Outage { start_unix: o.start_unix, duration_s: o.duration_s })
+        .map(|o| Outage {
+            start_unix: o.start_unix,
+            duration_s: o.duration_s,
+        })
         .collect();
     assert_eq!(outages.len(), 2);
     let input = ReplayInput {
-        profile: VehicleProfile::from_file(&root().join("config/vehicles/toyota_rav4_2017.toml")).unwrap(),
+        profile: VehicleProfile::from_file(&root().join("config/vehicles/toyota_rav4_2017.toml"))
+            .unwrap(),
         can_logs: vec![can0, can1],
         nmea: Some(sim_dir.join("gnss.nmea")),
         nmea_date: None,
         outages: outages.clone(),
-        nav: NavConfig { system: SystemKind::RissGnss, ..NavConfig::default() },
+        nav: NavConfig {
+            system: SystemKind::RissGnss,
+            ..NavConfig::default()
+        },
     };
     let out = run_replay(&input, &mut (), |_, _| {}).unwrap();
     let s = &out.summary;
@@ -155,20 +214,60 @@ fn rav4_profile_meets_the_real_car_target_on_a_rav4_like_drive() {
         assert_eq!(b.unknown_id, 0, "{bus}: {b:?}");
         assert!(b.decoded > 50_000, "{bus}: {b:?}");
     }
-    assert!(s.decoder.events.get("radar").copied().unwrap_or(0) > 3_000, "radar cycles assembled: {:?}", s.decoder.events);
-    assert_eq!(s.conventions.yaw_rate_sign.verdict, "consistent", "{:?}", s.conventions);
-    assert_eq!(s.conventions.accel_lat_sign.verdict, "consistent", "{:?}", s.conventions);
+    assert!(
+        s.decoder.events.get("radar").copied().unwrap_or(0) > 3_000,
+        "radar cycles assembled: {:?}",
+        s.decoder.events
+    );
+    assert_eq!(
+        s.conventions.yaw_rate_sign.verdict, "consistent",
+        "{:?}",
+        s.conventions
+    );
+    assert_eq!(
+        s.conventions.accel_lat_sign.verdict, "consistent",
+        "{:?}",
+        s.conventions
+    );
 
     let truth = eval::read_truth_csv(&sim_dir.join("truth.csv")).unwrap();
-    let eval_outages: Vec<eval::Outage> =
-        outages.iter().map(|o| eval::Outage { start_unix: o.start_unix, duration_s: o.duration_s }).collect();
-    let report = eval::evaluate("riss-gnss", &eval::solution_rows(&out.solutions), &truth, &eval_outages).unwrap();
+    let eval_outages: Vec<eval::Outage> = outages
+        .iter()
+        .map(|o| eval::Outage {
+            start_unix: o.start_unix,
+            duration_s: o.duration_s,
+        })
+        .collect();
+    let report = eval::evaluate(
+        "riss-gnss",
+        &eval::solution_rows(&out.solutions),
+        &truth,
+        &eval_outages,
+    )
+    .unwrap();
     for (i, o) in report.outages.iter().enumerate() {
         let m = o.metrics.as_ref().expect("outage evaluated");
-        eprintln!("RAV4-like outage {}: RMSE {:.2} m, max {:.2} m", i + 1, m.rmse_2d_m, m.max_2d_m);
-        assert!(m.max_2d_m <= 2.0, "outage {} max {:.2} m > 2 m", i + 1, m.max_2d_m);
+        eprintln!(
+            "RAV4-like outage {}: RMSE {:.2} m, max {:.2} m",
+            i + 1,
+            m.rmse_2d_m,
+            m.max_2d_m
+        );
+        assert!(
+            m.max_2d_m <= 2.0,
+            "outage {} max {:.2} m > 2 m",
+            i + 1,
+            m.max_2d_m
+        );
     }
     let g = report.with_gnss.as_ref().unwrap();
-    eprintln!("RAV4-like while GNSS: RMSE {:.2} m, max {:.2} m", g.rmse_2d_m, g.max_2d_m);
-    assert!(g.rmse_2d_m <= 1.0, "while-GNSS RMSE {:.2} m > 1 m", g.rmse_2d_m);
+    eprintln!(
+        "RAV4-like while GNSS: RMSE {:.2} m, max {:.2} m",
+        g.rmse_2d_m, g.max_2d_m
+    );
+    assert!(
+        g.rmse_2d_m <= 1.0,
+        "while-GNSS RMSE {:.2} m > 1 m",
+        g.rmse_2d_m
+    );
 }

@@ -45,8 +45,13 @@ fn vcan_or_skip() -> Option<()> {
         if !Path::new("/sys/class/net").join(i).exists() {
             if guest {
                 // In the VM a missing interface is a failure; try to create it first.
-                let ok = sh(&format!("ip link add dev {i} type vcan && ip link set up {i}"));
-                assert!(ok, "VCAN_VM_GUEST=1 but {i} is missing and cannot be created");
+                let ok = sh(&format!(
+                    "ip link add dev {i} type vcan && ip link set up {i}"
+                ));
+                assert!(
+                    ok,
+                    "VCAN_VM_GUEST=1 but {i} is missing and cannot be created"
+                );
             } else {
                 eprintln!("SKIPPED: no {i} on this machine (run tests/vm/run-vcan-tests.sh)");
                 return None;
@@ -57,11 +62,18 @@ fn vcan_or_skip() -> Option<()> {
 }
 
 fn sh(cmd: &str) -> bool {
-    Command::new("sh").arg("-c").arg(cmd).status().map(|s| s.success()).unwrap_or(false)
+    Command::new("sh")
+        .arg("-c")
+        .arg(cmd)
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
 }
 
 fn canav_bin() -> PathBuf {
-    std::env::var_os("CANAV_BIN").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_canav")))
+    std::env::var_os("CANAV_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_canav")))
 }
 
 /// The test drive: (candump log, NMEA log, vehicle profile, profile bus name played on vcan0).
@@ -78,7 +90,11 @@ fn find_drive() -> Drive {
         let mut v: Vec<PathBuf> = fs::read_dir(&dir)
             .ok()?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| exts.iter().any(|x| n.ends_with(x))))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| exts.iter().any(|x| n.ends_with(x)))
+            })
             .collect();
         v.sort();
         v.into_iter().next()
@@ -95,7 +111,12 @@ fn find_drive() -> Drive {
         .map(PathBuf::from)
         .unwrap_or_else(|| crate_dir().join("config/vehicles/reference.toml"));
     let bus = std::env::var("CANAV_VCAN_BUS").unwrap_or_else(|_| "can0".into());
-    Drive { can_log, nmea_log, vehicle, bus }
+    Drive {
+        can_log,
+        nmea_log,
+        vehicle,
+        bus,
+    }
 }
 
 /// Writes the first `seconds` of `bus` traffic as a candump file; returns (path, frames, t0).
@@ -183,7 +204,10 @@ impl Service {
             .stderr(f)
             .spawn()
             .unwrap();
-        let s = Service { child, log: log.to_owned() };
+        let s = Service {
+            child,
+            log: log.to_owned(),
+        };
         s.wait_metrics("metrics endpoint", |_| true);
         s
     }
@@ -208,7 +232,10 @@ impl Service {
                 }
             }
             if t0.elapsed() > Duration::from_secs(60) {
-                panic!("timed out waiting for {what}; canav log:\n{}", fs::read_to_string(&self.log).unwrap_or_default());
+                panic!(
+                    "timed out waiting for {what}; canav log:\n{}",
+                    fs::read_to_string(&self.log).unwrap_or_default()
+                );
             }
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -248,7 +275,10 @@ fn stop_child(mut c: Child) {
 }
 
 fn unix_now() -> f64 {
-    SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).unwrap().as_secs_f64()
+    SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
 }
 
 /// First capture line of `iface`: its timestamp (polls the file while candump writes it).
@@ -258,7 +288,9 @@ fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64
         if let Ok(f) = fs::File::open(path) {
             for line in std::io::BufReader::new(f).lines().map_while(Result::ok) {
                 let mut it = line.split_whitespace();
-                let (Some(ts), Some(i)) = (it.next(), it.next()) else { continue };
+                let (Some(ts), Some(i)) = (it.next(), it.next()) else {
+                    continue;
+                };
                 if i == iface {
                     return ts.trim_matches(|c| c == '(' || c == ')').parse().ok();
                 }
@@ -273,12 +305,19 @@ fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64
 fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64)> {
     let (frames, _) = read_candump_file(log).unwrap();
     let msg = dbc.message_by_name("CANAV_Position").unwrap();
-    let (ilat, ilon) = (msg.signal_index("Latitude").unwrap(), msg.signal_index("Longitude").unwrap());
+    let (ilat, ilon) = (
+        msg.signal_index("Latitude").unwrap(),
+        msg.signal_index("Longitude").unwrap(),
+    );
     frames
         .iter()
         .filter(|f| f.id == msg.id() && bus.is_none_or(|b| &*f.bus == b))
         .map(|f| {
-            (f.t, msg.decode_signal(ilat, f.data()).unwrap().unwrap(), msg.decode_signal(ilon, f.data()).unwrap().unwrap())
+            (
+                f.t,
+                msg.decode_signal(ilat, f.data()).unwrap().unwrap(),
+                msg.decode_signal(ilon, f.data()).unwrap().unwrap(),
+            )
         })
         .collect()
 }
@@ -293,7 +332,10 @@ fn dist_m(lat1: f64, lon1: f64, lat2: f64, lon2: f64) -> f64 {
 
 fn count_frames(log: &Path, iface: &str, id: Option<u32>) -> usize {
     let (frames, _) = read_candump_file(log).unwrap();
-    frames.iter().filter(|f| &*f.bus == iface && id.is_none_or(|i| f.id == i)).count()
+    frames
+        .iter()
+        .filter(|f| &*f.bus == iface && id.is_none_or(|i| f.id == i))
+        .count()
 }
 
 #[test]
@@ -304,15 +346,30 @@ fn live_gateway_on_vcan() {
     let drive = find_drive();
     let dir = tempfile::tempdir().unwrap();
     let dir = dir.path();
-    let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(30.0);
+    let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(30.0);
     let cut = dir.join("input.log");
     let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
-    let epochs: Vec<(f64, Vec<String>)> =
-        nmea_epochs(&drive.nmea_log).into_iter().filter(|(t, _)| *t >= log_t0 - 1.0 && *t < log_t0 + seconds).collect();
-    assert!(epochs.len() as f64 >= seconds * 0.5, "too few GNSS epochs in the test window: {}", epochs.len());
+    let epochs: Vec<(f64, Vec<String>)> = nmea_epochs(&drive.nmea_log)
+        .into_iter()
+        .filter(|(t, _)| *t >= log_t0 - 1.0 && *t < log_t0 + seconds)
+        .collect();
+    assert!(
+        epochs.len() as f64 >= seconds * 0.5,
+        "too few GNSS epochs in the test window: {}",
+        epochs.len()
+    );
     let nmea_cut = dir.join("input.nmea");
-    fs::write(&nmea_cut, epochs.iter().flat_map(|(_, l)| l.iter().map(|x| format!("{x}\r\n"))).collect::<String>())
-        .unwrap();
+    fs::write(
+        &nmea_cut,
+        epochs
+            .iter()
+            .flat_map(|(_, l)| l.iter().map(|x| format!("{x}\r\n")))
+            .collect::<String>(),
+    )
+    .unwrap();
     let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
 
     // Reference: the same input through `canav replay --can-out`.
@@ -333,7 +390,11 @@ fn live_gateway_on_vcan() {
         .unwrap();
     assert!(st.success(), "canav replay failed");
     let reference = positions(&dbc, &replay_out, None);
-    assert!(reference.len() as f64 > seconds * 5.0, "replay produced only {} positions", reference.len());
+    assert!(
+        reference.len() as f64 > seconds * 5.0,
+        "replay produced only {} positions",
+        reference.len()
+    );
 
     // ---- Phase 1: live run over the same input.
     let mut pty = Pty::open().unwrap();
@@ -353,7 +414,8 @@ fn live_gateway_on_vcan() {
         .spawn()
         .expect("canplayer (can-utils) not found");
     // GNSS paced on the replay's own clock: offset = first replayed frame's kernel time − log t0.
-    let first_rx = first_capture_time(&capture, "vcan0", Duration::from_secs(10)).expect("no frame seen on vcan0");
+    let first_rx = first_capture_time(&capture, "vcan0", Duration::from_secs(10))
+        .expect("no frame seen on vcan0");
     let offset = first_rx - log_t0;
     for (t, lines) in &epochs {
         let due = t + offset;
@@ -372,21 +434,48 @@ fn live_gateway_on_vcan() {
     stop_child(dump);
 
     let played = count_frames(&capture, "vcan0", None);
-    assert_eq!(played, n_frames, "candump saw {played} of {n_frames} replayed frames");
-    let rx = sample(&m, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
-    assert_eq!(rx as usize, n_frames, "canav counted {rx} frames, canplayer sent {n_frames}");
-    let decoded = sample(&m, &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
-    assert!(decoded > 0.9 * n_frames as f64, "only {decoded} of {n_frames} frames decoded");
+    assert_eq!(
+        played, n_frames,
+        "candump saw {played} of {n_frames} replayed frames"
+    );
+    let rx = sample(
+        &m,
+        &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap();
+    assert_eq!(
+        rx as usize, n_frames,
+        "canav counted {rx} frames, canplayer sent {n_frames}"
+    );
+    let decoded = sample(
+        &m,
+        &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap_or(0.0);
+    assert!(
+        decoded > 0.9 * n_frames as f64,
+        "only {decoded} of {n_frames} frames decoded"
+    );
     let tx_live = count_frames(&capture, "vcan1", None);
     let tx_metric = sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap();
-    assert_eq!(tx_metric as usize, tx_live, "tx metric vs frames seen on vcan1");
+    assert_eq!(
+        tx_metric as usize, tx_live,
+        "tx metric vs frames seen on vcan1"
+    );
     assert!(sample(&m, "canav_loop_latency_seconds_count").unwrap() > 0.0);
 
     // Live positions vs replay positions on the replay's time base (live t − offset),
     // interpolating the live track linearly to each reference epoch.
-    let live: Vec<(f64, f64, f64)> =
-        positions(&dbc, &capture, Some("vcan1")).into_iter().map(|(t, a, b)| (t - offset, a, b)).collect();
-    assert!(live.len() as f64 > 0.8 * reference.len() as f64, "live {} vs replay {} positions", live.len(), reference.len());
+    let live: Vec<(f64, f64, f64)> = positions(&dbc, &capture, Some("vcan1"))
+        .into_iter()
+        .map(|(t, a, b)| (t - offset, a, b))
+        .collect();
+    assert!(
+        live.len() as f64 > 0.8 * reference.len() as f64,
+        "live {} vs replay {} positions",
+        live.len(),
+        reference.len()
+    );
     let mut errs = Vec::new();
     for &(t, lat, lon) in &reference {
         let i = live.partition_point(|p| p.0 <= t);
@@ -401,18 +490,29 @@ fn live_gateway_on_vcan() {
         let (la, lo) = (a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2));
         errs.push(dist_m(lat, lon, la, lo));
     }
-    assert!(errs.len() as f64 > 0.8 * reference.len() as f64, "only {} comparable epochs", errs.len());
+    assert!(
+        errs.len() as f64 > 0.8 * reference.len() as f64,
+        "only {} comparable epochs",
+        errs.len()
+    );
     errs.sort_by(f64::total_cmp);
     let med = errs[errs.len() / 2];
     let p95 = errs[errs.len() * 95 / 100];
     let max = *errs.last().unwrap();
     eprintln!("live vs replay position difference: median {med:.3} m, p95 {p95:.3} m, max {max:.3} m over {} epochs", errs.len());
-    assert!(med < 0.25 && p95 < 1.0 && max < 3.0, "live and replay positions differ: median {med} p95 {p95} max {max}");
+    assert!(
+        med < 0.25 && p95 < 1.0 && max < 3.0,
+        "live and replay positions differ: median {med} p95 {p95} max {max}"
+    );
 
     // ---- Phase 2: vcan0 deleted and recreated while frames flow.
     let capture2 = dir.join("capture-2.log");
     let dump2 = spawn_candump(&["-L", "vcan1"], &capture2);
-    let reopens0 = sample(&m, &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
+    let reopens0 = sample(
+        &m,
+        &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap_or(0.0);
     let loop_player = || {
         Command::new("canplayer")
             .args(["-l", "i", "-I"])
@@ -430,34 +530,63 @@ fn live_gateway_on_vcan() {
     });
     stop_child(p); // canplayer exits by itself on ENODEV; make sure
     std::thread::sleep(Duration::from_secs(1));
-    assert!(sh("ip link add dev vcan0 type vcan && ip link set up vcan0"), "recreate vcan0");
+    assert!(
+        sh("ip link add dev vcan0 type vcan && ip link set up vcan0"),
+        "recreate vcan0"
+    );
     let t_back = unix_now();
     let m2 = svc.wait_metrics("vcan0 reopened", |m| {
         sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(1.0)
-            && sample(m, &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0) > reopens0
+            && sample(
+                m,
+                &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus),
+            )
+            .unwrap_or(0.0)
+                > reopens0
     });
-    let rx_before = sample(&m2, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
+    let rx_before = sample(
+        &m2,
+        &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap();
     let p = loop_player();
     std::thread::sleep(Duration::from_secs(4));
     stop_child(p);
     std::thread::sleep(Duration::from_millis(500));
     let m3 = svc.metrics().unwrap();
     stop_child(dump2);
-    let rx_after = sample(&m3, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
-    assert!(rx_after > rx_before + 100.0, "no frames received after vcan0 came back ({rx_before} -> {rx_after})");
-    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1")).into_iter().filter(|p| p.0 > t_back + 0.5).collect();
-    assert!(after.len() >= 10, "only {} position frames published after vcan0 came back", after.len());
+    let rx_after = sample(
+        &m3,
+        &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap();
+    assert!(
+        rx_after > rx_before + 100.0,
+        "no frames received after vcan0 came back ({rx_before} -> {rx_after})"
+    );
+    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1"))
+        .into_iter()
+        .filter(|p| p.0 > t_back + 0.5)
+        .collect();
+    assert!(
+        after.len() >= 10,
+        "only {} position frames published after vcan0 came back",
+        after.len()
+    );
 
     // ---- Phase 3: graceful stop saves state; a restart restores it.
     let st = svc.stop();
     assert!(st.success(), "canav exited with {st:?} on SIGTERM");
     let state_file = dir.join("state/nav.json");
-    let saved: serde_json::Value = serde_json::from_str(&fs::read_to_string(&state_file).unwrap()).unwrap();
+    let saved: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&state_file).unwrap()).unwrap();
     assert_eq!(saved["format"], "canav-state");
     let svc = Service::start(&cfg, &dir.join("canav-2.log"));
     let capture3 = dir.join("capture-3.log");
     let dump3 = spawn_candump(&["-L", "vcan1"], &capture3);
-    let m = svc.wait_metrics("state restored", |m| sample(m, "canav_state_restored") == Some(1.0));
+    let m = svc.wait_metrics("state restored", |m| {
+        sample(m, "canav_state_restored") == Some(1.0)
+    });
     assert_eq!(sample(&m, "canav_state_restored"), Some(1.0));
     std::thread::sleep(Duration::from_millis(800));
     stop_child(dump3);
@@ -469,7 +598,10 @@ fn live_gateway_on_vcan() {
         .filter(|f| f.id == status.id())
         .filter_map(|f| status.decode_signal(bit, f.data()).ok().flatten())
         .collect();
-    assert!(!flags.is_empty() && flags.iter().all(|&v| v == 1.0), "HealthStateRestored on the bus: {flags:?}");
+    assert!(
+        !flags.is_empty() && flags.iter().all(|&v| v == 1.0),
+        "HealthStateRestored on the bus: {flags:?}"
+    );
     let st = svc.stop();
     assert!(st.success());
 }

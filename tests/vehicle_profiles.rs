@@ -35,11 +35,15 @@ fn every_shipped_profile_resolves_against_its_dbcs() {
         if path.extension().and_then(|e| e.to_str()) != Some("toml") {
             continue;
         }
-        let profile = VehicleProfile::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let profile =
+            VehicleProfile::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         VehicleDecoder::new(&profile).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         n += 1;
     }
-    assert!(n >= 3, "expected the RAV4, Honda and reference profiles, found {n}");
+    assert!(
+        n >= 3,
+        "expected the RAV4, Honda and reference profiles, found {n}"
+    );
 }
 
 #[test]
@@ -63,8 +67,13 @@ fn garbage_profiles_are_clear_errors() {
         ),
     ];
     for (text, want) in cases {
-        let err = VehicleProfile::parse(text, &base).expect_err(text).to_string();
-        assert!(err.contains(want), "profile {text:?}: error {err:?} should mention {want:?}");
+        let err = VehicleProfile::parse(text, &base)
+            .expect_err(text)
+            .to_string();
+        assert!(
+            err.contains(want),
+            "profile {text:?}: error {err:?} should mention {want:?}"
+        );
     }
     // Resolution errors: a signal or message the DBC does not have, a unit canav cannot convert.
     let resolve_cases: &[(&str, &str)] = &[
@@ -77,8 +86,14 @@ fn garbage_profiles_are_clear_errors() {
             "[vehicle]\nname='x'\n[[bus]]\nname='can0'\ndbc='../../dbc/opendbc/toyota_rav4_2017_pt_generated.dbc'\n[vehicle_speed]\nbus='can0'\n{sig}\n"
         );
         let p = VehicleProfile::parse(&text, &base).unwrap();
-        let err = VehicleDecoder::new(&p).err().expect("must fail").to_string();
-        assert!(err.contains(want), "{sig}: error {err:?} should mention {want:?}");
+        let err = VehicleDecoder::new(&p)
+            .err()
+            .expect("must fail")
+            .to_string();
+        assert!(
+            err.contains(want),
+            "{sig}: error {err:?} should mention {want:?}"
+        );
     }
 }
 
@@ -96,17 +111,29 @@ fn decode_all(profile: &Path, log: &Path) -> (Vec<Event>, VehicleDecoder) {
 
 #[test]
 fn honda_civic_log_decodes_with_physical_conventions() {
-    let Some(log) = shared_file("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log") else {
+    let Some(log) = shared_file("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
+    else {
         eprintln!("SKIPPED: Honda Civic candump log not found (set CANAV_SHARED)");
         return;
     };
-    let (events, dec) = decode_all(&root().join("config/vehicles/honda_civic_hatchback_2017.toml"), &log);
+    let (events, dec) = decode_all(
+        &root().join("config/vehicles/honda_civic_hatchback_2017.toml"),
+        &log,
+    );
     let st = dec.stats();
     let bus = &st.buses["can0"];
     // Counts from cantools on the same log (tests/data/cantools/honda_real_stats.json): 28,835
     // frames of which 16,032 have an id the DBC defines.
-    assert_eq!((bus.frames, bus.decoded, bus.unknown_id), (28_835, 16_032, 12_803), "{bus:?}");
-    assert_eq!(bus.rejected.values().sum::<u64>(), 0, "no Honda frame should be rejected: {bus:?}");
+    assert_eq!(
+        (bus.frames, bus.decoded, bus.unknown_id),
+        (28_835, 16_032, 12_803),
+        "{bus:?}"
+    );
+    assert_eq!(
+        bus.rejected.values().sum::<u64>(),
+        0,
+        "no Honda frame should be rejected: {bus:?}"
+    );
     // Events are time-ordered.
     assert!(events.windows(2).all(|w| w[0].t <= w[1].t));
 
@@ -119,12 +146,21 @@ fn honda_civic_log_decodes_with_physical_conventions() {
         match &e.m {
             Measurement::WheelSpeeds(w) => {
                 wheels += 1;
-                let w: Vec<f64> = w.iter().map(|x| x.expect("all four wheels mapped")).collect();
+                let w: Vec<f64> = w
+                    .iter()
+                    .map(|x| x.expect("all four wheels mapped"))
+                    .collect();
                 let mean = w.iter().sum::<f64>() / 4.0;
                 max_speed = max_speed.max(mean);
-                assert!(w.iter().all(|x| (0.0..=15.0 / 3.6).contains(x)), "wheel speeds 0-15 km/h: {w:?}");
+                assert!(
+                    w.iter().all(|x| (0.0..=15.0 / 3.6).contains(x)),
+                    "wheel speeds 0-15 km/h: {w:?}"
+                );
                 if mean > 1.0 {
-                    assert!(w.iter().all(|x| (x - mean).abs() < 1.5 / 3.6), "wheels consistent: {w:?}");
+                    assert!(
+                        w.iter().all(|x| (x - mean).abs() < 1.5 / 3.6),
+                        "wheels consistent: {w:?}"
+                    );
                 }
                 v_od = mean;
             }
@@ -144,6 +180,12 @@ fn honda_civic_log_decodes_with_physical_conventions() {
     assert!(wheels > 700, "{wheels} wheel-speed events");
     assert!(max_speed > 2.0, "the car drives: max {max_speed} m/s");
     eprintln!("honda: lateral-accel sign agreement {agree}/{total}");
-    assert!(total >= 20, "the drive has turns: {total} samples with |v*omega| > 0.3");
-    assert!(agree as f64 >= 0.8 * total as f64, "lateral accel sign vs -v*omega: {agree}/{total}");
+    assert!(
+        total >= 20,
+        "the drive has turns: {total} samples with |v*omega| > 0.3"
+    );
+    assert!(
+        agree as f64 >= 0.8 * total as f64,
+        "lateral accel sign vs -v*omega: {agree}/{total}"
+    );
 }

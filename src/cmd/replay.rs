@@ -48,17 +48,34 @@ pub fn run(args: Args) -> Result<()> {
     if args.vehicle.is_none() && args.can.is_empty() && args.nmea.is_none() {
         return demo(args.out.as_deref());
     }
-    let Some(vehicle) = &args.vehicle else { bail!("--vehicle PROFILE.toml is required (or give no arguments for the demo)") };
+    let Some(vehicle) = &args.vehicle else {
+        bail!("--vehicle PROFILE.toml is required (or give no arguments for the demo)")
+    };
     if args.can.is_empty() {
         bail!("at least one --can CANDUMP log is required");
     }
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out/replay"));
-    let system = SystemKind::parse(&args.system).with_context(|| format!("unknown --system '{}'", args.system))?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/replay"));
+    let system = SystemKind::parse(&args.system)
+        .with_context(|| format!("unknown --system '{}'", args.system))?;
     let mut nav = load_nav_config(args.nav_config.as_deref())?;
     nav.system = system;
-    let outages = args.outages.iter().map(|s| Outage::parse(s)).collect::<Result<Vec<_>, _>>()?;
+    let outages = args
+        .outages
+        .iter()
+        .map(|s| Outage::parse(s))
+        .collect::<Result<Vec<_>, _>>()?;
     let profile = VehicleProfile::from_file(vehicle)?;
-    let input = ReplayInput { profile, can_logs: args.can.clone(), nmea: args.nmea.clone(), nmea_date: args.date, outages, nav };
+    let input = ReplayInput {
+        profile,
+        can_logs: args.can.clone(),
+        nmea: args.nmea.clone(),
+        nmea_date: args.date,
+        outages,
+        nav,
+    };
     let result = replay_to_dir(&input, &out, args.can_out.as_deref())?;
     print_summary(&result, &out);
     Ok(())
@@ -68,20 +85,28 @@ fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {
     match path {
         None => Ok(NavConfig::default()),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("{} is not a valid navigator config", p.display()))
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("{} is not a valid navigator config", p.display()))
         }
     }
 }
 
 /// Runs one replay with a progress bar on a terminal and writes the outputs into `out`.
-pub fn replay_to_dir(input: &ReplayInput, out: &Path, can_out: Option<&Path>) -> Result<ReplayOutput> {
+pub fn replay_to_dir(
+    input: &ReplayInput,
+    out: &Path,
+    can_out: Option<&Path>,
+) -> Result<ReplayOutput> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bar = std::io::stderr().is_terminal().then(|| {
         let b = indicatif::ProgressBar::new(1);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} replay [{bar:40}] {bytes}/{total_bytes} {bytes_per_sec} eta {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{spinner} replay [{bar:40}] {bytes}/{total_bytes} {bytes_per_sec} eta {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b
     });
@@ -89,16 +114,12 @@ pub fn replay_to_dir(input: &ReplayInput, out: &Path, can_out: Option<&Path>) ->
         Some(p) => Some(CanOutWriter::create(p)?),
         None => None,
     });
-    let result = run_replay(
-        input,
-        &mut can_writer,
-        |done, total| {
-            if let Some(b) = &bar {
-                b.set_length(total.max(1));
-                b.set_position(done);
-            }
-        },
-    )?;
+    let result = run_replay(input, &mut can_writer, |done, total| {
+        if let Some(b) = &bar {
+            b.set_length(total.max(1));
+            b.set_position(done);
+        }
+    })?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -106,12 +127,15 @@ pub fn replay_to_dir(input: &ReplayInput, out: &Path, can_out: Option<&Path>) ->
         w.finish()?;
     }
     let csv_path = out.join("solution.csv");
-    let mut w = BufWriter::new(File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?);
+    let mut w = BufWriter::new(
+        File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?,
+    );
     write_solution_csv(&mut w, &result.solutions)?;
     w.flush()?;
     let summary_path = out.join("summary.json");
     let json = serde_json::to_string_pretty(&result.summary)?;
-    std::fs::write(&summary_path, json + "\n").with_context(|| format!("writing {}", summary_path.display()))?;
+    std::fs::write(&summary_path, json + "\n")
+        .with_context(|| format!("writing {}", summary_path.display()))?;
     Ok(result)
 }
 
@@ -119,17 +143,32 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
     let s = &r.summary;
     for (bus, b) in &s.decoder.buses {
         let rejected: u64 = b.rejected.values().sum();
-        eprintln!("{bus}: {} frames, {} decoded, {} unknown id, {rejected} rejected", b.frames, b.decoded, b.unknown_id);
+        eprintln!(
+            "{bus}: {} frames, {} decoded, {} unknown id, {rejected} rejected",
+            b.frames, b.decoded, b.unknown_id
+        );
     }
     if s.decoder.unknown_bus_frames > 0 {
-        eprintln!("{} frames on buses the profile does not declare", s.decoder.unknown_bus_frames);
+        eprintln!(
+            "{} frames on buses the profile does not declare",
+            s.decoder.unknown_bus_frames
+        );
     }
     if let Some(note) = &s.gnss.note {
         eprintln!("GNSS: {note}");
     } else {
-        eprintln!("GNSS: {} epochs read, {} used, {} removed by outages", s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages);
+        eprintln!(
+            "GNSS: {} epochs read, {} used, {} removed by outages",
+            s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages
+        );
     }
-    eprintln!("{} solutions ({}) in {:.2} s -> {}", s.solutions, s.system, s.run_time_s, out.display());
+    eprintln!(
+        "{} solutions ({}) in {:.2} s -> {}",
+        s.solutions,
+        s.system,
+        s.run_time_s,
+        out.display()
+    );
 }
 
 /// Writes canav's own output frames (the same ones `canav run` transmits) to a candump log.
@@ -144,12 +183,20 @@ struct CanOutWriter {
 impl CanOutWriter {
     fn create(path: &Path) -> Result<Self> {
         let dbc_path = repo_file("dbc/canav.dbc");
-        let dbc = canav::dbc::Dbc::from_file(&dbc_path).with_context(|| format!("loading {} for --can-out", dbc_path.display()))?;
+        let dbc = canav::dbc::Dbc::from_file(&dbc_path)
+            .with_context(|| format!("loading {} for --can-out", dbc_path.display()))?;
         let out = canav::canout::CanOutput::new(dbc, canav::canout::CanOutConfig::default())?;
-        let w = BufWriter::new(File::create(path).with_context(|| format!("creating {}", path.display()))?);
-        Ok(Self { path: path.to_path_buf(), w, out, frames: Vec::new(), error: None })
+        let w = BufWriter::new(
+            File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        Ok(Self {
+            path: path.to_path_buf(),
+            w,
+            out,
+            frames: Vec::new(),
+            error: None,
+        })
     }
-
 }
 
 /// The replay's sink: the optional CAN output.
@@ -182,7 +229,9 @@ impl CanOutWriter {
         if let Some(e) = self.error.take() {
             return Err(e).with_context(|| format!("writing {}", self.path.display()));
         }
-        self.w.flush().with_context(|| format!("writing {}", self.path.display()))
+        self.w
+            .flush()
+            .with_context(|| format!("writing {}", self.path.display()))
     }
 }
 
@@ -190,19 +239,34 @@ impl CanOutWriter {
 fn demo(out: Option<&Path>) -> Result<()> {
     let root = sample_root()?;
     let sample = root.join("data/sample");
-    let out = out.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("out/sample"));
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("out/sample"));
     let profile = VehicleProfile::from_file(&root.join("config/vehicles/reference.toml"))?;
     let outages = canav::sim::eval::read_outages(&sample)?;
-    eprintln!("canav demo: replaying the bundled sample drive ({}), outages: {}", sample.display(), outages.len());
+    eprintln!(
+        "canav demo: replaying the bundled sample drive ({}), outages: {}",
+        sample.display(),
+        outages.len()
+    );
     let mut solutions = Vec::new();
     for system in [SystemKind::RissGnss, SystemKind::MagRissGnss] {
-        let nav = NavConfig { system, ..NavConfig::default() };
+        let nav = NavConfig {
+            system,
+            ..NavConfig::default()
+        };
         let input = ReplayInput {
             profile: profile.clone(),
             can_logs: vec![sample.join("can.candump.log")],
             nmea: Some(sample.join("gnss.nmea")),
             nmea_date: None,
-            outages: outages.iter().map(|o| Outage { start_unix: o.start_unix, duration_s: o.duration_s }).collect(),
+            outages: outages
+                .iter()
+                .map(|o| Outage {
+                    start_unix: o.start_unix,
+                    duration_s: o.duration_s,
+                })
+                .collect(),
             nav,
         };
         let dir = out.join(system.as_str());
@@ -229,7 +293,10 @@ fn repo_file(rel: &str) -> PathBuf {
 
 /// The repository root: the current directory when it holds the sample, else the build's.
 fn sample_root() -> Result<PathBuf> {
-    for root in [PathBuf::from("."), PathBuf::from(env!("CARGO_MANIFEST_DIR"))] {
+    for root in [
+        PathBuf::from("."),
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+    ] {
         if root.join("data/sample/can.candump.log").exists() {
             return Ok(root);
         }

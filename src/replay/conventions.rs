@@ -57,7 +57,11 @@ pub struct ConventionReport {
 
 fn verdict(agree: u64, total: u64, min: u64) -> SignVerdict {
     if total < min {
-        return SignVerdict { samples: total, agreement: (total > 0).then(|| agree as f64 / total as f64), verdict: "not enough data".into() };
+        return SignVerdict {
+            samples: total,
+            agreement: (total > 0).then(|| agree as f64 / total as f64),
+            verdict: "not enough data".into(),
+        };
     }
     let a = agree as f64 / total as f64;
     let v = if a >= 0.8 {
@@ -67,14 +71,21 @@ fn verdict(agree: u64, total: u64, min: u64) -> SignVerdict {
     } else {
         "unclear"
     };
-    SignVerdict { samples: total, agreement: Some(a), verdict: v.into() }
+    SignVerdict {
+        samples: total,
+        agreement: Some(a),
+        verdict: v.into(),
+    }
 }
 
 impl ConventionCheck {
     pub fn observe(&mut self, ev: &Event) {
         match &ev.m {
             Measurement::WheelSpeeds(w) => {
-                let (s, n) = w.iter().flatten().fold((0.0, 0), |(s, n), v| (s + v, n + 1));
+                let (s, n) = w
+                    .iter()
+                    .flatten()
+                    .fold((0.0, 0), |(s, n), v| (s + v, n + 1));
                 if n > 0 {
                     self.v_od = Some(s / n as f64);
                 }
@@ -98,7 +109,11 @@ impl ConventionCheck {
             }
             Measurement::Gnss(fix) => {
                 let course = match (fix.course_deg, fix.speed_mps) {
-                    (Some(c), Some(s)) if s > MIN_COURSE_SPEED_MPS && fix.mode != crate::gnss::FixMode::NoFix => c.to_radians(),
+                    (Some(c), Some(s))
+                        if s > MIN_COURSE_SPEED_MPS && fix.mode != crate::gnss::FixMode::NoFix =>
+                    {
+                        c.to_radians()
+                    }
                     _ => {
                         self.last_course = None;
                         self.reset_yaw();
@@ -107,21 +122,21 @@ impl ConventionCheck {
                 };
                 // Course is differenced over at least 1 s: at 10 Hz the per-epoch course
                 // noise would otherwise swamp the turn rate.
-                match self.last_course {
-                    Some((t0, c0)) => {
-                        let dt = fix.t_unix - t0;
-                        if dt < COURSE_WINDOW_S {
-                            return;
-                        }
-                        if dt <= 3.0 * COURSE_WINDOW_S && self.yaw_n > 0 {
-                            let d = (course - c0 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-                            let course_rate = d / dt;
-                            if course_rate.abs() > MIN_TURN_RPS {
-                                self.yaw_pairs.push((self.yaw_sum / self.yaw_n as f64, -course_rate));
-                            }
+                if let Some((t0, c0)) = self.last_course {
+                    let dt = fix.t_unix - t0;
+                    if dt < COURSE_WINDOW_S {
+                        return;
+                    }
+                    if dt <= 3.0 * COURSE_WINDOW_S && self.yaw_n > 0 {
+                        let d = (course - c0 + std::f64::consts::PI)
+                            .rem_euclid(std::f64::consts::TAU)
+                            - std::f64::consts::PI;
+                        let course_rate = d / dt;
+                        if course_rate.abs() > MIN_TURN_RPS {
+                            self.yaw_pairs
+                                .push((self.yaw_sum / self.yaw_n as f64, -course_rate));
                         }
                     }
-                    None => {}
                 }
                 self.last_course = Some((fix.t_unix, course));
                 self.reset_yaw();
@@ -136,8 +151,15 @@ impl ConventionCheck {
     }
 
     pub fn report(&self) -> ConventionReport {
-        let agree = self.yaw_pairs.iter().filter(|(w, e)| w.signum() == e.signum()).count() as u64;
-        let (sxy, sxx) = self.yaw_pairs.iter().fold((0.0, 0.0), |(sxy, sxx), (w, e)| (sxy + w * e, sxx + e * e));
+        let agree = self
+            .yaw_pairs
+            .iter()
+            .filter(|(w, e)| w.signum() == e.signum())
+            .count() as u64;
+        let (sxy, sxx) = self
+            .yaw_pairs
+            .iter()
+            .fold((0.0, 0.0), |(sxy, sxx), (w, e)| (sxy + w * e, sxx + e * e));
         ConventionReport {
             yaw_rate_sign: verdict(agree, self.yaw_pairs.len() as u64, 5),
             yaw_rate_scale: (self.yaw_pairs.len() >= 5 && sxx > 0.0).then(|| sxy / sxx),
@@ -185,9 +207,18 @@ mod tests {
             c.observe(&fix(t, (350.0 - 10.0 * t).rem_euclid(360.0)));
             for j in 0..10 {
                 let tj = t + 0.1 * j as f64;
-                c.observe(&Event { t: tj, m: Measurement::WheelSpeeds([Some(10.0); 4]) });
-                c.observe(&Event { t: tj, m: Measurement::YawRate(yaw_sign * w) });
-                c.observe(&Event { t: tj, m: Measurement::AccelLat(lat_sign * -10.0 * w) });
+                c.observe(&Event {
+                    t: tj,
+                    m: Measurement::WheelSpeeds([Some(10.0); 4]),
+                });
+                c.observe(&Event {
+                    t: tj,
+                    m: Measurement::YawRate(yaw_sign * w),
+                });
+                c.observe(&Event {
+                    t: tj,
+                    m: Measurement::AccelLat(lat_sign * -10.0 * w),
+                });
             }
         }
         c.report()

@@ -46,15 +46,29 @@ impl FrameMerger {
         let mut sources = Vec::with_capacity(paths.len());
         let mut total_bytes = 0;
         for path in paths {
-            let file = File::open(path).map_err(|source| ReplayError::Candump { path: path.clone(), source })?;
+            let file = File::open(path).map_err(|source| ReplayError::Candump {
+                path: path.clone(),
+                source,
+            })?;
             total_bytes += file.metadata().map(|m| m.len()).unwrap_or(0);
             let count = Rc::new(Cell::new(0));
-            let counting = Counting { inner: file, count: count.clone() };
+            let counting = Counting {
+                inner: file,
+                count: count.clone(),
+            };
             let mut reader = CandumpReader::new(BufReader::with_capacity(1 << 16, counting));
             let pending = reader.next_frame();
-            sources.push(Source { path: path.clone(), reader, pending, count });
+            sources.push(Source {
+                path: path.clone(),
+                reader,
+                pending,
+                count,
+            });
         }
-        Ok(Self { sources, total_bytes })
+        Ok(Self {
+            sources,
+            total_bytes,
+        })
     }
 
     /// The next frame in time order across all logs.
@@ -62,7 +76,12 @@ impl FrameMerger {
         let mut best: Option<usize> = None;
         for (i, s) in self.sources.iter().enumerate() {
             if let Some(f) = &s.pending {
-                if best.is_none_or(|b| f.t < self.sources[b].pending.as_ref().map_or(f64::INFINITY, |p| p.t)) {
+                if best.is_none_or(|b| {
+                    f.t < self.sources[b]
+                        .pending
+                        .as_ref()
+                        .map_or(f64::INFINITY, |p| p.t)
+                }) {
                     best = Some(i);
                 }
             }

@@ -40,7 +40,10 @@ impl Outage {
         if !start_unix.is_finite() || !duration_s.is_finite() || duration_s <= 0.0 {
             return Err(bad());
         }
-        Ok(Self { start_unix, duration_s })
+        Ok(Self {
+            start_unix,
+            duration_s,
+        })
     }
 
     pub fn contains(&self, t: f64) -> bool {
@@ -63,13 +66,19 @@ pub enum ReplayError {
     #[error("{0}")]
     Vehicle(#[from] VehicleError),
     #[error("cannot read CAN log {path}: {source}")]
-    Candump { path: PathBuf, source: std::io::Error },
+    Candump {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot read NMEA log {path}: {msg}")]
     Nmea { path: PathBuf, msg: String },
     #[error("bad --outage '{0}': expected START_UNIX:SECONDS with SECONDS > 0")]
     Outage(String),
     #[error("cannot write {path}: {source}")]
-    Write { path: PathBuf, source: std::io::Error },
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// GNSS bookkeeping of a replay.
@@ -161,15 +170,20 @@ pub fn run_replay(
     let mut gnss = GnssSummary::default();
     let fixes: Vec<GnssFix> = match &input.nmea {
         Some(path) => {
-            let (fixes, stats) = crate::gnss::log::read_nmea_file(path, input.nmea_date).map_err(|e| ReplayError::Nmea {
-                path: path.clone(),
-                msg: e.to_string(),
-            })?;
+            let (fixes, stats) =
+                crate::gnss::log::read_nmea_file(path, input.nmea_date).map_err(|e| {
+                    ReplayError::Nmea {
+                        path: path.clone(),
+                        msg: e.to_string(),
+                    }
+                })?;
             gnss.log = Some(path.display().to_string());
             gnss.fixes_read = fixes.len() as u64;
             gnss.nmea = Some(stats);
             if fixes.is_empty() {
-                gnss.note = Some("the NMEA log produced no GNSS epochs: the navigator cannot initialize".into());
+                gnss.note = Some(
+                    "the NMEA log produced no GNSS epochs: the navigator cannot initialize".into(),
+                );
             }
             fixes
         }
@@ -188,7 +202,11 @@ pub fn run_replay(
     let (mut t_first, mut t_last) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut n_frames = 0u64;
 
-    let mut feed = |ev: &Event, nav: &mut Navigator, conventions: &mut ConventionCheck, solutions: &mut Vec<Solution>, sols: &mut Vec<Solution>| {
+    let mut feed = |ev: &Event,
+                    nav: &mut Navigator,
+                    conventions: &mut ConventionCheck,
+                    solutions: &mut Vec<Solution>,
+                    sols: &mut Vec<Solution>| {
         conventions.observe(ev);
         sink.event(ev);
         sols.clear();
@@ -201,7 +219,7 @@ pub fn run_replay(
 
     while let Some(frame) = merger.next_frame() {
         n_frames += 1;
-        if n_frames % 65_536 == 0 {
+        if n_frames.is_multiple_of(65_536) {
             progress(merger.bytes_read(), merger.total_bytes());
         }
         t_first = t_first.min(frame.t);
@@ -241,7 +259,11 @@ pub fn run_replay(
         solutions: solutions.len() as u64,
         conventions: conventions.report(),
         run_time_s: started.elapsed().as_secs_f64(),
-        span_s: if t_last >= t_first { t_last - t_first } else { 0.0 },
+        span_s: if t_last >= t_first {
+            t_last - t_first
+        } else {
+            0.0
+        },
     };
     Ok(ReplayOutput { solutions, summary })
 }
@@ -252,6 +274,8 @@ fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Opti
         return None;
     }
     gnss.fixes_used += 1;
-    Some(Event { t: fix.t_unix, m: Measurement::Gnss(fix.clone()) })
+    Some(Event {
+        t: fix.t_unix,
+        m: Measurement::Gnss(fix.clone()),
+    })
 }
-

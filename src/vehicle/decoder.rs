@@ -96,12 +96,26 @@ impl Lin {
 
 #[derive(Debug, Clone)]
 enum Route {
-    Scalar { kind: ScalarKind, lin: Lin },
-    Wheels { lins: [Option<Lin>; 4], differential_track_m: Option<f64> },
-    Mag { axes: [Lin; 3] },
-    Compass { lin: Lin, is_true: bool },
+    Scalar {
+        kind: ScalarKind,
+        lin: Lin,
+    },
+    Wheels {
+        lins: [Option<Lin>; 4],
+        differential_track_m: Option<f64>,
+    },
+    Mag {
+        axes: [Lin; 3],
+    },
+    Compass {
+        lin: Lin,
+        is_true: bool,
+    },
     RadarTrack(Box<RadarRoute>),
-    RadarScore { slot: u16, lin: Lin },
+    RadarScore {
+        slot: u16,
+        lin: Lin,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -171,7 +185,12 @@ impl VehicleDecoder {
             last_t: f64::NEG_INFINITY,
         };
         dec.resolve(profile)?;
-        dec.radar.last_slot = profile.radar.as_ref().and_then(|r| r.slots).map(|s| s[1]).unwrap_or(0);
+        dec.radar.last_slot = profile
+            .radar
+            .as_ref()
+            .and_then(|r| r.slots)
+            .map(|s| s[1])
+            .unwrap_or(0);
         Ok(dec)
     }
 
@@ -183,17 +202,30 @@ impl VehicleDecoder {
     }
 
     /// Resolves `message`.`signal` on `bus` with the dimension's SI factor, sign and scale.
-    fn lin(&self, bus: usize, message: &str, signal: &str, unit: Option<&str>, dim: Dimension, gain: f64, offset: f64) -> Result<(usize, Lin), VehicleError> {
+    fn lin(
+        &self,
+        bus: usize,
+        message: &str,
+        signal: &str,
+        unit: Option<&str>,
+        dim: Dimension,
+        (gain, offset): (f64, f64),
+    ) -> Result<(usize, Lin), VehicleError> {
         let dbc = &self.buses[bus].dbc;
         let msg_idx = dbc
             .messages()
             .iter()
             .position(|m| m.name() == message)
-            .ok_or_else(|| VehicleError::Invalid(format!("message '{message}' is not in the DBC of bus '{}'", self.buses[bus].name)))?;
+            .ok_or_else(|| {
+                VehicleError::Invalid(format!(
+                    "message '{message}' is not in the DBC of bus '{}'",
+                    self.buses[bus].name
+                ))
+            })?;
         let msg = &dbc.messages()[msg_idx];
-        let sig = msg
-            .signal_index(signal)
-            .ok_or_else(|| VehicleError::Invalid(format!("signal '{signal}' is not in message '{message}'")))?;
+        let sig = msg.signal_index(signal).ok_or_else(|| {
+            VehicleError::Invalid(format!("signal '{signal}' is not in message '{message}'"))
+        })?;
         let declared = msg.signals()[sig].unit();
         let u = unit.unwrap_or(declared);
         let f = si_factor(u, dim).ok_or_else(|| {
@@ -201,12 +233,26 @@ impl VehicleDecoder {
                 "{message}.{signal}: unit '{u}' is not a known {dim:?} unit (set `unit = \"...\"` in the profile)"
             ))
         })?;
-        Ok((msg_idx, Lin { sig, gain: f * gain, offset }))
+        Ok((
+            msg_idx,
+            Lin {
+                sig,
+                gain: f * gain,
+                offset,
+            },
+        ))
     }
 
     fn lin_map(&self, s: &SignalMap, dim: Dimension) -> Result<(usize, usize, Lin), VehicleError> {
         let bus = self.bus_index(&s.bus)?;
-        let (msg, lin) = self.lin(bus, &s.message, &s.signal, s.unit.as_deref(), dim, s.sign * s.scale, s.offset)?;
+        let (msg, lin) = self.lin(
+            bus,
+            &s.message,
+            &s.signal,
+            s.unit.as_deref(),
+            dim,
+            (s.sign * s.scale, s.offset),
+        )?;
         Ok((bus, msg, lin))
     }
 
@@ -214,7 +260,11 @@ impl VehicleDecoder {
         let b = &mut self.buses[bus];
         let m = &b.dbc.messages()[msg_idx];
         let key = (m.id(), m.extended());
-        b.routes.entry(key).or_insert_with(|| (msg_idx, Vec::new())).1.push(route);
+        b.routes
+            .entry(key)
+            .or_insert_with(|| (msg_idx, Vec::new()))
+            .1
+            .push(route);
     }
 
     fn resolve(&mut self, p: &VehicleProfile) -> Result<(), VehicleError> {
@@ -244,7 +294,14 @@ impl VehicleDecoder {
             let mut msg_idx = None;
             for (i, name) in [&w.fl, &w.fr, &w.rl, &w.rr].into_iter().enumerate() {
                 if let Some(name) = name {
-                    let (m, lin) = self.lin(bus, &w.message, name, w.unit.as_deref(), Dimension::Speed, w.scale, 0.0)?;
+                    let (m, lin) = self.lin(
+                        bus,
+                        &w.message,
+                        name,
+                        w.unit.as_deref(),
+                        Dimension::Speed,
+                        (w.scale, 0.0),
+                    )?;
                     msg_idx = Some(m);
                     lins[i] = Some(lin);
                 }
@@ -254,7 +311,14 @@ impl VehicleDecoder {
                 _ => None,
             };
             if let Some(m) = msg_idx {
-                self.add_route(bus, m, Route::Wheels { lins, differential_track_m });
+                self.add_route(
+                    bus,
+                    m,
+                    Route::Wheels {
+                        lins,
+                        differential_track_m,
+                    },
+                );
             }
         }
         if let Some(mag) = &p.magnetometer {
@@ -262,13 +326,22 @@ impl VehicleDecoder {
             let (by, my, ly) = self.lin_map(&mag.y, Dimension::Magnetic)?;
             let (bz, mz, lz) = self.lin_map(&mag.z, Dimension::Magnetic)?;
             if (bx, mx) != (by, my) || (bx, mx) != (bz, mz) {
-                return Err(VehicleError::Invalid("magnetometer: x, y and z must come from one message".into()));
+                return Err(VehicleError::Invalid(
+                    "magnetometer: x, y and z must come from one message".into(),
+                ));
             }
             self.add_route(bx, mx, Route::Mag { axes: [lx, ly, lz] });
         }
         if let Some(c) = &p.compass {
             let (bus, msg, lin) = self.lin_map(&c.signal, Dimension::Angle)?;
-            self.add_route(bus, msg, Route::Compass { lin, is_true: c.is_true });
+            self.add_route(
+                bus,
+                msg,
+                Route::Compass {
+                    lin,
+                    is_true: c.is_true,
+                },
+            );
         }
         if let Some(r) = &p.radar {
             let bus = self.bus_index(&r.bus)?;
@@ -278,28 +351,54 @@ impl VehicleDecoder {
             };
             for slot in slots {
                 let name = r.message.replace("{i}", &slot.to_string());
-                let (m, range) = self.lin(bus, &name, &r.range, None, Dimension::Length, 1.0, 0.0)?;
+                let (m, range) =
+                    self.lin(bus, &name, &r.range, None, Dimension::Length, (1.0, 0.0))?;
                 let slot_lin = match &r.slot_signal {
-                    Some(s) => Some(self.lin(bus, &name, s, None, Dimension::Unitless, 1.0, 0.0)?.1),
+                    Some(s) => Some(
+                        self.lin(bus, &name, s, None, Dimension::Unitless, (1.0, 0.0))?
+                            .1,
+                    ),
                     None => None,
                 };
-                let (_, lateral) = self.lin(bus, &name, &r.lateral, None, Dimension::Length, r.lateral_sign, 0.0)?;
+                let (_, lateral) = self.lin(
+                    bus,
+                    &name,
+                    &r.lateral,
+                    None,
+                    Dimension::Length,
+                    (r.lateral_sign, 0.0),
+                )?;
                 let rel_speed = match &r.rel_speed {
-                    Some(s) => Some(self.lin(bus, &name, s, None, Dimension::Speed, 1.0, 0.0)?.1),
+                    Some(s) => Some(
+                        self.lin(bus, &name, s, None, Dimension::Speed, (1.0, 0.0))?
+                            .1,
+                    ),
                     None => None,
                 };
                 let valid = match &r.valid {
-                    Some(s) => Some((self.lin(bus, &name, s, None, Dimension::Unitless, 1.0, 0.0)?.1, r.valid_value)),
+                    Some(s) => Some((
+                        self.lin(bus, &name, s, None, Dimension::Unitless, (1.0, 0.0))?
+                            .1,
+                        r.valid_value,
+                    )),
                     None => None,
                 };
                 let new_track = match &r.new_track {
-                    Some(s) => Some(self.lin(bus, &name, s, None, Dimension::Unitless, 1.0, 0.0)?.1),
+                    Some(s) => Some(
+                        self.lin(bus, &name, s, None, Dimension::Unitless, (1.0, 0.0))?
+                            .1,
+                    ),
                     None => None,
                 };
                 let mut score = None;
                 if let Some(s) = &r.score {
-                    let sname = r.score_message.as_deref().unwrap_or(&r.message).replace("{i}", &slot.to_string());
-                    let (m2, lin) = self.lin(bus, &sname, s, None, Dimension::Unitless, 1.0, 0.0)?;
+                    let sname = r
+                        .score_message
+                        .as_deref()
+                        .unwrap_or(&r.message)
+                        .replace("{i}", &slot.to_string());
+                    let (m2, lin) =
+                        self.lin(bus, &sname, s, None, Dimension::Unitless, (1.0, 0.0))?;
                     if m2 == m {
                         score = Some(lin);
                     } else {
@@ -309,7 +408,17 @@ impl VehicleDecoder {
                 self.add_route(
                     bus,
                     m,
-                    Route::RadarTrack(Box::new(RadarRoute { slot, slot_lin, range, lateral, rel_speed, valid, new_track, score, max_range_m: r.max_range_m })),
+                    Route::RadarTrack(Box::new(RadarRoute {
+                        slot,
+                        slot_lin,
+                        range,
+                        lateral,
+                        rel_speed,
+                        valid,
+                        new_track,
+                        score,
+                        max_range_m: r.max_range_m,
+                    })),
                 );
             }
         }
@@ -331,7 +440,11 @@ impl VehicleDecoder {
     /// Unknown buses and ids are counted; frames that fail to decode or give implausible values
     /// are counted by reason and produce nothing. Never panics on frame content.
     pub fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
-        let Some(bi) = self.buses.iter().position(|b| Arc::ptr_eq(&b.name, &frame.bus) || *b.name == *frame.bus) else {
+        let Some(bi) = self
+            .buses
+            .iter()
+            .position(|b| Arc::ptr_eq(&b.name, &frame.bus) || *b.name == *frame.bus)
+        else {
             self.stats.unknown_bus_frames += 1;
             return;
         };
@@ -375,13 +488,18 @@ impl VehicleDecoder {
                     Ok(None) => {}
                     Err(e) => error = Some(e),
                 },
-                Route::Wheels { lins, differential_track_m } => {
+                Route::Wheels {
+                    lins,
+                    differential_track_m,
+                } => {
                     let mut w = [None; 4];
                     let mut bad = false;
                     for (i, lin) in lins.iter().enumerate() {
                         if let Some(lin) = lin {
                             match lin.apply(msg, data) {
-                                Ok(Some(v)) if (-1.0..=MAX_SPEED_MPS).contains(&v) => w[i] = Some(v.max(0.0)),
+                                Ok(Some(v)) if (-1.0..=MAX_SPEED_MPS).contains(&v) => {
+                                    w[i] = Some(v.max(0.0))
+                                }
                                 Ok(Some(_)) => bad = true,
                                 Ok(None) => {}
                                 Err(e) => error = Some(e),
@@ -394,9 +512,15 @@ impl VehicleDecoder {
                         // ω = (v_RR − v_RL)/track: the outer wheel runs faster; a left turn
                         // (positive yaw) has the right wheel outside.
                         if let (Some(tw), Some(rl), Some(rr)) = (differential_track_m, w[2], w[3]) {
-                            produced.push(Event { t, m: Measurement::YawRate((rr - rl) / tw) });
+                            produced.push(Event {
+                                t,
+                                m: Measurement::YawRate((rr - rl) / tw),
+                            });
                         }
-                        produced.push(Event { t, m: Measurement::WheelSpeeds(w) });
+                        produced.push(Event {
+                            t,
+                            m: Measurement::WheelSpeeds(w),
+                        });
                     }
                 }
                 Route::Mag { axes } => {
@@ -413,13 +537,26 @@ impl VehicleDecoder {
                         }
                     }
                     if ok {
-                        produced.push(Event { t, m: Measurement::Magnetometer { x: v[0], y: v[1], z: v[2] } });
+                        produced.push(Event {
+                            t,
+                            m: Measurement::Magnetometer {
+                                x: v[0],
+                                y: v[1],
+                                z: v[2],
+                            },
+                        });
                     }
                 }
                 Route::Compass { lin, is_true } => match lin.apply(msg, data) {
                     Ok(Some(h)) => {
                         let heading_rad = h.rem_euclid(std::f64::consts::TAU);
-                        produced.push(Event { t, m: Measurement::CompassHeading { heading_rad, is_true: *is_true } });
+                        produced.push(Event {
+                            t,
+                            m: Measurement::CompassHeading {
+                                heading_rad,
+                                is_true: *is_true,
+                            },
+                        });
                     }
                     Ok(None) => {}
                     Err(e) => error = Some(e),
@@ -428,13 +565,18 @@ impl VehicleDecoder {
                     let slot = match &r.slot_lin {
                         None => Ok(r.slot),
                         Some(l) => match l.apply(msg, data) {
-                            Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => Ok(v.round() as u16),
+                            Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => {
+                                Ok(v.round() as u16)
+                            }
                             Ok(_) => Err("radar slot out of range".to_string()),
                             Err(e) => Err(e),
                         },
                     };
-                    match slot.and_then(|slot| decode_track(r, slot, msg, data).map(|d| (slot, d))) {
-                        Ok((slot, Some((target, is_new)))) => radar_tracks.push((slot, target, is_new)),
+                    match slot.and_then(|slot| decode_track(r, slot, msg, data).map(|d| (slot, d)))
+                    {
+                        Ok((slot, Some((target, is_new)))) => {
+                            radar_tracks.push((slot, target, is_new))
+                        }
                         Ok((slot, None)) => radar_tracks.push((slot, empty_target(slot), true)),
                         Err(e) => error = Some(e),
                     }
@@ -470,7 +612,10 @@ impl VehicleDecoder {
                 self.radar.pending.push(target);
             } else {
                 // Keep the slot as seen so the cycle boundary logic still works.
-                self.radar.pending.push(RadarTarget { valid: false, ..target });
+                self.radar.pending.push(RadarTarget {
+                    valid: false,
+                    ..target
+                });
             }
             self.radar.t_last = t;
             if slot == self.radar.last_slot {
@@ -493,7 +638,13 @@ impl VehicleDecoder {
         }
         let targets: Vec<RadarTarget> = self.radar.pending.drain(..).filter(|p| p.valid).collect();
         let t = self.radar.t_last;
-        self.emit(Event { t, m: Measurement::Radar(targets) }, out);
+        self.emit(
+            Event {
+                t,
+                m: Measurement::Radar(targets),
+            },
+            out,
+        );
     }
 
     fn emit(&mut self, mut e: Event, out: &mut Vec<Event>) {
@@ -515,25 +666,41 @@ impl VehicleDecoder {
 
     fn bus_stats(&mut self, name: &str) -> &mut BusStats {
         if !self.stats.buses.contains_key(name) {
-            self.stats.buses.insert(name.to_string(), BusStats::default());
+            self.stats
+                .buses
+                .insert(name.to_string(), BusStats::default());
         }
         self.stats.buses.get_mut(name).expect("inserted above")
     }
 }
 
 fn empty_target(slot: u16) -> RadarTarget {
-    RadarTarget { id: slot, range_m: 0.0, lateral_m: 0.0, rel_speed_mps: None, valid: false, score: None }
+    RadarTarget {
+        id: slot,
+        range_m: 0.0,
+        lateral_m: 0.0,
+        rel_speed_mps: None,
+        valid: false,
+        score: None,
+    }
 }
 
 /// Decodes one track message; `Ok(None)` when the slot is empty (invalid or no-object marker).
-fn decode_track(r: &RadarRoute, slot: u16, msg: &Message, data: &[u8]) -> Result<Option<(RadarTarget, bool)>, String> {
+fn decode_track(
+    r: &RadarRoute,
+    slot: u16,
+    msg: &Message,
+    data: &[u8],
+) -> Result<Option<(RadarTarget, bool)>, String> {
     if let Some((lin, want)) = &r.valid {
         match lin.apply(msg, data)? {
             Some(v) if (v - want).abs() < 0.5 => {}
             _ => return Ok(None),
         }
     }
-    let Some(range_m) = r.range.apply(msg, data)? else { return Ok(None) };
+    let Some(range_m) = r.range.apply(msg, data)? else {
+        return Ok(None);
+    };
     if range_m <= 0.0 || r.max_range_m.is_some_and(|m| range_m >= m) {
         return Ok(None);
     }
@@ -550,7 +717,17 @@ fn decode_track(r: &RadarRoute, slot: u16, msg: &Message, data: &[u8]) -> Result
         Some(l) => l.apply(msg, data)?,
         None => None,
     };
-    Ok(Some((RadarTarget { id: slot, range_m, lateral_m, rel_speed_mps, valid: true, score }, is_new)))
+    Ok(Some((
+        RadarTarget {
+            id: slot,
+            range_m,
+            lateral_m,
+            rel_speed_mps,
+            valid: true,
+            score,
+        },
+        is_new,
+    )))
 }
 
 /// Short stable name of a measurement kind (for counters).

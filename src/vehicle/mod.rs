@@ -19,11 +19,20 @@ pub use profile::{
 #[derive(Debug, thiserror::Error)]
 pub enum VehicleError {
     #[error("cannot read vehicle profile {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("vehicle profile {path} is not valid TOML: {source}")]
-    Toml { path: PathBuf, source: Box<toml::de::Error> },
+    Toml {
+        path: PathBuf,
+        source: Box<toml::de::Error>,
+    },
     #[error("vehicle profile: {0}")]
     Invalid(String),
     #[error("cannot load DBC {path}: {source}")]
-    Dbc { path: PathBuf, source: crate::dbc::DbcError },
+    Dbc {
+        path: PathBuf,
+        source: crate::dbc::DbcError,
+    },
 }

@@ -104,7 +104,9 @@ pub enum YawRateMap {
     Signal(SignalMap),
     /// ω = (v_RR − v_RL) / track_width for cars whose DBC has no yaw-rate signal. Uses the mapped
     /// rear wheel speeds and `vehicle.track_width_m`.
-    WheelDifferential { from: WheelDifferential },
+    WheelDifferential {
+        from: WheelDifferential,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -230,41 +232,63 @@ impl VehicleProfile {
             refs.push(("accel_lat", s));
         }
         if let Some(m) = &self.magnetometer {
-            refs.extend([("magnetometer.x", &m.x), ("magnetometer.y", &m.y), ("magnetometer.z", &m.z)]);
+            refs.extend([
+                ("magnetometer.x", &m.x),
+                ("magnetometer.y", &m.y),
+                ("magnetometer.z", &m.z),
+            ]);
         }
         if let Some(c) = &self.compass {
             refs.push(("compass", &c.signal));
         }
         for (what, s) in refs {
             if !has_bus(&s.bus) {
-                return bad(format!("{what}: bus '{}' is not declared in [[bus]]", s.bus));
+                return bad(format!(
+                    "{what}: bus '{}' is not declared in [[bus]]",
+                    s.bus
+                ));
             }
             if !(s.sign == 1.0 || s.sign == -1.0) {
                 return bad(format!("{what}: sign must be 1 or -1, not {}", s.sign));
             }
             if !s.scale.is_finite() || s.scale == 0.0 || !s.offset.is_finite() {
-                return bad(format!("{what}: scale must be finite and non-zero, offset finite"));
+                return bad(format!(
+                    "{what}: scale must be finite and non-zero, offset finite"
+                ));
             }
         }
         if let Some(w) = &self.wheel_speeds {
             if !has_bus(&w.bus) {
-                return bad(format!("wheel_speeds: bus '{}' is not declared in [[bus]]", w.bus));
+                return bad(format!(
+                    "wheel_speeds: bus '{}' is not declared in [[bus]]",
+                    w.bus
+                ));
             }
             if [&w.fl, &w.fr, &w.rl, &w.rr].iter().all(|s| s.is_none()) {
                 return bad("wheel_speeds: map at least one of fl, fr, rl, rr".into());
             }
             if !(w.scale.is_finite() && w.scale > 0.5 && w.scale < 2.0) {
-                return bad(format!("wheel_speeds: scale {} is not a plausible tyre correction", w.scale));
+                return bad(format!(
+                    "wheel_speeds: scale {} is not a plausible tyre correction",
+                    w.scale
+                ));
             }
         }
         if let Some(YawRateMap::WheelDifferential { .. }) = &self.yaw_rate {
             let w = self.wheel_speeds.as_ref();
             if w.is_none_or(|w| w.rl.is_none() || w.rr.is_none()) {
-                return bad("yaw_rate from wheel_differential needs wheel_speeds.rl and .rr".into());
+                return bad(
+                    "yaw_rate from wheel_differential needs wheel_speeds.rl and .rr".into(),
+                );
             }
             match self.vehicle.track_width_m {
                 Some(tw) if tw.is_finite() && tw > 0.5 && tw < 3.0 => {}
-                _ => return bad("yaw_rate from wheel_differential needs vehicle.track_width_m (0.5..3 m)".into()),
+                _ => {
+                    return bad(
+                        "yaw_rate from wheel_differential needs vehicle.track_width_m (0.5..3 m)"
+                            .into(),
+                    )
+                }
             }
         }
         if self.wheel_speeds.is_none() && self.vehicle_speed.is_none() {
@@ -279,7 +303,9 @@ impl VehicleProfile {
                 return bad("radar: `{i}` in message needs slots = [first, last]".into());
             }
             if templated && r.slot_signal.is_some() {
-                return bad("radar: use either `{i}` message names or slot_signal, not both".into());
+                return bad(
+                    "radar: use either `{i}` message names or slot_signal, not both".into(),
+                );
             }
             if !templated && r.slot_signal.is_none() && r.slots.is_some() {
                 return bad("radar: slots needs `{i}` in message or a slot_signal".into());

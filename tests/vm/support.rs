@@ -24,7 +24,15 @@ impl Pty {
         let (mut m, mut s) = (0, 0);
         // SAFETY: openpty writes two fds into the out-pointers; the NULL name/termios/winsize
         // arguments are allowed.
-        let rc = unsafe { libc::openpty(&mut m, &mut s, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+        let rc = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut s,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
         if rc != 0 {
             return Err(std::io::Error::last_os_error());
         }
@@ -33,7 +41,11 @@ impl Pty {
         if name.is_null() {
             return Err(std::io::Error::last_os_error());
         }
-        let slave_path = PathBuf::from(unsafe { CStr::from_ptr(name) }.to_string_lossy().into_owned());
+        let slave_path = PathBuf::from(
+            unsafe { CStr::from_ptr(name) }
+                .to_string_lossy()
+                .into_owned(),
+        );
         // SAFETY: both fds were just returned by openpty and are owned by nobody else.
         let (master, slave) = unsafe { (File::from_raw_fd(m), File::from_raw_fd(s)) };
         // Raw mode on the slave so CR/LF arrive unchanged even before the service sets it.
@@ -43,7 +55,11 @@ impl Pty {
             libc::cfmakeraw(&mut tio);
             libc::tcsetattr(s, libc::TCSANOW, &tio);
         }
-        Ok(Pty { master, _slave: slave, slave_path })
+        Ok(Pty {
+            master,
+            _slave: slave,
+            slave_path,
+        })
     }
 
     pub fn write_line(&mut self, line: &str) -> std::io::Result<()> {
@@ -93,11 +109,21 @@ pub fn epoch(sod: f64, lat: f64, lon: f64) -> [String; 2] {
 pub fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, String)> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
     s.set_read_timeout(Some(Duration::from_secs(10)))?;
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")?;
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )?;
     let mut resp = String::new();
     s.read_to_string(&mut resp)?;
-    let status = resp.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    let body = resp.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    let status = resp
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = resp
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_string())
+        .unwrap_or_default();
     Ok((status, body))
 }
 
