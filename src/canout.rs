@@ -54,7 +54,13 @@ pub enum CanOutError {
     UnknownOverride(String),
     #[error("output message {0} must be a classic frame of at most 8 bytes")]
     BadSize(&'static str),
+    #[error("output DBC: {0}")]
+    Dbc(String),
 }
+
+/// `dbc/canav.dbc` as shipped (the file stays the reference for receivers; this copy makes
+/// `replay --can-out` independent of the working directory).
+pub const CANAV_DBC: &str = include_str!("../dbc/canav.dbc");
 
 /// Health bits of CANAV_Status (bit i = signal at start bit 40+i).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -280,6 +286,13 @@ impl CanOutput {
         })
     }
 
+    /// The output with the `dbc/canav.dbc` compiled into the binary and default settings (bus
+    /// `can1`, default rates), as `canav replay --can-out` uses it.
+    pub fn from_default_dbc() -> Result<Self, CanOutError> {
+        let dbc = Dbc::parse(CANAV_DBC).map_err(|e| CanOutError::Dbc(e.to_string()))?;
+        Self::new(dbc, CanOutConfig::default())
+    }
+
     /// (message name, id, extended) of every output message, in DBC-kind order.
     pub fn message_ids(&self) -> Vec<(&'static str, u32, bool)> {
         self.slots.iter().map(|s| (s.name, s.id, s.extended)).collect()
@@ -350,6 +363,11 @@ impl CanOutput {
             mode = NavMode::DeadReckoning;
         }
         OutputStatus { mode, system, gnss_age_s, outage_s, health }
+    }
+
+    /// Same as [`CanOutput::push`] (the name the replay uses).
+    pub fn push_solution(&mut self, sol: &Solution, out: &mut Vec<CanFrame>) {
+        self.push(sol, out)
     }
 
     /// Appends the frames due at `sol.t`.

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use canav::bus::CanFrame;
 use canav::config::ServiceConfig;
 use canav::nav::{Event, Measurement, NavMode, Solution, SystemKind};
-use canav::service::pipeline::{ErrorCount, FrameDecoder, NavEngine, UpdateCount};
+use canav::service::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use canav::service::{self, Parts};
 use serde::{Deserialize, Serialize};
 use support::{declared_families, epoch, http_get, sample, Pty};
@@ -66,7 +66,7 @@ impl NavEngine for EchoNav {
 struct NoFrames;
 impl FrameDecoder for NoFrames {
     fn decode(&mut self, _f: &CanFrame, _out: &mut Vec<Event>) {}
-    fn error_counts(&self, out: &mut Vec<ErrorCount>) {
+    fn counts(&self, out: &mut Vec<BusCounts>) {
         out.clear();
     }
 }

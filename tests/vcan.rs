@@ -19,6 +19,8 @@
 
 #[path = "vm/support.rs"]
 mod support;
+#[path = "vm/drive.rs"]
+mod drive;
 
 use std::fs;
 use std::io::{BufRead, Write};
@@ -72,8 +74,15 @@ struct Drive {
     bus: String,
 }
 
-fn find_drive() -> Drive {
+/// The sample drive when present, else a generated one written into `tmp`.
+fn find_drive(tmp: &Path, seconds: f64) -> Drive {
     let dir = crate_dir().join("data/sample");
+    let have_sample = dir.join("can.candump.log").exists() && dir.join("gnss.nmea").exists();
+    if std::env::var_os("CANAV_VCAN_CAN_LOG").is_none() && !have_sample {
+        let (can_log, nmea_log) = drive::write_drive(tmp, seconds + 5.0);
+        eprintln!("vcan test: no data/sample; using a generated {:.0} s drive", seconds + 5.0);
+        return Drive { can_log, nmea_log, vehicle: crate_dir().join("config/vehicles/reference.toml"), bus: "can0".into() };
+    }
     let pick = |exts: &[&str]| -> Option<PathBuf> {
         let mut v: Vec<PathBuf> = fs::read_dir(&dir)
             .ok()?
@@ -85,7 +94,7 @@ fn find_drive() -> Drive {
     };
     let can_log = std::env::var_os("CANAV_VCAN_CAN_LOG")
         .map(PathBuf::from)
-        .or_else(|| pick(&[".candump", "can.log"]))
+        .or_else(|| pick(&["candump.log", ".candump"]))
         .expect("no candump log in data/sample (or CANAV_VCAN_CAN_LOG)");
     let nmea_log = std::env::var_os("CANAV_VCAN_NMEA_LOG")
         .map(PathBuf::from)
@@ -301,10 +310,10 @@ fn live_gateway_on_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }
-    let drive = find_drive();
     let dir = tempfile::tempdir().unwrap();
     let dir = dir.path();
     let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(30.0);
+    let drive = find_drive(dir, seconds);
     let cut = dir.join("input.log");
     let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
     let epochs: Vec<(f64, Vec<String>)> =
@@ -472,4 +481,46 @@ fn live_gateway_on_vcan() {
     assert!(!flags.is_empty() && flags.iter().all(|&v| v == 1.0), "HealthStateRestored on the bus: {flags:?}");
     let st = svc.stop();
     assert!(st.success());
+}
+
+/// Host-side (no vcan needed): the generated drive through `canav replay --can-out`; the
+/// CANAV_Position frames must decode to a track that follows the generator's truth.
+#[test]
+fn generated_drive_replays_to_can_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let (can_log, nmea_log) = drive::write_drive(dir, 40.0);
+    let out = dir.join("can-out.log");
+    let st = Command::new(canav_bin())
+        .arg("replay")
+        .arg("--vehicle")
+        .arg(crate_dir().join("config/vehicles/reference.toml"))
+        .arg("--can")
+        .arg(&can_log)
+        .arg("--nmea")
+        .arg(&nmea_log)
+        .arg("--can-out")
+        .arg(&out)
+        .arg("--out")
+        .arg(dir.join("replay"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
+    let pos = positions(&dbc, &out, None);
+    assert!(pos.len() > 300, "{} positions for a 40 s drive at 10 Hz", pos.len());
+    // Independent expectation: the generator's GNSS fixes (truth + a few decimetres of noise).
+    let fixes = canav::gnss::read_nmea_file(&nmea_log, None).unwrap().0;
+    let mut worst: f64 = 0.0;
+    for &(t, lat, lon) in &pos {
+        let i = fixes.partition_point(|f| f.t_unix <= t);
+        if i == 0 || i >= fixes.len() {
+            continue;
+        }
+        let f = &fixes[i - 1];
+        let d = dist_m(lat, lon, f.lat_deg, f.lon_deg);
+        // Between two 10 Hz fixes the car moves at most ~1.5 m at these speeds.
+        worst = worst.max(d - 1.5);
+    }
+    assert!(worst < 3.0, "replayed positions stray {worst:.2} m beyond the GNSS track");
 }

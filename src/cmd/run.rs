@@ -1,9 +1,108 @@
-//! `canav run`.
+//! `canav run`: the live gateway (SocketCAN + serial NMEA -> navigator -> CAN + /metrics).
+//!
+//! Loads `canav.toml`, the vehicle profile and its DBCs, the output DBC and the navigator
+//! settings, checks them all before touching a socket (`--check` stops there), then runs the
+//! service on a tokio runtime until SIGINT/SIGTERM, and exits 0 after a graceful shutdown
+//! (queue drained, state saved). See `deploy/README.md`.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use canav::canout::{CanOutConfig, CanOutput};
+use canav::config::ServiceConfig;
+use canav::dbc::Dbc;
+use canav::gnss::NmeaParser;
+use canav::nav::{NavConfig, Navigator};
+use canav::service::{self, Parts};
+use canav::vehicle::{VehicleDecoder, VehicleProfile};
 
 /// Arguments of `canav run`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Service configuration (TOML; see config/canav.toml).
+    #[arg(long, short, default_value = "config/canav.toml")]
+    pub config: PathBuf,
+    /// Validate the configuration, profile and DBCs, print a summary, and exit.
+    #[arg(long)]
+    pub check: bool,
+    /// Worker threads of the runtime (the navigator runs on one; I/O tasks share the rest).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`canav run` is not available in this build yet")
+pub fn run(args: Args) -> Result<()> {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+
+    let cfg = ServiceConfig::from_file(&args.config)?;
+    let profile = VehicleProfile::from_file(&cfg.vehicle)
+        .with_context(|| format!("vehicle profile {}", cfg.vehicle.display()))?;
+    let decoder = VehicleDecoder::new(&profile).context("loading the vehicle profile's DBCs")?;
+    let nav_cfg: NavConfig =
+        toml::Value::Table(cfg.nav.clone()).try_into().context("[nav] is not a valid navigator configuration")?;
+    let dbc = Dbc::from_file(&cfg.output.dbc).with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;
+    let canout = CanOutput::new(
+        dbc,
+        CanOutConfig {
+            bus: cfg.output.iface.as_str().into(),
+            rates: cfg.output.rates,
+            ids: cfg.output.ids.clone(),
+            faults: cfg.faults,
+            system: nav_cfg.system,
+        },
+    )?;
+    let profile_buses: Vec<&str> = decoder.bus_names().collect();
+    for c in &cfg.can {
+        if !profile_buses.contains(&c.bus_name()) {
+            tracing::warn!(iface = %c.iface, bus = c.bus_name(), "the vehicle profile has no bus of this name; its frames will be counted as unknown");
+        }
+    }
+    if args.check {
+        println!("config {}: ok", args.config.display());
+        println!("  vehicle profile {} (buses: {})", cfg.vehicle.display(), profile_buses.join(", "));
+        for c in &cfg.can {
+            println!("  input {} as bus {}{}", c.iface, c.bus_name(), if c.fd { " (CAN FD)" } else { "" });
+        }
+        match &cfg.gnss {
+            Some(g) => println!("  gnss {} at {} baud", g.device.display(), g.baud),
+            None => println!("  gnss: none"),
+        }
+        if cfg.output.enabled {
+            for (name, id, ext) in canout.message_ids() {
+                println!("  output {} {name} id {id:#X}{}", cfg.output.iface, if ext { " (extended)" } else { "" });
+            }
+        } else {
+            println!("  output: disabled");
+        }
+        println!("  system {}, state dir {}, metrics http://{}", nav_cfg.system.as_str(), cfg.state.dir.display(), cfg.metrics.bind);
+        return Ok(());
+    }
+    let parser = NmeaParser::new(cfg.gnss.as_ref().and_then(|g| g.date()));
+    let nav = Navigator::new(nav_cfg);
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(args.threads.max(1))
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    rt.block_on(async {
+        let running = service::start(&cfg, Parts { nav, decoder, parser, canout: Some(canout) }).await?;
+        tracing::info!(config = %args.config.display(), "canav running");
+        service::termination_signal().await;
+        running.shutdown();
+        let summary = running.wait().await?;
+        tracing::info!(
+            frames_in = summary.frames_in,
+            solutions = summary.solutions,
+            frames_out = summary.frames_out,
+            state_saves = summary.state_saves,
+            "canav stopped"
+        );
+        anyhow::Ok(())
+    })
 }

@@ -17,7 +17,7 @@ use tokio::sync::{mpsc, watch};
 
 use super::http::Readiness;
 use super::metrics::{BusReasonLabel, FlagLabel, Metrics, UpdateLabel, UpdateResult};
-use super::pipeline::{ErrorCount, FrameDecoder, NavEngine, UpdateCount};
+use super::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use super::state::{StateError, StateStore};
 use super::{Input, OutBatch, RunSummary};
 use crate::bus::CanFrame;
@@ -44,10 +44,11 @@ pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     events: Vec<Event>,
     sols: Vec<Solution>,
     frames: Vec<CanFrame>,
-    per_bus: HashMap<Arc<str>, (Counter, Counter)>,
+    /// Last mirrored (decoded, undecodable) per bus, and errors per (bus, reason).
+    bus_seen: HashMap<String, (u64, u64)>,
     err_seen: HashMap<(String, String), u64>,
     upd_seen: HashMap<String, (u64, u64)>,
-    err_buf: Vec<ErrorCount>,
+    count_buf: Vec<BusCounts>,
     upd_buf: Vec<UpdateCount>,
     drops_seen: u64,
     out_dropped: Counter,
@@ -83,10 +84,10 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             events: Vec::new(),
             sols: Vec::new(),
             frames: Vec::new(),
-            per_bus: HashMap::new(),
+            bus_seen: HashMap::new(),
             err_seen: HashMap::new(),
             upd_seen: HashMap::new(),
-            err_buf: Vec::new(),
+            count_buf: Vec::new(),
             upd_buf: Vec::new(),
             drops_seen: 0,
             out_dropped,
@@ -169,18 +170,6 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 self.summary.frames_in += 1;
                 self.events.clear();
                 self.decoder.decode(&f, &mut self.events);
-                let (decoded, undecodable) = self.per_bus.entry(f.bus.clone()).or_insert_with(|| {
-                    let l = Metrics::bus(&f.bus);
-                    (
-                        self.metrics.can_frames_decoded.get_or_create(&l).clone(),
-                        self.metrics.can_frames_undecodable.get_or_create(&l).clone(),
-                    )
-                });
-                if self.events.is_empty() {
-                    undecodable.inc();
-                } else {
-                    decoded.inc();
-                }
                 let events = std::mem::take(&mut self.events);
                 for ev in &events {
                     self.process(ev.clone(), Some(f.t));
@@ -273,15 +262,28 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             self.send_frames(None);
         }
         // Mirror cumulative counters of the pure code into Prometheus counters (by delta).
-        self.decoder.error_counts(&mut self.err_buf);
-        for e in &self.err_buf {
-            let seen = self.err_seen.entry((e.bus.clone(), e.reason.clone())).or_insert(0);
-            if e.count > *seen {
-                self.metrics
-                    .can_decode_errors
-                    .get_or_create(&BusReasonLabel { bus: e.bus.clone(), reason: e.reason.clone() })
-                    .inc_by(e.count - *seen);
-                *seen = e.count;
+        self.decoder.counts(&mut self.count_buf);
+        for b in &self.count_buf {
+            let errors: u64 = b.errors.iter().map(|e| e.1).sum();
+            let undecodable = b.unknown_id + errors;
+            let seen = self.bus_seen.entry(b.bus.clone()).or_insert((0, 0));
+            let l = Metrics::bus(&b.bus);
+            if b.decoded > seen.0 {
+                self.metrics.can_frames_decoded.get_or_create(&l).inc_by(b.decoded - seen.0);
+            }
+            if undecodable > seen.1 {
+                self.metrics.can_frames_undecodable.get_or_create(&l).inc_by(undecodable - seen.1);
+            }
+            *seen = (b.decoded.max(seen.0), undecodable.max(seen.1));
+            for (reason, count) in b.errors.iter().map(|(r, n)| (r.as_str(), *n)).chain([("unknown_id", b.unknown_id)]) {
+                let seen = self.err_seen.entry((b.bus.clone(), reason.to_string())).or_insert(0);
+                if count > *seen {
+                    self.metrics
+                        .can_decode_errors
+                        .get_or_create(&BusReasonLabel { bus: b.bus.clone(), reason: reason.to_string() })
+                        .inc_by(count - *seen);
+                    *seen = count;
+                }
             }
         }
         self.nav.update_counts(&mut self.upd_buf);

@@ -12,12 +12,16 @@ use crate::bus::CanFrame;
 use crate::gnss::GnssFix;
 use crate::nav::{Event, Solution};
 
-/// Cumulative decode error count for one (bus, reason).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ErrorCount {
+/// Cumulative decode counts of one bus.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct BusCounts {
     pub bus: String,
-    pub reason: String,
-    pub count: u64,
+    /// Frames of messages the profile knows that decoded.
+    pub decoded: u64,
+    /// Frames whose id the profile's DBC does not define.
+    pub unknown_id: u64,
+    /// Frames that failed to decode or gave implausible values, by reason.
+    pub errors: Vec<(String, u64)>,
 }
 
 /// Cumulative accepted/rejected measurement updates for one source (gnss, mag, radar, ...).
@@ -32,8 +36,8 @@ pub struct UpdateCount {
 pub trait FrameDecoder: Send + 'static {
     /// Appends the events the frame carries (none for unknown ids / errors).
     fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>);
-    /// Cumulative error counts by bus and reason (replaced, not appended, into `out`).
-    fn error_counts(&self, out: &mut Vec<ErrorCount>);
+    /// Cumulative counts per bus (replaced, not appended, into `out`).
+    fn counts(&self, out: &mut Vec<BusCounts>);
 }
 
 /// Events -> solutions, with persistent calibration state.
@@ -82,6 +86,23 @@ impl NavEngine for crate::nav::Navigator {
                 source: source.into(),
                 accepted: st.accepted,
                 rejected: st.rejected_gate + st.rejected_invalid,
+            });
+        }
+    }
+}
+
+impl FrameDecoder for crate::vehicle::VehicleDecoder {
+    fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
+        crate::vehicle::VehicleDecoder::decode(self, frame, out)
+    }
+    fn counts(&self, out: &mut Vec<BusCounts>) {
+        out.clear();
+        for (bus, b) in &self.stats().buses {
+            out.push(BusCounts {
+                bus: bus.clone(),
+                decoded: b.decoded,
+                unknown_id: b.unknown_id,
+                errors: b.rejected.iter().map(|(r, n)| (r.clone(), *n)).collect(),
             });
         }
     }
