@@ -21,6 +21,9 @@
 //! out.set_external_health(HealthFlags::INPUT_BUS_DOWN);
 //! ```
 //!
+//! CANAV_Time (the solution epoch, 1 ms) precedes CANAV_Position at the position rate, so a
+//! receiver knows which instant a position refers to independently of bus and queue delays.
+//!
 //! Scheduling: message `k` with rate `r` Hz belongs to slot `round(t * r)`; a frame is sent when
 //! a solution falls into a new slot. Rounding (not flooring) keeps one frame per solution when
 //! the rate equals the navigator's output rate even with timestamp jitter of up to half a
@@ -166,6 +169,7 @@ pub struct OutputStatus {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
+    Time,
     Position,
     Velocity,
     HeightAttitude,
@@ -173,7 +177,9 @@ enum Kind {
     Status,
 }
 
-const KINDS: [(Kind, &str, &[&str]); 5] = [
+const KINDS: [(Kind, &str, &[&str]); 6] = [
+    // Time first: a receiver pairs it with the frames of the same solution that follow.
+    (Kind::Time, "CANAV_Time", &["SolutionTime"]),
     (Kind::Position, "CANAV_Position", &["Latitude", "Longitude"]),
     (Kind::Velocity, "CANAV_Velocity", &["VelEast", "VelNorth", "VelUp", "Heading"]),
     (Kind::HeightAttitude, "CANAV_HeightAttitude", &["Height", "Pitch", "Roll"]),
@@ -260,7 +266,7 @@ impl CanOutput {
                 None => (msg.id(), msg.extended()),
             };
             let rate_hz = match kind {
-                Kind::Position => r.position_hz,
+                Kind::Time | Kind::Position => r.position_hz,
                 Kind::Velocity => r.velocity_hz,
                 Kind::HeightAttitude => r.height_attitude_hz,
                 Kind::Accuracy => r.accuracy_hz,
@@ -415,6 +421,7 @@ impl CanOutput {
     fn emit(&mut self, i: usize, t: f64, sol: Option<&Solution>, out: &mut Vec<CanFrame>) {
         let kind = self.slots[i].kind;
         let raw: Vec<f64> = match (kind, sol) {
+            (Kind::Time, Some(s)) => vec![s.t],
             (Kind::Position, Some(s)) => vec![s.lat_deg, s.lon_deg],
             (Kind::Velocity, Some(s)) => {
                 let mut az = s.azimuth_deg.rem_euclid(360.0);
@@ -555,10 +562,12 @@ mod tests {
         out.observe(&fix_event(99.0));
         let mut frames = Vec::new();
         out.push(&sol(100.0), &mut frames);
-        assert_eq!(frames.len(), 5, "{frames:?}");
+        assert_eq!(frames.len(), 6, "{frames:?}");
+        assert_eq!(frames[0].id, 0x49F, "CANAV_Time leads its solution's frames");
         let all: BTreeMap<String, f64> = frames.iter().flat_map(|f| decode(&d, f)).collect();
         let s = sol(100.0);
         let close = |k: &str, v: f64, tol: f64| assert!((all[k] - v).abs() <= tol, "{k}: {} vs {v}", all[k]);
+        close("SolutionTime", s.t, 0.0005);
         close("Latitude", s.lat_deg, 0.5e-7);
         close("Longitude", s.lon_deg, 0.5e-7);
         close("VelEast", s.vel_e_mps, 0.005);

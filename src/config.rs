@@ -379,6 +379,16 @@ ids = { CANAV_Position = 0x18FF0100 }
     }
 
     #[test]
+    fn nav_table_reaches_the_navigator_config() {
+        let text = format!("{MINIMAL}\n[nav]\nsystem = \"mag-riss-gnss\"\n[nav.gnss]\nlatency_s = 0.0\n");
+        let cfg = ServiceConfig::parse(&text, Path::new(".")).unwrap();
+        let nav: crate::nav::NavConfig = toml::Value::Table(cfg.nav).try_into().unwrap();
+        assert_eq!(nav.system, crate::nav::SystemKind::MagRissGnss);
+        assert_eq!(nav.gnss.latency_s, 0.0);
+        assert_eq!(nav.output_rate_hz, crate::nav::NavConfig::default().output_rate_hz);
+    }
+
+    #[test]
     fn shipped_example_config_parses() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/canav.toml");
         let cfg = ServiceConfig::from_file(&path).unwrap();

@@ -278,18 +278,26 @@ fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64
     None
 }
 
-/// (t, lat, lon) of every CANAV_Position frame in a candump log.
-fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64)> {
+/// (solution epoch, lat, lon, frame time) of every CANAV_Position frame in a candump log; the
+/// epoch comes from the CANAV_Time frame that precedes it on the same bus.
+fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f64)> {
     let (frames, _) = read_candump_file(log).unwrap();
     let msg = dbc.message_by_name("CANAV_Position").unwrap();
+    let time = dbc.message_by_name("CANAV_Time").unwrap();
     let (ilat, ilon) = (msg.signal_index("Latitude").unwrap(), msg.signal_index("Longitude").unwrap());
-    frames
-        .iter()
-        .filter(|f| f.id == msg.id() && bus.is_none_or(|b| &*f.bus == b))
-        .map(|f| {
-            (f.t, msg.decode_signal(ilat, f.data()).unwrap().unwrap(), msg.decode_signal(ilon, f.data()).unwrap().unwrap())
-        })
-        .collect()
+    let itime = time.signal_index("SolutionTime").unwrap();
+    let mut epoch: Option<f64> = None;
+    let mut out = Vec::new();
+    for f in frames.iter().filter(|f| bus.is_none_or(|b| &*f.bus == b)) {
+        if f.id == time.id() {
+            epoch = time.decode_signal(itime, f.data()).unwrap();
+        } else if f.id == msg.id() {
+            let lat = msg.decode_signal(ilat, f.data()).unwrap().unwrap();
+            let lon = msg.decode_signal(ilon, f.data()).unwrap().unwrap();
+            out.push((epoch.take().expect("CANAV_Position without a preceding CANAV_Time"), lat, lon, f.t));
+        }
+    }
+    out
 }
 
 /// Horizontal distance in metres between two nearby geodetic points (local flat earth).
@@ -310,14 +318,21 @@ fn live_gateway_on_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    // Artifacts (logs, captures, configs) stay in $VCAN_VM_SCRATCH when the VM script shares
+    // one, so a failure can be inspected on the host.
+    let tmp = tempfile::tempdir().unwrap();
+    let keep = std::env::var_os("VCAN_VM_SCRATCH").map(|d| PathBuf::from(d).join("vcan-test"));
+    if let Some(k) = &keep {
+        let _ = fs::remove_dir_all(k);
+        fs::create_dir_all(k).unwrap();
+    }
+    let dir = keep.as_deref().unwrap_or(tmp.path());
     let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(30.0);
     let drive = find_drive(dir, seconds);
     let cut = dir.join("input.log");
     let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
     let epochs: Vec<(f64, Vec<String>)> =
-        nmea_epochs(&drive.nmea_log).into_iter().filter(|(t, _)| *t >= log_t0 - 1.0 && *t < log_t0 + seconds).collect();
+        nmea_epochs(&drive.nmea_log).into_iter().filter(|(t, _)| *t > log_t0 + 0.05 && *t < log_t0 + seconds).collect();
     assert!(epochs.len() as f64 >= seconds * 0.5, "too few GNSS epochs in the test window: {}", epochs.len());
     let nmea_cut = dir.join("input.nmea");
     fs::write(&nmea_cut, epochs.iter().flat_map(|(_, l)| l.iter().map(|x| format!("{x}\r\n"))).collect::<String>())
@@ -347,14 +362,16 @@ fn live_gateway_on_vcan() {
     // ---- Phase 1: live run over the same input.
     let mut pty = Pty::open().unwrap();
     let cfg = write_config(dir, &drive, &pty.slave_path);
+    // The capture starts first, so it holds every frame canav ever sends (status heartbeats
+    // begin at start-up) and every replayed frame.
+    let capture = dir.join("capture-1.log");
+    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
+    std::thread::sleep(Duration::from_millis(300)); // receiver first (see the recipe's pitfalls)
     let svc = Service::start(&cfg, &dir.join("canav-1.log"));
     svc.wait_metrics("vcan0 up and serial open", |m| {
         sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(1.0)
             && sample(m, "canav_gnss_serial_up") == Some(1.0)
     });
-    let capture = dir.join("capture-1.log");
-    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
-    std::thread::sleep(Duration::from_millis(300)); // receiver first (see the recipe's pitfalls)
     let player = Command::new("canplayer")
         .arg("-I")
         .arg(&cut)
@@ -370,14 +387,18 @@ fn live_gateway_on_vcan() {
         if wait > 0.0 {
             std::thread::sleep(Duration::from_secs_f64(wait));
         }
+        // Stamped on the live clock (a receiver synchronized with the logger), so the
+        // navigator uses the fixes' own epochs, as in the replay, not their receive time.
         for l in lines {
-            pty.write_line(l).unwrap();
+            pty.write_line(&support::restamp_nmea(l, t + offset)).unwrap();
         }
     }
     let st = player.wait_with_output().unwrap();
     assert!(st.status.success(), "canplayer failed");
     std::thread::sleep(Duration::from_millis(1500));
+    let t_scrape = unix_now();
     let m = svc.metrics().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
     stop_child(dump);
 
     let played = count_frames(&capture, "vcan0", None);
@@ -386,18 +407,41 @@ fn live_gateway_on_vcan() {
     assert_eq!(rx as usize, n_frames, "canav counted {rx} frames, canplayer sent {n_frames}");
     let decoded = sample(&m, &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
     assert!(decoded > 0.9 * n_frames as f64, "only {decoded} of {n_frames} frames decoded");
-    let tx_live = count_frames(&capture, "vcan1", None);
+    // Status heartbeats keep flowing at 10 Hz: count what was on vcan1 up to the scrape (a
+    // frame in flight at that very moment may land on either side).
+    let (cap, _) = read_candump_file(&capture).unwrap();
+    for l in m.lines().filter(|l| l.starts_with("canav_nav_updates_total") || l.starts_with("canav_nav_events_reordered")) {
+        eprintln!("live: {l}");
+    }
+    if let Ok(j) = fs::read_to_string(dir.join("replay/summary.json")) {
+        let v: serde_json::Value = serde_json::from_str(&j).unwrap();
+        eprintln!("replay: navigator gnss {} ", v["navigator"]["gnss"]);
+    }
+    let tx_live = cap.iter().filter(|f| &*f.bus == "vcan1" && f.t <= t_scrape).count() as f64;
     let tx_metric = sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap();
-    assert_eq!(tx_metric as usize, tx_live, "tx metric vs frames seen on vcan1");
+    assert!((tx_metric - tx_live).abs() <= 1.0, "tx metric {tx_metric} vs {tx_live} frames seen on vcan1");
+    let positions_live = cap.iter().filter(|f| &*f.bus == "vcan1" && f.id == 0x4A0).count();
+    eprintln!("phase 1: {n_frames} frames replayed, {tx_metric} transmitted ({positions_live} positions)");
     assert!(sample(&m, "canav_loop_latency_seconds_count").unwrap() > 0.0);
+    let q = |p| canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p).unwrap_or(f64::NAN);
+    eprintln!("loop latency frame in -> solution out on vcan: p50 {:.3} ms, p99 {:.3} ms", q(0.5) * 1e3, q(0.99) * 1e3);
 
     // Live positions vs replay positions on the replay's time base (live t − offset),
     // interpolating the live track linearly to each reference epoch.
-    let live: Vec<(f64, f64, f64)> =
-        positions(&dbc, &capture, Some("vcan1")).into_iter().map(|(t, a, b)| (t - offset, a, b)).collect();
+    let live_raw = positions(&dbc, &capture, Some("vcan1"));
+    // Age of each solution when it reached the bus (capture time - solution epoch): the
+    // loop latency seen from outside, including the navigator's output-epoch wait.
+    let mut ages: Vec<f64> = live_raw.iter().map(|p| p.3 - p.0).collect();
+    ages.sort_by(f64::total_cmp);
+    eprintln!(
+        "solution age on the bus (candump time - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
+        ages[ages.len() / 2] * 1e3,
+        ages[ages.len() * 99 / 100] * 1e3
+    );
+    let live: Vec<(f64, f64, f64)> = live_raw.iter().map(|&(t, a, b, _)| (t - offset, a, b)).collect();
     assert!(live.len() as f64 > 0.8 * reference.len() as f64, "live {} vs replay {} positions", live.len(), reference.len());
     let mut errs = Vec::new();
-    for &(t, lat, lon) in &reference {
+    for &(t, lat, lon, _) in &reference {
         let i = live.partition_point(|p| p.0 <= t);
         if i == 0 || i >= live.len() {
             continue;
@@ -454,7 +498,7 @@ fn live_gateway_on_vcan() {
     stop_child(dump2);
     let rx_after = sample(&m3, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
     assert!(rx_after > rx_before + 100.0, "no frames received after vcan0 came back ({rx_before} -> {rx_after})");
-    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1")).into_iter().filter(|p| p.0 > t_back + 0.5).collect();
+    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1")).into_iter().filter(|p| p.3 > t_back + 0.5).collect();
     assert!(after.len() >= 10, "only {} position frames published after vcan0 came back", after.len());
 
     // ---- Phase 3: graceful stop saves state; a restart restores it.
@@ -512,7 +556,7 @@ fn generated_drive_replays_to_can_out() {
     // Independent expectation: the generator's GNSS fixes (truth + a few decimetres of noise).
     let fixes = canav::gnss::read_nmea_file(&nmea_log, None).unwrap().0;
     let mut worst: f64 = 0.0;
-    for &(t, lat, lon) in &pos {
+    for &(t, lat, lon, _) in &pos {
         let i = fixes.partition_point(|f| f.t_unix <= t);
         if i == 0 || i >= fixes.len() {
             continue;

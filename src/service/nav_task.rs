@@ -1,6 +1,7 @@
 //! The navigator task: the only owner of the decoder, the navigator and the CAN output encoder.
 //!
-//! Owns the order of work on one input: decode the frame, keep event time monotonic, feed the
+//! Owns the order of work on one input: decode the frame, keep event time monotonic (GNSS
+//! epochs wait until the CAN stream reaches their receive time, at most 0.2 s), feed the
 //! events to [`CanOutput::observe`] and to the navigator (synchronously; the nav code is pure),
 //! turn the solutions into frames and hand them to the transmit task. A 100 ms wall-clock tick
 //! keeps the status message alive when no solution flows, refreshes gauges, mirrors the
@@ -29,6 +30,13 @@ pub const NAV_STATE: &str = "nav";
 
 const TICK: Duration = Duration::from_millis(100);
 
+/// Longest a GNSS epoch waits for the CAN stream to catch up with its receive time (seconds).
+/// Frames stamped before the epoch arrived may still be queued behind it; feeding the epoch
+/// first would push them out of time order. When CAN is silent the epoch goes after this.
+const GNSS_HOLD_S: f64 = 0.2;
+/// Bound on held epochs (at 20 Hz GNSS, the hold never needs more than a few).
+const GNSS_HOLD_MAX: usize = 16;
+
 pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     pub nav: N,
     pub decoder: D,
@@ -41,6 +49,7 @@ pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     pub gnss_configured: bool,
     pub state_restored: bool,
     last_t: f64,
+    held_gnss: std::collections::VecDeque<Event>,
     events: Vec<Event>,
     sols: Vec<Solution>,
     frames: Vec<CanFrame>,
@@ -81,6 +90,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             gnss_configured,
             state_restored: false,
             last_t: f64::NEG_INFINITY,
+            held_gnss: std::collections::VecDeque::new(),
             events: Vec::new(),
             sols: Vec::new(),
             frames: Vec::new(),
@@ -158,6 +168,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         while let Ok(input) = rx.try_recv() {
             self.handle(input);
         }
+        self.release_gnss(f64::INFINITY);
         self.on_tick();
         self.save_state();
         self.out_tx = None;
@@ -168,6 +179,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         match input {
             Input::Frame(f) => {
                 self.summary.frames_in += 1;
+                self.release_gnss(f.t);
                 self.events.clear();
                 self.decoder.decode(&f, &mut self.events);
                 let events = std::mem::take(&mut self.events);
@@ -176,7 +188,21 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 }
                 self.events = events;
             }
-            Input::Gnss(ev) => self.process(ev, None),
+            Input::Gnss(ev) => {
+                if self.held_gnss.len() >= GNSS_HOLD_MAX {
+                    self.release_gnss(f64::INFINITY);
+                }
+                self.held_gnss.push_back(ev);
+            }
+        }
+    }
+
+    /// Feeds held GNSS epochs received at or before `t` (the CAN stream has reached them).
+    fn release_gnss(&mut self, t: f64) {
+        while self.held_gnss.front().is_some_and(|ev| ev.t <= t) {
+            if let Some(ev) = self.held_gnss.pop_front() {
+                self.process(ev, None);
+            }
         }
     }
 
@@ -230,6 +256,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
 
     fn on_tick(&mut self) {
         let now = super::now_unix();
+        self.release_gnss(now - GNSS_HOLD_S);
         let mut ext = HealthFlags::default();
         if self.ready.inputs.iter().any(|f| !f.load(Ordering::Relaxed)) {
             ext |= HealthFlags::INPUT_BUS_DOWN;

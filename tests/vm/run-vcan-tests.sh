@@ -37,6 +37,8 @@ fi
 
 export CANAV_BIN=$CARGO_TARGET_DIR/debug/canav
 export VCAN_VM_IFACES="vcan0 vcan1"
+# The test keeps its logs and candump captures here (shared read-write with the guest).
+export VCAN_VM_SCRATCH=${VCAN_VM_SCRATCH:-$CARGO_TARGET_DIR/vcan-artifacts}
 log "booting the VM: $bin"
 bash "$here/vcan-vm.sh" "$bin" --test-threads=1 --nocapture
 rc=$?

@@ -119,3 +119,60 @@ pub fn declared_families(exposition: &str) -> Vec<String> {
         .map(str::to_string)
         .collect()
 }
+
+/// Re-stamps one NMEA sentence of the epoch whose UTC is `t_unix_new`: the time of day of
+/// GGA/RMC/GLL/GST/ZDA and the date of RMC/ZDA, keeping each field's decimals, with a fresh
+/// checksum. Other sentences are returned unchanged. Used to put a recorded log on the live
+/// clock, as a receiver synchronized with the logger would stamp it.
+pub fn restamp_nmea(line: &str, t_unix_new: f64) -> String {
+    let Some(body) = line.trim().strip_prefix('$') else { return line.to_string() };
+    let body = body.split('*').next().unwrap_or(body);
+    let mut f: Vec<String> = body.split(',').map(str::to_string).collect();
+    let kind = f[0].get(f[0].len().saturating_sub(3)..).unwrap_or("").to_string();
+    let time_field = match kind.as_str() {
+        "GGA" | "RMC" | "GST" | "ZDA" => Some(1),
+        "GLL" => Some(5),
+        _ => None,
+    };
+    let Some(ti) = time_field else { return line.to_string() };
+    if f.len() <= ti || f[ti].is_empty() {
+        return line.to_string();
+    }
+    let decimals = f[ti].split_once('.').map_or(0, |(_, d)| d.len());
+    let scale = 10f64.powi(decimals as i32);
+    let t = (t_unix_new * scale).round() / scale;
+    let Some(dt) = chrono::DateTime::from_timestamp(t.floor() as i64, ((t - t.floor()) * 1e9).round().min(999_999_999.0) as u32)
+    else {
+        return line.to_string();
+    };
+    use chrono::{Datelike, Timelike};
+    let secs = f64::from(dt.second()) + f64::from(dt.nanosecond()) * 1e-9;
+    let sec_s = if decimals > 0 {
+        format!("{:0w$.p$}", secs, w = 3 + decimals, p = decimals)
+    } else {
+        format!("{:02}", secs.round() as u32)
+    };
+    f[ti] = format!("{:02}{:02}{}", dt.hour(), dt.minute(), sec_s);
+    if kind == "RMC" && f.len() > 9 && !f[9].is_empty() {
+        f[9] = format!("{:02}{:02}{:02}", dt.day(), dt.month(), dt.year() % 100);
+    }
+    if kind == "ZDA" && f.len() > 4 {
+        f[2] = format!("{:02}", dt.day());
+        f[3] = format!("{:02}", dt.month());
+        f[4] = format!("{:04}", dt.year());
+    }
+    nmea(&f.join(","))
+}
+
+#[cfg(test)]
+mod restamp_tests {
+    #[test]
+    fn restamped_sentences_parse_to_the_new_epoch() {
+        let line = super::nmea("GPRMC,235959.95,A,4530.1020,N,07334.0380,W,10.0,45.0,311224,,,A");
+        let mut p = canav::gnss::NmeaParser::new(None);
+        let t_new = 1_800_000_000.25; // 2027-01-15 08:00:00.25 UTC
+        assert!(p.push_line(&super::restamp_nmea(&line, t_new)).is_none());
+        let fix = p.finish().unwrap();
+        assert!((fix.t_unix - t_new).abs() < 1e-6, "{}", fix.t_unix);
+    }
+}
