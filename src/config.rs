@@ -103,7 +103,7 @@ fn default_baud() -> u32 {
     9600
 }
 fn default_epoch_gap() -> f64 {
-    0.03
+    0.02
 }
 
 /// What canav transmits, where, and how often.

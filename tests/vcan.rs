@@ -151,6 +151,7 @@ bus = "{bus}"
 [gnss]
 device = "{pty}"
 baud = 115200
+epoch_gap_s = {gap}
 [output]
 iface = "vcan1"
 dbc = "{dbc}"
@@ -170,6 +171,7 @@ latency_s = 0.0
         pty = pty.display(),
         dbc = crate_dir().join("dbc/canav.dbc").display(),
         state = dir.join("state").display(),
+        gap = std::env::var("CANAV_VCAN_EPOCH_GAP").unwrap_or_else(|_| "0.02".into()),
     );
     let p = dir.join("canav.toml");
     fs::write(&p, cfg).unwrap();
@@ -242,7 +244,10 @@ impl Service {
 }
 
 fn spawn_candump(args: &[&str], out: &Path) -> Child {
+    // A 4 MiB socket buffer (root may exceed rmem_max): under software emulation candump is
+    // descheduled for long stretches and must not drop what it is there to count.
     Command::new("candump")
+        .args(["-r", "4194304"])
         .args(args)
         .stdout(fs::File::create(out).unwrap())
         .stderr(Stdio::null())
@@ -440,8 +445,16 @@ fn live_gateway_on_vcan() {
     );
     let live: Vec<(f64, f64, f64)> = live_raw.iter().map(|&(t, a, b, _)| (t - offset, a, b)).collect();
     assert!(live.len() as f64 > 0.8 * reference.len() as f64, "live {} vs replay {} positions", live.len(), reference.len());
-    let mut errs = Vec::new();
-    for &(t, lat, lon, _) in &reference {
+    // Per reference epoch: the live track interpolated to it, as a local (east, north) offset,
+    // and the reference velocity. The two runs differ by a small timing skew: the replay feeds
+    // a fix before the CAN frame of the same timestamp, so the navigator compares it with the
+    // state one IMU period old, while live fixes arrive a few ms after their epoch and meet a
+    // history that covers it. So fit one time lag tau (least squares, d = -tau * v) and require
+    // it to be within two IMU periods, and the rest of the difference to be centimetres.
+    let r = 6_371_000.0f64;
+    let mut rows = Vec::new(); // (de, dn, ve, vn)
+    for k in 0..reference.len().saturating_sub(1) {
+        let (t, lat, lon, _) = reference[k];
         let i = live.partition_point(|p| p.0 <= t);
         if i == 0 || i >= live.len() {
             continue;
@@ -452,15 +465,38 @@ fn live_gateway_on_vcan() {
         }
         let w = (t - a.0) / (b.0 - a.0);
         let (la, lo) = (a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2));
-        errs.push(dist_m(lat, lon, la, lo));
+        let coslat = lat.to_radians().cos();
+        let dn = (la - lat).to_radians() * r;
+        let de = (lo - lon).to_radians() * r * coslat;
+        let (t2, lat2, lon2, _) = reference[k + 1];
+        let vn = (lat2 - lat).to_radians() * r / (t2 - t);
+        let ve = (lon2 - lon).to_radians() * r * coslat / (t2 - t);
+        rows.push((de, dn, ve, vn));
     }
-    assert!(errs.len() as f64 > 0.8 * reference.len() as f64, "only {} comparable epochs", errs.len());
-    errs.sort_by(f64::total_cmp);
-    let med = errs[errs.len() / 2];
-    let p95 = errs[errs.len() * 95 / 100];
-    let max = *errs.last().unwrap();
-    eprintln!("live vs replay position difference: median {med:.3} m, p95 {p95:.3} m, max {max:.3} m over {} epochs", errs.len());
-    assert!(med < 0.25 && p95 < 1.0 && max < 3.0, "live and replay positions differ: median {med} p95 {p95} max {max}");
+    assert!(rows.len() as f64 > 0.8 * reference.len() as f64, "only {} comparable epochs", rows.len());
+    let (num, den) = rows.iter().fold((0.0, 0.0), |(n, d), &(de, dn, ve, vn)| (n + de * ve + dn * vn, d + ve * ve + vn * vn));
+    let tau = -num / den;
+    let pct = |mut v: Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q) as usize]
+    };
+    let raw: Vec<f64> = rows.iter().map(|&(de, dn, _, _)| de.hypot(dn)).collect();
+    let res: Vec<f64> = rows.iter().map(|&(de, dn, ve, vn)| (de + tau * ve).hypot(dn + tau * vn)).collect();
+    eprintln!(
+        "live vs replay positions over {} epochs: raw median {:.3} m, max {:.3} m; time lag {:+.1} ms; after the lag: median {:.3} m, p95 {:.3} m, max {:.3} m",
+        rows.len(),
+        pct(raw.clone(), 0.5),
+        pct(raw, 1.0),
+        tau * 1e3,
+        pct(res.clone(), 0.5),
+        pct(res.clone(), 0.95),
+        pct(res.clone(), 1.0)
+    );
+    assert!(tau.abs() < 0.045, "live and replay differ by a time lag of {:.1} ms", tau * 1e3);
+    assert!(
+        pct(res.clone(), 0.5) < 0.1 && pct(res.clone(), 0.95) < 0.3 && pct(res, 1.0) < 1.0,
+        "live and replay positions differ beyond a time lag"
+    );
 
     // ---- Phase 2: vcan0 deleted and recreated while frames flow.
     let capture2 = dir.join("capture-2.log");
