@@ -52,7 +52,10 @@ pub enum CanOutError {
     #[error("output DBC has no message {0}")]
     MissingMessage(&'static str),
     #[error("output DBC message {msg} has no signal {signal}")]
-    MissingSignal { msg: &'static str, signal: &'static str },
+    MissingSignal {
+        msg: &'static str,
+        signal: &'static str,
+    },
     #[error("output id override for unknown message {0:?}")]
     UnknownOverride(String),
     #[error("output message {0} must be a classic frame of at most 8 bytes")]
@@ -81,13 +84,25 @@ impl HealthFlags {
 
     /// (flag, DBC signal name, metric label), in bit order.
     pub const ALL: [(HealthFlags, &'static str, &'static str); 8] = [
-        (Self::WHEEL_SPEED_STALE, "HealthWheelSpeedStale", "wheel_speed_stale"),
+        (
+            Self::WHEEL_SPEED_STALE,
+            "HealthWheelSpeedStale",
+            "wheel_speed_stale",
+        ),
         (Self::GNSS_STALE, "HealthGnssStale", "gnss_stale"),
         (Self::YAW_RATE_STALE, "HealthYawRateStale", "yaw_rate_stale"),
         (Self::INPUT_BUS_DOWN, "HealthInputBusDown", "input_bus_down"),
-        (Self::GNSS_SERIAL_DOWN, "HealthGnssSerialDown", "gnss_serial_down"),
+        (
+            Self::GNSS_SERIAL_DOWN,
+            "HealthGnssSerialDown",
+            "gnss_serial_down",
+        ),
         (Self::NO_SOLUTION, "HealthNoSolution", "no_solution"),
-        (Self::STATE_RESTORED, "HealthStateRestored", "state_restored"),
+        (
+            Self::STATE_RESTORED,
+            "HealthStateRestored",
+            "state_restored",
+        ),
         (Self::INPUT_DROPS, "HealthInputDrops", "input_drops"),
     ];
 
@@ -181,9 +196,21 @@ const KINDS: [(Kind, &str, &[&str]); 6] = [
     // Time first: a receiver pairs it with the frames of the same solution that follow.
     (Kind::Time, "CANAV_Time", &["SolutionTime"]),
     (Kind::Position, "CANAV_Position", &["Latitude", "Longitude"]),
-    (Kind::Velocity, "CANAV_Velocity", &["VelEast", "VelNorth", "VelUp", "Heading"]),
-    (Kind::HeightAttitude, "CANAV_HeightAttitude", &["Height", "Pitch", "Roll"]),
-    (Kind::Accuracy, "CANAV_Accuracy", &["HorizontalStd", "GnssHdop", "GnssSats", "GnssQuality"]),
+    (
+        Kind::Velocity,
+        "CANAV_Velocity",
+        &["VelEast", "VelNorth", "VelUp", "Heading"],
+    ),
+    (
+        Kind::HeightAttitude,
+        "CANAV_HeightAttitude",
+        &["Height", "Pitch", "Roll"],
+    ),
+    (
+        Kind::Accuracy,
+        "CANAV_Accuracy",
+        &["HorizontalStd", "GnssHdop", "GnssSats", "GnssQuality"],
+    ),
     (
         Kind::Status,
         "CANAV_Status",
@@ -249,12 +276,18 @@ impl CanOutput {
         let r = cfg.rates;
         let mut slots = Vec::new();
         for (kind, name, sigs) in KINDS {
-            let msg_idx =
-                dbc.messages().iter().position(|m| m.name() == name).ok_or(CanOutError::MissingMessage(name))?;
+            let msg_idx = dbc
+                .messages()
+                .iter()
+                .position(|m| m.name() == name)
+                .ok_or(CanOutError::MissingMessage(name))?;
             let msg = &dbc.messages()[msg_idx];
             let mut signals = Vec::new();
             for s in sigs {
-                let i = msg.signal_index(s).ok_or(CanOutError::MissingSignal { msg: name, signal: s })?;
+                let i = msg.signal_index(s).ok_or(CanOutError::MissingSignal {
+                    msg: name,
+                    signal: s,
+                })?;
                 let sig = &msg.signals()[i];
                 signals.push((i, sig.min(), sig.max()));
             }
@@ -272,7 +305,17 @@ impl CanOutput {
                 Kind::Accuracy => r.accuracy_hz,
                 Kind::Status => r.status_hz,
             };
-            slots.push(Slot { kind, name, msg: msg_idx, signals, id, extended, size: msg.size(), rate_hz, last_slot: None });
+            slots.push(Slot {
+                kind,
+                name,
+                msg: msg_idx,
+                signals,
+                id,
+                extended,
+                size: msg.size(),
+                rate_hz,
+                last_slot: None,
+            });
         }
         Ok(Self {
             dbc,
@@ -301,7 +344,10 @@ impl CanOutput {
 
     /// (message name, id, extended) of every output message, in DBC-kind order.
     pub fn message_ids(&self) -> Vec<(&'static str, u32, bool)> {
-        self.slots.iter().map(|s| (s.name, s.id, s.extended)).collect()
+        self.slots
+            .iter()
+            .map(|s| (s.name, s.id, s.extended))
+            .collect()
     }
 
     /// Feed every event given to the navigator (same order), for staleness and GNSS age.
@@ -351,9 +397,17 @@ impl CanOutput {
         if gnss_stale {
             health |= HealthFlags::GNSS_STALE;
         }
-        let outage_s = if gnss_stale { since(self.last_gnss_t).max(0.0) } else { 0.0 };
+        let outage_s = if gnss_stale {
+            since(self.last_gnss_t).max(0.0)
+        } else {
+            0.0
+        };
         // A solution older than a second (or three status periods) is not a current solution.
-        let sol_fresh_s = if self.cfg.rates.status_hz > 0.0 { (3.0 / self.cfg.rates.status_hz).max(1.0) } else { 1.0 };
+        let sol_fresh_s = if self.cfg.rates.status_hz > 0.0 {
+            (3.0 / self.cfg.rates.status_hz).max(1.0)
+        } else {
+            1.0
+        };
         let (mut mode, system) = match &self.last_solution {
             Some(s) if t - s.t <= sol_fresh_s => (s.mode, s.system),
             Some(s) => {
@@ -368,7 +422,13 @@ impl CanOutput {
         if gnss_stale && mode == NavMode::Gnss {
             mode = NavMode::DeadReckoning;
         }
-        OutputStatus { mode, system, gnss_age_s, outage_s, health }
+        OutputStatus {
+            mode,
+            system,
+            gnss_age_s,
+            outage_s,
+            health,
+        }
     }
 
     /// Same as [`CanOutput::push`] (the name the replay uses).
@@ -393,9 +453,18 @@ impl CanOutput {
     /// Live only: sends the status message at `t` when no solution has been pushed for two
     /// status periods (inputs lost, not initialized), so receivers still see health bits.
     pub fn heartbeat(&mut self, t: f64, out: &mut Vec<CanFrame>) {
-        let Some(i) = self.slots.iter().position(|s| s.kind == Kind::Status) else { return };
-        let period = if self.slots[i].rate_hz > 0.0 { 1.0 / self.slots[i].rate_hz } else { return };
-        let flowing = self.last_solution.as_ref().is_some_and(|s| t - s.t < 2.0 * period);
+        let Some(i) = self.slots.iter().position(|s| s.kind == Kind::Status) else {
+            return;
+        };
+        let period = if self.slots[i].rate_hz > 0.0 {
+            1.0 / self.slots[i].rate_hz
+        } else {
+            return;
+        };
+        let flowing = self
+            .last_solution
+            .as_ref()
+            .is_some_and(|s| t - s.t < 2.0 * period);
         if !flowing && t.is_finite() && self.due(i, t) {
             self.emit(i, t, None, out);
         }
@@ -435,9 +504,16 @@ impl CanOutput {
             (Kind::Accuracy, Some(s)) => {
                 let fix = self.last_fix.as_ref();
                 vec![
-                    if s.h_std_m.is_finite() { s.h_std_m.min(655.34) } else { 655.35 },
-                    fix.and_then(|f| f.hdop).filter(|h| h.is_finite()).map_or(25.5, |h| h.min(25.4)),
-                    fix.and_then(|f| f.sats).map_or(255.0, |n| f64::from(n.min(254))),
+                    if s.h_std_m.is_finite() {
+                        s.h_std_m.min(655.34)
+                    } else {
+                        655.35
+                    },
+                    fix.and_then(|f| f.hdop)
+                        .filter(|h| h.is_finite())
+                        .map_or(25.5, |h| h.min(25.4)),
+                    fix.and_then(|f| f.sats)
+                        .map_or(255.0, |n| f64::from(n.min(254))),
                     fix.map_or(0.0, |f| f64::from(f.quality.min(15))),
                 ]
             }
@@ -476,7 +552,14 @@ impl CanOutput {
             self.encode_errors += 1;
             return;
         }
-        if let Some(f) = CanFrame::new(t, self.cfg.bus.clone(), slot.id, slot.extended, FrameKind::Classic, buf) {
+        if let Some(f) = CanFrame::new(
+            t,
+            self.cfg.bus.clone(),
+            slot.id,
+            slot.extended,
+            FrameKind::Classic,
+            buf,
+        ) {
             out.push(f);
         }
     }
@@ -537,7 +620,9 @@ mod tests {
         let m = d.message_by_id(f.id, f.extended).unwrap();
         let mut v = Vec::new();
         m.decode(f.data(), &mut v).unwrap();
-        v.into_iter().map(|(i, x)| (m.signals()[i].name().to_string(), x)).collect()
+        v.into_iter()
+            .map(|(i, x)| (m.signals()[i].name().to_string(), x))
+            .collect()
     }
 
     #[test]
@@ -563,10 +648,15 @@ mod tests {
         let mut frames = Vec::new();
         out.push(&sol(100.0), &mut frames);
         assert_eq!(frames.len(), 6, "{frames:?}");
-        assert_eq!(frames[0].id, 0x49F, "CANAV_Time leads its solution's frames");
+        assert_eq!(
+            frames[0].id, 0x49F,
+            "CANAV_Time leads its solution's frames"
+        );
         let all: BTreeMap<String, f64> = frames.iter().flat_map(|f| decode(&d, f)).collect();
         let s = sol(100.0);
-        let close = |k: &str, v: f64, tol: f64| assert!((all[k] - v).abs() <= tol, "{k}: {} vs {v}", all[k]);
+        let close = |k: &str, v: f64, tol: f64| {
+            assert!((all[k] - v).abs() <= tol, "{k}: {} vs {v}", all[k])
+        };
         close("SolutionTime", s.t, 0.0005);
         close("Latitude", s.lat_deg, 0.5e-7);
         close("Longitude", s.lon_deg, 0.5e-7);
@@ -579,7 +669,11 @@ mod tests {
         close("GnssSats", 9.0, 0.0);
         close("GnssAge", 1.0, 0.005);
         close("Mode", f64::from(mode_code(NavMode::Gnss)), 0.0);
-        close("System", f64::from(system_code(SystemKind::MagRissGnss)), 0.0);
+        close(
+            "System",
+            f64::from(system_code(SystemKind::MagRissGnss)),
+            0.0,
+        );
         close("HealthGnssStale", 0.0, 0.0);
         // No wheel speed or yaw rate seen since the first event 1 s ago: both stale.
         close("HealthWheelSpeedStale", 1.0, 0.0);
@@ -607,7 +701,11 @@ mod tests {
         out.observe(&fix_event(10.0));
         let mut frames = Vec::new();
         out.push(&sol(15.0), &mut frames);
-        let st = frames.iter().find(|f| f.id == 0x4A4).map(|f| decode(&d, f)).unwrap();
+        let st = frames
+            .iter()
+            .find(|f| f.id == 0x4A4)
+            .map(|f| decode(&d, f))
+            .unwrap();
         assert_eq!(st["Mode"], f64::from(mode_code(NavMode::DeadReckoning)));
         assert_eq!(st["HealthGnssStale"], 1.0);
         assert!((st["OutageDuration"] - 5.0).abs() < 0.051);
@@ -634,12 +732,23 @@ mod tests {
         let pos = frames.iter().find(|f| f.id == 0x18FF_0100).unwrap();
         assert!(pos.extended);
         let d = dbc();
-        let acc = frames.iter().find(|f| f.id == 0x4A3).map(|f| decode(&d, f)).unwrap();
+        let acc = frames
+            .iter()
+            .find(|f| f.id == 0x4A3)
+            .map(|f| decode(&d, f))
+            .unwrap();
         assert!((acc["HorizontalStd"] - 655.34).abs() < 1e-6);
-        let vel = frames.iter().find(|f| f.id == 0x4A1).map(|f| decode(&d, f)).unwrap();
+        let vel = frames
+            .iter()
+            .find(|f| f.id == 0x4A1)
+            .map(|f| decode(&d, f))
+            .unwrap();
         assert_eq!(vel["Heading"], 0.0);
         cfg.ids.insert("NoSuchMessage".into(), 1);
-        assert!(matches!(CanOutput::new(dbc(), cfg), Err(CanOutError::UnknownOverride(_))));
+        assert!(matches!(
+            CanOutput::new(dbc(), cfg),
+            Err(CanOutError::UnknownOverride(_))
+        ));
         // NaN position: the message is skipped, not sent as garbage.
         let mut out = CanOutput::new(dbc(), CanOutConfig::default()).unwrap();
         s.lat_deg = f64::NAN;

@@ -18,9 +18,15 @@ use serde::Deserialize;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
-    Parse { path: PathBuf, source: toml::de::Error },
+    Parse {
+        path: PathBuf,
+        source: toml::de::Error,
+    },
     #[error("{path}: {msg}")]
     Invalid { path: PathBuf, msg: String },
 }
@@ -95,7 +101,9 @@ pub struct GnssConfig {
 impl GnssConfig {
     /// The configured date, validated at load time.
     pub fn date(&self) -> Option<chrono::NaiveDate> {
-        self.date.as_deref().and_then(|d| chrono::NaiveDate::parse_from_str(d, "%Y-%m-%d").ok())
+        self.date
+            .as_deref()
+            .and_then(|d| chrono::NaiveDate::parse_from_str(d, "%Y-%m-%d").ok())
     }
 }
 
@@ -161,7 +169,13 @@ pub struct OutputRates {
 
 impl Default for OutputRates {
     fn default() -> Self {
-        Self { position_hz: 10.0, velocity_hz: 10.0, height_attitude_hz: 5.0, accuracy_hz: 5.0, status_hz: 10.0 }
+        Self {
+            position_hz: 10.0,
+            velocity_hz: 10.0,
+            height_attitude_hz: 5.0,
+            accuracy_hz: 5.0,
+            status_hz: 10.0,
+        }
     }
 }
 
@@ -183,7 +197,13 @@ pub struct FaultConfig {
 
 impl Default for FaultConfig {
     fn default() -> Self {
-        Self { wheel_speed_stale_s: 0.5, yaw_rate_stale_s: 0.5, gnss_stale_s: 2.0, reopen_min_s: 0.1, reopen_max_s: 5.0 }
+        Self {
+            wheel_speed_stale_s: 0.5,
+            yaw_rate_stale_s: 0.5,
+            gnss_stale_s: 2.0,
+            reopen_min_s: 0.1,
+            reopen_max_s: 5.0,
+        }
     }
 }
 
@@ -199,7 +219,10 @@ pub struct StateConfig {
 
 impl Default for StateConfig {
     fn default() -> Self {
-        Self { dir: PathBuf::from("/var/lib/canav"), save_interval_s: 60.0 }
+        Self {
+            dir: PathBuf::from("/var/lib/canav"),
+            save_interval_s: 60.0,
+        }
     }
 }
 
@@ -212,7 +235,9 @@ pub struct MetricsConfig {
 
 impl Default for MetricsConfig {
     fn default() -> Self {
-        Self { bind: SocketAddr::from(([127, 0, 0, 1], 9898)) }
+        Self {
+            bind: SocketAddr::from(([127, 0, 0, 1], 9898)),
+        }
     }
 }
 
@@ -228,28 +253,44 @@ pub struct ChannelConfig {
 
 impl Default for ChannelConfig {
     fn default() -> Self {
-        Self { input_capacity: 8192, output_capacity: 256 }
+        Self {
+            input_capacity: 8192,
+            output_capacity: 256,
+        }
     }
 }
 
 impl ServiceConfig {
     /// Reads, parses, validates, and resolves relative paths against the file's directory.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         let base = path.parent().unwrap_or_else(|| Path::new("."));
         Self::parse(&text, base).map_err(|e| match e {
-            ConfigError::Parse { source, .. } => ConfigError::Parse { path: path.to_owned(), source },
-            ConfigError::Invalid { msg, .. } => ConfigError::Invalid { path: path.to_owned(), msg },
+            ConfigError::Parse { source, .. } => ConfigError::Parse {
+                path: path.to_owned(),
+                source,
+            },
+            ConfigError::Invalid { msg, .. } => ConfigError::Invalid {
+                path: path.to_owned(),
+                msg,
+            },
             other => other,
         })
     }
 
     /// Parses TOML text; relative paths are resolved against `base`.
     pub fn parse(text: &str, base: &Path) -> Result<Self, ConfigError> {
-        let mut cfg: ServiceConfig =
-            toml::from_str(text).map_err(|source| ConfigError::Parse { path: PathBuf::new(), source })?;
-        cfg.validate().map_err(|msg| ConfigError::Invalid { path: PathBuf::new(), msg })?;
+        let mut cfg: ServiceConfig = toml::from_str(text).map_err(|source| ConfigError::Parse {
+            path: PathBuf::new(),
+            source,
+        })?;
+        cfg.validate().map_err(|msg| ConfigError::Invalid {
+            path: PathBuf::new(),
+            msg,
+        })?;
         let resolve = |p: &mut PathBuf| {
             if p.is_relative() {
                 *p = base.join(&*p);
@@ -269,14 +310,20 @@ impl ServiceConfig {
         let mut seen = std::collections::BTreeSet::new();
         for c in &self.can {
             if !iface_ok(&c.iface) {
-                return Err(format!("can.iface {:?} is not a valid interface name (1..15 chars)", c.iface));
+                return Err(format!(
+                    "can.iface {:?} is not a valid interface name (1..15 chars)",
+                    c.iface
+                ));
             }
             if !seen.insert(c.iface.as_str()) {
                 return Err(format!("can.iface {:?} is listed twice", c.iface));
             }
         }
         if self.output.enabled && !iface_ok(&self.output.iface) {
-            return Err(format!("output.iface {:?} is not a valid interface name", self.output.iface));
+            return Err(format!(
+                "output.iface {:?} is not a valid interface name",
+                self.output.iface
+            ));
         }
         let r = &self.output.rates;
         for (name, v) in [
@@ -292,7 +339,9 @@ impl ServiceConfig {
         }
         for (name, id) in &self.output.ids {
             if *id > 0x1FFF_FFFF {
-                return Err(format!("output.ids.{name} = {id:#x} does not fit a 29-bit CAN id"));
+                return Err(format!(
+                    "output.ids.{name} = {id:#x} does not fit a 29-bit CAN id"
+                ));
             }
         }
         let f = &self.faults;
@@ -304,7 +353,9 @@ impl ServiceConfig {
             ("reopen_max_s", f.reopen_max_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("faults.{name} = {v} must be a positive number of seconds"));
+                return Err(format!(
+                    "faults.{name} = {v} must be a positive number of seconds"
+                ));
             }
         }
         if f.reopen_max_s < f.reopen_min_s {
@@ -368,24 +419,37 @@ ids = { CANAV_Position = 0x18FF0100 }
     #[test]
     fn unknown_keys_and_bad_values_are_errors() {
         let typo = MINIMAL.replace("baud", "baudrate");
-        assert!(matches!(ServiceConfig::parse(&typo, Path::new(".")), Err(ConfigError::Parse { .. })));
+        assert!(matches!(
+            ServiceConfig::parse(&typo, Path::new(".")),
+            Err(ConfigError::Parse { .. })
+        ));
         let bad_rate = format!("{MINIMAL}\n[output.rates]\nposition_hz = -1\n");
         // [output.rates] after [output] table keys is valid TOML; the value is not.
-        assert!(matches!(ServiceConfig::parse(&bad_rate, Path::new(".")), Err(ConfigError::Invalid { .. })));
+        assert!(matches!(
+            ServiceConfig::parse(&bad_rate, Path::new(".")),
+            Err(ConfigError::Invalid { .. })
+        ));
         let long_iface = MINIMAL.replace("iface = \"vcan0\"", "iface = \"a-very-long-interface\"");
-        assert!(matches!(ServiceConfig::parse(&long_iface, Path::new(".")), Err(ConfigError::Invalid { .. })));
+        assert!(matches!(
+            ServiceConfig::parse(&long_iface, Path::new(".")),
+            Err(ConfigError::Invalid { .. })
+        ));
         let dup = format!("{MINIMAL}\n[[can]]\niface = \"vcan0\"\n");
         assert!(ServiceConfig::parse(&dup, Path::new(".")).is_err());
     }
 
     #[test]
     fn nav_table_reaches_the_navigator_config() {
-        let text = format!("{MINIMAL}\n[nav]\nsystem = \"mag-riss-gnss\"\n[nav.gnss]\nlatency_s = 0.0\n");
+        let text =
+            format!("{MINIMAL}\n[nav]\nsystem = \"mag-riss-gnss\"\n[nav.gnss]\nlatency_s = 0.0\n");
         let cfg = ServiceConfig::parse(&text, Path::new(".")).unwrap();
         let nav: crate::nav::NavConfig = toml::Value::Table(cfg.nav).try_into().unwrap();
         assert_eq!(nav.system, crate::nav::SystemKind::MagRissGnss);
         assert_eq!(nav.gnss.latency_s, 0.0);
-        assert_eq!(nav.output_rate_hz, crate::nav::NavConfig::default().output_rate_hz);
+        assert_eq!(
+            nav.output_rate_hz,
+            crate::nav::NavConfig::default().output_rate_hz
+        );
     }
 
     #[test]

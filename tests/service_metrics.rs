@@ -59,7 +59,11 @@ impl NavEngine for EchoNav {
     }
     fn update_counts(&self, out: &mut Vec<UpdateCount>) {
         out.clear();
-        out.push(UpdateCount { source: "gnss".into(), accepted: self.fixes, rejected: 0 });
+        out.push(UpdateCount {
+            source: "gnss".into(),
+            accepted: self.fixes,
+            rejected: 0,
+        });
     }
 }
 
@@ -99,12 +103,18 @@ reopen_max_s = 0.2
 async fn wait_for(addr: std::net::SocketAddr, what: &str, ok: impl Fn(&str) -> bool) -> String {
     let t0 = Instant::now();
     loop {
-        let (code, body) = tokio::task::spawn_blocking(move || http_get(addr, "/metrics")).await.unwrap().unwrap();
+        let (code, body) = tokio::task::spawn_blocking(move || http_get(addr, "/metrics"))
+            .await
+            .unwrap()
+            .unwrap();
         assert_eq!(code, 200);
         if ok(&body) {
             return body;
         }
-        assert!(t0.elapsed() < Duration::from_secs(20), "timed out waiting for {what}:\n{body}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "timed out waiting for {what}:\n{body}"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
@@ -119,7 +129,12 @@ async fn metrics_readiness_state_and_dashboard() {
     // starts; the serial task's quiet-gap flush must deliver the 6th one too.
     let run = service::start(
         &cfg,
-        Parts { nav: EchoNav { fixes: 0 }, decoder: NoFrames, parser: canav::gnss::NmeaParser::new(None), canout: None },
+        Parts {
+            nav: EchoNav { fixes: 0 },
+            decoder: NoFrames,
+            parser: canav::gnss::NmeaParser::new(None),
+            canout: None,
+        },
     )
     .await
     .unwrap();
@@ -132,37 +147,57 @@ async fn metrics_readiness_state_and_dashboard() {
     assert!(body.contains("no navigation solution yet"), "{body}");
 
     // Give the serial task a moment to open the pty before writing.
-    wait_for(addr, "serial open", |m| sample(m, "canav_gnss_serial_up") == Some(1.0)).await;
+    wait_for(addr, "serial open", |m| {
+        sample(m, "canav_gnss_serial_up") == Some(1.0)
+    })
+    .await;
     for k in 0..6 {
         for line in epoch(43200.0 + f64::from(k), 45.5 + f64::from(k) * 1e-5, -73.6) {
             pty.write_line(&line).unwrap();
         }
     }
-    let m = wait_for(addr, "6 fixes", |m| sample(m, "canav_nav_solutions_total").unwrap_or(0.0) >= 6.0).await;
+    let m = wait_for(addr, "6 fixes", |m| {
+        sample(m, "canav_nav_solutions_total").unwrap_or(0.0) >= 6.0
+    })
+    .await;
     assert_eq!(sample(&m, "canav_gnss_lines_total"), Some(12.0));
     let fixes = sample(&m, "canav_gnss_fixes_total{source=\"serial\"}").unwrap();
     assert_eq!(fixes, 6.0);
     assert_eq!(sample(&m, "canav_nav_solutions_total"), Some(fixes));
     assert!(sample(&m, "canav_nav_horizontal_std_meters") == Some(1.5));
     // The missing interface is retried with backoff and reported down; nothing stops.
-    assert_eq!(sample(&m, "canav_can_bus_up{bus=\"canavnone0\"}"), Some(0.0));
-    let m = wait_for(addr, "reopens", |m| sample(m, "canav_can_reopens_total{bus=\"canavnone0\"}").unwrap_or(0.0) >= 2.0)
-        .await;
+    assert_eq!(
+        sample(&m, "canav_can_bus_up{bus=\"canavnone0\"}"),
+        Some(0.0)
+    );
+    let m = wait_for(addr, "reopens", |m| {
+        sample(m, "canav_can_reopens_total{bus=\"canavnone0\"}").unwrap_or(0.0) >= 2.0
+    })
+    .await;
     assert_eq!(sample(&m, "canav_state_restored"), Some(0.0));
     // Readiness: a solution exists now, but no input bus is up.
     let (code, body) = http_get(addr, "/readyz").unwrap();
     assert_eq!(code, 503);
-    assert!(body.contains("no input CAN interface up") && !body.contains("no navigation solution"), "{body}");
+    assert!(
+        body.contains("no input CAN interface up") && !body.contains("no navigation solution"),
+        "{body}"
+    );
 
     // Every metric the Grafana dashboard queries is declared in this output.
     let dash: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/grafana/canav-dashboard.json"))
-            .unwrap(),
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/grafana/canav-dashboard.json"),
+        )
+        .unwrap(),
     )
     .unwrap();
     let mut exprs = Vec::new();
     collect_exprs(&dash, &mut exprs);
-    assert!(exprs.len() >= 15, "dashboard has too few queries: {}", exprs.len());
+    assert!(
+        exprs.len() >= 15,
+        "dashboard has too few queries: {}",
+        exprs.len()
+    );
     let families = declared_families(&m);
     for e in &exprs {
         for name in metric_names(e) {
@@ -171,31 +206,60 @@ async fn metrics_readiness_state_and_dashboard() {
                 .find_map(|s| name.strip_suffix(s))
                 .filter(|b| families.iter().any(|f| f == b))
                 .unwrap_or(&name);
-            assert!(families.iter().any(|f| f == base), "dashboard queries {name} which /metrics does not declare");
+            assert!(
+                families.iter().any(|f| f == base),
+                "dashboard queries {name} which /metrics does not declare"
+            );
         }
     }
-    let titles: Vec<String> =
-        dash["panels"].as_array().unwrap().iter().map(|p| p["title"].as_str().unwrap().to_lowercase()).collect();
-    for want in ["mode", "accuracy", "outage", "frame rates", "rejected", "latency"] {
-        assert!(titles.iter().any(|t| t.contains(want)), "no panel for {want}: {titles:?}");
+    let titles: Vec<String> = dash["panels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["title"].as_str().unwrap().to_lowercase())
+        .collect();
+    for want in [
+        "mode",
+        "accuracy",
+        "outage",
+        "frame rates",
+        "rejected",
+        "latency",
+    ] {
+        assert!(
+            titles.iter().any(|t| t.contains(want)),
+            "no panel for {want}: {titles:?}"
+        );
     }
 
     run.shutdown();
-    let summary = tokio::time::timeout(Duration::from_secs(10), run.wait()).await.unwrap().unwrap();
+    let summary = tokio::time::timeout(Duration::from_secs(10), run.wait())
+        .await
+        .unwrap()
+        .unwrap();
     assert!(summary.state_saves >= 1);
     assert_eq!(summary.solutions as f64, fixes);
     let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("nav.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("nav.json")).unwrap())
+            .unwrap();
     assert_eq!(saved["state"]["fixes"].as_f64(), Some(fixes));
 
     // Run 2 on the same state dir: restored, and counting continues from the saved value.
     let run = service::start(
         &cfg,
-        Parts { nav: EchoNav { fixes: 0 }, decoder: NoFrames, parser: canav::gnss::NmeaParser::new(None), canout: None },
+        Parts {
+            nav: EchoNav { fixes: 0 },
+            decoder: NoFrames,
+            parser: canav::gnss::NmeaParser::new(None),
+            canout: None,
+        },
     )
     .await
     .unwrap();
-    let m = wait_for(run.http_addr, "serial open", |m| sample(m, "canav_gnss_serial_up") == Some(1.0)).await;
+    let m = wait_for(run.http_addr, "serial open", |m| {
+        sample(m, "canav_gnss_serial_up") == Some(1.0)
+    })
+    .await;
     assert_eq!(sample(&m, "canav_state_restored"), Some(1.0));
     for k in 10..13 {
         for line in epoch(43200.0 + f64::from(k), 45.5, -73.6) {
@@ -203,24 +267,48 @@ async fn metrics_readiness_state_and_dashboard() {
         }
     }
     let m = wait_for(run.http_addr, "new fixes", |m| {
-        sample(m, "canav_nav_updates_total{source=\"gnss\",result=\"accepted\"}").unwrap_or(0.0) > fixes
+        sample(
+            m,
+            "canav_nav_updates_total{source=\"gnss\",result=\"accepted\"}",
+        )
+        .unwrap_or(0.0)
+            > fixes
     })
     .await;
     // Accepted updates are the navigator's cumulative count, which resumed from the state.
-    assert!(sample(&m, "canav_nav_updates_total{source=\"gnss\",result=\"accepted\"}").unwrap() >= fixes + 2.0);
+    assert!(
+        sample(
+            &m,
+            "canav_nav_updates_total{source=\"gnss\",result=\"accepted\"}"
+        )
+        .unwrap()
+            >= fixes + 2.0
+    );
     run.shutdown();
-    tokio::time::timeout(Duration::from_secs(10), run.wait()).await.unwrap().unwrap();
+    tokio::time::timeout(Duration::from_secs(10), run.wait())
+        .await
+        .unwrap()
+        .unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corrupt_state_is_reported_and_ignored() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("nav.json"), b"{\"format\":\"canav-state\",\"version\":1,\"sta").unwrap();
+    std::fs::write(
+        dir.path().join("nav.json"),
+        b"{\"format\":\"canav-state\",\"version\":1,\"sta",
+    )
+    .unwrap();
     let pty = Pty::open().unwrap();
     let cfg = config(&pty.slave_path, dir.path());
     let run = service::start(
         &cfg,
-        Parts { nav: EchoNav { fixes: 7 }, decoder: NoFrames, parser: canav::gnss::NmeaParser::new(None), canout: None },
+        Parts {
+            nav: EchoNav { fixes: 7 },
+            decoder: NoFrames,
+            parser: canav::gnss::NmeaParser::new(None),
+            canout: None,
+        },
     )
     .await
     .unwrap();
@@ -232,7 +320,8 @@ async fn corrupt_state_is_reported_and_ignored() {
     run.wait().await.unwrap();
     // The fresh state (not the corrupt bytes) is what got saved.
     let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("nav.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("nav.json")).unwrap())
+            .unwrap();
     assert_eq!(saved["state"]["fixes"].as_u64(), Some(7));
 }
 

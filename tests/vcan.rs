@@ -17,10 +17,10 @@
 //! 3. Restart: SIGTERM (exit 0, state saved), start again: the state is restored (metric and
 //!    the HealthStateRestored bit on the bus).
 
-#[path = "vm/support.rs"]
-mod support;
 #[path = "vm/drive.rs"]
 mod drive;
+#[path = "vm/support.rs"]
+mod support;
 
 use std::fs;
 use std::io::{BufRead, Write};
@@ -47,8 +47,13 @@ fn vcan_or_skip() -> Option<()> {
         if !Path::new("/sys/class/net").join(i).exists() {
             if guest {
                 // In the VM a missing interface is a failure; try to create it first.
-                let ok = sh(&format!("ip link add dev {i} type vcan && ip link set up {i}"));
-                assert!(ok, "VCAN_VM_GUEST=1 but {i} is missing and cannot be created");
+                let ok = sh(&format!(
+                    "ip link add dev {i} type vcan && ip link set up {i}"
+                ));
+                assert!(
+                    ok,
+                    "VCAN_VM_GUEST=1 but {i} is missing and cannot be created"
+                );
             } else {
                 eprintln!("SKIPPED: no {i} on this machine (run tests/vm/run-vcan-tests.sh)");
                 return None;
@@ -59,11 +64,18 @@ fn vcan_or_skip() -> Option<()> {
 }
 
 fn sh(cmd: &str) -> bool {
-    Command::new("sh").arg("-c").arg(cmd).status().map(|s| s.success()).unwrap_or(false)
+    Command::new("sh")
+        .arg("-c")
+        .arg(cmd)
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
 }
 
 fn canav_bin() -> PathBuf {
-    std::env::var_os("CANAV_BIN").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_canav")))
+    std::env::var_os("CANAV_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_canav")))
 }
 
 /// The test drive: (candump log, NMEA log, vehicle profile, profile bus name played on vcan0).
@@ -80,14 +92,26 @@ fn find_drive(tmp: &Path, seconds: f64) -> Drive {
     let have_sample = dir.join("can.candump.log").exists() && dir.join("gnss.nmea").exists();
     if std::env::var_os("CANAV_VCAN_CAN_LOG").is_none() && !have_sample {
         let (can_log, nmea_log) = drive::write_drive(tmp, seconds + 5.0);
-        eprintln!("vcan test: no data/sample; using a generated {:.0} s drive", seconds + 5.0);
-        return Drive { can_log, nmea_log, vehicle: crate_dir().join("config/vehicles/reference.toml"), bus: "can0".into() };
+        eprintln!(
+            "vcan test: no data/sample; using a generated {:.0} s drive",
+            seconds + 5.0
+        );
+        return Drive {
+            can_log,
+            nmea_log,
+            vehicle: crate_dir().join("config/vehicles/reference.toml"),
+            bus: "can0".into(),
+        };
     }
     let pick = |exts: &[&str]| -> Option<PathBuf> {
         let mut v: Vec<PathBuf> = fs::read_dir(&dir)
             .ok()?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| exts.iter().any(|x| n.ends_with(x))))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| exts.iter().any(|x| n.ends_with(x)))
+            })
             .collect();
         v.sort();
         v.into_iter().next()
@@ -104,13 +128,18 @@ fn find_drive(tmp: &Path, seconds: f64) -> Drive {
         .map(PathBuf::from)
         .unwrap_or_else(|| crate_dir().join("config/vehicles/reference.toml"));
     let bus = std::env::var("CANAV_VCAN_BUS").unwrap_or_else(|_| "can0".into());
-    Drive { can_log, nmea_log, vehicle, bus }
+    Drive {
+        can_log,
+        nmea_log,
+        vehicle,
+        bus,
+    }
 }
 
-/// Writes the first `seconds` of `bus` traffic as a candump file; returns (path, frames, t0).
+/// Writes the first `seconds` of `bus` traffic as a candump file; returns (frames, t0).
 fn cut_log(d: &Drive, seconds: f64, out: &Path) -> (usize, f64) {
     let (frames, _) = read_candump_file(&d.can_log).unwrap();
-    let frames: Vec<&CanFrame> = frames.iter().filter(|f| &*f.bus == d.bus).collect();
+    let frames: Vec<&CanFrame> = frames.iter().filter(|f| *f.bus == *d.bus).collect();
     let t0 = frames.first().expect("no frames on the test bus").t;
     let mut w = std::io::BufWriter::new(fs::File::create(out).unwrap());
     let mut n = 0;
@@ -194,7 +223,10 @@ impl Service {
             .stderr(f)
             .spawn()
             .unwrap();
-        let s = Service { child, log: log.to_owned() };
+        let s = Service {
+            child,
+            log: log.to_owned(),
+        };
         s.wait_metrics("metrics endpoint", |_| true);
         s
     }
@@ -219,7 +251,10 @@ impl Service {
                 }
             }
             if t0.elapsed() > Duration::from_secs(60) {
-                panic!("timed out waiting for {what}; canav log:\n{}", fs::read_to_string(&self.log).unwrap_or_default());
+                panic!(
+                    "timed out waiting for {what}; canav log:\n{}",
+                    fs::read_to_string(&self.log).unwrap_or_default()
+                );
             }
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -262,7 +297,10 @@ fn stop_child(mut c: Child) {
 }
 
 fn unix_now() -> f64 {
-    SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).unwrap().as_secs_f64()
+    SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
 }
 
 /// First capture line of `iface`: its timestamp (polls the file while candump writes it).
@@ -272,7 +310,9 @@ fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64
         if let Ok(f) = fs::File::open(path) {
             for line in std::io::BufReader::new(f).lines().map_while(Result::ok) {
                 let mut it = line.split_whitespace();
-                let (Some(ts), Some(i)) = (it.next(), it.next()) else { continue };
+                let (Some(ts), Some(i)) = (it.next(), it.next()) else {
+                    continue;
+                };
                 if i == iface {
                     return ts.trim_matches(|c| c == '(' || c == ')').parse().ok();
                 }
@@ -289,7 +329,10 @@ fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f6
     let (frames, _) = read_candump_file(log).unwrap();
     let msg = dbc.message_by_name("CANAV_Position").unwrap();
     let time = dbc.message_by_name("CANAV_Time").unwrap();
-    let (ilat, ilon) = (msg.signal_index("Latitude").unwrap(), msg.signal_index("Longitude").unwrap());
+    let (ilat, ilon) = (
+        msg.signal_index("Latitude").unwrap(),
+        msg.signal_index("Longitude").unwrap(),
+    );
     let itime = time.signal_index("SolutionTime").unwrap();
     let mut epoch: Option<f64> = None;
     let mut out = Vec::new();
@@ -299,7 +342,14 @@ fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f6
         } else if f.id == msg.id() {
             let lat = msg.decode_signal(ilat, f.data()).unwrap().unwrap();
             let lon = msg.decode_signal(ilon, f.data()).unwrap().unwrap();
-            out.push((epoch.take().expect("CANAV_Position without a preceding CANAV_Time"), lat, lon, f.t));
+            out.push((
+                epoch
+                    .take()
+                    .expect("CANAV_Position without a preceding CANAV_Time"),
+                lat,
+                lon,
+                f.t,
+            ));
         }
     }
     out
@@ -315,7 +365,10 @@ fn dist_m(lat1: f64, lon1: f64, lat2: f64, lon2: f64) -> f64 {
 
 fn count_frames(log: &Path, iface: &str, id: Option<u32>) -> usize {
     let (frames, _) = read_candump_file(log).unwrap();
-    frames.iter().filter(|f| &*f.bus == iface && id.is_none_or(|i| f.id == i)).count()
+    frames
+        .iter()
+        .filter(|f| &*f.bus == iface && id.is_none_or(|i| f.id == i))
+        .count()
 }
 
 #[test]
@@ -323,6 +376,12 @@ fn live_gateway_on_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }
+    // deploy/systemd/canav.service grants no capabilities: a raw CAN socket must work for an
+    // unprivileged user without any (open + send as uid 65534, all capability sets empty).
+    assert!(
+        sh("setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all cansend vcan1 7FF#00"),
+        "CAN_RAW needs a capability on this kernel: deploy/systemd/canav.service must grant CAP_NET_RAW"
+    );
     // Artifacts (logs, captures, configs) stay in $VCAN_VM_SCRATCH when the VM script shares
     // one, so a failure can be inspected on the host.
     let tmp = tempfile::tempdir().unwrap();
@@ -332,16 +391,31 @@ fn live_gateway_on_vcan() {
         fs::create_dir_all(k).unwrap();
     }
     let dir = keep.as_deref().unwrap_or(tmp.path());
-    let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(30.0);
+    let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(30.0);
     let drive = find_drive(dir, seconds);
     let cut = dir.join("input.log");
     let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
-    let epochs: Vec<(f64, Vec<String>)> =
-        nmea_epochs(&drive.nmea_log).into_iter().filter(|(t, _)| *t > log_t0 + 0.05 && *t < log_t0 + seconds).collect();
-    assert!(epochs.len() as f64 >= seconds * 0.5, "too few GNSS epochs in the test window: {}", epochs.len());
+    let epochs: Vec<(f64, Vec<String>)> = nmea_epochs(&drive.nmea_log)
+        .into_iter()
+        .filter(|(t, _)| *t > log_t0 + 0.05 && *t < log_t0 + seconds)
+        .collect();
+    assert!(
+        epochs.len() as f64 >= seconds * 0.5,
+        "too few GNSS epochs in the test window: {}",
+        epochs.len()
+    );
     let nmea_cut = dir.join("input.nmea");
-    fs::write(&nmea_cut, epochs.iter().flat_map(|(_, l)| l.iter().map(|x| format!("{x}\r\n"))).collect::<String>())
-        .unwrap();
+    fs::write(
+        &nmea_cut,
+        epochs
+            .iter()
+            .flat_map(|(_, l)| l.iter().map(|x| format!("{x}\r\n")))
+            .collect::<String>(),
+    )
+    .unwrap();
     let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
 
     // Reference: the same input through `canav replay --can-out`.
@@ -362,7 +436,11 @@ fn live_gateway_on_vcan() {
         .unwrap();
     assert!(st.success(), "canav replay failed");
     let reference = positions(&dbc, &replay_out, None);
-    assert!(reference.len() as f64 > seconds * 5.0, "replay produced only {} positions", reference.len());
+    assert!(
+        reference.len() as f64 > seconds * 5.0,
+        "replay produced only {} positions",
+        reference.len()
+    );
 
     // ---- Phase 1: live run over the same input.
     let mut pty = Pty::open().unwrap();
@@ -384,7 +462,8 @@ fn live_gateway_on_vcan() {
         .spawn()
         .expect("canplayer (can-utils) not found");
     // GNSS paced on the replay's own clock: offset = first replayed frame's kernel time − log t0.
-    let first_rx = first_capture_time(&capture, "vcan0", Duration::from_secs(10)).expect("no frame seen on vcan0");
+    let first_rx = first_capture_time(&capture, "vcan0", Duration::from_secs(10))
+        .expect("no frame seen on vcan0");
     let offset = first_rx - log_t0;
     for (t, lines) in &epochs {
         let due = t + offset;
@@ -395,7 +474,8 @@ fn live_gateway_on_vcan() {
         // Stamped on the live clock (a receiver synchronized with the logger), so the
         // navigator uses the fixes' own epochs, as in the replay, not their receive time.
         for l in lines {
-            pty.write_line(&support::restamp_nmea(l, t + offset)).unwrap();
+            pty.write_line(&support::restamp_nmea(l, t + offset))
+                .unwrap();
         }
     }
     let st = player.wait_with_output().unwrap();
@@ -407,29 +487,66 @@ fn live_gateway_on_vcan() {
     stop_child(dump);
 
     let played = count_frames(&capture, "vcan0", None);
-    assert_eq!(played, n_frames, "candump saw {played} of {n_frames} replayed frames");
-    let rx = sample(&m, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
-    assert_eq!(rx as usize, n_frames, "canav counted {rx} frames, canplayer sent {n_frames}");
-    let decoded = sample(&m, &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
-    assert!(decoded > 0.9 * n_frames as f64, "only {decoded} of {n_frames} frames decoded");
+    assert_eq!(
+        played, n_frames,
+        "candump saw {played} of {n_frames} replayed frames"
+    );
+    let rx = sample(
+        &m,
+        &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap();
+    assert_eq!(
+        rx as usize, n_frames,
+        "canav counted {rx} frames, canplayer sent {n_frames}"
+    );
+    let decoded = sample(
+        &m,
+        &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap_or(0.0);
+    assert!(
+        decoded > 0.9 * n_frames as f64,
+        "only {decoded} of {n_frames} frames decoded"
+    );
     // Status heartbeats keep flowing at 10 Hz: count what was on vcan1 up to the scrape (a
     // frame in flight at that very moment may land on either side).
     let (cap, _) = read_candump_file(&capture).unwrap();
-    for l in m.lines().filter(|l| l.starts_with("canav_nav_updates_total") || l.starts_with("canav_nav_events_reordered")) {
+    for l in m.lines().filter(|l| {
+        l.starts_with("canav_nav_updates_total") || l.starts_with("canav_nav_events_reordered")
+    }) {
         eprintln!("live: {l}");
     }
     if let Ok(j) = fs::read_to_string(dir.join("replay/summary.json")) {
         let v: serde_json::Value = serde_json::from_str(&j).unwrap();
         eprintln!("replay: navigator gnss {} ", v["navigator"]["gnss"]);
     }
-    let tx_live = cap.iter().filter(|f| &*f.bus == "vcan1" && f.t <= t_scrape).count() as f64;
+    let tx_live = cap
+        .iter()
+        .filter(|f| &*f.bus == "vcan1" && f.t <= t_scrape)
+        .count() as f64;
     let tx_metric = sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap();
-    assert!((tx_metric - tx_live).abs() <= 1.0, "tx metric {tx_metric} vs {tx_live} frames seen on vcan1");
-    let positions_live = cap.iter().filter(|f| &*f.bus == "vcan1" && f.id == 0x4A0).count();
-    eprintln!("phase 1: {n_frames} frames replayed, {tx_metric} transmitted ({positions_live} positions)");
+    assert!(
+        (tx_metric - tx_live).abs() <= 1.0,
+        "tx metric {tx_metric} vs {tx_live} frames seen on vcan1"
+    );
+    let positions_live = cap
+        .iter()
+        .filter(|f| &*f.bus == "vcan1" && f.id == 0x4A0)
+        .count();
+    eprintln!(
+        "phase 1: {n_frames} frames replayed, {tx_metric} transmitted ({positions_live} positions)"
+    );
     assert!(sample(&m, "canav_loop_latency_seconds_count").unwrap() > 0.0);
-    let q = |p| canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p).unwrap_or(f64::NAN);
-    eprintln!("loop latency frame in -> solution out on vcan: p50 {:.3} ms, p99 {:.3} ms", q(0.5) * 1e3, q(0.99) * 1e3);
+    let q = |p| {
+        canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)
+            .unwrap_or(f64::NAN)
+    };
+    eprintln!(
+        "loop latency frame in -> solution out on vcan: p50 {:.3} ms, p99 {:.3} ms",
+        q(0.5) * 1e3,
+        q(0.99) * 1e3
+    );
 
     // Live positions vs replay positions on the replay's time base (live t − offset),
     // interpolating the live track linearly to each reference epoch.
@@ -443,8 +560,16 @@ fn live_gateway_on_vcan() {
         ages[ages.len() / 2] * 1e3,
         ages[ages.len() * 99 / 100] * 1e3
     );
-    let live: Vec<(f64, f64, f64)> = live_raw.iter().map(|&(t, a, b, _)| (t - offset, a, b)).collect();
-    assert!(live.len() as f64 > 0.8 * reference.len() as f64, "live {} vs replay {} positions", live.len(), reference.len());
+    let live: Vec<(f64, f64, f64)> = live_raw
+        .iter()
+        .map(|&(t, a, b, _)| (t - offset, a, b))
+        .collect();
+    assert!(
+        live.len() as f64 > 0.8 * reference.len() as f64,
+        "live {} vs replay {} positions",
+        live.len(),
+        reference.len()
+    );
     // Per reference epoch: the live track interpolated to it, as a local (east, north) offset,
     // and the reference velocity. The two runs differ by a small timing skew: the replay feeds
     // a fix before the CAN frame of the same timestamp, so the navigator compares it with the
@@ -473,15 +598,24 @@ fn live_gateway_on_vcan() {
         let ve = (lon2 - lon).to_radians() * r * coslat / (t2 - t);
         rows.push((de, dn, ve, vn));
     }
-    assert!(rows.len() as f64 > 0.8 * reference.len() as f64, "only {} comparable epochs", rows.len());
-    let (num, den) = rows.iter().fold((0.0, 0.0), |(n, d), &(de, dn, ve, vn)| (n + de * ve + dn * vn, d + ve * ve + vn * vn));
+    assert!(
+        rows.len() as f64 > 0.8 * reference.len() as f64,
+        "only {} comparable epochs",
+        rows.len()
+    );
+    let (num, den) = rows.iter().fold((0.0, 0.0), |(n, d), &(de, dn, ve, vn)| {
+        (n + de * ve + dn * vn, d + ve * ve + vn * vn)
+    });
     let tau = -num / den;
     let pct = |mut v: Vec<f64>, q: f64| {
         v.sort_by(f64::total_cmp);
         v[((v.len() - 1) as f64 * q) as usize]
     };
     let raw: Vec<f64> = rows.iter().map(|&(de, dn, _, _)| de.hypot(dn)).collect();
-    let res: Vec<f64> = rows.iter().map(|&(de, dn, ve, vn)| (de + tau * ve).hypot(dn + tau * vn)).collect();
+    let res: Vec<f64> = rows
+        .iter()
+        .map(|&(de, dn, ve, vn)| (de + tau * ve).hypot(dn + tau * vn))
+        .collect();
     eprintln!(
         "live vs replay positions over {} epochs: raw median {:.3} m, max {:.3} m; time lag {:+.1} ms; after the lag: median {:.3} m, p95 {:.3} m, max {:.3} m",
         rows.len(),
@@ -492,7 +626,11 @@ fn live_gateway_on_vcan() {
         pct(res.clone(), 0.95),
         pct(res.clone(), 1.0)
     );
-    assert!(tau.abs() < 0.045, "live and replay differ by a time lag of {:.1} ms", tau * 1e3);
+    assert!(
+        tau.abs() < 0.045,
+        "live and replay differ by a time lag of {:.1} ms",
+        tau * 1e3
+    );
     assert!(
         pct(res.clone(), 0.5) < 0.1 && pct(res.clone(), 0.95) < 0.3 && pct(res, 1.0) < 1.0,
         "live and replay positions differ beyond a time lag"
@@ -501,7 +639,11 @@ fn live_gateway_on_vcan() {
     // ---- Phase 2: vcan0 deleted and recreated while frames flow.
     let capture2 = dir.join("capture-2.log");
     let dump2 = spawn_candump(&["-L", "vcan1"], &capture2);
-    let reopens0 = sample(&m, &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0);
+    let reopens0 = sample(
+        &m,
+        &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap_or(0.0);
     let loop_player = || {
         Command::new("canplayer")
             .args(["-l", "i", "-I"])
@@ -519,34 +661,63 @@ fn live_gateway_on_vcan() {
     });
     stop_child(p); // canplayer exits by itself on ENODEV; make sure
     std::thread::sleep(Duration::from_secs(1));
-    assert!(sh("ip link add dev vcan0 type vcan && ip link set up vcan0"), "recreate vcan0");
+    assert!(
+        sh("ip link add dev vcan0 type vcan && ip link set up vcan0"),
+        "recreate vcan0"
+    );
     let t_back = unix_now();
     let m2 = svc.wait_metrics("vcan0 reopened", |m| {
         sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(1.0)
-            && sample(m, &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus)).unwrap_or(0.0) > reopens0
+            && sample(
+                m,
+                &format!("canav_can_reopens_total{{bus=\"{}\"}}", drive.bus),
+            )
+            .unwrap_or(0.0)
+                > reopens0
     });
-    let rx_before = sample(&m2, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
+    let rx_before = sample(
+        &m2,
+        &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap();
     let p = loop_player();
     std::thread::sleep(Duration::from_secs(4));
     stop_child(p);
     std::thread::sleep(Duration::from_millis(500));
     let m3 = svc.metrics().unwrap();
     stop_child(dump2);
-    let rx_after = sample(&m3, &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus)).unwrap();
-    assert!(rx_after > rx_before + 100.0, "no frames received after vcan0 came back ({rx_before} -> {rx_after})");
-    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1")).into_iter().filter(|p| p.3 > t_back + 0.5).collect();
-    assert!(after.len() >= 10, "only {} position frames published after vcan0 came back", after.len());
+    let rx_after = sample(
+        &m3,
+        &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap();
+    assert!(
+        rx_after > rx_before + 100.0,
+        "no frames received after vcan0 came back ({rx_before} -> {rx_after})"
+    );
+    let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1"))
+        .into_iter()
+        .filter(|p| p.3 > t_back + 0.5)
+        .collect();
+    assert!(
+        after.len() >= 10,
+        "only {} position frames published after vcan0 came back",
+        after.len()
+    );
 
     // ---- Phase 3: graceful stop saves state; a restart restores it.
     let st = svc.stop();
     assert!(st.success(), "canav exited with {st:?} on SIGTERM");
     let state_file = dir.join("state/nav.json");
-    let saved: serde_json::Value = serde_json::from_str(&fs::read_to_string(&state_file).unwrap()).unwrap();
+    let saved: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&state_file).unwrap()).unwrap();
     assert_eq!(saved["format"], "canav-state");
     let svc = Service::start(&cfg, &dir.join("canav-2.log"));
     let capture3 = dir.join("capture-3.log");
     let dump3 = spawn_candump(&["-L", "vcan1"], &capture3);
-    let m = svc.wait_metrics("state restored", |m| sample(m, "canav_state_restored") == Some(1.0));
+    let m = svc.wait_metrics("state restored", |m| {
+        sample(m, "canav_state_restored") == Some(1.0)
+    });
     assert_eq!(sample(&m, "canav_state_restored"), Some(1.0));
     std::thread::sleep(Duration::from_millis(800));
     stop_child(dump3);
@@ -558,7 +729,10 @@ fn live_gateway_on_vcan() {
         .filter(|f| f.id == status.id())
         .filter_map(|f| status.decode_signal(bit, f.data()).ok().flatten())
         .collect();
-    assert!(!flags.is_empty() && flags.iter().all(|&v| v == 1.0), "HealthStateRestored on the bus: {flags:?}");
+    assert!(
+        !flags.is_empty() && flags.iter().all(|&v| v == 1.0),
+        "HealthStateRestored on the bus: {flags:?}"
+    );
     let st = svc.stop();
     assert!(st.success());
 }
@@ -588,7 +762,11 @@ fn generated_drive_replays_to_can_out() {
     assert!(st.success());
     let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
     let pos = positions(&dbc, &out, None);
-    assert!(pos.len() > 300, "{} positions for a 40 s drive at 10 Hz", pos.len());
+    assert!(
+        pos.len() > 300,
+        "{} positions for a 40 s drive at 10 Hz",
+        pos.len()
+    );
     // Independent expectation: the generator's GNSS fixes (truth + a few decimetres of noise).
     let fixes = canav::gnss::read_nmea_file(&nmea_log, None).unwrap().0;
     let mut worst: f64 = 0.0;
@@ -602,5 +780,132 @@ fn generated_drive_replays_to_can_out() {
         // Between two 10 Hz fixes the car moves at most ~1.5 m at these speeds.
         worst = worst.max(d - 1.5);
     }
-    assert!(worst < 3.0, "replayed positions stray {worst:.2} m beyond the GNSS track");
+    assert!(
+        worst < 3.0,
+        "replayed positions stray {worst:.2} m beyond the GNSS track"
+    );
+}
+
+/// Latency/memory benchmark (not a pass/fail test; `bench/latency/run.sh` runs it in the VM):
+/// a generated drive of `CANAV_BENCH_SECONDS` (default 300) replayed in real time on vcan0
+/// with GNSS on the pty; prints p50/p99 loop latency from canav's histogram, the solution age
+/// on the bus from candump, and canav's RSS (VmRSS, VmHWM) at the end.
+#[test]
+#[ignore = "benchmark: run by bench/latency/run.sh"]
+fn bench_latency_and_memory() {
+    if vcan_or_skip().is_none() {
+        return;
+    }
+    let seconds: f64 = std::env::var("CANAV_BENCH_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300.0);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (can_log, nmea_log) = drive::write_drive(dir, seconds);
+    let d = Drive {
+        can_log: can_log.clone(),
+        nmea_log: nmea_log.clone(),
+        vehicle: crate_dir().join("config/vehicles/reference.toml"),
+        bus: "can0".into(),
+    };
+    let epochs = nmea_epochs(&nmea_log);
+    let (frames, _) = read_candump_file(&can_log).unwrap();
+    let log_t0 = frames[0].t;
+    let mut pty = Pty::open().unwrap();
+    let cfg = write_config(dir, &d, &pty.slave_path);
+    let capture = dir.join("capture.log");
+    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
+    std::thread::sleep(Duration::from_millis(300));
+    let svc = Service::start(&cfg, &dir.join("canav.log"));
+    svc.wait_metrics("ready to receive", |m| {
+        sample(m, "canav_can_bus_up{bus=\"can0\"}") == Some(1.0)
+    });
+    let rss = |pid: u32| -> (u64, u64) {
+        let s = fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+        let kb = |k: &str| {
+            s.lines()
+                .find(|l| l.starts_with(k))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+                .unwrap_or(0)
+        };
+        (kb("VmRSS:"), kb("VmHWM:"))
+    };
+    let pid = svc.child.id();
+    let rss_start = rss(pid);
+    let player = Command::new("canplayer")
+        .arg("-I")
+        .arg(&can_log)
+        .arg("vcan0=can0")
+        .spawn()
+        .unwrap();
+    let first_rx =
+        first_capture_time(&capture, "vcan0", Duration::from_secs(10)).expect("no frame on vcan0");
+    let offset = first_rx - log_t0;
+    for (t, lines) in &epochs {
+        let wait = t + offset - unix_now();
+        if wait > 0.0 {
+            std::thread::sleep(Duration::from_secs_f64(wait));
+        }
+        for l in lines {
+            pty.write_line(&support::restamp_nmea(l, t + offset))
+                .unwrap();
+        }
+    }
+    player.wait_with_output().unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    let m = svc.metrics().unwrap();
+    let rss_end = rss(pid);
+    stop_child(dump);
+    let q = |p| {
+        canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)
+            .unwrap_or(f64::NAN)
+            * 1e3
+    };
+    let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
+    let mut ages: Vec<f64> = positions(&dbc, &capture, Some("vcan1"))
+        .iter()
+        .map(|p| (p.3 - p.0) * 1e3)
+        .collect();
+    ages.sort_by(f64::total_cmp);
+    let pick = |q: f64| {
+        ages.get(((ages.len().max(1) - 1) as f64 * q) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "BENCH drive {seconds:.0} s, {} frames in, {} frames out",
+        frames.len(),
+        sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap_or(0.0)
+    );
+    println!(
+        "BENCH loop latency (kernel rx timestamp -> solution frames written): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, n {}",
+        q(0.5),
+        q(0.9),
+        q(0.99),
+        sample(&m, "canav_loop_latency_seconds_count").unwrap_or(0.0)
+    );
+    println!(
+        "BENCH solution age on the bus (candump - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
+        pick(0.5),
+        pick(0.99)
+    );
+    println!(
+        "BENCH RSS: start {} KiB, end {} KiB, peak (VmHWM) {} KiB",
+        rss_start.0, rss_end.0, rss_end.1
+    );
+    println!(
+        "BENCH drops: input {}, output {}",
+        sample(
+            &m,
+            "canav_channel_dropped_total{channel=\"input\",source=\"can0\"}"
+        )
+        .unwrap_or(0.0),
+        sample(
+            &m,
+            "canav_channel_dropped_total{channel=\"output\",source=\"nav\"}"
+        )
+        .unwrap_or(0.0)
+    );
+    assert!(svc.stop().success());
 }

@@ -43,9 +43,11 @@ pub fn run(args: Args) -> Result<()> {
     let profile = VehicleProfile::from_file(&cfg.vehicle)
         .with_context(|| format!("vehicle profile {}", cfg.vehicle.display()))?;
     let decoder = VehicleDecoder::new(&profile).context("loading the vehicle profile's DBCs")?;
-    let nav_cfg: NavConfig =
-        toml::Value::Table(cfg.nav.clone()).try_into().context("[nav] is not a valid navigator configuration")?;
-    let dbc = Dbc::from_file(&cfg.output.dbc).with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;
+    let nav_cfg: NavConfig = toml::Value::Table(cfg.nav.clone())
+        .try_into()
+        .context("[nav] is not a valid navigator configuration")?;
+    let dbc = Dbc::from_file(&cfg.output.dbc)
+        .with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;
     let canout = CanOutput::new(
         dbc,
         CanOutConfig {
@@ -64,9 +66,18 @@ pub fn run(args: Args) -> Result<()> {
     }
     if args.check {
         println!("config {}: ok", args.config.display());
-        println!("  vehicle profile {} (buses: {})", cfg.vehicle.display(), profile_buses.join(", "));
+        println!(
+            "  vehicle profile {} (buses: {})",
+            cfg.vehicle.display(),
+            profile_buses.join(", ")
+        );
         for c in &cfg.can {
-            println!("  input {} as bus {}{}", c.iface, c.bus_name(), if c.fd { " (CAN FD)" } else { "" });
+            println!(
+                "  input {} as bus {}{}",
+                c.iface,
+                c.bus_name(),
+                if c.fd { " (CAN FD)" } else { "" }
+            );
         }
         match &cfg.gnss {
             Some(g) => println!("  gnss {} at {} baud", g.device.display(), g.baud),
@@ -74,12 +85,21 @@ pub fn run(args: Args) -> Result<()> {
         }
         if cfg.output.enabled {
             for (name, id, ext) in canout.message_ids() {
-                println!("  output {} {name} id {id:#X}{}", cfg.output.iface, if ext { " (extended)" } else { "" });
+                println!(
+                    "  output {} {name} id {id:#X}{}",
+                    cfg.output.iface,
+                    if ext { " (extended)" } else { "" }
+                );
             }
         } else {
             println!("  output: disabled");
         }
-        println!("  system {}, state dir {}, metrics http://{}", nav_cfg.system.as_str(), cfg.state.dir.display(), cfg.metrics.bind);
+        println!(
+            "  system {}, state dir {}, metrics http://{}",
+            nav_cfg.system.as_str(),
+            cfg.state.dir.display(),
+            cfg.metrics.bind
+        );
         return Ok(());
     }
     let parser = NmeaParser::new(cfg.gnss.as_ref().and_then(|g| g.date()));
@@ -91,7 +111,16 @@ pub fn run(args: Args) -> Result<()> {
         .build()
         .context("starting the tokio runtime")?;
     rt.block_on(async {
-        let running = service::start(&cfg, Parts { nav, decoder, parser, canout: Some(canout) }).await?;
+        let running = service::start(
+            &cfg,
+            Parts {
+                nav,
+                decoder,
+                parser,
+                canout: Some(canout),
+            },
+        )
+        .await?;
         tracing::info!(config = %args.config.display(), "canav running");
         service::termination_signal().await;
         running.shutdown();

@@ -17,7 +17,9 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 
 use socketcan::tokio::{CanFdSocket, CanSocket};
-use socketcan::{CanAnyFrame, CanTimestamps, EmbeddedFrame, ExtendedId, Frame, Id, SocketOptions, StandardId};
+use socketcan::{
+    CanAnyFrame, CanTimestamps, EmbeddedFrame, ExtendedId, Frame, Id, SocketOptions, StandardId,
+};
 use tokio::sync::{mpsc, watch};
 
 use super::http::Readiness;
@@ -36,7 +38,11 @@ pub struct Backoff {
 impl Backoff {
     pub fn new(min_s: f64, max_s: f64) -> Self {
         let min = Duration::from_secs_f64(min_s);
-        Self { min, max: Duration::from_secs_f64(max_s), next: min }
+        Self {
+            min,
+            max: Duration::from_secs_f64(max_s),
+            next: min,
+        }
     }
 
     /// The delay to wait now; doubles the following one up to `max`.
@@ -65,7 +71,10 @@ pub fn error_classes(bits: u32) -> impl Iterator<Item = &'static str> {
         (0x100, "restarted"),
         (0x200, "counters"),
     ];
-    CLASSES.into_iter().filter(move |(b, _)| bits & b != 0).map(|(_, n)| n)
+    CLASSES
+        .into_iter()
+        .filter(move |(b, _)| bits & b != 0)
+        .map(|(_, n)| n)
 }
 
 /// Whether the interface exists and is administratively up (IFF_UP in sysfs flags).
@@ -79,7 +88,9 @@ pub fn iface_up(iface: &str) -> io::Result<bool> {
 /// The interface's current ifindex (changes when it is deleted and recreated).
 pub fn iface_index(iface: &str) -> io::Result<u32> {
     let s = std::fs::read_to_string(format!("/sys/class/net/{iface}/ifindex"))?;
-    s.trim().parse().map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
+    s.trim()
+        .parse()
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
 }
 
 /// Still the same interface, and up? A socket stays bound to the ifindex it was opened on, and
@@ -93,7 +104,9 @@ fn same_and_up(iface: &str, ifindex: u32) -> bool {
 const LINK_CHECK: Duration = Duration::from_millis(250);
 
 fn to_unix(t: SystemTime) -> f64 {
-    t.duration_since(SystemTime::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    t.duration_since(SystemTime::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 enum RxSocket {
@@ -104,9 +117,16 @@ enum RxSocket {
 impl RxSocket {
     fn open(iface: &str, fd: bool) -> io::Result<Self> {
         if !iface_up(iface)? {
-            return Err(io::Error::new(io::ErrorKind::NotConnected, format!("{iface} is down")));
+            return Err(io::Error::new(
+                io::ErrorKind::NotConnected,
+                format!("{iface} is down"),
+            ));
         }
-        let s = if fd { RxSocket::Fd(CanFdSocket::open(iface)?) } else { RxSocket::Classic(CanSocket::open(iface)?) };
+        let s = if fd {
+            RxSocket::Fd(CanFdSocket::open(iface)?)
+        } else {
+            RxSocket::Classic(CanSocket::open(iface)?)
+        };
         match &s {
             RxSocket::Classic(x) => {
                 x.set_recv_timestamp(true)?;
@@ -122,7 +142,10 @@ impl RxSocket {
 
     async fn read(&self) -> io::Result<(CanAnyFrame, CanTimestamps)> {
         match self {
-            RxSocket::Classic(s) => s.read_frame_with_timestamps().await.map(|(f, t)| (CanAnyFrame::from(f), t)),
+            RxSocket::Classic(s) => s
+                .read_frame_with_timestamps()
+                .await
+                .map(|(f, t)| (CanAnyFrame::from(f), t)),
             RxSocket::Fd(s) => s.read_frame_with_timestamps().await,
         }
     }
@@ -131,18 +154,30 @@ impl RxSocket {
 /// Converts a received frame; `Err(bits)` for an error frame.
 pub fn convert(frame: &CanAnyFrame, t: f64, bus: &Arc<str>) -> Result<Option<CanFrame>, u32> {
     match frame {
-        CanAnyFrame::Normal(f) => {
-            Ok(CanFrame::new(t, bus.clone(), f.raw_id(), f.is_extended(), FrameKind::Classic, f.data()))
-        }
-        CanAnyFrame::Remote(f) => {
-            Ok(CanFrame::remote(t, bus.clone(), f.raw_id(), f.is_extended(), f.dlc().min(8) as u8))
-        }
+        CanAnyFrame::Normal(f) => Ok(CanFrame::new(
+            t,
+            bus.clone(),
+            f.raw_id(),
+            f.is_extended(),
+            FrameKind::Classic,
+            f.data(),
+        )),
+        CanAnyFrame::Remote(f) => Ok(CanFrame::remote(
+            t,
+            bus.clone(),
+            f.raw_id(),
+            f.is_extended(),
+            f.dlc().min(8) as u8,
+        )),
         CanAnyFrame::Fd(f) => Ok(CanFrame::new(
             t,
             bus.clone(),
             f.raw_id(),
             f.is_extended(),
-            FrameKind::Fd { brs: f.is_brs(), esi: f.is_esi() },
+            FrameKind::Fd {
+                brs: f.is_brs(),
+                esi: f.is_esi(),
+            },
             f.data(),
         )),
         CanAnyFrame::Error(e) => Err(e.error_bits()),
@@ -164,7 +199,10 @@ pub async fn rx_task(
 ) {
     let label = Metrics::bus(&bus);
     let received = metrics.can_frames_received.get_or_create(&label).clone();
-    let fallback = metrics.can_rx_timestamp_fallback.get_or_create(&label).clone();
+    let fallback = metrics
+        .can_rx_timestamp_fallback
+        .get_or_create(&label)
+        .clone();
     let up = metrics.can_bus_up.get_or_create(&label).clone();
     let reopens = metrics.can_reopens.get_or_create(&label).clone();
     let bus_off = metrics.can_bus_off.get_or_create(&label).clone();
@@ -224,7 +262,10 @@ pub async fn rx_task(
                                     for class in error_classes(bits) {
                                         metrics
                                             .can_error_frames
-                                            .get_or_create(&BusClassLabel { bus: bus.to_string(), class: class.into() })
+                                            .get_or_create(&BusClassLabel {
+                                                bus: bus.to_string(),
+                                                class: class.into(),
+                                            })
                                             .inc();
                                         if class == "bus_off" {
                                             bus_off.inc();
@@ -234,7 +275,9 @@ pub async fn rx_task(
                                 }
                             }
                         }
-                        Err(e) if e.kind() == io::ErrorKind::Interrupted || e.kind() == io::ErrorKind::WouldBlock => {}
+                        Err(e)
+                            if e.kind() == io::ErrorKind::Interrupted
+                                || e.kind() == io::ErrorKind::WouldBlock => {}
                         Err(e) => {
                             tracing::warn!(%iface, error = %e, "CAN receive failed; reopening");
                             break;
@@ -265,7 +308,11 @@ pub async fn rx_task(
 }
 
 fn to_socketcan(f: &CanFrame) -> Option<socketcan::CanFrame> {
-    let id: Id = if f.extended { ExtendedId::new(f.id)?.into() } else { StandardId::new(f.id as u16)?.into() };
+    let id: Id = if f.extended {
+        ExtendedId::new(f.id)?.into()
+    } else {
+        StandardId::new(f.id as u16)?.into()
+    };
     match f.kind {
         FrameKind::Classic => socketcan::CanFrame::new(id, f.data()),
         FrameKind::Remote => socketcan::CanFrame::new_remote(id, f.len()),
@@ -275,7 +322,10 @@ fn to_socketcan(f: &CanFrame) -> Option<socketcan::CanFrame> {
 
 fn open_tx(iface: &str) -> io::Result<CanSocket> {
     if !iface_up(iface)? {
-        return Err(io::Error::new(io::ErrorKind::NotConnected, format!("{iface} is down")));
+        return Err(io::Error::new(
+            io::ErrorKind::NotConnected,
+            format!("{iface} is down"),
+        ));
     }
     CanSocket::open(iface)
 }
@@ -294,7 +344,13 @@ pub async fn tx_task(
     let up = metrics.can_bus_up.get_or_create(&label).clone();
     let reopens = metrics.can_reopens.get_or_create(&label).clone();
     let err = |reason: &str| {
-        metrics.can_tx_errors.get_or_create(&BusReasonLabel { bus: iface.clone(), reason: reason.into() }).inc();
+        metrics
+            .can_tx_errors
+            .get_or_create(&BusReasonLabel {
+                bus: iface.clone(),
+                reason: reason.into(),
+            })
+            .inc();
     };
     let mut sock: Option<CanSocket> = None;
     let mut retry_at = tokio::time::Instant::now();
@@ -352,7 +408,9 @@ pub async fn tx_task(
             ready.output_up.store(false, Ordering::Relaxed);
             retry_at = tokio::time::Instant::now() + backoff.next_delay();
         } else if let Some(t_in) = batch.t_in {
-            metrics.loop_latency_seconds.observe((super::now_unix() - t_in).max(0.0));
+            metrics
+                .loop_latency_seconds
+                .observe((super::now_unix() - t_in).max(0.0));
         }
     }
 }
@@ -386,12 +444,22 @@ mod tests {
     #[test]
     fn frames_convert_both_ways() {
         let bus: Arc<str> = Arc::from("can0");
-        let f = CanFrame::new(1.5, bus.clone(), 0x18DAF110, true, FrameKind::Classic, &[1, 2, 3]).unwrap();
+        let f = CanFrame::new(
+            1.5,
+            bus.clone(),
+            0x18DAF110,
+            true,
+            FrameKind::Classic,
+            &[1, 2, 3],
+        )
+        .unwrap();
         let sc = to_socketcan(&f).unwrap();
         let back = convert(&CanAnyFrame::from(sc), 1.5, &bus).unwrap().unwrap();
         assert_eq!(back, f);
         let f = CanFrame::new(2.0, bus.clone(), 0x7FF, false, FrameKind::Classic, &[]).unwrap();
-        let back = convert(&CanAnyFrame::from(to_socketcan(&f).unwrap()), 2.0, &bus).unwrap().unwrap();
+        let back = convert(&CanAnyFrame::from(to_socketcan(&f).unwrap()), 2.0, &bus)
+            .unwrap()
+            .unwrap();
         assert_eq!(back, f);
     }
 

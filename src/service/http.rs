@@ -44,11 +44,15 @@ impl Readiness {
     }
 
     pub fn inputs_up(&self) -> usize {
-        self.inputs.iter().filter(|f| f.load(Ordering::Relaxed)).count()
+        self.inputs
+            .iter()
+            .filter(|f| f.load(Ordering::Relaxed))
+            .count()
     }
 
     pub fn solution_at(&self, unix_s: f64) {
-        self.last_solution_unix.store(unix_s.to_bits(), Ordering::Relaxed);
+        self.last_solution_unix
+            .store(unix_s.to_bits(), Ordering::Relaxed);
     }
 
     /// `Ok(())` when ready, else the reasons.
@@ -90,7 +94,10 @@ pub fn router(registry: Arc<Registry>, ready: Arc<Readiness>) -> Router {
 
 async fn metrics(State(s): State<AppState>) -> impl IntoResponse {
     (
-        [(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")],
+        [(
+            header::CONTENT_TYPE,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        )],
         super::metrics::encode(&s.registry),
     )
 }
@@ -98,7 +105,10 @@ async fn metrics(State(s): State<AppState>) -> impl IntoResponse {
 async fn readyz(State(s): State<AppState>) -> impl IntoResponse {
     match s.ready.check(super::now_unix()) {
         Ok(()) => (StatusCode::OK, "ready\n".to_string()),
-        Err(why) => (StatusCode::SERVICE_UNAVAILABLE, format!("not ready: {why}\n")),
+        Err(why) => (
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!("not ready: {why}\n"),
+        ),
     }
 }
 
@@ -113,5 +123,7 @@ pub async fn serve(
     ready: Arc<Readiness>,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    axum::serve(listener, router(registry, ready)).with_graceful_shutdown(shutdown).await
+    axum::serve(listener, router(registry, ready))
+        .with_graceful_shutdown(shutdown)
+        .await
 }

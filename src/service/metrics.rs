@@ -44,7 +44,10 @@ pub enum UpdateResult {
 }
 
 impl EncodeLabelValue for UpdateResult {
-    fn encode(&self, e: &mut prometheus_client::encoding::LabelValueEncoder) -> Result<(), std::fmt::Error> {
+    fn encode(
+        &self,
+        e: &mut prometheus_client::encoding::LabelValueEncoder,
+    ) -> Result<(), std::fmt::Error> {
         use std::fmt::Write;
         e.write_str(match self {
             UpdateResult::Accepted => "accepted",
@@ -152,38 +155,102 @@ impl Metrics {
             state_restored: Gauge::default(),
         };
         let mut r = Registry::with_prefix("canav");
-        r.register("can_frames_received", "CAN frames received per bus (data and remote)", m.can_frames_received.clone());
-        r.register("can_frames_decoded", "CAN frames that produced measurements", m.can_frames_decoded.clone());
+        r.register(
+            "can_frames_received",
+            "CAN frames received per bus (data and remote)",
+            m.can_frames_received.clone(),
+        );
+        r.register(
+            "can_frames_decoded",
+            "CAN frames that produced measurements",
+            m.can_frames_decoded.clone(),
+        );
         r.register(
             "can_frames_undecodable",
             "CAN frames that produced no measurement (unknown id or decode error)",
             m.can_frames_undecodable.clone(),
         );
-        r.register("can_decode_errors", "CAN decode errors by reason", m.can_decode_errors.clone());
-        r.register("can_error_frames", "CAN error frames by error class", m.can_error_frames.clone());
-        r.register("can_bus_off", "Bus-off events reported by the controller", m.can_bus_off.clone());
-        r.register("can_bus_up", "1 when the CAN interface is open and up", m.can_bus_up.clone());
-        r.register("can_reopens", "CAN interface (re)open attempts after a failure", m.can_reopens.clone());
+        r.register(
+            "can_decode_errors",
+            "CAN decode errors by reason",
+            m.can_decode_errors.clone(),
+        );
+        r.register(
+            "can_error_frames",
+            "CAN error frames by error class",
+            m.can_error_frames.clone(),
+        );
+        r.register(
+            "can_bus_off",
+            "Bus-off events reported by the controller",
+            m.can_bus_off.clone(),
+        );
+        r.register(
+            "can_bus_up",
+            "1 when the CAN interface is open and up",
+            m.can_bus_up.clone(),
+        );
+        r.register(
+            "can_reopens",
+            "CAN interface (re)open attempts after a failure",
+            m.can_reopens.clone(),
+        );
         r.register(
             "can_rx_timestamp_fallback",
             "Frames without a kernel receive timestamp (stamped with receive time instead)",
             m.can_rx_timestamp_fallback.clone(),
         );
-        r.register("can_tx_frames", "CAN frames transmitted", m.can_tx_frames.clone());
-        r.register("can_tx_errors", "CAN transmit errors by reason", m.can_tx_errors.clone());
-        r.register("gnss_lines", "NMEA lines read from the serial device", m.gnss_lines.clone());
-        r.register("gnss_fixes", "GNSS epochs completed, by source", m.gnss_fixes.clone());
+        r.register(
+            "can_tx_frames",
+            "CAN frames transmitted",
+            m.can_tx_frames.clone(),
+        );
+        r.register(
+            "can_tx_errors",
+            "CAN transmit errors by reason",
+            m.can_tx_errors.clone(),
+        );
+        r.register(
+            "gnss_lines",
+            "NMEA lines read from the serial device",
+            m.gnss_lines.clone(),
+        );
+        r.register(
+            "gnss_fixes",
+            "GNSS epochs completed, by source",
+            m.gnss_fixes.clone(),
+        );
         r.register_with_unit(
             "gnss_fix_age",
             "Time since the last valid GNSS fix",
             prometheus_client::registry::Unit::Seconds,
             m.gnss_fix_age_seconds.clone(),
         );
-        r.register("gnss_serial_up", "1 when the GNSS serial device is open", m.gnss_serial_up.clone());
-        r.register("gnss_reopens", "GNSS serial device (re)open attempts after a failure", m.gnss_reopens.clone());
-        r.register("nav_updates", "Navigator measurement updates by source and result", m.nav_updates.clone());
-        r.register("nav_solutions", "Navigation solutions produced", m.nav_solutions.clone());
-        r.register("nav_mode", "Current navigation mode (1 for the active one)", m.nav_mode.clone());
+        r.register(
+            "gnss_serial_up",
+            "1 when the GNSS serial device is open",
+            m.gnss_serial_up.clone(),
+        );
+        r.register(
+            "gnss_reopens",
+            "GNSS serial device (re)open attempts after a failure",
+            m.gnss_reopens.clone(),
+        );
+        r.register(
+            "nav_updates",
+            "Navigator measurement updates by source and result",
+            m.nav_updates.clone(),
+        );
+        r.register(
+            "nav_solutions",
+            "Navigation solutions produced",
+            m.nav_solutions.clone(),
+        );
+        r.register(
+            "nav_mode",
+            "Current navigation mode (1 for the active one)",
+            m.nav_mode.clone(),
+        );
         r.register_with_unit(
             "nav_horizontal_std",
             "Horizontal 1-sigma position uncertainty",
@@ -201,33 +268,60 @@ impl Metrics {
             "Events older than the last one pushed (clamped to keep navigator time monotonic)",
             m.nav_events_reordered.clone(),
         );
-        r.register("health_flag", "Status health flags as transmitted in CANAV_Status", m.health_flag.clone());
+        r.register(
+            "health_flag",
+            "Status health flags as transmitted in CANAV_Status",
+            m.health_flag.clone(),
+        );
         r.register_with_unit(
             "loop_latency",
             "CAN frame kernel receive timestamp to solution frames written on the output bus",
             prometheus_client::registry::Unit::Seconds,
             m.loop_latency_seconds.clone(),
         );
-        r.register("channel_dropped", "Items dropped because a bounded channel was full", m.channel_dropped.clone());
-        r.register("state_saves", "Calibration state saves by result", m.state_saves.clone());
-        r.register("state_restored", "1 when calibration state was restored from disk at start", m.state_restored.clone());
+        r.register(
+            "channel_dropped",
+            "Items dropped because a bounded channel was full",
+            m.channel_dropped.clone(),
+        );
+        r.register(
+            "state_saves",
+            "Calibration state saves by result",
+            m.state_saves.clone(),
+        );
+        r.register(
+            "state_restored",
+            "1 when calibration state was restored from disk at start",
+            m.state_restored.clone(),
+        );
         (m, r)
     }
 
     pub fn bus(bus: &str) -> BusLabel {
-        BusLabel { bus: bus.to_owned() }
+        BusLabel {
+            bus: bus.to_owned(),
+        }
     }
 
     /// Sets the mode state-set: 1 for `mode`, 0 for every other mode.
     pub fn set_mode(&self, mode: crate::nav::NavMode) {
         use crate::nav::NavMode::*;
         for m in [Init, Gnss, DeadReckoning, Radar, Fos] {
-            self.nav_mode.get_or_create(&ModeLabel { mode: m.as_str().into() }).set(i64::from(m == mode));
+            self.nav_mode
+                .get_or_create(&ModeLabel {
+                    mode: m.as_str().into(),
+                })
+                .set(i64::from(m == mode));
         }
     }
 
     pub fn drop_counter(&self, channel: &str, source: &str) -> Counter {
-        self.channel_dropped.get_or_create(&ChannelLabel { channel: channel.into(), source: source.into() }).clone()
+        self.channel_dropped
+            .get_or_create(&ChannelLabel {
+                channel: channel.into(),
+                source: source.into(),
+            })
+            .clone()
     }
 }
 
@@ -245,7 +339,9 @@ pub fn histogram_quantile(exposition: &str, name: &str, q: f64) -> Option<f64> {
     let prefix = format!("{name}_bucket{{");
     let mut buckets: Vec<(f64, f64)> = Vec::new();
     for line in exposition.lines() {
-        let Some(rest) = line.strip_prefix(&prefix) else { continue };
+        let Some(rest) = line.strip_prefix(&prefix) else {
+            continue;
+        };
         let le_start = rest.find("le=\"")? + 4;
         let le_end = le_start + rest[le_start..].find('"')?;
         let le = match &rest[le_start..le_end] {
@@ -268,7 +364,11 @@ pub fn histogram_quantile(exposition: &str, name: &str, q: f64) -> Option<f64> {
                 return Some(prev.0);
             }
             let in_bucket = count - prev.1;
-            let frac = if in_bucket > 0.0 { (rank - prev.1) / in_bucket } else { 0.0 };
+            let frac = if in_bucket > 0.0 {
+                (rank - prev.1) / in_bucket
+            } else {
+                0.0
+            };
             return Some(prev.0 + (le - prev.0) * frac);
         }
         prev = (le, count);
@@ -283,7 +383,9 @@ mod tests {
     #[test]
     fn names_follow_conventions_and_quantiles_interpolate() {
         let (m, r) = Metrics::new();
-        m.can_frames_received.get_or_create(&Metrics::bus("can0")).inc_by(3);
+        m.can_frames_received
+            .get_or_create(&Metrics::bus("can0"))
+            .inc_by(3);
         m.set_mode(crate::nav::NavMode::Gnss);
         // 100 observations uniform in the bucket (20e-6*1.25^k): p50 must land inside the
         // bucket that holds the 50th, computed independently here.
@@ -291,15 +393,21 @@ mod tests {
             m.loop_latency_seconds.observe(1e-3 + f64::from(i) * 1e-5);
         }
         let text = encode(&r);
-        assert!(text.contains("canav_can_frames_received_total{bus=\"can0\"} 3"), "{text}");
+        assert!(
+            text.contains("canav_can_frames_received_total{bus=\"can0\"} 3"),
+            "{text}"
+        );
         assert!(text.contains("canav_nav_mode{mode=\"gnss\"} 1"));
         assert!(text.contains("canav_nav_mode{mode=\"init\"} 0"));
         assert!(text.contains("# TYPE canav_loop_latency_seconds histogram"));
         assert!(text.contains("# TYPE canav_nav_horizontal_std_meters gauge"));
         let p50 = histogram_quantile(&text, "canav_loop_latency_seconds", 0.5).unwrap();
         // True median 1.495e-3; bucket interpolation is within one bucket ratio (1.25).
-        assert!((1.495e-3 / 1.25..1.495e-3 * 1.25).contains(&p50), "p50 {p50}");
+        assert!(
+            (1.495e-3 / 1.25..1.495e-3 * 1.25).contains(&p50),
+            "p50 {p50}"
+        );
         let p100 = histogram_quantile(&text, "canav_loop_latency_seconds", 1.0).unwrap();
-        assert!(p100 >= 1.99e-3 && p100 <= 1.99e-3 * 1.25, "p100 {p100}");
+        assert!((1.99e-3..=1.99e-3 * 1.25).contains(&p100), "p100 {p100}");
     }
 }

@@ -65,14 +65,20 @@ pub struct RunSummary {
 #[derive(Debug, thiserror::Error)]
 pub enum ServiceError {
     #[error("cannot bind the metrics endpoint {addr}: {source}")]
-    Bind { addr: SocketAddr, source: std::io::Error },
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
     #[error("a service task failed: {0}")]
     Task(String),
 }
 
 /// Wall clock as unix seconds (CLOCK_REALTIME, the clock of SO_TIMESTAMPNS).
 pub fn now_unix() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 /// The synchronous parts the service drives.
@@ -103,12 +109,17 @@ impl Running {
 
     /// Waits for the service to finish (after [`Running::shutdown`] or a signal).
     pub async fn wait(self) -> Result<RunSummary, ServiceError> {
-        self.join.await.map_err(|e| ServiceError::Task(e.to_string()))?
+        self.join
+            .await
+            .map_err(|e| ServiceError::Task(e.to_string()))?
     }
 }
 
 /// Starts every task; returns once the HTTP endpoint is bound.
-pub async fn start<N, D, P>(cfg: &ServiceConfig, parts: Parts<N, D, P>) -> Result<Running, ServiceError>
+pub async fn start<N, D, P>(
+    cfg: &ServiceConfig,
+    parts: Parts<N, D, P>,
+) -> Result<Running, ServiceError>
 where
     N: NavEngine,
     D: FrameDecoder,
@@ -122,8 +133,14 @@ where
 
     let listener = http::bind(cfg.metrics.bind)
         .await
-        .map_err(|source| ServiceError::Bind { addr: cfg.metrics.bind, source })?;
-    let http_addr = listener.local_addr().map_err(|source| ServiceError::Bind { addr: cfg.metrics.bind, source })?;
+        .map_err(|source| ServiceError::Bind {
+            addr: cfg.metrics.bind,
+            source,
+        })?;
+    let http_addr = listener.local_addr().map_err(|source| ServiceError::Bind {
+        addr: cfg.metrics.bind,
+        source,
+    })?;
     tracing::info!(%http_addr, "serving /metrics, /healthz, /readyz");
 
     let backoff = || can_io::Backoff::new(cfg.faults.reopen_min_s, cfg.faults.reopen_max_s);
@@ -160,7 +177,13 @@ where
 
     let (out_tx, tx_join) = if output_on {
         let (tx, rx) = mpsc::channel(cfg.channels.output_capacity);
-        let join = tokio::spawn(can_io::tx_task(cfg.output.iface.clone(), rx, metrics.clone(), ready.clone(), backoff()));
+        let join = tokio::spawn(can_io::tx_task(
+            cfg.output.iface.clone(),
+            rx,
+            metrics.clone(),
+            ready.clone(),
+            backoff(),
+        ));
         (Some(tx), Some(join))
     } else {
         (None, None)
@@ -187,12 +210,15 @@ where
     }));
 
     let join = tokio::spawn(async move {
-        let summary = nav_join.await.map_err(|e| ServiceError::Task(format!("navigator: {e}")))?;
+        let summary = nav_join
+            .await
+            .map_err(|e| ServiceError::Task(format!("navigator: {e}")))?;
         for s in sources {
             let _ = s.await;
         }
         if let Some(t) = tx_join {
-            t.await.map_err(|e| ServiceError::Task(format!("transmit: {e}")))?;
+            t.await
+                .map_err(|e| ServiceError::Task(format!("transmit: {e}")))?;
         }
         match http_join.await {
             Ok(Ok(())) => {}
@@ -201,7 +227,12 @@ where
         }
         Ok(summary)
     });
-    Ok(Running { http_addr, metrics, shutdown: shutdown_tx, join })
+    Ok(Running {
+        http_addr,
+        metrics,
+        shutdown: shutdown_tx,
+        join,
+    })
 }
 
 /// Resolves on the first SIGINT or SIGTERM.

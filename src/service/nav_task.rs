@@ -115,12 +115,18 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 self.metrics.state_restored.set(1);
                 tracing::info!(path = %self.store.path(NAV_STATE).display(), "restored navigator state");
             }
-            Ok(None) => tracing::info!(dir = %self.store.dir().display(), "no saved navigator state; starting fresh"),
+            Ok(None) => {
+                tracing::info!(dir = %self.store.dir().display(), "no saved navigator state; starting fresh")
+            }
             Err(e @ StateError::Corrupt { .. }) => {
                 tracing::error!(error = %e, "ignoring corrupt navigator state; starting fresh");
                 match self.store.quarantine(NAV_STATE) {
-                    Ok(p) => tracing::warn!(moved_to = %p.display(), "corrupt state file kept for inspection"),
-                    Err(e) => tracing::warn!(error = %e, "could not move the corrupt state file aside"),
+                    Ok(p) => {
+                        tracing::warn!(moved_to = %p.display(), "corrupt state file kept for inspection")
+                    }
+                    Err(e) => {
+                        tracing::warn!(error = %e, "could not move the corrupt state file aside")
+                    }
                 }
             }
             Err(e) => tracing::error!(error = %e, "cannot read navigator state; starting fresh"),
@@ -139,10 +145,19 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 "error"
             }
         };
-        self.metrics.state_saves.get_or_create(&super::metrics::ResultLabel { result: label.into() }).inc();
+        self.metrics
+            .state_saves
+            .get_or_create(&super::metrics::ResultLabel {
+                result: label.into(),
+            })
+            .inc();
     }
 
-    pub async fn run(mut self, mut rx: mpsc::Receiver<Input>, mut shutdown: watch::Receiver<bool>) -> RunSummary {
+    pub async fn run(
+        mut self,
+        mut rx: mpsc::Receiver<Input>,
+        mut shutdown: watch::Receiver<bool>,
+    ) -> RunSummary {
         let mut tick = tokio::time::interval(TICK);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut last_save = Instant::now();
@@ -243,7 +258,9 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         if self.frames.is_empty() {
             return;
         }
-        let Some(tx) = self.out_tx.as_ref() else { return };
+        let Some(tx) = self.out_tx.as_ref() else {
+            return;
+        };
         let frames = std::mem::take(&mut self.frames);
         let n = frames.len() as u64;
         match tx.try_send(OutBatch { frames, t_in }) {
@@ -278,7 +295,9 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             c.heartbeat(now, &mut self.frames);
             let st = c.status(now);
             self.metrics.set_mode(st.mode);
-            self.metrics.gnss_fix_age_seconds.set(st.gnss_age_s.unwrap_or(f64::INFINITY));
+            self.metrics
+                .gnss_fix_age_seconds
+                .set(st.gnss_age_s.unwrap_or(f64::INFINITY));
             self.metrics.nav_gnss_outage_seconds.set(st.outage_s);
             for (flag, _, label) in HealthFlags::ALL {
                 self.metrics
@@ -296,18 +315,35 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             let seen = self.bus_seen.entry(b.bus.clone()).or_insert((0, 0));
             let l = Metrics::bus(&b.bus);
             if b.decoded > seen.0 {
-                self.metrics.can_frames_decoded.get_or_create(&l).inc_by(b.decoded - seen.0);
+                self.metrics
+                    .can_frames_decoded
+                    .get_or_create(&l)
+                    .inc_by(b.decoded - seen.0);
             }
             if undecodable > seen.1 {
-                self.metrics.can_frames_undecodable.get_or_create(&l).inc_by(undecodable - seen.1);
+                self.metrics
+                    .can_frames_undecodable
+                    .get_or_create(&l)
+                    .inc_by(undecodable - seen.1);
             }
             *seen = (b.decoded.max(seen.0), undecodable.max(seen.1));
-            for (reason, count) in b.errors.iter().map(|(r, n)| (r.as_str(), *n)).chain([("unknown_id", b.unknown_id)]) {
-                let seen = self.err_seen.entry((b.bus.clone(), reason.to_string())).or_insert(0);
+            for (reason, count) in b
+                .errors
+                .iter()
+                .map(|(r, n)| (r.as_str(), *n))
+                .chain([("unknown_id", b.unknown_id)])
+            {
+                let seen = self
+                    .err_seen
+                    .entry((b.bus.clone(), reason.to_string()))
+                    .or_insert(0);
                 if count > *seen {
                     self.metrics
                         .can_decode_errors
-                        .get_or_create(&BusReasonLabel { bus: b.bus.clone(), reason: reason.to_string() })
+                        .get_or_create(&BusReasonLabel {
+                            bus: b.bus.clone(),
+                            reason: reason.to_string(),
+                        })
                         .inc_by(count - *seen);
                     *seen = count;
                 }
@@ -316,13 +352,17 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         self.nav.update_counts(&mut self.upd_buf);
         for u in &self.upd_buf {
             let seen = self.upd_seen.entry(u.source.clone()).or_insert((0, 0));
-            for (now_v, seen_v, result) in
-                [(u.accepted, &mut seen.0, UpdateResult::Accepted), (u.rejected, &mut seen.1, UpdateResult::Rejected)]
-            {
+            for (now_v, seen_v, result) in [
+                (u.accepted, &mut seen.0, UpdateResult::Accepted),
+                (u.rejected, &mut seen.1, UpdateResult::Rejected),
+            ] {
                 if now_v > *seen_v {
                     self.metrics
                         .nav_updates
-                        .get_or_create(&UpdateLabel { source: u.source.clone(), result })
+                        .get_or_create(&UpdateLabel {
+                            source: u.source.clone(),
+                            result,
+                        })
                         .inc_by(now_v - *seen_v);
                     *seen_v = now_v;
                 }

@@ -81,7 +81,11 @@ impl NavEngine for crate::nav::Navigator {
     fn update_counts(&self, out: &mut Vec<UpdateCount>) {
         let s = self.stats();
         out.clear();
-        for (source, st) in [("gnss", &s.gnss), ("mag", &s.mag), ("position", &s.position)] {
+        for (source, st) in [
+            ("gnss", &s.gnss),
+            ("mag", &s.mag),
+            ("position", &s.position),
+        ] {
             out.push(UpdateCount {
                 source: source.into(),
                 accepted: st.accepted,

@@ -80,7 +80,12 @@ pub async fn serial_task<P: LineParser>(
     mut backoff: Backoff,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    let fixes = metrics.gnss_fixes.get_or_create(&SourceLabel { source: "serial".into() }).clone();
+    let fixes = metrics
+        .gnss_fixes
+        .get_or_create(&SourceLabel {
+            source: "serial".into(),
+        })
+        .clone();
     let dropped = metrics.drop_counter("input", "gnss");
     let set_up = |v: bool| {
         metrics.gnss_serial_up.set(i64::from(v));
@@ -108,7 +113,10 @@ pub async fn serial_task<P: LineParser>(
                 let mut open_epoch_t: Option<f64> = None;
                 let send = |fix, t: f64| {
                     fixes.inc();
-                    let ev = Event { t: t - latency_s, m: Measurement::Gnss(fix) };
+                    let ev = Event {
+                        t: t - latency_s,
+                        m: Measurement::Gnss(fix),
+                    };
                     if tx.try_send(Input::Gnss(ev)).is_err() {
                         dropped.inc();
                         ready.input_drops.fetch_add(1, Ordering::Relaxed);
@@ -148,7 +156,9 @@ pub async fn serial_task<P: LineParser>(
                                 open_epoch_t = Some(now);
                             });
                         }
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted || e.kind() == std::io::ErrorKind::WouldBlock => {}
+                        Err(e)
+                            if e.kind() == std::io::ErrorKind::Interrupted
+                                || e.kind() == std::io::ErrorKind::WouldBlock => {}
                         Err(e) => {
                             tracing::warn!(device = %path, error = %e, "GNSS serial read failed; reopening");
                             break;

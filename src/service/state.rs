@@ -22,7 +22,10 @@ const VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum StateError {
     #[error("state I/O on {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("state file {path} is corrupt: {reason}")]
     Corrupt { path: PathBuf, reason: String },
     #[error("cannot serialize state: {0}")]
@@ -71,43 +74,70 @@ impl StateStore {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(source) => return Err(StateError::Io { path, source }),
         };
-        let env: EnvelopeIn<T> = serde_json::from_slice(&bytes)
-            .map_err(|e| StateError::Corrupt { path: path.clone(), reason: e.to_string() })?;
+        let env: EnvelopeIn<T> =
+            serde_json::from_slice(&bytes).map_err(|e| StateError::Corrupt {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
         if env.format != FORMAT || env.version != VERSION {
             return Err(StateError::Corrupt {
                 path,
-                reason: format!("format {:?} version {} (expected {FORMAT:?} {VERSION})", env.format, env.version),
+                reason: format!(
+                    "format {:?} version {} (expected {FORMAT:?} {VERSION})",
+                    env.format, env.version
+                ),
             });
         }
         Ok(Some(env.state))
     }
 
     /// Atomically replaces `<name>.json` (temp file + fsync + rename + fsync of the directory).
-    pub fn save<T: Serialize>(&self, name: &str, state: &T, saved_unix: f64) -> Result<(), StateError> {
+    pub fn save<T: Serialize>(
+        &self,
+        name: &str,
+        state: &T,
+        saved_unix: f64,
+    ) -> Result<(), StateError> {
         let io = |path: &Path| {
             let path = path.to_owned();
             move |source| StateError::Io { path, source }
         };
         fs::create_dir_all(&self.dir).map_err(io(&self.dir))?;
-        let json = serde_json::to_vec_pretty(&EnvelopeOut { format: FORMAT, version: VERSION, saved_unix, state })
-            .map_err(StateError::Serialize)?;
+        let json = serde_json::to_vec_pretty(&EnvelopeOut {
+            format: FORMAT,
+            version: VERSION,
+            saved_unix,
+            state,
+        })
+        .map_err(StateError::Serialize)?;
         let path = self.path(name);
         // Same directory, so the rename cannot cross filesystems; pid-unique so two processes
         // writing at once do not interleave bytes in one temp file.
-        let tmp = self.dir.join(format!(".{name}.json.tmp.{}", std::process::id()));
+        let tmp = self
+            .dir
+            .join(format!(".{name}.json.tmp.{}", std::process::id()));
         let write = || -> std::io::Result<()> {
-            let mut f = OpenOptions::new().write(true).create(true).truncate(true).open(&tmp)?;
+            let mut f = OpenOptions::new()
+                .write(true)
+                .create(true)
+                .truncate(true)
+                .open(&tmp)?;
             f.write_all(&json)?;
             f.sync_all()?;
             Ok(())
         };
         if let Err(e) = write() {
             let _ = fs::remove_file(&tmp);
-            return Err(StateError::Io { path: tmp, source: e });
+            return Err(StateError::Io {
+                path: tmp,
+                source: e,
+            });
         }
         fs::rename(&tmp, &path).map_err(io(&path))?;
         // The rename is only durable once the directory entry is on disk.
-        File::open(&self.dir).and_then(|d| d.sync_all()).map_err(io(&self.dir))?;
+        File::open(&self.dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io(&self.dir))?;
         Ok(())
     }
 
@@ -132,7 +162,11 @@ mod tests {
     }
 
     fn sample() -> Calib {
-        Calib { gyro_bias_rps: -1.25e-4, odo_scale: 1.0123, mag_offset: [12.5, -3.0, 40.25] }
+        Calib {
+            gyro_bias_rps: -1.25e-4,
+            odo_scale: 1.0123,
+            mag_offset: [12.5, -3.0, 40.25],
+        }
     }
 
     #[test]
@@ -147,7 +181,10 @@ mod tests {
         c2.odo_scale = 0.99;
         store.save("nav", &c2, 1.7e9 + 1.0).unwrap();
         assert_eq!(store.load::<Calib>("nav").unwrap(), Some(c2));
-        let names: Vec<_> = fs::read_dir(store.dir()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = fs::read_dir(store.dir())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("nav.json")]);
     }
 
@@ -160,16 +197,34 @@ mod tests {
         // Every proper prefix of a valid file (what a torn non-atomic write would leave).
         for cut in [0, 1, full.len() / 3, full.len() / 2, full.len() - 2] {
             fs::write(store.path("nav"), &full[..cut]).unwrap();
-            assert!(matches!(store.load::<Calib>("nav"), Err(StateError::Corrupt { .. })), "cut {cut}");
+            assert!(
+                matches!(store.load::<Calib>("nav"), Err(StateError::Corrupt { .. })),
+                "cut {cut}"
+            );
         }
         fs::write(store.path("nav"), [0xff, 0xfe, 0x00, 0x42]).unwrap();
-        assert!(matches!(store.load::<Calib>("nav"), Err(StateError::Corrupt { .. })));
+        assert!(matches!(
+            store.load::<Calib>("nav"),
+            Err(StateError::Corrupt { .. })
+        ));
         // Valid JSON of the wrong shape, and another format version.
-        fs::write(store.path("nav"), br#"{"format":"canav-state","version":1,"state":{"x":1}}"#).unwrap();
-        assert!(matches!(store.load::<Calib>("nav"), Err(StateError::Corrupt { .. })));
-        let v2 = String::from_utf8(full.clone()).unwrap().replace("\"version\": 1", "\"version\": 2");
+        fs::write(
+            store.path("nav"),
+            br#"{"format":"canav-state","version":1,"state":{"x":1}}"#,
+        )
+        .unwrap();
+        assert!(matches!(
+            store.load::<Calib>("nav"),
+            Err(StateError::Corrupt { .. })
+        ));
+        let v2 = String::from_utf8(full.clone())
+            .unwrap()
+            .replace("\"version\": 1", "\"version\": 2");
         fs::write(store.path("nav"), v2).unwrap();
-        assert!(matches!(store.load::<Calib>("nav"), Err(StateError::Corrupt { .. })));
+        assert!(matches!(
+            store.load::<Calib>("nav"),
+            Err(StateError::Corrupt { .. })
+        ));
         // Quarantine moves it aside; then the store behaves as fresh and saves again.
         let aside = store.quarantine("nav").unwrap();
         assert!(aside.exists());
@@ -186,9 +241,14 @@ mod tests {
         let mut newer = sample();
         newer.odo_scale = 1.5;
         // Make the temp-file write fail: a directory sits where the temp file would go.
-        let tmp = dir.path().join(format!(".nav.json.tmp.{}", std::process::id()));
+        let tmp = dir
+            .path()
+            .join(format!(".nav.json.tmp.{}", std::process::id()));
         fs::create_dir(&tmp).unwrap();
-        assert!(matches!(store.save("nav", &newer, 1.0), Err(StateError::Io { .. })));
+        assert!(matches!(
+            store.save("nav", &newer, 1.0),
+            Err(StateError::Io { .. })
+        ));
         assert_eq!(store.load::<Calib>("nav").unwrap(), Some(sample()));
     }
 }

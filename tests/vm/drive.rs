@@ -25,18 +25,39 @@ fn nmea_time(t_unix: f64) -> (String, String) {
     let h = (sod / 3600.0).floor();
     let m = ((sod - h * 3600.0) / 60.0).floor();
     let s = sod - h * 3600.0 - m * 60.0;
-    (format!("{:02}{:02}{:05.2}", h as u32, m as u32, s), "010524".into())
+    (
+        format!("{:02}{:02}{:05.2}", h as u32, m as u32, s),
+        "010524".into(),
+    )
 }
 
 /// Writes `can.candump.log` and `gnss.nmea` into `dir`; returns their paths.
 pub fn write_drive(dir: &Path, seconds: f64) -> (PathBuf, PathBuf) {
     let t0 = DAY0_UNIX + 10.0 * 3600.0;
-    let start = Geodetic { lat_rad: 45.5017f64.to_radians(), lon_rad: (-73.5673f64).to_radians(), height_m: 50.0 };
+    let start = Geodetic {
+        lat_rad: 45.5017f64.to_radians(),
+        lon_rad: (-73.5673f64).to_radians(),
+        height_m: 50.0,
+    };
     let third = seconds / 3.0;
-    let segs = [seg(third, 1.0, 0.0), seg(third, 0.0, 6.0), seg(third, -0.5, -3.0)];
-    let drive = generate(7, t0, start, 30f64.to_radians(), 5.0, &segs, &SensorSpec::esc_car());
+    let segs = [
+        seg(third, 1.0, 0.0),
+        seg(third, 0.0, 6.0),
+        seg(third, -0.5, -3.0),
+    ];
+    let drive = generate(
+        7,
+        t0,
+        start,
+        30f64.to_radians(),
+        5.0,
+        &segs,
+        &SensorSpec::esc_car(),
+    );
 
-    let dbc = Dbc::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/reference_vehicle.dbc")).unwrap();
+    let dbc =
+        Dbc::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/reference_vehicle.dbc"))
+            .unwrap();
     let wheels = dbc.message_by_name("WHEEL_SPEEDS").unwrap();
     let vspeed = dbc.message_by_name("VEHICLE_SPEED").unwrap();
     let imu = dbc.message_by_name("YAW_ACCEL").unwrap();
@@ -82,23 +103,48 @@ pub fn write_drive(dir: &Path, seconds: f64) -> (PathBuf, PathBuf) {
                 // The vehicle reference speed: mean of the rear wheels, in the same cycle.
                 let v = (kmh(ws[2]) + kmh(ws[3])) / 2.0;
                 let vs = vspeed.encode(&[("VEH_SPEED", v)]).unwrap();
-                frames.push(CanFrame::new(ev.t + 0.0005, bus.clone(), vspeed.id(), false, FrameKind::Classic, &vs).unwrap());
+                frames.push(
+                    CanFrame::new(
+                        ev.t + 0.0005,
+                        bus.clone(),
+                        vspeed.id(),
+                        false,
+                        FrameKind::Classic,
+                        &vs,
+                    )
+                    .unwrap(),
+                );
                 Some((wheels.id(), data))
             }
             Measurement::Gnss(fix) => {
                 let (t, d) = nmea_time(fix.t_unix);
-                let (la, lo) = (nmea_coord(fix.lat_deg, true), nmea_coord(fix.lon_deg, false));
+                let (la, lo) = (
+                    nmea_coord(fix.lat_deg, true),
+                    nmea_coord(fix.lon_deg, false),
+                );
                 let alt = fix.alt_msl_m.unwrap_or(50.0);
                 let kn = fix.speed_mps.unwrap_or(0.0) / 0.514_444;
                 let cog = fix.course_deg.unwrap_or(0.0);
-                writeln!(gnss, "{}\r", nmea(&format!("GPGGA,{t},{la},{lo},1,10,0.9,{alt:.2},M,0.0,M,,"))).unwrap();
-                writeln!(gnss, "{}\r", nmea(&format!("GPRMC,{t},A,{la},{lo},{kn:.3},{cog:.2},{d},,,A"))).unwrap();
+                writeln!(
+                    gnss,
+                    "{}\r",
+                    nmea(&format!("GPGGA,{t},{la},{lo},1,10,0.9,{alt:.2},M,0.0,M,,"))
+                )
+                .unwrap();
+                writeln!(
+                    gnss,
+                    "{}\r",
+                    nmea(&format!("GPRMC,{t},A,{la},{lo},{kn:.3},{cog:.2},{d},,,A"))
+                )
+                .unwrap();
                 None
             }
             _ => None,
         };
         if let Some((id, data)) = frame {
-            frames.push(CanFrame::new(ev.t, bus.clone(), id, false, FrameKind::Classic, &data).unwrap());
+            frames.push(
+                CanFrame::new(ev.t, bus.clone(), id, false, FrameKind::Classic, &data).unwrap(),
+            );
         }
     }
     frames.sort_by(|a, b| a.t.total_cmp(&b.t));

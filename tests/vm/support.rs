@@ -24,7 +24,15 @@ impl Pty {
         let (mut m, mut s) = (0, 0);
         // SAFETY: openpty writes two fds into the out-pointers; the NULL name/termios/winsize
         // arguments are allowed.
-        let rc = unsafe { libc::openpty(&mut m, &mut s, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+        let rc = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut s,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
         if rc != 0 {
             return Err(std::io::Error::last_os_error());
         }
@@ -33,7 +41,11 @@ impl Pty {
         if name.is_null() {
             return Err(std::io::Error::last_os_error());
         }
-        let slave_path = PathBuf::from(unsafe { CStr::from_ptr(name) }.to_string_lossy().into_owned());
+        let slave_path = PathBuf::from(
+            unsafe { CStr::from_ptr(name) }
+                .to_string_lossy()
+                .into_owned(),
+        );
         // SAFETY: both fds were just returned by openpty and are owned by nobody else.
         let (master, slave) = unsafe { (File::from_raw_fd(m), File::from_raw_fd(s)) };
         // Raw mode on the slave so CR/LF arrive unchanged even before the service sets it.
@@ -43,7 +55,11 @@ impl Pty {
             libc::cfmakeraw(&mut tio);
             libc::tcsetattr(s, libc::TCSANOW, &tio);
         }
-        Ok(Pty { master, _slave: slave, slave_path })
+        Ok(Pty {
+            master,
+            _slave: slave,
+            slave_path,
+        })
     }
 
     pub fn write_line(&mut self, line: &str) -> std::io::Result<()> {
@@ -93,11 +109,21 @@ pub fn epoch(sod: f64, lat: f64, lon: f64) -> [String; 2] {
 pub fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, String)> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
     s.set_read_timeout(Some(Duration::from_secs(10)))?;
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")?;
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )?;
     let mut resp = String::new();
     s.read_to_string(&mut resp)?;
-    let status = resp.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    let body = resp.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    let status = resp
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = resp
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_string())
+        .unwrap_or_default();
     Ok((status, body))
 }
 
@@ -125,24 +151,33 @@ pub fn declared_families(exposition: &str) -> Vec<String> {
 /// checksum. Other sentences are returned unchanged. Used to put a recorded log on the live
 /// clock, as a receiver synchronized with the logger would stamp it.
 pub fn restamp_nmea(line: &str, t_unix_new: f64) -> String {
-    let Some(body) = line.trim().strip_prefix('$') else { return line.to_string() };
+    let Some(body) = line.trim().strip_prefix('$') else {
+        return line.to_string();
+    };
     let body = body.split('*').next().unwrap_or(body);
     let mut f: Vec<String> = body.split(',').map(str::to_string).collect();
-    let kind = f[0].get(f[0].len().saturating_sub(3)..).unwrap_or("").to_string();
+    let kind = f[0]
+        .get(f[0].len().saturating_sub(3)..)
+        .unwrap_or("")
+        .to_string();
     let time_field = match kind.as_str() {
         "GGA" | "RMC" | "GST" | "ZDA" => Some(1),
         "GLL" => Some(5),
         _ => None,
     };
-    let Some(ti) = time_field else { return line.to_string() };
+    let Some(ti) = time_field else {
+        return line.to_string();
+    };
     if f.len() <= ti || f[ti].is_empty() {
         return line.to_string();
     }
     let decimals = f[ti].split_once('.').map_or(0, |(_, d)| d.len());
     let scale = 10f64.powi(decimals as i32);
     let t = (t_unix_new * scale).round() / scale;
-    let Some(dt) = chrono::DateTime::from_timestamp(t.floor() as i64, ((t - t.floor()) * 1e9).round().min(999_999_999.0) as u32)
-    else {
+    let Some(dt) = chrono::DateTime::from_timestamp(
+        t.floor() as i64,
+        ((t - t.floor()) * 1e9).round().min(999_999_999.0) as u32,
+    ) else {
         return line.to_string();
     };
     use chrono::{Datelike, Timelike};
