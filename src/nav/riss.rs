@@ -15,12 +15,12 @@ use super::earth::{self, gravity, r_m, r_n, OMEGA_IE};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum RollCompensation {
-    /// [T-fix] r = −asin((f_x + v_od(ω_z − b_z)) / (g cos p)), correct for x-right/y-forward/z-up
+    /// \[T-fix\] r = −asin((f_x + v_od(ω_z − b_z)) / (g cos p)), correct for x-right/y-forward/z-up
     /// with ω_z positive counter-clockwise: in a left turn the centripetal specific force is
     /// −v ω_z along x.
     #[default]
     Add,
-    /// [T] as printed in the thesis: r = −asin((f_x − v_od(ω_z − b_z)) / (g cos p)). Only right
+    /// \[T\] as printed in the thesis: r = −asin((f_x − v_od(ω_z − b_z)) / (g cos p)). Only right
     /// for sensors whose x or z axis sign is flipped.
     Subtract,
     /// No compensation (roll then spikes with turn rate; for diagnosis).
@@ -65,6 +65,8 @@ pub struct RissState {
     pub a_od: f64,
     /// Azimuth rate dA/dt of this epoch (rad/s), needed by the EKF's F matrix.
     pub azimuth_rate_rps: f64,
+    /// Bias- and scale-corrected yaw rate ω_c of this epoch (rad/s).
+    pub yaw_rate_corr_rps: f64,
 }
 
 /// Sensor inputs of one IMU epoch, already on the IMU clock.
@@ -93,6 +95,8 @@ pub struct RissCorrections {
     pub a_od_bias_mps2: f64,
     /// Odometer scale k: v = k · v_od,raw.
     pub odo_scale: f64,
+    /// Yaw-rate scale g: ω_c = g · (ω_z − b_z).
+    pub gyro_scale: f64,
 }
 
 impl Default for RissCorrections {
@@ -101,6 +105,7 @@ impl Default for RissCorrections {
             gyro_bias_rps: 0.0,
             a_od_bias_mps2: 0.0,
             odo_scale: 1.0,
+            gyro_scale: 1.0,
         }
     }
 }
@@ -137,9 +142,7 @@ pub fn roll_from_accel(
 
 /// Azimuth rate of Eq. 2.8: dA/dt = −(ω_z − b_z − ω_ie sin φ − v_E tan φ/(R_N + h)).
 pub fn azimuth_rate(omega_corr_rps: f64, lat_rad: f64, height_m: f64, v_e: f64) -> f64 {
-    -(omega_corr_rps
-        - OMEGA_IE * lat_rad.sin()
-        - v_e * lat_rad.tan() / (r_n(lat_rad) + height_m))
+    -(omega_corr_rps - OMEGA_IE * lat_rad.sin() - v_e * lat_rad.tan() / (r_n(lat_rad) + height_m))
 }
 
 /// The mechanization.
@@ -175,7 +178,7 @@ impl Riss {
 
         // Attitude (Eqs. 2.5, 2.7).
         s.pitch_rad = pitch_from_accel(u.f_y, a, g, self.cfg.max_tilt_rad);
-        let omega_now = u.yaw_rate_rps - c.gyro_bias_rps;
+        let omega_now = (u.yaw_rate_rps - c.gyro_bias_rps) * c.gyro_scale;
         s.roll_rad = roll_from_accel(
             u.f_x,
             v,
@@ -188,7 +191,9 @@ impl Riss {
 
         // Azimuth (Eq. 2.8): trapezoid of the two gyro samples bounding the interval; the
         // Earth- and transport-rate terms are evaluated at the start of the interval.
-        let omega_mean = 0.5 * (u.yaw_rate_rps + u.yaw_rate_prev_rps) - c.gyro_bias_rps;
+        let omega_mean =
+            (0.5 * (u.yaw_rate_rps + u.yaw_rate_prev_rps) - c.gyro_bias_rps) * c.gyro_scale;
+        s.yaw_rate_corr_rps = omega_mean;
         let a_dot = azimuth_rate(omega_mean, prev.lat_rad, prev.height_m, prev.v_e);
         s.azimuth_rate_rps = a_dot;
         s.azimuth_rad = earth::wrap_2pi(prev.azimuth_rad + dt * a_dot);
@@ -290,7 +295,10 @@ mod tests {
             w_prev = w;
         }
         let arc = meridian_arc(44f64.to_radians(), r.state.lat_rad, 100.0);
-        assert!((arc - v * dt * steps as f64).abs() < 0.01, "along-track {arc}");
+        assert!(
+            (arc - v * dt * steps as f64).abs() < 0.01,
+            "along-track {arc}"
+        );
         let (e, _) = earth::dlatlon_to_en_m(
             r.state.lat_rad,
             100.0,
@@ -324,12 +332,8 @@ mod tests {
         }
         let t = dt * steps as f64;
         let lon_true = (-76f64).to_radians() + v * t / ((r_n(lat) + h) * lat.cos());
-        let (de, dn) = earth::dlatlon_to_en_m(
-            lat,
-            h,
-            r.state.lat_rad - lat,
-            r.state.lon_rad - lon_true,
-        );
+        let (de, dn) =
+            earth::dlatlon_to_en_m(lat, h, r.state.lat_rad - lat, r.state.lon_rad - lon_true);
         assert!(de.abs() < 0.01 && dn.abs() < 0.01, "de {de} dn {dn}");
     }
 
@@ -358,7 +362,11 @@ mod tests {
             let th = omega_c * t; // angle swept counter-clockwise
             geodetic_from_enu(
                 &o,
-                [centre[0] + radius * th.cos(), centre[1] + radius * th.sin(), 0.0],
+                [
+                    centre[0] + radius * th.cos(),
+                    centre[1] + radius * th.sin(),
+                    0.0,
+                ],
             )
         };
         let gyro = |t: f64| omega_c + OMEGA_IE * truth(t).lat_rad.sin();

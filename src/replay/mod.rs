@@ -108,7 +108,27 @@ pub struct ReplaySummary {
 #[derive(Debug, Clone, Serialize)]
 pub struct CanLogSummary {
     pub path: String,
-    pub stats: CandumpStats,
+    pub lines: usize,
+    pub frames: usize,
+    pub error_frames: usize,
+    pub malformed: usize,
+    /// The first malformed lines, `line N: reason`.
+    pub first_malformed: Vec<String>,
+    pub io_error: Option<String>,
+}
+
+impl CanLogSummary {
+    pub fn new(path: String, s: &CandumpStats) -> Self {
+        Self {
+            path,
+            lines: s.lines,
+            frames: s.frames,
+            error_frames: s.error_frames,
+            malformed: s.malformed,
+            first_malformed: s.malformed_lines.iter().map(|m| m.to_string()).collect(),
+            io_error: s.io_error.clone(),
+        }
+    }
 }
 
 /// Result of a replay.
@@ -117,10 +137,21 @@ pub struct ReplayOutput {
     pub summary: ReplaySummary,
 }
 
+/// Receives what flows through the replay, in order (e.g. the CAN output encoder).
+pub trait ReplaySink {
+    /// Every event given to the navigator, just before it is given.
+    fn event(&mut self, _ev: &Event) {}
+    /// Every solution, as the navigator emits it.
+    fn solution(&mut self, _s: &Solution) {}
+}
+
+/// A sink that ignores everything.
+impl ReplaySink for () {}
+
 /// Runs the whole pipeline. `progress(done_bytes, total_bytes)` is called now and then.
 pub fn run_replay(
     input: &ReplayInput,
-    mut on_solution: impl FnMut(&Solution),
+    sink: &mut impl ReplaySink,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<ReplayOutput, ReplayError> {
     let started = std::time::Instant::now();
@@ -159,10 +190,11 @@ pub fn run_replay(
 
     let mut feed = |ev: &Event, nav: &mut Navigator, conventions: &mut ConventionCheck, solutions: &mut Vec<Solution>, sols: &mut Vec<Solution>| {
         conventions.observe(ev);
+        sink.event(ev);
         sols.clear();
         nav.push(ev, sols);
         for s in sols.iter() {
-            on_solution(s);
+            sink.solution(s);
         }
         solutions.append(sols);
     };
@@ -223,5 +255,3 @@ fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Opti
     Some(Event { t: fix.t_unix, m: Measurement::Gnss(fix.clone()) })
 }
 
-/// Re-exported for callers that only need the counters' type.
-pub type FrameStats = CandumpStats;
