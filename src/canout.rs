@@ -21,6 +21,9 @@
 //! out.set_external_health(HealthFlags::INPUT_BUS_DOWN);
 //! ```
 //!
+//! CANAV_Time (the solution epoch, 1 ms) precedes CANAV_Position at the position rate, so a
+//! receiver knows which instant a position refers to independently of bus and queue delays.
+//!
 //! Scheduling: message `k` with rate `r` Hz belongs to slot `round(t * r)`; a frame is sent when
 //! a solution falls into a new slot. Rounding (not flooring) keeps one frame per solution when
 //! the rate equals the navigator's output rate even with timestamp jitter of up to half a
@@ -57,7 +60,13 @@ pub enum CanOutError {
     UnknownOverride(String),
     #[error("output message {0} must be a classic frame of at most 8 bytes")]
     BadSize(&'static str),
+    #[error("output DBC: {0}")]
+    Dbc(String),
 }
+
+/// `dbc/canav.dbc` as shipped (the file stays the reference for receivers; this copy makes
+/// `replay --can-out` independent of the working directory).
+pub const CANAV_DBC: &str = include_str!("../dbc/canav.dbc");
 
 /// Health bits of CANAV_Status (bit i = signal at start bit 40+i).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -175,6 +184,7 @@ pub struct OutputStatus {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
+    Time,
     Position,
     Velocity,
     HeightAttitude,
@@ -182,7 +192,9 @@ enum Kind {
     Status,
 }
 
-const KINDS: [(Kind, &str, &[&str]); 5] = [
+const KINDS: [(Kind, &str, &[&str]); 6] = [
+    // Time first: a receiver pairs it with the frames of the same solution that follow.
+    (Kind::Time, "CANAV_Time", &["SolutionTime"]),
     (Kind::Position, "CANAV_Position", &["Latitude", "Longitude"]),
     (
         Kind::Velocity,
@@ -287,7 +299,7 @@ impl CanOutput {
                 None => (msg.id(), msg.extended()),
             };
             let rate_hz = match kind {
-                Kind::Position => r.position_hz,
+                Kind::Time | Kind::Position => r.position_hz,
                 Kind::Velocity => r.velocity_hz,
                 Kind::HeightAttitude => r.height_attitude_hz,
                 Kind::Accuracy => r.accuracy_hz,
@@ -321,6 +333,13 @@ impl CanOutput {
             skipped_nonfinite: 0,
             encode_errors: 0,
         })
+    }
+
+    /// The output with the `dbc/canav.dbc` compiled into the binary and default settings (bus
+    /// `can1`, default rates), as `canav replay --can-out` uses it.
+    pub fn from_default_dbc() -> Result<Self, CanOutError> {
+        let dbc = Dbc::parse(CANAV_DBC).map_err(|e| CanOutError::Dbc(e.to_string()))?;
+        Self::new(dbc, CanOutConfig::default())
     }
 
     /// (message name, id, extended) of every output message, in DBC-kind order.
@@ -412,6 +431,11 @@ impl CanOutput {
         }
     }
 
+    /// Same as [`CanOutput::push`] (the name the replay uses).
+    pub fn push_solution(&mut self, sol: &Solution, out: &mut Vec<CanFrame>) {
+        self.push(sol, out)
+    }
+
     /// Appends the frames due at `sol.t`.
     pub fn push(&mut self, sol: &Solution, out: &mut Vec<CanFrame>) {
         if !sol.t.is_finite() {
@@ -466,6 +490,7 @@ impl CanOutput {
     fn emit(&mut self, i: usize, t: f64, sol: Option<&Solution>, out: &mut Vec<CanFrame>) {
         let kind = self.slots[i].kind;
         let raw: Vec<f64> = match (kind, sol) {
+            (Kind::Time, Some(s)) => vec![s.t],
             (Kind::Position, Some(s)) => vec![s.lat_deg, s.lon_deg],
             (Kind::Velocity, Some(s)) => {
                 let mut az = s.azimuth_deg.rem_euclid(360.0);
@@ -622,12 +647,17 @@ mod tests {
         out.observe(&fix_event(99.0));
         let mut frames = Vec::new();
         out.push(&sol(100.0), &mut frames);
-        assert_eq!(frames.len(), 5, "{frames:?}");
+        assert_eq!(frames.len(), 6, "{frames:?}");
+        assert_eq!(
+            frames[0].id, 0x49F,
+            "CANAV_Time leads its solution's frames"
+        );
         let all: BTreeMap<String, f64> = frames.iter().flat_map(|f| decode(&d, f)).collect();
         let s = sol(100.0);
         let close = |k: &str, v: f64, tol: f64| {
             assert!((all[k] - v).abs() <= tol, "{k}: {} vs {v}", all[k])
         };
+        close("SolutionTime", s.t, 0.0005);
         close("Latitude", s.lat_deg, 0.5e-7);
         close("Longitude", s.lon_deg, 0.5e-7);
         close("VelEast", s.vel_e_mps, 0.005);

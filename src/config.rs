@@ -111,7 +111,7 @@ fn default_baud() -> u32 {
     9600
 }
 fn default_epoch_gap() -> f64 {
-    0.03
+    0.02
 }
 
 /// What canav transmits, where, and how often.
@@ -436,6 +436,20 @@ ids = { CANAV_Position = 0x18FF0100 }
         ));
         let dup = format!("{MINIMAL}\n[[can]]\niface = \"vcan0\"\n");
         assert!(ServiceConfig::parse(&dup, Path::new(".")).is_err());
+    }
+
+    #[test]
+    fn nav_table_reaches_the_navigator_config() {
+        let text =
+            format!("{MINIMAL}\n[nav]\nsystem = \"mag-riss-gnss\"\n[nav.gnss]\nlatency_s = 0.0\n");
+        let cfg = ServiceConfig::parse(&text, Path::new(".")).unwrap();
+        let nav: crate::nav::NavConfig = toml::Value::Table(cfg.nav).try_into().unwrap();
+        assert_eq!(nav.system, crate::nav::SystemKind::MagRissGnss);
+        assert_eq!(nav.gnss.latency_s, 0.0);
+        assert_eq!(
+            nav.output_rate_hz,
+            crate::nav::NavConfig::default().output_rate_hz
+        );
     }
 
     #[test]

@@ -17,6 +17,8 @@
 //! 3. Restart: SIGTERM (exit 0, state saved), start again: the state is restored (metric and
 //!    the HealthStateRestored bit on the bus).
 
+#[path = "vm/drive.rs"]
+mod drive;
 #[path = "vm/support.rs"]
 mod support;
 
@@ -84,8 +86,23 @@ struct Drive {
     bus: String,
 }
 
-fn find_drive() -> Drive {
+/// The sample drive when present, else a generated one written into `tmp`.
+fn find_drive(tmp: &Path, seconds: f64) -> Drive {
     let dir = crate_dir().join("data/sample");
+    let have_sample = dir.join("can.candump.log").exists() && dir.join("gnss.nmea").exists();
+    if std::env::var_os("CANAV_VCAN_CAN_LOG").is_none() && !have_sample {
+        let (can_log, nmea_log) = drive::write_drive(tmp, seconds + 5.0);
+        eprintln!(
+            "vcan test: no data/sample; using a generated {:.0} s drive",
+            seconds + 5.0
+        );
+        return Drive {
+            can_log,
+            nmea_log,
+            vehicle: crate_dir().join("config/vehicles/reference.toml"),
+            bus: "can0".into(),
+        };
+    }
     let pick = |exts: &[&str]| -> Option<PathBuf> {
         let mut v: Vec<PathBuf> = fs::read_dir(&dir)
             .ok()?
@@ -101,7 +118,7 @@ fn find_drive() -> Drive {
     };
     let can_log = std::env::var_os("CANAV_VCAN_CAN_LOG")
         .map(PathBuf::from)
-        .or_else(|| pick(&[".candump", "can.log"]))
+        .or_else(|| pick(&["candump.log", ".candump"]))
         .expect("no candump log in data/sample (or CANAV_VCAN_CAN_LOG)");
     let nmea_log = std::env::var_os("CANAV_VCAN_NMEA_LOG")
         .map(PathBuf::from)
@@ -119,10 +136,10 @@ fn find_drive() -> Drive {
     }
 }
 
-/// Writes the first `seconds` of `bus` traffic as a candump file; returns (path, frames, t0).
+/// Writes the first `seconds` of `bus` traffic as a candump file; returns (frames, t0).
 fn cut_log(d: &Drive, seconds: f64, out: &Path) -> (usize, f64) {
     let (frames, _) = read_candump_file(&d.can_log).unwrap();
-    let frames: Vec<&CanFrame> = frames.iter().filter(|f| &*f.bus == d.bus).collect();
+    let frames: Vec<&CanFrame> = frames.iter().filter(|f| *f.bus == *d.bus).collect();
     let t0 = frames.first().expect("no frames on the test bus").t;
     let mut w = std::io::BufWriter::new(fs::File::create(out).unwrap());
     let mut n = 0;
@@ -163,6 +180,7 @@ bus = "{bus}"
 [gnss]
 device = "{pty}"
 baud = 115200
+epoch_gap_s = {gap}
 [output]
 iface = "vcan1"
 dbc = "{dbc}"
@@ -182,6 +200,7 @@ latency_s = 0.0
         pty = pty.display(),
         dbc = crate_dir().join("dbc/canav.dbc").display(),
         state = dir.join("state").display(),
+        gap = std::env::var("CANAV_VCAN_EPOCH_GAP").unwrap_or_else(|_| "0.02".into()),
     );
     let p = dir.join("canav.toml");
     fs::write(&p, cfg).unwrap();
@@ -260,7 +279,10 @@ impl Service {
 }
 
 fn spawn_candump(args: &[&str], out: &Path) -> Child {
+    // A 4 MiB socket buffer (root may exceed rmem_max): under software emulation candump is
+    // descheduled for long stretches and must not drop what it is there to count.
     Command::new("candump")
+        .args(["-r", "4194304"])
         .args(args)
         .stdout(fs::File::create(out).unwrap())
         .stderr(Stdio::null())
@@ -301,25 +323,36 @@ fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64
     None
 }
 
-/// (t, lat, lon) of every CANAV_Position frame in a candump log.
-fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64)> {
+/// (solution epoch, lat, lon, frame time) of every CANAV_Position frame in a candump log; the
+/// epoch comes from the CANAV_Time frame that precedes it on the same bus.
+fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f64)> {
     let (frames, _) = read_candump_file(log).unwrap();
     let msg = dbc.message_by_name("CANAV_Position").unwrap();
+    let time = dbc.message_by_name("CANAV_Time").unwrap();
     let (ilat, ilon) = (
         msg.signal_index("Latitude").unwrap(),
         msg.signal_index("Longitude").unwrap(),
     );
-    frames
-        .iter()
-        .filter(|f| f.id == msg.id() && bus.is_none_or(|b| &*f.bus == b))
-        .map(|f| {
-            (
+    let itime = time.signal_index("SolutionTime").unwrap();
+    let mut epoch: Option<f64> = None;
+    let mut out = Vec::new();
+    for f in frames.iter().filter(|f| bus.is_none_or(|b| &*f.bus == b)) {
+        if f.id == time.id() {
+            epoch = time.decode_signal(itime, f.data()).unwrap();
+        } else if f.id == msg.id() {
+            let lat = msg.decode_signal(ilat, f.data()).unwrap().unwrap();
+            let lon = msg.decode_signal(ilon, f.data()).unwrap().unwrap();
+            out.push((
+                epoch
+                    .take()
+                    .expect("CANAV_Position without a preceding CANAV_Time"),
+                lat,
+                lon,
                 f.t,
-                msg.decode_signal(ilat, f.data()).unwrap().unwrap(),
-                msg.decode_signal(ilon, f.data()).unwrap().unwrap(),
-            )
-        })
-        .collect()
+            ));
+        }
+    }
+    out
 }
 
 /// Horizontal distance in metres between two nearby geodetic points (local flat earth).
@@ -343,18 +376,31 @@ fn live_gateway_on_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }
-    let drive = find_drive();
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    // deploy/systemd/canav.service grants no capabilities: a raw CAN socket must work for an
+    // unprivileged user without any (open + send as uid 65534, all capability sets empty).
+    assert!(
+        sh("setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all cansend vcan1 7FF#00"),
+        "CAN_RAW needs a capability on this kernel: deploy/systemd/canav.service must grant CAP_NET_RAW"
+    );
+    // Artifacts (logs, captures, configs) stay in $VCAN_VM_SCRATCH when the VM script shares
+    // one, so a failure can be inspected on the host.
+    let tmp = tempfile::tempdir().unwrap();
+    let keep = std::env::var_os("VCAN_VM_SCRATCH").map(|d| PathBuf::from(d).join("vcan-test"));
+    if let Some(k) = &keep {
+        let _ = fs::remove_dir_all(k);
+        fs::create_dir_all(k).unwrap();
+    }
+    let dir = keep.as_deref().unwrap_or(tmp.path());
     let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(30.0);
+    let drive = find_drive(dir, seconds);
     let cut = dir.join("input.log");
     let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
     let epochs: Vec<(f64, Vec<String>)> = nmea_epochs(&drive.nmea_log)
         .into_iter()
-        .filter(|(t, _)| *t >= log_t0 - 1.0 && *t < log_t0 + seconds)
+        .filter(|(t, _)| *t > log_t0 + 0.05 && *t < log_t0 + seconds)
         .collect();
     assert!(
         epochs.len() as f64 >= seconds * 0.5,
@@ -399,14 +445,16 @@ fn live_gateway_on_vcan() {
     // ---- Phase 1: live run over the same input.
     let mut pty = Pty::open().unwrap();
     let cfg = write_config(dir, &drive, &pty.slave_path);
+    // The capture starts first, so it holds every frame canav ever sends (status heartbeats
+    // begin at start-up) and every replayed frame.
+    let capture = dir.join("capture-1.log");
+    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
+    std::thread::sleep(Duration::from_millis(300)); // receiver first (see the recipe's pitfalls)
     let svc = Service::start(&cfg, &dir.join("canav-1.log"));
     svc.wait_metrics("vcan0 up and serial open", |m| {
         sample(m, &format!("canav_can_bus_up{{bus=\"{}\"}}", drive.bus)) == Some(1.0)
             && sample(m, "canav_gnss_serial_up") == Some(1.0)
     });
-    let capture = dir.join("capture-1.log");
-    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
-    std::thread::sleep(Duration::from_millis(300)); // receiver first (see the recipe's pitfalls)
     let player = Command::new("canplayer")
         .arg("-I")
         .arg(&cut)
@@ -423,14 +471,19 @@ fn live_gateway_on_vcan() {
         if wait > 0.0 {
             std::thread::sleep(Duration::from_secs_f64(wait));
         }
+        // Stamped on the live clock (a receiver synchronized with the logger), so the
+        // navigator uses the fixes' own epochs, as in the replay, not their receive time.
         for l in lines {
-            pty.write_line(l).unwrap();
+            pty.write_line(&support::restamp_nmea(l, t + offset))
+                .unwrap();
         }
     }
     let st = player.wait_with_output().unwrap();
     assert!(st.status.success(), "canplayer failed");
     std::thread::sleep(Duration::from_millis(1500));
+    let t_scrape = unix_now();
     let m = svc.metrics().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
     stop_child(dump);
 
     let played = count_frames(&capture, "vcan0", None);
@@ -456,19 +509,60 @@ fn live_gateway_on_vcan() {
         decoded > 0.9 * n_frames as f64,
         "only {decoded} of {n_frames} frames decoded"
     );
-    let tx_live = count_frames(&capture, "vcan1", None);
+    // Status heartbeats keep flowing at 10 Hz: count what was on vcan1 up to the scrape (a
+    // frame in flight at that very moment may land on either side).
+    let (cap, _) = read_candump_file(&capture).unwrap();
+    for l in m.lines().filter(|l| {
+        l.starts_with("canav_nav_updates_total") || l.starts_with("canav_nav_events_reordered")
+    }) {
+        eprintln!("live: {l}");
+    }
+    if let Ok(j) = fs::read_to_string(dir.join("replay/summary.json")) {
+        let v: serde_json::Value = serde_json::from_str(&j).unwrap();
+        eprintln!("replay: navigator gnss {} ", v["navigator"]["gnss"]);
+    }
+    let tx_live = cap
+        .iter()
+        .filter(|f| &*f.bus == "vcan1" && f.t <= t_scrape)
+        .count() as f64;
     let tx_metric = sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap();
-    assert_eq!(
-        tx_metric as usize, tx_live,
-        "tx metric vs frames seen on vcan1"
+    assert!(
+        (tx_metric - tx_live).abs() <= 1.0,
+        "tx metric {tx_metric} vs {tx_live} frames seen on vcan1"
+    );
+    let positions_live = cap
+        .iter()
+        .filter(|f| &*f.bus == "vcan1" && f.id == 0x4A0)
+        .count();
+    eprintln!(
+        "phase 1: {n_frames} frames replayed, {tx_metric} transmitted ({positions_live} positions)"
     );
     assert!(sample(&m, "canav_loop_latency_seconds_count").unwrap() > 0.0);
+    let q = |p| {
+        canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)
+            .unwrap_or(f64::NAN)
+    };
+    eprintln!(
+        "loop latency frame in -> solution out on vcan: p50 {:.3} ms, p99 {:.3} ms",
+        q(0.5) * 1e3,
+        q(0.99) * 1e3
+    );
 
     // Live positions vs replay positions on the replay's time base (live t − offset),
     // interpolating the live track linearly to each reference epoch.
-    let live: Vec<(f64, f64, f64)> = positions(&dbc, &capture, Some("vcan1"))
-        .into_iter()
-        .map(|(t, a, b)| (t - offset, a, b))
+    let live_raw = positions(&dbc, &capture, Some("vcan1"));
+    // Age of each solution when it reached the bus (capture time - solution epoch): the
+    // loop latency seen from outside, including the navigator's output-epoch wait.
+    let mut ages: Vec<f64> = live_raw.iter().map(|p| p.3 - p.0).collect();
+    ages.sort_by(f64::total_cmp);
+    eprintln!(
+        "solution age on the bus (candump time - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
+        ages[ages.len() / 2] * 1e3,
+        ages[ages.len() * 99 / 100] * 1e3
+    );
+    let live: Vec<(f64, f64, f64)> = live_raw
+        .iter()
+        .map(|&(t, a, b, _)| (t - offset, a, b))
         .collect();
     assert!(
         live.len() as f64 > 0.8 * reference.len() as f64,
@@ -476,8 +570,16 @@ fn live_gateway_on_vcan() {
         live.len(),
         reference.len()
     );
-    let mut errs = Vec::new();
-    for &(t, lat, lon) in &reference {
+    // Per reference epoch: the live track interpolated to it, as a local (east, north) offset,
+    // and the reference velocity. The two runs differ by a small timing skew: the replay feeds
+    // a fix before the CAN frame of the same timestamp, so the navigator compares it with the
+    // state one IMU period old, while live fixes arrive a few ms after their epoch and meet a
+    // history that covers it. So fit one time lag tau (least squares, d = -tau * v) and require
+    // it to be within two IMU periods, and the rest of the difference to be centimetres.
+    let r = 6_371_000.0f64;
+    let mut rows = Vec::new(); // (de, dn, ve, vn)
+    for k in 0..reference.len().saturating_sub(1) {
+        let (t, lat, lon, _) = reference[k];
         let i = live.partition_point(|p| p.0 <= t);
         if i == 0 || i >= live.len() {
             continue;
@@ -488,21 +590,50 @@ fn live_gateway_on_vcan() {
         }
         let w = (t - a.0) / (b.0 - a.0);
         let (la, lo) = (a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2));
-        errs.push(dist_m(lat, lon, la, lo));
+        let coslat = lat.to_radians().cos();
+        let dn = (la - lat).to_radians() * r;
+        let de = (lo - lon).to_radians() * r * coslat;
+        let (t2, lat2, lon2, _) = reference[k + 1];
+        let vn = (lat2 - lat).to_radians() * r / (t2 - t);
+        let ve = (lon2 - lon).to_radians() * r * coslat / (t2 - t);
+        rows.push((de, dn, ve, vn));
     }
     assert!(
-        errs.len() as f64 > 0.8 * reference.len() as f64,
+        rows.len() as f64 > 0.8 * reference.len() as f64,
         "only {} comparable epochs",
-        errs.len()
+        rows.len()
     );
-    errs.sort_by(f64::total_cmp);
-    let med = errs[errs.len() / 2];
-    let p95 = errs[errs.len() * 95 / 100];
-    let max = *errs.last().unwrap();
-    eprintln!("live vs replay position difference: median {med:.3} m, p95 {p95:.3} m, max {max:.3} m over {} epochs", errs.len());
+    let (num, den) = rows.iter().fold((0.0, 0.0), |(n, d), &(de, dn, ve, vn)| {
+        (n + de * ve + dn * vn, d + ve * ve + vn * vn)
+    });
+    let tau = -num / den;
+    let pct = |mut v: Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q) as usize]
+    };
+    let raw: Vec<f64> = rows.iter().map(|&(de, dn, _, _)| de.hypot(dn)).collect();
+    let res: Vec<f64> = rows
+        .iter()
+        .map(|&(de, dn, ve, vn)| (de + tau * ve).hypot(dn + tau * vn))
+        .collect();
+    eprintln!(
+        "live vs replay positions over {} epochs: raw median {:.3} m, max {:.3} m; time lag {:+.1} ms; after the lag: median {:.3} m, p95 {:.3} m, max {:.3} m",
+        rows.len(),
+        pct(raw.clone(), 0.5),
+        pct(raw, 1.0),
+        tau * 1e3,
+        pct(res.clone(), 0.5),
+        pct(res.clone(), 0.95),
+        pct(res.clone(), 1.0)
+    );
     assert!(
-        med < 0.25 && p95 < 1.0 && max < 3.0,
-        "live and replay positions differ: median {med} p95 {p95} max {max}"
+        tau.abs() < 0.045,
+        "live and replay differ by a time lag of {:.1} ms",
+        tau * 1e3
+    );
+    assert!(
+        pct(res.clone(), 0.5) < 0.1 && pct(res.clone(), 0.95) < 0.3 && pct(res, 1.0) < 1.0,
+        "live and replay positions differ beyond a time lag"
     );
 
     // ---- Phase 2: vcan0 deleted and recreated while frames flow.
@@ -566,7 +697,7 @@ fn live_gateway_on_vcan() {
     );
     let after: Vec<_> = positions(&dbc, &capture2, Some("vcan1"))
         .into_iter()
-        .filter(|p| p.0 > t_back + 0.5)
+        .filter(|p| p.3 > t_back + 0.5)
         .collect();
     assert!(
         after.len() >= 10,
@@ -604,4 +735,177 @@ fn live_gateway_on_vcan() {
     );
     let st = svc.stop();
     assert!(st.success());
+}
+
+/// Host-side (no vcan needed): the generated drive through `canav replay --can-out`; the
+/// CANAV_Position frames must decode to a track that follows the generator's truth.
+#[test]
+fn generated_drive_replays_to_can_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let (can_log, nmea_log) = drive::write_drive(dir, 40.0);
+    let out = dir.join("can-out.log");
+    let st = Command::new(canav_bin())
+        .arg("replay")
+        .arg("--vehicle")
+        .arg(crate_dir().join("config/vehicles/reference.toml"))
+        .arg("--can")
+        .arg(&can_log)
+        .arg("--nmea")
+        .arg(&nmea_log)
+        .arg("--can-out")
+        .arg(&out)
+        .arg("--out")
+        .arg(dir.join("replay"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
+    let pos = positions(&dbc, &out, None);
+    assert!(
+        pos.len() > 300,
+        "{} positions for a 40 s drive at 10 Hz",
+        pos.len()
+    );
+    // Independent expectation: the generator's GNSS fixes (truth + a few decimetres of noise).
+    let fixes = canav::gnss::read_nmea_file(&nmea_log, None).unwrap().0;
+    let mut worst: f64 = 0.0;
+    for &(t, lat, lon, _) in &pos {
+        let i = fixes.partition_point(|f| f.t_unix <= t);
+        if i == 0 || i >= fixes.len() {
+            continue;
+        }
+        let f = &fixes[i - 1];
+        let d = dist_m(lat, lon, f.lat_deg, f.lon_deg);
+        // Between two 10 Hz fixes the car moves at most ~1.5 m at these speeds.
+        worst = worst.max(d - 1.5);
+    }
+    assert!(
+        worst < 3.0,
+        "replayed positions stray {worst:.2} m beyond the GNSS track"
+    );
+}
+
+/// Latency/memory benchmark (not a pass/fail test; `bench/latency/run.sh` runs it in the VM):
+/// a generated drive of `CANAV_BENCH_SECONDS` (default 300) replayed in real time on vcan0
+/// with GNSS on the pty; prints p50/p99 loop latency from canav's histogram, the solution age
+/// on the bus from candump, and canav's RSS (VmRSS, VmHWM) at the end.
+#[test]
+#[ignore = "benchmark: run by bench/latency/run.sh"]
+fn bench_latency_and_memory() {
+    if vcan_or_skip().is_none() {
+        return;
+    }
+    let seconds: f64 = std::env::var("CANAV_BENCH_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300.0);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (can_log, nmea_log) = drive::write_drive(dir, seconds);
+    let d = Drive {
+        can_log: can_log.clone(),
+        nmea_log: nmea_log.clone(),
+        vehicle: crate_dir().join("config/vehicles/reference.toml"),
+        bus: "can0".into(),
+    };
+    let epochs = nmea_epochs(&nmea_log);
+    let (frames, _) = read_candump_file(&can_log).unwrap();
+    let log_t0 = frames[0].t;
+    let mut pty = Pty::open().unwrap();
+    let cfg = write_config(dir, &d, &pty.slave_path);
+    let capture = dir.join("capture.log");
+    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
+    std::thread::sleep(Duration::from_millis(300));
+    let svc = Service::start(&cfg, &dir.join("canav.log"));
+    svc.wait_metrics("ready to receive", |m| {
+        sample(m, "canav_can_bus_up{bus=\"can0\"}") == Some(1.0)
+    });
+    let rss = |pid: u32| -> (u64, u64) {
+        let s = fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+        let kb = |k: &str| {
+            s.lines()
+                .find(|l| l.starts_with(k))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+                .unwrap_or(0)
+        };
+        (kb("VmRSS:"), kb("VmHWM:"))
+    };
+    let pid = svc.child.id();
+    let rss_start = rss(pid);
+    let player = Command::new("canplayer")
+        .arg("-I")
+        .arg(&can_log)
+        .arg("vcan0=can0")
+        .spawn()
+        .unwrap();
+    let first_rx =
+        first_capture_time(&capture, "vcan0", Duration::from_secs(10)).expect("no frame on vcan0");
+    let offset = first_rx - log_t0;
+    for (t, lines) in &epochs {
+        let wait = t + offset - unix_now();
+        if wait > 0.0 {
+            std::thread::sleep(Duration::from_secs_f64(wait));
+        }
+        for l in lines {
+            pty.write_line(&support::restamp_nmea(l, t + offset))
+                .unwrap();
+        }
+    }
+    player.wait_with_output().unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    let m = svc.metrics().unwrap();
+    let rss_end = rss(pid);
+    stop_child(dump);
+    let q = |p| {
+        canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)
+            .unwrap_or(f64::NAN)
+            * 1e3
+    };
+    let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
+    let mut ages: Vec<f64> = positions(&dbc, &capture, Some("vcan1"))
+        .iter()
+        .map(|p| (p.3 - p.0) * 1e3)
+        .collect();
+    ages.sort_by(f64::total_cmp);
+    let pick = |q: f64| {
+        ages.get(((ages.len().max(1) - 1) as f64 * q) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "BENCH drive {seconds:.0} s, {} frames in, {} frames out",
+        frames.len(),
+        sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap_or(0.0)
+    );
+    println!(
+        "BENCH loop latency (kernel rx timestamp -> solution frames written): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, n {}",
+        q(0.5),
+        q(0.9),
+        q(0.99),
+        sample(&m, "canav_loop_latency_seconds_count").unwrap_or(0.0)
+    );
+    println!(
+        "BENCH solution age on the bus (candump - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
+        pick(0.5),
+        pick(0.99)
+    );
+    println!(
+        "BENCH RSS: start {} KiB, end {} KiB, peak (VmHWM) {} KiB",
+        rss_start.0, rss_end.0, rss_end.1
+    );
+    println!(
+        "BENCH drops: input {}, output {}",
+        sample(
+            &m,
+            "canav_channel_dropped_total{channel=\"input\",source=\"can0\"}"
+        )
+        .unwrap_or(0.0),
+        sample(
+            &m,
+            "canav_channel_dropped_total{channel=\"output\",source=\"nav\"}"
+        )
+        .unwrap_or(0.0)
+    );
+    assert!(svc.stop().success());
 }

@@ -408,6 +408,6 @@ mod tests {
             "p50 {p50}"
         );
         let p100 = histogram_quantile(&text, "canav_loop_latency_seconds", 1.0).unwrap();
-        assert!(p100 >= 1.99e-3 && p100 <= 1.99e-3 * 1.25, "p100 {p100}");
+        assert!((1.99e-3..=1.99e-3 * 1.25).contains(&p100), "p100 {p100}");
     }
 }

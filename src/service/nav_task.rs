@@ -1,6 +1,7 @@
 //! The navigator task: the only owner of the decoder, the navigator and the CAN output encoder.
 //!
-//! Owns the order of work on one input: decode the frame, keep event time monotonic, feed the
+//! Owns the order of work on one input: decode the frame, keep event time monotonic (GNSS
+//! epochs wait until the CAN stream reaches their receive time, at most 0.2 s), feed the
 //! events to [`CanOutput::observe`] and to the navigator (synchronously; the nav code is pure),
 //! turn the solutions into frames and hand them to the transmit task. A 100 ms wall-clock tick
 //! keeps the status message alive when no solution flows, refreshes gauges, mirrors the
@@ -17,7 +18,7 @@ use tokio::sync::{mpsc, watch};
 
 use super::http::Readiness;
 use super::metrics::{BusReasonLabel, FlagLabel, Metrics, UpdateLabel, UpdateResult};
-use super::pipeline::{ErrorCount, FrameDecoder, NavEngine, UpdateCount};
+use super::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use super::state::{StateError, StateStore};
 use super::{Input, OutBatch, RunSummary};
 use crate::bus::CanFrame;
@@ -28,6 +29,13 @@ use crate::nav::{Event, Solution};
 pub const NAV_STATE: &str = "nav";
 
 const TICK: Duration = Duration::from_millis(100);
+
+/// Longest a GNSS epoch waits for the CAN stream to catch up with its receive time (seconds).
+/// Frames stamped before the epoch arrived may still be queued behind it; feeding the epoch
+/// first would push them out of time order. When CAN is silent the epoch goes after this.
+const GNSS_HOLD_S: f64 = 0.2;
+/// Bound on held epochs (at 20 Hz GNSS, the hold never needs more than a few).
+const GNSS_HOLD_MAX: usize = 16;
 
 pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     pub nav: N,
@@ -41,13 +49,15 @@ pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     pub gnss_configured: bool,
     pub state_restored: bool,
     last_t: f64,
+    held_gnss: std::collections::VecDeque<Event>,
     events: Vec<Event>,
     sols: Vec<Solution>,
     frames: Vec<CanFrame>,
-    per_bus: HashMap<Arc<str>, (Counter, Counter)>,
+    /// Last mirrored (decoded, undecodable) per bus, and errors per (bus, reason).
+    bus_seen: HashMap<String, (u64, u64)>,
     err_seen: HashMap<(String, String), u64>,
     upd_seen: HashMap<String, (u64, u64)>,
-    err_buf: Vec<ErrorCount>,
+    count_buf: Vec<BusCounts>,
     upd_buf: Vec<UpdateCount>,
     drops_seen: u64,
     out_dropped: Counter,
@@ -80,13 +90,14 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             gnss_configured,
             state_restored: false,
             last_t: f64::NEG_INFINITY,
+            held_gnss: std::collections::VecDeque::new(),
             events: Vec::new(),
             sols: Vec::new(),
             frames: Vec::new(),
-            per_bus: HashMap::new(),
+            bus_seen: HashMap::new(),
             err_seen: HashMap::new(),
             upd_seen: HashMap::new(),
-            err_buf: Vec::new(),
+            count_buf: Vec::new(),
             upd_buf: Vec::new(),
             drops_seen: 0,
             out_dropped,
@@ -172,6 +183,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         while let Ok(input) = rx.try_recv() {
             self.handle(input);
         }
+        self.release_gnss(f64::INFINITY);
         self.on_tick();
         self.save_state();
         self.out_tx = None;
@@ -182,31 +194,30 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         match input {
             Input::Frame(f) => {
                 self.summary.frames_in += 1;
+                self.release_gnss(f.t);
                 self.events.clear();
                 self.decoder.decode(&f, &mut self.events);
-                let (decoded, undecodable) =
-                    self.per_bus.entry(f.bus.clone()).or_insert_with(|| {
-                        let l = Metrics::bus(&f.bus);
-                        (
-                            self.metrics.can_frames_decoded.get_or_create(&l).clone(),
-                            self.metrics
-                                .can_frames_undecodable
-                                .get_or_create(&l)
-                                .clone(),
-                        )
-                    });
-                if self.events.is_empty() {
-                    undecodable.inc();
-                } else {
-                    decoded.inc();
-                }
                 let events = std::mem::take(&mut self.events);
                 for ev in &events {
                     self.process(ev.clone(), Some(f.t));
                 }
                 self.events = events;
             }
-            Input::Gnss(ev) => self.process(ev, None),
+            Input::Gnss(ev) => {
+                if self.held_gnss.len() >= GNSS_HOLD_MAX {
+                    self.release_gnss(f64::INFINITY);
+                }
+                self.held_gnss.push_back(ev);
+            }
+        }
+    }
+
+    /// Feeds held GNSS epochs received at or before `t` (the CAN stream has reached them).
+    fn release_gnss(&mut self, t: f64) {
+        while self.held_gnss.front().is_some_and(|ev| ev.t <= t) {
+            if let Some(ev) = self.held_gnss.pop_front() {
+                self.process(ev, None);
+            }
         }
     }
 
@@ -262,6 +273,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
 
     fn on_tick(&mut self) {
         let now = super::now_unix();
+        self.release_gnss(now - GNSS_HOLD_S);
         let mut ext = HealthFlags::default();
         if self.ready.inputs.iter().any(|f| !f.load(Ordering::Relaxed)) {
             ext |= HealthFlags::INPUT_BUS_DOWN;
@@ -296,21 +308,45 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             self.send_frames(None);
         }
         // Mirror cumulative counters of the pure code into Prometheus counters (by delta).
-        self.decoder.error_counts(&mut self.err_buf);
-        for e in &self.err_buf {
-            let seen = self
-                .err_seen
-                .entry((e.bus.clone(), e.reason.clone()))
-                .or_insert(0);
-            if e.count > *seen {
+        self.decoder.counts(&mut self.count_buf);
+        for b in &self.count_buf {
+            let errors: u64 = b.errors.iter().map(|e| e.1).sum();
+            let undecodable = b.unknown_id + errors;
+            let seen = self.bus_seen.entry(b.bus.clone()).or_insert((0, 0));
+            let l = Metrics::bus(&b.bus);
+            if b.decoded > seen.0 {
                 self.metrics
-                    .can_decode_errors
-                    .get_or_create(&BusReasonLabel {
-                        bus: e.bus.clone(),
-                        reason: e.reason.clone(),
-                    })
-                    .inc_by(e.count - *seen);
-                *seen = e.count;
+                    .can_frames_decoded
+                    .get_or_create(&l)
+                    .inc_by(b.decoded - seen.0);
+            }
+            if undecodable > seen.1 {
+                self.metrics
+                    .can_frames_undecodable
+                    .get_or_create(&l)
+                    .inc_by(undecodable - seen.1);
+            }
+            *seen = (b.decoded.max(seen.0), undecodable.max(seen.1));
+            for (reason, count) in b
+                .errors
+                .iter()
+                .map(|(r, n)| (r.as_str(), *n))
+                .chain([("unknown_id", b.unknown_id)])
+            {
+                let seen = self
+                    .err_seen
+                    .entry((b.bus.clone(), reason.to_string()))
+                    .or_insert(0);
+                if count > *seen {
+                    self.metrics
+                        .can_decode_errors
+                        .get_or_create(&BusReasonLabel {
+                            bus: b.bus.clone(),
+                            reason: reason.to_string(),
+                        })
+                        .inc_by(count - *seen);
+                    *seen = count;
+                }
             }
         }
         self.nav.update_counts(&mut self.upd_buf);
