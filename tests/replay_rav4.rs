@@ -206,6 +206,7 @@ fn rav4_profile_meets_the_real_car_target_on_a_rav4_like_drive() {
             system: SystemKind::RissGnss,
             ..NavConfig::default()
         },
+        initial_state: None,
     };
     let out = run_replay(&input, &mut (), |_, _| {}).unwrap();
     let s = &out.summary;

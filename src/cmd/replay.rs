@@ -1,5 +1,6 @@
 //! `canav replay`: candump + NMEA logs through the navigator, as fast as the machine allows.
 //!
+//! Writes `solution.csv`, `summary.json` and `nav_state.json` (what the navigator learned).
 //! With no arguments it replays the bundled sample drive (`data/sample/`) with both
 //! RISS/GNSS and Mag/RISS/GNSS and prints the evaluation table against its truth.
 
@@ -42,6 +43,10 @@ pub struct Args {
     /// Also write canav's CAN output frames (dbc/canav.dbc) to this candump log.
     #[arg(long)]
     pub can_out: Option<PathBuf>,
+    /// Start from a saved navigator state (JSON: gyro bias, odometer scale, magnetometer
+    /// calibration), e.g. the `nav_state.json` of an earlier replay or of `canav run`.
+    #[arg(long)]
+    pub state_in: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -68,6 +73,17 @@ pub fn run(args: Args) -> Result<()> {
         .map(|s| Outage::parse(s))
         .collect::<Result<Vec<_>, _>>()?;
     let profile = VehicleProfile::from_file(vehicle)?;
+    let initial_state = match &args.state_in {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(
+                serde_json::from_str(&text)
+                    .with_context(|| format!("{} is not a saved navigator state", p.display()))?,
+            )
+        }
+        None => None,
+    };
     let input = ReplayInput {
         profile,
         can_logs: args.can.clone(),
@@ -75,6 +91,7 @@ pub fn run(args: Args) -> Result<()> {
         nmea_date: args.date,
         outages,
         nav,
+        initial_state,
     };
     let result = replay_to_dir(&input, &out, args.can_out.as_deref())?;
     print_summary(&result, &out);
@@ -136,6 +153,10 @@ pub fn replay_to_dir(
     let json = serde_json::to_string_pretty(&result.summary)?;
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
+    let state_path = out.join("nav_state.json");
+    let state = serde_json::to_string_pretty(&result.final_state)?;
+    std::fs::write(&state_path, state + "\n")
+        .with_context(|| format!("writing {}", state_path.display()))?;
     Ok(result)
 }
 
@@ -268,6 +289,7 @@ fn demo(out: Option<&Path>) -> Result<()> {
                 })
                 .collect(),
             nav,
+            initial_state: None,
         };
         let dir = out.join(system.as_str());
         let r = replay_to_dir(&input, &dir, None)?;

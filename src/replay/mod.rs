@@ -20,7 +20,7 @@ pub use output::{write_solution_csv, write_solution_row, SOLUTION_CSV_HEADER};
 use crate::bus::candump::CandumpStats;
 use crate::gnss::nmea::NmeaStats;
 use crate::gnss::GnssFix;
-use crate::nav::{Event, Measurement, NavConfig, NavStats, Navigator, Solution};
+use crate::nav::{Event, Measurement, NavConfig, NavState, NavStats, Navigator, Solution};
 use crate::vehicle::{DecoderStats, VehicleDecoder, VehicleError, VehicleProfile};
 
 /// A GNSS outage window: GNSS fixes with `start_unix <= t < start_unix + duration_s` are dropped.
@@ -59,6 +59,8 @@ pub struct ReplayInput {
     pub nmea_date: Option<chrono::NaiveDate>,
     pub outages: Vec<Outage>,
     pub nav: NavConfig,
+    /// Learned sensor errors and magnetometer calibration from an earlier run (or a file).
+    pub initial_state: Option<NavState>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -144,6 +146,8 @@ impl CanLogSummary {
 pub struct ReplayOutput {
     pub solutions: Vec<Solution>,
     pub summary: ReplaySummary,
+    /// What the navigator learned (to seed the next run, as `canav run` does across restarts).
+    pub final_state: NavState,
 }
 
 /// Receives what flows through the replay, in order (e.g. the CAN output encoder).
@@ -194,6 +198,9 @@ pub fn run_replay(
     };
 
     let mut nav = Navigator::new(input.nav.clone());
+    if let Some(st) = &input.initial_state {
+        nav.restore(st.clone());
+    }
     let mut conventions = ConventionCheck::default();
     let mut solutions = Vec::new();
     let mut events: Vec<Event> = Vec::with_capacity(64);
@@ -265,7 +272,11 @@ pub fn run_replay(
             0.0
         },
     };
-    Ok(ReplayOutput { solutions, summary })
+    Ok(ReplayOutput {
+        solutions,
+        summary,
+        final_state: nav.persistent_state(),
+    })
 }
 
 fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Option<Event> {
