@@ -102,6 +102,13 @@ pub struct InitConfig {
     pub gyro_bias_sigma_rps: f64,
     pub odo_scale_sigma: f64,
     pub gyro_scale_sigma: f64,
+    /// Without GNSS course or heading, a magnetic azimuth may start the filter only after the
+    /// car has been moving this long, s. A single compass reading can be tens of degrees off
+    /// near a passing truck or steel structure, and the GNSS course usually arrives within a
+    /// few seconds of moving off; starting on a bad heading makes the gate refuse GNSS.
+    pub mag_fallback_after_s: f64,
+    /// 1-sigma floor of an initial magnetic azimuth, degrees.
+    pub mag_azimuth_sigma_deg: f64,
 }
 
 impl Default for InitConfig {
@@ -117,6 +124,8 @@ impl Default for InitConfig {
             gyro_bias_sigma_rps: 0.5f64.to_radians(),
             odo_scale_sigma: 0.02,
             gyro_scale_sigma: 0.02,
+            mag_fallback_after_s: 10.0,
+            mag_azimuth_sigma_deg: 10.0,
         }
     }
 }

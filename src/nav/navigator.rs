@@ -129,6 +129,8 @@ pub struct Navigator {
     last_fix: Option<GnssFix>,
     last_gnss_accept_t: Option<f64>,
     last_mag: Option<MagAzimuth>,
+    /// Since when the odometer has been above the initialization speed (before init).
+    moving_since: Option<f64>,
     /// Estimated slowly varying magnetic-azimuth error, removed from each measurement.
     mag_bias_rad: f64,
     stand: Standstill,
@@ -205,6 +207,7 @@ impl Navigator {
             last_fix: None,
             last_gnss_accept_t: None,
             last_mag: None,
+            moving_since: None,
             mag_bias_rad: 0.0,
             stand: Standstill::default(),
             restored: NavState::default(),
@@ -1046,8 +1049,13 @@ impl Navigator {
         };
         let v_od = self.odo.v_mps.unwrap_or(0.0);
         let ic = self.cfg.init;
+        if v_od < ic.min_speed_mps {
+            self.moving_since = None;
+            return;
+        }
+        let moving_s = t - *self.moving_since.get_or_insert(t);
         let t_fix = self.fix_time(t, &fix);
-        if t - t_fix > ic.max_fix_age_s || v_od < ic.min_speed_mps {
+        if t - t_fix > ic.max_fix_age_s {
             return;
         }
         // Azimuth: GNSS course, else a dual-antenna heading, else a recent magnetic azimuth.
@@ -1061,8 +1069,13 @@ impl Navigator {
             .map(|h| (h.to_radians(), 1f64.to_radians()));
         let mag = self
             .last_mag
-            .filter(|m| t - m.t < 2.0 && self.cfg.uses_mag())
-            .map(|m| (m.azimuth_rad, m.sigma_rad));
+            .filter(|m| t - m.t < 2.0 && self.cfg.uses_mag() && moving_s >= ic.mag_fallback_after_s)
+            .map(|m| {
+                (
+                    m.azimuth_rad,
+                    m.sigma_rad.max(ic.mag_azimuth_sigma_deg.to_radians()),
+                )
+            });
         let Some((az, az_sigma)) = course.or(heading).or(mag) else {
             return;
         };

@@ -231,9 +231,11 @@ pub fn run_replay(
         }
         t_first = t_first.min(frame.t);
         t_last = t_last.max(frame.t);
-        // GNSS epochs that happened before this frame go first, so the navigator sees one
-        // time-ordered stream.
-        while fix_idx < fixes.len() && fixes[fix_idx].t_unix <= frame.t {
+        // GNSS epochs strictly before this frame go first, so the navigator sees one
+        // time-ordered stream; a fix stamped at a frame's time follows that frame, so the
+        // mechanization has reached the fix's epoch when it is compared (as live, where a fix
+        // waits until the CAN stream reaches it).
+        while fix_idx < fixes.len() && fixes[fix_idx].t_unix < frame.t {
             let fix = &fixes[fix_idx];
             fix_idx += 1;
             if let Some(ev) = gnss_event(fix, &input.outages, &mut gnss) {
