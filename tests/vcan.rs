@@ -5,7 +5,7 @@
 //! pass, unless `VCAN_VM_GUEST=1` (set inside the VM), where a missing vcan is a failure.
 //!
 //! The test drive: the sample drive in `data/sample/` (candump + NMEA + its vehicle profile),
-//! cut to its first `CANAV_VCAN_SECONDS` (default 30) seconds of CAN traffic on the profile's
+//! cut to its first `CANAV_VCAN_SECONDS` (default 60) seconds of CAN traffic on the profile's
 //! first bus. It runs in three phases against one live service:
 //! 1. canplayer replays the log on vcan0 in real time while a pty feeds the NMEA epochs at the
 //!    matching wall-clock times; canav's output on vcan1 is captured with `candump -L` and its
@@ -136,19 +136,22 @@ fn find_drive(tmp: &Path, seconds: f64) -> Drive {
     }
 }
 
-/// Writes the first `seconds` of `bus` traffic as a candump file; returns (frames, t0).
-fn cut_log(d: &Drive, seconds: f64, out: &Path) -> (usize, f64) {
+/// Writes the first `seconds` of `bus` traffic as a candump file; returns (frames, first t,
+/// last t).
+fn cut_log(d: &Drive, seconds: f64, out: &Path) -> (usize, f64, f64) {
     let (frames, _) = read_candump_file(&d.can_log).unwrap();
     let frames: Vec<&CanFrame> = frames.iter().filter(|f| *f.bus == *d.bus).collect();
     let t0 = frames.first().expect("no frames on the test bus").t;
     let mut w = std::io::BufWriter::new(fs::File::create(out).unwrap());
     let mut n = 0;
+    let mut t_last = t0;
     for f in frames.iter().take_while(|f| f.t < t0 + seconds) {
         canav::bus::candump::write_frame(&mut w, f).unwrap();
         n += 1;
+        t_last = f.t;
     }
     w.flush().unwrap();
-    (n, t0)
+    (n, t0, t_last)
 }
 
 /// NMEA epochs of the log: (UTC epoch seconds, lines), in order.
@@ -355,6 +358,31 @@ fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f6
     out
 }
 
+/// Solution epochs whose CANAV_Status reports mode `init` (the navigator is not initialized and
+/// its position is the last raw fix, a step function not worth comparing at its edges).
+fn init_epochs(dbc: &Dbc, log: &Path) -> Vec<f64> {
+    let (frames, _) = read_candump_file(log).unwrap();
+    let time = dbc.message_by_name("CANAV_Time").unwrap();
+    let status = dbc.message_by_name("CANAV_Status").unwrap();
+    let (itime, imode) = (
+        time.signal_index("SolutionTime").unwrap(),
+        status.signal_index("Mode").unwrap(),
+    );
+    let mut epoch = None;
+    let mut out = Vec::new();
+    for f in &frames {
+        if f.id == time.id() {
+            epoch = time.decode_signal(itime, f.data()).unwrap();
+        } else if f.id == status.id() {
+            if let (Some(t), Ok(Some(0.0))) = (epoch.take(), status.decode_signal(imode, f.data()))
+            {
+                out.push(t);
+            }
+        }
+    }
+    out
+}
+
 /// Horizontal distance in metres between two nearby geodetic points (local flat earth).
 fn dist_m(lat1: f64, lon1: f64, lat2: f64, lon2: f64) -> f64 {
     let r = 6_371_000.0;
@@ -394,13 +422,15 @@ fn live_gateway_on_vcan() {
     let seconds: f64 = std::env::var("CANAV_VCAN_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(30.0);
+        .unwrap_or(60.0);
     let drive = find_drive(dir, seconds);
     let cut = dir.join("input.log");
-    let (n_frames, log_t0) = cut_log(&drive, seconds, &cut);
+    let (n_frames, log_t0, log_t1) = cut_log(&drive, seconds, &cut);
+    // Epochs inside the CAN window only: the replay does not feed fixes after the last frame
+    // (nothing could propagate them), so neither does the live feed.
     let epochs: Vec<(f64, Vec<String>)> = nmea_epochs(&drive.nmea_log)
         .into_iter()
-        .filter(|(t, _)| *t > log_t0 + 0.05 && *t < log_t0 + seconds)
+        .filter(|(t, _)| *t > log_t0 + 0.05 && *t < log_t1)
         .collect();
     assert!(
         epochs.len() as f64 >= seconds * 0.5,
@@ -578,8 +608,12 @@ fn live_gateway_on_vcan() {
     // it to be within two IMU periods, and the rest of the difference to be centimetres.
     let r = 6_371_000.0f64;
     let mut rows = Vec::new(); // (de, dn, ve, vn)
+    let init = init_epochs(&dbc, &replay_out);
     for k in 0..reference.len().saturating_sub(1) {
         let (t, lat, lon, _) = reference[k];
+        if init.iter().any(|&e| (e - t).abs() < 1e-3) {
+            continue;
+        }
         let i = live.partition_point(|p| p.0 <= t);
         if i == 0 || i >= live.len() {
             continue;
@@ -599,7 +633,7 @@ fn live_gateway_on_vcan() {
         rows.push((de, dn, ve, vn));
     }
     assert!(
-        rows.len() as f64 > 0.8 * reference.len() as f64,
+        rows.len() as f64 > 0.8 * (reference.len() - init.len()) as f64 && rows.len() > 100,
         "only {} comparable epochs",
         rows.len()
     );

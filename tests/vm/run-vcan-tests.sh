@@ -10,7 +10,7 @@
 # vcan, guest did not boot); anything else = failure (124 = guest timed out).
 #
 # Environment: CARGO_TARGET_DIR (target), VCAN_VM_* (see vcan-vm.sh), CANAV_VCAN_SECONDS
-# (length of the replayed drive, 30), CANAV_VCAN_* (test inputs, see tests/vcan.rs).
+# (length of the replayed drive, 60), CANAV_VCAN_* (test inputs, see tests/vcan.rs).
 set -uo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
