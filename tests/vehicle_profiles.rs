@@ -189,3 +189,101 @@ fn honda_civic_log_decodes_with_physical_conventions() {
         "lateral accel sign vs -v*omega: {agree}/{total}"
     );
 }
+
+/// Radar track frames of one cycle become one `Radar` event with the valid targets, also when
+/// the radar sends only its occupied slots (the cycle then ends by the time gap).
+#[test]
+fn radar_cycles_are_assembled_from_track_frames() {
+    use canav::bus::{CanFrame, FrameKind};
+    use canav::dbc::Dbc;
+    let p = VehicleProfile::from_file(&root().join("config/vehicles/reference.toml")).unwrap();
+    let mut dec = VehicleDecoder::new(&p).unwrap();
+    let dbc = Dbc::from_file(&root().join("dbc/reference_vehicle.dbc")).unwrap();
+    let track = dbc.message_by_name("RADAR_TRACK").unwrap();
+    let wheels = dbc.message_by_name("WHEEL_SPEEDS").unwrap();
+    let can1: std::sync::Arc<str> = "can1".into();
+    let can0: std::sync::Arc<str> = "can0".into();
+    let mk_track = |t: f64, slot: f64, dist: f64, valid: f64| {
+        let data = track
+            .encode(&[
+                ("TRACK_ID", slot),
+                ("TRACK_VALID", valid),
+                ("TRACK_DIST", dist),
+                ("TRACK_REL_SPEED", -0.5),
+                ("TRACK_LAT_OFFSET", 0.4),
+                ("TRACK_SCORE", 80.0),
+            ])
+            .unwrap();
+        CanFrame::new(
+            t,
+            can1.clone(),
+            track.id(),
+            false,
+            FrameKind::Classic,
+            &data,
+        )
+        .unwrap()
+    };
+    let wheel = |t: f64| {
+        let data = wheels
+            .encode(&[
+                ("WHL_SPD_FL", 36.0),
+                ("WHL_SPD_FR", 36.0),
+                ("WHL_SPD_RL", 36.0),
+                ("WHL_SPD_RR", 36.0),
+            ])
+            .unwrap();
+        CanFrame::new(
+            t,
+            can0.clone(),
+            wheels.id(),
+            false,
+            FrameKind::Classic,
+            &data,
+        )
+        .unwrap()
+    };
+    let mut events = Vec::new();
+    // Cycle 1: slots 2 and 5 occupied, slot 7 sent but empty.
+    for f in [
+        mk_track(10.000, 2.0, 25.0, 1.0),
+        mk_track(10.001, 5.0, 60.0, 1.0),
+        mk_track(10.002, 7.0, 0.0, 0.0),
+    ] {
+        dec.decode(&f, &mut events);
+    }
+    assert!(events.is_empty(), "the cycle is still open: {events:?}");
+    dec.decode(&wheel(10.010), &mut events);
+    assert_eq!(events.len(), 1, "{events:?}");
+    dec.decode(&wheel(10.040), &mut events);
+    let radar: Vec<_> = events
+        .iter()
+        .filter_map(|e| match &e.m {
+            Measurement::Radar(r) => Some((e.t, r.clone())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(radar.len(), 1, "one cycle: {events:?}");
+    let (t, targets) = &radar[0];
+    // The cycle's time is its last track frame, moved forward only as far as needed to keep
+    // the event stream in time order (a wheel frame at 10.010 was emitted before it closed).
+    assert!((10.002..=10.010 + 1e-9).contains(t), "cycle time {t}");
+    assert_eq!(targets.iter().map(|x| x.id).collect::<Vec<_>>(), vec![2, 5]);
+    assert!((targets[0].range_m - 25.0).abs() < 0.05 && (targets[1].range_m - 60.0).abs() < 0.05);
+    assert!(
+        (targets[0].lateral_m - 0.4).abs() < 0.02
+            && targets[0]
+                .rel_speed_mps
+                .is_some_and(|v| (v + 0.5).abs() < 0.05)
+    );
+    assert_eq!(targets[0].score, Some(80.0));
+    // Cycle 2 ends because slot 2 repeats, not by the gap.
+    events.clear();
+    dec.decode(&mk_track(10.100, 2.0, 24.0, 1.0), &mut events);
+    dec.decode(&mk_track(10.101, 2.0, 23.9, 1.0), &mut events);
+    let n = events
+        .iter()
+        .filter(|e| matches!(e.m, Measurement::Radar(_)))
+        .count();
+    assert_eq!(n, 1, "a repeated slot closes the cycle: {events:?}");
+}

@@ -18,6 +18,10 @@ use crate::nav::{Event, Measurement, RadarTarget};
 const MAX_SPEED_MPS: f64 = 120.0;
 const MAX_YAW_RATE_RPS: f64 = 3.0;
 const MAX_ACCEL_MPS2: f64 = 50.0;
+/// A radar cycle is complete when no track frame has come for this long (radars send all
+/// their slots in one burst of a few ms per 50–100 ms cycle; some send only occupied slots,
+/// so the highest slot number alone cannot end a cycle).
+const RADAR_CYCLE_GAP_S: f64 = 0.03;
 
 /// Per-bus counters, as reported in `summary.json` and on `/metrics`.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
@@ -142,8 +146,9 @@ struct BusDecoder {
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
 ///
-/// Radars send their slots in order once per cycle; the cycle ends at the highest slot number or
-/// when a slot repeats (a lost frame must not merge two cycles).
+/// Radars send their slots in order once per cycle; the cycle ends at the highest slot number,
+/// when a slot repeats (a lost frame must not merge two cycles), or when no track frame has
+/// come for [`RADAR_CYCLE_GAP_S`] (radars that send only occupied slots).
 #[derive(Default)]
 struct RadarCycle {
     last_slot: u16,
@@ -452,6 +457,9 @@ impl VehicleDecoder {
         if !t.is_finite() {
             self.reject(bi, "non-finite timestamp");
             return;
+        }
+        if !self.radar.pending.is_empty() && t - self.radar.t_last > RADAR_CYCLE_GAP_S {
+            self.flush_radar(out);
         }
         let bus = &self.buses[bi];
         let bus_name = bus.name.clone();

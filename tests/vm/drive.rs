@@ -39,11 +39,13 @@ pub fn write_drive(dir: &Path, seconds: f64) -> (PathBuf, PathBuf) {
         lon_rad: (-73.5673f64).to_radians(),
         height_m: 50.0,
     };
-    let third = seconds / 3.0;
+    // Speed up and slow down for at most 10 s each (5 -> 15 -> 10 m/s), cruise in a turn in
+    // between, so a long drive stays at road speeds.
+    let ramp = (seconds / 3.0).min(10.0);
     let segs = [
-        seg(third, 1.0, 0.0),
-        seg(third, 0.0, 6.0),
-        seg(third, -0.5, -3.0),
+        seg(ramp, 1.0, 0.0),
+        seg(seconds - 2.0 * ramp, 0.0, 6.0),
+        seg(ramp, -0.5, -3.0),
     ];
     let drive = generate(
         7,
