@@ -56,8 +56,10 @@ fn hms(t_unix: f64) -> (String, String) {
     )
 }
 
-fn lat_field(lat: f64) -> String {
-    let a = lat.abs();
+/// `ddmm.mmmmmmm,H` (latitude, 2 degree digits) or `dddmm.mmmmmmm,H` (longitude, 3): minutes
+/// that round up to 60 carry into the degrees.
+fn angle_field(value_deg: f64, deg_digits: usize, pos: char, neg: char) -> String {
+    let a = value_deg.abs();
     let mut d = a.trunc();
     let mut m = (a - d) * 60.0;
     if (m * 1e7).round() >= 60.0 * 1e7 {
@@ -65,27 +67,20 @@ fn lat_field(lat: f64) -> String {
         m = 0.0;
     }
     format!(
-        "{:02}{:010.7},{}",
+        "{:0w$}{:010.7},{}",
         d as u32,
         m,
-        if lat >= 0.0 { 'N' } else { 'S' }
+        if value_deg >= 0.0 { pos } else { neg },
+        w = deg_digits
     )
 }
 
+fn lat_field(lat: f64) -> String {
+    angle_field(lat, 2, 'N', 'S')
+}
+
 fn lon_field(lon: f64) -> String {
-    let a = lon.abs();
-    let mut d = a.trunc();
-    let mut m = (a - d) * 60.0;
-    if (m * 1e7).round() >= 60.0 * 1e7 {
-        d += 1.0;
-        m = 0.0;
-    }
-    format!(
-        "{:03}{:010.7},{}",
-        d as u32,
-        m,
-        if lon >= 0.0 { 'E' } else { 'W' }
-    )
+    angle_field(lon, 3, 'E', 'W')
 }
 
 /// Appends the GGA, GST, RMC and VTG sentences of one epoch to `out`.
