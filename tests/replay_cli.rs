@@ -1,25 +1,15 @@
 //! `canav replay` through the binary: the README demo, byte-identical reruns, garbage
 //! arguments, and a log without GNSS (the Honda fixture).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use common::{root, shared_file};
+
+use std::path::Path;
+use std::process::Command;
 
 fn canav() -> Command {
     Command::new(env!("CARGO_BIN_EXE_canav"))
-}
-
-fn shared_file(rel: &str) -> Option<PathBuf> {
-    let mut cands: Vec<PathBuf> = Vec::new();
-    if let Ok(s) = std::env::var("CANAV_SHARED") {
-        cands.push(PathBuf::from(s).join(rel));
-    }
-    cands.push(root().join("../shared").join(rel));
-    cands.push(PathBuf::from("/work/shared").join(rel));
-    cands.into_iter().find(|p| p.exists())
 }
 
 fn sample_replay(out: &Path, system: &str) -> std::process::Output {

@@ -6,25 +6,15 @@
 //!   into plausible measurements, and its sign conventions hold physically: the KINEMATICS
 //!   lateral acceleration, mapped right-positive, must agree with −v·ω from the rear wheels.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{root, shared_file};
+
+use std::path::Path;
 
 use canav::bus::candump::read_candump_file;
 use canav::nav::{Event, Measurement};
 use canav::vehicle::{VehicleDecoder, VehicleProfile};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn shared_file(rel: &str) -> Option<PathBuf> {
-    let mut cands: Vec<PathBuf> = Vec::new();
-    if let Ok(s) = std::env::var("CANAV_SHARED") {
-        cands.push(PathBuf::from(s).join(rel));
-    }
-    cands.push(root().join("../shared").join(rel));
-    cands.push(PathBuf::from("/work/shared").join(rel));
-    cands.into_iter().find(|p| p.exists())
-}
 
 #[test]
 fn every_shipped_profile_resolves_against_its_dbcs() {

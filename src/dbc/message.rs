@@ -174,13 +174,7 @@ impl Message {
         }
         let mut bits = Vec::with_capacity(values.len());
         for &(i, v) in values {
-            let s = self
-                .signals
-                .get(i)
-                .ok_or_else(|| EncodeError::NoSuchSignal {
-                    message: self.name.clone(),
-                    index: i,
-                })?;
+            let s = self.encode_signal(i)?;
             bits.push((s, s.to_bits(v, check)?));
         }
         let page = match self.multiplexor {
@@ -210,6 +204,16 @@ impl Message {
         Ok(())
     }
 
+    /// The signal at index `i`, for the encoders (an index from another message is an error).
+    fn encode_signal(&self, i: usize) -> Result<&Signal, EncodeError> {
+        self.signals
+            .get(i)
+            .ok_or_else(|| EncodeError::NoSuchSignal {
+                message: self.name.clone(),
+                index: i,
+            })
+    }
+
     /// Re-encodes raw bits (as from [`Self::decode_raw`]) into `buf`; exact by construction.
     pub fn encode_raw(&self, values: &[(usize, u64)], buf: &mut [u8]) -> Result<(), EncodeError> {
         if buf.len() < self.size {
@@ -220,13 +224,7 @@ impl Message {
             });
         }
         for &(i, raw) in values {
-            let s = self
-                .signals
-                .get(i)
-                .ok_or_else(|| EncodeError::NoSuchSignal {
-                    message: self.name.clone(),
-                    index: i,
-                })?;
+            let s = self.encode_signal(i)?;
             s.layout.insert(buf, raw);
         }
         Ok(())
