@@ -28,7 +28,8 @@ pub struct Args {
     /// Date for GGA-only NMEA logs (YYYY-MM-DD); RMC sentences supply it otherwise.
     #[arg(long)]
     pub date: Option<chrono::NaiveDate>,
-    /// Integrated system: riss-gnss | mag-riss-gnss.
+    /// Integrated system: riss-gnss | mag-riss-gnss (the radar and FOS systems are refused until
+    /// they are implemented).
     #[arg(long, default_value = "riss-gnss")]
     pub system: String,
     /// Remove GNSS in a window, START_UNIX:SECONDS (repeatable).
@@ -67,6 +68,7 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("unknown --system '{}'", args.system))?;
     let mut nav = load_nav_config(args.nav_config.as_deref())?;
     nav.system = system;
+    nav.validate()?;
     let outages = args
         .outages
         .iter()

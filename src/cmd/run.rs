@@ -46,6 +46,7 @@ pub fn run(args: Args) -> Result<()> {
     let nav_cfg: NavConfig = toml::Value::Table(cfg.nav.clone())
         .try_into()
         .context("[nav] is not a valid navigator configuration")?;
+    nav_cfg.validate().context("[nav]")?;
     let dbc = Dbc::from_file(&cfg.output.dbc)
         .with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;
     let canout = CanOutput::new(

@@ -283,6 +283,9 @@ impl NavConfig {
                 Err(NavConfigError::Invalid(name, v))
             }
         };
+        if let Some(why) = self.system.unavailable() {
+            return Err(NavConfigError::Unavailable(self.system.as_str(), why));
+        }
         pos("output_rate_hz", self.output_rate_hz)?;
         nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
         pos("noise.gyro_gm_tau_s", self.noise.gyro_gm_tau_s)?;
@@ -337,6 +340,8 @@ pub enum NavConfigError {
     Parse(String),
     #[error("navigator config: {0} = {1} is out of range")]
     Invalid(&'static str, f64),
+    #[error("system {0}: {1}")]
+    Unavailable(&'static str, &'static str),
 }
 
 #[cfg(test)]

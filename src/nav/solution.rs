@@ -48,6 +48,22 @@ impl SystemKind {
         }
     }
 
+    /// Why this system cannot run yet, if it cannot. The radar systems need the radar aiding
+    /// of spec §5 and the FOS system the pipeline of §6; until those exist the navigator would
+    /// run plain RISS/GNSS under their label (and the CAN status would advertise them), so they
+    /// are refused instead.
+    pub fn unavailable(self) -> Option<&'static str> {
+        match self {
+            SystemKind::RissGnss | SystemKind::MagRissGnss => None,
+            SystemKind::RadRissGnss | SystemKind::MagRadRissGnss => {
+                Some("radar aiding (spec §5) is not implemented yet; use riss-gnss or mag-riss-gnss")
+            }
+            SystemKind::FosRadRissGnss => {
+                Some("the FOS pipeline (spec §6) is not implemented yet; use riss-gnss or mag-riss-gnss")
+            }
+        }
+    }
+
     pub fn parse(s: &str) -> Option<Self> {
         [
             SystemKind::RissGnss,

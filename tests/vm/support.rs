@@ -36,13 +36,20 @@ impl Pty {
         if rc != 0 {
             return Err(std::io::Error::last_os_error());
         }
-        // SAFETY: ttyname returns a pointer to a static buffer valid until the next call.
-        let name = unsafe { libc::ttyname(s) };
-        if name.is_null() {
-            return Err(std::io::Error::last_os_error());
+        // ttyname_r, not ttyname: ttyname returns a static buffer shared by every thread, and the
+        // test harness opens ptys from parallel tests. With ttyname two tests could get the same
+        // path, so one service opened the other test's pty: EBUSY (serial ports are opened
+        // exclusively) or EOF once the other test closed it — the old flaky
+        // `metrics_readiness_state_and_dashboard` (serial never up, 100 reopens).
+        let mut name = [0 as libc::c_char; 128];
+        // SAFETY: `name` is a writable buffer of the length passed; `s` is the fd openpty returned.
+        let rc = unsafe { libc::ttyname_r(s, name.as_mut_ptr(), name.len()) };
+        if rc != 0 {
+            return Err(std::io::Error::from_raw_os_error(rc));
         }
         let slave_path = PathBuf::from(
-            unsafe { CStr::from_ptr(name) }
+            // SAFETY: ttyname_r succeeded, so `name` holds a NUL-terminated string.
+            unsafe { CStr::from_ptr(name.as_ptr()) }
                 .to_string_lossy()
                 .into_owned(),
         );
@@ -60,6 +67,12 @@ impl Pty {
             _slave: slave,
             slave_path,
         })
+    }
+
+    /// Device number of the slave end, as the kernel sees the held fd.
+    pub fn slave_rdev(&self) -> std::io::Result<u64> {
+        use std::os::unix::fs::MetadataExt;
+        Ok(self._slave.metadata()?.rdev())
     }
 
     pub fn write_line(&mut self, line: &str) -> std::io::Result<()> {

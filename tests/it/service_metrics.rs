@@ -4,8 +4,6 @@
 //! anything, state persisted at shutdown and restored at the next start, and the Grafana
 //! dashboard's queries checked against the live /metrics output.
 
-#[path = "vm/support.rs"]
-mod support;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -16,7 +14,7 @@ use canav::nav::{Event, Measurement, NavMode, Solution, SystemKind};
 use canav::service::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use canav::service::{self, Parts};
 use serde::{Deserialize, Serialize};
-use support::{declared_families, epoch, http_get, sample, Pty};
+use crate::support::{declared_families, epoch, http_get, sample, Pty};
 
 /// Echoes every GNSS fix as a solution; its "calibration" is the number of fixes seen, so a
 /// restart that restores state continues counting.
@@ -355,4 +353,28 @@ fn metric_names(expr: &str) -> Vec<String> {
         i = end;
     }
     names
+}
+
+/// The race behind the old flaky `metrics_readiness_state_and_dashboard`: ptys opened by
+/// parallel tests must each get the path of their own slave. Checked against the kernel: the
+/// device number behind the returned path equals the one of the slave fd.
+#[test]
+fn ptys_opened_in_parallel_get_their_own_paths() {
+    use std::os::unix::fs::MetadataExt;
+    let threads: Vec<_> = (0..8)
+        .map(|_| {
+            std::thread::spawn(|| {
+                let mut bad = 0;
+                for _ in 0..50 {
+                    let pty = Pty::open().unwrap();
+                    let by_path = std::fs::metadata(&pty.slave_path).unwrap().rdev();
+                    let by_fd = pty.slave_rdev().unwrap();
+                    bad += usize::from(by_path != by_fd);
+                }
+                bad
+            })
+        })
+        .collect();
+    let bad: usize = threads.into_iter().map(|t| t.join().unwrap()).sum();
+    assert_eq!(bad, 0, "{bad} of 400 ptys were given another pty's path");
 }

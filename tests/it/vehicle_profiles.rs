@@ -6,9 +6,8 @@
 //!   into plausible measurements, and its sign conventions hold physically: the KINEMATICS
 //!   lateral acceleration, mapped right-positive, must agree with −v·ω from the rear wheels.
 
-mod common;
 
-use common::{root, shared_file};
+use crate::common::{root, shared_file};
 
 use std::path::Path;
 

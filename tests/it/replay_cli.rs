@@ -1,9 +1,8 @@
 //! `canav replay` through the binary: the README demo, byte-identical reruns, garbage
 //! arguments, and a log without GNSS (the Honda fixture).
 
-mod common;
 
-use common::{root, shared_file};
+use crate::common::{root, shared_file};
 
 use std::path::Path;
 use std::process::Command;

@@ -1,0 +1,35 @@
+//! canav's integration tests, one binary (linking ~30 separate test crates cost minutes of
+//! every cold `cargo test`). Each module is one former `tests/<name>.rs`; run one with
+//! `cargo test --test it <module>::`. `tests/vcan.rs` stays its own binary: it runs inside the
+//! qemu guest of `tests/vm/run-vcan-tests.sh`.
+
+mod common;
+#[path = "../vm/support.rs"]
+mod support;
+
+mod candump_roundtrip;
+mod dbc_cantools;
+mod dbc_cli;
+mod dbc_codec;
+mod dbc_fixtures;
+mod dbc_honda_real;
+mod dbc_parse_fuzz;
+mod dbc_roundtrip;
+mod eval_cli;
+mod eval_end_to_end;
+mod mag_pipeline;
+mod nav_drives;
+mod nav_init;
+mod nmea_cli;
+mod nmea_epoch;
+mod nmea_fuzz;
+mod nmea_gpsd;
+mod replay_cli;
+mod replay_rav4;
+mod service_metrics;
+mod sim_can;
+mod sim_nmea;
+mod sim_sample;
+mod sim_trajectory;
+mod sim_truth;
+mod vehicle_profiles;
