@@ -5,6 +5,7 @@
 //! 3D-RISS / EKF / magnetometer / radar / FOS pipeline of the thesis in `shared/seed/thesis.txt`.
 //!
 //! Module map (each module's own `//!` says what it owns):
+//! - [`bounded_line`]: line reading with a length bound, for every text log canav reads.
 //! - [`bus`]: CAN frames, candump `-L` reader/writer.
 //! - [`canout`]: solutions -> canav.dbc frames (live CAN output and `replay --can-out`).
 //! - [`dbc`]: DBC loading and compiled decode/encode plans.
@@ -16,6 +17,7 @@
 //! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
 //! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, metrics).
 
+pub mod bounded_line;
 pub mod bus;
 pub mod canout;
 pub mod config;

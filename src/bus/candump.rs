@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::frame::{CanFrame, FrameKind, MAX_DATA_LEN};
+use crate::bounded_line::{read_bounded_line, LineRead};
 
 /// Linux `CAN_ERR_FLAG`: set in the id of error frames.
 pub const CAN_ERR_FLAG: u32 = 0x2000_0000;
@@ -29,6 +30,9 @@ const CANFD_BRS: u8 = 0x01;
 const CANFD_ESI: u8 = 0x02;
 /// How many malformed lines [`CandumpStats`] keeps the details of.
 pub const MAX_KEPT_MALFORMED: usize = 100;
+/// Longest line kept: a CAN FD frame with a 64-byte payload and a 15-character interface name
+/// is about 170 bytes; anything far longer is junk and is skipped without being held in memory.
+pub const MAX_LINE_LEN: usize = 1024;
 
 /// One error frame (controller/bus error report), with its error class bits.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,6 +84,8 @@ pub enum LineError {
     BadRemoteDlc(String),
     #[error("unexpected text after the frame: {0:?}")]
     Trailing(String),
+    #[error("line of {0} bytes is longer than any candump line ({MAX_LINE_LEN}); skipped")]
+    LineTooLong(u64),
 }
 
 /// A malformed line: its 1-based number and what was wrong.
@@ -168,10 +174,13 @@ impl<R: BufRead> CandumpReader<R> {
     /// skipped.
     pub fn next_frame(&mut self) -> Option<CanFrame> {
         while !self.done {
-            self.buf.clear();
-            match self.input.read_until(b'\n', &mut self.buf) {
-                Ok(0) => self.done = true,
-                Ok(_) => {
+            match read_bounded_line(&mut self.input, &mut self.buf, MAX_LINE_LEN) {
+                Ok(LineRead::Eof) => self.done = true,
+                Ok(LineRead::TooLong(len)) => {
+                    self.stats.lines += 1;
+                    self.malformed(LineError::LineTooLong(len));
+                }
+                Ok(LineRead::Line) => {
                     self.stats.lines += 1;
                     let parsed = match std::str::from_utf8(&self.buf) {
                         Ok(text) => parse_line_with(text, &mut self.names),
@@ -184,18 +193,9 @@ impl<R: BufRead> CandumpReader<R> {
                         }
                         Ok(Line::Error(_)) => self.stats.error_frames += 1,
                         Ok(Line::Empty) => self.stats.empty += 1,
-                        Err(reason) => {
-                            self.stats.malformed += 1;
-                            if self.stats.malformed_lines.len() < MAX_KEPT_MALFORMED {
-                                self.stats.malformed_lines.push(Malformed {
-                                    line: self.stats.lines,
-                                    reason,
-                                });
-                            }
-                        }
+                        Err(reason) => self.malformed(reason),
                     }
                 }
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e) => {
                     self.stats.io_error = Some(e.to_string());
                     self.done = true;
@@ -207,6 +207,16 @@ impl<R: BufRead> CandumpReader<R> {
 
     pub fn stats(&self) -> &CandumpStats {
         &self.stats
+    }
+
+    fn malformed(&mut self, reason: LineError) {
+        self.stats.malformed += 1;
+        if self.stats.malformed_lines.len() < MAX_KEPT_MALFORMED {
+            self.stats.malformed_lines.push(Malformed {
+                line: self.stats.lines,
+                reason,
+            });
+        }
     }
 }
 

@@ -11,8 +11,14 @@ use std::path::Path;
 use chrono::NaiveDate;
 
 use super::fix::GnssFix;
+use crate::bounded_line::{read_bounded_line, LineRead};
 use super::nmea::{NmeaParser, NmeaStats};
 use super::GnssError;
+
+/// Longest log line kept. A sentence is at most [`super::frame::MAX_SENTENCE_LEN`] bytes; the
+/// margin lets the parser itself report a slightly overlong sentence with its reason, while a
+/// megabyte of junk without a newline is skipped without being held in memory.
+const MAX_LOG_LINE: usize = 1024;
 
 /// Read all fixes of an NMEA log. `date` is only needed for logs without RMC/ZDA.
 pub fn read_nmea_file(
@@ -59,14 +65,18 @@ impl<R: BufRead> NmeaLogReader<R> {
     /// The next completed fix; `Ok(None)` at the end of input (after the last epoch).
     pub fn next_fix(&mut self) -> std::io::Result<Option<GnssFix>> {
         while !self.done {
-            self.buf.clear();
-            if self.input.read_until(b'\n', &mut self.buf)? == 0 {
-                self.done = true;
-                return Ok(self.parser.finish());
-            }
-            let line = String::from_utf8_lossy(&self.buf);
-            if let Some(fix) = self.parser.push_line(&line) {
-                return Ok(Some(fix));
+            match read_bounded_line(&mut self.input, &mut self.buf, MAX_LOG_LINE)? {
+                LineRead::Eof => {
+                    self.done = true;
+                    return Ok(self.parser.finish());
+                }
+                LineRead::TooLong(len) => self.parser.push_overlong_line(len),
+                LineRead::Line => {
+                    let line = String::from_utf8_lossy(&self.buf);
+                    if let Some(fix) = self.parser.push_line(&line) {
+                        return Ok(Some(fix));
+                    }
+                }
             }
         }
         Ok(None)

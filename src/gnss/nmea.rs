@@ -109,6 +109,17 @@ impl NmeaParser {
         &self.stats
     }
 
+    /// Count a line the reader skipped because it was longer than any sentence (`len` bytes).
+    pub fn push_overlong_line(&mut self, len: u64) {
+        self.stats.lines += 1;
+        let line_no = self.stats.lines;
+        self.stats.malformed(
+            line_no,
+            "frame: too long".to_string(),
+            format!("frame: line of {len} bytes exceeds {}", super::frame::MAX_SENTENCE_LEN),
+        );
+    }
+
     /// Feed one line (with or without CR/LF). Returns the fix of an epoch this line closed.
     pub fn push_line(&mut self, line: &str) -> Option<GnssFix> {
         self.stats.lines += 1;

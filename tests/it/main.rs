@@ -33,3 +33,4 @@ mod sim_sample;
 mod sim_trajectory;
 mod sim_truth;
 mod vehicle_profiles;
+mod junk_lines;

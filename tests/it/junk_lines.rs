@@ -1,0 +1,101 @@
+//! A log with a 200 MB line of junk in front (a corrupted capture, a logger that wrote binary
+//! into the text file) replays in bounded memory and loses none of the real data behind it
+//! (issue 11 item 2), on the real RAV4 drive: the solution is byte-identical to the clean
+//! replay's, the junk is one malformed line, and the replay's peak RSS stays far below the
+//! junk's size.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::Command;
+
+use crate::common::{root, shared_file};
+
+const JUNK_BYTES: usize = 200 << 20;
+
+/// Copies `src` to `dst` with one `JUNK_BYTES` line of non-newline bytes in front.
+fn with_junk_line(src: &Path, dst: &Path) {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
+    let chunk: Vec<u8> = (0..1 << 20).map(|i| b"(1533226488.19) can0 2B0#"[i % 25]).collect();
+    for _ in 0..JUNK_BYTES / chunk.len() {
+        f.write_all(&chunk).unwrap();
+    }
+    f.write_all(b"\n").unwrap();
+    f.write_all(&std::fs::read(src).unwrap()).unwrap();
+}
+
+/// Runs the replay and returns (exit ok, stderr, peak RSS of that child in MiB).
+fn replay(can: &Path, nmea: &Path, out: &Path) -> (bool, String, f64) {
+    let child = Command::new(env!("CARGO_BIN_EXE_canav"))
+        .arg("replay")
+        .arg("--vehicle")
+        .arg(root().join("config/vehicles/toyota_rav4_2017.toml"))
+        .arg("--can")
+        .arg(can)
+        .arg("--nmea")
+        .arg(nmea)
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id() as libc::pid_t;
+    let mut stderr = child.stderr.unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut stderr, &mut s).unwrap();
+        s
+    });
+    let mut status = 0;
+    // SAFETY: plain rusage struct filled by the kernel; wait4 on our own child's pid, which no
+    // one else waits for (the Child handle was consumed above without waiting).
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
+    assert_eq!(rc, pid, "wait4 failed");
+    let ok = libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0;
+    (ok, reader.join().unwrap(), ru.ru_maxrss as f64 / 1024.0)
+}
+
+#[test]
+fn a_200_mb_junk_line_costs_no_memory_and_no_data_requires_shared() {
+    let (Some(can), Some(nmea)) = (
+        shared_file("fixtures/real/rav4_comma2k19/rav4.candump.log"),
+        shared_file("fixtures/real/rav4_comma2k19/rav4.nmea"),
+    ) else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "the real RAV4 drive is missing under CI=true"
+        );
+        eprintln!("SKIPPED: ../shared/fixtures/real/rav4_comma2k19 is absent");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, err, clean_rss) = replay(&can, &nmea, &dir.path().join("clean"));
+    assert!(ok, "{err}");
+    let clean = std::fs::read(dir.path().join("clean/solution.csv")).unwrap();
+    assert!(clean.len() > 10_000);
+
+    let junk_can = dir.path().join("junk.candump.log");
+    with_junk_line(&can, &junk_can);
+    let (ok, err, rss) = replay(&junk_can, &nmea, &dir.path().join("junk_can"));
+    assert!(ok, "{err}");
+    assert!(rss < 100.0, "peak RSS {rss:.1} MiB with a 200 MB junk CAN line");
+    let got = std::fs::read(dir.path().join("junk_can/solution.csv")).unwrap();
+    assert!(got == clean, "the junk line changed the solution");
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("junk_can/summary.json")).unwrap(),
+    )
+    .unwrap();
+    let text = summary.to_string();
+    assert!(text.contains("longer than any candump line"), "{text}");
+    std::fs::remove_file(&junk_can).unwrap();
+
+    let junk_nmea = dir.path().join("junk.nmea");
+    with_junk_line(&nmea, &junk_nmea);
+    let (ok, err, rss) = replay(&can, &junk_nmea, &dir.path().join("junk_nmea"));
+    assert!(ok, "{err}");
+    assert!(rss < 100.0, "peak RSS {rss:.1} MiB with a 200 MB junk NMEA line");
+    let got = std::fs::read(dir.path().join("junk_nmea/solution.csv")).unwrap();
+    assert!(got == clean, "the junk line changed the solution");
+    eprintln!("peak RSS: clean {clean_rss:.1} MiB, junk {rss:.1} MiB");
+}
