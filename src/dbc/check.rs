@@ -34,12 +34,26 @@ fn coexist(a: &Signal, b: &Signal) -> bool {
     }
 }
 
-fn overlap(size: usize, a: &Signal, b: &Signal) -> bool {
-    let (mut ma, mut mb) = (vec![0u8; size], vec![0u8; size]);
-    a.mark_bits(&mut ma);
-    b.mark_bits(&mut mb);
-    ma.iter().zip(&mb).any(|(x, y)| x & y != 0)
+/// A signal's bits in a message of `size` bytes, packed into 64-bit words so that an overlap
+/// test is a few ANDs: `dbc check` compares every pair of signals, and a generated DBC can have
+/// thousands in one message.
+fn bit_mask(size: usize, s: &Signal) -> Vec<u64> {
+    let mut bytes = vec![0u8; size.div_ceil(8) * 8];
+    s.mark_bits(&mut bytes[..size]);
+    bytes
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect()
 }
+
+fn overlap(a: &[u64], b: &[u64]) -> bool {
+    a.iter().zip(b).any(|(x, y)| x & y != 0)
+}
+
+/// Overlap findings listed per message before the rest is summarized in one line.
+const MAX_OVERLAP_LINTS: usize = 20;
+/// Names listed in one overlap finding.
+const MAX_OVERLAP_NAMES: usize = 3;
 
 /// Lints one message.
 pub fn lint_message(m: &Message) -> Vec<Lint> {
@@ -63,13 +77,38 @@ pub fn lint_message(m: &Message) -> Vec<Lint> {
     if m.signals.is_empty() {
         out.push(msg("has no signals".into()));
     }
+    let masks: Vec<Vec<u64>> = m.signals.iter().map(|s| bit_mask(m.size, s)).collect();
+    let mut seen_names = std::collections::HashSet::new();
+    let (mut overlap_lints, mut overlap_more) = (0usize, 0usize);
     for (i, a) in m.signals.iter().enumerate() {
-        if m.signals[..i].iter().any(|b| b.name == a.name) {
+        if !seen_names.insert(a.name.as_str()) {
             out.push(sig(a, "signal name used twice in this message".into()));
         }
-        for b in &m.signals[i + 1..] {
-            if coexist(a, b) && overlap(m.size, a, b) {
-                out.push(sig(a, format!("overlaps signal {}", b.name)));
+        // One finding per signal, naming the first few later signals it overlaps: the pairs
+        // themselves are quadratic in number (5,000 one-bit signals gave 600 MB of output).
+        let mut names = Vec::new();
+        let mut count = 0usize;
+        for (j, b) in m.signals.iter().enumerate().skip(i + 1) {
+            if coexist(a, b) && overlap(&masks[i], &masks[j]) {
+                count += 1;
+                if names.len() < MAX_OVERLAP_NAMES {
+                    names.push(b.name.as_str());
+                }
+            }
+        }
+        if count > 0 {
+            if overlap_lints < MAX_OVERLAP_LINTS {
+                overlap_lints += 1;
+                let text = match count {
+                    1 => format!("overlaps signal {}", names[0]),
+                    n if n <= MAX_OVERLAP_NAMES => {
+                        format!("overlaps signals {}", names.join(", "))
+                    }
+                    n => format!("overlaps {n} signals: {}, ...", names.join(", ")),
+                };
+                out.push(sig(a, text));
+            } else {
+                overlap_more += 1;
             }
         }
         if a.factor == 0.0 {
@@ -124,6 +163,11 @@ pub fn lint_message(m: &Message) -> Vec<Lint> {
                 ));
             }
         }
+    }
+    if overlap_more > 0 {
+        out.push(msg(format!(
+            "{overlap_more} more signals overlap later signals (first {MAX_OVERLAP_LINTS} listed)"
+        )));
     }
     if let Some(mi) = m.multiplexor {
         let sw = &m.signals[mi];
@@ -200,5 +244,29 @@ BO_ 2 MUXED: 2 A
             "{lints:?}"
         );
         assert_eq!(lints.len(), 3, "{lints:?}");
+    }
+
+    /// 5,000 one-bit signals on the 512 bits of a CAN FD frame: every bit carries about ten
+    /// signals. Output stays bounded (it was one line per overlapping pair: ~25,000 here, and
+    /// quadratic in general) while still naming the first overlaps.
+    #[test]
+    fn many_overlapping_signals_are_summarized() {
+        let mut text = String::from("VERSION \"\"\n\nBU_: A\n\nBO_ 1 BIG: 64 A\n");
+        for k in 0..5000 {
+            text.push_str(&format!(" SG_ S{k} : {}|1@1+ (1,0) [0|1] \"\" A\n", k % 512));
+        }
+        let dbc = Dbc::parse(&text).unwrap();
+        let lints: Vec<String> = lint(&dbc).iter().map(|l| l.to_string()).collect();
+        let overlaps = lints.iter().filter(|l| l.contains("overlaps")).count();
+        assert_eq!(overlaps, MAX_OVERLAP_LINTS, "{lints:?}");
+        // S0 shares bit 0 with S512, S1024, ... S4608: nine later signals.
+        assert_eq!(lints[0], "BIG.S0: overlaps 9 signals: S512, S1024, S1536, ...");
+        // 5000 - 512 signals have no later twin on their bit; the other 4488 overlap one.
+        let summary = lints.iter().find(|l| l.contains("more signals overlap")).unwrap();
+        assert_eq!(
+            summary,
+            &format!("BIG: {} more signals overlap later signals (first 20 listed)", 4488 - 20)
+        );
+        assert!(lints.iter().map(String::len).sum::<usize>() < 10_000);
     }
 }
