@@ -362,10 +362,11 @@ pub fn parse_line_with(line: &str, names: &mut BusNames) -> Result<Line, LineErr
 fn parse_timestamp(ts: &str) -> Option<f64> {
     let (secs, frac) = ts.split_once('.').unwrap_or((ts, ""));
     let digits = |s: &str| s.bytes().all(|b| b.is_ascii_digit());
-    if secs.is_empty() || !digits(secs) || !digits(frac) {
+    // 12 digits of seconds reach the year 33,658; a 400-digit field would parse as `inf`.
+    if secs.is_empty() || secs.len() > 12 || !digits(secs) || !digits(frac) {
         return None;
     }
-    ts.parse::<f64>().ok()
+    ts.parse::<f64>().ok().filter(|t| t.is_finite())
 }
 
 fn is_fd_length(n: usize) -> bool {

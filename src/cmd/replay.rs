@@ -164,6 +164,13 @@ pub fn replay_to_dir(
 
 fn print_summary(r: &ReplayOutput, out: &Path) {
     let s = &r.summary;
+    for log in &s.can_logs {
+        let t = &log.time;
+        eprintln!(
+            "{}: {} lines, {} frames, {} malformed, {} bad timestamps dropped, {} clock steps ({} frames re-stamped)",
+            log.path, log.lines, log.frames, log.malformed, t.bad_timestamps, t.clock_steps, t.restamped
+        );
+    }
     for (bus, b) in &s.decoder.buses {
         let rejected: u64 = b.rejected.values().sum();
         eprintln!(
@@ -183,6 +190,12 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
         eprintln!(
             "GNSS: {} epochs read, {} used, {} removed by outages",
             s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages
+        );
+    }
+    if s.navigator.out_of_order > 0 {
+        eprintln!(
+            "navigator: {} events out of time order (dropped)",
+            s.navigator.out_of_order
         );
     }
     eprintln!(

@@ -253,19 +253,31 @@ BO_ 2 MUXED: 2 A
     fn many_overlapping_signals_are_summarized() {
         let mut text = String::from("VERSION \"\"\n\nBU_: A\n\nBO_ 1 BIG: 64 A\n");
         for k in 0..5000 {
-            text.push_str(&format!(" SG_ S{k} : {}|1@1+ (1,0) [0|1] \"\" A\n", k % 512));
+            text.push_str(&format!(
+                " SG_ S{k} : {}|1@1+ (1,0) [0|1] \"\" A\n",
+                k % 512
+            ));
         }
         let dbc = Dbc::parse(&text).unwrap();
         let lints: Vec<String> = lint(&dbc).iter().map(|l| l.to_string()).collect();
         let overlaps = lints.iter().filter(|l| l.contains("overlaps")).count();
         assert_eq!(overlaps, MAX_OVERLAP_LINTS, "{lints:?}");
         // S0 shares bit 0 with S512, S1024, ... S4608: nine later signals.
-        assert_eq!(lints[0], "BIG.S0: overlaps 9 signals: S512, S1024, S1536, ...");
+        assert_eq!(
+            lints[0],
+            "BIG.S0: overlaps 9 signals: S512, S1024, S1536, ..."
+        );
         // 5000 - 512 signals have no later twin on their bit; the other 4488 overlap one.
-        let summary = lints.iter().find(|l| l.contains("more signals overlap")).unwrap();
+        let summary = lints
+            .iter()
+            .find(|l| l.contains("more signals overlap"))
+            .unwrap();
         assert_eq!(
             summary,
-            &format!("BIG: {} more signals overlap later signals (first 20 listed)", 4488 - 20)
+            &format!(
+                "BIG: {} more signals overlap later signals (first 20 listed)",
+                4488 - 20
+            )
         );
         assert!(lints.iter().map(String::len).sum::<usize>() < 10_000);
     }

@@ -11,9 +11,9 @@ use std::path::Path;
 use chrono::NaiveDate;
 
 use super::fix::GnssFix;
-use crate::bounded_line::{read_bounded_line, LineRead};
 use super::nmea::{NmeaParser, NmeaStats};
 use super::GnssError;
+use crate::bounded_line::{read_bounded_line, LineRead};
 
 /// Longest log line kept. A sentence is at most [`super::frame::MAX_SENTENCE_LEN`] bytes; the
 /// margin lets the parser itself report a slightly overlong sentence with its reason, while a

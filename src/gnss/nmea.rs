@@ -116,7 +116,10 @@ impl NmeaParser {
         self.stats.malformed(
             line_no,
             "frame: too long".to_string(),
-            format!("frame: line of {len} bytes exceeds {}", super::frame::MAX_SENTENCE_LEN),
+            format!(
+                "frame: line of {len} bytes exceeds {}",
+                super::frame::MAX_SENTENCE_LEN
+            ),
         );
     }
 

@@ -2,14 +2,17 @@
 //!
 //! Each log is streamed, never loaded whole, so hour-long drives replay in constant memory.
 //! The merge is a k-way pick of the earliest pending frame; ties go to the log given first,
-//! which keeps the order deterministic.
+//! which keeps the order deterministic. Each log's timestamps pass its own
+//! [`TimeGuard`] first, so one frame stamped in the future cannot hold the merge back.
 
 use std::cell::Cell;
+use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::PathBuf;
 use std::rc::Rc;
 
+use super::time_guard::TimeGuard;
 use super::{CanLogSummary, ReplayError};
 use crate::bus::candump::CandumpReader;
 use crate::bus::CanFrame;
@@ -28,11 +31,40 @@ impl<R: Read> Read for Counting<R> {
     }
 }
 
+/// Largest lag behind the log's own time accepted as logger reordering, seconds.
+const BACK_TOL_S: f64 = 0.25;
+/// Largest forward gap accepted without confirmation, seconds. A bus stays silent this long
+/// only when the logger stops; +5 s on one line must be caught (it cost 10 m).
+const JUMP_S: f64 = 1.0;
+
 struct Source {
     path: PathBuf,
     reader: CandumpReader<BufReader<Counting<File>>>,
+    guard: TimeGuard,
+    /// Frames the guard released, in log order.
+    queue: VecDeque<CanFrame>,
+    scratch: Vec<CanFrame>,
+    done: bool,
     pending: Option<CanFrame>,
     count: Rc<Cell<u64>>,
+}
+
+impl Source {
+    /// The next frame the guard lets through.
+    fn next_guarded(&mut self) -> Option<CanFrame> {
+        while self.queue.is_empty() && !self.done {
+            self.scratch.clear();
+            match self.reader.next_frame() {
+                Some(f) => self.guard.push(f, &mut self.scratch),
+                None => {
+                    self.guard.finish(&mut self.scratch);
+                    self.done = true;
+                }
+            }
+            self.queue.extend(self.scratch.drain(..));
+        }
+        self.queue.pop_front()
+    }
 }
 
 /// Merges candump logs into one stream ordered by timestamp.
@@ -56,14 +88,19 @@ impl FrameMerger {
                 inner: file,
                 count: count.clone(),
             };
-            let mut reader = CandumpReader::new(BufReader::with_capacity(1 << 16, counting));
-            let pending = reader.next_frame();
-            sources.push(Source {
+            let reader = CandumpReader::new(BufReader::with_capacity(1 << 16, counting));
+            let mut source = Source {
                 path: path.clone(),
                 reader,
-                pending,
+                guard: TimeGuard::new(BACK_TOL_S, JUMP_S),
+                queue: VecDeque::new(),
+                scratch: Vec::new(),
+                done: false,
+                pending: None,
                 count,
-            });
+            };
+            source.pending = source.next_guarded();
+            sources.push(source);
         }
         Ok(Self {
             sources,
@@ -87,7 +124,7 @@ impl FrameMerger {
             }
         }
         let s = &mut self.sources[best?];
-        let next = s.reader.next_frame();
+        let next = s.next_guarded();
         std::mem::replace(&mut s.pending, next)
     }
 
@@ -102,7 +139,13 @@ impl FrameMerger {
     pub fn summaries(&self) -> Vec<CanLogSummary> {
         self.sources
             .iter()
-            .map(|s| CanLogSummary::new(s.path.display().to_string(), s.reader.stats()))
+            .map(|s| {
+                CanLogSummary::new(
+                    s.path.display().to_string(),
+                    s.reader.stats(),
+                    s.guard.stats(),
+                )
+            })
             .collect()
     }
 }

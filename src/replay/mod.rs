@@ -8,6 +8,7 @@
 mod conventions;
 mod merge;
 mod output;
+mod time_guard;
 
 use std::path::PathBuf;
 
@@ -16,6 +17,7 @@ use serde::Serialize;
 pub use conventions::{ConventionCheck, ConventionReport};
 pub use merge::FrameMerger;
 pub use output::{write_solution_csv, write_solution_row, SOLUTION_CSV_HEADER};
+pub use time_guard::{TimeGuard, TimeGuardStats};
 
 use crate::bus::candump::CandumpStats;
 use crate::gnss::nmea::NmeaStats;
@@ -126,10 +128,12 @@ pub struct CanLogSummary {
     /// The first malformed lines, `line N: reason`.
     pub first_malformed: Vec<String>,
     pub io_error: Option<String>,
+    /// Timestamp plausibility: bad lines dropped, clock steps found (see `TimeGuard`).
+    pub time: TimeGuardStats,
 }
 
 impl CanLogSummary {
-    pub fn new(path: String, s: &CandumpStats) -> Self {
+    pub fn new(path: String, s: &CandumpStats, time: &TimeGuardStats) -> Self {
         Self {
             path,
             lines: s.lines,
@@ -138,6 +142,7 @@ impl CanLogSummary {
             malformed: s.malformed,
             first_malformed: s.malformed_lines.iter().map(|m| m.to_string()).collect(),
             io_error: s.io_error.clone(),
+            time: time.clone(),
         }
     }
 }

@@ -15,7 +15,9 @@ const JUNK_BYTES: usize = 200 << 20;
 /// Copies `src` to `dst` with one `JUNK_BYTES` line of non-newline bytes in front.
 fn with_junk_line(src: &Path, dst: &Path) {
     let mut f = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
-    let chunk: Vec<u8> = (0..1 << 20).map(|i| b"(1533226488.19) can0 2B0#"[i % 25]).collect();
+    let chunk: Vec<u8> = (0..1 << 20)
+        .map(|i| b"(1533226488.19) can0 2B0#"[i % 25])
+        .collect();
     for _ in 0..JUNK_BYTES / chunk.len() {
         f.write_all(&chunk).unwrap();
     }
@@ -79,7 +81,10 @@ fn a_200_mb_junk_line_costs_no_memory_and_no_data_requires_shared() {
     with_junk_line(&can, &junk_can);
     let (ok, err, rss) = replay(&junk_can, &nmea, &dir.path().join("junk_can"));
     assert!(ok, "{err}");
-    assert!(rss < 100.0, "peak RSS {rss:.1} MiB with a 200 MB junk CAN line");
+    assert!(
+        rss < 100.0,
+        "peak RSS {rss:.1} MiB with a 200 MB junk CAN line"
+    );
     let got = std::fs::read(dir.path().join("junk_can/solution.csv")).unwrap();
     assert!(got == clean, "the junk line changed the solution");
     let summary: serde_json::Value = serde_json::from_str(
@@ -94,7 +99,10 @@ fn a_200_mb_junk_line_costs_no_memory_and_no_data_requires_shared() {
     with_junk_line(&nmea, &junk_nmea);
     let (ok, err, rss) = replay(&can, &junk_nmea, &dir.path().join("junk_nmea"));
     assert!(ok, "{err}");
-    assert!(rss < 100.0, "peak RSS {rss:.1} MiB with a 200 MB junk NMEA line");
+    assert!(
+        rss < 100.0,
+        "peak RSS {rss:.1} MiB with a 200 MB junk NMEA line"
+    );
     let got = std::fs::read(dir.path().join("junk_nmea/solution.csv")).unwrap();
     assert!(got == clean, "the junk line changed the solution");
     eprintln!("peak RSS: clean {clean_rss:.1} MiB, junk {rss:.1} MiB");
