@@ -25,9 +25,13 @@ fn with_junk_line(src: &Path, dst: &Path) {
     f.write_all(&std::fs::read(src).unwrap()).unwrap();
 }
 
-/// Runs the replay and returns (exit ok, stderr, peak RSS of that child in MiB).
+/// Runs the replay and returns (exit ok, stderr, peak RSS of that process in MiB).
+///
+/// The peak is VmHWM of the child's own address space, polled from /proc while it runs (it only
+/// grows). `getrusage`/`wait4` would not do: a child spawned with vfork starts in the parent's
+/// address space, and its `ru_maxrss` includes the test binary's own memory.
 fn replay(can: &Path, nmea: &Path, out: &Path) -> (bool, String, f64) {
-    let child = Command::new(env!("CARGO_BIN_EXE_canav"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_canav"))
         .arg("replay")
         .arg("--vehicle")
         .arg(root().join("config/vehicles/toyota_rav4_2017.toml"))
@@ -41,21 +45,31 @@ fn replay(can: &Path, nmea: &Path, out: &Path) -> (bool, String, f64) {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let pid = child.id() as libc::pid_t;
-    let mut stderr = child.stderr.unwrap();
+    let mut stderr = child.stderr.take().unwrap();
     let reader = std::thread::spawn(move || {
         let mut s = String::new();
         std::io::Read::read_to_string(&mut stderr, &mut s).unwrap();
         s
     });
-    let mut status = 0;
-    // SAFETY: plain rusage struct filled by the kernel; wait4 on our own child's pid, which no
-    // one else waits for (the Child handle was consumed above without waiting).
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    let rc = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
-    assert_eq!(rc, pid, "wait4 failed");
-    let ok = libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0;
-    (ok, reader.join().unwrap(), ru.ru_maxrss as f64 / 1024.0)
+    let status_path = format!("/proc/{}/status", child.id());
+    let mut hwm_kib = 0u64;
+    let status = loop {
+        if let Ok(text) = std::fs::read_to_string(&status_path) {
+            if let Some(v) = text
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            {
+                hwm_kib = hwm_kib.max(v);
+            }
+        }
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    assert!(hwm_kib > 0, "never read the child's VmHWM");
+    (status.success(), reader.join().unwrap(), hwm_kib as f64 / 1024.0)
 }
 
 #[test]
