@@ -69,7 +69,11 @@ fn replay(can: &Path, nmea: &Path, out: &Path) -> (bool, String, f64) {
         std::thread::sleep(std::time::Duration::from_millis(5));
     };
     assert!(hwm_kib > 0, "never read the child's VmHWM");
-    (status.success(), reader.join().unwrap(), hwm_kib as f64 / 1024.0)
+    (
+        status.success(),
+        reader.join().unwrap(),
+        hwm_kib as f64 / 1024.0,
+    )
 }
 
 #[test]
