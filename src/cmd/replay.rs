@@ -106,8 +106,11 @@ fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("{} is not a valid navigator config", p.display()))
+            let c: NavConfig = toml::from_str(&text)
+                .with_context(|| format!("{} is not a valid navigator config", p.display()))?;
+            c.validate()
+                .with_context(|| format!("{} is not a valid navigator config", p.display()))?;
+            Ok(c)
         }
     }
 }

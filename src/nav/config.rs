@@ -16,7 +16,7 @@ use super::SystemKind;
 
 /// GNSS measurement model and validity.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct GnssConfig {
     /// User-equivalent range error for σ = HDOP × UERE when no GST sigmas are present, m.
     pub uere_m: f64,
@@ -83,7 +83,7 @@ impl Default for GnssConfig {
 
 /// Initialization without truth (issue 3 part 4).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct InitConfig {
     /// Start only once moving faster than this (GNSS course is meaningful), m/s.
     pub min_speed_mps: f64,
@@ -132,7 +132,7 @@ impl Default for InitConfig {
 
 /// Stop handling (spec §8 #14).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct StopConfig {
     /// Zero-velocity update when v_od = 0 for longer than `after_s`.
     pub zupt: bool,
@@ -164,7 +164,7 @@ impl Default for StopConfig {
 
 /// Navigator configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct NavConfig {
     pub system: SystemKind,
     pub model: ErrorModel,
@@ -347,6 +347,23 @@ pub enum NavConfigError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `canav.toml` promises that unknown keys are errors; a typo must not fall back to a default.
+    #[test]
+    fn unknown_keys_nan_and_negative_values_are_refused() {
+        let e = NavConfig::from_toml("time_jump_sec = 5.0\n").unwrap_err();
+        assert!(e.to_string().contains("unknown field `time_jump_sec`"), "{e}");
+        let e = NavConfig::from_toml("[gnss]\nuere = 3.0\n").unwrap_err();
+        assert!(e.to_string().contains("unknown field `uere`"), "{e}");
+        let e = NavConfig::from_toml("time_jump_s = -1.0\n").unwrap_err();
+        assert_eq!(e, NavConfigError::Invalid("time_jump_s", -1.0));
+        let e = NavConfig::from_toml("[gnss]\nuere_m = nan\n").unwrap_err();
+        assert!(e.to_string().contains("gnss.uere_m = NaN"), "{e}");
+        assert!(NavConfig::from_toml("system = \"rad-riss-gnss\"\n")
+            .unwrap_err()
+            .to_string()
+            .contains("not implemented"));
+    }
 
     #[test]
     fn partial_toml_fills_defaults() {

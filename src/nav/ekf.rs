@@ -68,7 +68,7 @@ pub enum ErrorModel {
 
 /// Process-noise and Gauss–Markov parameters (spec §3.4, §3.9 \[D\]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ProcessNoise {
     /// Gyro angle random walk on δA, rad/√s. \[D\] The thesis puts no noise on δA (spec §8 #8);
     /// 0 reproduces that.

@@ -29,7 +29,7 @@ pub enum RollCompensation {
 
 /// Mechanization options.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RissConfig {
     pub roll_compensation: RollCompensation,
     /// Clamp for |pitch| and |roll| (rad): sin arguments beyond ±1 from noisy accelerations are

@@ -13,7 +13,7 @@ use super::MagError;
 /// one whose sign the DBC got wrong; if the heading then reads reversed, flip the other one instead);
 /// `rotated` by +90° / −90° → `swap_xy` plus one flip.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct MagMounting {
     /// Exchange the x and y inputs (before the flips). Default false.
     pub swap_xy: bool,
@@ -47,7 +47,7 @@ impl MagMounting {
 
 /// Configuration of [`super::MagProcessor`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct MagConfig {
     // --- de-noising (spec §4.2 stage 1) ---
     /// DCT window length N, samples. Default 64 (1.28 s at 50 Hz). Longer windows cost latency.
