@@ -6,7 +6,8 @@
 //!
 //! Bus timing: the ECUs are not synchronized, so each message has a fixed transmit phase after
 //! its sample instant (a few ms), and the radar's frames of one cycle follow each other every
-//! 0.25 ms (one 8-byte frame at 500 kbit/s). Frames are written in timestamp order.
+//! 0.25 ms (one 8-byte frame at 500 kbit/s). A logger's stamping jitter can be added
+//! ([`Stamping`]). Frames are written in timestamp order.
 
 use std::io::Write;
 use std::sync::Arc;
@@ -63,6 +64,48 @@ impl<'a> Msg<'a> {
     }
 }
 
+/// How the logger stamps frames: `jitter_s` (1σ) scatters every stamp around its nominal
+/// transmit time, as USB/driver batching does, while each message's frames keep their order
+/// (a logger reads them from one FIFO). Zero jitter leaves the nominal times untouched.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Stamping {
+    pub jitter_s: f64,
+    pub seed: u64,
+}
+
+/// Stream id of the timestamp jitter.
+const S_JITTER: u64 = 15;
+
+/// Applies [`Stamping`] frame by frame.
+pub(crate) struct Stamper {
+    jitter_s: f64,
+    rng: rand_chacha::ChaCha20Rng,
+    last: std::collections::HashMap<(u8, u32), f64>,
+}
+
+impl Stamper {
+    pub(crate) fn new(s: Stamping) -> Self {
+        Self {
+            jitter_s: s.jitter_s,
+            rng: super::noise::stream(s.seed, S_JITTER),
+            last: Default::default(),
+        }
+    }
+
+    /// The logged time of a frame of message `id` on bus number `bus` sent at `t`.
+    pub(crate) fn stamp(&mut self, t: f64, bus: u8, id: u32) -> f64 {
+        if self.jitter_s <= 0.0 {
+            return t;
+        }
+        let j = self.jitter_s * super::noise::gauss(&mut self.rng);
+        let last = self.last.entry((bus, id)).or_insert(f64::NEG_INFINITY);
+        // 10 µs after the previous frame of the same message at the earliest.
+        let t = (t + j).max(*last + 1e-5);
+        *last = t;
+        t
+    }
+}
+
 /// XOR of payload bytes 0..6 (the YAW_ACCEL checksum).
 pub fn yaw_accel_checksum(data: &[u8]) -> u8 {
     data.iter().take(7).fold(0u8, |c, b| c ^ b)
@@ -73,8 +116,10 @@ pub fn write_candump(
     records: &[Record],
     start_unix: f64,
     dbc: &Dbc,
+    stamping: Stamping,
     w: &mut impl Write,
 ) -> Result<usize, SimError> {
+    let mut stamper = Stamper::new(stamping);
     let can0: Arc<str> = Arc::from("can0");
     let can1: Arc<str> = Arc::from("can1");
     let wheels = Msg::new(
@@ -129,6 +174,7 @@ pub fn write_candump(
                     data: &[u8],
                     frames: &mut Vec<CanFrame>|
      -> Result<(), SimError> {
+        let t = stamper.stamp(t, u8::from(&**bus == "can1"), m.id());
         // Microsecond timestamps, as candump prints them.
         let t = (t * 1e6).round() / 1e6;
         let f = CanFrame::new(

@@ -3,11 +3,14 @@
 //! `simulate` turns a [`scenario::Scenario`] into a truth trajectory on the WGS84 ellipsoid
 //! ([`trajectory`]), the vehicle's sensor outputs with their error models ([`sensors`],
 //! [`radar`]), and GNSS receiver epochs ([`gnss`]); [`output`] writes them as a candump log
-//! (through the reference DBC), an NMEA log ([`nmea_out`]), `truth.csv`, `outages.txt` and a
-//! manifest. [`eval`] computes the thesis's metrics (spec §7.3) of solutions against truth, and
+//! (through the reference DBC, or a real car's DBCs with [`can_car`]), an NMEA log
+//! ([`nmea_out`]), `truth.csv`, `outages.txt` and a manifest. CAN, truth and outages are on the
+//! logger's clock, NMEA on GNSS time (they differ by the preset's `logger.clock_offset_s`). [`eval`] computes the thesis's metrics (spec §7.3) of solutions against truth, and
 //! [`plot`] draws them. Everything is deterministic for a given seed.
 
+pub mod can_car;
 pub mod can_out;
+pub mod car_conventions;
 pub mod eval;
 pub mod geo;
 pub mod gnss;
@@ -56,6 +59,22 @@ pub struct SimOutput {
     pub wheel_scale: [f64; 4],
 }
 
+impl SimOutput {
+    /// Unix time on the logger's clock (CAN frames, `truth.csv`, outages) of scenario time `t`;
+    /// NMEA carries GNSS time, `start_unix + t`.
+    pub fn logger_unix(&self, t: f64) -> f64 {
+        self.start_unix + self.sensors.logger.clock_offset_s + t
+    }
+
+    /// How the logger stamps CAN frames.
+    pub fn stamping(&self) -> can_out::Stamping {
+        can_out::Stamping {
+            jitter_s: self.sensors.logger.can_jitter_s,
+            seed: self.scenario.seed,
+        }
+    }
+}
+
 /// Stream id of the route generator.
 const S_ROUTE: u64 = 1;
 
@@ -70,6 +89,9 @@ pub fn simulate(
         scenario.seed = s;
     }
     let sensors = Sensors::from_table(&scenario.sensors, preset)?;
+    if let Some(rx) = &sensors.gnss {
+        rx.apply(&mut scenario.gnss);
+    }
     if let Some(p) = preset {
         scenario
             .sensors

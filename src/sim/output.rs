@@ -23,7 +23,7 @@ pub fn truth_rows(sim: &SimOutput) -> Vec<NavRow> {
         .iter()
         .step_by(stride)
         .map(|s| NavRow {
-            t_unix: sim.start_unix + s.t,
+            t_unix: sim.logger_unix(s.t),
             lat_deg: s.lat_rad.to_degrees(),
             lon_deg: s.lon_rad.to_degrees(),
             height_m: s.h_m,
@@ -40,12 +40,12 @@ pub fn truth_rows(sim: &SimOutput) -> Vec<NavRow> {
         .collect()
 }
 
-/// Evaluation outages as (start Unix s, duration s).
+/// Evaluation outages as (start Unix s on the logger clock, duration s).
 pub fn outages_unix(sim: &SimOutput) -> Vec<(f64, f64)> {
     sim.scenario
         .outages
         .iter()
-        .map(|w| (sim.start_unix + w.start_s, w.duration_s))
+        .map(|w| (sim.logger_unix(w.start_s), w.duration_s))
         .collect()
 }
 
@@ -118,10 +118,15 @@ pub fn write_text_outputs(sim: &SimOutput, dir: &Path) -> Result<(), SimError> {
         "seed": sim.scenario.seed,
         "preset": sim.sensors.preset,
         "start_unix": sim.start_unix,
+        "clock": {
+            "logger_minus_gnss_s": sim.sensors.logger.clock_offset_s,
+            "can_jitter_s": sim.sensors.logger.can_jitter_s,
+            "note": "CAN, truth.csv and outages are stamped with the logger clock, NMEA with GNSS time",
+        },
         "duration_s": end,
         "distance_m": dist,
         "outages": outages_unix(sim).iter().map(|(s, d)| serde_json::json!({"start_unix": s, "duration_s": d})).collect::<Vec<_>>(),
-        "blackouts": sim.scenario.gnss.blackouts.iter().map(|w| serde_json::json!({"start_unix": sim.start_unix + w.start_s, "duration_s": w.duration_s})).collect::<Vec<_>>(),
+        "blackouts": sim.scenario.gnss.blackouts.iter().map(|w| serde_json::json!({"start_unix": sim.logger_unix(w.start_s), "duration_s": w.duration_s})).collect::<Vec<_>>(),
         "earth_field": {
             "enu_ut": sim.field.enu_ut,
             "declination_deg": sim.field.declination_deg,
@@ -148,7 +153,35 @@ pub fn write_can(sim: &SimOutput, dbc: &Path, path: &Path) -> Result<usize, SimE
     let dbc = crate::dbc::Dbc::from_file(dbc)
         .map_err(|e| SimError::Dbc(format!("{}: {e}", dbc.display())))?;
     let mut w = BufWriter::new(std::fs::File::create(path).map_err(io_err(path))?);
-    let n = super::can_out::write_candump(&sim.records, sim.start_unix, &dbc, &mut w)?;
+    let n = super::can_out::write_candump(
+        &sim.records,
+        sim.logger_unix(0.0),
+        &dbc,
+        sim.stamping(),
+        &mut w,
+    )?;
+    w.flush().map_err(io_err(path))?;
+    Ok(n)
+}
+
+/// Writes the CAN log as the frames of a real car (`car_conventions`), its DBCs read from the
+/// repository root `root`; returns the frame count.
+pub fn write_can_car(
+    sim: &SimOutput,
+    car: &super::car_conventions::CarTable,
+    root: &Path,
+    path: &Path,
+) -> Result<usize, SimError> {
+    let dbcs = super::can_car::load_dbcs(car, root)?;
+    let mut w = BufWriter::new(std::fs::File::create(path).map_err(io_err(path))?);
+    let n = super::can_car::write_candump_car(
+        &sim.records,
+        sim.logger_unix(0.0),
+        car,
+        &dbcs,
+        sim.stamping(),
+        &mut w,
+    )?;
     w.flush().map_err(io_err(path))?;
     Ok(n)
 }

@@ -420,6 +420,14 @@ pub struct Gyro {
     pub scale_factor: f64,
     /// Output quantization step, deg/s (0 = none beyond the CAN resolution).
     pub quant_dps: f64,
+    /// A point of the quantizer's grid, deg/s: the grid is `quant_origin_dps + k·quant_dps`
+    /// (a DBC offset that is not a multiple of the factor puts "zero" off the grid).
+    #[serde(default)]
+    pub quant_origin_dps: f64,
+    /// The car's own zero offset, deg/s: added to every sample of every run (unlike the
+    /// turn-on bias, which is drawn per run around it).
+    #[serde(default)]
+    pub zero_offset_dps: f64,
 }
 
 /// Horizontal accelerometer pair error model.
@@ -436,6 +444,59 @@ pub struct Accel {
     /// Scale-factor error, 1σ fraction.
     pub scale_factor: f64,
     pub quant_mps2: f64,
+    /// The longitudinal output contains gravity (a specific force, f = a + g·sin θ, as a
+    /// strapdown accelerometer measures). `false`: the ECU reports the kinematic acceleration
+    /// dv/dt, gravity removed, as Toyota's ACCELEROMETER.ACCEL_X does.
+    #[serde(default = "d_true")]
+    pub lon_gravity: bool,
+}
+
+fn d_true() -> bool {
+    true
+}
+
+/// The data logger's clock and the bus timing as a logger sees them.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Logger {
+    /// Logger clock − GNSS time, s. CAN frames and `truth.csv` are stamped with the logger
+    /// clock, NMEA with GNSS time (a logger whose clock was set from received fixes runs
+    /// behind GNSS time by the receiver's output latency).
+    pub clock_offset_s: f64,
+    /// CAN timestamp jitter (USB/driver batching), 1σ s; each message's stamps stay in order.
+    pub can_jitter_s: f64,
+}
+
+/// A receiver's error model carried by a preset: when present it replaces the scenario's
+/// `[gnss]` error fields (route-specific keys — blackouts, jumps, geoid, satellites — stay
+/// the scenario's). Override single values with `[sensors.gnss]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Receiver {
+    pub rate_hz: f64,
+    pub sigma_h_m: f64,
+    pub sigma_v_m: f64,
+    pub tau_s: f64,
+    pub white_h_m: f64,
+    pub white_v_m: f64,
+    pub vel_sigma_mps: f64,
+    pub multipath_per_hour: f64,
+    pub lever_arm_m: [f64; 3],
+}
+
+impl Receiver {
+    /// Writes this model's values into a scenario's GNSS section.
+    pub fn apply(&self, g: &mut Gnss) {
+        g.rate_hz = self.rate_hz;
+        g.sigma_h_m = self.sigma_h_m;
+        g.sigma_v_m = self.sigma_v_m;
+        g.tau_s = self.tau_s;
+        g.white_h_m = self.white_h_m;
+        g.white_v_m = self.white_v_m;
+        g.vel_sigma_mps = self.vel_sigma_mps;
+        g.multipath_per_hour = self.multipath_per_hour;
+        g.lever_arm_m = self.lever_arm_m;
+    }
 }
 
 /// Wheel-speed sensors (ESC).
@@ -489,6 +550,11 @@ pub struct Sensors {
     pub accel: Accel,
     pub wheel: Wheel,
     pub mag: Mag,
+    #[serde(default)]
+    pub logger: Logger,
+    /// Receiver model of the preset (see [`Receiver`]); `None` = the scenario's `[gnss]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gnss: Option<Receiver>,
 }
 
 const G0: f64 = 9.80665;
@@ -502,6 +568,99 @@ fn default_wheel() -> Wheel {
         quant_kph: 0.01,
         latency_s: 0.02,
         cutoff_kph: 0.5,
+    }
+}
+
+/// Name of the preset measured on a real car.
+pub const REAL_CAR: &str = "real-car";
+
+/// A production car and its logger, as measured on the real drive of
+/// `shared/fixtures/real/rav4_comma2k19` (Toyota RAV4 2017, u-blox at 10 Hz, comma's
+/// INS/GNSS/vision reference as truth) with `bench/real/measure.py`. Every figure below comes
+/// from that script's output (`bench/real/measured.json`) unless marked as a choice; the drive
+/// is 60 s long, so slow processes (bias wander, GNSS drift beyond ~10 s) are bounded by what
+/// 60 s can show.
+fn real_car() -> Sensors {
+    Sensors {
+        preset: REAL_CAR.to_string(),
+        gyro: Gyro {
+            // KINEMATICS.YAW_RATE comes at 83 Hz (period 12.06 ms); 100 Hz is the nearest rate
+            // that divides the truth rate.
+            rate_hz: 100.0,
+            // Mean of YAW_RATE − truth course rate over the drive: −0.403 °/s (10 s blocks:
+            // −0.370 … −0.424). The zero offset is the car's; the turn-on spread around it is a
+            // choice (another start of the same car).
+            zero_offset_dps: -0.40,
+            turn_on_bias_dps: 0.02,
+            // Standard deviation of the six 10 s block biases: 0.018 °/s. Its correlation time
+            // is not measurable in 60 s (the blocks drift within the drive): a choice of 100 s.
+            bias_instability_dps: 0.02,
+            bias_tau_s: 100.0,
+            // Sample spread within 0.5 s windows is 0.12 °/s after 0.244 °/s quantization
+            // (0.07 °/s of it); ~0.1 °/s white at 100 Hz = 0.6 °/√h.
+            arw_dph: 0.6,
+            scale_factor: 0.01,
+            // Observed values are exactly −0.072 + k·0.244 (the DBC's factor 0.244 with offset
+            // −125 puts raw 512 at −0.072 °/s).
+            quant_dps: 0.244,
+            quant_origin_dps: -0.072,
+        },
+        accel: Accel {
+            // ACCEL_Y − (−v·ω): mean −0.075 m/s²; ACCEL_X fit: 0.011 + 0.983·dv/dt.
+            bias_mps2: 0.05,
+            bias_instability_mps2: 0.01,
+            bias_tau_s: 300.0,
+            // Sample spread within 0.5 s windows: 0.14 m/s² (ACCEL_X), 0.12 (ACCEL_Y); the
+            // vehicle's vibration term adds to this.
+            noise_mps2: 0.12,
+            scale_factor: 0.02,
+            // ACCEL_X steps of 0.005 m/s² in the log.
+            quant_mps2: 0.005,
+            // ACCEL_X = 0.011 + 0.983·dv/dt − 0.061·g·grade: no gravity term.
+            lon_gravity: false,
+        },
+        wheel: Wheel {
+            // WHEEL_SPEEDS at 83 Hz; see the gyro's rate.
+            rate_hz: 100.0,
+            // Wheel / truth speed: FL 0.9923, FR 0.9923, RL 0.9906, RR 0.9902 (mean 0.9914,
+            // sd over wheels 0.0009).
+            scale_factor: -0.0086,
+            wheel_spread: 0.001,
+            noise_kph: 0.05,
+            quant_kph: 0.01,
+            latency_s: 0.02,
+            cutoff_kph: 0.5,
+        },
+        mag: default_mag(),
+        logger: Logger {
+            // The raw fixes fit the truth best when shifted by −85 ms (RMSE 0.41 m, 1.55 m as
+            // stamped): the logger clock runs 85 ms behind GNSS time.
+            clock_offset_s: -0.085,
+            // KINEMATICS / WHEEL_SPEEDS stamps scatter around a regular 12.06 ms grid with
+            // 2.9 ms standard deviation (5–95 %: −4.1 … +4.9 ms).
+            can_jitter_s: 0.0029,
+        },
+        gnss: Some(Receiver {
+            rate_hz: 10.0,
+            // Fix − truth after the clock shift, lever arm removed: 0.096 m (east) and 0.128 m
+            // (north) standard deviation, 1/e correlation after 4.1 s and 6.3 s; the lag-0.1 s
+            // correlation of 0.72–0.79 leaves ~25 % of the variance white (0.0001′ NMEA
+            // resolution and noise).
+            sigma_h_m: 0.10,
+            tau_s: 5.0,
+            white_h_m: 0.06,
+            // GGA height − truth height: +1.06 m mean, 0.36 m standard deviation.
+            sigma_v_m: 0.35,
+            white_v_m: 0.15,
+            // RMC speed − truth speed: 0.073 m/s standard deviation.
+            vel_sigma_mps: 0.07,
+            // Open highway: no multipath episode in the log.
+            multipath_per_hour: 0.0,
+            // Mean fix − truth after the clock shift: 0.38 m to the left of the track, 0.01 m
+            // along it, 1.06 m up. One heading only, so a constant receiver bias and a lever
+            // arm cannot be told apart; modelled as the antenna position.
+            lever_arm_m: [-0.38, 0.0, 1.06],
+        }),
     }
 }
 
@@ -524,10 +683,15 @@ fn default_mag() -> Mag {
 
 impl Sensors {
     /// Built-in presets: `xbow` (Crossbow IMU300CC-100, spec §7.1 / thesis Table 4.2), `vti`
-    /// (VTI SCC1300-D04), `automotive` (production ESC yaw-rate/acceleration cluster).
+    /// (VTI SCC1300-D04), `automotive` (production ESC yaw-rate/acceleration cluster),
+    /// `real-car` (a production car as a logger records it, measured on the real RAV4 drive:
+    /// see [`real_car`]).
     /// Where the thesis gives no figure (bias instability, accelerometer noise) the values are
     /// datasheet-typical for the class of part.
     pub fn preset(name: &str) -> Option<Sensors> {
+        if name == REAL_CAR {
+            return Some(real_car());
+        }
         let (gyro, accel) = match name {
             "xbow" => (
                 // IMU300CC-100 datasheet: bias < ±2 °/s (over temperature), resolution
@@ -540,6 +704,8 @@ impl Sensors {
                     arw_dph: 2.22,
                     scale_factor: 0.01,
                     quant_dps: 0.025,
+                    quant_origin_dps: 0.0,
+                    zero_offset_dps: 0.0,
                 },
                 Accel {
                     bias_mps2: 0.030 * G0,
@@ -548,6 +714,7 @@ impl Sensors {
                     noise_mps2: 0.03,
                     scale_factor: 0.01,
                     quant_mps2: 0.0,
+                    lon_gravity: true,
                 },
             ),
             "vti" => (
@@ -561,6 +728,8 @@ impl Sensors {
                     arw_dph: 0.86,
                     scale_factor: 0.02,
                     quant_dps: 0.0,
+                    quant_origin_dps: 0.0,
+                    zero_offset_dps: 0.0,
                 },
                 Accel {
                     bias_mps2: 0.070 * G0,
@@ -569,6 +738,7 @@ impl Sensors {
                     noise_mps2: 0.02,
                     scale_factor: 0.01,
                     quant_mps2: 0.0,
+                    lon_gravity: true,
                 },
             ),
             "automotive" => (
@@ -580,6 +750,8 @@ impl Sensors {
                     arw_dph: 0.6,
                     scale_factor: 0.02,
                     quant_dps: 0.1,
+                    quant_origin_dps: 0.0,
+                    zero_offset_dps: 0.0,
                 },
                 Accel {
                     bias_mps2: 0.1,
@@ -588,6 +760,7 @@ impl Sensors {
                     noise_mps2: 0.05,
                     scale_factor: 0.02,
                     quant_mps2: 0.01,
+                    lon_gravity: true,
                 },
             ),
             _ => return None,
@@ -598,6 +771,8 @@ impl Sensors {
             accel,
             wheel: default_wheel(),
             mag: default_mag(),
+            logger: Logger::default(),
+            gnss: None,
         })
     }
 
@@ -619,7 +794,7 @@ impl Sensors {
         };
         let base = Sensors::preset(&name).ok_or_else(|| {
             SimError::Scenario(format!(
-                "unknown sensor preset `{name}` (xbow, vti, automotive)"
+                "unknown sensor preset `{name}` (xbow, vti, automotive, real-car)"
             ))
         })?;
         let mut merged =

@@ -129,14 +129,24 @@ pub fn imu(
     for ts in truth.iter().step_by(stride(g.rate_hz)) {
         let w_true = ts.omega_ib_b[2].to_degrees();
         let yaw = w_true * (1.0 + draw.gyro_scale)
+            + g.zero_offset_dps
             + draw.gyro_bias_dps
             + gyro_gm.step(&mut rng)
             + arw_sigma * gauss(&mut rng);
         let vib = veh.vibration_mps2 * (ts.speed_mps / 13.9);
+        // Body x (right) is index 0 (lateral), body y (forward) index 1. A gravity-free
+        // longitudinal channel reports the path acceleration dv/dt instead of f_y.
+        let ideal = [
+            ts.f_b[0],
+            if a.lon_gravity {
+                ts.f_b[1]
+            } else {
+                ts.accel_mps2
+            },
+        ];
         let mut f = [0.0; 2];
         for i in 0..2 {
-            // Body x (right) is index 0 (lateral), body y (forward) index 1.
-            f[i] = ts.f_b[i] * (1.0 + draw.accel_scale[i])
+            f[i] = ideal[i] * (1.0 + draw.accel_scale[i])
                 + draw.accel_bias_mps2[i]
                 + acc_gm[i].step(&mut rng)
                 + a.noise_mps2 * gauss(&mut rng)
@@ -145,7 +155,7 @@ pub fn imu(
         out.push(Record {
             t: ts.t,
             kind: RecordKind::YawAccel {
-                yaw_dps: quantize(yaw, g.quant_dps),
+                yaw_dps: quantize(yaw - g.quant_origin_dps, g.quant_dps) + g.quant_origin_dps,
                 lon_mps2: quantize(f[1], a.quant_mps2),
                 lat_mps2: quantize(f[0], a.quant_mps2),
             },

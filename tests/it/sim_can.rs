@@ -26,7 +26,14 @@ fn sim() -> (SimOutput, Vec<canav::bus::CanFrame>) {
     let sim = simulate(&s, None, None).unwrap();
     let dbc = Dbc::from_file(&crate_path("dbc/reference_vehicle.dbc")).unwrap();
     let mut buf = Vec::new();
-    let n = write_candump(&sim.records, sim.start_unix, &dbc, &mut buf).unwrap();
+    let n = write_candump(
+        &sim.records,
+        sim.logger_unix(0.0),
+        &dbc,
+        sim.stamping(),
+        &mut buf,
+    )
+    .unwrap();
     let mut rd = CandumpReader::new(&buf[..]);
     let mut frames = Vec::new();
     while let Some(f) = rd.next_frame() {
