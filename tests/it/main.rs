@@ -29,6 +29,7 @@ mod replay_rav4;
 mod service_metrics;
 mod sim_can;
 mod sim_nmea;
+mod sim_real_car;
 mod sim_sample;
 mod sim_trajectory;
 mod sim_truth;
