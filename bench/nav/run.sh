@@ -16,6 +16,9 @@
 #   NAV_CONFIG navigator tuning TOML passed to every replay (--nav-config), optional
 #   LITERAL    1 = also replay every drive with bench/nav/thesis_literal.toml (thesis 9-state
 #              model, no ZUPT/ZARU) into "$OUT-literal" and report it next to the default (default: 1)
+#   REAL       1 = then run bench/real/run.sh: the real RAV4 drive and its simulated twin, written
+#              into the "Real car" section of $RESULTS (default: 1). That section can be
+#              regenerated alone with bench/real/run.sh; this report keeps it when REAL=0.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -26,6 +29,7 @@ SEEDS=${SEEDS:-"1 2 3"}
 OUT=${OUT:-target/bench-nav}
 RESULTS=${RESULTS:-docs/results.md}
 LITERAL=${LITERAL:-1}
+REAL=${REAL:-1}
 
 if [[ -z "${CANAV:-}" ]]; then
     CANAV=target/release/canav
@@ -81,6 +85,11 @@ done
 
 literal_args=()
 [[ "$LITERAL" == 1 ]] && literal_args=(--literal-out "$OUT-literal")
+tmp="$RESULTS.tmp"
 python3 bench/nav/report.py --out "$OUT" "${literal_args[@]}" --scenarios "$SCENARIOS" --presets "$PRESETS" \
-    --systems "$SYSTEMS" --seeds "$SEEDS" > "$RESULTS"
+    --systems "$SYSTEMS" --seeds "$SEEDS" --keep-real "$RESULTS" > "$tmp"
+mv "$tmp" "$RESULTS"
 echo "wrote $RESULTS" >&2
+if [[ "$REAL" == 1 ]]; then
+    CANAV="$CANAV" RESULTS="$RESULTS" bench/real/run.sh
+fi

@@ -3,12 +3,72 @@
 //! longitudinal acceleration and turn rate, and synthesizes ESC-grade sensors: a quantized,
 //! biased yaw rate, quantized wheel speeds with a scale error, noisy accelerations, 10 Hz GNSS
 //! with correlated position error and delivery latency, and a 1 Hz magnetic-azimuth stream.
+//!
+//! The truth does not reuse the navigator's kinematics (`nav::earth`'s radii of curvature and
+//! the §2.6 position equations): the position is integrated in Earth-centred Cartesian
+//! coordinates, converted to latitude/longitude/height by this module's own WGS84 routines,
+//! and the transport rate the gyro sees is the east velocity over the distance to the Earth's
+//! axis. The tests below check it against closed-form trajectories (a circle closes, a meridian
+//! arc has the length of its series expansion, a parallel keeps its latitude).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::earth::{self, gravity, r_m, r_n, Geodetic, OMEGA_IE};
+use super::earth::{self, Geodetic};
+
+/// WGS84, from the standard (NIMA TR8350.2), independent of `nav::earth`.
+const WGS84_A: f64 = 6_378_137.0;
+const WGS84_F: f64 = 1.0 / 298.257_223_563;
+const WGS84_OMEGA: f64 = 7.292_115e-5;
+
+fn wgs84_e2() -> f64 {
+    WGS84_F * (2.0 - WGS84_F)
+}
+
+/// Earth-centred Earth-fixed position of a geodetic point.
+fn ecef_of(lat: f64, lon: f64, h: f64) -> [f64; 3] {
+    let e2 = wgs84_e2();
+    let n = WGS84_A / (1.0 - e2 * lat.sin().powi(2)).sqrt();
+    [
+        (n + h) * lat.cos() * lon.cos(),
+        (n + h) * lat.cos() * lon.sin(),
+        (n * (1.0 - e2) + h) * lat.sin(),
+    ]
+}
+
+/// Geodetic latitude, longitude, height of an ECEF point (fixed-point iteration on the
+/// latitude; converges to < 1e-12 rad within a few steps near the surface).
+fn geodetic_of(r: [f64; 3]) -> (f64, f64, f64) {
+    let e2 = wgs84_e2();
+    let p = r[0].hypot(r[1]);
+    let lon = r[1].atan2(r[0]);
+    let mut lat = r[2].atan2(p * (1.0 - e2));
+    let mut h = 0.0;
+    for _ in 0..8 {
+        let n = WGS84_A / (1.0 - e2 * lat.sin().powi(2)).sqrt();
+        h = p / lat.cos() - n;
+        lat = r[2].atan2(p * (1.0 - e2 * n / (n + h)));
+    }
+    (lat, lon, h)
+}
+
+/// ENU vector at (lat, lon) expressed in ECEF.
+fn enu_to_ecef(lat: f64, lon: f64, v: [f64; 3]) -> [f64; 3] {
+    let (sl, cl, so, co) = (lat.sin(), lat.cos(), lon.sin(), lon.cos());
+    [
+        -so * v[0] - sl * co * v[1] + cl * co * v[2],
+        co * v[0] - sl * so * v[1] + cl * so * v[2],
+        cl * v[1] + sl * v[2],
+    ]
+}
+
+/// Somigliana normal gravity with the free-air gradient, m/s².
+fn normal_gravity(lat: f64, h: f64) -> f64 {
+    let s2 = lat.sin().powi(2);
+    9.780_325_335_9 * (1.0 + 0.001_931_852_652_41 * s2) / (1.0 - wgs84_e2() * s2).sqrt()
+        - 3.086e-6 * h
+}
 use super::{Event, Measurement};
 use crate::gnss::{FixMode, GnssFix};
 
@@ -184,6 +244,7 @@ pub fn generate(
     let mut truth = Vec::with_capacity(steps + 1);
     let mut events = Vec::new();
     let mut mag = Vec::new();
+    let mut r_ecef = ecef_of(start.lat_rad, start.lon_rad, start.height_m);
     let (mut lat, mut lon, mut h) = (start.lat_rad, start.lon_rad, start.height_m);
     let mut az = azimuth0_rad;
     let mut v = speed0_mps;
@@ -236,7 +297,10 @@ pub fn generate(
         bias_log.push(bias);
         // Sensors at this instant.
         if k % k_yaw == 0 {
-            let w_true = turn + OMEGA_IE * lat.sin() + v_e * lat.tan() / (r_n(lat) + h);
+            // The local-level frame turns about the vertical at (Ω + dλ/dt)·sin φ, and
+            // dλ/dt = v_e / (distance to the Earth's axis).
+            let lon_rate = v_e / r_ecef[0].hypot(r_ecef[1]);
+            let w_true = turn + (WGS84_OMEGA + lon_rate) * lat.sin();
             let w = quantize(
                 w_true * (1.0 + sp.yaw_scale_error) + bias + sp.yaw_noise_rps * n01(),
                 sp.yaw_quantum_rps,
@@ -267,7 +331,7 @@ pub fn generate(
             });
         }
         if k % k_acc == 0 {
-            let g = gravity(lat, h);
+            let g = normal_gravity(lat, h);
             events.push(Event {
                 t,
                 m: Measurement::AccelLon(accel + g * pitch.sin() + sp.accel_noise_mps2 * n01()),
@@ -339,17 +403,31 @@ pub fn generate(
                 sigma,
             ));
         }
-        // Truth propagation (midpoint in speed, same kinematics as §2.4–2.6).
+        // Truth propagation in ECEF (midpoint rule): the ENU velocity at the half step,
+        // rotated at the half-step position.
         let v_new = (v + accel * dt).max(0.0);
         let v_mid = 0.5 * (v + v_new);
         let a_dot = -turn;
         let az_mid = az + 0.5 * dt * a_dot;
-        let vn_mid = v_mid * az_mid.cos() * pitch.cos();
-        let ve_mid = v_mid * az_mid.sin() * pitch.cos();
-        let lat_mid = lat + 0.5 * dt * vn_mid / (r_m(lat) + h);
-        lat += dt * vn_mid / (r_m(lat_mid) + h);
-        lon += dt * ve_mid / ((r_n(lat_mid) + h) * lat_mid.cos());
-        h += dt * v_mid * pitch.sin();
+        let enu = |speed: f64, a: f64| {
+            [
+                speed * a.sin() * pitch.cos(),
+                speed * a.cos() * pitch.cos(),
+                speed * pitch.sin(),
+            ]
+        };
+        let d0 = enu_to_ecef(lat, lon, enu(v, az));
+        let r_half = [
+            r_ecef[0] + 0.5 * dt * d0[0],
+            r_ecef[1] + 0.5 * dt * d0[1],
+            r_ecef[2] + 0.5 * dt * d0[2],
+        ];
+        let (lat_h, lon_h, _) = geodetic_of(r_half);
+        let d = enu_to_ecef(lat_h, lon_h, enu(v_mid, az_mid));
+        for i in 0..3 {
+            r_ecef[i] += dt * d[i];
+        }
+        (lat, lon, h) = geodetic_of(r_ecef);
         az = earth::wrap_2pi(az + dt * a_dot);
         v = v_new;
     }
@@ -361,5 +439,131 @@ pub fn generate(
         events,
         mag,
         yaw_bias_rps: bias_log,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(lat_deg: f64, az_deg: f64, v: f64, segs: &[Segment]) -> Drive {
+        let start = Geodetic {
+            lat_rad: lat_deg.to_radians(),
+            lon_rad: 0.3,
+            height_m: 100.0,
+        };
+        generate(
+            1,
+            1000.0,
+            start,
+            az_deg.to_radians(),
+            v,
+            segs,
+            &SensorSpec::perfect(),
+        )
+    }
+
+    /// Metres between two truth points (chord through ECEF: equal to the arc within 1e-6 m
+    /// over these distances).
+    fn dist(a: &Truth, b: &Truth) -> f64 {
+        let p = ecef_of(a.pos.lat_rad, a.pos.lon_rad, a.pos.height_m);
+        let q = ecef_of(b.pos.lat_rad, b.pos.lon_rad, b.pos.height_m);
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    }
+
+    #[test]
+    fn geodetic_and_ecef_conversions_invert_each_other() {
+        for (lat, h) in [
+            (0.0, 0.0),
+            (45.0f64.to_radians(), 100.0),
+            (-80f64.to_radians(), 3000.0),
+        ] {
+            let (la, lo, hh) = geodetic_of(ecef_of(lat, 1.0, h));
+            assert!((la - lat).abs() < 1e-12 && (lo - 1.0).abs() < 1e-12 && (hh - h).abs() < 1e-6);
+        }
+        // A point on the polar axis of the standard ellipsoid: b = a(1 − f).
+        let pole = ecef_of(std::f64::consts::FRAC_PI_2, 0.0, 0.0);
+        assert!((pole[2] - 6_356_752.314_245).abs() < 1e-3, "{}", pole[2]);
+    }
+
+    #[test]
+    fn a_constant_turn_closes_its_circle() {
+        // 10 m/s at 10 °/s: a circle of radius v/ω = 57.30 m, closed after 36 s. On the
+        // equator local north does not rotate as the car moves east or west; elsewhere the
+        // meridians converge (dA/dt picks up dλ/dt·sin φ), which opens the loop by ~1.6 mm at
+        // 45° — the geometry, not an integration error.
+        let d = run(0.0, 30.0, 10.0, &[seg(36.0, 0.0, 10.0)]);
+        let (first, last) = (&d.truth[0], d.truth.last().unwrap());
+        assert!(dist(first, last) < 1e-4, "gap {} m", dist(first, last));
+        let d45 = run(45.0, 30.0, 10.0, &[seg(36.0, 0.0, 10.0)]);
+        let gap45 = dist(&d45.truth[0], d45.truth.last().unwrap());
+        assert!(gap45 < 3e-3, "gap at 45° {gap45} m");
+        let far = d.truth.iter().map(|t| dist(first, t)).fold(0.0, f64::max);
+        let r = 10.0 / 10f64.to_radians();
+        assert!(
+            (far - 2.0 * r).abs() < 1e-3,
+            "diameter {far} vs {}",
+            2.0 * r
+        );
+        assert!((last.pos.height_m - 100.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_northward_drive_covers_its_meridian_arc() {
+        // 20 m/s for 500 s due north from 45°: the meridian arc between the start and end
+        // latitudes (its series expansion in e², to e⁶) is 10 km.
+        let d = run(45.0, 0.0, 20.0, &[seg(500.0, 0.0, 0.0)]);
+        let e2 = wgs84_e2();
+        let arc = |phi: f64| {
+            let (e4, e6) = (e2 * e2, e2 * e2 * e2);
+            WGS84_A
+                * ((1.0 - e2 / 4.0 - 3.0 * e4 / 64.0 - 5.0 * e6 / 256.0) * phi
+                    - (3.0 * e2 / 8.0 + 3.0 * e4 / 32.0 + 45.0 * e6 / 1024.0) * (2.0 * phi).sin()
+                    + (15.0 * e4 / 256.0 + 45.0 * e6 / 1024.0) * (4.0 * phi).sin()
+                    - (35.0 * e6 / 3072.0) * (6.0 * phi).sin())
+        };
+        let (a, b) = (&d.truth[0], d.truth.last().unwrap());
+        // At 100 m height the arc grows by h·Δφ.
+        let along =
+            arc(b.pos.lat_rad) - arc(a.pos.lat_rad) + 100.0 * (b.pos.lat_rad - a.pos.lat_rad);
+        assert!((along - 10_000.0).abs() < 0.01, "arc {along} m");
+        assert!((b.pos.lon_rad - a.pos.lon_rad).abs() < 1e-12);
+        assert!((b.pos.height_m - 100.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn an_eastward_drive_keeps_its_parallel() {
+        // Constant azimuth 90° is a rhumb line along the parallel: latitude and height stay,
+        // longitude advances by distance / ((N + h) cos φ).
+        let d = run(50.0, 90.0, 25.0, &[seg(400.0, 0.0, 0.0)]);
+        let (a, b) = (&d.truth[0], d.truth.last().unwrap());
+        assert!((b.pos.lat_rad - a.pos.lat_rad).abs() < 1e-9);
+        let lat = 50f64.to_radians();
+        let n = WGS84_A / (1.0 - wgs84_e2() * lat.sin().powi(2)).sqrt();
+        let dlon = 10_000.0 / ((n + 100.0) * lat.cos());
+        assert!(((b.pos.lon_rad - a.pos.lon_rad) - dlon).abs() * n < 0.01);
+        assert!((b.pos.height_m - 100.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_gyro_sees_earth_rate_and_the_rotation_of_the_parallel() {
+        // Eastward at 25 m/s on 50°N with perfect sensors: ω_z = (Ω + v/((N+h) cos φ))·sin φ.
+        let d = run(50.0, 90.0, 25.0, &[seg(10.0, 0.0, 0.0)]);
+        let lat = 50f64.to_radians();
+        let n = WGS84_A / (1.0 - wgs84_e2() * lat.sin().powi(2)).sqrt();
+        let expect = (WGS84_OMEGA + 25.0 / ((n + 100.0) * lat.cos())) * lat.sin();
+        let w: Vec<f64> = d
+            .events
+            .iter()
+            .filter_map(|e| match e.m {
+                Measurement::YawRate(w) => Some(w),
+                _ => None,
+            })
+            .collect();
+        assert!(
+            w.iter().all(|x| (x - expect).abs() < 1e-9),
+            "{} vs {expect}",
+            w[0]
+        );
     }
 }

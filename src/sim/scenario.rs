@@ -643,11 +643,13 @@ fn real_car() -> Sensors {
         gnss: Some(Receiver {
             rate_hz: 10.0,
             // Fix − truth after the clock shift, lever arm removed: 0.096 m (east) and 0.128 m
-            // (north) standard deviation, 1/e correlation after 4.1 s and 6.3 s; the lag-0.1 s
-            // correlation of 0.72–0.79 leaves ~25 % of the variance white (0.0001′ NMEA
-            // resolution and noise).
+            // (north) standard deviation; the lag-0.1 s correlation of 0.72–0.79 leaves ~25 % of
+            // the variance white (0.0001′ NMEA resolution and noise). Their 1/e correlation lags,
+            // 4.1 s and 6.3 s, are biased low on a 50 s window (the window mean is removed):
+            // the twin measured the same way reads 3.9 s on average with τ = 5 s and 6.3 s with
+            // τ = 8 s (6 seeds each), hence τ = 7 s.
             sigma_h_m: 0.10,
-            tau_s: 5.0,
+            tau_s: 7.0,
             white_h_m: 0.06,
             // GGA height − truth height: +1.06 m mean, 0.36 m standard deviation.
             sigma_v_m: 0.35,

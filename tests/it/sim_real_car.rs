@@ -176,10 +176,10 @@ fn logger_clock_runs_85_ms_behind_the_gnss_time_tags() {
 
 #[test]
 fn gnss_error_is_time_correlated_and_offset_by_the_antenna() {
-    // 25 minutes due north. The preset's receiver: a 0.10 m Gauss-Markov error with τ = 5 s
+    // 25 minutes due north. The preset's receiver: a 0.10 m Gauss-Markov error with τ = 7 s
     // plus 0.06 m white noise per axis, and an antenna 0.38 m left of the reference point and
     // 1.06 m up. Analytic expectations for the demeaned error: correlation at lag Δ =
-    // e^(−Δ/τ)·σ²/(σ² + w²) — 0.72 at 0.1 s, 0.60 at 1 s (white noise would give 0).
+    // e^(−Δ/τ)·σ²/(σ² + w²) — 0.73 at 0.1 s, 0.64 at 1 s (white noise would give 0).
     let s = sim(&straight(30_000.0, ""), None, 4);
     let mut e = Vec::new();
     let mut up = Vec::new();
@@ -224,7 +224,7 @@ fn gnss_error_is_time_correlated_and_offset_by_the_antenna() {
     };
     let share = 0.10f64.powi(2) / (0.10f64.powi(2) + 0.06f64.powi(2));
     for (lag, dt, tol) in [(1usize, 0.1, 0.06), (10, 1.0, 0.07), (50, 5.0, 0.1)] {
-        let expect = (-dt / 5.0f64).exp() * share;
+        let expect = (-dt / 7.0f64).exp() * share;
         let c = corr(lag);
         assert!(
             (c - expect).abs() < tol,
@@ -475,4 +475,33 @@ fn real_car_preset_matches_the_real_drive_requires_shared() {
     );
     // The issue's figures: 1.55 m as stamped, 0.41 m shifted.
     assert!((rmse(0.0) - 1.55).abs() < 0.05 && (best.0 - 0.41).abs() < 0.03);
+}
+
+#[test]
+fn a_receiver_preset_replaces_the_scenario_gnss_errors_and_takes_overrides() {
+    // The scenario asks for a 1 Hz, 1 m receiver with multipath; the real-car preset's receiver
+    // model wins, except where [sensors.gnss] overrides it. Route keys stay the scenario's.
+    let text = "[sensors]\npreset = \"real-car\"\n[sensors.gnss]\ntau_s = 3.0\n\
+        [gnss]\nrate_hz = 1.0\nsigma_h_m = 1.0\nmultipath_per_hour = 10.0\ngeoid_sep_m = 12.0\n\
+        [[gnss.blackout]]\nstart_s = 10.0\nduration_s = 5.0\n\
+        [route]\ninitial_stop_s = 2.0\nfinal_stop_s = 1.0\n\
+        [[route.segment]]\nkind = \"straight\"\nlength_m = 300.0\nspeed_kph = 50.0\n";
+    let s = sim(text, None, 1);
+    let g = &s.scenario.gnss;
+    assert_eq!((g.rate_hz, g.sigma_h_m, g.tau_s), (10.0, 0.10, 3.0));
+    assert_eq!((g.multipath_per_hour, g.geoid_sep_m), (0.0, 12.0));
+    assert_eq!(g.blackouts.len(), 1);
+    assert_eq!(g.lever_arm_m, [-0.38, 0.0, 1.06]);
+    // Presets without a receiver model refuse [sensors.gnss] with a clear error.
+    let bad = text.replace("preset = \"real-car\"", "preset = \"xbow\"");
+    let e = simulate(&Scenario::parse(&bad).unwrap(), None, None)
+        .err()
+        .expect("xbow has no receiver model");
+    assert!(e.to_string().contains("sensors.gnss"), "{e}");
+    // And the reference presets are untouched: no clock offset, gravity in the accelerometer.
+    for p in ["xbow", "vti", "automotive"] {
+        let x = Sensors::preset(p).unwrap();
+        assert!(x.gnss.is_none() && x.accel.lon_gravity, "{p}");
+        assert_eq!((x.logger.clock_offset_s, x.logger.can_jitter_s), (0.0, 0.0));
+    }
 }
