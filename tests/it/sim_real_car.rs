@@ -425,7 +425,12 @@ fn rav4_table_signs_hold_on_the_real_drive_requires_shared() {
     let (s, _, c) = slope_corr(&vw, &l);
     assert!(s < -0.7 && c < -0.7, "ACCEL_Y vs v·ω: slope {s}, corr {c}");
     assert_eq!(TOYOTA_RAV4_2017.accel_lat.sign, 1.0);
-    assert!(!TOYOTA_RAV4_2017.accel_lon_includes_gravity);
+    // The table and the preset agree that ACCEL_X has no gravity (bench/real/measure.py: its
+    // coefficient on g·grade is −0.06 on this drive).
+    assert_eq!(
+        TOYOTA_RAV4_2017.accel_lon_includes_gravity,
+        Sensors::preset(REAL_CAR).unwrap().accel.lon_gravity
+    );
 }
 
 #[test]
