@@ -126,8 +126,12 @@ def section(a):
                  "yaw bias fitted (Gauss-Newton) to the fixes of the 25 s before the outage (15 s for the t0+15 outage, "
                  "the drive has not lasted longer). *Simple DR*: scale = GNSS speed / wheel speed and bias = mean yaw rate − "
                  "GNSS course rate over that window, started from the last fix and its RMC course — it shows how much one "
-                 "course value costs. The issue quotes 0.79/1.28, 1.47/2.05 and 12.4/26.6 m for its naive DR with the clock "
-                 "offset removed; the fitted variant reproduces the first two magnitudes, the simple one the 12 m case.")
+                 "course value costs. The issue quotes 0.79/1.28, 1.47/2.05 and 12.4/26.6 m (t0+20, t0+25, t0+15) for its "
+                 f"naive DR with the clock offset removed. The fitted variant has the magnitude of the first two "
+                 f"({pair(nd.get(20))}, {pair(nd.get(25))}) but not of the third ({pair(nd.get(15))}: fitting the start "
+                 "pose with the bias, 15 s of GNSS suffice on this drive); an error of the third's size appears in the "
+                 f"simple variant (t0+20: {pair(sd_.get(20))}) — naive DR depends on how its start heading is taken, so "
+                 "both are listed.")
     w.append("")
     w.append(f"### The simulated twin ({len(seeds)} seeds)\n")
     w.append("`canav sim --scenario config/scenarios/real_car_highway.toml --car toyota_rav4_2017 --seed N`: the `real-car` "
