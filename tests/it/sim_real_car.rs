@@ -333,6 +333,8 @@ fn rav4_frames_carry_the_table_signs_and_toyota_checksums() {
 struct RealDrive {
     /// (truth CCW course rate °/s, mean YAW_RATE, v·ω_ccw m/s², mean ACCEL_Y) per block.
     blocks: Vec<(f64, f64, f64, f64)>,
+    /// (truth dv/dt, g·grade, mean ACCEL_X) per block, m/s².
+    lon_blocks: Vec<(f64, f64, f64)>,
     yaw_values: Vec<f64>,
     fixes: Vec<canav::gnss::GnssFix>,
     truth: Vec<canav::sim::truth::NavRow>,
@@ -367,9 +369,17 @@ fn real_drive(test: &str) -> Option<RealDrive> {
         let a = kin.decode_signal(ia, f.data()).unwrap().unwrap();
         kin_s.push((f.t, y, a));
     }
+    let acc = pt.message_by_name("ACCELEROMETER").unwrap();
+    let ix = acc.signal_index("ACCEL_X").unwrap();
+    let acc_s: Vec<(f64, f64)> = frames
+        .iter()
+        .filter(|f| &*f.bus == "can0" && f.id == acc.id())
+        .map(|f| (f.t, acc.decode_signal(ix, f.data()).unwrap().unwrap()))
+        .collect();
     let truth = read_truth_csv(&truth).unwrap();
     let (fixes, _) = read_nmea_file(&nmea, None).unwrap();
     let mut blocks = Vec::new();
+    let mut lon_blocks = Vec::new();
     let t0 = truth[0].t_unix;
     let mut t = t0 + 0.5;
     while t + 1.0 < truth[truth.len() - 1].t_unix {
@@ -384,14 +394,55 @@ fn real_drive(test: &str) -> Option<RealDrive> {
             let y = sel.iter().map(|k| k.1).sum::<f64>() / n;
             let l = sel.iter().map(|k| k.2).sum::<f64>() / n;
             blocks.push((w, y, v * w.to_radians(), l));
+            let (va, vb) = (
+                a.vel_e_mps.hypot(a.vel_n_mps),
+                b.vel_e_mps.hypot(b.vel_n_mps),
+            );
+            let grade = (b.height_m - a.height_m) / v;
+            let sel: Vec<f64> = acc_s
+                .iter()
+                .filter(|k| k.0 >= t && k.0 < t + 1.0)
+                .map(|k| k.1)
+                .collect();
+            let ax = sel.iter().sum::<f64>() / sel.len() as f64;
+            lon_blocks.push((vb - va, G * grade, ax));
         }
         t += 1.0;
     }
     Some(RealDrive {
         blocks,
+        lon_blocks,
         yaw_values: kin_s.iter().map(|k| k.1).collect(),
         fixes,
         truth,
+    })
+}
+
+/// Least squares y = c0 + c1·x1 + c2·x2 over (x1, x2, y) rows (Cramer's rule).
+fn lstsq3(rows: &[(f64, f64, f64)]) -> [f64; 3] {
+    let mut a = [[0.0; 3]; 3];
+    let mut b = [0.0; 3];
+    for &(x1, x2, y) in rows {
+        let x = [1.0, x1, x2];
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i][j] += x[i] * x[j];
+            }
+            b[i] += x[i] * y;
+        }
+    }
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&a);
+    std::array::from_fn(|k| {
+        let mut m = a;
+        for i in 0..3 {
+            m[i][k] = b[i];
+        }
+        det(&m) / d
     })
 }
 
@@ -425,8 +476,12 @@ fn rav4_table_signs_hold_on_the_real_drive_requires_shared() {
     let (s, _, c) = slope_corr(&vw, &l);
     assert!(s < -0.7 && c < -0.7, "ACCEL_Y vs v·ω: slope {s}, corr {c}");
     assert_eq!(TOYOTA_RAV4_2017.accel_lat.sign, 1.0);
-    // The table and the preset agree that ACCEL_X has no gravity (bench/real/measure.py: its
-    // coefficient on g·grade is −0.06 on this drive).
+    // ACCEL_X = c0 + c1·dv/dt + c2·g·grade (least squares over 1 s blocks): a specific force
+    // has c2 = 1, a gravity-free acceleration c2 = 0 — the table and the preset say the latter.
+    let c = lstsq3(&d.lon_blocks);
+    assert!((c[1] - 1.0).abs() < 0.1, "ACCEL_X on dv/dt: {c:?}");
+    assert!(c[2].abs() < 0.3, "ACCEL_X on g·grade: {c:?}");
+    assert!(!TOYOTA_RAV4_2017.accel_lon_includes_gravity || c[2] > 0.7);
     assert_eq!(
         TOYOTA_RAV4_2017.accel_lon_includes_gravity,
         Sensors::preset(REAL_CAR).unwrap().accel.lon_gravity
