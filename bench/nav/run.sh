@@ -91,5 +91,12 @@ python3 bench/nav/report.py --out "$OUT" "${literal_args[@]}" --scenarios "$SCEN
 mv "$tmp" "$RESULTS"
 echo "wrote $RESULTS" >&2
 if [[ "$REAL" == 1 ]]; then
-    CANAV="$CANAV" RESULTS="$RESULTS" bench/real/run.sh
+    # Exit 2 = the real fixture is absent (section left as it was); 1 = the twin check failed.
+    rc=0
+    CANAV="$CANAV" RESULTS="$RESULTS" bench/real/run.sh || rc=$?
+    if [[ "$rc" == 2 ]]; then
+        echo "real-car section not regenerated (no fixture)" >&2
+    elif [[ "$rc" != 0 ]]; then
+        exit "$rc"
+    fi
 fi
