@@ -1,8 +1,11 @@
 //! `canav run` on real SocketCAN (vcan0 in, vcan1 out), end to end. One test binary, so one VM
 //! boot runs all of it (`tests/vm/run-vcan-tests.sh`).
 //!
-//! Where vcan0 is missing (this host's kernel has no CAN) the tests print a SKIPPED line and
-//! pass, unless `VCAN_VM_GUEST=1` (set inside the VM), where a missing vcan is a failure.
+//! The tests that need vcan0/vcan1 are `#[ignore]`d, so a plain `cargo test` on a host without
+//! CAN lists them as `ignored` (with the reason) instead of reporting a pass it did not earn;
+//! `tests/vm/run-vcan-tests.sh` runs them inside the VM with `--include-ignored`. Run by hand
+//! where vcan is missing they print `SKIPPED <test>: <reason>` (a failure under `CI=true`),
+//! and inside the VM (`VCAN_VM_GUEST=1`) a missing vcan is always a failure.
 //!
 //! The test drive: the sample drive in `data/sample/` (candump + NMEA + its vehicle profile),
 //! cut to its first `CANAV_VCAN_SECONDS` (default 60) seconds of CAN traffic on the profile's
@@ -17,6 +20,9 @@
 //! 3. Restart: SIGTERM (exit 0, state saved), start again: the state is restored (metric and
 //!    the HealthStateRestored bit on the bus).
 
+#[allow(dead_code)]
+#[path = "it/common.rs"]
+mod common;
 #[path = "vm/drive.rs"]
 mod drive;
 #[path = "vm/support.rs"]
@@ -40,7 +46,7 @@ fn crate_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Some(()) when vcan0/vcan1 exist; None (after printing why) when the test must skip.
+/// Some(()) when vcan0/vcan1 exist; None (after [`common::skip_or_fail`]) when the test must skip.
 fn vcan_or_skip() -> Option<()> {
     let guest = std::env::var("VCAN_VM_GUEST").as_deref() == Ok("1");
     for i in ["vcan0", "vcan1"] {
@@ -55,7 +61,9 @@ fn vcan_or_skip() -> Option<()> {
                     "VCAN_VM_GUEST=1 but {i} is missing and cannot be created"
                 );
             } else {
-                eprintln!("SKIPPED: no {i} on this machine (run tests/vm/run-vcan-tests.sh)");
+                common::skip_or_fail(&format!(
+                    "no {i} on this machine (its kernel may have no CAN); run tests/vm/run-vcan-tests.sh"
+                ));
                 return None;
             }
         }
@@ -400,7 +408,8 @@ fn count_frames(log: &Path, iface: &str, id: Option<u32>) -> usize {
 }
 
 #[test]
-fn live_gateway_on_vcan() {
+#[ignore = "needs vcan0/vcan1: run by tests/vm/run-vcan-tests.sh"]
+fn live_gateway_on_vcan_requires_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }
@@ -825,8 +834,8 @@ fn generated_drive_replays_to_can_out() {
 /// with GNSS on the pty; prints p50/p99 loop latency from canav's histogram, the solution age
 /// on the bus from candump, and canav's RSS (VmRSS, VmHWM) at the end.
 #[test]
-#[ignore = "benchmark: run by bench/latency/run.sh"]
-fn bench_latency_and_memory() {
+#[ignore = "benchmark, needs vcan0/vcan1: run by bench/latency/run.sh"]
+fn bench_latency_and_memory_requires_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }

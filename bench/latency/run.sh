@@ -31,4 +31,4 @@ for line in sys.stdin:
         print(m["executable"])' | head -n1)
 export CANAV_BIN=$CARGO_TARGET_DIR/debug/canav VCAN_VM_IFACES="vcan0 vcan1"
 export VCAN_VM_TIMEOUT=$((${CANAV_BENCH_SECONDS%.*} + 300))
-bash "$root/tests/vm/vcan-vm.sh" "$bin" --ignored --exact bench_latency_and_memory --nocapture --test-threads=1
+bash "$root/tests/vm/vcan-vm.sh" "$bin" --ignored --exact bench_latency_and_memory_requires_vcan --nocapture --test-threads=1

@@ -43,6 +43,7 @@ struct DecodeArgs {
     /// UTC date of the first epoch, for logs without RMC/ZDA (GGA only).
     #[arg(long, value_parser = parse_date)]
     date: Option<NaiveDate>,
+    /// Output format: jsonl (one gpsd-style object per epoch) or csv.
     #[arg(long, value_enum, default_value = "jsonl")]
     format: Format,
     /// Reject sentences without a `*hh` checksum (accepted by default, as gpsd does).

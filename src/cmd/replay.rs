@@ -13,7 +13,9 @@ use canav::nav::{NavConfig, SystemKind};
 use canav::replay::{run_replay, write_solution_csv, Outage, ReplayInput, ReplayOutput};
 use canav::vehicle::VehicleProfile;
 
-/// Arguments of `canav replay`.
+/// Arguments of `canav replay`. Without --vehicle/--can/--nmea it runs the demo: the bundled
+/// sample drive with both systems, evaluated against its truth (table on stdout, plots in
+/// `<out>/plots`).
 #[derive(clap::Args)]
 pub struct Args {
     /// Vehicle profile (TOML), e.g. config/vehicles/toyota_rav4_2017.toml.
@@ -38,7 +40,9 @@ pub struct Args {
     /// Navigator tuning (TOML with NavConfig fields); --system overrides its `system`.
     #[arg(long)]
     pub nav_config: Option<PathBuf>,
-    /// Output directory for solution.csv and summary.json.
+    /// Output directory (default out/replay; the demo: out/sample): solution.csv, summary.json
+    /// (counters, rejected updates, sign checks) and nav_state.json (learned gyro bias,
+    /// odometer scale, magnetometer calibration: what --state-in reads).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Also write canav's CAN output frames (dbc/canav.dbc) to this candump log.
@@ -300,6 +304,14 @@ fn demo(out: Option<&Path>) -> Result<()> {
     }
     let truth = canav::sim::eval::read_truth_csv(&sample.join("truth.csv"))?;
     let report = canav::sim::eval::evaluate_many(&solutions, &truth, &outages);
+    let rows: Vec<(String, Vec<canav::sim::truth::NavRow>)> = solutions
+        .iter()
+        .map(|(name, sols)| (name.clone(), canav::sim::eval::solution_rows(sols)))
+        .collect();
+    let plots = out.join("plots");
+    for f in canav::sim::plot::plot_all(&plots, &truth, &rows, &report, &outages)? {
+        eprintln!("wrote {}", f.display());
+    }
     print!("{}", canav::sim::eval::format_table(&report));
     Ok(())
 }

@@ -5,6 +5,7 @@
 //! service on a tokio runtime until SIGINT/SIGTERM, and exits 0 after a graceful shutdown
 //! (queue drained, state saved). See `deploy/README.md`.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -31,7 +32,9 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    // Colour only on a terminal: journald, `2> file` and pipes get plain text.
     let _ = tracing_subscriber::fmt()
+        .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
@@ -130,6 +133,7 @@ pub fn run(args: Args) -> Result<()> {
             frames_in = summary.frames_in,
             solutions = summary.solutions,
             frames_out = summary.frames_out,
+            frames_not_sent = summary.frames_not_sent,
             state_saves = summary.state_saves,
             "canav stopped"
         );

@@ -10,15 +10,20 @@
 //! pipeline (GNSS lines are stamped on the same clock). A frame that arrives without the
 //! control message is stamped with the user-space receive time and counted in
 //! `canav_can_rx_timestamp_fallback_total`.
+//!
+//! A kernel without SocketCAN at all (socket(PF_CAN) fails with EAFNOSUPPORT) is reported once
+//! per process with what to do about it, instead of one "cannot open" line per interface; the
+//! tasks keep retrying quietly, so loading the modules later still brings the buses up.
 
 use std::io;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 
 use socketcan::tokio::{CanFdSocket, CanSocket};
 use socketcan::{
-    CanAnyFrame, CanTimestamps, EmbeddedFrame, ExtendedId, Frame, Id, SocketOptions, StandardId,
+    CanAnyFrame, CanTimestamps, EmbeddedFrame, ExtendedId, Frame, Id, Socket, SocketOptions,
+    StandardId,
 };
 use tokio::sync::{mpsc, watch};
 
@@ -98,6 +103,46 @@ pub fn iface_index(iface: &str) -> io::Result<u32> {
 /// kernel, so the receive loop also polls this and reopens when it turns false.
 fn same_and_up(iface: &str, ifindex: u32) -> bool {
     iface_index(iface).ok() == Some(ifindex) && iface_up(iface).unwrap_or(false)
+}
+
+/// EAFNOSUPPORT on Linux (asm-generic/errno.h): the kernel has no such address family.
+const EAFNOSUPPORT: i32 = 97;
+
+/// Why this kernel cannot do SocketCAN at all, or None when it can (or cannot tell). Probes
+/// with a raw CAN socket bound to "any interface": it fails with EAFNOSUPPORT exactly when CAN
+/// is neither built in nor loadable as a module (the kernel autoloads can.ko on socket()).
+pub fn kernel_without_can() -> Option<String> {
+    match socketcan::CanSocket::open_iface(0) {
+        Err(e) if e.raw_os_error() == Some(EAFNOSUPPORT) => {
+            Some(format!("socket(PF_CAN) fails: {e}"))
+        }
+        _ => None,
+    }
+}
+
+/// The message for a kernel without CAN (see [`report_kernel_without_can`]).
+pub fn kernel_without_can_message(reason: &str) -> String {
+    format!(
+        "this kernel has no SocketCAN support ({reason}), so no CAN interface can be opened. \
+         On a car: use a kernel with CAN and your adapter's driver, then bring the interfaces \
+         up with deploy/can-setup.sh (`deploy/can-setup.sh can can0 can1`, or \
+         `deploy/can-setup.sh vcan` for virtual buses). Without CAN: replay a candump log \
+         with `[[can]] log = \"FILE\"` in canav.toml (log-input mode), or use `canav replay`. \
+         canav keeps running and retries the interfaces quietly."
+    )
+}
+
+/// Logs "this kernel has no CAN" once per process, whichever task notices first. Returns true
+/// when the kernel has no CAN, so the caller skips its own per-interface warning.
+fn report_kernel_without_can() -> bool {
+    static REPORTED: AtomicBool = AtomicBool::new(false);
+    let Some(reason) = kernel_without_can() else {
+        return false;
+    };
+    if !REPORTED.swap(true, Ordering::Relaxed) {
+        tracing::error!("{}", kernel_without_can_message(&reason));
+    }
+    true
 }
 
 /// How often a receive task re-checks its interface (see [`same_and_up`]).
@@ -290,7 +335,9 @@ pub async fn rx_task(
                 // Log a failure once per distinct error, not at every retry.
                 let msg = e.to_string();
                 if last_err.as_deref() != Some(&msg) {
-                    tracing::warn!(%iface, error = %msg, "cannot open CAN interface; retrying with backoff");
+                    if !report_kernel_without_can() {
+                        tracing::warn!(%iface, error = %msg, "cannot open CAN interface; retrying with backoff");
+                    }
                     last_err = Some(msg);
                 }
             }
@@ -330,6 +377,16 @@ fn open_tx(iface: &str) -> io::Result<CanSocket> {
     CanSocket::open(iface)
 }
 
+/// What the transmit task did with the frames it was handed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TxTotals {
+    /// Frames written to the socket (= `canav_can_tx_frames_total`).
+    pub sent: u64,
+    /// Frames dropped here (= the sum of `canav_can_tx_errors_total` over its reasons):
+    /// interface down, not encodable as a classic frame, queue full, write error.
+    pub dropped: u64,
+}
+
 /// Transmit task: writes solution frame batches; reopens the interface on ENODEV/ENETDOWN.
 /// Ends when the navigator drops its sender (after draining what is queued).
 pub async fn tx_task(
@@ -338,19 +395,22 @@ pub async fn tx_task(
     metrics: Metrics,
     ready: Arc<Readiness>,
     mut backoff: Backoff,
-) {
+) -> TxTotals {
+    let mut totals = TxTotals::default();
     let label = Metrics::bus(&iface);
     let sent = metrics.can_tx_frames.get_or_create(&label).clone();
     let up = metrics.can_bus_up.get_or_create(&label).clone();
     let reopens = metrics.can_reopens.get_or_create(&label).clone();
-    let err = |reason: &str| {
+    // Every error is counted per frame, so sent + errors = frames handed to this task.
+    let err = |totals: &mut TxTotals, reason: &str, frames: u64| {
+        totals.dropped += frames;
         metrics
             .can_tx_errors
             .get_or_create(&BusReasonLabel {
                 bus: iface.clone(),
                 reason: reason.into(),
             })
-            .inc();
+            .inc_by(frames);
     };
     let mut sock: Option<CanSocket> = None;
     let mut retry_at = tokio::time::Instant::now();
@@ -368,7 +428,9 @@ pub async fn tx_task(
                     reopens.inc();
                     let msg = e.to_string();
                     if last_err.as_deref() != Some(&msg) {
-                        tracing::warn!(%iface, error = %msg, "cannot open CAN output interface; frames are dropped until it returns");
+                        if !report_kernel_without_can() {
+                            tracing::warn!(%iface, error = %msg, "cannot open CAN output interface; frames are dropped until it returns");
+                        }
                         last_err = Some(msg);
                     }
                     retry_at = tokio::time::Instant::now() + backoff.next_delay();
@@ -378,25 +440,29 @@ pub async fn tx_task(
         up.set(i64::from(sock.is_some()));
         ready.output_up.store(sock.is_some(), Ordering::Relaxed);
         let Some(s) = sock.as_ref() else {
-            err("interface_down");
+            err(&mut totals, "interface_down", batch.frames.len() as u64);
             continue;
         };
         let mut failed = false;
-        for f in &batch.frames {
+        for (k, f) in batch.frames.iter().enumerate() {
             let Some(frame) = to_socketcan(f) else {
-                err("unsupported_frame");
+                err(&mut totals, "unsupported_frame", 1);
                 continue;
             };
             match s.write_frame(frame).await {
                 Ok(()) => {
                     sent.inc();
+                    totals.sent += 1;
                 }
                 // Queue full (no ACK on a real bus, bus-off): count and drop; the next
                 // solution replaces this one anyway.
-                Err(e) if e.raw_os_error() == Some(libc_enobufs()) => err("no_buffer_space"),
+                Err(e) if e.raw_os_error() == Some(libc_enobufs()) => {
+                    err(&mut totals, "no_buffer_space", 1)
+                }
                 Err(e) => {
                     tracing::warn!(%iface, error = %e, "CAN transmit failed; reopening");
-                    err("io");
+                    // This frame and the rest of the batch are lost.
+                    err(&mut totals, "io", (batch.frames.len() - k) as u64);
                     failed = true;
                     break;
                 }
@@ -413,6 +479,7 @@ pub async fn tx_task(
                 .observe((super::now_unix() - t_in).max(0.0));
         }
     }
+    totals
 }
 
 /// ENOBUFS on Linux (asm-generic/errno.h).

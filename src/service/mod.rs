@@ -58,7 +58,13 @@ pub struct OutBatch {
 pub struct RunSummary {
     pub frames_in: u64,
     pub solutions: u64,
+    /// Output frames written to the CAN socket (the sum of `canav_can_tx_frames_total`).
     pub frames_out: u64,
+    /// Output frames encoded for the bus but not written: the output queue was full
+    /// (`canav_channel_dropped_total{channel="output"}`) or the transmitter dropped them
+    /// (`canav_can_tx_errors_total`: interface down, write error, ...). 0 with `[output]
+    /// enabled = false`, where nothing is meant to be sent.
+    pub frames_not_sent: u64,
     pub state_saves: u64,
 }
 
@@ -210,15 +216,18 @@ where
     }));
 
     let join = tokio::spawn(async move {
-        let summary = nav_join
+        let mut summary = nav_join
             .await
             .map_err(|e| ServiceError::Task(format!("navigator: {e}")))?;
         for s in sources {
             let _ = s.await;
         }
         if let Some(t) = tx_join {
-            t.await
+            let tx = t
+                .await
                 .map_err(|e| ServiceError::Task(format!("transmit: {e}")))?;
+            summary.frames_out = tx.sent;
+            summary.frames_not_sent += tx.dropped;
         }
         match http_join.await {
             Ok(Ok(())) => {}

@@ -263,11 +263,10 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         };
         let frames = std::mem::take(&mut self.frames);
         let n = frames.len() as u64;
-        match tx.try_send(OutBatch { frames, t_in }) {
-            Ok(()) => self.summary.frames_out += n,
-            Err(_) => {
-                self.out_dropped.inc_by(n);
-            }
+        // frames_out is set from what the transmitter really wrote (service::start).
+        if tx.try_send(OutBatch { frames, t_in }).is_err() {
+            self.out_dropped.inc_by(n);
+            self.summary.frames_not_sent += n;
         }
     }
 

@@ -1,5 +1,13 @@
-//! Helpers shared by the integration tests that read repository and shared/ files.
+//! Helpers shared by the integration tests: repository and `../shared` paths, and the one place
+//! a test may skip.
+//!
+//! Skips are visible and never silent in CI: a test that cannot run here (a `../shared` fixture
+//! or a system tool missing) is named `..._requires_shared` / `..._requires_tools`, calls
+//! [`skip_or_fail`] (or [`shared_or_skip`]) and returns. That prints `SKIPPED <test>: <reason>`
+//! straight to stderr, past libtest's output capture, so it shows in a plain `cargo test`;
+//! under `CI=true` it panics instead, because CI has every fixture and must never skip.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 /// The crate root (repository checkout).
@@ -7,7 +15,12 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// A file under the project's `shared/` folder (fixtures that may not be copied into the repo,
+/// Whether this run is CI (`CI=true`, as CI services and `.ci/run` set it; `CI=1` too).
+pub fn ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v.eq_ignore_ascii_case("true") || v == "1")
+}
+
+/// A path under the project's `shared/` folder (fixtures that may not be copied into the repo,
 /// such as the GPL Honda log): `$CANAV_SHARED`, then `<crate>/../shared` (CI), then
 /// `/work/shared`. `None` when absent, so the calling test can skip.
 pub fn shared_file(rel: &str) -> Option<PathBuf> {
@@ -18,4 +31,31 @@ pub fn shared_file(rel: &str) -> Option<PathBuf> {
     cands.push(root().join("../shared").join(rel));
     cands.push(PathBuf::from("/work/shared").join(rel));
     cands.into_iter().find(|p| p.exists())
+}
+
+/// [`shared_file`], or a visible skip (a failure under `CI=true`) when it is absent.
+pub fn shared_or_skip(rel: &str) -> Option<PathBuf> {
+    let found = shared_file(rel);
+    if found.is_none() {
+        skip_or_fail(&format!(
+            "shared/{rel} not found (set CANAV_SHARED to the shared directory; see README \"../shared\")"
+        ));
+    }
+    found
+}
+
+/// Records that the calling test skips for `reason`: prints `SKIPPED <test>: <reason>` to
+/// stderr (not captured, so visible without `--nocapture`); panics under `CI=true`. The caller
+/// returns right after.
+pub fn skip_or_fail(reason: &str) {
+    // libtest runs each test on a thread named after it.
+    let name = std::thread::current()
+        .name()
+        .unwrap_or("<unnamed test>")
+        .to_string();
+    if ci() {
+        panic!("CI=true: {name} would skip ({reason}); CI must not skip");
+    }
+    // io::stderr() directly: eprintln! would be captured and shown only on failure.
+    let _ = writeln!(std::io::stderr(), "SKIPPED {name}: {reason}");
 }

@@ -179,19 +179,11 @@ fn check_lists_signals_and_rejects_bad_files() {
 }
 
 #[test]
-fn honda_log_wheel_speeds_in_dbc_order() {
+fn honda_log_wheel_speeds_in_dbc_order_requires_shared() {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let log = [
-        std::env::var_os("CANAV_SHARED").map(PathBuf::from),
-        Some(manifest.join("../shared")),
-        Some(PathBuf::from("/work/shared")),
-    ]
-    .into_iter()
-    .flatten()
-    .map(|d| d.join("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log"))
-    .find(|p| p.is_file());
-    let Some(log) = log else {
-        println!("SKIP: Honda log not found");
+    let Some(log) =
+        crate::common::shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
+    else {
         return;
     };
     let dbc = manifest.join("tests/data/opendbc/honda_civic_hatchback_ex_2017_can_generated.dbc");

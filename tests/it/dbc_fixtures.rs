@@ -8,21 +8,6 @@ fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/opendbc")
 }
 
-/// The shared fixtures directory, when this machine has it.
-fn shared_opendbc() -> Option<PathBuf> {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let candidates = [
-        std::env::var_os("CANAV_SHARED").map(PathBuf::from),
-        Some(manifest.join("../shared")),
-        Some(PathBuf::from("/work/shared")),
-    ];
-    candidates
-        .into_iter()
-        .flatten()
-        .map(|p| p.join("fixtures/opendbc"))
-        .find(|p| p.is_dir())
-}
-
 fn dbc_files(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
@@ -70,14 +55,12 @@ fn every_bundled_opendbc_file_loads() {
 }
 
 #[test]
-fn every_shared_opendbc_fixture_loads() {
-    match shared_opendbc() {
-        Some(dir) => {
-            let n = load_all(&dir);
-            println!("loaded {n} DBC files from {}", dir.display());
-        }
-        None => println!("SKIP: shared fixtures not found (set CANAV_SHARED)"),
-    }
+fn every_shared_opendbc_fixture_loads_requires_shared() {
+    let Some(dir) = crate::common::shared_or_skip("fixtures/opendbc") else {
+        return;
+    };
+    let n = load_all(&dir);
+    println!("loaded {n} DBC files from {}", dir.display());
 }
 
 #[test]

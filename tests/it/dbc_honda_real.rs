@@ -7,26 +7,13 @@
 //! aggregates with those cantools computed from the same log (`honda_real_stats.json`).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use canav::bus::candump::read_candump_file;
 use canav::dbc::Dbc;
 use serde_json::Value;
 
 const LOG: &str = "fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log";
-
-fn find_log() -> Option<PathBuf> {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    [
-        std::env::var_os("CANAV_SHARED").map(PathBuf::from),
-        Some(manifest.join("../shared")),
-        Some(PathBuf::from("/work/shared")),
-    ]
-    .into_iter()
-    .flatten()
-    .map(|d| d.join(LOG))
-    .find(|p| p.is_file())
-}
 
 fn honda() -> Dbc {
     Dbc::from_file(
@@ -45,9 +32,8 @@ struct Agg {
 }
 
 #[test]
-fn honda_drive_decodes_plausibly_and_matches_cantools() {
-    let Some(log) = find_log() else {
-        println!("SKIP: {LOG} not found (set CANAV_SHARED to the shared fixtures directory)");
+fn honda_drive_decodes_plausibly_and_matches_cantools_requires_shared() {
+    let Some(log) = crate::common::shared_or_skip(LOG) else {
         return;
     };
     let dbc = honda();

@@ -2,7 +2,7 @@
 //! arguments, and a log without GNSS (the Honda fixture).
 
 
-use crate::common::{root, shared_file};
+use crate::common::{root, shared_or_skip};
 
 use std::path::Path;
 use std::process::Command;
@@ -221,10 +221,9 @@ fn bad_arguments_are_clear_errors() {
 }
 
 #[test]
-fn honda_without_gnss_says_so_and_still_decodes() {
-    let Some(log) = shared_file("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
+fn honda_without_gnss_says_so_and_still_decodes_requires_shared() {
+    let Some(log) = shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
     else {
-        eprintln!("SKIPPED: Honda Civic candump log not found (set CANAV_SHARED)");
         return;
     };
     let dir = tempfile::tempdir().unwrap();

@@ -7,7 +7,7 @@
 //!   lateral acceleration, mapped right-positive, must agree with −v·ω from the rear wheels.
 
 
-use crate::common::{root, shared_file};
+use crate::common::{root, shared_or_skip};
 
 use std::path::Path;
 
@@ -99,10 +99,9 @@ fn decode_all(profile: &Path, log: &Path) -> (Vec<Event>, VehicleDecoder) {
 }
 
 #[test]
-fn honda_civic_log_decodes_with_physical_conventions() {
-    let Some(log) = shared_file("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
+fn honda_civic_log_decodes_with_physical_conventions_requires_shared() {
+    let Some(log) = shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
     else {
-        eprintln!("SKIPPED: Honda Civic candump log not found (set CANAV_SHARED)");
         return;
     };
     let (events, dec) = decode_all(

@@ -7,7 +7,8 @@
 #
 # Exit codes: 0 passed; 77 skipped because this machine cannot run the VM (the line
 # "vcan-vm: SKIPPED: <reason>" says why: no root to install, apt/pip failed, no kernel with
-# vcan, guest did not boot); anything else = failure (124 = guest timed out).
+# vcan, guest did not boot); anything else = failure (124 = guest timed out). Under CI=true
+# .ci/run treats 77 as a failure: CI must run these tests, not skip them.
 #
 # Environment: CARGO_TARGET_DIR (target), VCAN_VM_* (see vcan-vm.sh), CANAV_VCAN_SECONDS
 # (length of the replayed drive, 60), CANAV_VCAN_* (test inputs, see tests/vcan.rs).
@@ -40,11 +41,13 @@ export VCAN_VM_IFACES="vcan0 vcan1"
 # The test keeps its logs and candump captures here (shared read-write with the guest).
 export VCAN_VM_SCRATCH=${VCAN_VM_SCRATCH:-$CARGO_TARGET_DIR/vcan-artifacts}
 log "booting the VM: $bin"
-bash "$here/vcan-vm.sh" "$bin" --test-threads=1 --nocapture
+# The vcan tests are #[ignore]d so that a host `cargo test` lists them as ignored rather than
+# passing them; here they run (the latency benchmark stays out: bench/latency/run.sh runs it).
+bash "$here/vcan-vm.sh" "$bin" --include-ignored --skip bench_latency_and_memory --test-threads=1 --nocapture
 rc=$?
 case $rc in
 0) log "PASSED" ;;
-77) log "SKIPPED (this machine cannot run the vcan VM; reason above)" ;;
+77) log "SKIPPED, NOT PASSED: this machine cannot run the vcan VM (reason above); the vcan tests did not run" ;;
 *) log "FAILED (exit $rc)" ;;
 esac
 exit "$rc"
