@@ -755,14 +755,20 @@ fn live_gateway_on_vcan_requires_vcan() {
     let saved: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(&state_file).unwrap()).unwrap();
     assert_eq!(saved["format"], "canav-state");
-    let svc = Service::start(&cfg, &dir.join("canav-2.log"));
+    // candump runs for the whole second service run, so it sees every frame canav sends.
     let capture3 = dir.join("capture-3.log");
     let dump3 = spawn_candump(&["-L", "vcan1"], &capture3);
+    std::thread::sleep(Duration::from_millis(500));
+    let log2 = dir.join("canav-2.log");
+    let svc = Service::start(&cfg, &log2);
     let m = svc.wait_metrics("state restored", |m| {
         sample(m, "canav_state_restored") == Some(1.0)
     });
     assert_eq!(sample(&m, "canav_state_restored"), Some(1.0));
     std::thread::sleep(Duration::from_millis(800));
+    let st = svc.stop();
+    assert!(st.success());
+    std::thread::sleep(Duration::from_millis(300));
     stop_child(dump3);
     let status = dbc.message_by_name("CANAV_Status").unwrap();
     let bit = status.signal_index("HealthStateRestored").unwrap();
@@ -776,8 +782,25 @@ fn live_gateway_on_vcan_requires_vcan() {
         !flags.is_empty() && flags.iter().all(|&v| v == 1.0),
         "HealthStateRestored on the bus: {flags:?}"
     );
-    let st = svc.stop();
-    assert!(st.success());
+    // The shutdown line's frames_out counts exactly what reached the bus (it once counted
+    // frames queued for the transmitter, sent or not).
+    let text = fs::read_to_string(&log2).unwrap();
+    assert!(!text.contains('\u{1b}'), "ANSI escapes in the log file:\n{text}");
+    let stop_line = text
+        .lines()
+        .find(|l| l.contains("canav stopped"))
+        .unwrap_or_else(|| panic!("no shutdown line:\n{text}"));
+    let frames_out: usize = stop_line
+        .split("frames_out=")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no frames_out in {stop_line}"));
+    let on_bus = frames.iter().filter(|f| &*f.bus == "vcan1").count();
+    assert!(
+        frames_out.abs_diff(on_bus) <= 1 && frames_out > 0,
+        "shutdown says frames_out={frames_out}, candump saw {on_bus} frames on vcan1"
+    );
 }
 
 /// Host-side (no vcan needed): the generated drive through `canav replay --can-out`; the

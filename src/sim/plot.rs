@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use plotters::coord::types::RangedCoordf64;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::eval::{ErrorSample, Outage, Report};
 use super::geo::en_offset_m;
@@ -107,6 +109,11 @@ fn perr<E: std::fmt::Display>(e: E) -> SimError {
 type Chart<'a> = ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Draws one polyline in a system's look, labelled in the legend when `label` is given.
+///
+/// Drawn as separate two-point segments (dashes cut in pixel space, so the pattern follows the
+/// line at any data density): plotters joins a wide polyline with miter joins, which shoot
+/// spikes across the plot where the line doubles back (an error that drops when GNSS returns).
+/// Solid lines get round joins from a dot at each vertex.
 fn draw_line(
     chart: &mut Chart<'_>,
     pts: Vec<(f64, f64)>,
@@ -114,11 +121,35 @@ fn draw_line(
     label: Option<String>,
 ) -> Result<(), SimError> {
     let style = lk.color.stroke_width(lk.width);
-    let anno = match lk.dash {
-        None => chart.draw_series(LineSeries::new(pts, style)),
-        Some((d, g)) => chart.draw_series(DashedLineSeries::new(pts, d, g, style)),
+    let lerp = |a: (f64, f64), b: (f64, f64), f: f64| (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1));
+    let mut segs: Vec<[(f64, f64); 2]> = Vec::with_capacity(pts.len());
+    match lk.dash {
+        None => segs.extend(pts.windows(2).map(|w| [w[0], w[1]])),
+        Some((dash, gap)) => {
+            let (dash, gap) = (f64::from(dash), f64::from(gap));
+            let (mut on, mut left) = (true, dash);
+            for w in pts.windows(2) {
+                let (pa, pb) = (chart.backend_coord(&w[0]), chart.backend_coord(&w[1]));
+                let len = f64::from(pb.0 - pa.0).hypot(f64::from(pb.1 - pa.1));
+                let mut at = 0.0;
+                while at < len {
+                    let step = left.min(len - at);
+                    if on {
+                        segs.push([lerp(w[0], w[1], at / len), lerp(w[0], w[1], (at + step) / len)]);
+                    }
+                    at += step;
+                    left -= step;
+                    if left <= 1e-9 {
+                        on = !on;
+                        left = if on { dash } else { gap };
+                    }
+                }
+            }
+        }
     }
-    .map_err(perr)?;
+    let anno = chart
+        .draw_series(segs.into_iter().map(|s| PathElement::new(s.to_vec(), style)))
+        .map_err(perr)?;
     if let Some(l) = label {
         anno.label(l).legend(move |(x, y)| -> DynElement<'static, BitMapBackend, (i32, i32)> {
             let style = lk.color.stroke_width(lk.width.max(2));
@@ -130,7 +161,43 @@ fn draw_line(
             }
         });
     }
+    if lk.dash.is_none() && lk.width >= 3 {
+        let r = lk.width / 2;
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new(*p, r, lk.color.filled())))
+            .map_err(perr)?;
+    }
     Ok(())
+}
+
+/// The corner of `bounds` holding the fewest of `pts` (in a box half as wide and 30 % as high), where
+/// the legend hides the least; only the upper two when `upper`.
+fn quiet_corner(
+    pts: impl Iterator<Item = (f64, f64)>,
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+    upper: bool,
+) -> SeriesLabelPosition {
+    let (wx, wy) = (0.5 * (x1 - x0), 0.3 * (y1 - y0));
+    let mut n = [0usize; 4]; // UL, UR, LL, LR
+    for (x, y) in pts.filter(|&(x, y)| x >= x0 && x <= x1 && y >= y0 && y <= y1) {
+        let (left, right) = (x <= x0 + wx, x >= x1 - wx);
+        let (top, bottom) = (y >= y1 - wy, y <= y0 + wy);
+        for (k, hit) in [top && left, top && right, bottom && left, bottom && right]
+            .into_iter()
+            .enumerate()
+        {
+            n[k] += usize::from(hit);
+        }
+    }
+    let cands: &[usize] = if upper { &[0, 1] } else { &[0, 1, 2, 3] };
+    let best = cands.iter().copied().min_by_key(|&k| n[k]).unwrap_or(0);
+    [
+        SeriesLabelPosition::UpperLeft,
+        SeriesLabelPosition::UpperRight,
+        SeriesLabelPosition::LowerLeft,
+        SeriesLabelPosition::LowerRight,
+    ][best]
+        .clone()
 }
 
 /// Splits `pts` where consecutive samples are more than `gap` apart in x, so a line never
@@ -144,6 +211,67 @@ fn runs(pts: Vec<(f64, f64)>, gap: f64) -> Vec<Vec<(f64, f64)>> {
         }
     }
     out
+}
+
+/// The parts of a polyline inside the box `(x0, x1, y0, y1)`, cut exactly at its edges
+/// (Liang-Barsky per segment): plotters does not clip lines to the plotting area, and a
+/// zoomed panel must not draw over its neighbours.
+fn clip(pts: &[(f64, f64)], (x0, x1, y0, y1): (f64, f64, f64, f64)) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut open = false;
+    for w in pts.windows(2) {
+        let ((ax, ay), (bx, by)) = (w[0], w[1]);
+        let (dx, dy) = (bx - ax, by - ay);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        let mut visible = true;
+        for (p, q) in [(-dx, ax - x0), (dx, x1 - ax), (-dy, ay - y0), (dy, y1 - ay)] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    visible = false;
+                    break;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+        if !visible || t0 > t1 {
+            open = false;
+            continue;
+        }
+        let a = (ax + t0 * dx, ay + t0 * dy);
+        let b = (ax + t1 * dx, ay + t1 * dy);
+        match out.last_mut() {
+            Some(run) if open && t0 == 0.0 => run.push(b),
+            _ => out.push(vec![a, b]),
+        }
+        // The next segment continues this run only if this one reached its own end.
+        open = t1 == 1.0;
+    }
+    out
+}
+
+/// Draws a polyline clipped to `bounds`, labelled (once) when `label` is given.
+fn draw_clipped(
+    chart: &mut Chart<'_>,
+    pts: &[(f64, f64)],
+    bounds: (f64, f64, f64, f64),
+    lk: Look,
+    label: Option<String>,
+) -> Result<(), SimError> {
+    let mut label = label;
+    for run in clip(pts, bounds) {
+        draw_line(chart, run, lk, label.take())?;
+    }
+    if let Some(l) = label {
+        // Nothing inside the panel: still list the system in the legend.
+        draw_line(chart, Vec::new(), lk, Some(l))?;
+    }
+    Ok(())
 }
 
 /// Draws a system's error samples as lines (split at data gaps), labelled once.
@@ -164,6 +292,7 @@ fn legend(chart: &mut Chart<'_>, pos: SeriesLabelPosition, size: u32) -> Result<
     chart
         .configure_series_labels()
         .position(pos)
+        .legend_area_size(40)
         .label_font(("sans-serif", size))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
@@ -250,6 +379,24 @@ fn plot_track(
         .iter()
         .map(|(_, rows)| rows.iter().map(|r| en(r.lat_deg, r.lon_deg)).collect())
         .collect();
+    let truth_look = Look {
+        color: BLACK,
+        width: 1,
+        dash: None,
+    };
+    let outage_look = Look {
+        color: OUTAGE_TRACK,
+        width: 10,
+        dash: None,
+    };
+    let outage_truth = |o: &Outage| -> Vec<(f64, f64)> {
+        truth
+            .iter()
+            .zip(&truth_en)
+            .filter(|(r, _)| o.contains(r.t_unix))
+            .map(|(_, p)| *p)
+            .collect()
+    };
 
     const MAP: u32 = 1000;
     let zooms = zoomed(outages);
@@ -262,7 +409,8 @@ fn plot_track(
 
     // Overview: outage stretches under everything, solutions, truth on top.
     {
-        let (x0, x1, y0, y1) = square_bounds(truth_en.iter().copied(), 10.0);
+        let bounds = square_bounds(truth_en.iter().copied(), 10.0);
+        let (x0, x1, y0, y1) = bounds;
         let mut b = ChartBuilder::on(&map_area);
         b.margin(15);
         if text {
@@ -283,30 +431,20 @@ fn plot_track(
                 .map_err(perr)?;
         }
         for (k, o) in outages.iter().enumerate() {
-            let seg: Vec<(f64, f64)> = truth
-                .iter()
-                .zip(&truth_en)
-                .filter(|(r, _)| o.contains(r.t_unix))
-                .map(|(_, p)| *p)
-                .collect();
-            let anno = chart
-                .draw_series(LineSeries::new(seg, OUTAGE_TRACK.stroke_width(10)))
-                .map_err(perr)?;
-            if k == 0 && text {
-                anno.label("GNSS outage").legend(|(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 30, y)], OUTAGE_TRACK.stroke_width(8))
-                });
-            }
+            let label = (k == 0 && text).then(|| "GNSS outage".to_string());
+            draw_clipped(&mut chart, &outage_truth(o), bounds, outage_look, label)?;
         }
         for (i, ((name, _), pts)) in solutions.iter().zip(&sols_en).enumerate() {
-            draw_line(&mut chart, pts.clone(), look(i), text.then(|| name.clone()))?;
+            draw_clipped(&mut chart, pts, bounds, look(i), text.then(|| name.clone()))?;
         }
-        let anno = chart
-            .draw_series(LineSeries::new(truth_en.iter().copied(), BLACK.stroke_width(1)))
-            .map_err(perr)?;
+        draw_clipped(
+            &mut chart,
+            &truth_en,
+            bounds,
+            truth_look,
+            text.then(|| "truth".to_string()),
+        )?;
         if text {
-            anno.label("truth")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 30, y)], BLACK.stroke_width(2)));
             // Outage numbers where each outage ends (where its zoom panel is centred).
             for (k, o) in outages.iter().enumerate() {
                 if let Some(r) = interpolate(truth, o.start_unix + o.duration_s) {
@@ -314,18 +452,20 @@ fn plot_track(
                     chart
                         .draw_series(std::iter::once(
                             EmptyElement::at(p)
-                                + Circle::new((0, 0), 11, WHITE.filled())
-                                + Circle::new((0, 0), 11, BLACK.stroke_width(1))
+                                + Circle::new((0, 0), 12, WHITE.filled())
+                                + Circle::new((0, 0), 12, BLACK.stroke_width(2))
                                 + Text::new(
                                     format!("{}", k + 1),
-                                    (-5, -8),
-                                    ("sans-serif", 16).into_font(),
+                                    (0, 0),
+                                    TextStyle::from(("sans-serif", 16).into_font())
+                                        .pos(Pos::new(HPos::Center, VPos::Center)),
                                 ),
                         ))
                         .map_err(perr)?;
                 }
             }
-            legend(&mut chart, SeriesLabelPosition::UpperRight, 16)?;
+            let ink = truth_en.iter().chain(sols_en.iter().flatten()).copied();
+            legend(&mut chart, quiet_corner(ink, bounds, false), 16)?;
         }
     }
 
@@ -342,8 +482,9 @@ fn plot_track(
             continue;
         };
         let centre = en(c.lat_deg, c.lon_deg);
+        let rel = |p: &(f64, f64)| (p.0 - centre.0, p.1 - centre.1);
         // Each system's last solution inside the outage, and its error there.
-        let ends: Vec<Option<(f64, f64, f64)>> = solutions
+        let ends: Vec<Option<((f64, f64), f64)>> = solutions
             .iter()
             .zip(reports)
             .map(|((_, rows), rep)| {
@@ -354,21 +495,12 @@ fn plot_track(
                     .rev()
                     .find(|e| o.contains(e.t_unix))
                     .map(|e| e.e2d_m)?;
-                let p = en(s.lat_deg, s.lon_deg);
-                Some((p.0, p.1, e))
+                Some((rel(&en(s.lat_deg, s.lon_deg)), e))
             })
             .collect();
-        let worst = ends.iter().flatten().map(|e| e.2).fold(0.0f64, f64::max);
-        let half = (2.0 * worst).max(5.0);
-        let (x0, x1, y0, y1) = (
-            centre.0 - half,
-            centre.0 + half,
-            centre.1 - half,
-            centre.1 + half,
-        );
-        let inside = |p: &(f64, f64)| {
-            p.0 > x0 - half && p.0 < x1 + half && p.1 > y0 - half && p.1 < y1 + half
-        };
+        let worst = ends.iter().flatten().map(|e| e.1).fold(0.0f64, f64::max);
+        let half = (1.6 * worst).max(5.0);
+        let bounds = (-half, half, -half, half);
         let mut b = ChartBuilder::on(area);
         b.margin(10);
         if text {
@@ -378,65 +510,67 @@ fn plot_track(
                     k + 1,
                     t_end - t0.t_unix
                 ),
-                ("sans-serif", 15),
+                ("sans-serif", 16),
             )
-            .x_label_area_size(30)
-            .y_label_area_size(45);
+            .x_label_area_size(35)
+            .y_label_area_size(50);
         }
         let mut chart = b
             .build_cartesian_2d(-half..half, -half..half)
             .map_err(perr)?;
-        let rel = |p: (f64, f64)| (p.0 - centre.0, p.1 - centre.1);
         if text {
             chart
                 .configure_mesh()
-                .x_desc("east (m)")
+                .x_desc("east of the truth at the outage end (m)")
                 .y_desc("north (m)")
-                .x_labels(5)
-                .y_labels(5)
-                .label_style(("sans-serif", 11))
+                .x_labels(7)
+                .y_labels(7)
+                .label_style(("sans-serif", 12))
                 .draw()
                 .map_err(perr)?;
         }
-        // Truth before/after the outage end is drawn only close to the panel, so lines leave
-        // the panel cleanly; the outage part of the truth is orange underneath.
-        let seg: Vec<(f64, f64)> = truth
+        let near = |t: f64| (t - t_end).abs() <= o.duration_s.max(10.0);
+        let seg: Vec<(f64, f64)> = outage_truth(o).iter().map(rel).collect();
+        draw_clipped(&mut chart, &seg, bounds, outage_look, None)?;
+        let near_sols: Vec<Vec<(f64, f64)>> = solutions
             .iter()
-            .zip(&truth_en)
-            .filter(|(r, p)| o.contains(r.t_unix) && inside(p))
-            .map(|(_, p)| rel(*p))
+            .zip(&sols_en)
+            .map(|((_, rows), pts)| {
+                rows.iter()
+                    .zip(pts)
+                    .filter(|(r, _)| near(r.t_unix))
+                    .map(|(_, p)| rel(p))
+                    .collect()
+            })
             .collect();
-        chart
-            .draw_series(LineSeries::new(seg, OUTAGE_TRACK.stroke_width(10)))
-            .map_err(perr)?;
-        for (i, ((name, rows), pts)) in solutions.iter().zip(&sols_en).enumerate() {
-            let near: Vec<(f64, f64)> = rows
-                .iter()
-                .zip(pts)
-                .filter(|(r, p)| {
-                    (r.t_unix - t_end).abs() < o.duration_s.max(10.0) && inside(p)
-                })
-                .map(|(_, p)| rel(*p))
-                .collect();
+        for (i, ((name, _), pts)) in solutions.iter().zip(&near_sols).enumerate() {
             let label = text.then(|| match ends[i] {
-                Some((_, _, e)) => format!("{name}: {e:.1} m"),
+                Some((_, e)) => format!("{name}: {e:.1} m"),
                 None => format!("{name}: no solution"),
             });
-            draw_line(&mut chart, near, look(i), label)?;
+            draw_clipped(&mut chart, pts, bounds, look(i), label)?;
         }
-        let near_truth: Vec<(f64, f64)> = truth_en
+        let near_truth: Vec<(f64, f64)> = truth
             .iter()
-            .filter(|p| inside(p))
-            .map(|p| rel(*p))
+            .zip(&truth_en)
+            .filter(|(r, _)| near(r.t_unix))
+            .map(|(_, p)| rel(p))
             .collect();
-        chart
-            .draw_series(LineSeries::new(near_truth, BLACK.stroke_width(2)))
-            .map_err(perr)?;
+        let thick_truth = Look {
+            width: 2,
+            ..truth_look
+        };
+        draw_clipped(
+            &mut chart,
+            &near_truth,
+            bounds,
+            thick_truth,
+            text.then(|| "truth (x: at the outage end)".to_string()),
+        )?;
         // Error at the outage end: truth (black cross) to each system's position (its dot).
         for (i, e) in ends.iter().enumerate() {
-            let Some((x, y, _)) = *e else { continue };
+            let Some((p, _)) = *e else { continue };
             let lk = look(i);
-            let p = rel((x, y));
             chart
                 .draw_series(std::iter::once(PathElement::new(
                     vec![(0.0, 0.0), p],
@@ -455,10 +589,20 @@ fn plot_track(
             )))
             .map_err(perr)?;
         if text {
-            legend(&mut chart, SeriesLabelPosition::LowerRight, 12)?;
+            let ink = near_truth.iter().chain(near_sols.iter().flatten()).copied();
+            legend(&mut chart, quiet_corner(ink, bounds, false), 13)?;
         }
     }
     root.present().map_err(perr)
+}
+
+/// The error at the end of outage `o` (last initialized sample inside it).
+fn end_error(r: &Report, o: &Outage) -> Option<f64> {
+    r.samples
+        .iter()
+        .rev()
+        .find(|e| e.initialized && o.contains(e.t_unix))
+        .map(|e| e.e2d_m)
 }
 
 fn plot_error(
@@ -469,7 +613,12 @@ fn plot_error(
 ) -> Result<(), SimError> {
     let text = font_available();
     let tz = truth[0].t_unix;
-    let zooms = zoomed(outages);
+    // A single outage is already readable in the top panel; zooms pay off from two on.
+    let zooms = if outages.len() >= 2 {
+        zoomed(outages)
+    } else {
+        &[]
+    };
     let (rows, cols) = zoom_grid(zooms.len(), 4);
     const W: u32 = 1400;
     const TOP: u32 = 520;
@@ -491,11 +640,12 @@ fn plot_error(
     }
     let pad = 0.01 * (tb - ta).max(1.0);
     let (ta, tb) = (ta - pad, tb + pad);
-    let ymax = reports
+    let all: Vec<Vec<(f64, f64)>> = reports
         .iter()
-        .flat_map(|r| r.samples.iter().filter(|e| e.initialized).map(|e| e.e2d_m))
-        .fold(0.5f64, f64::max)
-        * 1.08;
+        .map(|r| error_points(&r.samples, tz, |_| true))
+        .collect();
+    // Headroom above the peak for the outage numbers and the legend.
+    let ymax = all.iter().flatten().map(|p| p.1).fold(0.5f64, f64::max) * 1.25;
     {
         let mut b = ChartBuilder::on(&top);
         b.margin(15);
@@ -517,12 +667,25 @@ fn plot_error(
                 .map_err(perr)?;
         }
         shade_outages(&mut chart, outages, tz, ymax, text)?;
-        for (i, r) in reports.iter().enumerate() {
-            let pts = error_points(&r.samples, tz, |_| true);
-            draw_error_runs(&mut chart, pts, look(i), text.then(|| r.system.clone()))?;
+        for (i, (r, pts)) in reports.iter().zip(&all).enumerate() {
+            let label = text.then(|| match outages {
+                [o] => match end_error(r, o) {
+                    Some(e) => format!("{} ({e:.1} m at the outage end)", r.system),
+                    None => r.system.clone(),
+                },
+                _ => r.system.clone(),
+            });
+            draw_error_runs(&mut chart, pts.clone(), look(i), label)?;
         }
         if text {
-            legend(&mut chart, SeriesLabelPosition::UpperLeft, 16)?;
+            // The outage numbers weigh like many points: the legend must not cover them.
+            let labels = outages
+                .iter()
+                .map(|o| (o.start_unix - tz + 0.5 * o.duration_s, 0.97 * ymax))
+                .flat_map(|p| std::iter::repeat_n(p, 1000));
+            let pts = all.iter().flatten().copied().chain(labels);
+            let corner = quiet_corner(pts, (ta, tb, 0.0, ymax), true);
+            legend(&mut chart, corner, 16)?;
         }
     }
     let cells = if zooms.is_empty() {
@@ -535,12 +698,11 @@ fn plot_error(
         let margin = (0.15 * o.duration_s).clamp(3.0, 30.0);
         let (a, b_) = (o.start_unix - margin, o.start_unix + o.duration_s + margin);
         let keep = |t: f64| t >= a && t <= b_;
-        let ymax = reports
+        let pts: Vec<Vec<(f64, f64)>> = reports
             .iter()
-            .flat_map(|r| error_points(&r.samples, tz, keep))
-            .map(|p| p.1)
-            .fold(0.5f64, f64::max)
-            * 1.1;
+            .map(|r| error_points(&r.samples, tz, keep))
+            .collect();
+        let ymax = pts.iter().flatten().map(|p| p.1).fold(0.5f64, f64::max) * 1.4;
         let mut b = ChartBuilder::on(area);
         b.margin(10);
         if text {
@@ -556,9 +718,8 @@ fn plot_error(
             .x_label_area_size(30)
             .y_label_area_size(45);
         }
-        let mut chart = b
-            .build_cartesian_2d((a - tz)..(b_ - tz), 0.0..ymax)
-            .map_err(perr)?;
+        let (xa, xb) = (a - tz, b_ - tz);
+        let mut chart = b.build_cartesian_2d(xa..xb, 0.0..ymax).map_err(perr)?;
         if text {
             chart
                 .configure_mesh()
@@ -571,21 +732,16 @@ fn plot_error(
                 .map_err(perr)?;
         }
         shade_outages(&mut chart, std::slice::from_ref(o), tz, ymax, false)?;
-        for (i, r) in reports.iter().enumerate() {
-            let end = r
-                .samples
-                .iter()
-                .rev()
-                .find(|e| e.initialized && o.contains(e.t_unix))
-                .map(|e| e.e2d_m);
-            let label = text.then(|| match end {
+        for (i, (r, p)) in reports.iter().zip(&pts).enumerate() {
+            let label = text.then(|| match end_error(r, o) {
                 Some(e) => format!("{}: {e:.1} m at end", r.system),
                 None => format!("{}: no solution", r.system),
             });
-            draw_error_runs(&mut chart, error_points(&r.samples, tz, keep), look(i), label)?;
+            draw_error_runs(&mut chart, p.clone(), look(i), label)?;
         }
         if text {
-            legend(&mut chart, SeriesLabelPosition::UpperLeft, 12)?;
+            let corner = quiet_corner(pts.iter().flatten().copied(), (xa, xb, 0.0, ymax), true);
+            legend(&mut chart, corner, 12)?;
         }
     }
     root.present().map_err(perr)
@@ -614,9 +770,10 @@ fn shade_outages(
         chart
             .draw_series(outages.iter().enumerate().map(|(k, o)| {
                 Text::new(
-                    format!("{}", k + 1),
-                    (o.start_unix - tz + 0.5 * o.duration_s, ymax),
-                    ("sans-serif", 16).into_font().pos(Pos::new(HPos::Center, VPos::Top)),
+                    format!("outage {}", k + 1),
+                    (o.start_unix - tz + 0.5 * o.duration_s, 0.99 * ymax),
+                    TextStyle::from(("sans-serif", 16).into_font())
+                        .pos(Pos::new(HPos::Center, VPos::Top)),
                 )
             }))
             .map_err(perr)?;
@@ -635,6 +792,25 @@ mod tests {
         assert_eq!(r.len(), 2);
         assert_eq!((r[0].len(), r[1].len()), (3, 2));
         assert!(runs(Vec::new(), 2.0).is_empty());
+    }
+
+    #[test]
+    fn clip_cuts_at_the_box_edges() {
+        let b = (-1.0, 1.0, -1.0, 1.0);
+        // Crosses the box left to right: one run from edge to edge.
+        let r = clip(&[(-3.0, 0.0), (0.0, 0.0), (3.0, 0.0)], b);
+        assert_eq!(r, vec![vec![(-1.0, 0.0), (0.0, 0.0), (1.0, 0.0)]]);
+        // Leaves and comes back: two runs.
+        let r = clip(&[(0.0, 0.0), (0.0, 5.0), (0.5, 0.5)], b);
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[0], vec![(0.0, 0.0), (0.0, 1.0)]);
+        assert!((r[1][0].1 - 1.0).abs() < 1e-12 && r[1][1] == (0.5, 0.5));
+        // Entirely outside, and a vertical segment beside the box.
+        assert!(clip(&[(2.0, 2.0), (3.0, 3.0)], b).is_empty());
+        assert!(clip(&[(2.0, -3.0), (2.0, 3.0)], b).is_empty());
+        // Inside: unchanged.
+        let pts = vec![(0.1, 0.2), (0.3, -0.4), (-0.5, 0.6)];
+        assert_eq!(clip(&pts, b), vec![pts.clone()]);
     }
 
     #[test]
