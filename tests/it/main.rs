@@ -31,6 +31,7 @@ mod run_without_can;
 mod service_metrics;
 mod service_tx_counts;
 mod sim_can;
+mod skip_report;
 mod sim_nmea;
 mod sim_sample;
 mod sim_trajectory;

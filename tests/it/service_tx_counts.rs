@@ -54,6 +54,9 @@ async fn shutdown_frames_out_matches_the_tx_counter() {
     let text = format!(
         r#"
 vehicle = "unused.toml"
+# An input that never opens keeps the navigator task running (it ends with its inputs).
+[[can]]
+iface = "canavnone0"
 [output]
 enabled = true
 iface = "{OUT}"
