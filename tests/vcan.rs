@@ -785,7 +785,10 @@ fn live_gateway_on_vcan_requires_vcan() {
     // The shutdown line's frames_out counts exactly what reached the bus (it once counted
     // frames queued for the transmitter, sent or not).
     let text = fs::read_to_string(&log2).unwrap();
-    assert!(!text.contains('\u{1b}'), "ANSI escapes in the log file:\n{text}");
+    assert!(
+        !text.contains('\u{1b}'),
+        "ANSI escapes in the log file:\n{text}"
+    );
     let stop_line = text
         .lines()
         .find(|l| l.contains("canav stopped"))

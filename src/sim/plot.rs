@@ -121,7 +121,8 @@ fn draw_line(
     label: Option<String>,
 ) -> Result<(), SimError> {
     let style = lk.color.stroke_width(lk.width);
-    let lerp = |a: (f64, f64), b: (f64, f64), f: f64| (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1));
+    let lerp =
+        |a: (f64, f64), b: (f64, f64), f: f64| (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1));
     let mut segs: Vec<[(f64, f64); 2]> = Vec::with_capacity(pts.len());
     match lk.dash {
         None => segs.extend(pts.windows(2).map(|w| [w[0], w[1]])),
@@ -135,7 +136,10 @@ fn draw_line(
                 while at < len {
                     let step = left.min(len - at);
                     if on {
-                        segs.push([lerp(w[0], w[1], at / len), lerp(w[0], w[1], (at + step) / len)]);
+                        segs.push([
+                            lerp(w[0], w[1], at / len),
+                            lerp(w[0], w[1], (at + step) / len),
+                        ]);
                     }
                     at += step;
                     left -= step;
@@ -148,18 +152,23 @@ fn draw_line(
         }
     }
     let anno = chart
-        .draw_series(segs.into_iter().map(|s| PathElement::new(s.to_vec(), style)))
+        .draw_series(
+            segs.into_iter()
+                .map(|s| PathElement::new(s.to_vec(), style)),
+        )
         .map_err(perr)?;
     if let Some(l) = label {
-        anno.label(l).legend(move |(x, y)| -> DynElement<'static, BitMapBackend, (i32, i32)> {
-            let style = lk.color.stroke_width(lk.width.max(2));
-            match lk.dash {
-                None => PathElement::new(vec![(x, y), (x + 30, y)], style).into_dyn(),
-                Some((d, g)) => {
-                    DashedPathElement::new(vec![(x, y), (x + 30, y)], d, g, style).into_dyn()
+        anno.label(l).legend(
+            move |(x, y)| -> DynElement<'static, BitMapBackend, (i32, i32)> {
+                let style = lk.color.stroke_width(lk.width.max(2));
+                match lk.dash {
+                    None => PathElement::new(vec![(x, y), (x + 30, y)], style).into_dyn(),
+                    Some((d, g)) => {
+                        DashedPathElement::new(vec![(x, y), (x + 30, y)], d, g, style).into_dyn()
+                    }
                 }
-            }
-        });
+            },
+        );
     }
     if lk.dash.is_none() && lk.width >= 3 {
         let r = lk.width / 2;
@@ -630,7 +639,11 @@ fn plot_error(
     // The x axis spans the solutions, not the truth: the navigator initializes some seconds
     // into the drive, and nothing is plotted before it.
     let (mut ta, mut tb) = (f64::INFINITY, f64::NEG_INFINITY);
-    for e in reports.iter().flat_map(|r| &r.samples).filter(|e| e.initialized) {
+    for e in reports
+        .iter()
+        .flat_map(|r| &r.samples)
+        .filter(|e| e.initialized)
+    {
         ta = ta.min(e.t_unix - tz);
         tb = tb.max(e.t_unix - tz);
     }
@@ -817,7 +830,10 @@ mod tests {
     fn zoom_grid_holds_every_outage() {
         for n in 1..=MAX_ZOOMS {
             let (rows, cols) = zoom_grid(n, 4);
-            assert!(rows * cols >= n && (rows - 1) * cols < n, "{n}: {rows}x{cols}");
+            assert!(
+                rows * cols >= n && (rows - 1) * cols < n,
+                "{n}: {rows}x{cols}"
+            );
         }
         assert_eq!(zoom_grid(0, 4), (0, 0));
         assert_eq!(zoom_grid(1, 4), (1, 1));

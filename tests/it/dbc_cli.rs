@@ -181,9 +181,9 @@ fn check_lists_signals_and_rejects_bad_files() {
 #[test]
 fn honda_log_wheel_speeds_in_dbc_order_requires_shared() {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let Some(log) =
-        crate::common::shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
-    else {
+    let Some(log) = crate::common::shared_or_skip(
+        "fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log",
+    ) else {
         return;
     };
     let dbc = manifest.join("tests/data/opendbc/honda_civic_hatchback_ex_2017_can_generated.dbc");

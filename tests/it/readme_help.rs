@@ -65,7 +65,8 @@ fn flags_in(s: &str) -> Vec<String> {
             && (i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'-'));
         if starts {
             let mut j = i + 2;
-            while j < b.len() && (b[j].is_ascii_lowercase() || b[j].is_ascii_digit() || b[j] == b'-')
+            while j < b.len()
+                && (b[j].is_ascii_lowercase() || b[j].is_ascii_digit() || b[j] == b'-')
             {
                 j += 1;
             }
@@ -101,7 +102,10 @@ fn readme_rows() -> Vec<String> {
                     break;
                 }
             }
-            rows.push(format!("canav {}", cell[..end].trim().trim_end_matches('`')));
+            rows.push(format!(
+                "canav {}",
+                cell[..end].trim().trim_end_matches('`')
+            ));
         }
     }
     rows
@@ -125,7 +129,10 @@ fn row_is(row: &str, path: &[String]) -> bool {
 #[test]
 fn readme_command_table_matches_help() {
     let rows = readme_rows();
-    assert!(rows.len() >= 5, "no command table under ## Commands: {rows:?}");
+    assert!(
+        rows.len() >= 5,
+        "no command table under ## Commands: {rows:?}"
+    );
     let mut problems = Vec::new();
     let mut queue: Vec<Vec<String>> = vec![Vec::new()];
     let mut leaves = 0;
@@ -151,24 +158,32 @@ fn readme_command_table_matches_help() {
                         problems.push(format!("`{name} --help` has {f}, its README row does not"));
                     }
                     for f in in_row.difference(&flags) {
-                        problems.push(format!("the README row of `{name}` has {f}, its --help does not"));
+                        problems.push(format!(
+                            "the README row of `{name}` has {f}, its --help does not"
+                        ));
                     }
                 }
-                n => problems.push(format!("`{name}` has {n} README rows; keep one per command")),
+                n => problems.push(format!(
+                    "`{name}` has {n} README rows; keep one per command"
+                )),
             }
         } else {
             // A command with subcommands: its own flags (if any) must be in each child's row.
             for f in &flags {
                 let children: Vec<&String> = rows
                     .iter()
-                    .filter(|r| subs.iter().any(|s| {
-                        let mut p = path.clone();
-                        p.push(s.clone());
-                        row_is(r, &p)
-                    }))
+                    .filter(|r| {
+                        subs.iter().any(|s| {
+                            let mut p = path.clone();
+                            p.push(s.clone());
+                            row_is(r, &p)
+                        })
+                    })
                     .collect();
                 if !children.iter().all(|r| flags_in(r).contains(f)) {
-                    problems.push(format!("`{name}` has {f}, not every README row under it does"));
+                    problems.push(format!(
+                        "`{name}` has {f}, not every README row under it does"
+                    ));
                 }
             }
         }
@@ -189,19 +204,33 @@ fn readme_command_table_matches_help() {
         }
     }
     assert!(leaves >= 7, "only {leaves} commands found in --help");
-    assert!(problems.is_empty(), "README vs --help:\n  {}", problems.join("\n  "));
+    assert!(
+        problems.is_empty(),
+        "README vs --help:\n  {}",
+        problems.join("\n  ")
+    );
 }
 
 #[test]
 fn help_parsers_see_what_clap_prints() {
     // Independent expectation: the flags of `canav eval` as declared in src/cmd/eval.rs.
     let flags = long_flags(&help(&["eval".to_string()]));
-    let want: BTreeSet<String> = ["--solution", "--truth", "--outage", "--outages-file", "--json", "--plot"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let want: BTreeSet<String> = [
+        "--solution",
+        "--truth",
+        "--outage",
+        "--outages-file",
+        "--json",
+        "--plot",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     assert_eq!(flags, want);
-    assert_eq!(subcommands(&help(&["dbc".to_string()])), ["decode", "check"]);
+    assert_eq!(
+        subcommands(&help(&["dbc".to_string()])),
+        ["decode", "check"]
+    );
     assert_eq!(
         flags_in("`canav x --a-b FILE [--c2\\|--d]` x--no"),
         ["--a-b", "--c2", "--d"]

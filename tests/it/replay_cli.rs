@@ -1,7 +1,6 @@
 //! `canav replay` through the binary: the README demo, byte-identical reruns, garbage
 //! arguments, and a log without GNSS (the Honda fixture).
 
-
 use crate::common::{root, shared_or_skip};
 
 use std::path::Path;
@@ -222,7 +221,8 @@ fn bad_arguments_are_clear_errors() {
 
 #[test]
 fn honda_without_gnss_says_so_and_still_decodes_requires_shared() {
-    let Some(log) = shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
+    let Some(log) =
+        shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
     else {
         return;
     };

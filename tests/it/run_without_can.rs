@@ -107,13 +107,22 @@ reopen_max_s = 0.2
     reader.join().unwrap();
     let text = log.lock().unwrap().clone();
     assert!(status.success(), "exit {status:?}:\n{text}");
-    assert!(!text.contains('\u{1b}'), "ANSI escapes in a piped log:\n{text}");
+    assert!(
+        !text.contains('\u{1b}'),
+        "ANSI escapes in a piped log:\n{text}"
+    );
     if no_can {
         assert_eq!(text.matches("no SocketCAN support").count(), 1, "{text}");
         for want in ["deploy/can-setup.sh", "[[can]] log = ", "canav replay"] {
-            assert!(text.contains(want), "the message should mention {want}:\n{text}");
+            assert!(
+                text.contains(want),
+                "the message should mention {want}:\n{text}"
+            );
         }
-        assert!(!text.contains("cannot open CAN"), "per-interface noise:\n{text}");
+        assert!(
+            !text.contains("cannot open CAN"),
+            "per-interface noise:\n{text}"
+        );
     } else {
         for iface in ["canavnone0", "canavnone2", "canavnone1"] {
             let n = text
@@ -134,5 +143,8 @@ reopen_max_s = 0.2
         .and_then(|s| s.split_whitespace().next())
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(|| panic!("no frames_not_sent in {stop}"));
-    assert!(not_sent > 0, "status frames were encoded but not sent: {stop}");
+    assert!(
+        not_sent > 0,
+        "status frames were encoded but not sent: {stop}"
+    );
 }

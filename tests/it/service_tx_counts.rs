@@ -106,7 +106,10 @@ reopen_max_s = 0.2
         .unwrap()
         .unwrap();
 
-    let sent = metrics.can_tx_frames.get_or_create(&Metrics::bus(OUT)).get();
+    let sent = metrics
+        .can_tx_frames
+        .get_or_create(&Metrics::bus(OUT))
+        .get();
     assert_eq!(sent, 0, "{OUT} does not exist, nothing can have been sent");
     assert_eq!(summary.frames_out, sent, "{summary:?}");
     let errors: u64 = [

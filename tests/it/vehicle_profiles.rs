@@ -6,7 +6,6 @@
 //!   into plausible measurements, and its sign conventions hold physically: the KINEMATICS
 //!   lateral acceleration, mapped right-positive, must agree with −v·ω from the rear wheels.
 
-
 use crate::common::{root, shared_or_skip};
 
 use std::path::Path;
@@ -100,7 +99,8 @@ fn decode_all(profile: &Path, log: &Path) -> (Vec<Event>, VehicleDecoder) {
 
 #[test]
 fn honda_civic_log_decodes_with_physical_conventions_requires_shared() {
-    let Some(log) = shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
+    let Some(log) =
+        shared_or_skip("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log")
     else {
         return;
     };
