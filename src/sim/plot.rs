@@ -252,8 +252,17 @@ fn clip(pts: &[(f64, f64)], (x0, x1, y0, y1): (f64, f64, f64, f64)) -> Vec<Vec<(
             open = false;
             continue;
         }
-        let a = (ax + t0 * dx, ay + t0 * dy);
-        let b = (ax + t1 * dx, ay + t1 * dy);
+        // Unclipped ends are kept exactly (a + 1·(b − a) need not round to b).
+        let a = if t0 == 0.0 {
+            w[0]
+        } else {
+            (ax + t0 * dx, ay + t0 * dy)
+        };
+        let b = if t1 == 1.0 {
+            w[1]
+        } else {
+            (ax + t1 * dx, ay + t1 * dy)
+        };
         match out.last_mut() {
             Some(run) if open && t0 == 0.0 => run.push(b),
             _ => out.push(vec![a, b]),
