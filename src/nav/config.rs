@@ -352,7 +352,10 @@ mod tests {
     #[test]
     fn unknown_keys_nan_and_negative_values_are_refused() {
         let e = NavConfig::from_toml("time_jump_sec = 5.0\n").unwrap_err();
-        assert!(e.to_string().contains("unknown field `time_jump_sec`"), "{e}");
+        assert!(
+            e.to_string().contains("unknown field `time_jump_sec`"),
+            "{e}"
+        );
         let e = NavConfig::from_toml("[gnss]\nuere = 3.0\n").unwrap_err();
         assert!(e.to_string().contains("unknown field `uere`"), "{e}");
         let e = NavConfig::from_toml("time_jump_s = -1.0\n").unwrap_err();

@@ -8,7 +8,7 @@ use std::io::Write;
 use std::path::Path;
 use std::process::Command;
 
-use crate::common::{root, shared_file};
+use crate::common::{root, shared_or_skip};
 
 const JUNK_BYTES: usize = 200 << 20;
 
@@ -78,17 +78,10 @@ fn replay(can: &Path, nmea: &Path, out: &Path) -> (bool, String, f64) {
 
 #[test]
 fn a_200_mb_junk_line_costs_no_memory_and_no_data_requires_shared() {
-    let (Some(can), Some(nmea)) = (
-        shared_file("fixtures/real/rav4_comma2k19/rav4.candump.log"),
-        shared_file("fixtures/real/rav4_comma2k19/rav4.nmea"),
-    ) else {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "the real RAV4 drive is missing under CI=true"
-        );
-        eprintln!("SKIPPED: ../shared/fixtures/real/rav4_comma2k19 is absent");
+    let Some(d) = shared_or_skip("fixtures/real/rav4_comma2k19") else {
         return;
     };
+    let (can, nmea) = (d.join("rav4.candump.log"), d.join("rav4.nmea"));
     let dir = tempfile::tempdir().unwrap();
     let (ok, err, clean_rss) = replay(&can, &nmea, &dir.path().join("clean"));
     assert!(ok, "{err}");

@@ -21,7 +21,7 @@ use canav::sim::scenario::Scenario;
 use canav::sim::truth::{read_nav_csv, NavRow};
 use canav::sim::{output, simulate};
 
-use crate::common::{root, shared_file};
+use crate::common::{root, shared_or_skip};
 
 const PROFILE: &str = "config/vehicles/toyota_rav4_2017.toml";
 
@@ -242,19 +242,15 @@ fn drive_errors(can: &Path, nmea: &Path, truth_csv: &Path, out: &Path) -> (f64, 
 
 #[test]
 fn simulated_twin_is_not_easier_than_the_real_drive_requires_shared() {
-    let name = "simulated_twin_is_not_easier_than_the_real_drive_requires_shared";
     let dir = "fixtures/real/rav4_comma2k19";
-    let (Some(can), Some(nmea), Some(truth)) = (
-        shared_file(&format!("{dir}/rav4.candump.log")),
-        shared_file(&format!("{dir}/rav4.nmea")),
-        shared_file(&format!("{dir}/truth.csv")),
-    ) else {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("{name}: the real RAV4 fixture is missing under CI");
-        }
-        eprintln!("SKIPPED {name}: shared/{dir} not found (set CANAV_SHARED)");
+    let Some(d) = shared_or_skip(dir) else {
         return;
     };
+    let (can, nmea, truth) = (
+        d.join("rav4.candump.log"),
+        d.join("rav4.nmea"),
+        d.join("truth.csv"),
+    );
     let tmp = tempfile::tempdir().unwrap();
     let real_dir = tmp.path().join("real");
     std::fs::create_dir_all(&real_dir).unwrap();

@@ -15,7 +15,7 @@ use canav::sim::scenario::{Scenario, Sensors, REAL_CAR};
 use canav::sim::sensors::RecordKind;
 use canav::sim::{geo, output, simulate, SimOutput};
 
-use crate::common::{root, shared_file};
+use crate::common::{root, shared_or_skip};
 
 const G: f64 = 9.80665;
 
@@ -340,19 +340,14 @@ struct RealDrive {
     truth: Vec<canav::sim::truth::NavRow>,
 }
 
-fn real_drive(test: &str) -> Option<RealDrive> {
+fn real_drive() -> Option<RealDrive> {
     let dir = "fixtures/real/rav4_comma2k19";
-    let (Some(can), Some(nmea), Some(truth)) = (
-        shared_file(&format!("{dir}/rav4.candump.log")),
-        shared_file(&format!("{dir}/rav4.nmea")),
-        shared_file(&format!("{dir}/truth.csv")),
-    ) else {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("{test}: the real RAV4 fixture is missing under CI");
-        }
-        eprintln!("SKIPPED {test}: shared/{dir} not found (set CANAV_SHARED)");
-        return None;
-    };
+    let d = shared_or_skip(dir)?;
+    let (can, nmea, truth) = (
+        d.join("rav4.candump.log"),
+        d.join("rav4.nmea"),
+        d.join("truth.csv"),
+    );
     let pt = Dbc::from_file(&root().join(TOYOTA_RAV4_2017.powertrain_dbc)).unwrap();
     let kin = pt.message_by_name("KINEMATICS").unwrap();
     let (iy, ia) = (
@@ -490,7 +485,7 @@ fn rav4_table_signs_hold_on_the_real_drive_requires_shared() {
 
 #[test]
 fn real_car_preset_matches_the_real_drive_requires_shared() {
-    let Some(d) = real_drive("real_car_preset_matches_the_real_drive_requires_shared") else {
+    let Some(d) = real_drive() else {
         return;
     };
     let p = Sensors::preset(REAL_CAR).unwrap();

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use crate::common::{root, shared_file};
+use crate::common::{root, shared_or_skip};
 
 fn replay(
     can: &Path,
@@ -65,19 +65,8 @@ fn max_diff_m(a: &[(f64, f64, f64)], b: &[(f64, f64, f64)]) -> (f64, f64) {
 }
 
 fn fixture() -> Option<(std::path::PathBuf, std::path::PathBuf)> {
-    let can = shared_file("fixtures/real/rav4_comma2k19/rav4.candump.log");
-    let nmea = shared_file("fixtures/real/rav4_comma2k19/rav4.nmea");
-    match (can, nmea) {
-        (Some(c), Some(n)) => Some((c, n)),
-        _ => {
-            assert!(
-                std::env::var("CI").as_deref() != Ok("true"),
-                "the real RAV4 drive is missing under CI=true"
-            );
-            eprintln!("SKIPPED: ../shared/fixtures/real/rav4_comma2k19 is absent");
-            None
-        }
-    }
+    let d = shared_or_skip("fixtures/real/rav4_comma2k19")?;
+    Some((d.join("rav4.candump.log"), d.join("rav4.nmea")))
 }
 
 #[test]
