@@ -452,7 +452,7 @@ fn slope_corr(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
 
 #[test]
 fn rav4_table_signs_hold_on_the_real_drive_requires_shared() {
-    let Some(d) = real_drive("rav4_table_signs_hold_on_the_real_drive_requires_shared") else {
+    let Some(d) = real_drive() else {
         return;
     };
     let w: Vec<f64> = d.blocks.iter().map(|b| b.0).collect();
