@@ -285,7 +285,7 @@ mod tests {
         let (out, st) = run(&ts);
         assert_eq!(out, ts);
         assert_eq!(st.clock_steps, 1);
-        assert_eq!(st.steps[0].1 > 29.0, true);
+        assert!(st.steps[0].1 > 29.0);
         assert_eq!(st.restamped, 0);
     }
 
