@@ -185,6 +185,23 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
             s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages
         );
     }
+    let c = &s.calibration;
+    eprintln!(
+        "GNSS clock offset: {:+.1} ms ± {:.1} ms ({:?}, {} updates)",
+        c.clock_offset.offset_s * 1e3,
+        c.clock_offset.sigma_s * 1e3,
+        c.clock_offset.source,
+        c.clock_offset.updates
+    );
+    for w in &c.conventions.warnings {
+        eprintln!("warning: {w}");
+    }
+    if !s.profile_patch.is_empty() {
+        eprintln!("recommended profile patch (also in summary.json \"profile_patch\"):");
+        for line in &s.profile_patch {
+            eprintln!("  {line}");
+        }
+    }
     eprintln!(
         "{} solutions ({}) in {:.2} s -> {}",
         s.solutions,

@@ -9,6 +9,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::ekf::{ErrorModel, ProcessNoise};
+use super::grade::GradeConfig;
+use super::yaw_rate::YawRateConfig;
 use super::mag::MagConfig;
 use super::odometer::OdometerSource;
 use super::riss::{RissConfig, RollCompensation};
@@ -44,8 +46,16 @@ pub struct GnssConfig {
     pub min_sats: u8,
     /// Chi-square gate probability for the GNSS update.
     pub gate_prob: f64,
-    /// Added to the fix epoch t_unix to put it on the event time base, s.
+    /// τ, added to the fix epoch t_unix to put it on the event (bus) time base, s: the initial
+    /// value of the online estimate, or the fixed value when `estimate_time_offset` is false
+    /// (see [`super::clock_offset`]).
     pub time_offset_s: f64,
+    /// Estimate τ online (an EKF state observed by the GNSS position rows).
+    pub estimate_time_offset: bool,
+    /// Initial 1-sigma of τ, s.
+    pub time_offset_sigma_s: f64,
+    /// |τ| is bounded to this, s.
+    pub max_time_offset_s: f64,
     /// When |t_unix − event time| exceeds this, the fix epoch is not on our time base and the
     /// measurement time is taken as event time − `latency_s`.
     pub max_clock_skew_s: f64,
@@ -74,6 +84,9 @@ impl Default for GnssConfig {
             min_sats: 4,
             gate_prob: 0.9999,
             time_offset_s: 0.0,
+            estimate_time_offset: true,
+            time_offset_sigma_s: 0.1,
+            max_time_offset_s: 0.5,
             max_clock_skew_s: 1.0,
             latency_s: 0.1,
             reanchor_after_s: 10.0,
@@ -162,6 +175,34 @@ impl Default for StopConfig {
     }
 }
 
+/// What the vehicle profile says about its sensors, and whether the navigator may correct it
+/// (see [`super::selfcal`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SensorConfig {
+    /// The longitudinal accelerometer measures specific force (gravity included). Set from the
+    /// profile's `accel_lon.gravity`.
+    pub accel_lon_gravity: bool,
+    /// Test the yaw-rate and lateral-acceleration signs and the gravity declaration against GNSS
+    /// and correct them in memory when they are wrong.
+    pub self_calibrate: bool,
+    /// A speed or acceleration stream silent for longer than this is stale and no longer held, s.
+    pub input_timeout_s: f64,
+    /// Speed uncertainty while the odometer is stale and no fresh GNSS speed replaces it, m/s.
+    pub stale_speed_sigma_mps: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            accel_lon_gravity: true,
+            self_calibrate: true,
+            input_timeout_s: 0.5,
+            stale_speed_sigma_mps: 2.0,
+        }
+    }
+}
+
 /// Navigator configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -179,6 +220,9 @@ pub struct NavConfig {
     pub init: InitConfig,
     pub stops: StopConfig,
     pub mag: MagConfig,
+    pub yaw_rate: YawRateConfig,
+    pub grade: GradeConfig,
+    pub sensors: SensorConfig,
     /// Gate probability for magnetic-azimuth updates.
     pub mag_gate_prob: f64,
     /// Feed the δa_od estimate back into Eq. 2.5 as an a_od bias (spec §3.7). \[D\] `None` = only
@@ -214,6 +258,9 @@ impl Default for NavConfig {
             init: InitConfig::default(),
             stops: StopConfig::default(),
             mag: MagConfig::default(),
+            yaw_rate: YawRateConfig::default(),
+            grade: GradeConfig::default(),
+            sensors: SensorConfig::default(),
             mag_gate_prob: 0.999,
             a_od_bias_feedback: None,
             position_gate_prob: 0.999,
@@ -239,7 +286,10 @@ impl NavConfig {
         c.noise.gyro_gm_sigma_rps = 0.02f64.to_radians();
         c.stops.zupt = false;
         c.stops.zaru = false;
+        c.sensors.self_calibrate = false;
+        c.yaw_rate.detect_quantization = false;
         c.gnss.latency_s = 0.0;
+        c.gnss.estimate_time_offset = false;
         c.riss.roll_compensation = RollCompensation::Add;
         c
     }
@@ -314,6 +364,20 @@ impl NavConfig {
         pos("gnss.default_hdop", self.gnss.default_hdop)?;
         pos("gnss.min_sigma_m", self.gnss.min_sigma_m)?;
         pos("gnss.velocity_sigma_mps", self.gnss.velocity_sigma_mps)?;
+        pos("gnss.time_offset_sigma_s", self.gnss.time_offset_sigma_s)?;
+        pos("gnss.max_time_offset_s", self.gnss.max_time_offset_s)?;
+        if !(self.gnss.time_offset_s.is_finite()
+            && self.gnss.time_offset_s.abs() <= self.gnss.max_time_offset_s)
+        {
+            return Err(NavConfigError::Invalid(
+                "gnss.time_offset_s",
+                self.gnss.time_offset_s,
+            ));
+        }
+        nonneg(
+            "noise.time_offset_rw_s_per_sqrt_s",
+            self.noise.time_offset_rw_s_per_sqrt_s,
+        )?;
         prob("gnss.gate_prob", self.gnss.gate_prob)?;
         prob("mag_gate_prob", self.mag_gate_prob)?;
         prob("position_gate_prob", self.position_gate_prob)?;
@@ -328,6 +392,20 @@ impl NavConfig {
             self.noise.gyro_scale_rw_per_sqrt_s,
         )?;
         pos("stops.zupt_sigma_mps", self.stops.zupt_sigma_mps)?;
+        pos("sensors.input_timeout_s", self.sensors.input_timeout_s)?;
+        pos(
+            "sensors.stale_speed_sigma_mps",
+            self.sensors.stale_speed_sigma_mps,
+        )?;
+        pos("grade.tau_s", self.grade.tau_s)?;
+        pos("grade.hold_tau_s", self.grade.hold_tau_s)?;
+        nonneg(
+            "yaw_rate.quantization_correlation_s",
+            self.yaw_rate.quantization_correlation_s,
+        )?;
+        if let Some(q) = self.yaw_rate.quantization_rps {
+            pos("yaw_rate.quantization_rps", q)?;
+        }
         pos("stops.zaru_min_sigma_rps", self.stops.zaru_min_sigma_rps)?;
         Ok(())
     }

@@ -47,4 +47,6 @@ pub enum Measurement {
     Radar(Vec<RadarTarget>),
     /// A GNSS epoch.
     Gnss(GnssFix),
+    /// The gear selector: true while reverse is engaged (wheel speeds then count backwards).
+    ReverseGear(bool),
 }

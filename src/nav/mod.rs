@@ -24,18 +24,23 @@
 //! - Extended error model (odometer and yaw-rate scale, algebraic velocity errors) versus the
 //!   thesis's 9 states: [`ekf::ErrorModel`].
 
+pub mod clock_offset;
 pub mod config;
 pub mod earth;
 pub mod ekf;
 mod event;
+pub mod gnss_update;
+pub mod grade;
 pub mod mag;
 pub mod navigator;
 pub mod odometer;
 pub mod riss;
+pub mod selfcal;
 mod solution;
 pub mod testgen;
+pub mod yaw_rate;
 
 pub use config::{NavConfig, NavConfigError};
 pub use event::{Event, Measurement, RadarTarget};
-pub use navigator::{NavState, NavStats, Navigator, SourceStats};
+pub use navigator::{CalibrationReport, NavState, NavStats, Navigator, SourceStats};
 pub use solution::{NavMode, Solution, SystemKind};

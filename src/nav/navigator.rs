@@ -22,14 +22,19 @@ use std::collections::VecDeque;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
+use super::clock_offset::{ClockOffset, ClockOffsetReport};
 use super::config::NavConfig;
 use super::earth::{self, r_m, r_n, OMEGA_IE};
 use super::ekf::{chi2_quantile, idx, Ekf, ErrorModel, StateVec, UpdateOutcome, N};
+use super::gnss_update::{self, Gates};
+use super::grade::Grade;
 use super::mag::{decimal_year_from_unix, MagAzimuth, MagCalibration, MagContext, MagProcessor};
 use super::odometer::{Lowpass, Odometer};
 use super::riss::{Riss, RissCorrections, RissInput, RissState};
+use super::selfcal::{Action, SelfCal, SelfCalReport};
+use super::yaw_rate::{Standstill, YawRate};
 use super::{Event, Measurement, NavMode, Solution};
-use crate::gnss::{FixMode, GnssFix};
+use crate::gnss::GnssFix;
 
 /// Accepted / rejected counters of one update source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -64,6 +69,32 @@ pub struct NavStats {
     pub time_restarts: u64,
     pub initialized_at: Option<f64>,
     pub solutions: u64,
+    /// Mechanization epochs with a stale odometer (replaced by GNSS speed, or held with a
+    /// large uncertainty) and with stale accelerometers (treated as absent).
+    pub stale_speed_epochs: u64,
+    pub stale_accel_epochs: u64,
+}
+
+/// What the navigator has learned about the car and the clocks (`summary.json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CalibrationReport {
+    pub clock_offset: ClockOffsetReport,
+    pub conventions: SelfCalReport,
+    /// Signs applied to the decoded yaw rate and lateral acceleration (−1 = corrected).
+    pub yaw_rate_sign: f64,
+    pub accel_lat_sign: f64,
+    /// Whether the forward accelerometer is used as a gravity-including sensor.
+    pub accel_lon_gravity: bool,
+    /// Quantization step of the yaw rate, rad/s (detected or configured).
+    pub yaw_rate_quantization_rps: Option<f64>,
+    /// Heading noise density the filter uses, rad/√s (ARW plus quantization).
+    pub effective_arw_rad_per_sqrt_s: f64,
+    pub gyro_bias_rps: Option<f64>,
+    pub gyro_bias_sigma_rps: Option<f64>,
+    pub odo_scale: Option<f64>,
+    pub odo_scale_sigma: Option<f64>,
+    pub gyro_scale: Option<f64>,
+    pub gyro_scale_sigma: Option<f64>,
 }
 
 /// What survives a restart (serde): sensor-error estimates and the magnetometer calibration.
@@ -78,6 +109,11 @@ pub struct NavState {
     #[serde(default)]
     pub gyro_scale_sigma: Option<f64>,
     pub mag_calibration: Option<MagCalibration>,
+    /// GNSS time offset τ (bus time − fix time tag) and its σ, s.
+    #[serde(default)]
+    pub gnss_time_offset_s: Option<f64>,
+    #[serde(default)]
+    pub gnss_time_offset_sigma_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,33 +122,11 @@ struct Stamped {
     s: RissState,
 }
 
-/// Standstill bookkeeping for the initial bias, ZUPT and ZARU.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-struct Standstill {
-    since: Option<f64>,
-    sum_w: f64,
-    sum_w2: f64,
-    n: u64,
-    last_update_t: f64,
-    t_first: f64,
-    t_last: f64,
-}
-
-impl Standstill {
-    fn mean_std(&self) -> Option<(f64, f64)> {
-        (self.n >= 2).then(|| {
-            let n = self.n as f64;
-            let m = self.sum_w / n;
-            (m, (self.sum_w2 / n - m * m).max(0.0).sqrt())
-        })
-    }
-}
-
 /// The navigator.
 #[derive(Debug, Clone)]
 pub struct Navigator {
     cfg: NavConfig,
-    gate_gnss: [f64; 6],
+    gates_gnss: Gates,
     gate_mag: f64,
     gate_pos: [f64; 3],
     riss: Option<Riss>,
@@ -137,6 +151,21 @@ pub struct Navigator {
     restored: NavState,
     mag: MagProcessor,
     stats: NavStats,
+    clock: ClockOffset,
+    yaw: YawRate,
+    selfcal: SelfCal,
+    grade: Grade,
+    /// Sign applied to the decoded lateral acceleration (−1 after a detected inversion).
+    lat_sign: f64,
+    accel_lon_gravity: bool,
+    /// Latest bias-corrected yaw rate (for the lateral-sign test).
+    omega_corr_rps: f64,
+    /// Time of the latest lateral / longitudinal accelerometer samples.
+    t_accel: (f64, f64),
+    /// Latest valid GNSS speed at its bus time (replaces a stale odometer).
+    gnss_speed: Option<(f64, f64)>,
+    /// Variance of the speed used this epoch when the odometer is stale, (m/s)².
+    stale_speed_var: Option<f64>,
 }
 
 fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
@@ -177,20 +206,16 @@ impl Navigator {
             }
         };
         let gp = cfg.gnss.gate_prob;
-        let gate_gnss = [
-            gate(1, gp),
-            gate(2, gp),
-            gate(3, gp),
-            gate(4, gp),
-            gate(5, gp),
-            gate(6, gp),
-        ];
+        let gates_gnss = Gates {
+            pos3: gate(3, gp),
+            posvel5: gate(5, gp),
+        };
         let gate_mag = gate(1, cfg.mag_gate_prob);
         let pp = cfg.position_gate_prob;
         let gate_pos = [gate(1, pp), gate(2, pp), gate(3, pp)];
         let hist_cap = ((cfg.history_s.max(0.1) * 200.0) as usize).min(4096);
         Navigator {
-            gate_gnss,
+            gates_gnss,
             gate_mag,
             gate_pos,
             riss: None,
@@ -213,6 +238,16 @@ impl Navigator {
             restored: NavState::default(),
             mag: MagProcessor::new(cfg.mag.clone()),
             stats: NavStats::default(),
+            clock: ClockOffset::new(&cfg.gnss),
+            yaw: YawRate::new(cfg.yaw_rate),
+            selfcal: SelfCal::new(cfg.sensors.accel_lon_gravity),
+            grade: Grade::new(cfg.grade),
+            lat_sign: 1.0,
+            accel_lon_gravity: cfg.sensors.accel_lon_gravity,
+            omega_corr_rps: 0.0,
+            t_accel: (f64::NEG_INFINITY, f64::NEG_INFINITY),
+            gnss_speed: None,
+            stale_speed_var: None,
             cfg,
         }
     }
@@ -283,7 +318,50 @@ impl Navigator {
                 .calibration()
                 .cloned()
                 .or(self.restored.mag_calibration.clone()),
+            gnss_time_offset_s: if self.clock.estimating() {
+                Some(self.clock.offset_s())
+            } else {
+                self.restored.gnss_time_offset_s
+            },
+            gnss_time_offset_sigma_s: if self.clock.estimating() {
+                Some(self.clock_sigma_s())
+            } else {
+                self.restored.gnss_time_offset_sigma_s
+            },
         }
+    }
+
+    fn clock_sigma_s(&self) -> f64 {
+        if self.riss.is_some() {
+            self.ekf.p[(idx::TAU, idx::TAU)].max(0.0).sqrt()
+        } else {
+            self.clock.initial_variance().sqrt()
+        }
+    }
+
+    /// The clock offset, conventions and sensor errors learned so far.
+    pub fn calibration(&self) -> CalibrationReport {
+        let st = self.persistent_state();
+        CalibrationReport {
+            clock_offset: self.clock.report(Some(self.clock_sigma_s())),
+            conventions: self.selfcal.report(),
+            yaw_rate_sign: self.yaw.sign(),
+            accel_lat_sign: self.lat_sign,
+            accel_lon_gravity: self.accel_lon_gravity,
+            yaw_rate_quantization_rps: self.yaw.quantization_rps(),
+            effective_arw_rad_per_sqrt_s: self.ekf.noise.gyro_arw_rad_per_sqrt_s,
+            gyro_bias_rps: st.gyro_bias_rps,
+            gyro_bias_sigma_rps: st.gyro_bias_sigma_rps,
+            odo_scale: st.odo_scale,
+            odo_scale_sigma: st.odo_scale_sigma,
+            gyro_scale: st.gyro_scale,
+            gyro_scale_sigma: st.gyro_scale_sigma,
+        }
+    }
+
+    /// The GNSS time offset in use, s (bus time − fix time tag).
+    pub fn clock_offset_s(&self) -> f64 {
+        self.clock.offset_s()
     }
 
     /// Start over (new time base) keeping the learned sensor errors, calibration and counters.
@@ -291,9 +369,22 @@ impl Navigator {
         let learned = self.persistent_state();
         let mut stats = std::mem::take(&mut self.stats);
         let mag = self.mag.clone();
+        let (yaw, selfcal, lat_sign, gravity, clock) = (
+            self.yaw.clone(),
+            self.selfcal.clone(),
+            self.lat_sign,
+            self.accel_lon_gravity,
+            self.clock.clone(),
+        );
         *self = Navigator::new(self.cfg.clone());
         self.mag = mag;
         self.restore(learned);
+        // Conventions and the clock are properties of the car and logger, not of the run.
+        self.yaw = yaw;
+        self.selfcal = selfcal;
+        self.lat_sign = lat_sign;
+        self.accel_lon_gravity = gravity;
+        self.clock = clock;
         stats.time_restarts += 1;
         stats.initialized_at = None;
         self.stats = stats;
@@ -304,6 +395,10 @@ impl Navigator {
     pub fn restore(&mut self, st: NavState) {
         if let Some(cal) = st.mag_calibration.clone() {
             self.mag.set_calibration(cal);
+        }
+        if self.riss.is_none() {
+            self.clock
+                .seed(st.gnss_time_offset_s, st.gnss_time_offset_sigma_s);
         }
         let ok = |v: Option<f64>| v.filter(|x| x.is_finite());
         if self.riss.is_some() {
@@ -342,29 +437,50 @@ impl Navigator {
         match &ev.m {
             Measurement::WheelSpeeds(w) => {
                 let before = self.odo.rejected;
-                self.odo.push_wheels(t, w);
+                if self.odo.push_wheels(t, w) {
+                    self.selfcal.observe_speed(t, self.odo.v_mps.unwrap_or(0.0));
+                }
                 self.stats.invalid_speed += self.odo.rejected - before;
             }
             Measurement::VehicleSpeed(v) => {
                 let before = self.odo.rejected;
-                self.odo.push_vehicle_speed(t, *v);
+                if self.odo.push_vehicle_speed(t, *v) {
+                    self.selfcal.observe_speed(t, *v);
+                }
                 self.stats.invalid_speed += self.odo.rejected - before;
             }
+            Measurement::ReverseGear(r) => self.odo.set_reverse(*r),
             Measurement::AccelLon(a) => {
                 if a.is_finite() && a.abs() < 50.0 {
                     self.f_y.push(t, *a);
+                    self.t_accel.1 = t;
+                    self.selfcal.observe_accel_lon(*a);
                 } else {
                     self.stats.invalid_accel += 1;
                 }
             }
             Measurement::AccelLat(a) => {
                 if a.is_finite() && a.abs() < 50.0 {
-                    self.f_x.push(t, *a);
+                    self.f_x.push(t, self.lat_sign * *a);
+                    self.t_accel.0 = t;
+                    self.selfcal.observe_accel_lat(t, *a, self.omega_corr_rps);
                 } else {
                     self.stats.invalid_accel += 1;
                 }
             }
-            Measurement::YawRate(w) => self.on_yaw_rate(t, *w, out),
+            Measurement::YawRate(w) => {
+                if w.is_finite() {
+                    self.selfcal.observe_yaw(t, *w);
+                    let (w, q_changed) = self.yaw.push(*w);
+                    if q_changed {
+                        self.ekf.noise.gyro_arw_rad_per_sqrt_s =
+                            self.yaw.effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
+                    }
+                    self.on_yaw_rate(t, w, out);
+                } else {
+                    self.on_yaw_rate(t, *w, out);
+                }
+            }
             Measurement::Gnss(fix) => self.on_gnss(t, fix),
             Measurement::Magnetometer { x, y, z } => {
                 // Without any position the declination (WMM at lat/lon) is unknown: the
@@ -396,8 +512,46 @@ impl Navigator {
             }
             Measurement::Radar(_) => self.stats.radar_ignored += 1,
         }
+        if self.cfg.sensors.self_calibrate {
+            for a in self.selfcal.take_actions() {
+                self.apply(a);
+            }
+        }
         if self.riss.is_none() {
             self.emit_uninitialized(t, out);
+        }
+    }
+
+    /// Act on a self-calibration decision (the profile's convention was wrong).
+    fn apply(&mut self, a: Action) {
+        match a {
+            Action::FlipYawRate => {
+                self.yaw.flip_sign();
+                self.stand.flip();
+                self.corr.gyro_bias_rps = -self.corr.gyro_bias_rps;
+                if let Some((t, w)) = self.last_yaw {
+                    self.last_yaw = Some((t, -w));
+                }
+                if self.riss.is_some() {
+                    // The heading integrated with the wrong sign was held near the GNSS course
+                    // by the updates; let the filter re-learn it and the bias quickly.
+                    let p_az = self.ekf.p[(idx::AZ, idx::AZ)];
+                    self.ekf
+                        .reset_state_variance(idx::AZ, p_az.max(1f64.to_radians().powi(2)));
+                    let p_b = self.ekf.p[(idx::BZ, idx::BZ)];
+                    self.ekf.reset_state_variance(
+                        idx::BZ,
+                        p_b.max(self.cfg.init.gyro_bias_sigma_rps.powi(2) * 0.04),
+                    );
+                }
+            }
+            Action::FlipAccelLat => {
+                self.lat_sign = -self.lat_sign;
+                if let Some(v) = self.f_x.value.as_mut() {
+                    *v = -*v;
+                }
+            }
+            Action::SetAccelLonGravity(g) => self.accel_lon_gravity = g,
         }
     }
 
@@ -468,7 +622,7 @@ impl Navigator {
         while (n as f64) * period <= t {
             let course = fix.course_deg.unwrap_or(0.0).to_radians();
             let sp = fix.speed_mps.unwrap_or(0.0);
-            let sigma = self.gnss_sigmas(&fix).0;
+            let sigma = gnss_update::sigmas(&self.cfg.gnss, &fix).0;
             out.push(Solution {
                 t: n as f64 * period,
                 lat_deg: fix.lat_deg,
@@ -544,14 +698,7 @@ impl Navigator {
             return;
         }
         self.stats.imu_epochs += 1;
-        let u = RissInput {
-            yaw_rate_rps: w,
-            yaw_rate_prev_rps: w_prev,
-            f_x: self.f_x.get(),
-            f_y: self.f_y.get(),
-            v_od: self.odo.v_mps.unwrap_or(0.0),
-            a_od: self.odo.a_od(),
-        };
+        let u = self.riss_input(t, dt, w, w_prev);
         let prev = Stamped {
             t: t_prev,
             s: self.riss.as_ref().map(|r| r.state).unwrap_or_default(),
@@ -560,7 +707,16 @@ impl Navigator {
             r.step(dt, &u, &self.corr);
         }
         let cur_state = self.riss.as_ref().map(|r| r.state).unwrap_or_default();
+        self.omega_corr_rps = cur_state.yaw_rate_corr_rps;
         self.ekf.predict(&cur_state, dt);
+        if let Some(var) = self.stale_speed_var {
+            // The speed is a guess: its error integrates into position.
+            let rm_h = r_m(cur_state.lat_rad) + cur_state.height_m;
+            let rn_h = (r_n(cur_state.lat_rad) + cur_state.height_m) * cur_state.lat_rad.cos();
+            let q = var * dt * dt;
+            self.ekf.p[(idx::LAT, idx::LAT)] += q / (rm_h * rm_h);
+            self.ekf.p[(idx::LON, idx::LON)] += q / (rn_h * rn_h);
+        }
         // The magnetic error is Gauss–Markov: its estimate decays like the state would.
         self.mag_bias_rad *= (-dt / self.cfg.noise.mag_gm_tau_s).exp();
         let cur = Stamped { t, s: cur_state };
@@ -581,27 +737,60 @@ impl Navigator {
         self.emit(&prev, &cur, out);
     }
 
+    /// The mechanization inputs of one epoch, with stale streams replaced (see
+    /// `SensorConfig::input_timeout_s`) and pitch from the GNSS grade when the forward
+    /// accelerometer does not measure gravity.
+    fn riss_input(&mut self, t: f64, dt: f64, w: f64, w_prev: f64) -> RissInput {
+        let timeout = self.cfg.sensors.input_timeout_s;
+        self.stale_speed_var = None;
+        let v_od = match self.odo.speed_at(t, timeout) {
+            Some(v) => v,
+            None => {
+                self.stats.stale_speed_epochs += 1;
+                // A fresh GNSS speed (raw odometer scale, since the mechanization applies it).
+                let k = self.corr.odo_scale.max(0.5);
+                match self.gnss_speed.filter(|(tg, _)| t - tg <= 1.0) {
+                    Some((_, v)) => {
+                        self.stale_speed_var = Some(self.cfg.gnss.velocity_sigma_mps.powi(2));
+                        v / k
+                    }
+                    None => {
+                        self.stale_speed_var = Some(self.cfg.sensors.stale_speed_sigma_mps.powi(2));
+                        self.odo.v_mps.unwrap_or(0.0)
+                    }
+                }
+            }
+        };
+        let lat_fresh = t - self.t_accel.0 <= timeout;
+        let lon_fresh = t - self.t_accel.1 <= timeout;
+        if !(lat_fresh && lon_fresh) && dt > 0.0 {
+            self.stats.stale_accel_epochs += 1;
+        }
+        let pitch = (!self.accel_lon_gravity || !lon_fresh).then(|| self.grade.pitch_rad(t));
+        let v_corr = v_od * self.corr.odo_scale;
+        let w_corr = (w - self.corr.gyro_bias_rps) * self.corr.gyro_scale;
+        RissInput {
+            yaw_rate_rps: w,
+            yaw_rate_prev_rps: w_prev,
+            // A stale lateral accelerometer: assume a level car (f_x = −v·ω, roll 0).
+            f_x: if lat_fresh {
+                self.f_x.get()
+            } else {
+                -v_corr * w_corr
+            },
+            f_y: if lon_fresh { self.f_y.get() } else { 0.0 },
+            v_od,
+            a_od: self.odo.a_od(),
+            pitch_rad: pitch,
+        }
+    }
+
     fn track_standstill(&mut self, t: f64, w: f64) {
         let stopped = self
             .odo
             .v_mps
             .is_some_and(|v| v.abs() <= self.cfg.stops.speed_threshold_mps);
-        if stopped {
-            if self.stand.since.is_none() {
-                self.stand = Standstill {
-                    since: Some(t),
-                    last_update_t: t,
-                    t_first: t,
-                    ..Standstill::default()
-                };
-            }
-            self.stand.t_last = t;
-            self.stand.sum_w += w;
-            self.stand.sum_w2 += w * w;
-            self.stand.n += 1;
-        } else {
-            self.stand.since = None;
-        }
+        self.stand.sample(t, w, stopped);
     }
 
     fn stop_updates(&mut self, t: f64) {
@@ -631,9 +820,11 @@ impl Navigator {
             }
         }
         if st.zaru {
-            if let Some((mean, std)) = self.stand.mean_std() {
+            // Only the samples since the previous ZARU: each update is new information.
+            let q = self.yaw.quantization_rps();
+            if let Some((mean, sigma)) = self.stand.take_block(q, self.yaw.correlation_s()) {
                 let b_meas = mean - OMEGA_IE * s.lat_rad.sin();
-                let sigma = (std / (self.stand.n as f64).sqrt()).max(st.zaru_min_sigma_rps);
+                let sigma = sigma.max(st.zaru_min_sigma_rps);
                 let dz = SVector::<f64, 1>::new(self.corr.gyro_bias_rps - b_meas);
                 let mut h = SMatrix::<f64, 1, N>::zeros();
                 h[(0, idx::BZ)] = 1.0;
@@ -646,68 +837,34 @@ impl Navigator {
         }
     }
 
-    fn fix_valid(&self, fix: &GnssFix) -> bool {
-        let g = &self.cfg.gnss;
-        fix.quality > 0
-            && fix.mode >= FixMode::Fix2d
-            && fix.lat_deg.is_finite()
-            && fix.lon_deg.is_finite()
-            && fix.lat_deg.abs() <= 90.0
-            && fix.lon_deg.abs() <= 180.0
-            && fix.hdop.is_none_or(|h| h.is_finite() && h <= g.max_hdop)
-            && fix.sats.is_none_or(|n| n >= g.min_sats)
-    }
-
-    /// Horizontal and vertical 1-sigma of a fix: GST sigmas where present, else HDOP × UERE
-    /// scaled by fix quality.
-    fn gnss_sigmas(&self, fix: &GnssFix) -> (f64, f64, f64) {
-        let g = &self.cfg.gnss;
-        let pos = |v: Option<f64>| v.filter(|x| x.is_finite() && *x > 0.0);
-        let hdop_sigma = {
-            let hdop = pos(fix.hdop).unwrap_or(g.default_hdop);
-            match fix.quality {
-                4 => g.rtk_fixed_sigma_m,
-                5 => g.rtk_float_sigma_m,
-                2 | 9 => hdop * g.uere_m * g.dgps_factor,
-                _ => hdop * g.uere_m,
-            }
-        };
-        let s_n = pos(fix.sigma_lat_m)
-            .unwrap_or(hdop_sigma)
-            .max(g.min_sigma_m);
-        let s_e = pos(fix.sigma_lon_m)
-            .unwrap_or(hdop_sigma)
-            .max(g.min_sigma_m);
-        let s_h = pos(fix.sigma_alt_m)
-            .unwrap_or(g.vertical_factor * s_n.max(s_e))
-            .max(g.min_sigma_m);
-        (s_n, s_e, s_h)
-    }
-
-    /// GNSS ENU velocity (E, N) from speed and course, when meaningful.
-    fn gnss_velocity(&self, fix: &GnssFix) -> Option<(f64, f64)> {
-        let g = &self.cfg.gnss;
-        let sp = fix
-            .speed_mps
-            .filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
-        if sp < g.standstill_speed_mps {
-            return Some((0.0, 0.0));
+    /// Self-calibration and grade inputs of a valid fix at its bus time.
+    fn observe_fix(&mut self, t_meas: f64, fix: &GnssFix) {
+        let speed = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0);
+        if let Some(v) = speed {
+            self.gnss_speed = Some((t_meas, v));
         }
-        if sp < g.min_course_speed_mps {
-            return None;
+        let course = fix
+            .course_deg
+            .filter(|c| c.is_finite())
+            .map(f64::to_radians);
+        let h = gnss_update::height(fix);
+        self.selfcal
+            .observe_gnss(t_meas, course, speed.unwrap_or(0.0), h);
+        if let Some(h) = h {
+            self.grade.push_height(t_meas, h, self.selfcal.odo_distance_m());
         }
-        let c = fix.course_deg.filter(|c| c.is_finite())?.to_radians();
-        Some((sp * c.sin(), sp * c.cos()))
     }
 
-    /// The event-time epoch a fix refers to.
+    /// The bus-time epoch a fix refers to: its GNSS time tag plus the clock offset τ, or —
+    /// when the tag is not on the bus time base at all — the arrival time minus the configured
+    /// latency (τ then corrects that latency).
     fn fix_time(&self, t_event: f64, fix: &GnssFix) -> f64 {
         let g = &self.cfg.gnss;
-        let t_fix = fix.t_unix + g.time_offset_s;
+        let t_fix = self.clock.bus_time(fix.t_unix);
         if t_fix.is_finite() && (t_fix - t_event).abs() <= g.max_clock_skew_s {
-            t_fix.min(t_event)
+            t_fix
         } else {
-            t_event - g.latency_s
+            self.clock.bus_time(t_event - g.latency_s)
         }
     }
 
@@ -739,77 +896,37 @@ impl Navigator {
     }
 
     fn on_gnss(&mut self, t: f64, fix: &GnssFix) {
-        if !self.fix_valid(fix) {
+        if !gnss_update::fix_valid(&self.cfg.gnss, fix) {
             self.stats.gnss.rejected_invalid += 1;
             return;
         }
         self.last_fix = Some(fix.clone());
+        let t_meas = self.fix_time(t, fix);
+        self.observe_fix(t_meas, fix);
         if self.riss.is_none() {
             self.pending_fix = Some(fix.clone());
             return;
         }
-        let t_meas = self.fix_time(t, fix);
         let Some(s) = self.state_at(t_meas) else {
             self.stats.gnss.rejected_invalid += 1;
             return;
         };
-        let (s_n, s_e, s_h) = self.gnss_sigmas(fix);
-        let rm_h = r_m(s.lat_rad) + s.height_m;
-        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let height = fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite());
-        let (dh, var_h) = match (height, self.cfg.gnss.use_height) {
-            (Some(h), true) => (s.height_m - h, s_h * s_h),
-            _ => (0.0, 1e8),
-        };
-        let d_lat = s.lat_rad - fix.lat_deg.to_radians();
-        let d_lon = earth::wrap_pi(s.lon_rad - fix.lon_deg.to_radians());
-        let vel = if self.cfg.gnss.use_velocity {
-            self.gnss_velocity(fix)
-        } else {
-            None
-        };
-        let extended = self.cfg.model == ErrorModel::Extended;
-        let outcome = if let Some((ve, vn)) = vel {
-            let dz = SVector::<f64, 5>::new(d_lat, d_lon, dh, s.v_e - ve, s.v_n - vn);
-            let mut h = SMatrix::<f64, 5, N>::zeros();
-            h[(0, idx::LAT)] = 1.0;
-            h[(1, idx::LON)] = 1.0;
-            h[(2, idx::H)] = 1.0;
-            h[(3, idx::VE)] = 1.0;
-            h[(4, idx::VN)] = 1.0;
-            if extended {
-                h[(3, idx::AZ)] = s.v_n;
-                h[(4, idx::AZ)] = -s.v_e;
-                h[(3, idx::SCALE)] = s.v_e;
-                h[(4, idx::SCALE)] = s.v_n;
-            }
-            let sv = self.cfg.gnss.velocity_sigma_mps.powi(2);
-            let r = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::<f64, 5>::new(
-                (s_n / rm_h).powi(2),
-                (s_e / rn_h).powi(2),
-                var_h,
-                sv,
-                sv,
-            ));
-            self.ekf.update(&dz, &h, &r, self.gate_gnss[4])
-        } else {
-            let dz = SVector::<f64, 3>::new(d_lat, d_lon, dh);
-            let mut h = SMatrix::<f64, 3, N>::zeros();
-            h[(0, idx::LAT)] = 1.0;
-            h[(1, idx::LON)] = 1.0;
-            h[(2, idx::H)] = 1.0;
-            let r = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(
-                (s_n / rm_h).powi(2),
-                (s_e / rn_h).powi(2),
-                var_h,
-            ));
-            self.ekf.update(&dz, &h, &r, self.gate_gnss[2])
-        };
+        let g = &self.cfg.gnss;
+        let (s_n, s_e, s_h) = gnss_update::sigmas(g, fix);
+        let vel = gnss_update::velocity(g, fix).filter(|_| g.use_velocity);
+        let outcome = gnss_update::update(
+            &mut self.ekf,
+            g,
+            self.gates_gnss,
+            fix,
+            &s,
+            self.clock.estimating(),
+        );
         match outcome {
             UpdateOutcome::Accepted { .. } => {
                 self.stats.gnss.accepted += 1;
                 self.last_gnss_accept_t = Some(t);
-                self.feedback();
+                self.feedback_from(true);
             }
             UpdateOutcome::Rejected { .. } => {
                 self.stats.gnss.rejected_gate += 1;
@@ -977,7 +1094,12 @@ impl Navigator {
     /// Closed-loop feedback (spec §3.7): subtract the error estimate from the mechanization,
     /// fold the sensor-error states into the corrections, zero the error state.
     fn feedback(&mut self) {
+        self.feedback_from(false);
+    }
+
+    fn feedback_from(&mut self, gnss: bool) {
         let dx: StateVec = self.ekf.take_correction();
+        self.clock.feedback(dx[idx::TAU], gnss);
         let Some(r) = self.riss.as_mut() else {
             return;
         };
@@ -1060,7 +1182,7 @@ impl Navigator {
         }
         // Azimuth: GNSS course, else a dual-antenna heading, else a recent magnetic azimuth.
         let course = self
-            .gnss_velocity(&fix)
+            .gnss_velocity_of(&fix)
             .filter(|(e, n)| e.hypot(*n) >= ic.min_speed_mps)
             .map(|(e, n)| (e.atan2(n), ic.azimuth_sigma_deg.to_radians()));
         let heading = fix
@@ -1080,7 +1202,7 @@ impl Navigator {
             return;
         };
         let lat = fix.lat_deg.to_radians();
-        let (s_n, s_e, s_h) = self.gnss_sigmas(&fix);
+        let (s_n, s_e, s_h) = gnss_update::sigmas(&self.cfg.gnss, &fix);
 
         // Gyro bias: standstill estimate, else restored, else zero.
         let mut bias_sigma = ic.gyro_bias_sigma_rps;
@@ -1171,11 +1293,18 @@ impl Navigator {
             scale_sigma * scale_sigma,
             gyro_scale_sigma * gyro_scale_sigma,
             self.cfg.noise.mag_gm_sigma_rad.powi(2),
+            self.clock.initial_variance(),
         ];
         self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
         if !self.cfg.uses_mag() {
             self.ekf.freeze(idx::MAG);
         }
+        if !self.clock.estimating() {
+            self.ekf.freeze(idx::TAU);
+        }
+        self.ekf.noise.gyro_arw_rad_per_sqrt_s = self
+            .yaw
+            .effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
         self.mag_bias_rad = 0.0;
         self.history.clear();
         self.history.push_back(Stamped { t, s: riss.state });
@@ -1187,13 +1316,14 @@ impl Navigator {
 
     /// b_z = mean(ω_z) − ω_ie sin φ over the current or most recent standstill, with its σ.
     fn last_standstill_bias(&self, lat: f64) -> Option<(f64, f64)> {
-        let (mean, std) = self.stand.mean_std()?;
-        let long_enough = self.stand.t_last - self.stand.t_first >= self.cfg.init.min_standstill_s;
-        long_enough.then(|| {
-            (
-                mean - OMEGA_IE * lat.sin(),
-                std / (self.stand.n as f64).sqrt(),
-            )
-        })
+        let (mean, sigma) = self
+            .stand
+            .whole_mean(self.yaw.quantization_rps(), self.yaw.correlation_s())?;
+        (self.stand.duration_s() >= self.cfg.init.min_standstill_s)
+            .then(|| (mean - OMEGA_IE * lat.sin(), sigma))
+    }
+
+    fn gnss_velocity_of(&self, fix: &GnssFix) -> Option<(f64, f64)> {
+        gnss_update::velocity(&self.cfg.gnss, fix)
     }
 }

@@ -84,6 +84,9 @@ pub struct Odometer {
     pub t_last: f64,
     a_od: Lowpass,
     wheels_seen: bool,
+    /// −1 while the gear selector reports reverse: wheel speeds are magnitudes on most cars,
+    /// so without it a reversing car dead-reckons forwards.
+    direction: f64,
     /// Samples refused as non-finite / out of range.
     pub rejected: u64,
 }
@@ -96,8 +99,24 @@ impl Odometer {
             t_last: 0.0,
             a_od: Lowpass::new(tau_s),
             wheels_seen: false,
+            direction: 1.0,
             rejected: 0,
         }
+    }
+
+    /// The gear selector changed (true = reverse).
+    pub fn set_reverse(&mut self, reverse: bool) {
+        self.direction = if reverse { -1.0 } else { 1.0 };
+    }
+
+    pub fn reversing(&self) -> bool {
+        self.direction < 0.0
+    }
+
+    /// The speed at `t`, or `None` when the stream has been silent longer than `timeout_s`
+    /// (a stopped stream must not be held forever: the car may have stopped or sped up).
+    pub fn speed_at(&self, t: f64, timeout_s: f64) -> Option<f64> {
+        self.v_mps.filter(|_| t - self.t_last <= timeout_s)
     }
 
     /// Smoothed odometer acceleration a_od, m/s².
@@ -162,6 +181,7 @@ impl Odometer {
     }
 
     fn set(&mut self, t: f64, v: f64) {
+        let v = v * self.direction;
         if let Some(prev) = self.v_mps {
             let dt = t - self.t_last;
             if dt > 1e-4 && dt < 1.0 {
@@ -200,5 +220,18 @@ mod tests {
             o.push_vehicle_speed(t, 5.0 + 1.5 * t);
         }
         assert!((o.a_od() - 1.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn reverse_gear_gives_negative_speed_and_silence_times_out() {
+        let mut o = Odometer::new(OdometerSource::Auto, 0.3);
+        o.push_wheels(0.0, &[Some(2.0); 4]);
+        assert_eq!(o.v_mps, Some(2.0));
+        o.set_reverse(true);
+        o.push_wheels(0.02, &[Some(2.0); 4]);
+        assert_eq!(o.v_mps, Some(-2.0));
+        assert!(o.reversing());
+        assert_eq!(o.speed_at(0.3, 0.5), Some(-2.0));
+        assert_eq!(o.speed_at(0.6, 0.5), None);
     }
 }

@@ -84,6 +84,9 @@ pub struct RissInput {
     pub v_od: f64,
     /// Raw odometer-derived forward acceleration a_od (smoothed derivative), m/s².
     pub a_od: f64,
+    /// Pitch from elsewhere (GNSS grade) when the forward accelerometer does not measure
+    /// gravity; Eq. 2.5 is then not used.
+    pub pitch_rad: Option<f64>,
 }
 
 /// Sensor-error estimates fed back from the EKF (spec §3.7).
@@ -177,7 +180,10 @@ impl Riss {
         let g = gravity(prev.lat_rad, prev.height_m);
 
         // Attitude (Eqs. 2.5, 2.7).
-        s.pitch_rad = pitch_from_accel(u.f_y, a, g, self.cfg.max_tilt_rad);
+        s.pitch_rad = match u.pitch_rad {
+            Some(p) if p.is_finite() => p.clamp(-self.cfg.max_tilt_rad, self.cfg.max_tilt_rad),
+            _ => pitch_from_accel(u.f_y, a, g, self.cfg.max_tilt_rad),
+        };
         let omega_now = (u.yaw_rate_rps - c.gyro_bias_rps) * c.gyro_scale;
         s.roll_rad = roll_from_accel(
             u.f_x,

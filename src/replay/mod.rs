@@ -8,6 +8,7 @@
 mod conventions;
 mod merge;
 mod output;
+pub mod patch;
 
 use std::path::PathBuf;
 
@@ -20,7 +21,9 @@ pub use output::{write_solution_csv, write_solution_row, SOLUTION_CSV_HEADER};
 use crate::bus::candump::CandumpStats;
 use crate::gnss::nmea::NmeaStats;
 use crate::gnss::GnssFix;
-use crate::nav::{Event, Measurement, NavConfig, NavState, NavStats, Navigator, Solution};
+use crate::nav::{
+    CalibrationReport, Event, Measurement, NavConfig, NavState, NavStats, Navigator, Solution,
+};
 use crate::vehicle::{DecoderStats, VehicleDecoder, VehicleError, VehicleProfile};
 
 /// A GNSS outage window: GNSS fixes with `start_unix <= t < start_unix + duration_s` are dropped.
@@ -110,6 +113,10 @@ pub struct ReplaySummary {
     pub navigator: NavStats,
     pub solutions: u64,
     pub conventions: ConventionReport,
+    /// What the navigator learned: GNSS clock offset, corrected conventions, sensor errors.
+    pub calibration: CalibrationReport,
+    /// Profile changes the replay recommends (TOML lines), from `calibration`.
+    pub profile_patch: Vec<String>,
     /// Wall-clock seconds the replay took (the only non-deterministic field).
     pub run_time_s: f64,
     /// Time span of the input, seconds.
@@ -197,7 +204,10 @@ pub fn run_replay(
         }
     };
 
-    let mut nav = Navigator::new(input.nav.clone());
+    let mut nav_cfg = input.nav.clone();
+    // What the profile says about its sensors; the navigator checks it.
+    nav_cfg.sensors.accel_lon_gravity = input.profile.accel_lon_gravity();
+    let mut nav = Navigator::new(nav_cfg);
     if let Some(st) = &input.initial_state {
         nav.restore(st.clone());
     }
@@ -257,6 +267,8 @@ pub fn run_replay(
     // count as read; they are not fed so that no solution outlives the CAN data.
     progress(merger.total_bytes(), merger.total_bytes());
 
+    let calibration = nav.calibration();
+    let profile_patch = patch::recommend(&input.profile, &calibration);
     let summary = ReplaySummary {
         vehicle: input.profile.vehicle.name.clone(),
         system: input.nav.system.as_str().to_string(),
@@ -267,6 +279,8 @@ pub fn run_replay(
         navigator: nav.stats().clone(),
         solutions: solutions.len() as u64,
         conventions: conventions.report(),
+        calibration,
+        profile_patch,
         run_time_s: started.elapsed().as_secs_f64(),
         span_s: if t_last >= t_first {
             t_last - t_first

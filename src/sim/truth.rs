@@ -15,11 +15,20 @@ pub struct NavRow {
     pub lat_deg: f64,
     pub lon_deg: f64,
     pub height_m: f64,
+    /// Velocity and attitude columns are optional in files read (a position-only reference
+    /// such as comma2k19's): missing velocity and azimuth are derived from the positions
+    /// (see [`read_nav_csv`]), missing pitch and roll read 0.
+    #[serde(default = "nan")]
     pub vel_e_mps: f64,
+    #[serde(default = "nan")]
     pub vel_n_mps: f64,
+    #[serde(default = "nan")]
     pub vel_u_mps: f64,
+    #[serde(default = "nan")]
     pub azimuth_deg: f64,
+    #[serde(default)]
     pub pitch_deg: f64,
+    #[serde(default)]
     pub roll_deg: f64,
     #[serde(default)]
     pub h_std_m: Option<f64>,
@@ -27,6 +36,46 @@ pub struct NavRow {
     pub mode: Option<String>,
     #[serde(default)]
     pub system: Option<String>,
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// Central-difference velocity and course for rows that have none (position-only files).
+fn derive_missing_velocity(rows: &mut [NavRow]) {
+    let n = rows.len();
+    if n < 2 {
+        return;
+    }
+    for i in 0..n {
+        let r = &rows[i];
+        if r.vel_e_mps.is_finite() && r.vel_n_mps.is_finite() && r.azimuth_deg.is_finite() {
+            continue;
+        }
+        let (a, b) = (&rows[i.saturating_sub(1)], &rows[(i + 1).min(n - 1)]);
+        let dt = b.t_unix - a.t_unix;
+        let (de, dn) = super::geo::en_offset_m(a.lat_deg, a.lon_deg, a.height_m, b.lat_deg, b.lon_deg);
+        let (ve, vn, vu) = if dt > 0.0 {
+            (de / dt, dn / dt, (b.height_m - a.height_m) / dt)
+        } else {
+            (0.0, 0.0, 0.0)
+        };
+        let az = super::geo::wrap_360(ve.atan2(vn).to_degrees());
+        let r = &mut rows[i];
+        if !r.vel_e_mps.is_finite() {
+            r.vel_e_mps = ve;
+        }
+        if !r.vel_n_mps.is_finite() {
+            r.vel_n_mps = vn;
+        }
+        if !r.vel_u_mps.is_finite() {
+            r.vel_u_mps = vu;
+        }
+        if !r.azimuth_deg.is_finite() {
+            r.azimuth_deg = az;
+        }
+    }
 }
 
 pub const TRUTH_HEADER: &str =
@@ -83,6 +132,7 @@ pub fn read_nav_csv(path: &Path) -> Result<Vec<NavRow>, SimError> {
         }
         rows.push(r);
     }
+    derive_missing_velocity(&mut rows);
     Ok(rows)
 }
 

@@ -120,6 +120,10 @@ enum Route {
         slot: u16,
         lin: Lin,
     },
+    Gear {
+        lin: Lin,
+        reverse_values: Vec<i64>,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -345,6 +349,50 @@ impl VehicleDecoder {
                 Route::Compass {
                     lin,
                     is_true: c.is_true,
+                },
+            );
+        }
+        if let Some(g) = &p.gear {
+            let bus = self.bus_index(&g.bus)?;
+            let (m, lin) = self.lin(
+                bus,
+                &g.message,
+                &g.signal,
+                None,
+                Dimension::Unitless,
+                (1.0, 0.0),
+            )?;
+            let mut reverse_values = g.reverse_values.clone();
+            if let Some(name) = &g.reverse {
+                let sig = &self.buses[bus].dbc.messages()[m].signals()[lin.sig];
+                let found: Vec<i64> = sig
+                    .value_names()
+                    .iter()
+                    .filter(|(_, n)| n.eq_ignore_ascii_case(name))
+                    .map(|(v, _)| *v)
+                    .collect();
+                if found.is_empty() {
+                    return Err(VehicleError::Invalid(format!(
+                        "gear: {}.{} has no value named '{name}' in the DBC (use reverse_values)",
+                        g.message, g.signal
+                    )));
+                }
+                reverse_values.extend(found);
+            }
+            // Compare raw values: undo the DBC's factor/offset on the physical value.
+            let sig = &self.buses[bus].dbc.messages()[m].signals()[lin.sig];
+            let (factor, offset) = (sig.factor(), sig.offset());
+            let lin = Lin {
+                sig: lin.sig,
+                gain: 1.0 / if factor != 0.0 { factor } else { 1.0 },
+                offset: -offset / if factor != 0.0 { factor } else { 1.0 },
+            };
+            self.add_route(
+                bus,
+                m,
+                Route::Gear {
+                    lin,
+                    reverse_values,
                 },
             );
         }
@@ -589,6 +637,19 @@ impl VehicleDecoder {
                         Err(e) => error = Some(e),
                     }
                 }
+                Route::Gear {
+                    lin,
+                    reverse_values,
+                } => match lin.apply(msg, data) {
+                    Ok(Some(raw)) => produced.push(Event {
+                        t,
+                        m: Measurement::ReverseGear(
+                            reverse_values.contains(&(raw.round() as i64)),
+                        ),
+                    }),
+                    Ok(None) => {}
+                    Err(e) => error = Some(e),
+                },
                 Route::RadarScore { slot, lin } => match lin.apply(msg, data) {
                     Ok(Some(s)) => radar_scores.push((*slot, s)),
                     Ok(None) => {}
@@ -750,5 +811,6 @@ pub fn measurement_name(m: &Measurement) -> &'static str {
         Measurement::CompassHeading { .. } => "compass",
         Measurement::Radar(_) => "radar",
         Measurement::Gnss(_) => "gnss",
+        Measurement::ReverseGear(_) => "gear",
     }
 }

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 pub use decoder::{measurement_name, BusStats, DecoderStats, VehicleDecoder};
 pub use profile::{
-    si_factor, BusProfile, CompassMap, Dimension, MagnetometerMap, RadarMap, SignalMap,
+    si_factor, BusProfile, CompassMap, Dimension, GearMap, MagnetometerMap, RadarMap, SignalMap,
     VehicleInfo, VehicleProfile, WheelSpeedsMap, YawRateMap,
 };
 

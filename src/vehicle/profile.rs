@@ -31,6 +31,8 @@ pub struct VehicleProfile {
     pub magnetometer: Option<MagnetometerMap>,
     pub compass: Option<CompassMap>,
     pub radar: Option<RadarMap>,
+    /// Selected gear: gives the sign of the wheel speeds (which are magnitudes on most cars).
+    pub gear: Option<GearMap>,
     /// Directory the profile was read from; relative DBC paths resolve against it.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -79,6 +81,25 @@ pub struct SignalMap {
     pub scale: f64,
     #[serde(default)]
     pub offset: f64,
+    /// Accelerometers only: whether the signal is specific force (includes gravity, as a raw
+    /// MEMS sensor) or kinematic acceleration (gravity removed by the ECU, as Toyota's
+    /// ACCELEROMETER.ACCEL_X). Default true. With `false` pitch comes from the GNSS height rate,
+    /// never from this sensor.
+    pub gravity: Option<bool>,
+}
+
+/// The gear selector signal and which of its values mean reverse.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GearMap {
+    pub bus: String,
+    pub message: String,
+    pub signal: String,
+    /// The DBC value name (VAL_) of reverse, e.g. "R".
+    pub reverse: Option<String>,
+    /// Or the raw values that mean reverse.
+    #[serde(default)]
+    pub reverse_values: Vec<i64>,
 }
 
 /// Four wheel-speed signals of one message (any of them may be absent).
@@ -171,6 +192,15 @@ pub struct RadarMap {
 }
 
 impl VehicleProfile {
+    /// Whether the longitudinal accelerometer includes gravity (profile `accel_lon.gravity`,
+    /// default true).
+    pub fn accel_lon_gravity(&self) -> bool {
+        self.accel_lon
+            .as_ref()
+            .and_then(|a| a.gravity)
+            .unwrap_or(true)
+    }
+
     /// Reads and validates a profile file.
     pub fn from_file(path: &Path) -> Result<Self, VehicleError> {
         let text = std::fs::read_to_string(path).map_err(|source| VehicleError::Io {
@@ -241,6 +271,11 @@ impl VehicleProfile {
         if let Some(c) = &self.compass {
             refs.push(("compass", &c.signal));
         }
+        for (what, s) in &refs {
+            if s.gravity.is_some() && !what.starts_with("accel_") {
+                return bad(format!("{what}: `gravity` only applies to accel_lon / accel_lat"));
+            }
+        }
         for (what, s) in refs {
             if !has_bus(&s.bus) {
                 return bad(format!(
@@ -289,6 +324,14 @@ impl VehicleProfile {
                             .into(),
                     )
                 }
+            }
+        }
+        if let Some(g) = &self.gear {
+            if !has_bus(&g.bus) {
+                return bad(format!("gear: bus '{}' is not declared in [[bus]]", g.bus));
+            }
+            if g.reverse.is_none() && g.reverse_values.is_empty() {
+                return bad("gear: give `reverse` (a VAL_ name) or `reverse_values`".into());
             }
         }
         if self.wheel_speeds.is_none() && self.vehicle_speed.is_none() {

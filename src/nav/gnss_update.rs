@@ -1,0 +1,147 @@
+//! The GNSS measurement of the EKF (spec §3.5 (a), §8 #41): fix validity, the position and
+//! velocity sigmas (GST, else HDOP × UERE by fix quality), the ENU velocity from speed and
+//! course, and the gated position(+velocity) update including the clock-offset column
+//! ([`super::clock_offset`]).
+//!
+//! The navigator decides *when* a fix is used and at which mechanized state it is compared; this
+//! module owns *what* the measurement is.
+
+use nalgebra::{SMatrix, SVector};
+
+use super::clock_offset::ClockOffset;
+use super::config::GnssConfig;
+use super::earth::{self, r_m, r_n};
+use super::ekf::{idx, Ekf, ErrorModel, UpdateOutcome, N};
+use super::riss::RissState;
+use crate::gnss::{FixMode, GnssFix};
+
+/// Whether a fix may be used at all (fix quality, HDOP, satellites, finite coordinates).
+pub fn fix_valid(g: &GnssConfig, fix: &GnssFix) -> bool {
+    fix.quality > 0
+        && fix.mode >= FixMode::Fix2d
+        && fix.lat_deg.is_finite()
+        && fix.lon_deg.is_finite()
+        && fix.lat_deg.abs() <= 90.0
+        && fix.lon_deg.abs() <= 180.0
+        && fix.hdop.is_none_or(|h| h.is_finite() && h <= g.max_hdop)
+        && fix.sats.is_none_or(|n| n >= g.min_sats)
+}
+
+/// North, east and vertical 1-sigma of a fix: GST sigmas where present, else HDOP × UERE
+/// scaled by fix quality.
+pub fn sigmas(g: &GnssConfig, fix: &GnssFix) -> (f64, f64, f64) {
+    let pos = |v: Option<f64>| v.filter(|x| x.is_finite() && *x > 0.0);
+    let hdop_sigma = {
+        let hdop = pos(fix.hdop).unwrap_or(g.default_hdop);
+        match fix.quality {
+            4 => g.rtk_fixed_sigma_m,
+            5 => g.rtk_float_sigma_m,
+            2 | 9 => hdop * g.uere_m * g.dgps_factor,
+            _ => hdop * g.uere_m,
+        }
+    };
+    let s_n = pos(fix.sigma_lat_m)
+        .unwrap_or(hdop_sigma)
+        .max(g.min_sigma_m);
+    let s_e = pos(fix.sigma_lon_m)
+        .unwrap_or(hdop_sigma)
+        .max(g.min_sigma_m);
+    let s_h = pos(fix.sigma_alt_m)
+        .unwrap_or(g.vertical_factor * s_n.max(s_e))
+        .max(g.min_sigma_m);
+    (s_n, s_e, s_h)
+}
+
+/// GNSS ENU velocity (E, N) from speed and course, when meaningful.
+pub fn velocity(g: &GnssConfig, fix: &GnssFix) -> Option<(f64, f64)> {
+    let sp = fix
+        .speed_mps
+        .filter(|v| v.is_finite() && *v >= 0.0 && *v < 150.0)?;
+    if sp < g.standstill_speed_mps {
+        return Some((0.0, 0.0));
+    }
+    if sp < g.min_course_speed_mps {
+        return None;
+    }
+    let c = fix.course_deg.filter(|c| c.is_finite())?.to_radians();
+    Some((sp * c.sin(), sp * c.cos()))
+}
+
+/// The fix's height (ellipsoidal, else MSL).
+pub fn height(fix: &GnssFix) -> Option<f64> {
+    fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite())
+}
+
+/// Chi-square gates for 3 and 5 rows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gates {
+    pub pos3: f64,
+    pub posvel5: f64,
+}
+
+/// One gated GNSS update against the mechanized state `s` at the fix's epoch.
+///
+/// `estimate_tau` adds the clock-offset column to the position rows.
+pub fn update(
+    ekf: &mut Ekf,
+    g: &GnssConfig,
+    gates: Gates,
+    fix: &GnssFix,
+    s: &RissState,
+    estimate_tau: bool,
+) -> UpdateOutcome {
+    let (s_n, s_e, s_h) = sigmas(g, fix);
+    let rm_h = r_m(s.lat_rad) + s.height_m;
+    let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+    let (dh, var_h) = match (height(fix), g.use_height) {
+        (Some(h), true) => (s.height_m - h, s_h * s_h),
+        _ => (0.0, 1e8),
+    };
+    let d_lat = s.lat_rad - fix.lat_deg.to_radians();
+    let d_lon = earth::wrap_pi(s.lon_rad - fix.lon_deg.to_radians());
+    let vel = if g.use_velocity {
+        velocity(g, fix)
+    } else {
+        None
+    };
+    let tau = estimate_tau.then(|| ClockOffset::position_jacobian(s));
+    let mut pos_rows = SMatrix::<f64, 3, N>::zeros();
+    pos_rows[(0, idx::LAT)] = 1.0;
+    pos_rows[(1, idx::LON)] = 1.0;
+    pos_rows[(2, idx::H)] = 1.0;
+    if let Some(j) = tau {
+        for (r, v) in j.iter().enumerate() {
+            pos_rows[(r, idx::TAU)] = *v;
+        }
+    }
+    if let Some((ve, vn)) = vel {
+        let dz = SVector::<f64, 5>::new(d_lat, d_lon, dh, s.v_e - ve, s.v_n - vn);
+        let mut h = SMatrix::<f64, 5, N>::zeros();
+        h.fixed_rows_mut::<3>(0).copy_from(&pos_rows);
+        h[(3, idx::VE)] = 1.0;
+        h[(4, idx::VN)] = 1.0;
+        if ekf.model == ErrorModel::Extended {
+            h[(3, idx::AZ)] = s.v_n;
+            h[(4, idx::AZ)] = -s.v_e;
+            h[(3, idx::SCALE)] = s.v_e;
+            h[(4, idx::SCALE)] = s.v_n;
+        }
+        let sv = g.velocity_sigma_mps.powi(2);
+        let r = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::<f64, 5>::new(
+            (s_n / rm_h).powi(2),
+            (s_e / rn_h).powi(2),
+            var_h,
+            sv,
+            sv,
+        ));
+        ekf.update(&dz, &h, &r, gates.posvel5)
+    } else {
+        let dz = SVector::<f64, 3>::new(d_lat, d_lon, dh);
+        let r = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(
+            (s_n / rm_h).powi(2),
+            (s_e / rn_h).powi(2),
+            var_h,
+        ));
+        ekf.update(&dz, &pos_rows, &r, gates.pos3)
+    }
+}
