@@ -187,11 +187,11 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
     }
     let c = &s.calibration;
     eprintln!(
-        "GNSS clock offset: {:+.1} ms ± {:.1} ms ({:?}, {} updates)",
+        "GNSS clock offset: {:+.1} ms ± {:.1} ms ({:?}, {} fix pairs)",
         c.clock_offset.offset_s * 1e3,
         c.clock_offset.sigma_s * 1e3,
         c.clock_offset.source,
-        c.clock_offset.updates
+        c.clock_offset.pairs
     );
     for w in &c.conventions.warnings {
         eprintln!("warning: {w}");

@@ -5,58 +5,118 @@
 //! Loggers and gateways stamp CAN frames with the host clock. When that clock is disciplined by
 //! the NMEA stream (as on the comma2k19 logger), it runs behind GNSS time by the receiver's output
 //! latency, typically 50–150 ms; a mis-set clock can be any value. At 20 m/s 85 ms is 1.7 m of
-//! along-track error on every fix, which no position noise model absorbs honestly.
+//! along-track error on every fix.
 //!
-//! τ is estimated online as an error state of the EKF (`idx::TAU`, a random constant with a
-//! small random walk). A fix compared with the mechanization at `t_fix + τ̂` has the innovation
-//! `v·δτ + δp`, so the position rows carry `H = v` (ENU, in the filter's angular units): a
-//! constant position error and an odometer scale error look different from `v(t)·δτ` as soon
-//! as the speed changes. Only the position rows observe τ: a receiver's Doppler velocity has its
-//! own, different latency (measured on the RAV4 drive: −140 ms for speed vs −85 ms for
-//! position), and using it would bias τ toward the velocity latency.
+//! **Estimator.** A robust, continuously re-solved regression of GNSS displacements against the
+//! odometer: for fixes i, j about [`BASELINE_S`] apart, the distance between the two fixes is
+//! `d_ij = k·(S(t_j + τ) − S(t_i + τ))`, with S the odometer distance on the bus clock and k its
+//! scale. Linearized at the current τ₀, `d_ij = k·ΔS_ij + k·δτ·Δv_ij`, two unknowns (k, k·δτ)
+//! solved by least squares over the pairs of the last [`WINDOW_S`] (exponentially weighted, so
+//! the estimate follows a drifting clock), re-linearized and iterated, with residuals beyond 4
+//! robust σ dropped. τ is observable whenever the speed changes (Δv ≠ 0); on a constant-speed
+//! road the estimate keeps its previous value and its σ says so.
 //!
-//! The estimate is seeded from the persisted state when present, otherwise from the configured
-//! `gnss.time_offset_s`; with `gnss.estimate_time_offset = false` the configured value is used
-//! as is.
+//! Why not an EKF state: a τ column on the GNSS position rows (H = v) was tried first; the
+//! filter cannot separate `v·δτ` from its own along-track position and odometer-scale errors
+//! with the receiver's nominal 2.5 m σ, and on the RAV4 drive it settled at −45 ms (σ 39 ms)
+//! against the −85 ms that aligns the fixes with truth. Displacements over 2 s cancel the
+//! receiver's slowly varying absolute error, which is what makes τ visible: the regression finds
+//! −8x ms on the same drive.
+//!
+//! The applied offset combines the estimate with its seed by inverse variance: the persisted
+//! estimate when present, otherwise the configured `gnss.time_offset_s` with
+//! `gnss.time_offset_sigma_s`. It reports `estimated` once the estimate's own σ is below
+//! [`APPLY_SIGMA_S`]. With `gnss.estimate_time_offset = false` the configured value is used as
+//! is.
+
+use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
 use super::config::GnssConfig;
 use super::earth::{r_m, r_n};
-use super::riss::RissState;
+
+/// Time between the two fixes of a pair, s.
+pub const BASELINE_S: f64 = 2.0;
+/// Weighting time constant of the pairs, s (pairs older than 3× this are dropped).
+pub const WINDOW_S: f64 = 60.0;
+/// The offset counts as estimated (not seeded) once the estimate's 1-sigma is below this, s.
+pub const APPLY_SIGMA_S: f64 = 0.03;
+/// Below this speed a pair carries no reliable distance (GNSS wander at a standstill), m/s.
+const MIN_SPEED_MPS: f64 = 3.0;
+/// The regression is re-solved this often, s.
+const SOLVE_EVERY_S: f64 = 1.0;
 
 /// Where the current offset came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum OffsetSource {
-    /// `gnss.time_offset_s`, held fixed.
+    /// `gnss.time_offset_s`, held fixed (estimation off).
     Configured,
-    /// Estimated online, started from the configured value.
+    /// Estimation on, not yet converged: the configured value is in use.
+    ConfiguredPending,
+    /// Estimation on, not yet converged: the persisted value is in use.
+    PersistedPending,
+    /// Estimated from this run's data.
     Estimated,
-    /// Estimated online, started from a persisted estimate.
-    EstimatedFromState,
 }
 
 /// What `summary.json`, `nav_state.json` and `/metrics` report.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ClockOffsetReport {
-    /// τ: bus time − GNSS time tag of a fix, s.
+    /// τ in use: bus time − GNSS time tag of a fix, s.
     pub offset_s: f64,
-    /// 1-sigma of the estimate, s (the configured σ when held fixed).
+    /// 1-sigma of τ, s.
     pub sigma_s: f64,
     pub source: OffsetSource,
-    /// Fixes that contributed (accepted GNSS position updates while estimating).
-    pub updates: u64,
+    /// The latest solution of the estimator even before it is applied, s.
+    pub estimate_s: Option<f64>,
+    pub estimate_sigma_s: Option<f64>,
+    /// Odometer scale the regression found alongside (GNSS distance / odometer distance).
+    pub odo_scale: Option<f64>,
+    /// Fix pairs in the current solution.
+    pub pairs: usize,
 }
 
-/// The offset and its bookkeeping; its uncertainty lives in the EKF.
+/// Two fixes about one baseline apart, waiting for the odometer to cover them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pending {
+    t_i: f64,
+    t_j: f64,
+    d_m: f64,
+}
+
+/// A pair with its odometer distance and speed change, computed at τ = `tau`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pair {
+    t_j: f64,
+    d: f64,
+    ds: f64,
+    dv: f64,
+    tau: f64,
+}
+
+/// The offset and its estimator.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClockOffset {
     offset_s: f64,
-    initial_sigma_s: f64,
+    sigma_s: f64,
+    /// Prior (τ, σ): configured or persisted.
+    seed: (f64, f64),
     max_abs_s: f64,
     source: OffsetSource,
-    updates: u64,
+    /// (bus time, odometer distance, speed), raw odometer scale.
+    odo: VecDeque<(f64, f64, f64)>,
+    /// (GNSS time tag, east, north) in a local frame at the first fix.
+    fixes: VecDeque<(f64, f64, f64)>,
+    origin: Option<(f64, f64, f64, f64)>,
+    pending: VecDeque<Pending>,
+    pairs: VecDeque<Pair>,
+    last_solve_t: f64,
+    estimate: Option<(f64, f64, f64)>,
+    n_used: usize,
+    /// Change of the applied offset not yet taken by the navigator, s.
+    applied_change_s: f64,
 }
 
 impl ClockOffset {
@@ -68,14 +128,23 @@ impl ClockOffset {
         };
         ClockOffset {
             offset_s,
-            initial_sigma_s: cfg.time_offset_sigma_s,
+            sigma_s: cfg.time_offset_sigma_s,
+            seed: (offset_s, cfg.time_offset_sigma_s.max(1e-3)),
             max_abs_s: cfg.max_time_offset_s,
             source: if cfg.estimate_time_offset {
-                OffsetSource::Estimated
+                OffsetSource::ConfiguredPending
             } else {
                 OffsetSource::Configured
             },
-            updates: 0,
+            odo: VecDeque::new(),
+            fixes: VecDeque::new(),
+            origin: None,
+            pending: VecDeque::new(),
+            pairs: VecDeque::new(),
+            last_solve_t: f64::NEG_INFINITY,
+            estimate: None,
+            n_used: 0,
+            applied_change_s: 0.0,
         }
     }
 
@@ -85,17 +154,17 @@ impl ClockOffset {
 
     /// Seed from a persisted estimate (ignored when the offset is configured, or implausible).
     pub fn seed(&mut self, offset_s: Option<f64>, sigma_s: Option<f64>) {
-        if !self.estimating() {
+        if !self.estimating() || self.source == OffsetSource::Estimated {
             return;
         }
         if let Some(o) = offset_s.filter(|o| o.is_finite() && o.abs() <= self.max_abs_s) {
             self.offset_s = o;
-            self.source = OffsetSource::EstimatedFromState;
+            self.source = OffsetSource::PersistedPending;
             if let Some(s) = sigma_s.filter(|s| s.is_finite() && *s > 0.0) {
-                // A restart may come with a different logger or receiver load: never trust a
-                // persisted value to better than 5 ms.
-                self.initial_sigma_s = s.max(0.005).min(self.initial_sigma_s);
+                // A restart may come with another logger load: never better than 5 ms.
+                self.sigma_s = s.max(0.005);
             }
+            self.seed = (o, self.sigma_s);
         }
     }
 
@@ -103,99 +172,229 @@ impl ClockOffset {
         self.offset_s
     }
 
-    /// Initial variance of the EKF state (0 when the offset is held fixed).
-    pub fn initial_variance(&self) -> f64 {
-        if self.estimating() {
-            self.initial_sigma_s * self.initial_sigma_s
-        } else {
-            0.0
-        }
+    pub fn sigma_s(&self) -> f64 {
+        self.sigma_s
     }
 
-    /// Bus time of a fix tagged `t_tag` (GNSS time or the fallback base).
+    /// Bus time of a fix tagged `t_tag`.
     pub fn bus_time(&self, t_tag: f64) -> f64 {
         t_tag + self.offset_s
     }
 
-    /// ∂δz/∂δτ of the (lat, lon, h) rows of a GNSS position update at state `s`.
-    pub fn position_jacobian(s: &RissState) -> [f64; 3] {
-        let rm_h = r_m(s.lat_rad) + s.height_m;
-        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        [s.v_n / rm_h, s.v_e / rn_h, s.v_u]
-    }
-
-    /// Closed-loop feedback of the δτ estimate (τ ← τ − δτ̂), bounded to the plausible range.
-    pub fn feedback(&mut self, d_tau_s: f64, from_gnss: bool) {
-        if !self.estimating() || !d_tau_s.is_finite() {
+    /// An odometer speed sample (raw scale) at bus time `t`.
+    pub fn push_speed(&mut self, t: f64, v_mps: f64) {
+        if !self.estimating() || !(t.is_finite() && v_mps.is_finite()) {
             return;
         }
-        self.offset_s = (self.offset_s - d_tau_s).clamp(-self.max_abs_s, self.max_abs_s);
-        if from_gnss {
-            self.updates += 1;
+        let s = match self.odo.back() {
+            Some(&(tp, sp, vp)) if t > tp => {
+                let dt = t - tp;
+                if dt > 0.5 {
+                    // A gap: distance across it is unknown; start a new run.
+                    self.odo.clear();
+                    0.0
+                } else {
+                    sp + 0.5 * (v_mps + vp) * dt
+                }
+            }
+            Some(_) => return,
+            None => 0.0,
+        };
+        self.odo.push_back((t, s, v_mps));
+        self.materialize();
+        let keep = BASELINE_S + self.max_abs_s + 3.0;
+        while self.odo.front().is_some_and(|&(t0, _, _)| t - t0 > keep) {
+            self.odo.pop_front();
         }
     }
 
-    pub fn report(&self, sigma_s: Option<f64>) -> ClockOffsetReport {
+    /// A valid fix (GNSS time tag, position).
+    pub fn push_fix(&mut self, t_tag: f64, lat_deg: f64, lon_deg: f64) {
+        if !self.estimating() || !(t_tag.is_finite() && lat_deg.is_finite() && lon_deg.is_finite())
+        {
+            return;
+        }
+        let (lat0, lon0, kn, ke) = *self.origin.get_or_insert_with(|| {
+            let lat = lat_deg.to_radians();
+            (lat_deg, lon_deg, r_m(lat), r_n(lat) * lat.cos())
+        });
+        let n = (lat_deg - lat0).to_radians() * kn;
+        let e = (lon_deg - lon0).to_radians() * ke;
+        if self.fixes.back().is_some_and(|&(tp, _, _)| t_tag <= tp) {
+            return;
+        }
+        // Pair with the fix closest to one baseline earlier.
+        let target = t_tag - BASELINE_S;
+        if let Some(&(ti, ei, ni)) = self
+            .fixes
+            .iter()
+            .min_by(|a, b| (a.0 - target).abs().total_cmp(&(b.0 - target).abs()))
+        {
+            if (ti - target).abs() < 0.25 * BASELINE_S {
+                self.pending.push_back(Pending {
+                    t_i: ti,
+                    t_j: t_tag,
+                    d_m: (e - ei).hypot(n - ni),
+                });
+                self.materialize();
+            }
+        }
+        self.fixes.push_back((t_tag, e, n));
+        while self
+            .fixes
+            .front()
+            .is_some_and(|&(t0, _, _)| t_tag - t0 > 2.0 * BASELINE_S)
+        {
+            self.fixes.pop_front();
+        }
+        while self
+            .pairs
+            .front()
+            .is_some_and(|p| t_tag - p.t_j > 3.0 * WINDOW_S)
+        {
+            self.pairs.pop_front();
+        }
+        if t_tag - self.last_solve_t >= SOLVE_EVERY_S {
+            self.last_solve_t = t_tag;
+            self.solve(t_tag);
+        }
+    }
+
+    /// Odometer distance and speed at bus time `t`, interpolated (None outside the buffer).
+    fn odo_at(&self, t: f64) -> Option<(f64, f64)> {
+        let i = self.odo.partition_point(|&(ts, _, _)| ts < t);
+        if i == 0 || i >= self.odo.len() {
+            return None;
+        }
+        let (ta, sa, va) = self.odo[i - 1];
+        let (tb, sb, vb) = self.odo[i];
+        let w = (t - ta) / (tb - ta);
+        Some((sa + w * (sb - sa), va + w * (vb - va)))
+    }
+
+    /// Turn pending pairs into rows once the odometer covers their bus times.
+    fn materialize(&mut self) {
+        let tau0 = self.estimate.map(|e| e.0).unwrap_or(self.offset_s);
+        let Some(&(t_last, _, _)) = self.odo.back() else {
+            return;
+        };
+        while let Some(p) = self.pending.front().copied() {
+            if p.t_j + tau0 > t_last {
+                break;
+            }
+            self.pending.pop_front();
+            let (Some((si, vi)), Some((sj, vj))) =
+                (self.odo_at(p.t_i + tau0), self.odo_at(p.t_j + tau0))
+            else {
+                continue;
+            };
+            if vi.min(vj) > MIN_SPEED_MPS {
+                self.pairs.push_back(Pair {
+                    t_j: p.t_j,
+                    d: p.d_m,
+                    ds: sj - si,
+                    dv: vj - vi,
+                    tau: tau0,
+                });
+            }
+        }
+    }
+
+    fn solve(&mut self, t_now: f64) {
+        let mut tau0 = self.estimate.map(|e| e.0).unwrap_or(self.offset_s);
+        let rows: Vec<(Pair, f64)> = self
+            .pairs
+            .iter()
+            .map(|p| (*p, (-(t_now - p.t_j) / WINDOW_S).exp()))
+            .collect();
+        if rows.len() < 20 {
+            return;
+        }
+        let mut keep = vec![true; rows.len()];
+        let mut result = None;
+        for _ in 0..3 {
+            let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for ((r, w), k) in rows.iter().zip(&keep) {
+                if !*k {
+                    continue;
+                }
+                // Re-linearize the stored pair at τ₀: ΔS(τ₀) = ΔS(τ_r) + Δv·(τ₀ − τ_r).
+                let ds = r.ds + r.dv * (tau0 - r.tau);
+                a11 += w * ds * ds;
+                a12 += w * ds * r.dv;
+                a22 += w * r.dv * r.dv;
+                b1 += w * ds * r.d;
+                b2 += w * r.dv * r.d;
+            }
+            let det = a11 * a22 - a12 * a12;
+            if !(det.is_finite() && det > 0.0 && a11 > 0.0) {
+                return;
+            }
+            let k = (a22 * b1 - a12 * b2) / det;
+            let c = (a11 * b2 - a12 * b1) / det;
+            if !(k.is_finite() && c.is_finite() && k > 0.5 && k < 1.5) {
+                return;
+            }
+            // Residuals, robust σ, outliers out.
+            let mut res: Vec<f64> = rows
+                .iter()
+                .map(|(r, _)| {
+                    let ds = r.ds + r.dv * (tau0 - r.tau);
+                    r.d - k * ds - c * r.dv
+                })
+                .collect();
+            let mut abs: Vec<f64> = res.iter().map(|x| x.abs()).collect();
+            abs.sort_by(f64::total_cmp);
+            let sigma = (1.4826 * abs[abs.len() / 2]).max(0.01);
+            for (kp, r) in keep.iter_mut().zip(res.iter_mut()) {
+                *kp = r.abs() <= 4.0 * sigma;
+            }
+            // Successive 10 Hz pairs overlap by most of their baseline, so their errors are
+            // correlated: the formal σ is inflated as if only one pair per 0.4 s were
+            // independent (measured: that makes σ match the scatter of the running estimate on
+            // the RAV4 drive, ≈ 10 ms).
+            let n_eff_factor = (BASELINE_S / 0.4).sqrt();
+            let var_c = sigma * sigma * a11 / det * n_eff_factor * n_eff_factor;
+            let n_used = keep.iter().filter(|k| **k).count();
+            tau0 = (tau0 + c / k).clamp(-self.max_abs_s, self.max_abs_s);
+            result = Some((tau0, var_c.max(0.0).sqrt() / k, k, n_used));
+        }
+        if let Some((tau, sig, k, n)) = result {
+            if std::env::var("CANAV_DEBUG_CLOCK").is_ok() {
+                eprintln!("clock t={t_now:.1} tau={tau:.4} sig={sig:.4} k={k:.5} n={n}");
+            }
+            self.estimate = Some((tau, sig, k));
+            self.n_used = n;
+            // The seed (configured or persisted) is a prior: combine by inverse variance, so a
+            // weak early estimate moves the offset only part of the way.
+            let (t0, s0) = self.seed;
+            let (w0, w1) = (1.0 / (s0 * s0), 1.0 / (sig * sig).max(1e-12));
+            let fused = (t0 * w0 + tau * w1) / (w0 + w1);
+            let fused_sigma = (1.0 / (w0 + w1)).sqrt();
+            self.applied_change_s += fused.clamp(-self.max_abs_s, self.max_abs_s) - self.offset_s;
+            self.offset_s = fused.clamp(-self.max_abs_s, self.max_abs_s);
+            self.sigma_s = fused_sigma;
+            if sig < APPLY_SIGMA_S {
+                self.source = OffsetSource::Estimated;
+            }
+        }
+    }
+
+    /// How much the applied offset has moved since the last call (new − old), s: the
+    /// navigator's position was fitted to fixes placed at the old times.
+    pub fn take_applied_change_s(&mut self) -> f64 {
+        std::mem::take(&mut self.applied_change_s)
+    }
+
+    pub fn report(&self) -> ClockOffsetReport {
         ClockOffsetReport {
             offset_s: self.offset_s,
-            sigma_s: sigma_s.unwrap_or(self.initial_sigma_s),
+            sigma_s: self.sigma_s,
             source: self.source,
-            updates: self.updates,
+            estimate_s: self.estimate.map(|e| e.0),
+            estimate_sigma_s: self.estimate.map(|e| e.1),
+            odo_scale: self.estimate.map(|e| e.2),
+            pairs: self.n_used,
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn configured_offset_is_held_and_not_seeded() {
-        let cfg = GnssConfig {
-            time_offset_s: -0.08,
-            estimate_time_offset: false,
-            ..GnssConfig::default()
-        };
-        let mut c = ClockOffset::new(&cfg);
-        c.seed(Some(0.2), Some(0.01));
-        c.feedback(0.05, true);
-        assert_eq!(c.offset_s(), -0.08);
-        assert_eq!(c.initial_variance(), 0.0);
-        assert_eq!(c.bus_time(100.0), 100.0 - 0.08);
-    }
-
-    #[test]
-    fn estimate_is_seeded_corrected_and_bounded() {
-        let cfg = GnssConfig::default();
-        let mut c = ClockOffset::new(&cfg);
-        c.seed(Some(-0.09), Some(0.002));
-        assert_eq!(c.report(None).source, OffsetSource::EstimatedFromState);
-        assert!((c.initial_variance() - 0.005f64.powi(2)).abs() < 1e-12);
-        // δτ = τ_est − τ_true = +0.01 → τ decreases.
-        c.feedback(0.01, true);
-        assert!((c.offset_s() + 0.10).abs() < 1e-12);
-        c.feedback(-10.0, true);
-        assert_eq!(c.offset_s(), cfg.max_time_offset_s);
-        // An implausible persisted value is ignored.
-        let mut d = ClockOffset::new(&cfg);
-        d.seed(Some(7.0), None);
-        assert_eq!(d.report(None).source, OffsetSource::Estimated);
-    }
-
-    #[test]
-    fn jacobian_is_the_velocity_in_filter_units() {
-        let s = RissState {
-            lat_rad: 0.6,
-            v_e: 3.0,
-            v_n: 4.0,
-            v_u: 0.5,
-            ..RissState::default()
-        };
-        let j = ClockOffset::position_jacobian(&s);
-        let rm = r_m(0.6);
-        let rn = r_n(0.6) * 0.6f64.cos();
-        assert!((j[0] * rm - 4.0).abs() < 1e-9);
-        assert!((j[1] * rn - 3.0).abs() < 1e-9);
-        assert_eq!(j[2], 0.5);
     }
 }

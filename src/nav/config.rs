@@ -50,7 +50,8 @@ pub struct GnssConfig {
     /// value of the online estimate, or the fixed value when `estimate_time_offset` is false
     /// (see [`super::clock_offset`]).
     pub time_offset_s: f64,
-    /// Estimate τ online (an EKF state observed by the GNSS position rows).
+    /// Estimate τ online (GNSS displacements against odometer distance, see
+    /// [`super::clock_offset`]).
     pub estimate_time_offset: bool,
     /// Initial 1-sigma of τ, s.
     pub time_offset_sigma_s: f64,
@@ -374,10 +375,7 @@ impl NavConfig {
                 self.gnss.time_offset_s,
             ));
         }
-        nonneg(
-            "noise.time_offset_rw_s_per_sqrt_s",
-            self.noise.time_offset_rw_s_per_sqrt_s,
-        )?;
+
         prob("gnss.gate_prob", self.gnss.gate_prob)?;
         prob("mag_gate_prob", self.mag_gate_prob)?;
         prob("position_gate_prob", self.position_gate_prob)?;

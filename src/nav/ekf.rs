@@ -33,7 +33,7 @@ use super::earth::{r_m, r_n, OMEGA_IE};
 use super::riss::RissState;
 
 /// Number of error states in the shared layout.
-pub const N: usize = 13;
+pub const N: usize = 12;
 pub type StateVec = SVector<f64, N>;
 pub type StateMat = SMatrix<f64, N, N>;
 
@@ -53,9 +53,6 @@ pub mod idx {
     pub const GSCALE: usize = 10;
     /// Slowly varying magnetic-azimuth error (Gauss–Markov), a measurement-error state.
     pub const MAG: usize = 11;
-    /// Error of the GNSS time offset (bus clock − GNSS time tag, see
-    /// [`crate::nav::clock_offset`]): δτ = τ_est − τ_true, a random constant with a tiny walk.
-    pub const TAU: usize = 12;
 }
 
 /// Which error model the filter runs.
@@ -100,9 +97,6 @@ pub struct ProcessNoise {
     /// trusts it less over 10 min (14.5 m vs 4.5 m RMSE), so it is off by default.
     pub mag_gm_sigma_rad: f64,
     pub mag_gm_tau_s: f64,
-    /// Random walk of the GNSS time offset, s/√s (a logger clock disciplined by NMEA drifts by
-    /// a few ms per minute as the receiver's output latency changes with its load).
-    pub time_offset_rw_s_per_sqrt_s: f64,
 }
 
 impl Default for ProcessNoise {
@@ -119,7 +113,6 @@ impl Default for ProcessNoise {
             position_noise_m_per_sqrt_s: 0.01,
             mag_gm_sigma_rad: 0.0,
             mag_gm_tau_s: 30.0,
-            time_offset_rw_s_per_sqrt_s: 2.0e-4,
         }
     }
 }
@@ -216,7 +209,7 @@ impl ErrorModel {
     /// States held at zero variance in this model.
     pub fn frozen(self) -> &'static [usize] {
         match self {
-            ErrorModel::Thesis9 => &[idx::SCALE, idx::GSCALE, idx::MAG, idx::TAU],
+            ErrorModel::Thesis9 => &[idx::SCALE, idx::GSCALE, idx::MAG],
             ErrorModel::Extended => &[idx::VE, idx::VN, idx::VU],
         }
     }
@@ -293,7 +286,6 @@ impl Ekf {
             q[SCALE] = n.odo_scale_rw_per_sqrt_s.powi(2) * dt;
             q[GSCALE] = n.gyro_scale_rw_per_sqrt_s.powi(2) * dt;
         }
-        q[TAU] = n.time_offset_rw_s_per_sqrt_s.powi(2) * dt;
         q
     }
 

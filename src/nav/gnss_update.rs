@@ -1,14 +1,12 @@
 //! The GNSS measurement of the EKF (spec §3.5 (a), §8 #41): fix validity, the position and
 //! velocity sigmas (GST, else HDOP × UERE by fix quality), the ENU velocity from speed and
-//! course, and the gated position(+velocity) update including the clock-offset column
-//! ([`super::clock_offset`]).
+//! course, and the gated position(+velocity) update.
 //!
 //! The navigator decides *when* a fix is used and at which mechanized state it is compared; this
 //! module owns *what* the measurement is.
 
 use nalgebra::{SMatrix, SVector};
 
-use super::clock_offset::ClockOffset;
 use super::config::GnssConfig;
 use super::earth::{self, r_m, r_n};
 use super::ekf::{idx, Ekf, ErrorModel, UpdateOutcome, N};
@@ -79,16 +77,14 @@ pub struct Gates {
     pub posvel5: f64,
 }
 
-/// One gated GNSS update against the mechanized state `s` at the fix's epoch.
-///
-/// `estimate_tau` adds the clock-offset column to the position rows.
+/// One gated GNSS update against the mechanized state `s` at the fix's epoch (its GNSS time
+/// tag put on the bus clock by [`super::clock_offset`]).
 pub fn update(
     ekf: &mut Ekf,
     g: &GnssConfig,
     gates: Gates,
     fix: &GnssFix,
     s: &RissState,
-    estimate_tau: bool,
 ) -> UpdateOutcome {
     let (s_n, s_e, s_h) = sigmas(g, fix);
     let rm_h = r_m(s.lat_rad) + s.height_m;
@@ -104,16 +100,10 @@ pub fn update(
     } else {
         None
     };
-    let tau = estimate_tau.then(|| ClockOffset::position_jacobian(s));
     let mut pos_rows = SMatrix::<f64, 3, N>::zeros();
     pos_rows[(0, idx::LAT)] = 1.0;
     pos_rows[(1, idx::LON)] = 1.0;
     pos_rows[(2, idx::H)] = 1.0;
-    if let Some(j) = tau {
-        for (r, v) in j.iter().enumerate() {
-            pos_rows[(r, idx::TAU)] = *v;
-        }
-    }
     if let Some((ve, vn)) = vel {
         let dz = SVector::<f64, 5>::new(d_lat, d_lon, dh, s.v_e - ve, s.v_n - vn);
         let mut h = SMatrix::<f64, 5, N>::zeros();

@@ -332,18 +332,14 @@ impl Navigator {
     }
 
     fn clock_sigma_s(&self) -> f64 {
-        if self.riss.is_some() {
-            self.ekf.p[(idx::TAU, idx::TAU)].max(0.0).sqrt()
-        } else {
-            self.clock.initial_variance().sqrt()
-        }
+        self.clock.sigma_s()
     }
 
     /// The clock offset, conventions and sensor errors learned so far.
     pub fn calibration(&self) -> CalibrationReport {
         let st = self.persistent_state();
         CalibrationReport {
-            clock_offset: self.clock.report(Some(self.clock_sigma_s())),
+            clock_offset: self.clock.report(),
             conventions: self.selfcal.report(),
             yaw_rate_sign: self.yaw.sign(),
             accel_lat_sign: self.lat_sign,
@@ -438,7 +434,9 @@ impl Navigator {
             Measurement::WheelSpeeds(w) => {
                 let before = self.odo.rejected;
                 if self.odo.push_wheels(t, w) {
-                    self.selfcal.observe_speed(t, self.odo.v_mps.unwrap_or(0.0));
+                    let v = self.odo.v_mps.unwrap_or(0.0);
+                    self.selfcal.observe_speed(t, v);
+                    self.clock.push_speed(t, v);
                 }
                 self.stats.invalid_speed += self.odo.rejected - before;
             }
@@ -446,6 +444,7 @@ impl Navigator {
                 let before = self.odo.rejected;
                 if self.odo.push_vehicle_speed(t, *v) {
                     self.selfcal.observe_speed(t, *v);
+                    self.clock.push_speed(t, *v);
                 }
                 self.stats.invalid_speed += self.odo.rejected - before;
             }
@@ -837,6 +836,29 @@ impl Navigator {
         }
     }
 
+    /// The applied clock offset moved by `d_tau` (new − old): the position followed fixes that
+    /// were compared with the state `d_tau` too late (or early), so it sits `v·d_tau` behind (or
+    /// ahead of) where those fixes put the car. Move it along the velocity, and widen its
+    /// uncertainty by the same amount, since the filter had not necessarily converged.
+    fn shift_for_clock_change(&mut self, d_tau: f64) {
+        let Some(r) = self.riss.as_mut() else {
+            return;
+        };
+        let s = r.state;
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let (d_lat, d_lon) = (-d_tau * s.v_n / rm_h, -d_tau * s.v_e / rn_h);
+        r.state.lat_rad += d_lat;
+        r.state.lon_rad += d_lon;
+        for h in self.history.iter_mut() {
+            h.s.lat_rad += d_lat;
+            h.s.lon_rad += d_lon;
+        }
+        let var = (s.v_od * d_tau).powi(2);
+        self.ekf.p[(idx::LAT, idx::LAT)] += var / (rm_h * rm_h);
+        self.ekf.p[(idx::LON, idx::LON)] += var / (rn_h * rn_h);
+    }
+
     /// Self-calibration and grade inputs of a valid fix at its bus time.
     fn observe_fix(&mut self, t_meas: f64, fix: &GnssFix) {
         let speed = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0);
@@ -901,11 +923,18 @@ impl Navigator {
             return;
         }
         self.last_fix = Some(fix.clone());
+        if (self.clock.bus_time(fix.t_unix) - t).abs() <= self.cfg.gnss.max_clock_skew_s {
+            self.clock.push_fix(fix.t_unix, fix.lat_deg, fix.lon_deg);
+        }
         let t_meas = self.fix_time(t, fix);
         self.observe_fix(t_meas, fix);
         if self.riss.is_none() {
             self.pending_fix = Some(fix.clone());
             return;
+        }
+        let d_tau = self.clock.take_applied_change_s();
+        if d_tau != 0.0 {
+            self.shift_for_clock_change(d_tau);
         }
         let Some(s) = self.state_at(t_meas) else {
             self.stats.gnss.rejected_invalid += 1;
@@ -920,13 +949,12 @@ impl Navigator {
             self.gates_gnss,
             fix,
             &s,
-            self.clock.estimating(),
         );
         match outcome {
             UpdateOutcome::Accepted { .. } => {
                 self.stats.gnss.accepted += 1;
                 self.last_gnss_accept_t = Some(t);
-                self.feedback_from(true);
+                self.feedback();
             }
             UpdateOutcome::Rejected { .. } => {
                 self.stats.gnss.rejected_gate += 1;
@@ -1094,12 +1122,7 @@ impl Navigator {
     /// Closed-loop feedback (spec §3.7): subtract the error estimate from the mechanization,
     /// fold the sensor-error states into the corrections, zero the error state.
     fn feedback(&mut self) {
-        self.feedback_from(false);
-    }
-
-    fn feedback_from(&mut self, gnss: bool) {
         let dx: StateVec = self.ekf.take_correction();
-        self.clock.feedback(dx[idx::TAU], gnss);
         let Some(r) = self.riss.as_mut() else {
             return;
         };
@@ -1293,14 +1316,10 @@ impl Navigator {
             scale_sigma * scale_sigma,
             gyro_scale_sigma * gyro_scale_sigma,
             self.cfg.noise.mag_gm_sigma_rad.powi(2),
-            self.clock.initial_variance(),
         ];
         self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
         if !self.cfg.uses_mag() {
             self.ekf.freeze(idx::MAG);
-        }
-        if !self.clock.estimating() {
-            self.ekf.freeze(idx::TAU);
         }
         self.ekf.noise.gyro_arw_rad_per_sqrt_s = self
             .yaw
