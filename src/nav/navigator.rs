@@ -524,24 +524,24 @@ impl Navigator {
     /// Act on a self-calibration decision (the profile's convention was wrong).
     fn apply(&mut self, a: Action) {
         match a {
-            Action::FlipYawRate => {
+            Action::FlipYawRate { bias_rps } => {
                 self.yaw.flip_sign();
                 self.stand.flip();
-                self.corr.gyro_bias_rps = -self.corr.gyro_bias_rps;
                 if let Some((t, w)) = self.last_yaw {
                     self.last_yaw = Some((t, -w));
                 }
+                let lat = self.riss.as_ref().map_or(0.0, |r| r.state.lat_rad);
+                // The bias the sign test's winning fit found (its course slope includes the
+                // Earth-rate projection that b_z excludes).
+                self.corr.gyro_bias_rps = bias_rps - OMEGA_IE * lat.sin();
                 if self.riss.is_some() {
-                    // The heading integrated with the wrong sign was held near the GNSS course
-                    // by the updates; let the filter re-learn it and the bias quickly.
+                    // Heading and bias were learned on the inverted signal: start them over
+                    // from the GNSS-held heading and the test's bias.
                     let p_az = self.ekf.p[(idx::AZ, idx::AZ)];
                     self.ekf
                         .reset_state_variance(idx::AZ, p_az.max(1f64.to_radians().powi(2)));
-                    let p_b = self.ekf.p[(idx::BZ, idx::BZ)];
-                    self.ekf.reset_state_variance(
-                        idx::BZ,
-                        p_b.max(self.cfg.init.gyro_bias_sigma_rps.powi(2) * 0.04),
-                    );
+                    self.ekf
+                        .reset_state_variance(idx::BZ, 0.03f64.to_radians().powi(2));
                 }
             }
             Action::FlipAccelLat => {

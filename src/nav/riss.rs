@@ -389,6 +389,7 @@ mod tests {
                 f_y: 0.0,
                 v_od: v,
                 a_od: 0.0,
+                pitch_rad: None,
             };
             r.step(dt, &u, &c);
             max_roll = max_roll.max(r.state.roll_rad.abs());

@@ -47,9 +47,11 @@ const MIN_GRADE_SPREAD_MPS2: f64 = 0.1;
 const MAX_GAMMA_SIGMA: f64 = 0.2;
 
 /// A correction the navigator applies when a test decides against the profile.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Action {
-    FlipYawRate,
+    /// The yaw rate is inverted; `bias_rps` is the bias of the corrected signal that the
+    /// winning straight-line fit found (course slope, Earth rate included).
+    FlipYawRate { bias_rps: f64 },
     FlipAccelLat,
     /// The longitudinal accelerometer does (true) / does not (false) include gravity.
     SetAccelLonGravity(bool),
@@ -179,6 +181,9 @@ pub struct SelfCal {
     seg: Option<Segment>,
     ssr_plus: f64,
     ssr_minus: f64,
+    /// Duration-weighted sums of the fitted slopes (bias of the signal under each sign).
+    slope_plus: f64,
+    slope_minus: f64,
     yaw_evidence_s: f64,
     yaw_segments: u64,
     yaw: Verdict,
@@ -207,6 +212,8 @@ impl SelfCal {
             seg: None,
             ssr_plus: 0.0,
             ssr_minus: 0.0,
+            slope_plus: 0.0,
+            slope_minus: 0.0,
             yaw_evidence_s: 0.0,
             yaw_segments: 0,
             yaw: Verdict::undecided(),
@@ -374,7 +381,10 @@ impl SelfCal {
             if s.t_last - s.t_start >= 0.5 * YAW_SEGMENT_S {
                 self.ssr_plus += s.plus.ssr();
                 self.ssr_minus += s.minus.ssr();
-                self.yaw_evidence_s += s.t_last - s.t_start;
+                let dur = s.t_last - s.t_start;
+                self.slope_plus += dur * s.plus.slope_t().map_or(0.0, |x| x.0);
+                self.slope_minus += dur * s.minus.slope_t().map_or(0.0, |x| x.0);
+                self.yaw_evidence_s += dur;
                 self.yaw_segments += 1;
                 self.decide_yaw(s.t_last, None);
             }
@@ -386,10 +396,13 @@ impl SelfCal {
             return;
         }
         let (mut p, mut m, mut ev) = (self.ssr_plus, self.ssr_minus, self.yaw_evidence_s);
+        let mut sm = self.slope_minus;
         if let Some(s) = open.filter(|s| s.t_last - s.t_start >= 2.0) {
             p += s.plus.ssr();
             m += s.minus.ssr();
-            ev += s.t_last - s.t_start;
+            let dur = s.t_last - s.t_start;
+            ev += dur;
+            sm += dur * s.minus.slope_t().map_or(0.0, |x| x.0);
         }
         if p + m <= 0.0 {
             return;
@@ -410,7 +423,9 @@ impl SelfCal {
             self.yaw.verdict = "inverted";
             self.yaw.decided_at = Some(t);
             self.yaw.corrected = true;
-            self.actions.push(Action::FlipYawRate);
+            self.actions.push(Action::FlipYawRate {
+                bias_rps: sm / ev.max(1e-9),
+            });
             self.warnings.push(format!(
                 "yaw_rate: the yaw rate is inverted (GNSS course fits the opposite sign {:.1}x better over {ev:.0} s); flipped in memory, fix `sign` in the profile",
                 1.0 / ratio.max(1e-30)
@@ -563,18 +578,16 @@ mod tests {
         assert_eq!(r.accel_lat_sign.verdict, "inverted");
         assert_eq!(r.accel_lon_gravity.verdict, "gravity included");
         let a = c.take_actions();
-        assert_eq!(
-            a,
-            vec![
-                Action::FlipYawRate,
-                Action::FlipAccelLat,
-                Action::SetAccelLonGravity(true)
-            ]
-            .into_iter()
-            .filter(|x| a.contains(x))
-            .collect::<Vec<_>>()
-        );
-        assert_eq!(a.len(), 3);
+        assert_eq!(a.len(), 3, "{a:?}");
+        // The corrected signal −raw has bias +0.4 °/s: the fit's slope finds it.
+        let bias = a.iter().find_map(|x| match x {
+            Action::FlipYawRate { bias_rps } => Some(*bias_rps),
+            _ => None,
+        });
+        let b = bias.expect("yaw flip").to_degrees();
+        assert!((b - 0.4).abs() < 0.01, "{b}");
+        assert!(a.contains(&Action::FlipAccelLat));
+        assert!(a.contains(&Action::SetAccelLonGravity(true)));
         assert_eq!(r.warnings.len(), 3);
     }
 

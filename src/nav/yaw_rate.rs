@@ -294,7 +294,9 @@ mod tests {
         }
         let (m2, sig2) = s.take_block(Some(q), 0.3).unwrap();
         assert!((m2 - q / 2.0).abs() < 1e-3);
-        assert!(sig2 < q / 12f64.sqrt() / 2.0);
+        // n_eff = 3 s / 0.3 s = 10 independent samples of std q/2.
+        assert!((sig2 - q / 2.0 / 10f64.sqrt()).abs() < 1e-3 * q, "{sig2}");
+        assert!(sig2 < q / 12f64.sqrt());
         assert!(s.whole_mean(Some(q), 0.3).is_some());
         // Moving again ends the standstill.
         s.sample(5.0, 0.0, false);
