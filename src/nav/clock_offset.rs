@@ -360,9 +360,6 @@ impl ClockOffset {
             result = Some((tau0, var_c.max(0.0).sqrt() / k, k, n_used));
         }
         if let Some((tau, sig, k, n)) = result {
-            if std::env::var("CANAV_DEBUG_CLOCK").is_ok() {
-                eprintln!("clock t={t_now:.1} tau={tau:.4} sig={sig:.4} k={k:.5} n={n}");
-            }
             self.estimate = Some((tau, sig, k));
             self.n_used = n;
             // The seed (configured or persisted) is a prior: combine by inverse variance, so a

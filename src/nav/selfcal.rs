@@ -408,9 +408,6 @@ impl SelfCal {
             return;
         }
         let ratio = m / p.max(1e-30);
-        if std::env::var("CANAV_DEBUG_SELFCAL").is_ok() {
-            eprintln!("yaw t={t:.2} ev={ev:.1} p={p:.3e} m={m:.3e} ratio={ratio:.2}");
-        }
         self.yaw.statistic = Some(ratio);
         self.yaw.samples = self.yaw_segments;
         if ev < MIN_YAW_EVIDENCE_S {

@@ -4,7 +4,7 @@
 use canav::dbc::Dbc;
 use proptest::prelude::*;
 
-const TEXT: &str = include_str!("data/cantools/canav_test.dbc");
+const TEXT: &str = include_str!("../data/cantools/canav_test.dbc");
 
 fn exercise(text: &str) {
     if let Ok(dbc) = Dbc::parse(text) {

@@ -24,6 +24,7 @@ mod nmea_cli;
 mod nmea_epoch;
 mod nmea_fuzz;
 mod nmea_gpsd;
+mod real_rav4;
 mod replay_cli;
 mod replay_rav4;
 mod service_metrics;

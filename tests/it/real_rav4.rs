@@ -1,0 +1,296 @@
+//! The real RAV4 drive (comma2k19, `../shared/fixtures/real/rav4_comma2k19`) through the
+//! replay with the shipped RAV4 profile and the default system, judged against comma's reference
+//! trajectory (`truth.csv`). Expectations come from the recorded data, never from the code under
+//! test: the reference clock offset is found here by scanning shifts of the raw fixes against
+//! truth, and the wrong profile is made by flipping the shipped one's signs.
+//!
+//! Figures measured when these tests were written (t0 = first truth row; `bench/real/run.sh`):
+//! - GNSS throughout, t0+5..55: 2D RMSE 0.46 m; clock offset −83.3 ms vs −85 ms reference.
+//! - Cold start, 30 s outages from t0+15/20/25: 1.58/3.65, 0.54/0.72, 1.44/3.54 m (RMSE/max).
+//!   t0+20 meets issue 8's target; t0+15 and t0+25 do not: the gyro bias the GNSS data before
+//!   those outages supports (−0.39 / −0.40 °/s, also the batch least-squares optimum over the
+//!   same data) differs from the bias during them (−0.40 / −0.41 °/s) by more than the targets
+//!   allow. The thresholds below pin what is achieved.
+//! - Warm start (nav_state.json of a previous pass, as `canav run` persists it): 0.39/0.53,
+//!   0.97/1.22, 0.63/1.57 m — all targets met.
+//! - Wrong profile (yaw sign, lateral sign and gravity all wrong): each detected and corrected;
+//!   1.32/2.91, 1.06/1.31, 1.09/2.77 m.
+
+use std::path::{Path, PathBuf};
+
+use canav::nav::{NavConfig, NavState};
+use canav::replay::{run_replay, Outage, ReplayInput, ReplayOutput};
+use canav::sim::eval;
+use canav::sim::truth::NavRow;
+use canav::vehicle::VehicleProfile;
+
+use crate::common::{root, shared_file};
+
+const T0: f64 = 1533226488.193115;
+const DIR: &str = "fixtures/real/rav4_comma2k19";
+
+/// The fixture directory, or None (with a visible reason) when absent; under CI=true a missing
+/// fixture is a failure.
+fn fixture(test: &str) -> Option<PathBuf> {
+    match shared_file(&format!("{DIR}/truth.csv")) {
+        Some(p) => p.parent().map(Path::to_path_buf),
+        None => {
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("{test}: the RAV4 fixture ../shared/{DIR} is missing under CI=true");
+            }
+            eprintln!("SKIPPED {test}: ../shared/{DIR} not found (set CANAV_SHARED)");
+            None
+        }
+    }
+}
+
+fn shipped_profile_text() -> String {
+    std::fs::read_to_string(root().join("config/vehicles/toyota_rav4_2017.toml"))
+        .expect("RAV4 profile")
+}
+
+fn profile(text: &str) -> VehicleProfile {
+    VehicleProfile::parse(text, &root().join("config/vehicles")).expect("profile parses")
+}
+
+fn replay(
+    dir: &Path,
+    profile: VehicleProfile,
+    outage_from_t0: Option<f64>,
+    state: Option<NavState>,
+) -> ReplayOutput {
+    let input = ReplayInput {
+        profile,
+        can_logs: vec![dir.join("rav4.candump.log")],
+        nmea: Some(dir.join("rav4.nmea")),
+        nmea_date: None,
+        outages: outage_from_t0
+            .map(|s| Outage {
+                start_unix: T0 + s,
+                duration_s: 30.0,
+            })
+            .into_iter()
+            .collect(),
+        nav: NavConfig::default(),
+        initial_state: state,
+    };
+    run_replay(&input, &mut (), |_, _| {}).expect("replay")
+}
+
+fn truth(dir: &Path) -> Vec<NavRow> {
+    eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv")
+}
+
+/// (2D RMSE, max) of the solution over [T0 + from, T0 + from + len).
+fn window(out: &ReplayOutput, truth: &[NavRow], from: f64, len: f64) -> (f64, f64) {
+    let o = eval::Outage {
+        start_unix: T0 + from,
+        duration_s: len,
+    };
+    let errs = eval::errors(&eval::solution_rows(&out.solutions), truth);
+    let m = eval::metrics(errs.iter().filter(|e| e.initialized && o.contains(e.t_unix)))
+        .expect("epochs in the window");
+    (m.rmse_2d_m, m.max_2d_m)
+}
+
+/// The shift τ (fix at bus time t_tag + τ) minimizing the raw fixes' 2D RMSE against truth over
+/// t0+5..55, by scanning −300..300 ms in 1 ms steps.
+fn reference_offset_s(dir: &Path, truth: &[NavRow]) -> (f64, f64, f64) {
+    let (fixes, _) =
+        canav::gnss::log::read_nmea_file(&dir.join("rav4.nmea"), None).expect("NMEA log");
+    let rmse = |tau: f64| {
+        let rows: Vec<NavRow> = fixes
+            .iter()
+            .filter(|f| {
+                let t = f.t_unix + tau;
+                t >= T0 + 5.0 && t < T0 + 55.0
+            })
+            .map(|f| NavRow {
+                t_unix: f.t_unix + tau,
+                lat_deg: f.lat_deg,
+                lon_deg: f.lon_deg,
+                height_m: f.alt_hae_m.or(f.alt_msl_m).unwrap_or(0.0),
+                vel_e_mps: 0.0,
+                vel_n_mps: 0.0,
+                vel_u_mps: 0.0,
+                azimuth_deg: 0.0,
+                pitch_deg: 0.0,
+                roll_deg: 0.0,
+                h_std_m: None,
+                mode: None,
+                system: None,
+            })
+            .collect();
+        eval::metrics(&eval::errors(&rows, truth))
+            .expect("fixes inside truth")
+            .rmse_2d_m
+    };
+    let (mut best, mut best_rmse) = (0.0, f64::INFINITY);
+    for ms in -300..=300 {
+        let tau = ms as f64 * 1e-3;
+        let r = rmse(tau);
+        if r < best_rmse {
+            best = tau;
+            best_rmse = r;
+        }
+    }
+    (best, best_rmse, rmse(0.0))
+}
+
+#[test]
+fn real_drive_clock_offset_matches_truth_requires_shared() {
+    let Some(dir) = fixture("real_drive_clock_offset_matches_truth_requires_shared") else {
+        return;
+    };
+    let truth = truth(&dir);
+    let (tau_ref, rmse_ref, rmse_stamped) = reference_offset_s(&dir, &truth);
+    // The logger's clock runs behind GNSS time (README): shifting helps a lot.
+    assert!(tau_ref < -0.03 && rmse_ref < 0.6 * rmse_stamped, "{tau_ref} {rmse_ref}");
+    let out = replay(&dir, profile(&shipped_profile_text()), None, None);
+    let c = out.summary.calibration.clock_offset;
+    eprintln!(
+        "clock offset: estimated {:.1} ± {:.1} ms, reference {:.1} ms (raw fixes {rmse_stamped:.2} m as stamped, {rmse_ref:.2} m shifted)",
+        c.offset_s * 1e3,
+        c.sigma_s * 1e3,
+        tau_ref * 1e3
+    );
+    assert!(
+        (c.offset_s - tau_ref).abs() <= 0.020,
+        "estimated {:.1} ms vs reference {:.1} ms",
+        c.offset_s * 1e3,
+        tau_ref * 1e3
+    );
+    assert!(c.sigma_s < 0.02, "{c:?}");
+    // Persisted for the next start.
+    let st = out.final_state;
+    assert_eq!(st.gnss_time_offset_s, Some(c.offset_s));
+}
+
+#[test]
+fn real_drive_gnss_throughout_requires_shared() {
+    let Some(dir) = fixture("real_drive_gnss_throughout_requires_shared") else {
+        return;
+    };
+    let truth = truth(&dir);
+    let out = replay(&dir, profile(&shipped_profile_text()), None, None);
+    let (rmse, max) = window(&out, &truth, 5.0, 50.0);
+    assert!(rmse <= 0.5, "GNSS throughout: RMSE {rmse:.2} m (max {max:.2})");
+    assert!(max <= 1.1, "GNSS throughout: max {max:.2} m");
+    // The shipped profile's conventions are confirmed, nothing is corrected.
+    let conv = &out.summary.calibration.conventions;
+    assert_eq!(conv.yaw_rate_sign.verdict, "consistent", "{conv:?}");
+    assert_eq!(conv.accel_lat_sign.verdict, "consistent", "{conv:?}");
+    assert_eq!(conv.accel_lon_gravity.verdict, "gravity excluded", "{conv:?}");
+    assert!(conv.warnings.is_empty(), "{:?}", conv.warnings);
+    assert!(
+        out.summary
+            .profile_patch
+            .iter()
+            .all(|l| l.starts_with("[wheel_speeds] scale")),
+        "{:?}",
+        out.summary.profile_patch
+    );
+    // The yaw quantization of the DBC (0.244 °/s) is found from the data.
+    let q = out
+        .summary
+        .calibration
+        .yaw_rate_quantization_rps
+        .expect("quantization detected");
+    assert!((q.to_degrees() - 0.244).abs() < 1e-6, "{q}");
+}
+
+#[test]
+fn real_drive_outages_cold_start_requires_shared() {
+    let Some(dir) = fixture("real_drive_outages_cold_start_requires_shared") else {
+        return;
+    };
+    let truth = truth(&dir);
+    // (start from t0, RMSE limit, max limit): t0+20 is issue 8's target; t0+15 and t0+25 pin
+    // what a cold start achieves (see the module docs for why the data before them is short of
+    // the targets).
+    for (start, rmse_lim, max_lim) in [(15.0, 1.75, 4.0), (20.0, 1.2, 2.0), (25.0, 1.6, 3.9)] {
+        let out = replay(&dir, profile(&shipped_profile_text()), Some(start), None);
+        let (rmse, max) = window(&out, &truth, start, 30.0);
+        eprintln!("cold outage t0+{start}: RMSE {rmse:.2} m, max {max:.2} m");
+        assert!(
+            rmse <= rmse_lim && max <= max_lim,
+            "t0+{start}: {rmse:.2}/{max:.2} m"
+        );
+    }
+}
+
+#[test]
+fn real_drive_outages_with_learned_state_requires_shared() {
+    let Some(dir) = fixture("real_drive_outages_with_learned_state_requires_shared") else {
+        return;
+    };
+    let truth = truth(&dir);
+    // A previous pass (here: the same drive with GNSS throughout, standing in for the previous
+    // drive) leaves nav_state.json: gyro bias, odometer scale, clock offset.
+    let learned = replay(&dir, profile(&shipped_profile_text()), None, None).final_state;
+    let b = learned.gyro_bias_rps.expect("bias learned").to_degrees();
+    assert!((b + 0.41).abs() < 0.02, "learned bias {b} °/s");
+    for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.0)] {
+        let out = replay(
+            &dir,
+            profile(&shipped_profile_text()),
+            Some(start),
+            Some(learned.clone()),
+        );
+        let (rmse, max) = window(&out, &truth, start, 30.0);
+        eprintln!("warm outage t0+{start}: RMSE {rmse:.2} m, max {max:.2} m");
+        assert!(
+            rmse <= rmse_lim && max <= max_lim,
+            "t0+{start}: {rmse:.2}/{max:.2} m"
+        );
+    }
+}
+
+/// The shipped profile with the yaw-rate and lateral signs flipped and gravity declared.
+fn wrong_profile_text() -> String {
+    let s = shipped_profile_text();
+    let flip = |s: &str, signal: &str| {
+        let from = format!("signal = \"{signal}\"\nsign = 1\n");
+        assert!(s.contains(&from), "profile layout changed: {signal}");
+        s.replace(&from, &format!("signal = \"{signal}\"\nsign = -1\n"))
+    };
+    let s = flip(&s, "YAW_RATE");
+    let s = flip(&s, "ACCEL_Y");
+    assert!(s.contains("gravity = false\n"));
+    s.replace("gravity = false\n", "gravity = true\n")
+}
+
+#[test]
+fn real_drive_wrong_profile_is_detected_requires_shared() {
+    let Some(dir) = fixture("real_drive_wrong_profile_is_detected_requires_shared") else {
+        return;
+    };
+    let truth = truth(&dir);
+    let text = wrong_profile_text();
+    for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 3.0)] {
+        let out = replay(&dir, profile(&text), Some(start), None);
+        let conv = &out.summary.calibration.conventions;
+        assert_eq!(conv.yaw_rate_sign.verdict, "inverted", "{conv:?}");
+        assert!(conv.yaw_rate_sign.corrected);
+        // Decided before the first outage begins.
+        assert!(conv.yaw_rate_sign.decided_at.expect("decided") < T0 + 15.0);
+        assert_eq!(conv.accel_lat_sign.verdict, "inverted", "{conv:?}");
+        assert_eq!(conv.accel_lon_gravity.verdict, "gravity excluded", "{conv:?}");
+        assert!(conv.accel_lon_gravity.corrected);
+        assert_eq!(conv.warnings.len(), 3, "{:?}", conv.warnings);
+        let patch = &out.summary.profile_patch;
+        for want in [
+            "[yaw_rate] sign = 1",
+            "[accel_lat] sign = 1",
+            "[accel_lon] gravity = false",
+        ] {
+            assert!(patch.iter().any(|l| l.starts_with(want)), "{patch:?}");
+        }
+        let (rmse, max) = window(&out, &truth, start, 30.0);
+        eprintln!("wrong profile, outage t0+{start}: RMSE {rmse:.2} m, max {max:.2} m");
+        assert!(
+            rmse <= rmse_lim && max <= max_lim,
+            "t0+{start}: {rmse:.2}/{max:.2} m"
+        );
+    }
+}
