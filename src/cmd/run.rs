@@ -43,9 +43,11 @@ pub fn run(args: Args) -> Result<()> {
     let profile = VehicleProfile::from_file(&cfg.vehicle)
         .with_context(|| format!("vehicle profile {}", cfg.vehicle.display()))?;
     let decoder = VehicleDecoder::new(&profile).context("loading the vehicle profile's DBCs")?;
-    let nav_cfg: NavConfig = toml::Value::Table(cfg.nav.clone())
+    let mut nav_cfg: NavConfig = toml::Value::Table(cfg.nav.clone())
         .try_into()
         .context("[nav] is not a valid navigator configuration")?;
+    // What the profile says about its sensors; the navigator checks it against GNSS.
+    nav_cfg.sensors.accel_lon_gravity = profile.accel_lon_gravity();
     nav_cfg.validate().context("[nav]")?;
     let dbc = Dbc::from_file(&cfg.output.dbc)
         .with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;

@@ -470,7 +470,7 @@ impl Navigator {
             Measurement::YawRate(w) => {
                 if w.is_finite() {
                     self.selfcal.observe_yaw(t, *w);
-                    let (w, q_changed) = self.yaw.push(*w);
+                    let (w, q_changed) = self.yaw.push(t, *w);
                     if q_changed {
                         self.ekf.noise.gyro_arw_rad_per_sqrt_s =
                             self.yaw.effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);

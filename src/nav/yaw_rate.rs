@@ -30,7 +30,9 @@ pub struct YawRateConfig {
     pub quantization_rps: Option<f64>,
     /// Detect the step when it is not configured.
     pub detect_quantization: bool,
-    /// Dwell (correlation) time of the quantization error, s.
+    /// Correlation time of the quantization error until it is measured, s. It is then the
+    /// time-weighted mean dwell on one level, Σr²/Σr over the runs r (a dithered signal that
+    /// toggles every sample has a tiny one; the RAV4's measures 0.28 s).
     pub quantization_correlation_s: f64,
 }
 
@@ -58,7 +60,13 @@ pub struct YawRate {
     steps: u32,
     multiples: u32,
     detected_q: Option<f64>,
+    /// Start of the current run on one level, and Σr, Σr², count of finished runs.
+    run_start: Option<f64>,
+    dwell: (f64, f64, u32),
 }
+
+/// Runs needed before the measured dwell replaces the configured correlation time.
+const MIN_RUNS: u32 = 30;
 
 impl YawRate {
     pub fn new(cfg: YawRateConfig) -> Self {
@@ -70,6 +78,8 @@ impl YawRate {
             steps: 0,
             multiples: 0,
             detected_q: None,
+            run_start: None,
+            dwell: (0.0, 0.0, 0),
         }
     }
 
@@ -92,13 +102,27 @@ impl YawRate {
 
     /// Condition one decoded sample: returns the signed rate and whether the quantization
     /// estimate changed (the caller then updates the filter's heading noise).
-    pub fn push(&mut self, raw: f64) -> (f64, bool) {
-        let before = self.quantization_rps();
+    pub fn push(&mut self, t: f64, raw: f64) -> (f64, bool) {
+        let before = (self.quantization_rps(), self.correlation_s());
         if self.cfg.detect_quantization && self.cfg.quantization_rps.is_none() {
             self.detect(raw);
         }
+        match (self.last_raw, self.run_start) {
+            (Some(prev), Some(t0)) if (raw - prev).abs() > 1e-9 => {
+                let r = (t - t0).max(0.0);
+                self.dwell.0 += r;
+                self.dwell.1 += r * r;
+                self.dwell.2 += 1;
+                self.run_start = Some(t);
+            }
+            (_, None) => self.run_start = Some(t),
+            _ => {}
+        }
         self.last_raw = Some(raw);
-        (raw * self.sign, self.quantization_rps() != before)
+        (
+            raw * self.sign,
+            (self.quantization_rps(), self.correlation_s()) != before,
+        )
     }
 
     fn detect(&mut self, raw: f64) {
@@ -129,13 +153,19 @@ impl YawRate {
     /// integrated quantization error (see the module docs).
     pub fn effective_arw(&self, arw_rad_per_sqrt_s: f64) -> f64 {
         let q = self.quantization_rps().unwrap_or(0.0);
-        let tau = self.cfg.quantization_correlation_s.max(0.0);
+        let tau = self.correlation_s().max(0.0);
         (arw_rad_per_sqrt_s.powi(2) + 2.0 * tau * q * q / 12.0).sqrt()
     }
 
-    /// Dwell time of the quantization error, s.
+    /// Correlation time of the quantization error, s: the measured time-weighted dwell once
+    /// enough runs were seen, else the configured value.
     pub fn correlation_s(&self) -> f64 {
-        self.cfg.quantization_correlation_s
+        let (s1, s2, n) = self.dwell;
+        if self.quantization_rps().is_some() && n >= MIN_RUNS && s1 > 0.0 {
+            s2 / s1
+        } else {
+            self.cfg.quantization_correlation_s
+        }
     }
 }
 
@@ -258,20 +288,23 @@ mod tests {
         let q = 0.244f64.to_radians();
         let mut y = YawRate::new(YawRateConfig::default());
         for k in 0..400 {
-            // Levels −0.072 + k q (the DBC offset −125 °/s makes no level exactly zero).
+            // Levels −0.072 + k q (the DBC offset −125 °/s makes no level exactly zero),
+            // each held for 7 samples of 10 ms.
             let level = ((k / 7) % 5) as f64 - 2.0;
-            y.push(-0.072f64.to_radians() + level * q);
+            y.push(k as f64 * 0.01, -0.072f64.to_radians() + level * q);
         }
         let d = y.quantization_rps().expect("step detected");
         assert!((d - q).abs() < 1e-9, "{d} vs {q}");
         let mut c = YawRate::new(YawRateConfig::default());
         for k in 0..400 {
-            c.push((k as f64 * 0.37).sin() * 0.01);
+            c.push(k as f64 * 0.01, (k as f64 * 0.37).sin() * 0.01);
         }
         assert_eq!(c.quantization_rps(), None);
+        // Runs of 7 samples: the measured dwell is 70 ms (time-weighted, all runs equal).
+        assert!((y.correlation_s() - 0.07).abs() < 1e-9, "{}", y.correlation_s());
         // The effective ARW: 2·τ·q²/12 on top of the configured density.
         let arw = y.effective_arw(3e-4);
-        let expect = (9e-8 + 2.0 * 0.3 * q * q / 12.0).sqrt();
+        let expect = (9e-8 + 2.0 * 0.07 * q * q / 12.0).sqrt();
         assert!((arw - expect).abs() < 1e-12);
     }
 

@@ -108,6 +108,8 @@ pub struct Metrics {
     pub nav_solutions: Counter,
     pub nav_mode: Family<ModeLabel, Gauge>,
     pub nav_horizontal_std_meters: GaugeF,
+    /// GNSS time offset τ the navigator applies (bus time − fix time tag).
+    pub nav_gnss_clock_offset_seconds: GaugeF,
     pub nav_gnss_outage_seconds: GaugeF,
     pub nav_events_reordered: Counter,
     pub health_flag: Family<FlagLabel, Gauge>,
@@ -146,6 +148,7 @@ impl Metrics {
             nav_solutions: Counter::default(),
             nav_mode: Family::default(),
             nav_horizontal_std_meters: GaugeF::default(),
+            nav_gnss_clock_offset_seconds: GaugeF::default(),
             nav_gnss_outage_seconds: GaugeF::default(),
             nav_events_reordered: Counter::default(),
             health_flag: Family::default(),
@@ -256,6 +259,12 @@ impl Metrics {
             "Horizontal 1-sigma position uncertainty",
             prometheus_client::registry::Unit::Other("meters".into()),
             m.nav_horizontal_std_meters.clone(),
+        );
+        r.register_with_unit(
+            "nav_gnss_clock_offset",
+            "GNSS time offset applied to fixes: bus (CAN) time minus the fix's GNSS time tag",
+            prometheus_client::registry::Unit::Seconds,
+            m.nav_gnss_clock_offset_seconds.clone(),
         );
         r.register_with_unit(
             "nav_gnss_outage",
@@ -401,6 +410,7 @@ mod tests {
         assert!(text.contains("canav_nav_mode{mode=\"init\"} 0"));
         assert!(text.contains("# TYPE canav_loop_latency_seconds histogram"));
         assert!(text.contains("# TYPE canav_nav_horizontal_std_meters gauge"));
+        assert!(text.contains("# TYPE canav_nav_gnss_clock_offset_seconds gauge"));
         let p50 = histogram_quantile(&text, "canav_loop_latency_seconds", 0.5).unwrap();
         // True median 1.495e-3; bucket interpolation is within one bucket ratio (1.25).
         assert!(

@@ -246,6 +246,9 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             self.summary.solutions += 1;
             self.metrics.nav_solutions.inc();
             self.metrics.nav_horizontal_std_meters.set(s.h_std_m);
+            if let Some(tau) = self.nav.clock_offset_s() {
+                self.metrics.nav_gnss_clock_offset_seconds.set(tau);
+            }
             if let Some(c) = self.canout.as_mut() {
                 c.push(s, &mut self.frames);
             }

@@ -48,6 +48,10 @@ pub trait NavEngine: Send + 'static {
     fn restore(&mut self, state: Self::State);
     /// Cumulative update counts per source (replaced into `out`).
     fn update_counts(&self, out: &mut Vec<UpdateCount>);
+    /// The GNSS clock offset applied to fixes, s (None when the engine has none).
+    fn clock_offset_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// NMEA lines -> completed GNSS epochs.
@@ -77,6 +81,9 @@ impl NavEngine for crate::nav::Navigator {
     }
     fn restore(&mut self, state: Self::State) {
         crate::nav::Navigator::restore(self, state)
+    }
+    fn clock_offset_s(&self) -> Option<f64> {
+        Some(crate::nav::Navigator::clock_offset_s(self))
     }
     fn update_counts(&self, out: &mut Vec<UpdateCount>) {
         let s = self.stats();

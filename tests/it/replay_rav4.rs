@@ -117,9 +117,10 @@ fn retarget_to_rav4(reference_log: &Path, can0: &Path, can1: &Path) -> (usize, u
                     let v: Vec<f64> = w.iter().map(|x| x.unwrap_or(0.0) * kmh).collect();
                     vec![(false, wheels.frame(e.t, &b0, &v))]
                 }
-                // ISO 8855 lateral (left-positive) = −(canav's right-positive f_x).
+                // The real RAV4's ACCEL_Y is right-positive (measured on the comma2k19 drive,
+                // tests/it/real_rav4.rs): it carries canav's f_x unchanged.
                 Measurement::YawRate(wz) => {
-                    vec![(false, kin.frame(e.t, &b0, &[wz.to_degrees(), -f_x]))]
+                    vec![(false, kin.frame(e.t, &b0, &[wz.to_degrees(), f_x]))]
                 }
                 Measurement::AccelLat(a) => {
                     f_x = *a;
