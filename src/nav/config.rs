@@ -10,10 +10,10 @@ use serde::{Deserialize, Serialize};
 
 use super::ekf::{ErrorModel, ProcessNoise};
 use super::grade::GradeConfig;
-use super::yaw_rate::YawRateConfig;
 use super::mag::MagConfig;
 use super::odometer::OdometerSource;
 use super::riss::{RissConfig, RollCompensation};
+use super::yaw_rate::YawRateConfig;
 use super::SystemKind;
 
 /// GNSS measurement model and validity.

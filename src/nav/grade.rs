@@ -93,7 +93,9 @@ impl Grade {
     /// Pitch at bus time `t`, rad (relaxed towards 0 since the last GNSS grade).
     pub fn pitch_rad(&self, t: f64) -> f64 {
         match self.t_last {
-            Some(tl) if t > tl => self.pitch_rad * (-(t - tl) / self.cfg.hold_tau_s.max(1e-3)).exp(),
+            Some(tl) if t > tl => {
+                self.pitch_rad * (-(t - tl) / self.cfg.hold_tau_s.max(1e-3)).exp()
+            }
             _ => self.pitch_rad,
         }
     }

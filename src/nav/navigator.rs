@@ -31,10 +31,14 @@ use super::grade::Grade;
 use super::mag::{decimal_year_from_unix, MagAzimuth, MagCalibration, MagContext, MagProcessor};
 use super::odometer::{Lowpass, Odometer};
 use super::riss::{Riss, RissCorrections, RissInput, RissState};
-use super::selfcal::{Action, SelfCal, SelfCalReport};
+use super::selfcal::{SelfCal, SelfCalReport};
 use super::yaw_rate::{Standstill, YawRate};
 use super::{Event, Measurement, NavMode, Solution};
 use crate::gnss::GnssFix;
+
+mod output;
+mod sensors;
+use output::lerp_state;
 
 /// Accepted / rejected counters of one update source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -166,34 +170,6 @@ pub struct Navigator {
     gnss_speed: Option<(f64, f64)>,
     /// Variance of the speed used this epoch when the odometer is stale, (m/s)².
     stale_speed_var: Option<f64>,
-}
-
-fn lerp_state(a: &Stamped, b: &Stamped, t: f64) -> RissState {
-    let span = b.t - a.t;
-    let w = if span > 0.0 {
-        ((t - a.t) / span).clamp(0.0, 1.0)
-    } else {
-        1.0
-    };
-    let l = |x: f64, y: f64| x + w * (y - x);
-    let (sa, sb) = (&a.s, &b.s);
-    RissState {
-        lat_rad: l(sa.lat_rad, sb.lat_rad),
-        lon_rad: sa.lon_rad + w * earth::wrap_pi(sb.lon_rad - sa.lon_rad),
-        height_m: l(sa.height_m, sb.height_m),
-        v_e: l(sa.v_e, sb.v_e),
-        v_n: l(sa.v_n, sb.v_n),
-        v_u: l(sa.v_u, sb.v_u),
-        azimuth_rad: earth::wrap_2pi(
-            sa.azimuth_rad + w * earth::wrap_pi(sb.azimuth_rad - sa.azimuth_rad),
-        ),
-        pitch_rad: l(sa.pitch_rad, sb.pitch_rad),
-        roll_rad: l(sa.roll_rad, sb.roll_rad),
-        v_od: l(sa.v_od, sb.v_od),
-        a_od: l(sa.a_od, sb.a_od),
-        azimuth_rate_rps: l(sa.azimuth_rate_rps, sb.azimuth_rate_rps),
-        yaw_rate_corr_rps: l(sa.yaw_rate_corr_rps, sb.yaw_rate_corr_rps),
-    }
 }
 
 impl Navigator {
@@ -472,8 +448,9 @@ impl Navigator {
                     self.selfcal.observe_yaw(t, *w);
                     let (w, q_changed) = self.yaw.push(t, *w);
                     if q_changed {
-                        self.ekf.noise.gyro_arw_rad_per_sqrt_s =
-                            self.yaw.effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
+                        self.ekf.noise.gyro_arw_rad_per_sqrt_s = self
+                            .yaw
+                            .effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
                     }
                     self.on_yaw_rate(t, w, out);
                 } else {
@@ -518,39 +495,6 @@ impl Navigator {
         }
         if self.riss.is_none() {
             self.emit_uninitialized(t, out);
-        }
-    }
-
-    /// Act on a self-calibration decision (the profile's convention was wrong).
-    fn apply(&mut self, a: Action) {
-        match a {
-            Action::FlipYawRate { bias_rps } => {
-                self.yaw.flip_sign();
-                self.stand.flip();
-                if let Some((t, w)) = self.last_yaw {
-                    self.last_yaw = Some((t, -w));
-                }
-                let lat = self.riss.as_ref().map_or(0.0, |r| r.state.lat_rad);
-                // The bias the sign test's winning fit found (its course slope includes the
-                // Earth-rate projection that b_z excludes).
-                self.corr.gyro_bias_rps = bias_rps - OMEGA_IE * lat.sin();
-                if self.riss.is_some() {
-                    // Heading and bias were learned on the inverted signal: start them over
-                    // from the GNSS-held heading and the test's bias.
-                    let p_az = self.ekf.p[(idx::AZ, idx::AZ)];
-                    self.ekf
-                        .reset_state_variance(idx::AZ, p_az.max(1f64.to_radians().powi(2)));
-                    self.ekf
-                        .reset_state_variance(idx::BZ, 0.03f64.to_radians().powi(2));
-                }
-            }
-            Action::FlipAccelLat => {
-                self.lat_sign = -self.lat_sign;
-                if let Some(v) = self.f_x.value.as_mut() {
-                    *v = -*v;
-                }
-            }
-            Action::SetAccelLonGravity(g) => self.accel_lon_gravity = g,
         }
     }
 
@@ -600,80 +544,6 @@ impl Navigator {
         } else {
             NavMode::DeadReckoning
         }
-    }
-
-    fn period(&self) -> f64 {
-        let r = self.cfg.output_rate_hz;
-        1.0 / if r.is_finite() {
-            r.clamp(1e-3, 1e3)
-        } else {
-            10.0
-        }
-    }
-
-    /// Before initialization: report the last GNSS fix (mode `init`) so the output has no hole.
-    fn emit_uninitialized(&mut self, t: f64, out: &mut Vec<Solution>) {
-        let Some(fix) = self.last_fix.clone() else {
-            return;
-        };
-        let period = self.period();
-        let mut n = self.next_out.unwrap_or_else(|| (t / period).ceil() as i64);
-        while (n as f64) * period <= t {
-            let course = fix.course_deg.unwrap_or(0.0).to_radians();
-            let sp = fix.speed_mps.unwrap_or(0.0);
-            let sigma = gnss_update::sigmas(&self.cfg.gnss, &fix).0;
-            out.push(Solution {
-                t: n as f64 * period,
-                lat_deg: fix.lat_deg,
-                lon_deg: fix.lon_deg,
-                height_m: fix.alt_hae_m.or(fix.alt_msl_m).unwrap_or(0.0),
-                vel_e_mps: sp * course.sin(),
-                vel_n_mps: sp * course.cos(),
-                vel_u_mps: 0.0,
-                azimuth_deg: earth::wrap_2pi(course).to_degrees(),
-                pitch_deg: 0.0,
-                roll_deg: 0.0,
-                h_std_m: sigma * std::f64::consts::SQRT_2,
-                mode: NavMode::Init,
-                system: self.cfg.system,
-            });
-            self.stats.solutions += 1;
-            n += 1;
-        }
-        self.next_out = Some(n);
-    }
-
-    fn emit(&mut self, prev: &Stamped, cur: &Stamped, out: &mut Vec<Solution>) {
-        let period = self.period();
-        let mut n = self
-            .next_out
-            .unwrap_or_else(|| (cur.t / period).ceil() as i64);
-        while (n as f64) * period <= cur.t {
-            let te = n as f64 * period;
-            let s = if te <= prev.t {
-                prev.s
-            } else {
-                lerp_state(prev, cur, te)
-            };
-            out.push(Solution {
-                t: te,
-                lat_deg: s.lat_rad.to_degrees(),
-                lon_deg: s.lon_rad.to_degrees(),
-                height_m: s.height_m,
-                vel_e_mps: s.v_e,
-                vel_n_mps: s.v_n,
-                vel_u_mps: s.v_u,
-                azimuth_deg: earth::wrap_2pi(s.azimuth_rad).to_degrees() % 360.0,
-                pitch_deg: s.pitch_rad.to_degrees(),
-                roll_deg: s.roll_rad.to_degrees(),
-                h_std_m: self.ekf.horizontal_std_m(&s),
-                mode: self.mode(te),
-                system: self.cfg.system,
-            });
-            self.stats.solutions += 1;
-            n += 1;
-        }
-        self.next_out = Some(n);
     }
 
     fn on_yaw_rate(&mut self, t: f64, w: f64, out: &mut Vec<Solution>) {
@@ -736,54 +606,6 @@ impl Navigator {
         self.emit(&prev, &cur, out);
     }
 
-    /// The mechanization inputs of one epoch, with stale streams replaced (see
-    /// `SensorConfig::input_timeout_s`) and pitch from the GNSS grade when the forward
-    /// accelerometer does not measure gravity.
-    fn riss_input(&mut self, t: f64, dt: f64, w: f64, w_prev: f64) -> RissInput {
-        let timeout = self.cfg.sensors.input_timeout_s;
-        self.stale_speed_var = None;
-        let v_od = match self.odo.speed_at(t, timeout) {
-            Some(v) => v,
-            None => {
-                self.stats.stale_speed_epochs += 1;
-                // A fresh GNSS speed (raw odometer scale, since the mechanization applies it).
-                let k = self.corr.odo_scale.max(0.5);
-                match self.gnss_speed.filter(|(tg, _)| t - tg <= 1.0) {
-                    Some((_, v)) => {
-                        self.stale_speed_var = Some(self.cfg.gnss.velocity_sigma_mps.powi(2));
-                        v / k
-                    }
-                    None => {
-                        self.stale_speed_var = Some(self.cfg.sensors.stale_speed_sigma_mps.powi(2));
-                        self.odo.v_mps.unwrap_or(0.0)
-                    }
-                }
-            }
-        };
-        let lat_fresh = t - self.t_accel.0 <= timeout;
-        let lon_fresh = t - self.t_accel.1 <= timeout;
-        if !(lat_fresh && lon_fresh) && dt > 0.0 {
-            self.stats.stale_accel_epochs += 1;
-        }
-        let pitch = (!self.accel_lon_gravity || !lon_fresh).then(|| self.grade.pitch_rad(t));
-        let v_corr = v_od * self.corr.odo_scale;
-        let w_corr = (w - self.corr.gyro_bias_rps) * self.corr.gyro_scale;
-        RissInput {
-            yaw_rate_rps: w,
-            yaw_rate_prev_rps: w_prev,
-            // A stale lateral accelerometer: assume a level car (f_x = −v·ω, roll 0).
-            f_x: if lat_fresh {
-                self.f_x.get()
-            } else {
-                -v_corr * w_corr
-            },
-            f_y: if lon_fresh { self.f_y.get() } else { 0.0 },
-            v_od,
-            a_od: self.odo.a_od(),
-            pitch_rad: pitch,
-        }
-    }
-
     fn track_standstill(&mut self, t: f64, w: f64) {
         let stopped = self
             .odo
@@ -833,47 +655,6 @@ impl Navigator {
                     self.feedback();
                 }
             }
-        }
-    }
-
-    /// The applied clock offset moved by `d_tau` (new − old): the position followed fixes that
-    /// were compared with the state `d_tau` too late (or early), so it sits `v·d_tau` behind (or
-    /// ahead of) where those fixes put the car. Move it along the velocity, and widen its
-    /// uncertainty by the same amount, since the filter had not necessarily converged.
-    fn shift_for_clock_change(&mut self, d_tau: f64) {
-        let Some(r) = self.riss.as_mut() else {
-            return;
-        };
-        let s = r.state;
-        let rm_h = r_m(s.lat_rad) + s.height_m;
-        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let (d_lat, d_lon) = (-d_tau * s.v_n / rm_h, -d_tau * s.v_e / rn_h);
-        r.state.lat_rad += d_lat;
-        r.state.lon_rad += d_lon;
-        for h in self.history.iter_mut() {
-            h.s.lat_rad += d_lat;
-            h.s.lon_rad += d_lon;
-        }
-        let var = (s.v_od * d_tau).powi(2);
-        self.ekf.p[(idx::LAT, idx::LAT)] += var / (rm_h * rm_h);
-        self.ekf.p[(idx::LON, idx::LON)] += var / (rn_h * rn_h);
-    }
-
-    /// Self-calibration and grade inputs of a valid fix at its bus time.
-    fn observe_fix(&mut self, t_meas: f64, fix: &GnssFix) {
-        let speed = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0);
-        if let Some(v) = speed {
-            self.gnss_speed = Some((t_meas, v));
-        }
-        let course = fix
-            .course_deg
-            .filter(|c| c.is_finite())
-            .map(f64::to_radians);
-        let h = gnss_update::height(fix);
-        self.selfcal
-            .observe_gnss(t_meas, course, speed.unwrap_or(0.0), h);
-        if let Some(h) = h {
-            self.grade.push_height(t_meas, h, self.selfcal.odo_distance_m());
         }
     }
 
@@ -943,13 +724,7 @@ impl Navigator {
         let g = &self.cfg.gnss;
         let (s_n, s_e, s_h) = gnss_update::sigmas(g, fix);
         let vel = gnss_update::velocity(g, fix).filter(|_| g.use_velocity);
-        let outcome = gnss_update::update(
-            &mut self.ekf,
-            g,
-            self.gates_gnss,
-            fix,
-            &s,
-        );
+        let outcome = gnss_update::update(&mut self.ekf, g, self.gates_gnss, fix, &s);
         match outcome {
             UpdateOutcome::Accepted { .. } => {
                 self.stats.gnss.accepted += 1;

@@ -51,7 +51,9 @@ const MAX_GAMMA_SIGMA: f64 = 0.2;
 pub enum Action {
     /// The yaw rate is inverted; `bias_rps` is the bias of the corrected signal that the
     /// winning straight-line fit found (course slope, Earth rate included).
-    FlipYawRate { bias_rps: f64 },
+    FlipYawRate {
+        bias_rps: f64,
+    },
     FlipAccelLat,
     /// The longitudinal accelerometer does (true) / does not (false) include gravity.
     SetAccelLonGravity(bool),
@@ -132,7 +134,9 @@ impl LineFit {
         if self.n < 2.0 {
             return 0.0;
         }
-        ((self.stt - self.st * self.st / self.n) / self.n).max(0.0).sqrt()
+        ((self.stt - self.st * self.st / self.n) / self.n)
+            .max(0.0)
+            .sqrt()
     }
 
     /// Slope of y on t and its t statistic.
@@ -275,7 +279,9 @@ impl SelfCal {
         if !self.yaw_decided() || self.lat.decided_at.is_some() {
             return;
         }
-        let Some((_, v)) = self.speed.filter(|(ts, v)| t - ts < MAX_GAP_S && *v > MIN_SPEED_MPS)
+        let Some((_, v)) = self
+            .speed
+            .filter(|(ts, v)| t - ts < MAX_GAP_S && *v > MIN_SPEED_MPS)
         else {
             self.lat_bin = None;
             return;
@@ -321,7 +327,13 @@ impl SelfCal {
     }
 
     /// A valid GNSS epoch at bus time `t`: course (rad, clockwise from north), speed, height.
-    pub fn observe_gnss(&mut self, t: f64, course_rad: Option<f64>, speed_mps: f64, h_m: Option<f64>) {
+    pub fn observe_gnss(
+        &mut self,
+        t: f64,
+        course_rad: Option<f64>,
+        speed_mps: f64,
+        h_m: Option<f64>,
+    ) {
         self.yaw_segment(t, course_rad.filter(|_| speed_mps > MIN_SPEED_MPS));
         self.gravity_bin(t, h_m.filter(|_| speed_mps > MIN_SPEED_MPS));
     }
@@ -542,7 +554,11 @@ mod tests {
             let a = 0.0;
             c.observe_accel_lon(a + if gravity { 9.80665 * grade } else { 0.0 });
             let omega_corr = if c.yaw_decided() {
-                let s = if c.yaw.verdict == "inverted" { -1.0 } else { 1.0 };
+                let s = if c.yaw.verdict == "inverted" {
+                    -1.0
+                } else {
+                    1.0
+                };
                 s * (raw - bias)
             } else {
                 raw - bias

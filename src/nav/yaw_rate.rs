@@ -301,7 +301,11 @@ mod tests {
         }
         assert_eq!(c.quantization_rps(), None);
         // Runs of 7 samples: the measured dwell is 70 ms (time-weighted, all runs equal).
-        assert!((y.correlation_s() - 0.07).abs() < 1e-9, "{}", y.correlation_s());
+        assert!(
+            (y.correlation_s() - 0.07).abs() < 1e-9,
+            "{}",
+            y.correlation_s()
+        );
         // The effective ARW: 2·τ·q²/12 on top of the configured density.
         let arw = y.effective_arw(3e-4);
         let expect = (9e-8 + 2.0 * 0.07 * q * q / 12.0).sqrt();

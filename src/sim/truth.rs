@@ -55,7 +55,8 @@ fn derive_missing_velocity(rows: &mut [NavRow]) {
         }
         let (a, b) = (&rows[i.saturating_sub(1)], &rows[(i + 1).min(n - 1)]);
         let dt = b.t_unix - a.t_unix;
-        let (de, dn) = super::geo::en_offset_m(a.lat_deg, a.lon_deg, a.height_m, b.lat_deg, b.lon_deg);
+        let (de, dn) =
+            super::geo::en_offset_m(a.lat_deg, a.lon_deg, a.height_m, b.lat_deg, b.lon_deg);
         let (ve, vn, vu) = if dt > 0.0 {
             (de / dt, dn / dt, (b.height_m - a.height_m) / dt)
         } else {

@@ -643,9 +643,7 @@ impl VehicleDecoder {
                 } => match lin.apply(msg, data) {
                     Ok(Some(raw)) => produced.push(Event {
                         t,
-                        m: Measurement::ReverseGear(
-                            reverse_values.contains(&(raw.round() as i64)),
-                        ),
+                        m: Measurement::ReverseGear(reverse_values.contains(&(raw.round() as i64))),
                     }),
                     Ok(None) => {}
                     Err(e) => error = Some(e),

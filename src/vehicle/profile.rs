@@ -273,7 +273,9 @@ impl VehicleProfile {
         }
         for (what, s) in &refs {
             if s.gravity.is_some() && !what.starts_with("accel_") {
-                return bad(format!("{what}: `gravity` only applies to accel_lon / accel_lat"));
+                return bad(format!(
+                    "{what}: `gravity` only applies to accel_lon / accel_lat"
+                ));
             }
         }
         for (what, s) in refs {

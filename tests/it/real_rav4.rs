@@ -88,8 +88,11 @@ fn window(out: &ReplayOutput, truth: &[NavRow], from: f64, len: f64) -> (f64, f6
         duration_s: len,
     };
     let errs = eval::errors(&eval::solution_rows(&out.solutions), truth);
-    let m = eval::metrics(errs.iter().filter(|e| e.initialized && o.contains(e.t_unix)))
-        .expect("epochs in the window");
+    let m = eval::metrics(
+        errs.iter()
+            .filter(|e| e.initialized && o.contains(e.t_unix)),
+    )
+    .expect("epochs in the window");
     (m.rmse_2d_m, m.max_2d_m)
 }
 
@@ -145,7 +148,10 @@ fn real_drive_clock_offset_matches_truth_requires_shared() {
     let truth = truth(&dir);
     let (tau_ref, rmse_ref, rmse_stamped) = reference_offset_s(&dir, &truth);
     // The logger's clock runs behind GNSS time (README): shifting helps a lot.
-    assert!(tau_ref < -0.03 && rmse_ref < 0.6 * rmse_stamped, "{tau_ref} {rmse_ref}");
+    assert!(
+        tau_ref < -0.03 && rmse_ref < 0.6 * rmse_stamped,
+        "{tau_ref} {rmse_ref}"
+    );
     let out = replay(&dir, profile(&shipped_profile_text()), None, None);
     let c = out.summary.calibration.clock_offset;
     eprintln!(
@@ -174,13 +180,19 @@ fn real_drive_gnss_throughout_requires_shared() {
     let truth = truth(&dir);
     let out = replay(&dir, profile(&shipped_profile_text()), None, None);
     let (rmse, max) = window(&out, &truth, 5.0, 50.0);
-    assert!(rmse <= 0.5, "GNSS throughout: RMSE {rmse:.2} m (max {max:.2})");
+    assert!(
+        rmse <= 0.5,
+        "GNSS throughout: RMSE {rmse:.2} m (max {max:.2})"
+    );
     assert!(max <= 1.1, "GNSS throughout: max {max:.2} m");
     // The shipped profile's conventions are confirmed, nothing is corrected.
     let conv = &out.summary.calibration.conventions;
     assert_eq!(conv.yaw_rate_sign.verdict, "consistent", "{conv:?}");
     assert_eq!(conv.accel_lat_sign.verdict, "consistent", "{conv:?}");
-    assert_eq!(conv.accel_lon_gravity.verdict, "gravity excluded", "{conv:?}");
+    assert_eq!(
+        conv.accel_lon_gravity.verdict, "gravity excluded",
+        "{conv:?}"
+    );
     assert!(conv.warnings.is_empty(), "{:?}", conv.warnings);
     assert!(
         out.summary
@@ -275,7 +287,10 @@ fn real_drive_wrong_profile_is_detected_requires_shared() {
         // Decided before the first outage begins.
         assert!(conv.yaw_rate_sign.decided_at.expect("decided") < T0 + 15.0);
         assert_eq!(conv.accel_lat_sign.verdict, "inverted", "{conv:?}");
-        assert_eq!(conv.accel_lon_gravity.verdict, "gravity excluded", "{conv:?}");
+        assert_eq!(
+            conv.accel_lon_gravity.verdict, "gravity excluded",
+            "{conv:?}"
+        );
         assert!(conv.accel_lon_gravity.corrected);
         assert_eq!(conv.warnings.len(), 3, "{:?}", conv.warnings);
         let patch = &out.summary.profile_patch;

@@ -1,0 +1,134 @@
+//! Sensor glue of the [`Navigator`]: the mechanization inputs of an epoch (stale streams
+//! replaced, pitch from the GNSS grade for gravity-free accelerometers), the GNSS epoch's
+//! side inputs (self-calibration, grade, clock offset), and the corrections self-calibration
+//! decides (see [`crate::nav::selfcal`]).
+
+use super::{idx, r_m, r_n, Navigator, RissInput, OMEGA_IE};
+use crate::gnss::GnssFix;
+use crate::nav::gnss_update;
+use crate::nav::selfcal::Action;
+
+impl Navigator {
+    /// Act on a self-calibration decision (the profile's convention was wrong).
+    pub(super) fn apply(&mut self, a: Action) {
+        match a {
+            Action::FlipYawRate { bias_rps } => {
+                self.yaw.flip_sign();
+                self.stand.flip();
+                if let Some((t, w)) = self.last_yaw {
+                    self.last_yaw = Some((t, -w));
+                }
+                let lat = self.riss.as_ref().map_or(0.0, |r| r.state.lat_rad);
+                // The bias the sign test's winning fit found (its course slope includes the
+                // Earth-rate projection that b_z excludes).
+                self.corr.gyro_bias_rps = bias_rps - OMEGA_IE * lat.sin();
+                if self.riss.is_some() {
+                    // Heading and bias were learned on the inverted signal: start them over
+                    // from the GNSS-held heading and the test's bias.
+                    let p_az = self.ekf.p[(idx::AZ, idx::AZ)];
+                    self.ekf
+                        .reset_state_variance(idx::AZ, p_az.max(1f64.to_radians().powi(2)));
+                    self.ekf
+                        .reset_state_variance(idx::BZ, 0.03f64.to_radians().powi(2));
+                }
+            }
+            Action::FlipAccelLat => {
+                self.lat_sign = -self.lat_sign;
+                if let Some(v) = self.f_x.value.as_mut() {
+                    *v = -*v;
+                }
+            }
+            Action::SetAccelLonGravity(g) => self.accel_lon_gravity = g,
+        }
+    }
+
+    /// The mechanization inputs of one epoch, with stale streams replaced (see
+    /// `SensorConfig::input_timeout_s`) and pitch from the GNSS grade when the forward
+    /// accelerometer does not measure gravity.
+    pub(super) fn riss_input(&mut self, t: f64, dt: f64, w: f64, w_prev: f64) -> RissInput {
+        let timeout = self.cfg.sensors.input_timeout_s;
+        self.stale_speed_var = None;
+        let v_od = match self.odo.speed_at(t, timeout) {
+            Some(v) => v,
+            None => {
+                self.stats.stale_speed_epochs += 1;
+                // A fresh GNSS speed (raw odometer scale, since the mechanization applies it).
+                let k = self.corr.odo_scale.max(0.5);
+                match self.gnss_speed.filter(|(tg, _)| t - tg <= 1.0) {
+                    Some((_, v)) => {
+                        self.stale_speed_var = Some(self.cfg.gnss.velocity_sigma_mps.powi(2));
+                        v / k
+                    }
+                    None => {
+                        self.stale_speed_var = Some(self.cfg.sensors.stale_speed_sigma_mps.powi(2));
+                        self.odo.v_mps.unwrap_or(0.0)
+                    }
+                }
+            }
+        };
+        let lat_fresh = t - self.t_accel.0 <= timeout;
+        let lon_fresh = t - self.t_accel.1 <= timeout;
+        if !(lat_fresh && lon_fresh) && dt > 0.0 {
+            self.stats.stale_accel_epochs += 1;
+        }
+        let pitch = (!self.accel_lon_gravity || !lon_fresh).then(|| self.grade.pitch_rad(t));
+        let v_corr = v_od * self.corr.odo_scale;
+        let w_corr = (w - self.corr.gyro_bias_rps) * self.corr.gyro_scale;
+        RissInput {
+            yaw_rate_rps: w,
+            yaw_rate_prev_rps: w_prev,
+            // A stale lateral accelerometer: assume a level car (f_x = −v·ω, roll 0).
+            f_x: if lat_fresh {
+                self.f_x.get()
+            } else {
+                -v_corr * w_corr
+            },
+            f_y: if lon_fresh { self.f_y.get() } else { 0.0 },
+            v_od,
+            a_od: self.odo.a_od(),
+            pitch_rad: pitch,
+        }
+    }
+
+    /// The applied clock offset moved by `d_tau` (new − old): the position followed fixes that
+    /// were compared with the state `d_tau` too late (or early), so it sits `v·d_tau` behind (or
+    /// ahead of) where those fixes put the car. Move it along the velocity, and widen its
+    /// uncertainty by the same amount, since the filter had not necessarily converged.
+    pub(super) fn shift_for_clock_change(&mut self, d_tau: f64) {
+        let Some(r) = self.riss.as_mut() else {
+            return;
+        };
+        let s = r.state;
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let (d_lat, d_lon) = (-d_tau * s.v_n / rm_h, -d_tau * s.v_e / rn_h);
+        r.state.lat_rad += d_lat;
+        r.state.lon_rad += d_lon;
+        for h in self.history.iter_mut() {
+            h.s.lat_rad += d_lat;
+            h.s.lon_rad += d_lon;
+        }
+        let var = (s.v_od * d_tau).powi(2);
+        self.ekf.p[(idx::LAT, idx::LAT)] += var / (rm_h * rm_h);
+        self.ekf.p[(idx::LON, idx::LON)] += var / (rn_h * rn_h);
+    }
+
+    /// Self-calibration and grade inputs of a valid fix at its bus time.
+    pub(super) fn observe_fix(&mut self, t_meas: f64, fix: &GnssFix) {
+        let speed = fix.speed_mps.filter(|v| v.is_finite() && *v >= 0.0);
+        if let Some(v) = speed {
+            self.gnss_speed = Some((t_meas, v));
+        }
+        let course = fix
+            .course_deg
+            .filter(|c| c.is_finite())
+            .map(f64::to_radians);
+        let h = gnss_update::height(fix);
+        self.selfcal
+            .observe_gnss(t_meas, course, speed.unwrap_or(0.0), h);
+        if let Some(h) = h {
+            self.grade
+                .push_height(t_meas, h, self.selfcal.odo_distance_m());
+        }
+    }
+}
