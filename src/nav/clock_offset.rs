@@ -183,7 +183,7 @@ impl ClockOffset {
 
     /// An odometer speed sample (raw scale) at bus time `t`.
     pub fn push_speed(&mut self, t: f64, v_mps: f64) {
-        if !self.estimating() || !(t.is_finite() && v_mps.is_finite()) {
+        if !(self.estimating() && t.is_finite() && v_mps.is_finite()) {
             return;
         }
         let s = match self.odo.back() {
@@ -210,8 +210,7 @@ impl ClockOffset {
 
     /// A valid fix (GNSS time tag, position).
     pub fn push_fix(&mut self, t_tag: f64, lat_deg: f64, lon_deg: f64) {
-        if !self.estimating() || !(t_tag.is_finite() && lat_deg.is_finite() && lon_deg.is_finite())
-        {
+        if !(self.estimating() && t_tag.is_finite() && lat_deg.is_finite() && lon_deg.is_finite()) {
             return;
         }
         let (lat0, lon0, kn, ke) = *self.origin.get_or_insert_with(|| {

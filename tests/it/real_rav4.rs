@@ -106,7 +106,7 @@ fn reference_offset_s(dir: &Path, truth: &[NavRow]) -> (f64, f64, f64) {
             .iter()
             .filter(|f| {
                 let t = f.t_unix + tau;
-                t >= T0 + 5.0 && t < T0 + 55.0
+                (T0 + 5.0..T0 + 55.0).contains(&t)
             })
             .map(|f| NavRow {
                 t_unix: f.t_unix + tau,
