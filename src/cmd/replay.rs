@@ -205,6 +205,23 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
             s.navigator.out_of_order
         );
     }
+    let c = &s.calibration;
+    eprintln!(
+        "GNSS clock offset: {:+.1} ms ± {:.1} ms ({:?}, {} fix pairs)",
+        c.clock_offset.offset_s * 1e3,
+        c.clock_offset.sigma_s * 1e3,
+        c.clock_offset.source,
+        c.clock_offset.pairs
+    );
+    for w in &c.conventions.warnings {
+        eprintln!("warning: {w}");
+    }
+    if !s.profile_patch.is_empty() {
+        eprintln!("recommended profile patch (also in summary.json \"profile_patch\"):");
+        for line in &s.profile_patch {
+            eprintln!("  {line}");
+        }
+    }
     eprintln!(
         "{} solutions ({}) in {:.2} s -> {}",
         s.solutions,
