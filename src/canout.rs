@@ -587,6 +587,9 @@ mod tests {
             pitch_deg: 1.5,
             roll_deg: -2.25,
             h_std_m: 1.75,
+            std_n_m: 1.0,
+            std_e_m: 1.0,
+            std_u_m: 2.0,
             mode: NavMode::Gnss,
             system: SystemKind::MagRissGnss,
         }

@@ -52,37 +52,90 @@ pub struct ServiceConfig {
     pub metrics: MetricsConfig,
     #[serde(default)]
     pub channels: ChannelConfig,
+    /// gpsd JSON protocol server (`[gpsd]`); absent = off.
+    pub gpsd: Option<crate::output::gpsd::GpsdConfig>,
+    /// NMEA 0183 output over TCP and/or a pty (`[nmea_out]`); absent = off.
+    pub nmea_out: Option<crate::output::nmea_out::NmeaOutConfig>,
+    /// MQTT publishing (`[mqtt]`); absent = off.
+    pub mqtt: Option<crate::output::mqtt::MqttConfig>,
     /// Passed through to `nav::NavConfig` (its own schema and defaults).
     #[serde(default)]
     pub nav: toml::Table,
 }
 
-/// One SocketCAN input.
+/// How the inputs are timed: all live (kernel/receive timestamps) or all log replays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum InputTiming {
+    Live,
+    /// Logs replayed at `speed` × their own pace.
+    Logs { speed: f64 },
+}
+
+/// One CAN input: a SocketCAN interface (`iface`) or a candump log (`log`) replayed in real
+/// time, so the gateway runs on a laptop without a car.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CanBusConfig {
     /// Kernel interface name (`can0`, `vcan0`).
-    pub iface: String,
-    /// Bus name the vehicle profile uses for this interface; defaults to `iface`, so a profile
-    /// written for `can0` can run on `vcan0` by setting `bus = "can0"`.
-    pub bus: Option<String>,
+    pub iface: Option<String>,
+    /// A candump `-L` log to replay instead of an interface.
+    pub log: Option<PathBuf>,
+    /// Bus name(s) the vehicle profile uses. For an interface: one name, defaulting to `iface`
+    /// (a profile written for `can0` runs on `vcan0` with `bus = "can0"`). For a log: one name
+    /// for all its frames, or a table mapping the log's interface names (`{ vcan0 = "can0" }`);
+    /// by default the log's own interface names are the bus names.
+    pub bus: Option<BusMap>,
     /// Open the socket in CAN FD mode (receives FD and classic frames).
     #[serde(default)]
     pub fd: bool,
+    /// Log replay pace: 1.0 = the log's own timing, 4.0 = four times faster.
+    pub speed: Option<f64>,
+}
+
+/// `bus = "name"` or `bus = { log_iface = "name", ... }`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum BusMap {
+    One(String),
+    Map(BTreeMap<String, String>),
 }
 
 impl CanBusConfig {
-    /// The name frames from this interface carry (`CanFrame::bus`).
+    /// The name frames from this interface carry (`CanFrame::bus`); for a log, the name of
+    /// frames recorded on `log_iface`.
+    pub fn bus_name_for<'a>(&'a self, log_iface: &'a str) -> &'a str {
+        match &self.bus {
+            Some(BusMap::One(b)) => b,
+            Some(BusMap::Map(m)) => m.get(log_iface).map(String::as_str).unwrap_or(log_iface),
+            None => log_iface,
+        }
+    }
+
+    /// The bus name of an interface input (its `bus`, else the interface name).
     pub fn bus_name(&self) -> &str {
-        self.bus.as_deref().unwrap_or(&self.iface)
+        self.bus_name_for(self.iface.as_deref().unwrap_or(""))
+    }
+
+    /// What the input is called in logs and metrics: the interface, or the log's file name.
+    pub fn label(&self) -> String {
+        match (&self.iface, &self.log) {
+            (Some(i), _) => i.clone(),
+            (None, Some(p)) => p.display().to_string(),
+            (None, None) => String::new(),
+        }
     }
 }
 
-/// The serial NMEA source. A pseudo-terminal path works as a device (tests use one).
+/// The NMEA source: a serial device (a pseudo-terminal path works; tests use one), or an NMEA
+/// log replayed in real time (`log`, on the same clock as the `[[can]] log` inputs).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GnssConfig {
-    pub device: PathBuf,
+    pub device: Option<PathBuf>,
+    /// An NMEA log to replay instead of a device; each epoch is delivered at its UTC time.
+    pub log: Option<PathBuf>,
+    /// Log replay pace (must equal the CAN logs' `speed`; defaults to theirs).
+    pub speed: Option<f64>,
     #[serde(default = "default_baud")]
     pub baud: u32,
     /// Receiver output latency subtracted from the line's receive time (seconds). Live GNSS
@@ -131,6 +184,9 @@ pub struct OutputConfig {
     /// Message name -> CAN id, overriding the DBC's ids (ids above 0x7FF are extended).
     #[serde(default)]
     pub ids: BTreeMap<String, u32>,
+    /// Write the frames to this candump log instead of transmitting on `iface` (which then
+    /// only names the bus in the log).
+    pub log: Option<PathBuf>,
 }
 
 fn yes() -> bool {
@@ -151,6 +207,7 @@ impl Default for OutputConfig {
             dbc: default_out_dbc(),
             rates: OutputRates::default(),
             ids: BTreeMap::new(),
+            log: None,
         }
     }
 }
@@ -300,25 +357,94 @@ impl ServiceConfig {
         resolve(&mut cfg.output.dbc);
         resolve(&mut cfg.state.dir);
         if let Some(g) = cfg.gnss.as_mut() {
-            resolve(&mut g.device);
+            g.device.iter_mut().chain(g.log.iter_mut()).for_each(resolve);
+        }
+        cfg.can
+            .iter_mut()
+            .filter_map(|c| c.log.as_mut())
+            .for_each(resolve);
+        cfg.output.log.iter_mut().for_each(resolve);
+        if let Some(m) = cfg.mqtt.as_mut() {
+            m.resolve_paths(base);
+        }
+        if let Some(n) = cfg.nmea_out.as_mut() {
+            n.pty.iter_mut().for_each(resolve);
         }
         Ok(cfg)
+    }
+
+    /// Live or log timing of the inputs; mixing live and log inputs, or logs at different
+    /// speeds, is an error (their clocks could not be merged).
+    pub fn input_timing(&self) -> Result<InputTiming, String> {
+        let mut live = Vec::new();
+        let mut speeds = Vec::new();
+        for c in &self.can {
+            match &c.iface {
+                Some(i) => live.push(format!("can.iface {i:?}")),
+                None => speeds.push(c.speed),
+            }
+        }
+        if let Some(g) = &self.gnss {
+            match &g.device {
+                Some(d) => live.push(format!("gnss.device {}", d.display())),
+                None => speeds.push(g.speed),
+            }
+        }
+        if speeds.is_empty() {
+            return Ok(InputTiming::Live);
+        }
+        if let Some(l) = live.first() {
+            return Err(format!(
+                "{l} is a live input but other inputs are logs; logs and live inputs cannot be mixed (their clocks differ)"
+            ));
+        }
+        let given: Vec<f64> = speeds.iter().flatten().copied().collect();
+        let speed = given.first().copied().unwrap_or(1.0);
+        if !(speed.is_finite() && (0.01..=1000.0).contains(&speed)) {
+            return Err(format!("log replay speed {speed} must be in 0.01..=1000"));
+        }
+        if given.iter().any(|s| *s != speed) {
+            return Err(format!(
+                "log inputs have different `speed`s ({given:?}); they share one clock, give one speed"
+            ));
+        }
+        Ok(InputTiming::Logs { speed })
     }
 
     fn validate(&self) -> Result<(), String> {
         let iface_ok = |s: &str| !s.is_empty() && s.len() < 16 && !s.contains(['/', ' ', '\0']);
         let mut seen = std::collections::BTreeSet::new();
         for c in &self.can {
-            if !iface_ok(&c.iface) {
-                return Err(format!(
-                    "can.iface {:?} is not a valid interface name (1..15 chars)",
-                    c.iface
-                ));
-            }
-            if !seen.insert(c.iface.as_str()) {
-                return Err(format!("can.iface {:?} is listed twice", c.iface));
+            match (&c.iface, &c.log) {
+                (Some(iface), None) => {
+                    if !iface_ok(iface) {
+                        return Err(format!(
+                            "can.iface {iface:?} is not a valid interface name (1..15 chars)"
+                        ));
+                    }
+                    if !seen.insert(iface.clone()) {
+                        return Err(format!("can.iface {iface:?} is listed twice"));
+                    }
+                    if matches!(c.bus, Some(BusMap::Map(_))) {
+                        return Err(format!(
+                            "can.bus for interface {iface:?} must be one name, not a table"
+                        ));
+                    }
+                    if c.speed.is_some() {
+                        return Err(format!(
+                            "can.speed only applies to a log input, not to interface {iface:?}"
+                        ));
+                    }
+                }
+                (None, Some(_)) => {
+                    if c.fd {
+                        return Err("can.fd only applies to an interface, not to a log".into());
+                    }
+                }
+                _ => return Err("each [[can]] needs exactly one of `iface` or `log`".into()),
             }
         }
+        self.input_timing()?;
         if self.output.enabled && !iface_ok(&self.output.iface) {
             return Err(format!(
                 "output.iface {:?} is not a valid interface name",
@@ -367,7 +493,19 @@ impl ServiceConfig {
         if self.channels.input_capacity == 0 || self.channels.output_capacity == 0 {
             return Err("channels capacities must be at least 1".into());
         }
+        for (name, r) in [
+            ("gpsd", self.gpsd.as_ref().map(|g| g.validate())),
+            ("nmea_out", self.nmea_out.as_ref().map(|n| n.validate())),
+            ("mqtt", self.mqtt.as_ref().map(|m| m.validate())),
+        ] {
+            if let Some(Err(e)) = r {
+                return Err(format!("[{name}] {e}"));
+            }
+        }
         if let Some(g) = &self.gnss {
+            if g.device.is_some() == g.log.is_some() {
+                return Err("[gnss] needs exactly one of `device` or `log`".into());
+            }
             if g.baud == 0 {
                 return Err("gnss.baud must be positive".into());
             }
@@ -409,7 +547,11 @@ ids = { CANAV_Position = 0x18FF0100 }
         let cfg = ServiceConfig::parse(MINIMAL, Path::new("/etc/canav")).unwrap();
         assert_eq!(cfg.vehicle, Path::new("/etc/canav/vehicles/reference.toml"));
         assert_eq!(cfg.output.dbc, Path::new("/etc/canav/dbc/canav.dbc"));
-        assert_eq!(cfg.gnss.as_ref().unwrap().device, Path::new("/dev/ttyACM0"));
+        assert_eq!(
+            cfg.gnss.as_ref().unwrap().device.as_deref(),
+            Some(Path::new("/dev/ttyACM0"))
+        );
+        assert_eq!(cfg.input_timing(), Ok(InputTiming::Live));
         assert_eq!(cfg.can[0].bus_name(), "can0");
         assert_eq!(cfg.output.ids["CANAV_Position"], 0x18FF0100);
         assert_eq!(cfg.metrics.bind.port(), 9898);
@@ -450,6 +592,38 @@ ids = { CANAV_Position = 0x18FF0100 }
             nav.output_rate_hz,
             crate::nav::NavConfig::default().output_rate_hz
         );
+    }
+
+    #[test]
+    fn log_inputs_share_one_clock_and_never_mix_with_live_ones() {
+        let logs = r#"
+vehicle = "v.toml"
+[[can]]
+log = "a.log"
+bus = { vcan0 = "can0" }
+speed = 4
+[[can]]
+log = "b.log"
+bus = "radar"
+[gnss]
+log = "g.nmea"
+[output]
+log = "out.log"
+"#;
+        let cfg = ServiceConfig::parse(logs, Path::new("/d")).unwrap();
+        assert_eq!(cfg.input_timing(), Ok(InputTiming::Logs { speed: 4.0 }));
+        assert_eq!(cfg.can[0].log.as_deref(), Some(Path::new("/d/a.log")));
+        assert_eq!(cfg.can[0].bus_name_for("vcan0"), "can0");
+        assert_eq!(cfg.can[0].bus_name_for("can1"), "can1");
+        assert_eq!(cfg.can[1].bus_name_for("anything"), "radar");
+        assert_eq!(cfg.output.log.as_deref(), Some(Path::new("/d/out.log")));
+        let mixed = logs.replace("log = \"b.log\"", "iface = \"vcan1\"");
+        let e = ServiceConfig::parse(&mixed, Path::new(".")).unwrap_err();
+        assert!(e.to_string().contains("cannot be mixed"), "{e}");
+        let speeds = logs.replace("bus = \"radar\"", "bus = \"radar\"\nspeed = 2");
+        assert!(ServiceConfig::parse(&speeds, Path::new(".")).is_err());
+        let both = logs.replace("log = \"g.nmea\"", "log = \"g.nmea\"\ndevice = \"/dev/x\"");
+        assert!(ServiceConfig::parse(&both, Path::new(".")).is_err());
     }
 
     #[test]

@@ -14,7 +14,8 @@
 //! - [`nav`]: the pure navigation core (no I/O, no clock, no async).
 //! - [`replay`]: offline replay of candump + NMEA logs, outage masks, solution outputs.
 //! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
-//! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, metrics).
+//! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, log inputs, metrics).
+//! - [`output`]: client outputs on the solution stream (gpsd protocol, NMEA, MQTT, CAN log).
 
 pub mod bus;
 pub mod canout;
@@ -22,6 +23,7 @@ pub mod config;
 pub mod dbc;
 pub mod gnss;
 pub mod nav;
+pub mod output;
 pub mod replay;
 pub mod service;
 pub mod sim;

@@ -164,6 +164,23 @@ pub fn replay_to_dir(
 
 fn print_summary(r: &ReplayOutput, out: &Path) {
     let s = &r.summary;
+    for log in &s.can_logs {
+        eprintln!(
+            "{}: {} lines, {} frames, {} error frames, {} malformed{}",
+            log.path,
+            log.lines,
+            log.frames,
+            log.error_frames,
+            log.malformed,
+            log.first_malformed
+                .first()
+                .map(|m| format!(" (first: {m})"))
+                .unwrap_or_default()
+        );
+        if let Some(e) = &log.io_error {
+            eprintln!("{}: read error: {e}", log.path);
+        }
+    }
     for (bus, b) in &s.decoder.buses {
         let rejected: u64 = b.rejected.values().sum();
         eprintln!(
@@ -185,6 +202,16 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
             s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages
         );
     }
+    if let Some(n) = &s.gnss.nmea {
+        eprintln!(
+            "NMEA: {} lines, {} sentences, {} malformed, {} bad checksum, {} late (out of order)",
+            n.lines, n.sentences, n.malformed, n.bad_checksum, n.late
+        );
+    }
+    eprintln!(
+        "navigator: {} events, {} out of order, {} time restarts",
+        s.navigator.events, s.navigator.out_of_order, s.navigator.time_restarts
+    );
     eprintln!(
         "{} solutions ({}) in {:.2} s -> {}",
         s.solutions,

@@ -1,4 +1,5 @@
-//! `canav run`: the live gateway (SocketCAN + serial NMEA -> navigator -> CAN + /metrics).
+//! `canav run`: the live gateway (SocketCAN or candump logs + serial or logged NMEA ->
+//! navigator -> CAN or a candump file, gpsd, NMEA, MQTT, /metrics).
 //!
 //! Loads `canav.toml`, the vehicle profile and its DBCs, the output DBC and the navigator
 //! settings, checks them all before touching a socket (`--check` stops there), then runs the
@@ -39,7 +40,7 @@ pub fn run(args: Args) -> Result<()> {
         .with_writer(std::io::stderr)
         .try_init();
 
-    let cfg = ServiceConfig::from_file(&args.config)?;
+    let mut cfg = ServiceConfig::from_file(&args.config)?;
     let profile = VehicleProfile::from_file(&cfg.vehicle)
         .with_context(|| format!("vehicle profile {}", cfg.vehicle.display()))?;
     let decoder = VehicleDecoder::new(&profile).context("loading the vehicle profile's DBCs")?;
@@ -59,10 +60,13 @@ pub fn run(args: Args) -> Result<()> {
             system: nav_cfg.system,
         },
     )?;
+    if let Some(m) = cfg.mqtt.as_mut() {
+        m.set_vehicle(&profile.vehicle.name);
+    }
     let profile_buses: Vec<&str> = decoder.bus_names().collect();
-    for c in &cfg.can {
+    for c in cfg.can.iter().filter(|c| c.iface.is_some()) {
         if !profile_buses.contains(&c.bus_name()) {
-            tracing::warn!(iface = %c.iface, bus = c.bus_name(), "the vehicle profile has no bus of this name; its frames will be counted as unknown");
+            tracing::warn!(iface = %c.label(), bus = c.bus_name(), "the vehicle profile has no bus of this name; its frames will be counted as unknown");
         }
     }
     if args.check {
@@ -72,17 +76,39 @@ pub fn run(args: Args) -> Result<()> {
             cfg.vehicle.display(),
             profile_buses.join(", ")
         );
+        let timing = cfg.input_timing().map_err(anyhow::Error::msg)?;
         for c in &cfg.can {
-            println!(
-                "  input {} as bus {}{}",
-                c.iface,
-                c.bus_name(),
-                if c.fd { " (CAN FD)" } else { "" }
-            );
+            match (&c.iface, &c.log) {
+                (Some(i), _) => println!(
+                    "  input {i} as bus {}{}",
+                    c.bus_name(),
+                    if c.fd { " (CAN FD)" } else { "" }
+                ),
+                (None, Some(p)) => println!("  input log {} ({timing:?})", p.display()),
+                (None, None) => {}
+            }
         }
         match &cfg.gnss {
-            Some(g) => println!("  gnss {} at {} baud", g.device.display(), g.baud),
+            Some(g) => match (&g.device, &g.log) {
+                (Some(d), _) => println!("  gnss {} at {} baud", d.display(), g.baud),
+                (None, Some(p)) => println!("  gnss log {}", p.display()),
+                (None, None) => {}
+            },
             None => println!("  gnss: none"),
+        }
+        if let Some(p) = cfg.output.log.as_ref().filter(|_| cfg.output.enabled) {
+            println!("  output to candump log {} as bus {}", p.display(), cfg.output.iface);
+        }
+        if let Some(g) = &cfg.gpsd {
+            println!("  gpsd protocol on {} at {} Hz", g.bind, g.rate_hz);
+        }
+        if let Some(n) = &cfg.nmea_out {
+            let tcp = n.bind.map(|b| b.to_string()).unwrap_or("-".into());
+            let pty = n.pty.as_ref().map(|p| p.display().to_string());
+            println!("  NMEA out tcp {tcp} pty {} at {} Hz", pty.unwrap_or("-".into()), n.rate_hz);
+        }
+        if let Some(m) = &cfg.mqtt {
+            println!("  MQTT {} topic {} at {} Hz", m.url, m.topic, m.rate_hz);
         }
         if cfg.output.enabled {
             for (name, id, ext) in canout.message_ids() {

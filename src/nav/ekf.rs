@@ -387,6 +387,18 @@ impl Ekf {
         v.max(0.0).sqrt()
     }
 
+    /// North, east and up 1-sigma position, metres (the diagonal of P in metres).
+    pub fn position_std_m(&self, s: &RissState) -> [f64; 3] {
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let sd = |v: f64| v.max(0.0).sqrt();
+        [
+            sd(self.p[(idx::LAT, idx::LAT)]) * rm_h,
+            sd(self.p[(idx::LON, idx::LON)]) * rn_h.abs(),
+            sd(self.p[(idx::H, idx::H)]),
+        ]
+    }
+
     /// Smallest eigenvalue of the active block of P (frozen states removed).
     pub fn min_eigenvalue(&self) -> f64 {
         let active: Vec<usize> = (0..N).filter(|&i| !self.frozen[i]).collect();

@@ -468,7 +468,8 @@ impl Navigator {
         while (n as f64) * period <= t {
             let course = fix.course_deg.unwrap_or(0.0).to_radians();
             let sp = fix.speed_mps.unwrap_or(0.0);
-            let sigma = self.gnss_sigmas(&fix).0;
+            let (s_n, s_e, s_u) = self.gnss_sigmas(&fix);
+            let sigma = s_n;
             out.push(Solution {
                 t: n as f64 * period,
                 lat_deg: fix.lat_deg,
@@ -481,6 +482,9 @@ impl Navigator {
                 pitch_deg: 0.0,
                 roll_deg: 0.0,
                 h_std_m: sigma * std::f64::consts::SQRT_2,
+                std_n_m: s_n,
+                std_e_m: s_e,
+                std_u_m: s_u,
                 mode: NavMode::Init,
                 system: self.cfg.system,
             });
@@ -502,6 +506,7 @@ impl Navigator {
             } else {
                 lerp_state(prev, cur, te)
             };
+            let std_neu = self.ekf.position_std_m(&s);
             out.push(Solution {
                 t: te,
                 lat_deg: s.lat_rad.to_degrees(),
@@ -514,6 +519,9 @@ impl Navigator {
                 pitch_deg: s.pitch_rad.to_degrees(),
                 roll_deg: s.roll_rad.to_degrees(),
                 h_std_m: self.ekf.horizontal_std_m(&s),
+                std_n_m: std_neu[0],
+                std_e_m: std_neu[1],
+                std_u_m: std_neu[2],
                 mode: self.mode(te),
                 system: self.cfg.system,
             });

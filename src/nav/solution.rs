@@ -93,6 +93,11 @@ pub struct Solution {
     pub roll_deg: f64,
     /// Horizontal 1-sigma position uncertainty from the covariance, metres.
     pub h_std_m: f64,
+    /// 1-sigma north, east and up position uncertainty from the covariance, metres
+    /// (what gpsd's `epy`/`epx`/`epv` and NMEA GST report).
+    pub std_n_m: f64,
+    pub std_e_m: f64,
+    pub std_u_m: f64,
     pub mode: NavMode,
     pub system: SystemKind,
 }

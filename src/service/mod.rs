@@ -1,12 +1,14 @@
-//! The live gateway: tokio tasks for SocketCAN, serial GNSS, navigation, CAN output and metrics.
+//! The live gateway: tokio tasks for the inputs, navigation, CAN output, client outputs and
+//! metrics.
 //!
 //! Task and channel structure (all channels bounded; a full channel drops and counts, it never
 //! grows):
 //!
 //! ```text
-//!  can_io::rx_task (one per [[can]]) ──┐ Input::Frame        ┌─> can_io::tx_task ─> SocketCAN
-//!                                      ├─> mpsc(input) ─> nav_task (decoder, Navigator,
-//!  serial::serial_task (NMEA) ─────────┘ Input::Gnss          CanOutput, state) ─ mpsc(output)
+//!  source: one task per [[can]] and [gnss]   ┌─> can_io::tx_task ─> SocketCAN
+//!  (SocketCAN, serial, or a log replayed  ──> mpsc(input) ─> nav_task ─ mpsc(output) ─┤   or candump_file
+//!   in real time: source.rs, log_source.rs)     (decoder, Navigator,         └─> output::Feed ─> gpsd,
+//!                                                CanOutput, state)                NMEA TCP/pty, MQTT
 //!  http::serve (/metrics /healthz /readyz) reads metrics::Metrics + http::Readiness
 //! ```
 //!
@@ -15,11 +17,14 @@
 //! navigator drain its queue and save state, lets the transmitter flush, then returns.
 
 pub mod can_io;
+pub mod clock;
 pub mod http;
+mod log_source;
 pub mod metrics;
 mod nav_task;
 pub mod pipeline;
 pub mod serial;
+pub mod source;
 pub mod state;
 
 use std::net::SocketAddr;
@@ -33,6 +38,7 @@ use crate::bus::CanFrame;
 use crate::canout::CanOutput;
 use crate::config::ServiceConfig;
 use crate::nav::Event;
+use crate::output;
 pub use nav_task::NAV_STATE;
 use pipeline::{FrameDecoder, LineParser, NavEngine};
 
@@ -71,6 +77,15 @@ pub enum ServiceError {
     },
     #[error("a service task failed: {0}")]
     Task(String),
+    #[error("inputs: {0}")]
+    Input(String),
+    #[error(transparent)]
+    Output(#[from] output::OutputError),
+    #[error("cannot create the CAN output log {path}: {source}")]
+    OutputLog {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Wall clock as unix seconds (CLOCK_REALTIME, the clock of SO_TIMESTAMPNS).
@@ -96,6 +111,8 @@ pub struct Parts<N, D, P> {
 pub struct Running {
     /// Where /metrics is served (the real port when the config asked for port 0).
     pub http_addr: SocketAddr,
+    /// Where the client outputs listen.
+    pub outputs: output::Bound,
     pub metrics: metrics::Metrics,
     shutdown: watch::Sender<bool>,
     join: JoinHandle<Result<RunSummary, ServiceError>>,
@@ -143,51 +160,64 @@ where
     })?;
     tracing::info!(%http_addr, "serving /metrics, /healthz, /readyz");
 
-    let backoff = || can_io::Backoff::new(cfg.faults.reopen_min_s, cfg.faults.reopen_max_s);
-    let (in_tx, in_rx) = mpsc::channel(cfg.channels.input_capacity);
-    let mut sources: Vec<JoinHandle<()>> = Vec::new();
-    for (i, c) in cfg.can.iter().enumerate() {
-        sources.push(tokio::spawn(can_io::rx_task(
-            i,
-            c.iface.clone(),
-            Arc::from(c.bus_name()),
-            c.fd,
-            in_tx.clone(),
-            metrics.clone(),
-            ready.clone(),
-            backoff(),
-            shutdown_rx.clone(),
-        )));
-    }
-    if let Some(g) = &cfg.gnss {
-        sources.push(tokio::spawn(serial::serial_task(
-            g.device.clone(),
-            g.baud,
-            g.latency_s,
-            Duration::from_secs_f64(g.epoch_gap_s),
-            parts.parser,
-            in_tx.clone(),
-            metrics.clone(),
-            ready.clone(),
-            backoff(),
-            shutdown_rx.clone(),
-        )));
-    }
-    drop(in_tx);
+    let feed = output::Feed::new();
+    let (outputs, output_tasks) = output::spawn(
+        &output::Outputs {
+            gpsd: cfg.gpsd.clone(),
+            nmea_out: cfg.nmea_out.clone(),
+            mqtt: cfg.mqtt.clone(),
+        },
+        &feed,
+        &metrics,
+        shutdown_rx.clone(),
+    )
+    .await?;
 
     let (out_tx, tx_join) = if output_on {
         let (tx, rx) = mpsc::channel(cfg.channels.output_capacity);
-        let join = tokio::spawn(can_io::tx_task(
-            cfg.output.iface.clone(),
-            rx,
-            metrics.clone(),
-            ready.clone(),
-            backoff(),
-        ));
+        let join = match &cfg.output.log {
+            Some(path) => {
+                let file = output::candump_file::open(path).map_err(|source| {
+                    ServiceError::OutputLog {
+                        path: path.clone(),
+                        source,
+                    }
+                })?;
+                tokio::spawn(output::candump_file::task(
+                    path.clone(),
+                    file,
+                    cfg.output.iface.clone(),
+                    rx,
+                    metrics.clone(),
+                    ready.clone(),
+                ))
+            }
+            None => tokio::spawn(can_io::tx_task(
+                cfg.output.iface.clone(),
+                rx,
+                metrics.clone(),
+                ready.clone(),
+                can_io::Backoff::new(cfg.faults.reopen_min_s, cfg.faults.reopen_max_s),
+            )),
+        };
         (Some(tx), Some(join))
     } else {
         (None, None)
     };
+
+    let clock = source::clock_for(cfg)?;
+    let (in_tx, in_rx) = mpsc::channel(cfg.channels.input_capacity);
+    let ctx = source::SourceCtx {
+        tx: in_tx,
+        metrics: metrics.clone(),
+        ready: ready.clone(),
+        shutdown: shutdown_rx.clone(),
+        clock,
+        reopen_min_s: cfg.faults.reopen_min_s,
+        reopen_max_s: cfg.faults.reopen_max_s,
+    };
+    let sources = source::spawn_all(cfg, parts.parser, &ctx)?;
+    drop(ctx);
 
     let mut nav = nav_task::NavLoop::new(
         parts.nav,
@@ -200,6 +230,8 @@ where
         Duration::from_secs_f64(cfg.state.save_interval_s),
         out_tx,
         cfg.gnss.is_some(),
+        clock,
+        feed,
     );
     nav.restore_state();
     let nav_join = tokio::spawn(nav.run(in_rx, shutdown_rx.clone()));
@@ -213,7 +245,7 @@ where
         let summary = nav_join
             .await
             .map_err(|e| ServiceError::Task(format!("navigator: {e}")))?;
-        for s in sources {
+        for s in sources.into_iter().chain(output_tasks) {
             let _ = s.await;
         }
         if let Some(t) = tx_join {
@@ -229,6 +261,7 @@ where
     });
     Ok(Running {
         http_addr,
+        outputs,
         metrics,
         shutdown: shutdown_tx,
         join,

@@ -6,7 +6,10 @@
 //! turn the solutions into frames and hand them to the transmit task. A 100 ms wall-clock tick
 //! keeps the status message alive when no solution flows, refreshes gauges, mirrors the
 //! decoder's and navigator's cumulative counters into metrics, and saves state periodically.
-//! On shutdown it drains what is already queued, saves state and returns.
+//! Every solution also goes to the client outputs' [`Feed`], and each tick publishes the
+//! health snapshot they report. "Now" comes from the service [`Clock`] (the log time that a
+//! log replay has reached, else the wall clock). On shutdown it drains what is already
+//! queued, saves state and returns.
 
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
@@ -20,7 +23,9 @@ use super::http::Readiness;
 use super::metrics::{BusReasonLabel, FlagLabel, Metrics, UpdateLabel, UpdateResult};
 use super::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use super::state::{StateError, StateStore};
+use super::clock::Clock;
 use super::{Input, OutBatch, RunSummary};
+use crate::output::{Feed, Health};
 use crate::bus::CanFrame;
 use crate::canout::{CanOutput, HealthFlags};
 use crate::nav::{Event, Solution};
@@ -48,6 +53,8 @@ pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     pub out_tx: Option<mpsc::Sender<OutBatch>>,
     pub gnss_configured: bool,
     pub state_restored: bool,
+    clock: Clock,
+    feed: Feed,
     last_t: f64,
     held_gnss: std::collections::VecDeque<Event>,
     events: Vec<Event>,
@@ -76,6 +83,8 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         save_interval: Duration,
         out_tx: Option<mpsc::Sender<OutBatch>>,
         gnss_configured: bool,
+        clock: Clock,
+        feed: Feed,
     ) -> Self {
         let out_dropped = metrics.drop_counter("output", "nav");
         Self {
@@ -89,6 +98,8 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             out_tx,
             gnss_configured,
             state_restored: false,
+            clock,
+            feed,
             last_t: f64::NEG_INFINITY,
             held_gnss: std::collections::VecDeque::new(),
             events: Vec::new(),
@@ -198,8 +209,10 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 self.events.clear();
                 self.decoder.decode(&f, &mut self.events);
                 let events = std::mem::take(&mut self.events);
+                // Loop latency is a wall-clock measure; log timestamps are not wall time.
+                let t_in = self.clock.is_wall().then_some(f.t);
                 for ev in &events {
-                    self.process(ev.clone(), Some(f.t));
+                    self.process(ev.clone(), t_in);
                 }
                 self.events = events;
             }
@@ -246,6 +259,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             self.summary.solutions += 1;
             self.metrics.nav_solutions.inc();
             self.metrics.nav_horizontal_std_meters.set(s.h_std_m);
+            self.feed.publish(s);
             if let Some(c) = self.canout.as_mut() {
                 c.push(s, &mut self.frames);
             }
@@ -272,7 +286,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
     }
 
     fn on_tick(&mut self) {
-        let now = super::now_unix();
+        let now = self.clock.now();
         self.release_gnss(now - GNSS_HOLD_S);
         let mut ext = HealthFlags::default();
         if self.ready.inputs.iter().any(|f| !f.load(Ordering::Relaxed)) {
@@ -306,6 +320,21 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                     .set(i64::from(st.health.contains(flag)));
             }
             self.send_frames(None);
+            self.feed.set_health(Health {
+                t: now,
+                mode: Some(st.mode),
+                system: st.system.as_str().to_string(),
+                gnss_age_s: st.gnss_age_s,
+                outage_s: st.outage_s,
+                flags: HealthFlags::ALL
+                    .iter()
+                    .filter(|(f, _, _)| st.health.contains(*f))
+                    .map(|(_, _, label)| *label)
+                    .collect(),
+                frames_in: self.summary.frames_in,
+                solutions: self.summary.solutions,
+                h_std_m: Some(self.metrics.nav_horizontal_std_meters.get()),
+            });
         }
         // Mirror cumulative counters of the pure code into Prometheus counters (by delta).
         self.decoder.counts(&mut self.count_buf);

@@ -38,14 +38,9 @@ pub fn errors(solution: &[NavRow], truth: &[NavRow]) -> Vec<ErrorSample> {
         let Some(r) = interpolate(truth, s.t_unix) else {
             continue;
         };
-        let (de, dn) = en_offset_m(r.lat_deg, r.lon_deg, r.height_m, s.lat_deg, s.lon_deg);
-        let speed = r.vel_e_mps.hypot(r.vel_n_mps);
-        let (ue, un) = if speed > 0.3 {
-            (r.vel_e_mps / speed, r.vel_n_mps / speed)
-        } else {
-            let a = r.azimuth_deg.to_radians();
-            (a.sin(), a.cos())
-        };
+        let h = if r.height_m.is_finite() { r.height_m } else { 0.0 };
+        let (de, dn) = en_offset_m(r.lat_deg, r.lon_deg, h, s.lat_deg, s.lon_deg);
+        let (ue, un) = track_direction(truth, &r).unwrap_or((0.0, 0.0));
         out.push(ErrorSample {
             t_unix: s.t_unix,
             east_m: de,
@@ -59,6 +54,29 @@ pub fn errors(solution: &[NavRow], truth: &[NavRow]) -> Vec<ErrorSample> {
         });
     }
     out
+}
+
+/// Unit east/north direction of travel of the truth at `r`: its velocity, else (a truth
+/// without velocity columns) the track between the truth positions 0.5 s either side, else
+/// its azimuth when stopped. None when nothing tells.
+fn track_direction(truth: &[NavRow], r: &NavRow) -> Option<(f64, f64)> {
+    let speed = r.vel_e_mps.hypot(r.vel_n_mps);
+    if speed.is_finite() {
+        if speed > 0.3 {
+            return Some((r.vel_e_mps / speed, r.vel_n_mps / speed));
+        }
+    } else if let (Some(a), Some(b)) = (
+        interpolate(truth, r.t_unix - 0.5).or_else(|| truth.first().cloned()),
+        interpolate(truth, r.t_unix + 0.5).or_else(|| truth.last().cloned()),
+    ) {
+        let (de, dn) = en_offset_m(a.lat_deg, a.lon_deg, 0.0, b.lat_deg, b.lon_deg);
+        let d = de.hypot(dn);
+        if d > 0.3 {
+            return Some((de / d, dn / d));
+        }
+    }
+    let a = r.azimuth_deg.to_radians();
+    a.is_finite().then(|| (a.sin(), a.cos()))
 }
 
 /// Summary of a set of error samples.
@@ -83,6 +101,7 @@ pub fn metrics<'a>(samples: impl IntoIterator<Item = &'a ErrorSample>) -> Option
     let mut n = 0usize;
     let (mut s2, mut smax, mut s1, mut sa, mut sc, mut su, mut saz) =
         (0.0, 0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut nu, mut naz) = (0usize, 0usize);
     let mut last: Option<&ErrorSample> = None;
     for e in samples {
         n += 1;
@@ -91,8 +110,14 @@ pub fn metrics<'a>(samples: impl IntoIterator<Item = &'a ErrorSample>) -> Option
         smax = smax.max(e.e2d_m);
         sa += e.along_m * e.along_m;
         sc += e.cross_m * e.cross_m;
-        su += e.up_m * e.up_m;
-        saz += e.azimuth_err_deg * e.azimuth_err_deg;
+        if e.up_m.is_finite() {
+            su += e.up_m * e.up_m;
+            nu += 1;
+        }
+        if e.azimuth_err_deg.is_finite() {
+            saz += e.azimuth_err_deg * e.azimuth_err_deg;
+            naz += 1;
+        }
         last = Some(e);
     }
     let last = last?;
@@ -107,8 +132,9 @@ pub fn metrics<'a>(samples: impl IntoIterator<Item = &'a ErrorSample>) -> Option
         cross_rms_m: (sc / nf).sqrt(),
         along_end_m: last.along_m,
         cross_end_m: last.cross_m,
-        up_rms_m: (su / nf).sqrt(),
-        azimuth_rms_deg: (saz / nf).sqrt(),
+        // NaN (JSON null) when the truth has no height / azimuth.
+        up_rms_m: (su / nu as f64).sqrt(),
+        azimuth_rms_deg: (saz / naz as f64).sqrt(),
     })
 }
 
@@ -414,6 +440,40 @@ mod tests {
         assert!((m.cross_end_m - 3.0).abs() < 1e-6);
         let w = r.with_gnss.unwrap();
         assert_eq!(w.n + m.n, r.whole.unwrap().n);
+    }
+
+    #[test]
+    fn truth_without_velocity_or_attitude_columns_is_evaluated_from_its_track() {
+        // The RAV4 reference has only t, lat, lon, height, speed: heading east, solution 4 m
+        // ahead and 3 m left, as in the test below, but the direction comes from the track.
+        let m_per_deg_lat = super::super::geo::r_m(0.0).to_radians();
+        let m_per_deg_lon = super::super::geo::r_n(0.0).to_radians();
+        let dir = std::env::temp_dir().join(format!("canav-eval-novel-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("truth.csv");
+        let mut text = String::from("t_unix,lat_deg,lon_deg,height_m,speed_mps\n");
+        for i in 0..=10 {
+            text.push_str(&format!("{},0,{},1.0,5.0\n", i, 5.0 * i as f64 / m_per_deg_lon));
+        }
+        std::fs::write(&path, text).unwrap();
+        let truth = super::super::truth::read_nav_csv(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(truth[0].vel_e_mps.is_nan() && truth[0].azimuth_deg.is_nan());
+        let sol = vec![row(
+            5.0,
+            3.0 / m_per_deg_lat,
+            (25.0 + 4.0) / m_per_deg_lon,
+            5.0,
+            0.0,
+            92.0,
+        )];
+        let e = errors(&sol, &truth);
+        assert!((e[0].along_m - 4.0).abs() < 1e-3, "{}", e[0].along_m);
+        assert!((e[0].cross_m + 3.0).abs() < 1e-3, "{}", e[0].cross_m);
+        let m = metrics(&e).unwrap();
+        assert!((m.rmse_2d_m - 5.0).abs() < 1e-3);
+        assert!(m.azimuth_rms_deg.is_nan());
+        assert!((m.up_rms_m - 1.0).abs() < 1e-9);
     }
 
     #[test]

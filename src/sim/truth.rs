@@ -8,18 +8,27 @@ use std::path::Path;
 use super::geo::wrap_180;
 use super::SimError;
 
-/// One row of a truth or solution file.
+/// One row of a truth or solution file. Only time and position are required: velocity and
+/// attitude columns may be absent (reference poses such as the RAV4 truth have none), and
+/// then read as NaN, which the evaluation treats as "not known".
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 pub struct NavRow {
     pub t_unix: f64,
     pub lat_deg: f64,
     pub lon_deg: f64,
+    #[serde(default = "nan")]
     pub height_m: f64,
+    #[serde(default = "nan")]
     pub vel_e_mps: f64,
+    #[serde(default = "nan")]
     pub vel_n_mps: f64,
+    #[serde(default = "nan")]
     pub vel_u_mps: f64,
+    #[serde(default = "nan")]
     pub azimuth_deg: f64,
+    #[serde(default = "nan")]
     pub pitch_deg: f64,
+    #[serde(default = "nan")]
     pub roll_deg: f64,
     #[serde(default)]
     pub h_std_m: Option<f64>,
@@ -27,6 +36,10 @@ pub struct NavRow {
     pub mode: Option<String>,
     #[serde(default)]
     pub system: Option<String>,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 pub const TRUTH_HEADER: &str =

@@ -8,6 +8,8 @@ mod common;
 mod support;
 
 mod candump_roundtrip;
+mod clients;
+mod clients_rav4;
 mod dbc_cantools;
 mod dbc_cli;
 mod dbc_codec;

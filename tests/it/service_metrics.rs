@@ -44,6 +44,9 @@ impl NavEngine for EchoNav {
                 pitch_deg: 0.0,
                 roll_deg: 0.0,
                 h_std_m: 1.5,
+                std_n_m: 1.0,
+                std_e_m: 1.0,
+                std_u_m: 2.0,
                 mode: NavMode::Gnss,
                 system: SystemKind::RissGnss,
             });
