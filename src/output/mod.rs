@@ -96,9 +96,10 @@ pub async fn next_solution(
     }
 }
 
-/// Thins the solution stream to `rate_hz` on the solution time base (one per period slot,
-/// the first solution of each slot), so a 10 Hz navigator feeds a 1 Hz client exactly on
-/// whole seconds and replays give the same selection as live runs.
+/// Thins the solution stream to `rate_hz` on the solution time base: the first solution of
+/// each period slot, so a 10 Hz navigator feeds a 1 Hz client exactly on whole seconds and
+/// replays give the same selection as live runs. A stream (or a client) that starts in the
+/// middle of a slot waits for the next one, unless its first solution is on the grid.
 #[derive(Debug, Clone)]
 pub struct RateGate {
     period_s: f64,
@@ -127,8 +128,13 @@ impl RateGate {
             return true;
         }
         // The 1e-6 keeps 12.3000000001 / 0.1 from landing in the previous slot.
-        let slot = (t / self.period_s + 1e-6).floor() as i64;
-        if self.last_slot.is_some_and(|l| slot <= l) {
+        let x = t / self.period_s;
+        let slot = (x + 1e-6).floor() as i64;
+        let Some(last) = self.last_slot else {
+            self.last_slot = Some(slot);
+            return (x - x.round()).abs() < 1e-6;
+        };
+        if slot <= last {
             return false;
         }
         self.last_slot = Some(slot);
@@ -207,6 +213,10 @@ mod tests {
         for (k, want) in kept.iter().zip([100.0, 101.0, 102.0, 103.0]) {
             assert!((k - want).abs() < 1e-9, "{kept:?}");
         }
+        // Joining mid-slot: the first kept solution is the next whole second.
+        let mut g = RateGate::new(1.0);
+        let kept: Vec<f64> = ts[4..].iter().copied().filter(|t| g.pass(*t)).collect();
+        assert!((kept[0] - 101.0).abs() < 1e-9, "{kept:?}");
         let mut all = RateGate::new(0.0);
         assert!(ts.iter().all(|t| all.pass(*t)));
         assert!(!all.pass(f64::NAN));

@@ -27,6 +27,11 @@ use crate::bus::candump::CandumpReader;
 use crate::config::CanBusConfig;
 use crate::nav::{Event, Measurement};
 
+/// A logged GNSS epoch is sent this much log time before its own time. The navigator task
+/// holds GNSS until the CAN stream reaches the epoch (at most 0.2 s), so the epoch then goes in
+/// exactly where the offline replay puts it, instead of racing the CAN log's task.
+const GNSS_LEAD_S: f64 = 0.1;
+
 /// Events due within this much of now are sent without sleeping (timer granularity).
 const EARLY: Duration = Duration::from_millis(1);
 
@@ -122,7 +127,8 @@ pub async fn can_log_task<R: BufRead + Send + 'static>(
     }
 }
 
-/// Replays an NMEA log: each epoch is sent as a GNSS event at its own UTC time.
+/// Replays an NMEA log: each epoch is a GNSS event at its own UTC time (sent slightly ahead,
+/// see [`GNSS_LEAD_S`]).
 pub async fn gnss_log_task<R: BufRead + Send + 'static, P: LineParser>(
     path: PathBuf,
     mut reader: R,
@@ -174,7 +180,7 @@ pub async fn gnss_log_task<R: BufRead + Send + 'static, P: LineParser>(
             out_of_order += 1;
         }
         last_t = last_t.max(fix.t_unix);
-        if !wait_until(&mut ctx, fix.t_unix).await {
+        if !wait_until(&mut ctx, fix.t_unix - GNSS_LEAD_S).await {
             set_up(&ctx, false);
             return;
         }

@@ -29,10 +29,12 @@ use crate::common::root;
 /// The path of a system tool (PATH, then the sbin directories where gpsd and mosquitto live).
 pub fn tool(name: &str) -> Option<PathBuf> {
     let path = std::env::var("PATH").unwrap_or_default();
-    path.split(':')
+    let found = path
+        .split(':')
         .chain(["/usr/sbin", "/sbin", "/usr/bin", "/usr/local/sbin"])
         .map(|d| Path::new(d).join(name))
-        .find(|p| p.is_file())
+        .find(|p| p.is_file());
+    found
 }
 
 /// The tools, or None after printing why the test is skipped (a panic under CI=true).
@@ -403,7 +405,7 @@ fn gpspipe_gets_tpvs_that_match_the_solution_requires_tools() {
     assert_eq!(v["proto_major"], 3);
 
     let pipe = gpspipe(&t[0], gpsd_port, &dir, "gpspipe");
-    let got = pipe.wait_for(Duration::from_secs(40), |l| tpvs(l).len() >= 12);
+    let got = pipe.wait_for(Duration::from_secs(60), |l| tpvs(l).len() >= 80);
 
     raw.write_all(b"?DEVICES;?POLL;?NOSUCH;\n").unwrap();
     let mut replies = Vec::new();
@@ -427,12 +429,14 @@ fn gpspipe_gets_tpvs_that_match_the_solution_requires_tools() {
     assert!(st.is_some_and(|s| s.success()), "canav exit {st:?}");
     assert!(got, "gpspipe got too few TPVs ({}): {pipe_err}", tpv.len());
     let mut max_d: f64 = 0.0;
+    let mut initialized = 0;
     for p in &tpv {
         // 2 Hz on the solution time base: every TPV on a half second.
         assert!(((p.t * 2.0) - (p.t * 2.0).round()).abs() < 1e-6, "{}", p.t);
         let s = at(&expected, p.t).unwrap_or_else(|| panic!("no replay solution at {}", p.t));
         let d = dist_m(s.lat_deg, s.lon_deg, p.lat, p.lon);
         max_d = max_d.max(d);
+        initialized += usize::from(s.mode != canav::nav::NavMode::Init);
         assert_eq!(p.mode, 3);
         assert!(p.epx.is_some_and(|e| e > 0.0 && e < 50.0), "{p:?}");
         assert!((p.alt_hae.unwrap() - s.height_m).abs() < 0.05, "{p:?} vs {s:?}");
@@ -440,12 +444,12 @@ fn gpspipe_gets_tpvs_that_match_the_solution_requires_tools() {
         assert!((p.speed.unwrap() - sp).abs() < 0.05, "{p:?} vs {s:?}");
     }
     eprintln!(
-        "gpspipe: {} TPVs, max distance to the offline replay's solution {max_d:.4} m",
+        "gpspipe: {} TPVs ({initialized} from the initialized filter), max distance to the offline replay's solution {max_d:.5} m",
         tpv.len()
     );
-    // Live pacing can merge a GNSS epoch a frame earlier than the offline replay; the
-    // solutions then differ by millimetres, not metres.
-    assert!(max_d < 0.05, "max {max_d} m");
+    assert!(initialized >= 40, "{initialized}");
+    // The same solutions: TPV prints 1e-9 degrees (0.1 mm).
+    assert!(max_d < 0.001, "max {max_d} m");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
