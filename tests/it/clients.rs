@@ -88,6 +88,7 @@ pub fn tmpdir(tag: &str) -> PathBuf {
 
 /// A child process whose stdout lines are collected; SIGTERM then SIGKILL on drop.
 pub struct Proc {
+    /// For messages (and the name of its stderr file).
     pub name: String,
     pub child: Child,
     pub lines: Arc<Mutex<Vec<String>>>,
@@ -141,7 +142,11 @@ impl Proc {
     }
 
     pub fn stderr(&self) -> String {
-        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+        format!(
+            "--- {} stderr ---\n{}",
+            self.name,
+            std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+        )
     }
 
     pub fn signal(&self, sig: i32) {
@@ -509,8 +514,14 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
         if let Some(h) = p.alt_hae {
             assert!((h - s.height_m).abs() < 0.01, "{p:?} vs {s:?}");
         }
+        let speed = s.vel_e_mps.hypot(s.vel_n_mps);
         if let Some(sp) = p.speed {
-            assert!((sp - s.vel_e_mps.hypot(s.vel_n_mps)).abs() < 0.01, "{p:?}");
+            assert!((sp - speed).abs() < 0.01, "{p:?}");
+        }
+        if let (Some(tr), true) = (p.track, speed > 1.0) {
+            let c = s.vel_e_mps.atan2(s.vel_n_mps).to_degrees().rem_euclid(360.0);
+            let d = (tr - c).rem_euclid(360.0);
+            assert!(d.min(360.0 - d) < 0.01, "{p:?} vs course {c}");
         }
         let dr = s.mode == canav::nav::NavMode::DeadReckoning;
         // gpsd's own DR status (gps.h STATUS_DR = 5) from GGA quality 6 / RMC mode E.
@@ -525,12 +536,17 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
     );
     assert!(n >= 20, "{n}");
     assert!(n_dr >= 10, "{n_dr} DR epochs in a 20 s outage");
-    assert!(max_d < 0.05, "max {max_d} m");
+    // NMEA carries 1e-6 arc-minutes: under 2 mm of latitude.
+    assert!(max_d < 0.005, "max {max_d} m");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A mosquitto broker on a loopback port with its own config and persistence directory.
 pub fn mosquitto(bin: &Path, port: u16, dir: &Path, name: &str) -> Proc {
+    // Started as root, mosquitto drops to the `mosquitto` user: it must be able to write its
+    // persistence file here.
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o777)).unwrap();
     let conf = dir.join("mosquitto.conf");
     std::fs::write(
         &conf,
@@ -645,6 +661,13 @@ fn mosquitto_sub_receives_solutions_across_a_broker_restart_requires_tools() {
         sols.iter().filter_map(|j| j["seq"].as_u64()).collect();
     let (first, last) = (*seqs.first().unwrap(), *seqs.last().unwrap());
     let lost = (last - first + 1) as usize - seqs.len();
+    let gaps: Vec<(u64, u64)> = seqs
+        .iter()
+        .zip(seqs.iter().skip(1))
+        .filter(|(a, b)| **b > **a + 1)
+        .map(|(a, b)| (a + 1, b - 1))
+        .collect();
+    eprintln!("mqtt: missing seq ranges {gaps:?}");
     let dups = sols.len() - seqs.len();
     eprintln!(
         "mqtt: {} solutions received (seq {first}..={last}), {lost} lost, {dups} duplicates, {} before the restart, recovered {recovery_s:.1} s after the broker returned",
@@ -652,7 +675,8 @@ fn mosquitto_sub_receives_solutions_across_a_broker_restart_requires_tools() {
         before
     );
     assert!(before >= 15 && sols.len() >= before + 25);
-    assert!(lost <= 2, "{lost} solutions lost across the restart");
+    // QoS 1, canav's buffer while the broker is away, a persistent subscriber session: nothing lost.
+    assert_eq!(lost, 0, "solutions lost across the restart: {gaps:?}");
     let mut max_d: f64 = 0.0;
     for j in &sols {
         let tt = j["t"].as_f64().unwrap();
