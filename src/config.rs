@@ -68,7 +68,9 @@ pub struct ServiceConfig {
 pub enum InputTiming {
     Live,
     /// Logs replayed at `speed` × their own pace.
-    Logs { speed: f64 },
+    Logs {
+        speed: f64,
+    },
 }
 
 /// One CAN input: a SocketCAN interface (`iface`) or a candump log (`log`) replayed in real
@@ -357,7 +359,10 @@ impl ServiceConfig {
         resolve(&mut cfg.output.dbc);
         resolve(&mut cfg.state.dir);
         if let Some(g) = cfg.gnss.as_mut() {
-            g.device.iter_mut().chain(g.log.iter_mut()).for_each(resolve);
+            g.device
+                .iter_mut()
+                .chain(g.log.iter_mut())
+                .for_each(resolve);
         }
         cfg.can
             .iter_mut()

@@ -97,7 +97,11 @@ pub fn run(args: Args) -> Result<()> {
             None => println!("  gnss: none"),
         }
         if let Some(p) = cfg.output.log.as_ref().filter(|_| cfg.output.enabled) {
-            println!("  output to candump log {} as bus {}", p.display(), cfg.output.iface);
+            println!(
+                "  output to candump log {} as bus {}",
+                p.display(),
+                cfg.output.iface
+            );
         }
         if let Some(g) = &cfg.gpsd {
             println!("  gpsd protocol on {} at {} Hz", g.bind, g.rate_hz);
@@ -105,7 +109,11 @@ pub fn run(args: Args) -> Result<()> {
         if let Some(n) = &cfg.nmea_out {
             let tcp = n.bind.map(|b| b.to_string()).unwrap_or("-".into());
             let pty = n.pty.as_ref().map(|p| p.display().to_string());
-            println!("  NMEA out tcp {tcp} pty {} at {} Hz", pty.unwrap_or("-".into()), n.rate_hz);
+            println!(
+                "  NMEA out tcp {tcp} pty {} at {} Hz",
+                pty.unwrap_or("-".into()),
+                n.rate_hz
+            );
         }
         if let Some(m) = &cfg.mqtt {
             println!("  MQTT {} topic {} at {} Hz", m.url, m.topic, m.rate_hz);

@@ -67,8 +67,7 @@ impl GpsdConfig {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 100.0) {
             return Err(format!("rate_hz = {} must be in (0, 100]", self.rate_hz));
         }
-        if self.device.is_empty() || self.device.contains(['"', '\\']) || !self.device.is_ascii()
-        {
+        if self.device.is_empty() || self.device.contains(['"', '\\']) || !self.device.is_ascii() {
             return Err("device must be a non-empty ASCII name without quotes".into());
         }
         Ok(())
@@ -124,7 +123,10 @@ pub fn tpv_json(s: &Solution, device: &str) -> Option<String> {
     num("epv", 1.96 * s.std_u_m, 3);
     let speed = s.vel_e_mps.hypot(s.vel_n_mps);
     let track = if speed > 0.1 {
-        s.vel_e_mps.atan2(s.vel_n_mps).to_degrees().rem_euclid(360.0)
+        s.vel_e_mps
+            .atan2(s.vel_n_mps)
+            .to_degrees()
+            .rem_euclid(360.0)
     } else {
         s.azimuth_deg
     };

@@ -117,9 +117,7 @@ impl BrokerUrl {
         } else if let Some(r) = url.strip_prefix("mqtts://") {
             (true, r)
         } else {
-            return Err(format!(
-                "url {url:?} must start with mqtt:// or mqtts://"
-            ));
+            return Err(format!("url {url:?} must start with mqtt:// or mqtts://"));
         };
         let rest = rest.trim_end_matches('/');
         if rest.contains(['/', '@', '?', '#']) {
@@ -241,11 +239,7 @@ impl MqttConfig {
     /// Replaces `{vehicle}` in the topics and the client id.
     pub fn set_vehicle(&mut self, vehicle_name: &str) {
         let slug = vehicle_slug(vehicle_name);
-        for s in [
-            &mut self.topic,
-            &mut self.online_topic,
-            &mut self.client_id,
-        ] {
+        for s in [&mut self.topic, &mut self.online_topic, &mut self.client_id] {
             *s = s.replace("{vehicle}", &slug);
         }
         if let Some(h) = self.health_topic.as_mut() {

@@ -55,7 +55,7 @@ struct Utc {
 }
 
 fn utc(t: f64) -> Option<Utc> {
-    if !(t.is_finite() && t >= 0.0 && t < 253_402_300_800.0) {
+    if !(0.0..253_402_300_800.0).contains(&t) {
         return None;
     }
     let cs = (t * 100.0).round() as i64;

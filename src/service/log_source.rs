@@ -110,7 +110,10 @@ pub async fn can_log_task<R: BufRead + Send + 'static>(
     }
     let st = reader.stats();
     for (bus, _) in buses.values() {
-        ctx.metrics.can_bus_up.get_or_create(&Metrics::bus(bus)).set(0);
+        ctx.metrics
+            .can_bus_up
+            .get_or_create(&Metrics::bus(bus))
+            .set(0);
     }
     set_up(&ctx, false);
     if !stopped {

@@ -177,12 +177,11 @@ where
         let (tx, rx) = mpsc::channel(cfg.channels.output_capacity);
         let join = match &cfg.output.log {
             Some(path) => {
-                let file = output::candump_file::open(path).map_err(|source| {
-                    ServiceError::OutputLog {
+                let file =
+                    output::candump_file::open(path).map_err(|source| ServiceError::OutputLog {
                         path: path.clone(),
                         source,
-                    }
-                })?;
+                    })?;
                 tokio::spawn(output::candump_file::task(
                     path.clone(),
                     file,

@@ -19,16 +19,16 @@ use std::time::{Duration, Instant};
 use prometheus_client::metrics::counter::Counter;
 use tokio::sync::{mpsc, watch};
 
+use super::clock::Clock;
 use super::http::Readiness;
 use super::metrics::{BusReasonLabel, FlagLabel, Metrics, UpdateLabel, UpdateResult};
 use super::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use super::state::{StateError, StateStore};
-use super::clock::Clock;
 use super::{Input, OutBatch, RunSummary};
-use crate::output::{Feed, Health};
 use crate::bus::CanFrame;
 use crate::canout::{CanOutput, HealthFlags};
 use crate::nav::{Event, Solution};
+use crate::output::{Feed, Health};
 
 /// Name of the navigator's state file in the state directory.
 pub const NAV_STATE: &str = "nav";

@@ -107,11 +107,7 @@ pub fn spawn_all<P: LineParser>(
                     ctx.clone(),
                 )));
             }
-            (None, None) => {
-                return Err(ServiceError::Input(
-                    "[[can]] without iface or log".into(),
-                ))
-            }
+            (None, None) => return Err(ServiceError::Input("[[can]] without iface or log".into())),
         }
     }
     if let Some(g) = &cfg.gnss {

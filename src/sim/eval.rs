@@ -38,7 +38,11 @@ pub fn errors(solution: &[NavRow], truth: &[NavRow]) -> Vec<ErrorSample> {
         let Some(r) = interpolate(truth, s.t_unix) else {
             continue;
         };
-        let h = if r.height_m.is_finite() { r.height_m } else { 0.0 };
+        let h = if r.height_m.is_finite() {
+            r.height_m
+        } else {
+            0.0
+        };
         let (de, dn) = en_offset_m(r.lat_deg, r.lon_deg, h, s.lat_deg, s.lon_deg);
         let (ue, un) = track_direction(truth, &r).unwrap_or((0.0, 0.0));
         out.push(ErrorSample {
@@ -453,7 +457,11 @@ mod tests {
         let path = dir.join("truth.csv");
         let mut text = String::from("t_unix,lat_deg,lon_deg,height_m,speed_mps\n");
         for i in 0..=10 {
-            text.push_str(&format!("{},0,{},1.0,5.0\n", i, 5.0 * i as f64 / m_per_deg_lon));
+            text.push_str(&format!(
+                "{},0,{},1.0,5.0\n",
+                i,
+                5.0 * i as f64 / m_per_deg_lon
+            ));
         }
         std::fs::write(&path, text).unwrap();
         let truth = super::super::truth::read_nav_csv(&path).unwrap();

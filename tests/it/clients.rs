@@ -444,7 +444,10 @@ fn gpspipe_gets_tpvs_that_match_the_solution_requires_tools() {
         initialized += usize::from(s.mode != canav::nav::NavMode::Init);
         assert_eq!(p.mode, 3);
         assert!(p.epx.is_some_and(|e| e > 0.0 && e < 50.0), "{p:?}");
-        assert!((p.alt_hae.unwrap() - s.height_m).abs() < 0.05, "{p:?} vs {s:?}");
+        assert!(
+            (p.alt_hae.unwrap() - s.height_m).abs() < 0.05,
+            "{p:?} vs {s:?}"
+        );
         let sp = s.vel_e_mps.hypot(s.vel_n_mps);
         assert!((p.speed.unwrap() - sp).abs() < 0.05, "{p:?} vs {s:?}");
     }
@@ -519,7 +522,11 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
             assert!((sp - speed).abs() < 0.01, "{p:?}");
         }
         if let (Some(tr), true) = (p.track, speed > 1.0) {
-            let c = s.vel_e_mps.atan2(s.vel_n_mps).to_degrees().rem_euclid(360.0);
+            let c = s
+                .vel_e_mps
+                .atan2(s.vel_n_mps)
+                .to_degrees()
+                .rem_euclid(360.0);
             let d = (tr - c).rem_euclid(360.0);
             assert!(d.min(360.0 - d) < 0.01, "{p:?} vs course {c}");
         }
@@ -528,7 +535,10 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
         assert_eq!(p.status == Some(5), dr, "{p:?} vs {:?}", s.mode);
         if dr {
             n_dr += 1;
-            assert!(p.t >= out_start && p.t < out_end + 3.0, "DR outside the outage: {p:?}");
+            assert!(
+                p.t >= out_start && p.t < out_end + 3.0,
+                "DR outside the outage: {p:?}"
+            );
         }
     }
     eprintln!(
@@ -637,10 +647,15 @@ fn mosquitto_sub_receives_solutions_across_a_broker_restart_requires_tools() {
     let before = mqtt_solutions(&sub.lines()).len();
     std::thread::sleep(Duration::from_secs(2));
     let broker2 = mosquitto(&t[0], port, &dir, "mosquitto2");
-    assert!(wait_port(port, Duration::from_secs(10)), "{}", broker2.stderr());
+    assert!(
+        wait_port(port, Duration::from_secs(10)),
+        "{}",
+        broker2.stderr()
+    );
     let restarted_at = Instant::now();
     assert!(
-        sub.wait_for(Duration::from_secs(30), |l| mqtt_solutions(l).len() >= before + 25),
+        sub.wait_for(Duration::from_secs(30), |l| mqtt_solutions(l).len()
+            >= before + 25),
         "no solutions after the restart; canav: {}",
         canav.stderr()
     );
@@ -649,8 +664,7 @@ fn mosquitto_sub_receives_solutions_across_a_broker_restart_requires_tools() {
     // Last will: killed without a clean disconnect, the broker announces canav offline.
     canav.signal(libc::SIGKILL);
     let offline = sub.wait_for(Duration::from_secs(40), |l| {
-        l.iter()
-            .any(|x| x.ends_with("/online {\"online\":false}"))
+        l.iter().any(|x| x.ends_with("/online {\"online\":false}"))
     });
     let lines = sub.lines();
     drop(sub);
@@ -680,7 +694,10 @@ fn mosquitto_sub_receives_solutions_across_a_broker_restart_requires_tools() {
     let mut max_d: f64 = 0.0;
     for j in &sols {
         let tt = j["t"].as_f64().unwrap();
-        assert!(((tt * 5.0) - (tt * 5.0).round()).abs() < 1e-6, "5 Hz slots: {tt}");
+        assert!(
+            ((tt * 5.0) - (tt * 5.0).round()).abs() < 1e-6,
+            "5 Hz slots: {tt}"
+        );
         let s = at(&expected, tt).unwrap_or_else(|| panic!("no replay solution at {tt}"));
         max_d = max_d.max(dist_m(
             s.lat_deg,
@@ -699,7 +716,9 @@ fn mosquitto_sub_receives_solutions_across_a_broker_restart_requires_tools() {
         "no health message"
     );
     assert!(
-        lines.iter().any(|l| l.ends_with("/online {\"online\":true}")),
+        lines
+            .iter()
+            .any(|l| l.ends_with("/online {\"online\":true}")),
         "no online flag"
     );
     assert!(offline, "no last will after SIGKILL");
@@ -731,7 +750,11 @@ fn run_on_logs_writes_the_can_output_and_rejects_mixed_inputs() {
         std::thread::sleep(Duration::from_millis(100));
     }
     let st = canav.stop(Duration::from_secs(10));
-    assert!(st.is_some_and(|s| s.success()), "{st:?}: {}", canav.stderr());
+    assert!(
+        st.is_some_and(|s| s.success()),
+        "{st:?}: {}",
+        canav.stderr()
+    );
     assert!(n >= 20, "{n} CANAV_Position frames: {}", canav.stderr());
     // Frames carry the drive's own time (2017), not the wall clock.
     let text = std::fs::read_to_string(&out).unwrap();

@@ -15,12 +15,14 @@ use crate::clients::{
 };
 use crate::common::{root, shared_file};
 
-const TEST: &str = "rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shared";
+const TEST: &str =
+    "rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shared";
 
 #[test]
 fn rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shared() {
     let base = "fixtures/real/rav4_comma2k19";
-    let files = ["rav4.candump.log", "rav4.nmea", "truth.csv"].map(|f| shared_file(&format!("{base}/{f}")));
+    let files =
+        ["rav4.candump.log", "rav4.nmea", "truth.csv"].map(|f| shared_file(&format!("{base}/{f}")));
     let [Some(can), Some(nmea), Some(truth)] = files else {
         let msg = format!("SKIPPED {TEST}: shared/{base} is missing");
         if std::env::var("CI").as_deref() == Ok("true") {
@@ -37,7 +39,11 @@ fn rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shar
     let (gpsd_port, nmea_port, gpsd2_port, mqtt_port) =
         (free_port(), free_port(), free_port(), free_port());
     let broker = mosquitto(&t[2], mqtt_port, &dir, "mosquitto");
-    assert!(wait_port(mqtt_port, Duration::from_secs(10)), "{}", broker.stderr());
+    assert!(
+        wait_port(mqtt_port, Duration::from_secs(10)),
+        "{}",
+        broker.stderr()
+    );
     let sub = mosquitto_sub(&t[3], mqtt_port, &dir);
     let cfg = log_config(
         &root().join("config/vehicles/toyota_rav4_2017.toml"),
@@ -60,7 +66,11 @@ fn rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shar
     );
     let pipe = gpspipe(&t[1], gpsd_port, &dir, "gpspipe");
     let gpsd = real_gpsd(&t[0], nmea_port, gpsd2_port, &dir);
-    assert!(wait_port(gpsd2_port, Duration::from_secs(10)), "{}", gpsd.stderr());
+    assert!(
+        wait_port(gpsd2_port, Duration::from_secs(10)),
+        "{}",
+        gpsd.stderr()
+    );
     let pipe2 = gpspipe(&t[1], gpsd2_port, &dir, "gpspipe2");
     // The drive is 60 s: 15 s at 4x, plus start-up.
     let last_truth = truth.last().unwrap().t_unix;
@@ -77,7 +87,11 @@ fn rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shar
     drop((pipe, pipe2, gpsd, sub));
     canav.stop(Duration::from_secs(10));
     drop(broker);
-    assert!(finished, "gpspipe did not reach the end of the drive: {}", canav.stderr());
+    assert!(
+        finished,
+        "gpspipe did not reach the end of the drive: {}",
+        canav.stderr()
+    );
 
     let err = |t: f64, lat: f64, lon: f64| -> Option<f64> {
         let r = interpolate(&truth, t)?;
@@ -85,15 +99,33 @@ fn rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shar
     };
     let mqtt_pos: Vec<(f64, f64, f64)> = mqtt
         .iter()
-        .filter_map(|j| Some((j["t"].as_f64()?, j["lat_deg"].as_f64()?, j["lon_deg"].as_f64()?)))
+        .filter_map(|j| {
+            Some((
+                j["t"].as_f64()?,
+                j["lat_deg"].as_f64()?,
+                j["lon_deg"].as_f64()?,
+            ))
+        })
         .collect();
     let mut report = Vec::new();
     for (path, pos) in [
-        ("gpsd protocol (gpspipe)", direct.iter().map(|p| (p.t, p.lat, p.lon)).collect::<Vec<_>>()),
-        ("NMEA -> real gpsd -> gpspipe", via_gpsd.iter().map(|p| (p.t, p.lat, p.lon)).collect()),
+        (
+            "gpsd protocol (gpspipe)",
+            direct
+                .iter()
+                .map(|p| (p.t, p.lat, p.lon))
+                .collect::<Vec<_>>(),
+        ),
+        (
+            "NMEA -> real gpsd -> gpspipe",
+            via_gpsd.iter().map(|p| (p.t, p.lat, p.lon)).collect(),
+        ),
         ("MQTT (mosquitto_sub)", mqtt_pos),
     ] {
-        let errs: Vec<f64> = pos.iter().filter_map(|&(t, la, lo)| err(t, la, lo)).collect();
+        let errs: Vec<f64> = pos
+            .iter()
+            .filter_map(|&(t, la, lo)| err(t, la, lo))
+            .collect();
         let max = errs.iter().copied().fold(0.0, f64::max);
         let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
         report.push(format!(
@@ -105,6 +137,9 @@ fn rav4_logs_at_4x_serve_positions_within_5m_on_gpsd_nmea_and_mqtt_requires_shar
         assert!(errs.len() >= 80, "{path}: only {} positions", errs.len());
         assert!(max < 5.0, "{path}: max error {max:.2} m");
     }
-    eprintln!("RAV4 at 4x ({wall_s:.1} s wall):\n  {}", report.join("\n  "));
+    eprintln!(
+        "RAV4 at 4x ({wall_s:.1} s wall):\n  {}",
+        report.join("\n  ")
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
