@@ -777,3 +777,175 @@ fn run_on_logs_writes_the_can_output_and_rejects_mixed_inputs() {
     assert_eq!(err.matches("cannot be mixed").count(), 1, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn mqtt_over_tls_verifies_the_brokers_ca_requires_tools() {
+    let test = "mqtt_over_tls_verifies_the_brokers_ca_requires_tools";
+    let Some(t) = tools(test, &["mosquitto", "mosquitto_sub", "openssl"]) else {
+        return;
+    };
+    let dir = tmpdir("mqtt-tls");
+    let ssl = |args: &[&str]| {
+        let o = Command::new(&t[2])
+            .args(args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    // A throwaway CA and a server certificate for 127.0.0.1 (IP SAN, what the client checks).
+    ssl(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=canav test CA",
+    ]);
+    ssl(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        "/CN=127.0.0.1",
+    ]);
+    std::fs::write(dir.join("san.cnf"), "subjectAltName=IP:127.0.0.1\n").unwrap();
+    ssl(&[
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "san.cnf",
+    ]);
+    ssl(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "other.key",
+        "-out",
+        "other-ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=some other CA",
+    ]);
+    use std::os::unix::fs::PermissionsExt;
+    for f in ["ca.pem", "server.pem", "server.key"] {
+        std::fs::set_permissions(dir.join(f), std::fs::Permissions::from_mode(0o644)).unwrap();
+    }
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let port = free_port();
+    let conf = dir.join("mosquitto-tls.conf");
+    std::fs::write(
+        &conf,
+        format!(
+            "listener {port} 127.0.0.1\nallow_anonymous true\ncafile {d}/ca.pem\ncertfile {d}/server.pem\nkeyfile {d}/server.key\nlog_dest stderr\n",
+            d = dir.display()
+        ),
+    )
+    .unwrap();
+    let broker = Proc::spawn("mosquitto", Command::new(&t[0]).arg("-c").arg(&conf), &dir);
+    assert!(
+        wait_port(port, Duration::from_secs(10)),
+        "{}",
+        broker.stderr()
+    );
+    let cafile = dir.join("ca.pem");
+    let sub = Proc::spawn(
+        "mosquitto_sub",
+        Command::new(&t[1])
+            .args([
+                "-h",
+                "127.0.0.1",
+                "-p",
+                &port.to_string(),
+                "-t",
+                "canav/#",
+                "-v",
+                "--cafile",
+            ])
+            .arg(&cafile),
+        &dir,
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let run = |ca: &str, sub_dir: &str| {
+        let d = dir.join(sub_dir);
+        std::fs::create_dir_all(&d).unwrap();
+        let cfg = log_config(
+            &reference_vehicle(),
+            &sample("can.candump.log"),
+            &sample("gnss.nmea"),
+            8.0,
+            &d,
+            &format!(
+                "[mqtt]\nurl = \"mqtts://127.0.0.1:{port}\"\nca_file = \"{}\"\nrate_hz = 2\nclient_id = \"canav-{sub_dir}\"\ntopic = \"canav/{sub_dir}/solution\"\n",
+                dir.join(ca).display()
+            ),
+        );
+        canav_run(&cfg, &d)
+    };
+    // Signed by another CA: the broker's certificate must be refused (nothing published).
+    let mut wrong = run("other-ca.pem", "wrong");
+    let mut right = run("ca.pem", "right");
+    let got = sub.wait_for(Duration::from_secs(30), |l| {
+        l.iter()
+            .filter(|x| x.starts_with("canav/right/solution "))
+            .count()
+            >= 10
+    });
+    std::thread::sleep(Duration::from_secs(1));
+    let lines = sub.lines();
+    right.stop(Duration::from_secs(10));
+    wrong.stop(Duration::from_secs(10));
+    assert!(
+        got,
+        "no solutions over TLS: {}\n{}",
+        right.stderr(),
+        broker.stderr()
+    );
+    assert!(
+        !lines.iter().any(|l| l.starts_with("canav/wrong/")),
+        "a client that does not trust the broker's CA published anyway"
+    );
+    assert!(
+        wrong.stderr().contains("MQTT broker unreachable"),
+        "{}",
+        wrong.stderr()
+    );
+    let sols = mqtt_solutions(&lines);
+    assert!(sols.iter().all(|j| j["lat_deg"]
+        .as_f64()
+        .is_some_and(|v| (44.0..44.5).contains(&v))));
+    drop(sub);
+    drop(broker);
+    let _ = std::fs::remove_dir_all(&dir);
+}
