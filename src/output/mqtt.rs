@@ -360,11 +360,19 @@ pub fn start(
 async fn run(
     cfg: MqttConfig,
     client: AsyncClient,
-    mut eventloop: rumqttc::EventLoop,
+    eventloop: rumqttc::EventLoop,
     feed: Feed,
     metrics: Metrics,
     mut shutdown: watch::Receiver<bool>,
 ) {
+    // The event loop runs in its own task: a connect or TLS handshake in progress must not be
+    // cancelled every time a solution arrives.
+    let mut driver = tokio::spawn(drive(
+        eventloop,
+        cfg.clone(),
+        client.clone(),
+        shutdown.clone(),
+    ));
     let dropped = metrics.drop_counter("output", "mqtt");
     let mut rx = feed.subscribe();
     let health = feed.health();
@@ -374,46 +382,10 @@ async fn run(
     let mut n_dropped = 0u64;
     let mut health_tick = tokio::time::interval(Duration::from_secs_f64(cfg.health_interval_s));
     health_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut backoff =
-        crate::service::can_io::Backoff::new(cfg.reconnect_min_s, cfg.reconnect_max_s);
-    let mut retry_at: Option<tokio::time::Instant> = None;
-    let mut connected = false;
-    let mut last_err: Option<String> = None;
     let mut feed_open = true;
     loop {
-        // While waiting out a backoff the event loop is not polled (no connect attempt).
-        let poll = async {
-            if let Some(at) = retry_at {
-                tokio::time::sleep_until(at).await;
-            }
-            eventloop.poll().await
-        };
         tokio::select! {
             _ = shutdown.changed() => break,
-            ev = poll => {
-                retry_at = None;
-                match ev {
-                    Ok(Event::Incoming(Packet::ConnAck(_))) => {
-                        tracing::info!(url = %cfg.url, "MQTT broker connected");
-                        connected = true;
-                        last_err = None;
-                        backoff.reset();
-                        let _ = client.try_publish(&cfg.online_topic, QoS::AtLeastOnce, true, r#"{"online":true}"#);
-                    }
-                    Ok(_) => {}
-                    Err(e) => {
-                        let msg = e.to_string();
-                        if connected {
-                            tracing::warn!(url = %cfg.url, error = %msg, "MQTT connection lost; reconnecting with backoff");
-                        } else if last_err.as_deref() != Some(&msg) {
-                            tracing::warn!(url = %cfg.url, error = %msg, "MQTT broker unreachable; retrying with backoff");
-                        }
-                        last_err = Some(msg);
-                        connected = false;
-                        retry_at = Some(tokio::time::Instant::now() + backoff.next_delay());
-                    }
-                }
-            }
             s = super::next_solution(&mut rx, &dropped), if feed_open => {
                 let Some(s) = s else {
                     feed_open = false;
@@ -453,23 +425,80 @@ async fn run(
             }
         }
     }
-    // A clean disconnect: the broker does not publish the last will, so say it ourselves.
-    if connected {
-        let _ = client.try_publish(
-            &cfg.online_topic,
-            QoS::AtLeastOnce,
-            true,
-            r#"{"online":false}"#,
-        );
-        let _ = client.try_disconnect();
-        let flush = async {
-            while let Ok(ev) = eventloop.poll().await {
-                if matches!(ev, Event::Outgoing(rumqttc::Outgoing::Disconnect)) {
-                    break;
+    // A clean disconnect: the broker does not publish the last will, so say it ourselves;
+    // the driver sends what is queued, then the DISCONNECT (bounded wait).
+    let _ = client.try_publish(
+        &cfg.online_topic,
+        QoS::AtLeastOnce,
+        true,
+        r#"{"online":false}"#,
+    );
+    let _ = client.try_disconnect();
+    if tokio::time::timeout(Duration::from_secs(2), &mut driver)
+        .await
+        .is_err()
+    {
+        driver.abort();
+    }
+}
+
+/// Polls the event loop: connects, reconnects with backoff, publishes the online flag after
+/// every CONNACK. Ends at shutdown (once the DISCONNECT is out, when connected).
+async fn drive(
+    mut eventloop: rumqttc::EventLoop,
+    cfg: MqttConfig,
+    client: AsyncClient,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let mut backoff =
+        crate::service::can_io::Backoff::new(cfg.reconnect_min_s, cfg.reconnect_max_s);
+    let mut connected = false;
+    let mut stopping = false;
+    let mut last_err: Option<String> = None;
+    loop {
+        let ev = tokio::select! {
+            ev = eventloop.poll() => ev,
+            _ = shutdown.changed(), if !stopping => {
+                stopping = true;
+                if !connected {
+                    return;
                 }
+                continue;
             }
         };
-        let _ = tokio::time::timeout(Duration::from_secs(2), flush).await;
+        match ev {
+            Ok(Event::Incoming(Packet::ConnAck(_))) => {
+                tracing::info!(url = %cfg.url, "MQTT broker connected");
+                connected = true;
+                last_err = None;
+                backoff.reset();
+                let _ = client.try_publish(
+                    &cfg.online_topic,
+                    QoS::AtLeastOnce,
+                    true,
+                    r#"{"online":true}"#,
+                );
+            }
+            Ok(Event::Outgoing(rumqttc::Outgoing::Disconnect)) if stopping => return,
+            Ok(_) => {}
+            Err(e) => {
+                if stopping {
+                    return;
+                }
+                let msg = e.to_string();
+                if connected {
+                    tracing::warn!(url = %cfg.url, error = %msg, "MQTT connection lost; reconnecting with backoff");
+                } else if last_err.as_deref() != Some(&msg) {
+                    tracing::warn!(url = %cfg.url, error = %msg, "MQTT broker unreachable; retrying with backoff");
+                }
+                last_err = Some(msg);
+                connected = false;
+                tokio::select! {
+                    _ = tokio::time::sleep(backoff.next_delay()) => {}
+                    _ = shutdown.changed(), if !stopping => return,
+                }
+            }
+        }
     }
 }
 

@@ -916,12 +916,17 @@ fn mqtt_over_tls_verifies_the_brokers_ca_requires_tools() {
     // Signed by another CA: the broker's certificate must be refused (nothing published).
     let mut wrong = run("other-ca.pem", "wrong");
     let mut right = run("ca.pem", "right");
+    let t_start = Instant::now();
     let got = sub.wait_for(Duration::from_secs(30), |l| {
         l.iter()
             .filter(|x| x.starts_with("canav/right/solution "))
             .count()
             >= 10
     });
+    eprintln!(
+        "mqtt tls: 10 solutions after {:.1} s",
+        t_start.elapsed().as_secs_f64()
+    );
     std::thread::sleep(Duration::from_secs(1));
     let lines = sub.lines();
     right.stop(Duration::from_secs(10));
