@@ -196,12 +196,17 @@ pub fn canav_run(config: &Path, dir: &Path) -> Proc {
 /// A real gpsd reading canav's NMEA TCP output, serving on `port` (no control socket, no
 /// daemonizing, polling the device without waiting for a client).
 pub fn real_gpsd(gpsd: &Path, nmea_port: u16, port: u16, dir: &Path) -> Proc {
+    real_gpsd_on(gpsd, &format!("tcp://127.0.0.1:{nmea_port}"), port, dir)
+}
+
+/// A real gpsd on any device (a tcp:// URL or a serial device path).
+pub fn real_gpsd_on(gpsd: &Path, device: &str, port: u16, dir: &Path) -> Proc {
     Proc::spawn(
         "gpsd",
         Command::new(gpsd)
             .args(["-N", "-n", "-b", "-S"])
             .arg(port.to_string())
-            .arg(format!("tcp://127.0.0.1:{nmea_port}")),
+            .arg(device),
         dir,
     )
 }
@@ -952,5 +957,70 @@ fn mqtt_over_tls_verifies_the_brokers_ca_requires_tools() {
         .is_some_and(|v| (44.0..44.5).contains(&v))));
     drop(sub);
     drop(broker);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn nmea_pty_is_a_serial_device_a_real_gpsd_reads_requires_tools() {
+    let Some(t) = tools(
+        "nmea_pty_is_a_serial_device_a_real_gpsd_reads_requires_tools",
+        &["gpsd", "gpspipe"],
+    ) else {
+        return;
+    };
+    let dir = tmpdir("nmea-pty");
+    let pty = dir.join("gnss0");
+    let gpsd_port = free_port();
+    let cfg = log_config(
+        &reference_vehicle(),
+        &sample("can.candump.log"),
+        &sample("gnss.nmea"),
+        8.0,
+        &dir,
+        &format!("[nmea_out]\npty = \"{}\"\nrate_hz = 1\n", pty.display()),
+    );
+    let expected = replay(
+        &reference_vehicle(),
+        &sample("can.candump.log"),
+        &sample("gnss.nmea"),
+    );
+    let mut canav = canav_run(&cfg, &dir);
+    let end = Instant::now() + Duration::from_secs(20);
+    while !pty.exists() && Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let target = std::fs::read_link(&pty).unwrap_or_else(|e| panic!("{e}: {}", canav.stderr()));
+    assert!(target.starts_with("/dev/pts/"), "{}", target.display());
+    let gpsd = real_gpsd_on(&t[0], &pty.display().to_string(), gpsd_port, &dir);
+    assert!(
+        wait_port(gpsd_port, Duration::from_secs(10)),
+        "{}",
+        gpsd.stderr()
+    );
+    let pipe = gpspipe(&t[1], gpsd_port, &dir, "gpspipe");
+    let got = pipe.wait_for(Duration::from_secs(40), |l| tpvs(l).len() >= 10);
+    let tpv = tpvs(&pipe.lines());
+    drop(pipe);
+    drop(gpsd);
+    assert!(canav.alive(), "{}", canav.stderr());
+    canav.stop(Duration::from_secs(10));
+    assert!(
+        got,
+        "gpsd read {} TPVs from the pty: {}",
+        tpv.len(),
+        canav.stderr()
+    );
+    let mut max_d: f64 = 0.0;
+    for p in &tpv {
+        let s = at(&expected, p.t).unwrap_or_else(|| panic!("no solution at {}", p.t));
+        max_d = max_d.max(dist_m(s.lat_deg, s.lon_deg, p.lat, p.lon));
+    }
+    eprintln!(
+        "pty: gpsd reported {} TPVs, max distance {max_d:.4} m",
+        tpv.len()
+    );
+    assert!(max_d < 0.005, "{max_d}");
+    // The link goes with the process.
+    assert!(std::fs::symlink_metadata(&pty).is_err(), "stale pty link");
     let _ = std::fs::remove_dir_all(&dir);
 }
