@@ -632,6 +632,19 @@ log = "out.log"
     }
 
     #[test]
+    fn shipped_sample_gateway_config_runs_on_the_bundled_logs() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/canav-sample.toml");
+        let cfg = ServiceConfig::from_file(&path).unwrap();
+        assert_eq!(cfg.input_timing(), Ok(InputTiming::Logs { speed: 1.0 }));
+        for p in cfg.can.iter().filter_map(|c| c.log.as_ref()) {
+            assert!(p.exists(), "{}", p.display());
+        }
+        assert!(cfg.gnss.as_ref().and_then(|g| g.log.as_ref()).unwrap().exists());
+        assert!(cfg.vehicle.exists() && cfg.output.dbc.exists());
+        assert!(cfg.gpsd.is_some() && cfg.nmea_out.is_some());
+    }
+
+    #[test]
     fn shipped_example_config_parses() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/canav.toml");
         let cfg = ServiceConfig::from_file(&path).unwrap();

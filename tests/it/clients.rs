@@ -1024,3 +1024,57 @@ fn nmea_pty_is_a_serial_device_a_real_gpsd_reads_requires_tools() {
     assert!(std::fs::symlink_metadata(&pty).is_err(), "stale pty link");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn cgps_shows_canavs_fix_requires_tools() {
+    let Some(t) = tools("cgps_shows_canavs_fix_requires_tools", &["cgps", "script"]) else {
+        return;
+    };
+    let dir = tmpdir("cgps");
+    let gpsd_port = free_port();
+    let cfg = log_config(
+        &reference_vehicle(),
+        &sample("can.candump.log"),
+        &sample("gnss.nmea"),
+        8.0,
+        &dir,
+        &format!("[gpsd]\nbind = \"127.0.0.1:{gpsd_port}\"\nrate_hz = 1\n"),
+    );
+    let expected = replay(
+        &reference_vehicle(),
+        &sample("can.candump.log"),
+        &sample("gnss.nmea"),
+    );
+    let mut canav = canav_run(&cfg, &dir);
+    assert!(
+        wait_port(gpsd_port, Duration::from_secs(20)),
+        "{}",
+        canav.stderr()
+    );
+    // cgps is a curses program: give it a terminal (script) for a few seconds.
+    let out = Command::new(&t[1])
+        .args(["-qfc"])
+        .arg(format!(
+            "timeout 4 {} -s 127.0.0.1:{gpsd_port}",
+            t[0].display()
+        ))
+        .arg("/dev/null")
+        .env("TERM", "xterm")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    canav.stop(Duration::from_secs(10));
+    let screen = String::from_utf8_lossy(&out.stdout);
+    // The latitudes cgps printed (8 decimals, hemisphere) that are canav's solutions.
+    let shown = expected
+        .iter()
+        .filter(|s| screen.contains(&format!("{:.8} N", s.lat_deg)))
+        .count();
+    eprintln!("cgps showed {shown} of canav's latitudes");
+    assert!(shown >= 2, "cgps screen: {screen}");
+    assert!(
+        screen.contains("3D"),
+        "no 3D fix on the cgps screen: {screen}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
