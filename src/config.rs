@@ -639,7 +639,12 @@ log = "out.log"
         for p in cfg.can.iter().filter_map(|c| c.log.as_ref()) {
             assert!(p.exists(), "{}", p.display());
         }
-        assert!(cfg.gnss.as_ref().and_then(|g| g.log.as_ref()).unwrap().exists());
+        assert!(cfg
+            .gnss
+            .as_ref()
+            .and_then(|g| g.log.as_ref())
+            .unwrap()
+            .exists());
         assert!(cfg.vehicle.exists() && cfg.output.dbc.exists());
         assert!(cfg.gpsd.is_some() && cfg.nmea_out.is_some());
     }

@@ -415,7 +415,15 @@ fn gpspipe_gets_tpvs_that_match_the_solution_requires_tools() {
     assert_eq!(v["proto_major"], 3);
 
     let pipe = gpspipe(&t[0], gpsd_port, &dir, "gpspipe");
-    let got = pipe.wait_for(Duration::from_secs(60), |l| tpvs(l).len() >= 80);
+    // Until 25 s of drive after the filter initialized (the sample starts standing still).
+    let t_init = expected
+        .iter()
+        .find(|s| s.mode != canav::nav::NavMode::Init)
+        .map(|s| s.t)
+        .unwrap();
+    let got = pipe.wait_for(Duration::from_secs(60), |l| {
+        tpvs(l).last().is_some_and(|p| p.t >= t_init + 25.0)
+    });
 
     raw.write_all(b"?DEVICES;?POLL;?NOSUCH;\n").unwrap();
     let mut replies = Vec::new();
@@ -460,7 +468,8 @@ fn gpspipe_gets_tpvs_that_match_the_solution_requires_tools() {
         "gpspipe: {} TPVs ({initialized} from the initialized filter), max distance to the offline replay's solution {max_d:.5} m",
         tpv.len()
     );
-    assert!(initialized >= 40, "{initialized}");
+    // 2 Hz over the 25 s after initialization.
+    assert!(initialized >= 48, "{initialized}");
     // The same solutions: TPV prints 1e-9 degrees (0.1 mm).
     assert!(max_d < 0.001, "max {max_d} m");
     let _ = std::fs::remove_dir_all(&dir);
