@@ -17,6 +17,7 @@
 //! navigator drain its queue and save state, lets the transmitter flush, then returns.
 
 pub mod can_io;
+mod can_sink;
 pub mod clock;
 pub mod http;
 mod log_source;
@@ -31,7 +32,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
 use crate::bus::CanFrame;
@@ -174,49 +175,17 @@ where
     .await?;
 
     let (out_tx, tx_join) = if output_on {
-        let (tx, rx) = mpsc::channel(cfg.channels.output_capacity);
-        let join = match &cfg.output.log {
-            Some(path) => {
-                let file =
-                    output::candump_file::open(path).map_err(|source| ServiceError::OutputLog {
-                        path: path.clone(),
-                        source,
-                    })?;
-                tokio::spawn(output::candump_file::task(
-                    path.clone(),
-                    file,
-                    cfg.output.iface.clone(),
-                    rx,
-                    metrics.clone(),
-                    ready.clone(),
-                ))
-            }
-            None => tokio::spawn(can_io::tx_task(
-                cfg.output.iface.clone(),
-                rx,
-                metrics.clone(),
-                ready.clone(),
-                can_io::Backoff::new(cfg.faults.reopen_min_s, cfg.faults.reopen_max_s),
-            )),
-        };
+        let (tx, join) = can_sink::spawn(cfg, metrics.clone(), ready.clone())?;
         (Some(tx), Some(join))
     } else {
         (None, None)
     };
 
-    let clock = source::clock_for(cfg)?;
-    let (in_tx, in_rx) = mpsc::channel(cfg.channels.input_capacity);
-    let ctx = source::SourceCtx {
-        tx: in_tx,
-        metrics: metrics.clone(),
-        ready: ready.clone(),
-        shutdown: shutdown_rx.clone(),
+    let source::Started {
         clock,
-        reopen_min_s: cfg.faults.reopen_min_s,
-        reopen_max_s: cfg.faults.reopen_max_s,
-    };
-    let sources = source::spawn_all(cfg, parts.parser, &ctx)?;
-    drop(ctx);
+        rx: in_rx,
+        tasks: sources,
+    } = source::start(cfg, parts.parser, &metrics, &ready, &shutdown_rx)?;
 
     let mut nav = nav_task::NavLoop::new(
         parts.nav,

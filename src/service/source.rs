@@ -77,6 +77,36 @@ fn open(p: &Path) -> Result<File, ServiceError> {
     File::open(p).map_err(|e| ServiceError::Input(format!("cannot open {}: {e}", p.display())))
 }
 
+/// Started inputs: their clock, the navigator's end of the input queue, the tasks.
+pub struct Started {
+    pub clock: Clock,
+    pub rx: mpsc::Receiver<Input>,
+    pub tasks: Vec<JoinHandle<()>>,
+}
+
+/// The clock, the navigator's input queue, and one task per configured input.
+pub fn start<P: LineParser>(
+    cfg: &ServiceConfig,
+    parser: P,
+    metrics: &Metrics,
+    ready: &Arc<Readiness>,
+    shutdown: &watch::Receiver<bool>,
+) -> Result<Started, ServiceError> {
+    let clock = clock_for(cfg)?;
+    let (tx, rx) = mpsc::channel(cfg.channels.input_capacity);
+    let ctx = SourceCtx {
+        tx,
+        metrics: metrics.clone(),
+        ready: ready.clone(),
+        shutdown: shutdown.clone(),
+        clock,
+        reopen_min_s: cfg.faults.reopen_min_s,
+        reopen_max_s: cfg.faults.reopen_max_s,
+    };
+    let tasks = spawn_all(cfg, parser, &ctx)?;
+    Ok(Started { clock, rx, tasks })
+}
+
 /// Starts one task per configured input.
 pub fn spawn_all<P: LineParser>(
     cfg: &ServiceConfig,
