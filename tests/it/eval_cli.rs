@@ -101,3 +101,56 @@ fn eval_table_with_explicit_outage_and_bad_input() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("bad.csv"));
 }
+
+/// The real RAV4 reference (`t_unix,lat_deg,lon_deg,height_m,speed_mps`: no velocity or
+/// attitude columns) is accepted; the replay's stderr summary carries the malformed and
+/// out-of-order counts.
+#[test]
+fn eval_accepts_the_real_rav4_truth_without_velocities_requires_shared() {
+    let base = "fixtures/real/rav4_comma2k19";
+    let files = ["rav4.candump.log", "rav4.nmea", "truth.csv"]
+        .map(|f| crate::common::shared_file(&format!("{base}/{f}")));
+    let [Some(can), Some(nmea), Some(truth)] = files else {
+        let msg = format!("SKIPPED eval_accepts_the_real_rav4_truth_without_velocities_requires_shared: shared/{base} missing");
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
+        eprintln!("{msg}");
+        return;
+    };
+    let d = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_canav"))
+        .args(["replay", "--vehicle"])
+        .arg(crate::common::root().join("config/vehicles/toyota_rav4_2017.toml"))
+        .arg("--can")
+        .arg(&can)
+        .arg("--nmea")
+        .arg(&nmea)
+        .arg("--out")
+        .arg(d.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("0 malformed"), "{err}");
+    assert!(err.contains("out of order"), "{err}");
+    let out = Command::new(env!("CARGO_BIN_EXE_canav"))
+        .args(["eval", "--json", "--solution"])
+        .arg(d.path().join("solution.csv"))
+        .arg("--truth")
+        .arg(&truth)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let whole = &v[0]["whole"];
+    let rmse = whole["rmse_2d_m"].as_f64().unwrap();
+    eprintln!("RAV4 replay vs reference: {whole}");
+    // GNSS throughout: the error is the u-blox fix's against comma's reference (~1.8 m).
+    assert!(whole["n"].as_u64().unwrap() > 500, "{whole}");
+    assert!(rmse < 2.5, "{whole}");
+    // No azimuth in this truth: reported as unknown (null), not as a number.
+    assert!(whole["azimuth_rms_deg"].is_null(), "{whole}");
+}
