@@ -294,7 +294,9 @@ pub fn system_label(rows: &[NavRow], fallback: &str) -> String {
 }
 
 fn fmt_m(m: Option<f64>) -> String {
-    m.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into())
+    m.filter(|x| x.is_finite())
+        .map(|x| format!("{x:.2}"))
+        .unwrap_or_else(|| "-".into())
 }
 
 /// Plain-text table of the reports: one block per outage, one row per system.
