@@ -174,9 +174,23 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
     for log in &s.can_logs {
         let t = &log.time;
         eprintln!(
-            "{}: {} lines, {} frames, {} malformed, {} bad timestamps dropped, {} clock steps ({} frames re-stamped)",
-            log.path, log.lines, log.frames, log.malformed, t.bad_timestamps, t.clock_steps, t.restamped
+            "{}: {} lines, {} frames, {} error frames, {} malformed{}, {} bad timestamps dropped, {} clock steps ({} frames re-stamped)",
+            log.path,
+            log.lines,
+            log.frames,
+            log.error_frames,
+            log.malformed,
+            log.first_malformed
+                .first()
+                .map(|m| format!(" (first: {m})"))
+                .unwrap_or_default(),
+            t.bad_timestamps,
+            t.clock_steps,
+            t.restamped
         );
+        if let Some(e) = &log.io_error {
+            eprintln!("{}: read error: {e}", log.path);
+        }
     }
     for (bus, b) in &s.decoder.buses {
         let rejected: u64 = b.rejected.values().sum();
@@ -199,12 +213,16 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
             s.gnss.fixes_read, s.gnss.fixes_used, s.gnss.fixes_in_outages
         );
     }
-    if s.navigator.out_of_order > 0 {
+    if let Some(n) = &s.gnss.nmea {
         eprintln!(
-            "navigator: {} events out of time order (dropped)",
-            s.navigator.out_of_order
+            "NMEA: {} lines, {} sentences, {} malformed, {} bad checksum, {} late (out of order)",
+            n.lines, n.sentences, n.malformed, n.bad_checksum, n.late
         );
     }
+    eprintln!(
+        "navigator: {} events, {} out of order, {} time restarts",
+        s.navigator.events, s.navigator.out_of_order, s.navigator.time_restarts
+    );
     let c = &s.calibration;
     eprintln!(
         "GNSS clock offset: {:+.1} ms ± {:.1} ms ({:?}, {} fix pairs)",
