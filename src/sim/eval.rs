@@ -468,7 +468,9 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         let truth = super::super::truth::read_nav_csv(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
-        assert!(truth[0].vel_e_mps.is_nan() && truth[0].azimuth_deg.is_nan());
+        // Missing velocity and course are derived from the positions (5 m/s east).
+        assert!((truth[0].vel_e_mps - 5.0).abs() < 0.01, "{}", truth[0].vel_e_mps);
+        assert!((truth[0].azimuth_deg - 90.0).abs() < 0.01, "{}", truth[0].azimuth_deg);
         let sol = vec![row(
             5.0,
             3.0 / m_per_deg_lat,
@@ -482,7 +484,8 @@ mod tests {
         assert!((e[0].cross_m + 3.0).abs() < 1e-3, "{}", e[0].cross_m);
         let m = metrics(&e).unwrap();
         assert!((m.rmse_2d_m - 5.0).abs() < 1e-3);
-        assert!(m.azimuth_rms_deg.is_nan());
+        // The course derived from the track (90°) scores the solution's 92°.
+        assert!((m.azimuth_rms_deg - 2.0).abs() < 0.01, "{}", m.azimuth_rms_deg);
         assert!((m.up_rms_m - 1.0).abs() < 1e-9);
     }
 

@@ -148,9 +148,12 @@ fn eval_accepts_the_real_rav4_truth_without_velocities_requires_shared() {
     let whole = &v[0]["whole"];
     let rmse = whole["rmse_2d_m"].as_f64().unwrap();
     eprintln!("RAV4 replay vs reference: {whole}");
-    // GNSS throughout: the error is the u-blox fix's against comma's reference (~1.8 m).
+    // GNSS throughout, with the clock offset estimated: about the u-blox fixes' own error once
+    // re-timed (0.41 m), worse during the first seconds before calibration (tests/it/real_rav4).
     assert!(whole["n"].as_u64().unwrap() > 500, "{whole}");
-    assert!(rmse < 2.5, "{whole}");
-    // No azimuth in this truth: reported as unknown (null), not as a number.
-    assert!(whole["azimuth_rms_deg"].is_null(), "{whole}");
+    assert!(rmse < 0.8, "{whole}");
+    // No azimuth in this truth: it is derived from the reference track (a car's course is its
+    // heading to within the sideslip), so the heading error is a number, and small.
+    let az = whole["azimuth_rms_deg"].as_f64().unwrap();
+    assert!(az < 0.5, "{whole}");
 }
