@@ -28,6 +28,7 @@ pub mod config;
 pub mod earth;
 pub mod ekf;
 mod event;
+pub mod fos;
 pub mod mag;
 pub mod navigator;
 pub mod odometer;
