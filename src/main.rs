@@ -28,6 +28,8 @@ enum Command {
     Sim(cmd::sim::Args),
     /// Evaluate solutions against truth, per outage.
     Eval(cmd::eval::Args),
+    /// Fast Orthogonal Search system identification on CSV columns.
+    Fos(cmd::fos::Args),
     /// Run the live gateway on SocketCAN + serial GNSS.
     Run(cmd::run::Args),
 }
@@ -40,6 +42,7 @@ fn main() -> anyhow::Result<()> {
         Command::Replay(a) => cmd::replay::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Fos(a) => cmd::fos::run(a),
         Command::Run(a) => cmd::run::run(a),
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod dbc;
 pub mod eval;
+pub mod fos;
 pub mod nmea;
 pub mod replay;
 pub mod run;

@@ -55,12 +55,12 @@ impl SystemKind {
     pub fn unavailable(self) -> Option<&'static str> {
         match self {
             SystemKind::RissGnss | SystemKind::MagRissGnss => None,
-            SystemKind::RadRissGnss | SystemKind::MagRadRissGnss => {
-                Some("radar aiding (spec §5) is not implemented yet; use riss-gnss or mag-riss-gnss")
-            }
-            SystemKind::FosRadRissGnss => {
-                Some("the FOS pipeline (spec §6) is not implemented yet; use riss-gnss or mag-riss-gnss")
-            }
+            SystemKind::RadRissGnss | SystemKind::MagRadRissGnss => Some(
+                "radar aiding (spec §5) is not implemented yet; use riss-gnss or mag-riss-gnss",
+            ),
+            SystemKind::FosRadRissGnss => Some(
+                "the FOS pipeline (spec §6) is not implemented yet; use riss-gnss or mag-riss-gnss",
+            ),
         }
     }
 

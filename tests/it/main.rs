@@ -17,6 +17,8 @@ mod dbc_parse_fuzz;
 mod dbc_roundtrip;
 mod eval_cli;
 mod eval_end_to_end;
+mod fos_cli;
+mod fos_sysidentpy;
 mod mag_pipeline;
 mod nav_drives;
 mod nav_init;

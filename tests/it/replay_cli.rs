@@ -1,7 +1,6 @@
 //! `canav replay` through the binary: the README demo, byte-identical reruns, garbage
 //! arguments, and a log without GNSS (the Honda fixture).
 
-
 use crate::common::{root, shared_file};
 
 use std::path::Path;

@@ -4,17 +4,16 @@
 //! anything, state persisted at shutdown and restored at the next start, and the Grafana
 //! dashboard's queries checked against the live /metrics output.
 
-
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use crate::support::{declared_families, epoch, http_get, sample, Pty};
 use canav::bus::CanFrame;
 use canav::config::ServiceConfig;
 use canav::nav::{Event, Measurement, NavMode, Solution, SystemKind};
 use canav::service::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
 use canav::service::{self, Parts};
 use serde::{Deserialize, Serialize};
-use crate::support::{declared_families, epoch, http_get, sample, Pty};
 
 /// Echoes every GNSS fix as a solution; its "calibration" is the number of fixes seen, so a
 /// restart that restores state continues counting.

@@ -6,7 +6,6 @@
 //!   into plausible measurements, and its sign conventions hold physically: the KINEMATICS
 //!   lateral acceleration, mapped right-positive, must agree with −v·ω from the rear wheels.
 
-
 use crate::common::{root, shared_file};
 
 use std::path::Path;
