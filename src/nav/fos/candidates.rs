@@ -75,7 +75,7 @@ impl Term {
     /// A product of factors, stored in a canonical order (inputs by channel and lag, then
     /// outputs by lag) so that `x(n-1)*y(n-2)` and `y(n-2)*x(n-1)` are the same term.
     pub fn product(mut factors: Vec<Factor>) -> Self {
-        factors.sort_by(|a, b| a.rank().cmp(&b.rank()));
+        factors.sort_by_key(Factor::rank);
         Term { factors }
     }
 

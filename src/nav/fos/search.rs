@@ -236,7 +236,7 @@ pub fn fos_search(
                 continue;
             }
             let d_mm = st.p2 - st.sum_ad;
-            if !(st.p2 > 0.0) || d_mm <= opts.eps_dep * st.p2 {
+            if st.p2 <= 0.0 || d_mm <= opts.eps_dep * st.p2 {
                 continue;
             }
             let c_m = st.yp - st.sum_ac;
