@@ -28,8 +28,9 @@ pub struct Args {
     /// Date for GGA-only NMEA logs (YYYY-MM-DD); RMC sentences supply it otherwise.
     #[arg(long)]
     pub date: Option<chrono::NaiveDate>,
-    /// Integrated system: riss-gnss | mag-riss-gnss (the radar and FOS systems are refused until
-    /// they are implemented).
+    /// Integrated system: riss-gnss | mag-riss-gnss | fos (EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS +
+    /// the FOS error model of EKF2, spec §6.5; `[fos]` in --nav-config tunes it). The radar
+    /// systems are refused until radar aiding exists.
     #[arg(long, default_value = "riss-gnss")]
     pub system: String,
     /// Remove GNSS in a window, START_UNIX:SECONDS (repeatable).
@@ -45,7 +46,8 @@ pub struct Args {
     #[arg(long)]
     pub can_out: Option<PathBuf>,
     /// Start from a saved navigator state (JSON: gyro bias, odometer scale, magnetometer
-    /// calibration), e.g. the `nav_state.json` of an earlier replay or of `canav run`.
+    /// calibration; with `fos` also EKF2's and the FOS model), e.g. the `nav_state.json` of an
+    /// earlier replay or of `canav run`.
     #[arg(long)]
     pub state_in: Option<PathBuf>,
 }

@@ -12,7 +12,7 @@ use canav::canout::{CanOutConfig, CanOutput};
 use canav::config::ServiceConfig;
 use canav::dbc::Dbc;
 use canav::gnss::NmeaParser;
-use canav::nav::{NavConfig, Navigator};
+use canav::nav::NavConfig;
 use canav::service::{self, Parts};
 use canav::vehicle::{VehicleDecoder, VehicleProfile};
 
@@ -104,7 +104,7 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     }
     let parser = NmeaParser::new(cfg.gnss.as_ref().and_then(|g| g.date()));
-    let nav = Navigator::new(nav_cfg);
+    let nav = canav::nav::Pipeline::new(nav_cfg);
 
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(args.threads.max(1))

@@ -198,6 +198,8 @@ pub struct NavConfig {
     /// An event time jumping backwards or forwards by more than this restarts the navigator
     /// (keeping the learned sensor errors), s.
     pub time_jump_s: f64,
+    /// The FOS error model of the decentralized pipeline (`--system fos`, spec §6.5).
+    pub fos: crate::nav::fusion::FosConfig,
 }
 
 impl Default for NavConfig {
@@ -221,6 +223,7 @@ impl Default for NavConfig {
             max_imu_gap_s: 0.25,
             gnss_mode_timeout_s: 2.5,
             time_jump_s: 30.0,
+            fos: Default::default(),
         }
     }
 }
@@ -319,6 +322,7 @@ impl NavConfig {
         prob("position_gate_prob", self.position_gate_prob)?;
         pos("history_s", self.history_s)?;
         pos("time_jump_s", self.time_jump_s)?;
+        self.fos.validate()?;
         pos("init.azimuth_sigma_deg", self.init.azimuth_sigma_deg)?;
         pos("init.gyro_bias_sigma_rps", self.init.gyro_bias_sigma_rps)?;
         pos("init.odo_scale_sigma", self.init.odo_scale_sigma)?;

@@ -29,6 +29,7 @@ pub mod earth;
 pub mod ekf;
 mod event;
 pub mod fos;
+pub mod fusion;
 pub mod mag;
 pub mod navigator;
 pub mod odometer;
@@ -38,5 +39,6 @@ pub mod testgen;
 
 pub use config::{NavConfig, NavConfigError};
 pub use event::{Event, Measurement, RadarTarget};
+pub use fusion::{Fusion, FusionState, Pipeline};
 pub use navigator::{NavState, NavStats, Navigator, SourceStats};
 pub use solution::{NavMode, Solution, SystemKind};

@@ -64,7 +64,11 @@ impl SystemKind {
         }
     }
 
+    /// A system name; `fos` is short for `fos-rad-riss-gnss`.
     pub fn parse(s: &str) -> Option<Self> {
+        if s == "fos" {
+            return Some(SystemKind::FosRadRissGnss);
+        }
         [
             SystemKind::RissGnss,
             SystemKind::MagRissGnss,

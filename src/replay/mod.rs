@@ -20,7 +20,8 @@ pub use output::{write_solution_csv, write_solution_row, SOLUTION_CSV_HEADER};
 use crate::bus::candump::CandumpStats;
 use crate::gnss::nmea::NmeaStats;
 use crate::gnss::GnssFix;
-use crate::nav::{Event, Measurement, NavConfig, NavState, NavStats, Navigator, Solution};
+use crate::nav::fusion::FusionStats;
+use crate::nav::{Event, FusionState, Measurement, NavConfig, NavStats, Pipeline, Solution};
 use crate::vehicle::{DecoderStats, VehicleDecoder, VehicleError, VehicleProfile};
 
 /// A GNSS outage window: GNSS fixes with `start_unix <= t < start_unix + duration_s` are dropped.
@@ -60,7 +61,7 @@ pub struct ReplayInput {
     pub outages: Vec<Outage>,
     pub nav: NavConfig,
     /// Learned sensor errors and magnetometer calibration from an earlier run (or a file).
-    pub initial_state: Option<NavState>,
+    pub initial_state: Option<FusionState>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -108,6 +109,9 @@ pub struct ReplaySummary {
     pub gnss: GnssSummary,
     pub outages: Vec<Outage>,
     pub navigator: NavStats,
+    /// The EKF/FOS pipeline's counters (`--system fos` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fos: Option<FusionStats>,
     pub solutions: u64,
     pub conventions: ConventionReport,
     /// Wall-clock seconds the replay took (the only non-deterministic field).
@@ -147,7 +151,7 @@ pub struct ReplayOutput {
     pub solutions: Vec<Solution>,
     pub summary: ReplaySummary,
     /// What the navigator learned (to seed the next run, as `canav run` does across restarts).
-    pub final_state: NavState,
+    pub final_state: FusionState,
 }
 
 /// Receives what flows through the replay, in order (e.g. the CAN output encoder).
@@ -197,7 +201,7 @@ pub fn run_replay(
         }
     };
 
-    let mut nav = Navigator::new(input.nav.clone());
+    let mut nav = Pipeline::new(input.nav.clone());
     if let Some(st) = &input.initial_state {
         nav.restore(st.clone());
     }
@@ -210,7 +214,7 @@ pub fn run_replay(
     let mut n_frames = 0u64;
 
     let mut feed = |ev: &Event,
-                    nav: &mut Navigator,
+                    nav: &mut Pipeline,
                     conventions: &mut ConventionCheck,
                     solutions: &mut Vec<Solution>,
                     sols: &mut Vec<Solution>| {
@@ -264,7 +268,8 @@ pub fn run_replay(
         decoder: decoder.stats().clone(),
         gnss,
         outages: input.outages.clone(),
-        navigator: nav.stats().clone(),
+        navigator: nav.navigator().stats().clone(),
+        fos: nav.fusion_stats(),
         solutions: solutions.len() as u64,
         conventions: conventions.report(),
         run_time_s: started.elapsed().as_secs_f64(),

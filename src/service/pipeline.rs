@@ -95,6 +95,24 @@ impl NavEngine for crate::nav::Navigator {
     }
 }
 
+/// The engine `canav run` uses: one navigator or the EKF/FOS pipeline, per the configured
+/// system (its counters are EKF1's).
+impl NavEngine for crate::nav::Pipeline {
+    type State = crate::nav::FusionState;
+    fn push(&mut self, ev: &Event, out: &mut Vec<Solution>) {
+        crate::nav::Pipeline::push(self, ev, out)
+    }
+    fn persistent_state(&self) -> Self::State {
+        crate::nav::Pipeline::persistent_state(self)
+    }
+    fn restore(&mut self, state: Self::State) {
+        crate::nav::Pipeline::restore(self, state)
+    }
+    fn update_counts(&self, out: &mut Vec<UpdateCount>) {
+        NavEngine::update_counts(self.navigator(), out)
+    }
+}
+
 impl FrameDecoder for crate::vehicle::VehicleDecoder {
     fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
         crate::vehicle::VehicleDecoder::decode(self, frame, out)
