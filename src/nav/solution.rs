@@ -49,18 +49,17 @@ impl SystemKind {
     }
 
     /// Why this system cannot run yet, if it cannot. The radar systems need the radar aiding
-    /// of spec §5 and the FOS system the pipeline of §6; until those exist the navigator would
-    /// run plain RISS/GNSS under their label (and the CAN status would advertise them), so they
-    /// are refused instead.
+    /// of spec §5; until it exists the navigator would run plain RISS/GNSS under their label
+    /// (and the CAN status would advertise them), so they are refused instead.
     pub fn unavailable(self) -> Option<&'static str> {
         match self {
             SystemKind::RissGnss | SystemKind::MagRissGnss => None,
             SystemKind::RadRissGnss | SystemKind::MagRadRissGnss => Some(
                 "radar aiding (spec §5) is not implemented yet; use riss-gnss or mag-riss-gnss",
             ),
-            SystemKind::FosRadRissGnss => Some(
-                "the FOS pipeline (spec §6) is not implemented yet; use riss-gnss or mag-riss-gnss",
-            ),
+            // Runs as EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS + FOS (`nav::fusion::Pipeline`); the
+            // radar aiding of EKF2 joins when spec §5 exists.
+            SystemKind::FosRadRissGnss => None,
         }
     }
 

@@ -104,7 +104,7 @@ impl FosConfig {
         if self.max_terms == 0 || self.max_order == 0 {
             return Err(Invalid("fos.max_terms / fos.max_order", 0.0));
         }
-        if !(self.ekf2_gnss_s >= 0.0) {
+        if self.ekf2_gnss_s.is_nan() || self.ekf2_gnss_s < 0.0 {
             return Err(Invalid("fos.ekf2_gnss_s", self.ekf2_gnss_s));
         }
         Ok(())

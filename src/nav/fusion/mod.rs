@@ -289,7 +289,8 @@ impl Fusion {
                 }
                 let o = self.outage.as_mut().expect("outage set above");
                 if let (Some(p), Some(d2)) = (o.predictor.as_mut(), d2) {
-                    if p.step(d2).is_none() {
+                    let was = p.tripped();
+                    if p.step(d2).is_none() && !was {
                         self.em.stats.guard_trips += 1;
                     }
                 }
