@@ -28,6 +28,8 @@ enum Command {
     Sim(cmd::sim::Args),
     /// Evaluate solutions against truth, per outage.
     Eval(cmd::eval::Args),
+    /// Fast Orthogonal Search system identification on CSV columns.
+    Fos(cmd::fos::Args),
     /// Run the live gateway (SocketCAN + serial GNSS, or candump/NMEA logs in real time).
     Run(cmd::run::Args),
 }
@@ -75,6 +77,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(a) => cmd::replay::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Fos(a) => cmd::fos::run(a),
         Command::Run(a) => cmd::run::run(a),
     }
 }

@@ -29,6 +29,8 @@ pub mod config;
 pub mod earth;
 pub mod ekf;
 mod event;
+pub mod fos;
+pub mod fusion;
 pub mod gnss_update;
 pub mod grade;
 pub mod mag;
@@ -42,5 +44,6 @@ pub mod yaw_rate;
 
 pub use config::{NavConfig, NavConfigError};
 pub use event::{Event, Measurement, RadarTarget};
+pub use fusion::{Fusion, FusionState, Pipeline};
 pub use navigator::{CalibrationReport, NavState, NavStats, Navigator, SourceStats};
 pub use solution::{NavMode, Solution, SystemKind};

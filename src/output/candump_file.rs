@@ -15,8 +15,8 @@ use std::sync::Arc;
 
 use tokio::sync::mpsc;
 
-use crate::service::http::Readiness;
 use crate::service::can_io::TxTotals;
+use crate::service::http::Readiness;
 use crate::service::metrics::{BusReasonLabel, Metrics};
 use crate::service::OutBatch;
 

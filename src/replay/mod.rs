@@ -8,8 +8,8 @@
 mod conventions;
 mod merge;
 mod output;
-mod time_guard;
 pub mod patch;
+mod time_guard;
 
 use std::path::PathBuf;
 
@@ -23,8 +23,9 @@ pub use time_guard::{TimeGuard, TimeGuardStats};
 use crate::bus::candump::CandumpStats;
 use crate::gnss::nmea::NmeaStats;
 use crate::gnss::GnssFix;
+use crate::nav::fusion::FusionStats;
 use crate::nav::{
-    CalibrationReport, Event, Measurement, NavConfig, NavState, NavStats, Navigator, Solution,
+    CalibrationReport, Event, FusionState, Measurement, NavConfig, NavStats, Pipeline, Solution,
 };
 use crate::vehicle::{DecoderStats, VehicleDecoder, VehicleError, VehicleProfile};
 
@@ -65,7 +66,7 @@ pub struct ReplayInput {
     pub outages: Vec<Outage>,
     pub nav: NavConfig,
     /// Learned sensor errors and magnetometer calibration from an earlier run (or a file).
-    pub initial_state: Option<NavState>,
+    pub initial_state: Option<FusionState>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -113,6 +114,9 @@ pub struct ReplaySummary {
     pub gnss: GnssSummary,
     pub outages: Vec<Outage>,
     pub navigator: NavStats,
+    /// The EKF/FOS pipeline's counters (`--system fos` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fos: Option<FusionStats>,
     pub solutions: u64,
     pub conventions: ConventionReport,
     /// What the navigator learned: GNSS clock offset, corrected conventions, sensor errors.
@@ -159,7 +163,7 @@ pub struct ReplayOutput {
     pub solutions: Vec<Solution>,
     pub summary: ReplaySummary,
     /// What the navigator learned (to seed the next run, as `canav run` does across restarts).
-    pub final_state: NavState,
+    pub final_state: FusionState,
 }
 
 /// Receives what flows through the replay, in order (e.g. the CAN output encoder).
@@ -212,7 +216,7 @@ pub fn run_replay(
     let mut nav_cfg = input.nav.clone();
     // What the profile says about its sensors; the navigator checks it.
     nav_cfg.sensors.accel_lon_gravity = input.profile.accel_lon_gravity();
-    let mut nav = Navigator::new(nav_cfg);
+    let mut nav = Pipeline::new(nav_cfg);
     if let Some(st) = &input.initial_state {
         nav.restore(st.clone());
     }
@@ -225,7 +229,7 @@ pub fn run_replay(
     let mut n_frames = 0u64;
 
     let mut feed = |ev: &Event,
-                    nav: &mut Navigator,
+                    nav: &mut Pipeline,
                     conventions: &mut ConventionCheck,
                     solutions: &mut Vec<Solution>,
                     sols: &mut Vec<Solution>| {
@@ -272,7 +276,7 @@ pub fn run_replay(
     // count as read; they are not fed so that no solution outlives the CAN data.
     progress(merger.total_bytes(), merger.total_bytes());
 
-    let calibration = nav.calibration();
+    let calibration = nav.navigator().calibration();
     let profile_patch = patch::recommend(&input.profile, &calibration);
     let summary = ReplaySummary {
         vehicle: input.profile.vehicle.name.clone(),
@@ -281,7 +285,8 @@ pub fn run_replay(
         decoder: decoder.stats().clone(),
         gnss,
         outages: input.outages.clone(),
-        navigator: nav.stats().clone(),
+        navigator: nav.navigator().stats().clone(),
+        fos: nav.fusion_stats(),
         solutions: solutions.len() as u64,
         conventions: conventions.report(),
         calibration,

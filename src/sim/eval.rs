@@ -469,8 +469,16 @@ mod tests {
         let truth = super::super::truth::read_nav_csv(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         // Missing velocity and course are derived from the positions (5 m/s east).
-        assert!((truth[0].vel_e_mps - 5.0).abs() < 0.01, "{}", truth[0].vel_e_mps);
-        assert!((truth[0].azimuth_deg - 90.0).abs() < 0.01, "{}", truth[0].azimuth_deg);
+        assert!(
+            (truth[0].vel_e_mps - 5.0).abs() < 0.01,
+            "{}",
+            truth[0].vel_e_mps
+        );
+        assert!(
+            (truth[0].azimuth_deg - 90.0).abs() < 0.01,
+            "{}",
+            truth[0].azimuth_deg
+        );
         let sol = vec![row(
             5.0,
             3.0 / m_per_deg_lat,
@@ -485,7 +493,11 @@ mod tests {
         let m = metrics(&e).unwrap();
         assert!((m.rmse_2d_m - 5.0).abs() < 1e-3);
         // The course derived from the track (90°) scores the solution's 92°.
-        assert!((m.azimuth_rms_deg - 2.0).abs() < 0.01, "{}", m.azimuth_rms_deg);
+        assert!(
+            (m.azimuth_rms_deg - 2.0).abs() < 0.01,
+            "{}",
+            m.azimuth_rms_deg
+        );
         assert!((m.up_rms_m - 1.0).abs() < 1e-9);
     }
 

@@ -19,6 +19,8 @@ mod dbc_parse_fuzz;
 mod dbc_roundtrip;
 mod eval_cli;
 mod eval_end_to_end;
+mod fos_cli;
+mod fos_sysidentpy;
 mod junk_lines;
 mod mag_pipeline;
 mod nav_drives;
