@@ -18,7 +18,7 @@
 
 use std::path::{Path, PathBuf};
 
-use canav::nav::{NavConfig, NavState};
+use canav::nav::{FusionState, NavConfig};
 use canav::replay::{run_replay, Outage, ReplayInput, ReplayOutput};
 use canav::sim::eval;
 use canav::sim::truth::NavRow;
@@ -57,7 +57,7 @@ fn replay(
     dir: &Path,
     profile: VehicleProfile,
     outage_from_t0: Option<f64>,
-    state: Option<NavState>,
+    state: Option<FusionState>,
 ) -> ReplayOutput {
     let input = ReplayInput {
         profile,
@@ -169,7 +169,7 @@ fn real_drive_clock_offset_matches_truth_requires_shared() {
     assert!(c.sigma_s < 0.02, "{c:?}");
     // Persisted for the next start.
     let st = out.final_state;
-    assert_eq!(st.gnss_time_offset_s, Some(c.offset_s));
+    assert_eq!(st.ekf1.gnss_time_offset_s, Some(c.offset_s));
 }
 
 #[test]
@@ -240,7 +240,11 @@ fn real_drive_outages_with_learned_state_requires_shared() {
     // A previous pass (here: the same drive with GNSS throughout, standing in for the previous
     // drive) leaves nav_state.json: gyro bias, odometer scale, clock offset.
     let learned = replay(&dir, profile(&shipped_profile_text()), None, None).final_state;
-    let b = learned.gyro_bias_rps.expect("bias learned").to_degrees();
+    let b = learned
+        .ekf1
+        .gyro_bias_rps
+        .expect("bias learned")
+        .to_degrees();
     assert!((b + 0.41).abs() < 0.02, "learned bias {b} °/s");
     for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.0)] {
         let out = replay(

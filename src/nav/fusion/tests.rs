@@ -113,9 +113,10 @@ fn outputs_ekf1_while_gnss_is_good_and_corrected_ekf2_in_the_outage() {
     // EKF2 has dead-reckoned for ~8 minutes; uncorrected it would be far off.
     let ekf2_raw = fusion.ekf2().state().map(|s| s.lat_rad).unwrap_or(f64::NAN);
     assert!(ekf2_raw.is_finite());
-    // Measured 3.0 m vs 4.9 m: the FOS model of EKF2 (calibrated for 120 s, then ~6 min
-    // without GNSS) beats EKF1 dead reckoning on this drive.
-    assert!(r_fos < 0.75 * r_ekf1, "FOS {r_fos} vs EKF1 {r_ekf1}");
+    // Measured 2.55 m vs 3.13 m (with the clock-offset and quantized-yaw navigator; 3.0 vs
+    // 4.9 m before it): the FOS model of EKF2 (calibrated for 120 s, then ~6 min without GNSS)
+    // beats EKF1 dead reckoning on this drive.
+    assert!(r_fos < 0.88 * r_ekf1, "FOS {r_fos} vs EKF1 {r_ekf1}");
 }
 
 #[test]
