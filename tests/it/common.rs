@@ -10,6 +10,26 @@
 use std::io::Write;
 use std::path::PathBuf;
 
+/// `canav replay` of `can` + `nmea` with the shipped RAV4 profile into `out`, default system:
+/// the real-drive fault tests run it on a clean and on a damaged copy of the same drive.
+pub fn rav4_replay(
+    can: &std::path::Path,
+    nmea: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Command {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_canav"));
+    cmd.arg("replay")
+        .arg("--vehicle")
+        .arg(root().join("config/vehicles/toyota_rav4_2017.toml"))
+        .arg("--can")
+        .arg(can)
+        .arg("--nmea")
+        .arg(nmea)
+        .arg("--out")
+        .arg(out);
+    cmd
+}
+
 /// The crate root (repository checkout).
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -6,9 +6,8 @@
 
 use std::io::Write;
 use std::path::Path;
-use std::process::Command;
 
-use crate::common::{root, shared_or_skip};
+use crate::common::{rav4_replay, shared_or_skip};
 
 const JUNK_BYTES: usize = 200 << 20;
 
@@ -31,16 +30,7 @@ fn with_junk_line(src: &Path, dst: &Path) {
 /// grows). `getrusage`/`wait4` would not do: a child spawned with vfork starts in the parent's
 /// address space, and its `ru_maxrss` includes the test binary's own memory.
 fn replay(can: &Path, nmea: &Path, out: &Path) -> (bool, String, f64) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_canav"))
-        .arg("replay")
-        .arg("--vehicle")
-        .arg(root().join("config/vehicles/toyota_rav4_2017.toml"))
-        .arg("--can")
-        .arg(can)
-        .arg("--nmea")
-        .arg(nmea)
-        .arg("--out")
-        .arg(out)
+    let mut child = rav4_replay(can, nmea, out)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -3,27 +3,15 @@
 //! Each is detected and reported, and the solution stays within 0.5 m of the clean replay's.
 
 use std::path::Path;
-use std::process::Command;
 
-use crate::common::{root, shared_or_skip};
+use crate::common::{rav4_replay, shared_or_skip};
 
 fn replay(
     can: &Path,
     nmea: &Path,
     out: &Path,
 ) -> (serde_json::Value, Vec<(f64, f64, f64)>, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_canav"))
-        .arg("replay")
-        .arg("--vehicle")
-        .arg(root().join("config/vehicles/toyota_rav4_2017.toml"))
-        .arg("--can")
-        .arg(can)
-        .arg("--nmea")
-        .arg(nmea)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
+    let o = rav4_replay(can, nmea, out).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{stderr}");
     let summary =
