@@ -1036,7 +1036,11 @@ fn nmea_pty_is_a_serial_device_a_real_gpsd_reads_requires_tools() {
 
 #[test]
 fn cgps_shows_canavs_fix_requires_tools() {
-    let Some(t) = tools("cgps_shows_canavs_fix_requires_tools", &["cgps", "script"]) else {
+    use std::io::Read;
+    use std::os::fd::AsRawFd;
+    use std::os::unix::process::CommandExt;
+
+    let Some(t) = tools("cgps_shows_canavs_fix_requires_tools", &["cgps"]) else {
         return;
     };
     let dir = tmpdir("cgps");
@@ -1060,27 +1064,89 @@ fn cgps_shows_canavs_fix_requires_tools() {
         "{}",
         canav.stderr()
     );
-    // cgps is a curses program: give it a terminal (script) for a few seconds.
-    let out = Command::new(&t[1])
-        .args(["-qfc"])
-        .arg(format!(
-            "timeout 4 {} -s 127.0.0.1:{gpsd_port}",
-            t[0].display()
-        ))
-        .arg("/dev/null")
+    // cgps is a curses program: it gets a terminal of its own, an 80x24 pty whose master this
+    // test reads. (It used to run under `script`, which takes its window size and behaviour on
+    // stdin EOF from the caller's terminal; under CI, with no terminal at all, `script` printed
+    // nothing.)
+    let pty = crate::support::Pty::open().expect("openpty");
+    let ws = libc::winsize {
+        ws_row: 24,
+        ws_col: 80,
+        ws_xpixel: 0,
+        ws_ypixel: 0,
+    };
+    // SAFETY: TIOCSWINSZ reads one winsize from the pointer; the fd is the open pty master.
+    unsafe {
+        libc::ioctl(pty.master.as_raw_fd(), libc::TIOCSWINSZ, &ws);
+        let fl = libc::fcntl(pty.master.as_raw_fd(), libc::F_GETFL);
+        libc::fcntl(pty.master.as_raw_fd(), libc::F_SETFL, fl | libc::O_NONBLOCK);
+    }
+    let term = || {
+        std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&pty.slave_path)
+            .expect("open pty slave")
+    };
+    let mut cmd = Command::new(&t[0]);
+    cmd.args(["-s", &format!("127.0.0.1:{gpsd_port}")])
         .env("TERM", "xterm")
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
+        .env("LINES", "24")
+        .env("COLUMNS", "80")
+        .stdin(term())
+        .stdout(term())
+        .stderr(term());
+    // SAFETY: setsid and ioctl are async-signal-safe; the child makes the pty on its stdin its
+    // controlling terminal, as a login shell would.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::setsid();
+            libc::ioctl(0, libc::TIOCSCTTY, 0);
+            Ok(())
+        });
+    }
+    let mut cgps = cmd.spawn().expect("spawn cgps");
+    let mut master = &pty.master;
+    let mut raw = Vec::new();
+    let shown_in = |screen: &str| {
+        // The latitudes cgps printed (8 decimals, hemisphere) that are canav's solutions.
+        expected
+            .iter()
+            .filter(|s| screen.contains(&format!("{:.8} N", s.lat_deg)))
+            .count()
+    };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut buf = [0u8; 4096];
+    loop {
+        match master.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => raw.extend_from_slice(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(50))
+            }
+            // EIO: every slave fd is closed (cgps died).
+            Err(_) => break,
+        }
+        let screen = String::from_utf8_lossy(&raw);
+        if (shown_in(&screen) >= 3 && screen.contains("3D")) || Instant::now() > deadline {
+            break;
+        }
+        if let Ok(Some(_)) = cgps.try_wait() {
+            break;
+        }
+    }
+    let status = cgps.try_wait().ok().flatten();
+    let _ = cgps.kill();
+    let _ = cgps.wait();
     canav.stop(Duration::from_secs(10));
-    let screen = String::from_utf8_lossy(&out.stdout);
-    // The latitudes cgps printed (8 decimals, hemisphere) that are canav's solutions.
-    let shown = expected
-        .iter()
-        .filter(|s| screen.contains(&format!("{:.8} N", s.lat_deg)))
-        .count();
+    let screen = String::from_utf8_lossy(&raw);
+    let shown = shown_in(&screen);
     eprintln!("cgps showed {shown} of canav's latitudes");
-    assert!(shown >= 2, "cgps screen: {screen}");
+    assert!(
+        shown >= 3,
+        "cgps (exit {status:?}) screen ({} bytes): {screen}",
+        raw.len()
+    );
     assert!(
         screen.contains("3D"),
         "no 3D fix on the cgps screen: {screen}"
