@@ -23,6 +23,18 @@
 //!   [`config::GnssConfig`].
 //! - Extended error model (odometer and yaw-rate scale, algebraic velocity errors) versus the
 //!   thesis's 9 states: [`ekf::ErrorModel`].
+//!
+//! Real cars (issue 8), each its own module:
+//! - [`clock_offset`]: the GNSS time offset (bus clock − fix time tag), estimated online from
+//!   GNSS displacements against odometer distance and applied to every fix.
+//! - [`selfcal`]: yaw-rate and lateral-acceleration signs and whether the forward
+//!   accelerometer includes gravity, tested against GNSS and corrected in memory.
+//! - [`yaw_rate`]: quantization of the yaw-rate signal (detected; its heading noise), ZARU
+//!   blocks that never reuse samples.
+//! - [`grade`]: pitch from the GNSS height rate for gravity-free accelerometers.
+//! - [`gnss_update`]: the GNSS measurement (validity, sigmas, velocity, gated update).
+//! - Stale inputs and the gear direction: [`odometer::Odometer::speed_at`],
+//!   [`config::SensorConfig`].
 
 pub mod clock_offset;
 pub mod config;

@@ -9,9 +9,10 @@
 //! [`super::odometer`]). Measurements (GNSS, magnetic azimuth, position) are applied when they
 //! arrive, but compared with the mechanized state *at their own epoch*, interpolated from a
 //! short state history, so a GNSS fix time-stamped t_fix and delivered 0.1 s later is not
-//! mistaken for a 2 m position error at 20 m/s. The correction is then applied to the current
-//! state (and the history), the usual delayed-measurement approximation for errors that change
-//! slowly over the delay.
+//! mistaken for a 2 m position error at 20 m/s. A fix's epoch is its GNSS time tag put on the
+//! bus clock by the estimated offset ([`super::clock_offset`]). The correction is then applied
+//! to the current state (and the history), the usual delayed-measurement approximation for
+//! errors that change slowly over the delay.
 //!
 //! **Output.** Solutions are emitted at epochs n / `output_rate_hz` on the event time base,
 //! interpolated between the two mechanization epochs that bracket them, so the output is

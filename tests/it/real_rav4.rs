@@ -202,6 +202,9 @@ fn real_drive_gnss_throughout_requires_shared() {
         "{:?}",
         out.summary.profile_patch
     );
+    // GEAR_PACKET decodes (drive gear: no reversing on this drive).
+    let gears = out.summary.decoder.events.get("gear").copied().unwrap_or(0);
+    assert!(gears > 50, "gear events: {gears}");
     // The yaw quantization of the DBC (0.244 °/s) is found from the data.
     let q = out
         .summary

@@ -132,3 +132,95 @@ impl Navigator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::gnss::{FixMode, GnssFix};
+    use crate::nav::{Event, Measurement, NavConfig, Navigator};
+
+    /// A car driving north at `speed(t)` from (45°, 7°): GNSS at 10 Hz, yaw rate at 100 Hz,
+    /// wheel speeds at 50 Hz while `wheels(t)`.
+    fn drive(
+        nav: &mut Navigator,
+        t_end: f64,
+        speed: impl Fn(f64) -> f64,
+        wheels: impl Fn(f64) -> bool,
+        extra: impl Fn(f64) -> Option<Measurement>,
+    ) {
+        let mut out = Vec::new();
+        let mut north_m = 0.0;
+        let dt = 0.01;
+        for k in 0..(t_end / dt) as usize {
+            let t = 1000.0 + k as f64 * dt;
+            let v = speed(t - 1000.0);
+            north_m += v * dt;
+            let mut push = |m: Measurement| nav.push(&Event { t, m }, &mut out);
+            if let Some(m) = extra(t - 1000.0) {
+                push(m);
+            }
+            if k % 2 == 0 && wheels(t - 1000.0) {
+                push(Measurement::WheelSpeeds([Some(v.abs()); 4]));
+            }
+            push(Measurement::YawRate(0.0));
+            if k % 10 == 0 {
+                push(Measurement::Gnss(GnssFix {
+                    t_unix: t,
+                    lat_deg: 45.0 + north_m / 111_132.0,
+                    lon_deg: 7.0,
+                    alt_msl_m: Some(100.0),
+                    alt_hae_m: None,
+                    geoid_sep_m: None,
+                    mode: FixMode::Fix3d,
+                    quality: 1,
+                    sats: Some(9),
+                    hdop: Some(0.8),
+                    speed_mps: Some(v.abs()),
+                    course_deg: Some(if v >= 0.0 { 0.0 } else { 180.0 }),
+                    heading_deg: None,
+                    sigma_lat_m: None,
+                    sigma_lon_m: None,
+                    sigma_alt_m: None,
+                }));
+            }
+        }
+    }
+
+    #[test]
+    fn a_stopped_wheel_stream_is_not_held_forever() {
+        let mut nav = Navigator::new(NavConfig::default());
+        // Wheels stop reporting at 20 s; the car then accelerates from 10 to 15 m/s.
+        let speed = |t: f64| {
+            if t < 20.0 {
+                10.0
+            } else {
+                10.0 + (t - 20.0).min(5.0)
+            }
+        };
+        drive(&mut nav, 30.0, speed, |t| t < 20.0, |_| None);
+        assert!(nav.stats().initialized_at.is_some());
+        // 10 s at 100 Hz minus the 0.5 s timeout.
+        assert!(nav.stats().stale_speed_epochs > 900, "{:?}", nav.stats());
+        // The fresh GNSS speed replaced the held 10 m/s.
+        let v = nav.state().map(|s| s.v_od).unwrap_or(0.0);
+        assert!((v - 15.0).abs() < 0.3, "v_od {v}");
+    }
+
+    #[test]
+    fn reverse_gear_makes_the_speed_negative() {
+        let mut nav = Navigator::new(NavConfig::default());
+        // Forward at 5 m/s, stop, then reverse at 2 m/s from 20 s.
+        let speed = |t: f64| {
+            if t < 10.0 {
+                5.0
+            } else if t < 20.0 {
+                (5.0 - (t - 10.0)).max(0.0)
+            } else {
+                -2.0
+            }
+        };
+        let gear = |t: f64| ((t - 19.0).abs() < 0.005).then_some(Measurement::ReverseGear(true));
+        drive(&mut nav, 25.0, speed, |_| true, gear);
+        let v = nav.state().map(|s| s.v_od).unwrap_or(0.0);
+        assert!(v < -1.9 && v > -2.2, "v_od {v}");
+    }
+}
