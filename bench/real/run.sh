@@ -5,10 +5,16 @@
 #
 #   bench/real/run.sh [PROFILE.toml] [OUT_DIR] [extra replay args...]
 #
+# Warm start (the learned bias, odometer scale and clock offset of a previous pass, as
+# `canav run` persists them):
+#   bench/real/run.sh "" out/real && bench/real/run.sh "" out/real-warm --state-in out/real/gnss/nav_state.json
+# Wrong profile: pass a copy of the RAV4 profile with flipped signs / gravity = true.
+#
 # Needs the shared fixture (CANAV_SHARED or ../shared or /work/shared).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
-profile=${1:-$root/config/vehicles/toyota_rav4_2017.toml}
+profile=${1:-}
+[ -n "$profile" ] || profile=$root/config/vehicles/toyota_rav4_2017.toml
 out=${2:-$root/out/real}
 shift $(( $# > 2 ? 2 : $# )) || true
 shared=${CANAV_SHARED:-}
