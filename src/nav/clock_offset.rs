@@ -197,6 +197,11 @@ impl ClockOffset {
                     sp + 0.5 * (v_mps + vp) * dt
                 }
             }
+            Some(&(tp, _, _)) if t < tp - 1.0 => {
+                // The bus clock jumped back (a new log, a clock reset): start over.
+                self.odo.clear();
+                0.0
+            }
             Some(_) => return,
             None => 0.0,
         };
@@ -219,6 +224,17 @@ impl ClockOffset {
         });
         let n = (lat_deg - lat0).to_radians() * kn;
         let e = (lon_deg - lon0).to_radians() * ke;
+        if self
+            .fixes
+            .back()
+            .is_some_and(|&(tp, _, _)| t_tag < tp - 1.0)
+        {
+            // Time went back: the buffered fixes and pairs belong to another time base.
+            self.fixes.clear();
+            self.pending.clear();
+            self.pairs.clear();
+            self.last_solve_t = f64::NEG_INFINITY;
+        }
         if self.fixes.back().is_some_and(|&(tp, _, _)| t_tag <= tp) {
             return;
         }
@@ -392,5 +408,78 @@ impl ClockOffset {
             odo_scale: self.estimate.map(|e| e.2),
             pairs: self.n_used,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A car accelerating and braking on a straight road heading north-east; the odometer
+    /// reads 1 % low; fixes are tagged `t_bus − τ` with ±5 cm noise.
+    fn run(tau_true: f64, cfg: &GnssConfig) -> ClockOffset {
+        let mut c = ClockOffset::new(cfg);
+        let speed = |t: f64| 15.0 + 5.0 * (t * std::f64::consts::TAU / 20.0).sin();
+        let (mut s, dt) = (0.0, 0.002);
+        let mut path = Vec::new();
+        for k in 0..(60.0 / dt) as usize {
+            let t = k as f64 * dt;
+            s += speed(t) * dt;
+            path.push((t, s));
+        }
+        let lat0 = 45f64.to_radians();
+        let (kn, ke) = (r_m(lat0), r_n(lat0) * lat0.cos());
+        let mut next_fix = 0.0;
+        for (i, &(t, s)) in path.iter().enumerate() {
+            if i % 10 == 0 {
+                c.push_speed(t, speed(t) / 1.01);
+            }
+            // A fix describing bus time t is tagged t − τ and delivered at t.
+            if t >= next_fix {
+                next_fix += 0.1;
+                let noise = 0.05 * ((i as f64) * 0.77).sin();
+                let d = (s + noise) / std::f64::consts::SQRT_2;
+                c.push_fix(
+                    t - tau_true,
+                    45.0 + (d / kn).to_degrees(),
+                    7.0 + (d / ke).to_degrees(),
+                );
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn recovers_the_offset_and_the_odometer_scale() {
+        for tau in [-0.085, 0.04] {
+            let c = run(tau, &GnssConfig::default());
+            let r = c.report();
+            assert_eq!(r.source, OffsetSource::Estimated, "{r:?}");
+            assert!((r.offset_s - tau).abs() < 0.005, "{tau}: {r:?}");
+            assert!((r.odo_scale.unwrap() - 1.01).abs() < 1e-3, "{r:?}");
+            assert!(r.sigma_s < 0.01, "{r:?}");
+        }
+    }
+
+    #[test]
+    fn configured_offset_is_held_and_a_seed_is_a_prior() {
+        let fixed = GnssConfig {
+            time_offset_s: -0.02,
+            estimate_time_offset: false,
+            ..GnssConfig::default()
+        };
+        let mut c = run(-0.085, &fixed);
+        c.seed(Some(0.2), Some(0.01));
+        assert_eq!(c.offset_s(), -0.02);
+        assert_eq!(c.report().source, OffsetSource::Configured);
+        assert_eq!(c.bus_time(100.0), 100.0 - 0.02);
+        // A persisted seed is used until data arrive, and implausible seeds are ignored.
+        let mut s = ClockOffset::new(&GnssConfig::default());
+        s.seed(Some(7.0), None);
+        assert_eq!(s.report().source, OffsetSource::ConfiguredPending);
+        s.seed(Some(-0.09), Some(0.002));
+        assert_eq!(s.report().source, OffsetSource::PersistedPending);
+        assert_eq!(s.offset_s(), -0.09);
+        assert!((s.sigma_s() - 0.005).abs() < 1e-12);
     }
 }

@@ -353,7 +353,9 @@ impl SelfCal {
             return;
         };
         let fresh_yaw = self.last_yaw.is_some_and(|(ty, _)| t - ty < MAX_GAP_S);
-        let seg_ok = self.seg.is_some_and(|s| t - s.t_last < MAX_GAP_S);
+        let seg_ok = self
+            .seg
+            .is_some_and(|s| t > s.t_last && t - s.t_last < MAX_GAP_S);
         if !fresh_yaw {
             self.close_segment();
             return;
@@ -461,6 +463,10 @@ impl SelfCal {
             return;
         };
         let dt = t - t0;
+        if dt < 0.0 {
+            self.grav_anchor = None;
+            return;
+        }
         if dt < GRAVITY_BIN_S {
             return;
         }
