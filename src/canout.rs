@@ -35,7 +35,9 @@
 //! quality > 0); a fix older than `gnss_stale_s` sets HealthGnssStale, starts the
 //! `OutageDuration` clock (measured from that last fix) and turns a navigator mode of `gnss`
 //! into `dead-reckoning` (the navigator only learns of an outage from the absence of events).
-//! Wheel/vehicle speed or yaw rate older than their thresholds set their stale bits.
+//! Wheel/vehicle speed or yaw rate older than their thresholds set their stale bits. The
+//! current solution's integrity flags (GNSS inconsistent / drifting / re-anchored, dead
+//! reckoning suspect; see `nav::integrity`) are bits 48..51.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -44,7 +46,7 @@ use crate::bus::{CanFrame, FrameKind};
 use crate::config::{FaultConfig, OutputRates};
 use crate::dbc::Dbc;
 use crate::gnss::{FixMode, GnssFix};
-use crate::nav::{Event, Measurement, NavMode, Solution, SystemKind};
+use crate::nav::{Event, IntegrityFlags, Measurement, NavMode, Solution, SystemKind};
 
 /// Why the output could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -81,9 +83,21 @@ impl HealthFlags {
     pub const NO_SOLUTION: HealthFlags = HealthFlags(1 << 5);
     pub const STATE_RESTORED: HealthFlags = HealthFlags(1 << 6);
     pub const INPUT_DROPS: HealthFlags = HealthFlags(1 << 7);
+    /// The navigator's integrity flags (`nav::IntegrityFlags`, bits 0..3 here at 8..11).
+    pub const GNSS_INCONSISTENT: HealthFlags = HealthFlags(1 << 8);
+    pub const GNSS_DRIFT: HealthFlags = HealthFlags(1 << 9);
+    pub const GNSS_REANCHORED: HealthFlags = HealthFlags(1 << 10);
+    pub const DEAD_RECKONING_SUSPECT: HealthFlags = HealthFlags(1 << 11);
+    /// Input frames failed their checksum or counter check since the last status.
+    pub const FRAME_CHECKS: HealthFlags = HealthFlags(1 << 12);
+
+    /// The navigator's integrity flags as health bits.
+    pub fn from_integrity(f: IntegrityFlags) -> HealthFlags {
+        HealthFlags(u16::from(f.0 & 0x0F) << 8)
+    }
 
     /// (flag, DBC signal name, metric label), in bit order.
-    pub const ALL: [(HealthFlags, &'static str, &'static str); 8] = [
+    pub const ALL: [(HealthFlags, &'static str, &'static str); 13] = [
         (
             Self::WHEEL_SPEED_STALE,
             "HealthWheelSpeedStale",
@@ -104,6 +118,23 @@ impl HealthFlags {
             "state_restored",
         ),
         (Self::INPUT_DROPS, "HealthInputDrops", "input_drops"),
+        (
+            Self::GNSS_INCONSISTENT,
+            "HealthGnssInconsistent",
+            "gnss_inconsistent",
+        ),
+        (Self::GNSS_DRIFT, "HealthGnssDrift", "gnss_drift"),
+        (
+            Self::GNSS_REANCHORED,
+            "HealthGnssReanchored",
+            "gnss_reanchored",
+        ),
+        (
+            Self::DEAD_RECKONING_SUSPECT,
+            "HealthDeadReckoningSuspect",
+            "dead_reckoning_suspect",
+        ),
+        (Self::FRAME_CHECKS, "HealthFrameChecks", "frame_checks"),
     ];
 
     pub fn contains(self, other: HealthFlags) -> bool {
@@ -227,6 +258,11 @@ const KINDS: [(Kind, &str, &[&str]); 6] = [
             "HealthNoSolution",
             "HealthStateRestored",
             "HealthInputDrops",
+            "HealthGnssInconsistent",
+            "HealthGnssDrift",
+            "HealthGnssReanchored",
+            "HealthDeadReckoningSuspect",
+            "HealthFrameChecks",
             "Counter",
         ],
     ),
@@ -409,7 +445,10 @@ impl CanOutput {
             1.0
         };
         let (mut mode, system) = match &self.last_solution {
-            Some(s) if t - s.t <= sol_fresh_s => (s.mode, s.system),
+            Some(s) if t - s.t <= sol_fresh_s => {
+                health |= HealthFlags::from_integrity(s.integrity);
+                (s.mode, s.system)
+            }
             Some(s) => {
                 health |= HealthFlags::NO_SOLUTION;
                 (s.mode, s.system)
@@ -592,6 +631,7 @@ mod tests {
             std_u_m: 2.0,
             mode: NavMode::Gnss,
             system: SystemKind::MagRissGnss,
+            integrity: Default::default(),
         }
     }
 

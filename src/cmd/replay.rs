@@ -225,6 +225,26 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
         "navigator: {} events, {} out of order, {} time restarts",
         s.navigator.events, s.navigator.out_of_order, s.navigator.time_restarts
     );
+    let ig = &s.navigator.integrity;
+    for e in &ig.events {
+        eprintln!("warning: integrity at t={:.1}: {}", e.t, e.detail);
+    }
+    if ig.events_total > ig.events.len() as u64 {
+        eprintln!(
+            "warning: integrity: {} more events (summary.json navigator.integrity)",
+            ig.events_total - ig.events.len() as u64
+        );
+    }
+    for (bus, b) in &s.decoder.buses {
+        for (msg, c) in &b.checks {
+            if c.checksum_failed + c.counter_dropped > 0 {
+                eprintln!(
+                    "warning: {bus} {msg}: {} frames failed the checksum, {} dropped for a broken counter ({} counter jumps, {} passed)",
+                    c.checksum_failed, c.counter_dropped, c.counter_jumps, c.passed
+                );
+            }
+        }
+    }
     let c = &s.calibration;
     eprintln!(
         "GNSS clock offset: {:+.1} ms ± {:.1} ms ({:?}, {} fix pairs)",

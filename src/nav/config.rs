@@ -9,7 +9,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::ekf::{ErrorModel, ProcessNoise};
+use super::gnss_guard::GuardConfig;
 use super::grade::GradeConfig;
+use super::integrity::IntegrityConfig;
 use super::mag::MagConfig;
 use super::odometer::OdometerSource;
 use super::riss::{RissConfig, RollCompensation};
@@ -61,9 +63,6 @@ pub struct GnssConfig {
     /// measurement time is taken as event time − `latency_s`.
     pub max_clock_skew_s: f64,
     pub latency_s: f64,
-    /// After this long without an accepted GNSS update, a rejected fix re-anchors the position
-    /// (the filter has diverged or the gate is too tight for the grown error), s.
-    pub reanchor_after_s: f64,
 }
 
 impl Default for GnssConfig {
@@ -90,7 +89,6 @@ impl Default for GnssConfig {
             max_time_offset_s: 0.5,
             max_clock_skew_s: 1.0,
             latency_s: 0.1,
-            reanchor_after_s: 10.0,
         }
     }
 }
@@ -218,6 +216,10 @@ pub struct NavConfig {
     /// Time constant of the a_od / f_x / f_y low-pass, s.
     pub attitude_smoothing_s: f64,
     pub gnss: GnssConfig,
+    /// GNSS consistency tests and re-anchoring ([`super::gnss_guard`]).
+    pub guard: GuardConfig,
+    /// Rejection episodes and suspect dead reckoning ([`super::integrity`]).
+    pub integrity: IntegrityConfig,
     pub init: InitConfig,
     pub stops: StopConfig,
     pub mag: MagConfig,
@@ -258,6 +260,8 @@ impl Default for NavConfig {
             odometer: OdometerSource::Auto,
             attitude_smoothing_s: 0.5,
             gnss: GnssConfig::default(),
+            guard: GuardConfig::default(),
+            integrity: IntegrityConfig::default(),
             init: InitConfig::default(),
             stops: StopConfig::default(),
             mag: MagConfig::default(),
@@ -385,6 +389,12 @@ impl NavConfig {
         pos("history_s", self.history_s)?;
         pos("time_jump_s", self.time_jump_s)?;
         self.fos.validate()?;
+        self.guard
+            .validate()
+            .map_err(|(n, v)| NavConfigError::Invalid(n, v))?;
+        self.integrity
+            .validate()
+            .map_err(|(n, v)| NavConfigError::Invalid(n, v))?;
         pos("init.azimuth_sigma_deg", self.init.azimuth_sigma_deg)?;
         pos("init.gyro_bias_sigma_rps", self.init.gyro_bias_sigma_rps)?;
         pos("init.odo_scale_sigma", self.init.odo_scale_sigma)?;

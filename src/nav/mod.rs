@@ -33,6 +33,12 @@
 //!   blocks that never reuse samples.
 //! - [`grade`]: pitch from the GNSS height rate for gravity-free accelerometers.
 //! - [`gnss_update`]: the GNSS measurement (validity, sigmas, velocity, gated update).
+//!
+//! Integrity (issue 11), each its own module:
+//! - [`gnss_guard`]: is the receiver's track consistent with itself (jumps, drift)?
+//! - [`integrity`]: whom to believe when the gate keeps rejecting GNSS — re-anchor only after
+//!   sustained consistent evidence, inflate the covariance when the dead reckoning is suspect —
+//!   and the solution's integrity flags.
 //! - Stale inputs and the gear direction: [`odometer::Odometer::speed_at`],
 //!   [`config::SensorConfig`].
 
@@ -43,8 +49,10 @@ pub mod ekf;
 mod event;
 pub mod fos;
 pub mod fusion;
+pub mod gnss_guard;
 pub mod gnss_update;
 pub mod grade;
+pub mod integrity;
 pub mod mag;
 pub mod navigator;
 pub mod odometer;
@@ -57,5 +65,6 @@ pub mod yaw_rate;
 pub use config::{NavConfig, NavConfigError};
 pub use event::{Event, Measurement, RadarTarget};
 pub use fusion::{Fusion, FusionState, Pipeline};
+pub use integrity::{IntegrityFlags, IntegrityReport};
 pub use navigator::{CalibrationReport, NavState, NavStats, Navigator, SourceStats};
 pub use solution::{NavMode, Solution, SystemKind};

@@ -27,8 +27,10 @@ use super::clock_offset::{ClockOffset, ClockOffsetReport};
 use super::config::NavConfig;
 use super::earth::{self, r_m, r_n, OMEGA_IE};
 use super::ekf::{chi2_quantile, idx, Ekf, ErrorModel, StateVec, UpdateOutcome, N};
+use super::gnss_guard::GnssGuard;
 use super::gnss_update::{self, Gates};
 use super::grade::Grade;
+use super::integrity::{Integrity, IntegrityReport, Verdict};
 use super::mag::{decimal_year_from_unix, MagAzimuth, MagCalibration, MagContext, MagProcessor};
 use super::odometer::{Lowpass, Odometer};
 use super::riss::{Riss, RissCorrections, RissInput, RissState};
@@ -78,6 +80,8 @@ pub struct NavStats {
     /// large uncertainty) and with stale accelerometers (treated as absent).
     pub stale_speed_epochs: u64,
     pub stale_accel_epochs: u64,
+    /// GNSS consistency, re-anchors and suspect dead reckoning (see [`super::integrity`]).
+    pub integrity: IntegrityReport,
 }
 
 /// What the navigator has learned about the car and the clocks (`summary.json`).
@@ -171,6 +175,7 @@ pub struct Navigator {
     gnss_speed: Option<(f64, f64)>,
     /// Variance of the speed used this epoch when the odometer is stale, (m/s)².
     stale_speed_var: Option<f64>,
+    integrity: Integrity,
 }
 
 impl Navigator {
@@ -225,6 +230,7 @@ impl Navigator {
             t_accel: (f64::NEG_INFINITY, f64::NEG_INFINITY),
             gnss_speed: None,
             stale_speed_var: None,
+            integrity: Integrity::new(cfg.integrity, GnssGuard::new(cfg.guard)),
             cfg,
         }
     }
@@ -358,6 +364,7 @@ impl Navigator {
         self.lat_sign = lat_sign;
         self.accel_lon_gravity = gravity;
         self.clock = clock;
+        self.integrity.continue_report(stats.integrity.clone());
         stats.time_restarts += 1;
         stats.initialized_at = None;
         self.stats = stats;
@@ -725,23 +732,61 @@ impl Navigator {
         let g = &self.cfg.gnss;
         let (s_n, s_e, s_h) = gnss_update::sigmas(g, fix);
         let vel = gnss_update::velocity(g, fix).filter(|_| g.use_velocity);
+        let (_, held) = self.integrity.check_fix(
+            t_meas,
+            fix.t_unix,
+            fix.lat_deg.to_radians(),
+            fix.lon_deg.to_radians(),
+            gnss_update::velocity(g, fix),
+        );
+        if held {
+            self.stats.integrity = self.integrity.report();
+            return;
+        }
         let outcome = gnss_update::update(&mut self.ekf, g, self.gates_gnss, fix, &s);
         match outcome {
             UpdateOutcome::Accepted { .. } => {
                 self.stats.gnss.accepted += 1;
                 self.last_gnss_accept_t = Some(t);
+                self.integrity.on_accepted();
                 self.feedback();
             }
             UpdateOutcome::Rejected { .. } => {
                 self.stats.gnss.rejected_gate += 1;
-                let stale = self
-                    .last_gnss_accept_t
-                    .is_none_or(|ta| t - ta > self.cfg.gnss.reanchor_after_s);
-                if stale {
-                    self.reanchor(fix, t_meas, (s_n, s_e, s_h), vel);
+                let rm_h = r_m(s.lat_rad) + s.height_m;
+                let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+                let innov = (
+                    (fix.lat_deg.to_radians() - s.lat_rad) * rm_h,
+                    earth::wrap_pi(fix.lon_deg.to_radians() - s.lon_rad) * rn_h,
+                );
+                match self.integrity.on_rejected(t_meas, innov, s_n.max(s_e)) {
+                    Verdict::Hold => {}
+                    Verdict::Inflate { var_n_m2, var_e_m2 } => self.inflate(var_n_m2, var_e_m2),
+                    Verdict::Reanchor => self.reanchor(fix, t_meas, (s_n, s_e, s_h), vel),
                 }
             }
             UpdateOutcome::Invalid => self.stats.gnss.rejected_invalid += 1,
+        }
+        self.stats.integrity = self.integrity.report();
+    }
+
+    /// The dead reckoning is suspect (see [`super::integrity`]): widen the position by what the
+    /// rejected fixes say it is off, and heading to its initial uncertainty, so the next fix
+    /// passes the gate and the filter converges through ordinary updates.
+    fn inflate(&mut self, var_n_m2: f64, var_e_m2: f64) {
+        let Some(s) = self.riss.as_ref().map(|r| r.state) else {
+            return;
+        };
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        if !(var_n_m2.is_finite() && var_e_m2.is_finite() && rn_h.abs() > 1.0) {
+            return;
+        }
+        self.ekf.p[(idx::LAT, idx::LAT)] += var_n_m2 / (rm_h * rm_h);
+        self.ekf.p[(idx::LON, idx::LON)] += var_e_m2 / (rn_h * rn_h);
+        let az0 = self.cfg.init.azimuth_sigma_deg.to_radians().powi(2);
+        if self.ekf.p[(idx::AZ, idx::AZ)] < az0 {
+            self.ekf.reset_state_variance(idx::AZ, az0);
         }
     }
 

@@ -103,4 +103,6 @@ pub struct Solution {
     pub std_u_m: f64,
     pub mode: NavMode,
     pub system: SystemKind,
+    /// GNSS consistency and dead-reckoning integrity flags (see [`super::integrity`]).
+    pub integrity: super::integrity::IntegrityFlags,
 }

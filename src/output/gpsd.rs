@@ -505,6 +505,7 @@ mod tests {
             std_u_m: 1.5,
             mode,
             system: SystemKind::RissGnss,
+            integrity: Default::default(),
         }
     }
 

@@ -194,6 +194,7 @@ mod tests {
             std_u_m: 2.5,
             mode,
             system: SystemKind::RissGnss,
+            integrity: Default::default(),
         }
     }
 

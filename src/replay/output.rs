@@ -6,7 +6,7 @@ use crate::nav::Solution;
 
 /// Header row of `solution.csv`.
 pub const SOLUTION_CSV_HEADER: &str =
-    "t_unix,lat_deg,lon_deg,height_m,vel_e_mps,vel_n_mps,vel_u_mps,azimuth_deg,pitch_deg,roll_deg,h_std_m,mode,system";
+    "t_unix,lat_deg,lon_deg,height_m,vel_e_mps,vel_n_mps,vel_u_mps,azimuth_deg,pitch_deg,roll_deg,h_std_m,mode,system,integrity";
 
 /// Writes the header and one row per solution. 1e-9 deg is 0.1 mm: finer than any solution.
 pub fn write_solution_csv(w: &mut impl Write, solutions: &[Solution]) -> std::io::Result<()> {
@@ -21,7 +21,7 @@ pub fn write_solution_csv(w: &mut impl Write, solutions: &[Solution]) -> std::io
 pub fn write_solution_row(w: &mut impl Write, s: &Solution) -> std::io::Result<()> {
     writeln!(
         w,
-        "{:.3},{:.9},{:.9},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}",
+        "{:.3},{:.9},{:.9},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{}",
         s.t,
         s.lat_deg,
         s.lon_deg,
@@ -34,6 +34,7 @@ pub fn write_solution_row(w: &mut impl Write, s: &Solution) -> std::io::Result<(
         s.roll_deg,
         s.h_std_m,
         s.mode.as_str(),
-        s.system.as_str()
+        s.system.as_str(),
+        s.integrity.names()
     )
 }

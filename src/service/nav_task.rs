@@ -67,6 +67,9 @@ pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     count_buf: Vec<BusCounts>,
     upd_buf: Vec<UpdateCount>,
     drops_seen: u64,
+    /// Frames dropped by checksum / counter checks, and integrity events, already reported.
+    checks_seen: u64,
+    integrity_seen: u64,
     out_dropped: Counter,
     summary: RunSummary,
 }
@@ -111,6 +114,8 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             count_buf: Vec::new(),
             upd_buf: Vec::new(),
             drops_seen: 0,
+            checks_seen: 0,
+            integrity_seen: 0,
             out_dropped,
             summary: RunSummary::default(),
         }
@@ -287,6 +292,49 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         }
     }
 
+    /// Whether more frames failed their checksum / counter checks since the last tick.
+    fn frame_checks_failed(&mut self) -> bool {
+        self.decoder.counts(&mut self.count_buf);
+        let n: u64 = self
+            .count_buf
+            .iter()
+            .flat_map(|b| b.errors.iter())
+            .filter(|(r, _)| r == "checksum" || r == "counter")
+            .map(|(_, n)| *n)
+            .sum();
+        let failed = n > self.checks_seen;
+        self.checks_seen = n;
+        failed
+    }
+
+    /// Integrity transitions of the navigator (suspect dead reckoning, GNSS jumps, drift,
+    /// re-anchors) at WARN, once each.
+    fn log_integrity(&mut self) {
+        let Some(rep) = self.nav.integrity() else {
+            return;
+        };
+        if rep.events_total <= self.integrity_seen {
+            return;
+        }
+        let listed = rep.events.len() as u64;
+        for e in rep
+            .events
+            .iter()
+            .skip(self.integrity_seen.min(listed) as usize)
+        {
+            tracing::warn!(t = e.t, kind = ?e.kind, "integrity: {}", e.detail);
+        }
+        if rep.events_total > listed.max(self.integrity_seen) {
+            tracing::warn!(
+                "integrity: {} more events (dead reckoning suspect {} times, {} re-anchors)",
+                rep.events_total - listed.max(self.integrity_seen),
+                rep.dead_reckoning_suspect,
+                rep.reanchors
+            );
+        }
+        self.integrity_seen = rep.events_total;
+    }
+
     fn on_tick(&mut self) {
         let now = self.clock.now();
         self.release_gnss(now - GNSS_HOLD_S);
@@ -305,6 +353,10 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             ext |= HealthFlags::INPUT_DROPS;
             self.drops_seen = drops;
         }
+        if self.frame_checks_failed() {
+            ext |= HealthFlags::FRAME_CHECKS;
+        }
+        self.log_integrity();
         if let Some(c) = self.canout.as_mut() {
             c.set_external_health(ext);
             self.frames.clear();

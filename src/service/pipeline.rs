@@ -52,6 +52,10 @@ pub trait NavEngine: Send + 'static {
     fn clock_offset_s(&self) -> Option<f64> {
         None
     }
+    /// The navigator's integrity report (GNSS guard, suspect dead reckoning), if it has one.
+    fn integrity(&self) -> Option<&crate::nav::IntegrityReport> {
+        None
+    }
 }
 
 /// NMEA lines -> completed GNSS epochs.
@@ -84,6 +88,9 @@ impl NavEngine for crate::nav::Navigator {
     }
     fn clock_offset_s(&self) -> Option<f64> {
         Some(crate::nav::Navigator::clock_offset_s(self))
+    }
+    fn integrity(&self) -> Option<&crate::nav::IntegrityReport> {
+        Some(&self.stats().integrity)
     }
     fn update_counts(&self, out: &mut Vec<UpdateCount>) {
         let s = self.stats();
@@ -120,6 +127,9 @@ impl NavEngine for crate::nav::Pipeline {
     }
     fn clock_offset_s(&self) -> Option<f64> {
         Some(self.navigator().clock_offset_s())
+    }
+    fn integrity(&self) -> Option<&crate::nav::IntegrityReport> {
+        Some(&self.navigator().stats().integrity)
     }
 }
 

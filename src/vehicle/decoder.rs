@@ -8,6 +8,7 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
+use super::frame_check::{CheckFailure, ChecksumKind, MessageCheck};
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
 use crate::bus::CanFrame;
@@ -32,8 +33,25 @@ pub struct BusStats {
     pub decoded: u64,
     /// Frames whose id the DBC does not define.
     pub unknown_id: u64,
-    /// Frames the DBC defines but that failed to decode or gave implausible values, by reason.
+    /// Frames the DBC defines but that failed to decode or gave implausible values, by reason
+    /// (`checksum` and `counter`: failed the message's own checks, see [`super::frame_check`]).
     pub rejected: BTreeMap<String, u64>,
+    /// Checksum / counter checks of the messages the profile reads, by message name.
+    pub checks: BTreeMap<String, MessageCheckStats>,
+}
+
+/// Checksum and counter results of one message (`summary.json`).
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct MessageCheckStats {
+    /// Which checks the DBC makes possible.
+    pub checksum: bool,
+    pub counter: bool,
+    pub passed: u64,
+    pub checksum_failed: u64,
+    /// Frames dropped while the counter kept breaking.
+    pub counter_dropped: u64,
+    /// Counter discontinuities (lost or injected frames), dropped or not.
+    pub counter_jumps: u64,
 }
 
 /// Counters of the whole decoder.
@@ -146,6 +164,10 @@ struct BusDecoder {
     dbc: Dbc,
     /// (id, extended) → (message index in the DBC, what to extract).
     routes: HashMap<(u32, bool), (usize, Vec<Route>)>,
+    /// The DBC's checksum algorithm (opendbc's file-name rule).
+    checksum: Option<ChecksumKind>,
+    /// Checksum / counter state of the routed messages that have them.
+    checks: HashMap<(u32, bool), MessageCheck>,
 }
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
@@ -185,6 +207,8 @@ impl VehicleDecoder {
                 name: Arc::from(b.name.as_str()),
                 dbc,
                 routes: HashMap::new(),
+                checksum: ChecksumKind::for_dbc(&path),
+                checks: HashMap::new(),
             });
         }
         let mut dec = VehicleDecoder {
@@ -194,6 +218,7 @@ impl VehicleDecoder {
             last_t: f64::NEG_INFINITY,
         };
         dec.resolve(profile)?;
+        dec.setup_checks();
         dec.radar.last_slot = profile
             .radar
             .as_ref()
@@ -478,6 +503,30 @@ impl VehicleDecoder {
         Ok(())
     }
 
+    /// Checksum / counter checks for every routed message that carries them.
+    fn setup_checks(&mut self) {
+        for b in &mut self.buses {
+            let mut names = Vec::new();
+            for (key, (msg_idx, _)) in &b.routes {
+                let msg = &b.dbc.messages()[*msg_idx];
+                if let Some(c) = MessageCheck::for_message(msg, b.checksum) {
+                    names.push((
+                        msg.name().to_string(),
+                        MessageCheckStats {
+                            checksum: c.has_checksum(),
+                            counter: c.has_counter(),
+                            ..Default::default()
+                        },
+                    ));
+                    b.checks.insert(*key, c);
+                }
+            }
+            if let Some(st) = self.stats.buses.get_mut(&*b.name) {
+                st.checks.extend(names);
+            }
+        }
+    }
+
     /// Counters so far.
     pub fn stats(&self) -> &DecoderStats {
         &self.stats
@@ -511,7 +560,7 @@ impl VehicleDecoder {
         }
         let bus = &self.buses[bi];
         let bus_name = bus.name.clone();
-        let Some((msg_idx, routes)) = bus.routes.get(&(frame.id, frame.extended)) else {
+        let Some((msg_idx, _)) = bus.routes.get(&(frame.id, frame.extended)) else {
             let known = bus.dbc.message_by_id(frame.id, frame.extended).is_some();
             let st = self.bus_stats(&bus_name);
             st.frames += 1;
@@ -522,8 +571,31 @@ impl VehicleDecoder {
             }
             return;
         };
-        let msg = &bus.dbc.messages()[*msg_idx];
         let data = frame.data();
+        let msg_idx = *msg_idx;
+        if let Some(verdict) = self.run_checks(bi, msg_idx, frame) {
+            let name = self.buses[bi].dbc.messages()[msg_idx].name().to_string();
+            let st = self.bus_stats(&bus_name);
+            st.frames += 1;
+            let c = st.checks.entry(name).or_default();
+            let reason = match verdict {
+                CheckFailure::Checksum => {
+                    c.checksum_failed += 1;
+                    "checksum"
+                }
+                CheckFailure::Counter => {
+                    c.counter_dropped += 1;
+                    "counter"
+                }
+            };
+            *st.rejected.entry(reason.to_string()).or_insert(0) += 1;
+            return;
+        }
+        let bus = &self.buses[bi];
+        let Some((_, routes)) = bus.routes.get(&(frame.id, frame.extended)) else {
+            return;
+        };
+        let msg = &bus.dbc.messages()[msg_idx];
         let mut produced: Vec<Event> = Vec::new();
         let mut error: Option<String> = None;
         let mut radar_tracks: Vec<(u16, RadarTarget, bool)> = Vec::new();
@@ -691,6 +763,27 @@ impl VehicleDecoder {
         }
         for e in produced {
             self.emit(e, out);
+        }
+    }
+
+    /// Runs the message's checksum / counter checks; `Some` when the frame must be dropped.
+    fn run_checks(&mut self, bi: usize, msg_idx: usize, frame: &CanFrame) -> Option<CheckFailure> {
+        let b = &mut self.buses[bi];
+        let check = b.checks.get_mut(&(frame.id, frame.extended))?;
+        let msg = &b.dbc.messages()[msg_idx];
+        let jumps_before = check.counter_jumps;
+        let r = check.check(msg, frame.id, frame.extended, frame.data());
+        let jumps = check.counter_jumps - jumps_before;
+        let name = msg.name().to_string();
+        let bus_name = b.name.clone();
+        let st = self.bus_stats(&bus_name).checks.entry(name).or_default();
+        st.counter_jumps += jumps;
+        match r {
+            Ok(()) => {
+                st.passed += 1;
+                None
+            }
+            Err(f) => Some(f),
         }
     }
 

@@ -2,14 +2,16 @@
 //!
 //! Owns the profile schema ([`VehicleProfile`], TOML under `config/vehicles/`) and its runtime
 //! form ([`VehicleDecoder`]), the single place where DBC units and sign conventions are turned
-//! into canav's SI body-frame measurements (x right, y forward, z up, yaw positive left).
+//! into canav's SI body-frame measurements (x right, y forward, z up, yaw positive left), and
+//! the checksum / counter checks of the frames it reads ([`frame_check`]).
 
 mod decoder;
+pub mod frame_check;
 mod profile;
 
 use std::path::PathBuf;
 
-pub use decoder::{measurement_name, BusStats, DecoderStats, VehicleDecoder};
+pub use decoder::{measurement_name, BusStats, DecoderStats, MessageCheckStats, VehicleDecoder};
 pub use profile::{
     si_factor, BusProfile, CompassMap, Dimension, GearMap, MagnetometerMap, RadarMap, SignalMap,
     VehicleInfo, VehicleProfile, WheelSpeedsMap, YawRateMap,

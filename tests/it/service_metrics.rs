@@ -48,6 +48,7 @@ impl NavEngine for EchoNav {
                 std_u_m: 2.0,
                 mode: NavMode::Gnss,
                 system: SystemKind::RissGnss,
+                integrity: Default::default(),
             });
         }
     }

@@ -73,6 +73,7 @@ impl Navigator {
                 std_u_m: s_u,
                 mode: NavMode::Init,
                 system: self.cfg.system,
+                integrity: Default::default(),
             });
             self.stats.solutions += 1;
             n += 1;
@@ -110,6 +111,7 @@ impl Navigator {
                 std_u_m: std_neu[2],
                 mode: self.mode(te),
                 system: self.cfg.system,
+                integrity: self.integrity.flags(te),
             });
             self.stats.solutions += 1;
             n += 1;
