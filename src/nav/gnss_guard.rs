@@ -290,8 +290,9 @@ mod tests {
         let (g, checks) = run(25.0, 60.0, |_| 0.0);
         assert_eq!(g.stats().jumps, 0);
         assert!(checks.iter().all(|c| !c.drifting));
-        // The residual of exact data is rounding only.
-        assert!(g.stats().max_residual_m < 1e-6, "{:?}", g.stats());
+        // Exact data: what remains is the test track's fixed east radius against the guard's
+        // radius at each latitude (1.5 km of northing: < 1 mm).
+        assert!(g.stats().max_residual_m < 1e-3, "{:?}", g.stats());
     }
 
     #[test]
@@ -306,7 +307,7 @@ mod tests {
         assert_eq!(g.stats().jumps, 2);
         let jumps: Vec<usize> = (0..checks.len()).filter(|&i| checks[i].jump).collect();
         assert_eq!(jumps, vec![200, 350]);
-        assert!((checks[200].residual_m.unwrap_or(0.0) - 20.0).abs() < 1e-6);
+        assert!((checks[200].residual_m.unwrap_or(0.0) - 20.0).abs() < 1e-3);
         // Re-anchoring needs reanchor_min_s of consistency after the last jump.
         assert!(!g.consistent_long_enough(35.0 + 29.9));
         assert!(g.consistent_long_enough(35.0 + 30.0));

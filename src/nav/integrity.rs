@@ -361,12 +361,12 @@ mod tests {
     }
 
     /// Fixes of a car going north at 20 m/s from t = 0, `offset(t)` metres north of the truth,
-    /// with the true velocity; each one rejected by the (imagined) gate from `reject_from`.
+    /// with the true velocity; each one rejected by the (imagined) gate while `rejected(t)`.
     fn feed(
         m: &mut Integrity,
         secs: f64,
         offset: impl Fn(f64) -> f64,
-        reject_from: f64,
+        rejected: impl Fn(f64) -> bool,
     ) -> Vec<(f64, Verdict)> {
         let rm = super::super::earth::r_m(0.6);
         let mut out = Vec::new();
@@ -377,7 +377,7 @@ mod tests {
             if held {
                 continue;
             }
-            if t >= reject_from {
+            if rejected(t) {
                 out.push((t, m.on_rejected(t, (offset(t), 0.0), 2.5)));
             } else {
                 m.on_accepted();
@@ -389,7 +389,13 @@ mod tests {
     #[test]
     fn a_step_is_held_for_thirty_seconds_then_reanchored_once() {
         let mut m = monitor();
-        let v = feed(&mut m, 70.0, |t| if t >= 20.0 { 500.0 } else { 0.0 }, 20.0);
+        // After the re-anchor at t0+50 the filter sits on the new track: the gate accepts.
+        let v = feed(
+            &mut m,
+            70.0,
+            |t| if t >= 20.0 { 500.0 } else { 0.0 },
+            |t| (20.0..50.15).contains(&t),
+        );
         let first = v.iter().find(|(_, d)| *d != Verdict::Hold).copied();
         assert_eq!(first.map(|f| f.1), Some(Verdict::Reanchor));
         let t = first.map_or(0.0, |f| f.0);
@@ -404,17 +410,18 @@ mod tests {
     fn a_consistent_receiver_rejected_for_two_seconds_inflates_once_per_episode() {
         let mut m = monitor();
         // The filter is 14 m off (the receiver is fine): every fix from t = 20 is rejected.
-        let v = feed(&mut m, 30.0, |_| 0.0, 20.0);
+        let v = feed(&mut m, 30.0, |_| 0.0, |t| t >= 20.0);
         let acts: Vec<(f64, Verdict)> =
             v.into_iter().filter(|(_, d)| *d != Verdict::Hold).collect();
         // 20.0 .. 22.0 is 2 s and 21 fixes; then a new episode starts, again 2 s later, ...
         assert_eq!(acts.len(), 4, "{acts:?}");
         assert!((22.0..22.15).contains(&acts[0].0), "{acts:?}");
         assert!(matches!(acts[0].1, Verdict::Inflate { .. }));
-        assert!(m
-            .flags(23.0)
-            .contains(IntegrityFlags::DEAD_RECKONING_SUSPECT));
-        assert!(!m.flags(23.0).contains(IntegrityFlags::GNSS_INCONSISTENT));
+        let f = |t: f64| m.flags(t).contains(IntegrityFlags::DEAD_RECKONING_SUSPECT);
+        assert!(f(29.0));
+        // Held flag_hold_s after the last inflation (t0+28.3), then down.
+        assert!(!f(38.5));
+        assert!(!m.flags(29.0).contains(IntegrityFlags::GNSS_INCONSISTENT));
     }
 
     #[test]
@@ -424,7 +431,7 @@ mod tests {
             &mut m,
             10.0,
             |t| if (5.0..5.05).contains(&t) { 30.0 } else { 0.0 },
-            100.0,
+            |_| false,
         );
         assert!(v.is_empty());
         assert_eq!(m.on_rejected(11.0, (30.0, 0.0), 2.5), Verdict::Hold);

@@ -284,7 +284,9 @@ mod tests {
         }
         let dropped = results.iter().filter(|r| r.is_err()).count();
         assert!(dropped >= 30, "{dropped} of {} dropped", results.len());
-        assert_eq!(results[..8].iter().filter(|r| r.is_err()).count(), 4);
+        // The first real frame continues the count; then every step breaks and the score
+        // reaches MAX_BAD_COUNTER at the 6th frame.
+        assert_eq!(results[..8].iter().filter(|r| r.is_err()).count(), 3);
     }
 
     #[test]
