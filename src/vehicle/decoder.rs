@@ -772,7 +772,7 @@ impl VehicleDecoder {
         let check = b.checks.get_mut(&(frame.id, frame.extended))?;
         let msg = &b.dbc.messages()[msg_idx];
         let jumps_before = check.counter_jumps;
-        let r = check.check(msg, frame.id, frame.extended, frame.data());
+        let r = check.check(msg, frame.t, frame.id, frame.extended, frame.data());
         let jumps = check.counter_jumps - jumps_before;
         let name = msg.name().to_string();
         let bus_name = b.name.clone();

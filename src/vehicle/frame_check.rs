@@ -17,7 +17,9 @@
 //! (`MAX_BAD_COUNTER`) — a leaky score goes up by one per discontinuity and down by one per
 //! good step, and frames are dropped only while it is at the maximum: a stream whose counter
 //! keeps breaking (frames injected between the real ones, replayed frames) is refused, a log
-//! that lost 5 % of its frames is not.
+//! that lost 5 % of its frames is not. A message silent for more than
+//! [`COUNTER_RESYNC_S`] (a logger gap, a bus that went quiet) resynchronizes: continuity across
+//! a gap says nothing (the real Honda log has gaps of 1.0, 6.7 and 1.5 s).
 //!
 //! Only the messages a vehicle profile reads are checked: a checksum layout that differs on
 //! another model year of a message canav does not use must not drop anything.
@@ -28,6 +30,9 @@ use crate::dbc::{ByteOrder, Message};
 
 /// opendbc's `MAX_BAD_COUNTER`.
 pub const MAX_BAD_COUNTER: u8 = 5;
+
+/// After this much silence of a message its counter starts over, s.
+pub const COUNTER_RESYNC_S: f64 = 0.5;
 
 /// A checksum algorithm opendbc defines.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -116,6 +121,7 @@ pub struct MessageCheck {
     checksum: Option<(ChecksumKind, usize)>,
     counter: Option<(usize, u32)>,
     last_counter: Option<u64>,
+    last_t: f64,
     bad: u8,
     /// Counter discontinuities seen (every one, dropped or not).
     pub counter_jumps: u64,
@@ -144,6 +150,7 @@ impl MessageCheck {
             checksum,
             counter,
             last_counter: None,
+            last_t: f64::NEG_INFINITY,
             bad: 0,
             counter_jumps: 0,
         })
@@ -157,10 +164,11 @@ impl MessageCheck {
         self.counter.is_some()
     }
 
-    /// Checks one frame of this message (`data` as received).
+    /// Checks one frame of this message received at `t` (`data` as received).
     pub fn check(
         &mut self,
         msg: &Message,
+        t: f64,
         id: u32,
         extended: bool,
         data: &[u8],
@@ -175,6 +183,11 @@ impl MessageCheck {
         }
         if let Some((i, width)) = self.counter {
             if let Some(v) = msg.signals()[i].raw_bits(data) {
+                if !(t >= self.last_t && t - self.last_t <= COUNTER_RESYNC_S) {
+                    self.last_counter = None;
+                    self.bad = 0;
+                }
+                self.last_t = t;
                 let modulo = 1u64 << width;
                 if let Some(last) = self.last_counter {
                     if (last + 1) % modulo != v {
@@ -246,13 +259,13 @@ mod tests {
         let mut c = MessageCheck::for_message(m, Some(ChecksumKind::Toyota)).expect("checks");
         assert!(c.has_checksum() && c.has_counter());
         let d = frame(1234, 0);
-        assert_eq!(c.check(m, 100, false, &d), Ok(()));
+        assert_eq!(c.check(m, 0.0, 100, false, &d), Ok(()));
         for bit in 0..56 {
             let mut bad = frame(1234, 1 + bit as u8);
             bad[bit / 8] ^= 1 << (bit % 8);
             let mut c = MessageCheck::for_message(m, Some(ChecksumKind::Toyota)).expect("checks");
             assert_eq!(
-                c.check(m, 100, false, &bad),
+                c.check(m, 0.0, 100, false, &bad),
                 Err(CheckFailure::Checksum),
                 "bit {bit}"
             );
@@ -272,16 +285,21 @@ mod tests {
             if k % 10 == 0 {
                 continue;
             }
-            assert_eq!(c.check(m, 100, false, &frame(0, n)), Ok(()), "frame {k}");
+            let t = f64::from(k) * 0.01;
+            assert_eq!(c.check(m, t, 100, false, &frame(0, n)), Ok(()), "frame {k}");
         }
         assert_eq!(c.counter_jumps, 30 - 1);
         // Injected frames with their own counter between the real ones: every step breaks.
         let mut results = Vec::new();
         for k in 0..20u8 {
             n = n.wrapping_add(1);
-            results.push(c.check(m, 100, false, &frame(0, n)));
-            results.push(c.check(m, 100, false, &frame(0, k.wrapping_mul(37))));
+            let t = 3.0 + f64::from(k) * 0.01;
+            results.push(c.check(m, t, 100, false, &frame(0, n)));
+            results.push(c.check(m, t + 0.005, 100, false, &frame(0, k.wrapping_mul(37))));
         }
+        // A second of silence: the counter starts over and the next frames pass again.
+        assert_eq!(c.check(m, 4.5, 100, false, &frame(0, 200)), Ok(()));
+        assert_eq!(c.check(m, 4.51, 100, false, &frame(0, 201)), Ok(()));
         let dropped = results.iter().filter(|r| r.is_err()).count();
         assert!(dropped >= 30, "{dropped} of {} dropped", results.len());
         // The first real frame continues the count; then every step breaks and the score
