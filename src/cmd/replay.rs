@@ -236,6 +236,13 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
         );
     }
     for (bus, b) in &s.decoder.buses {
+        if b.frames >= 100 && b.routed == 0 {
+            eprintln!(
+                "warning: {bus}: none of the profile's messages decoded in {} frames ({:.0} % unknown ids): wrong DBC for this bus, or the interfaces are swapped",
+                b.frames,
+                100.0 * b.unknown_id as f64 / b.frames as f64
+            );
+        }
         for (msg, c) in &b.checks {
             if c.checksum_failed + c.counter_dropped > 0 {
                 eprintln!(

@@ -33,6 +33,9 @@ pub struct BusStats {
     pub decoded: u64,
     /// Frames whose id the DBC does not define.
     pub unknown_id: u64,
+    /// Frames of the messages the profile reads that decoded (0 on a busy bus: wrong DBC or
+    /// wrong interface).
+    pub routed: u64,
     /// Frames the DBC defines but that failed to decode or gave implausible values, by reason
     /// (`checksum` and `counter`: failed the message's own checks, see [`super::frame_check`]).
     pub rejected: BTreeMap<String, u64>,
@@ -737,6 +740,7 @@ impl VehicleDecoder {
         let st = self.bus_stats(&bus_name);
         st.frames += 1;
         st.decoded += 1;
+        st.routed += 1;
         for (slot, s) in radar_scores {
             self.radar.scores.insert(slot, s);
         }

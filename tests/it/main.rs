@@ -19,6 +19,7 @@ mod dbc_parse_fuzz;
 mod dbc_roundtrip;
 mod eval_cli;
 mod eval_end_to_end;
+mod fault_injection;
 mod fos_cli;
 mod fos_sysidentpy;
 mod junk_lines;
