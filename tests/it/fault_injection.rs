@@ -88,7 +88,7 @@ impl Rav4 {
     fn max_err(&self, out: &ReplayOutput, a: f64, b: f64) -> f64 {
         eval::errors(&eval::solution_rows(&out.solutions), &self.truth)
             .iter()
-            .filter(|e| e.initialized && e.t_unix >= T0 + a && e.t_unix < T0 + b)
+            .filter(|e| e.initialized && (T0 + a..T0 + b).contains(&e.t_unix))
             .map(|e| e.e2d_m)
             .fold(0.0, f64::max)
     }
@@ -117,7 +117,7 @@ fn flags(out: &ReplayOutput, a: f64, b: f64) -> IntegrityFlags {
     for s in out
         .solutions
         .iter()
-        .filter(|s| s.t >= T0 + a && s.t < T0 + b)
+        .filter(|s| (T0 + a..T0 + b).contains(&s.t))
     {
         f |= s.integrity;
     }
@@ -224,7 +224,7 @@ fn inject_wheels(can: &str, a: f64, b: f64) -> String {
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     edit_can(can, |t, line| {
         let mut v = vec![line.to_string()];
-        if line.contains(" can0 0AA#") && t >= T0 + a && t < T0 + b {
+        if line.contains(" can0 0AA#") && (T0 + a..T0 + b).contains(&t) {
             let data: String = (0..4)
                 .map(|_| format!("{:04X}", 6767 + rng.next() % 25_001))
                 .collect();
@@ -238,7 +238,7 @@ fn inject_wheels(can: &str, a: f64, b: f64) -> String {
 fn rewrite_frames(can: &str, id: &str, a: f64, b: f64, data: impl Fn(&str) -> String) -> String {
     let tag = format!(" can0 {id}#");
     edit_can(can, |t, line| {
-        if t >= T0 + a && t < T0 + b {
+        if (T0 + a..T0 + b).contains(&t) {
             if let Some(i) = line.find(&tag) {
                 let orig = &line[i + tag.len()..];
                 return vec![format!("{}{}", &line[..i + tag.len()], data(orig))];
@@ -272,7 +272,7 @@ fn table(rows: &[Row]) -> String {
 
 fn step(r: &Rav4, metres: f64) -> (ReplayOutput, f64) {
     let nmea = shift_nmea(&r.nmea, |t| {
-        (t >= T0 + 20.0 && t < T0 + 35.0).then_some((0.0, metres))
+        ((T0 + 20.0..T0 + 35.0).contains(&t)).then_some((0.0, metres))
     });
     let clean = r.replay(&r.can, &r.nmea, &[], None);
     let out = r.replay(&r.can, &nmea, &[], None);
@@ -351,7 +351,7 @@ fn a_bad_first_fix_after_an_outage_is_not_followed_requires_shared() {
 fn a_one_metre_per_second_spoofing_drift_is_flagged_requires_shared() {
     let Some(r) = rav4() else { return };
     let nmea = shift_nmea(&r.nmea, |t| {
-        (t >= T0 + 20.0 && t < T0 + 50.0).then(|| (0.0, t - (T0 + 20.0)))
+        ((T0 + 20.0..T0 + 50.0).contains(&t)).then_some((0.0, t - (T0 + 20.0)))
     });
     let out = r.replay(&r.can, &nmea, &[], None);
     let ig = &out.summary.navigator.integrity;
@@ -507,7 +507,7 @@ fn fault_table_requires_shared() {
     }
     {
         let nmea = shift_nmea(&r.nmea, |t| {
-            (t >= T0 + 20.0 && t < T0 + 50.0).then(|| (0.0, t - (T0 + 20.0)))
+            ((T0 + 20.0..T0 + 50.0).contains(&t)).then_some((0.0, t - (T0 + 20.0)))
         });
         let out = r.replay(&r.can, &nmea, &[], None);
         let ig = &out.summary.navigator.integrity;
@@ -522,7 +522,7 @@ fn fault_table_requires_shared() {
     {
         // HDOP 99 on every fix for 10 s: refused as invalid (an outage).
         let nmea = edit_nmea(&r.nmea, |t, f| {
-            if f[0] == "GPGGA" && t >= T0 + 20.0 && t < T0 + 30.0 {
+            if f[0] == "GPGGA" && (T0 + 20.0..T0 + 30.0).contains(&t) {
                 f[8] = "99.0".into();
             }
             true
@@ -633,7 +633,7 @@ fn fault_table_requires_shared() {
     {
         // can0 silent for 5 s.
         let can = edit_can(&r.can, |t, l| {
-            if l.contains(" can0 ") && t >= T0 + 20.0 && t < T0 + 25.0 {
+            if l.contains(" can0 ") && (T0 + 20.0..T0 + 25.0).contains(&t) {
                 vec![]
             } else {
                 vec![l.to_string()]
@@ -776,7 +776,7 @@ fn simulated_rows() -> Vec<Row> {
         }
         let max_err = |a: f64, b: f64| {
             sols.iter()
-                .filter(|s| s.t >= t0 + a && s.t < t0 + b && s.mode != canav::nav::NavMode::Init)
+                .filter(|s| (t0 + a..t0 + b).contains(&s.t) && s.mode != canav::nav::NavMode::Init)
                 .filter_map(|s| {
                     let tr = drive.truth_at(s.t)?;
                     Some(horizontal_distance_m(
@@ -787,12 +787,15 @@ fn simulated_rows() -> Vec<Row> {
                 .fold(0.0, f64::max)
         };
         let mut f = IntegrityFlags::default();
-        for s in sols.iter().filter(|s| s.t >= t0 + 60.0 && s.t < t0 + 100.0) {
+        for s in sols
+            .iter()
+            .filter(|s| (t0 + 60.0..t0 + 100.0).contains(&s.t))
+        {
             f |= s.integrity;
         }
         (max_err(60.0, 100.0), nav.stats().clone(), f)
     };
-    let in_fault = |t: f64| t >= t0 + 60.0 && t < t0 + 75.0;
+    let in_fault = |t: f64| (t0 + 60.0..t0 + 75.0).contains(&t);
     let mut rows = Vec::new();
     let (e, st, f) = run(&|ev| {
         let mut e = ev.clone();
@@ -841,7 +844,7 @@ fn simulated_rows() -> Vec<Row> {
     let (e, st, f) = run(&|ev| {
         let mut e = ev.clone();
         if let Measurement::Gnss(fix) = &mut e.m {
-            if fix.t_unix >= t0 + 60.0 && fix.t_unix < t0 + 90.0 {
+            if (t0 + 60.0..t0 + 90.0).contains(&fix.t_unix) {
                 fix.lon_deg += (fix.t_unix - t0 - 60.0) / (111_320.0 * 45f64.to_radians().cos());
             }
         }
