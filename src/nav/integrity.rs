@@ -160,9 +160,13 @@ pub struct IntegrityReport {
 pub enum Verdict {
     /// Keep rejecting.
     Hold,
-    /// Inflate the position variance by these (m², north and east) and reset heading and
-    /// velocity uncertainty: the dead reckoning is suspect.
-    Inflate { var_n_m2: f64, var_e_m2: f64 },
+    /// Inflate the position variance by these (m², north and east), the velocity variance by
+    /// `var_v_m2s2` ((m/s)²) and reset heading uncertainty: the dead reckoning is suspect.
+    Inflate {
+        var_n_m2: f64,
+        var_e_m2: f64,
+        var_v_m2s2: f64,
+    },
     /// Re-anchor position and heading to the fix.
     Reanchor,
 }
@@ -263,8 +267,14 @@ impl Integrity {
     }
 
     /// The gate rejected a fix at `t` whose innovation (fix − filter) is `innov_ne_m` with
-    /// fix sigma `sigma_m`.
-    pub fn on_rejected(&mut self, t: f64, innov_ne_m: (f64, f64), sigma_m: f64) -> Verdict {
+    /// fix sigma `sigma_m`, and `innov_v_mps` in velocity (0 when the fix has none).
+    pub fn on_rejected(
+        &mut self,
+        t: f64,
+        innov_ne_m: (f64, f64),
+        innov_v_mps: f64,
+        sigma_m: f64,
+    ) -> Verdict {
         let ep = self.episode.get_or_insert(Episode {
             t_start: t,
             fixes: 0,
@@ -318,6 +328,7 @@ impl Integrity {
             return Verdict::Inflate {
                 var_n_m2: innov_ne_m.0 * innov_ne_m.0 + s2,
                 var_e_m2: innov_ne_m.1 * innov_ne_m.1 + s2,
+                var_v_m2s2: innov_v_mps * innov_v_mps,
             };
         }
         Verdict::Hold
@@ -378,7 +389,7 @@ mod tests {
                 continue;
             }
             if rejected(t) {
-                out.push((t, m.on_rejected(t, (offset(t), 0.0), 2.5)));
+                out.push((t, m.on_rejected(t, (offset(t), 0.0), 0.0, 2.5)));
             } else {
                 m.on_accepted();
             }
@@ -434,7 +445,7 @@ mod tests {
             |_| false,
         );
         assert!(v.is_empty());
-        assert_eq!(m.on_rejected(11.0, (30.0, 0.0), 2.5), Verdict::Hold);
+        assert_eq!(m.on_rejected(11.0, (30.0, 0.0), 0.0, 2.5), Verdict::Hold);
         m.on_accepted();
         assert_eq!(m.report().dead_reckoning_suspect, 0);
         assert_eq!(m.report().reanchors, 0);

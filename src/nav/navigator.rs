@@ -759,9 +759,14 @@ impl Navigator {
                     (fix.lat_deg.to_radians() - s.lat_rad) * rm_h,
                     earth::wrap_pi(fix.lon_deg.to_radians() - s.lon_rad) * rn_h,
                 );
-                match self.integrity.on_rejected(t_meas, innov, s_n.max(s_e)) {
+                let dv = vel.map_or(0.0, |(ve, vn)| (ve - s.v_e).hypot(vn - s.v_n));
+                match self.integrity.on_rejected(t_meas, innov, dv, s_n.max(s_e)) {
                     Verdict::Hold => {}
-                    Verdict::Inflate { var_n_m2, var_e_m2 } => self.inflate(var_n_m2, var_e_m2),
+                    Verdict::Inflate {
+                        var_n_m2,
+                        var_e_m2,
+                        var_v_m2s2,
+                    } => self.inflate(var_n_m2, var_e_m2, var_v_m2s2),
                     Verdict::Reanchor => self.reanchor(fix, t_meas, (s_n, s_e, s_h), vel),
                 }
             }
@@ -770,16 +775,21 @@ impl Navigator {
         self.stats.integrity = self.integrity.report();
     }
 
-    /// The dead reckoning is suspect (see [`super::integrity`]): widen the position by what the
-    /// rejected fixes say it is off, and heading to its initial uncertainty, so the next fix
-    /// passes the gate and the filter converges through ordinary updates.
-    fn inflate(&mut self, var_n_m2: f64, var_e_m2: f64) {
+    /// The dead reckoning is suspect (see [`super::integrity`]): widen the position and the
+    /// velocity by what the rejected fixes say they are off, and heading to its initial
+    /// uncertainty, so the next fix passes the gate and the filter converges through ordinary
+    /// updates (a re-anchor would need 30 s of evidence).
+    fn inflate(&mut self, var_n_m2: f64, var_e_m2: f64, var_v_m2s2: f64) {
         let Some(s) = self.riss.as_ref().map(|r| r.state) else {
             return;
         };
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        if !(var_n_m2.is_finite() && var_e_m2.is_finite() && rn_h.abs() > 1.0) {
+        if !(var_n_m2.is_finite()
+            && var_e_m2.is_finite()
+            && var_v_m2s2.is_finite()
+            && rn_h.abs() > 1.0)
+        {
             return;
         }
         self.ekf.p[(idx::LAT, idx::LAT)] += var_n_m2 / (rm_h * rm_h);
@@ -787,6 +797,13 @@ impl Navigator {
         let az0 = self.cfg.init.azimuth_sigma_deg.to_radians().powi(2);
         if self.ekf.p[(idx::AZ, idx::AZ)] < az0 {
             self.ekf.reset_state_variance(idx::AZ, az0);
+        }
+        let sv = self.cfg.init.velocity_sigma_mps.powi(2) + var_v_m2s2;
+        // (In the extended model velocity is algebraic in v_od: no δv states to widen.)
+        for i in [idx::VE, idx::VN] {
+            if !self.cfg.model.frozen().contains(&i) && self.ekf.p[(i, i)] < sv {
+                self.ekf.reset_state_variance(i, sv);
+            }
         }
     }
 

@@ -132,7 +132,9 @@ pub fn write_candump_car(
                 r.counter,
             ],
         )?);
-        scores.push(Msg::new(adas, &b, &[r.score])?);
+        // TRACK_B carries its own COUNTER too (real drive: it advances by one per cycle, and
+        // canav's counter check refuses a constant one).
+        scores.push(Msg::new(adas, &b, &[r.score, r.counter])?);
     }
     let can0: Arc<str> = Arc::from("can0");
     let can1: Arc<str> = Arc::from("can1");
@@ -239,7 +241,7 @@ pub fn write_candump_car(
                         .find(|x| x.slot == slot)
                         .map(|x| x.score.round())
                         .unwrap_or(0.0);
-                    let d = scores[i].encode(&[(r.score, score)])?;
+                    let d = scores[i].encode(&[(r.score, score), (r.counter, cnt)])?;
                     emit(t + 0.00025, &can1, scores[i].m, d, true)?;
                 }
             }

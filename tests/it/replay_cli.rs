@@ -73,7 +73,7 @@ fn replay_is_byte_identical_across_runs() {
     let header = csv.lines().next().unwrap();
     assert_eq!(
         header,
-        "t_unix,lat_deg,lon_deg,height_m,vel_e_mps,vel_n_mps,vel_u_mps,azimuth_deg,pitch_deg,roll_deg,h_std_m,mode,system"
+        "t_unix,lat_deg,lon_deg,height_m,vel_e_mps,vel_n_mps,vel_u_mps,azimuth_deg,pitch_deg,roll_deg,h_std_m,mode,system,integrity"
     );
     let modes: std::collections::BTreeSet<&str> = csv
         .lines()
