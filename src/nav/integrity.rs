@@ -35,6 +35,8 @@ pub struct IntegrityConfig {
     pub dr_suspect_min_fixes: u32,
     /// A raised flag stays up this long after its last cause, s.
     pub flag_hold_s: f64,
+    /// While the receiver drifts, fixes further than this from the filter are held back, m.
+    pub drift_hold_m: f64,
 }
 
 impl Default for IntegrityConfig {
@@ -43,6 +45,7 @@ impl Default for IntegrityConfig {
             dr_suspect_after_s: 2.0,
             dr_suspect_min_fixes: 5,
             flag_hold_s: 10.0,
+            drift_hold_m: 2.0,
         }
     }
 }
@@ -52,6 +55,7 @@ impl IntegrityConfig {
         for (name, v) in [
             ("integrity.dr_suspect_after_s", self.dr_suspect_after_s),
             ("integrity.flag_hold_s", self.flag_hold_s),
+            ("integrity.drift_hold_m", self.drift_hold_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((name, v));
@@ -221,8 +225,11 @@ impl Integrity {
         }
     }
 
-    /// Checks a valid fix with the GNSS guard (before the update). Returns the verdict and
-    /// whether the fix must be held back from the filter (the receiver is drifting).
+    /// Checks a valid fix with the GNSS guard (before the update), `innov_m` = its horizontal
+    /// distance from the filter at its epoch. Returns the verdict and whether the fix must be
+    /// held back: the receiver's position leaves its velocity *and* the dead reckoning more
+    /// than `drift_hold_m`. (A receiver whose velocity lags its position while accelerating
+    /// also fails the drift test, but its position agrees with the dead reckoning.)
     pub fn check_fix(
         &mut self,
         t: f64,
@@ -230,6 +237,7 @@ impl Integrity {
         lat_rad: f64,
         lon_rad: f64,
         vel: Option<(f64, f64)>,
+        innov_m: f64,
     ) -> (FixCheck, bool) {
         let c = self.guard.check(t, t_tag, lat_rad, lon_rad, vel);
         if c.jump {
@@ -245,7 +253,9 @@ impl Integrity {
             self.event(
                 t,
                 IntegrityEventKind::GnssDriftStart,
-                format!("GNSS position drifts {rate:.2} m/s away from its velocity: fixes held"),
+                format!(
+                    "GNSS position drifts {rate:.2} m/s away from its velocity: fixes off the dead reckoning held"
+                ),
             );
         } else if !c.drifting && self.was_drifting {
             self.event(
@@ -255,10 +265,11 @@ impl Integrity {
             );
         }
         self.was_drifting = c.drifting;
-        if c.drifting {
+        let held = c.drifting && !(innov_m <= self.cfg.drift_hold_m);
+        if held {
             self.report.gnss_held_drift += 1;
         }
-        (c, c.drifting)
+        (c, held)
     }
 
     /// The gate accepted a fix: any rejection episode is over.
@@ -384,7 +395,7 @@ mod tests {
         for k in 0..(secs * 10.0) as usize {
             let t = k as f64 * 0.1;
             let lat = 0.6 + (20.0 * t + offset(t)) / rm;
-            let (_, held) = m.check_fix(t, t, lat, 0.1, Some((0.0, 20.0)));
+            let (_, held) = m.check_fix(t, t, lat, 0.1, Some((0.0, 20.0)), offset(t).abs());
             if held {
                 continue;
             }
@@ -459,7 +470,14 @@ mod tests {
         for k in 0..400 {
             let t = k as f64 * 0.1;
             let off = (t - 10.0).max(0.0);
-            let (_, h) = m.check_fix(t, t, 0.6 + (20.0 * t + off) / rm, 0.1, Some((0.0, 20.0)));
+            let (_, h) = m.check_fix(
+                t,
+                t,
+                0.6 + (20.0 * t + off) / rm,
+                0.1,
+                Some((0.0, 20.0)),
+                off,
+            );
             held += usize::from(h);
         }
         // Flagged 4 s into the drift, held from then on.

@@ -732,12 +732,19 @@ impl Navigator {
         let g = &self.cfg.gnss;
         let (s_n, s_e, s_h) = gnss_update::sigmas(g, fix);
         let vel = gnss_update::velocity(g, fix).filter(|_| g.use_velocity);
+        let rm_h = r_m(s.lat_rad) + s.height_m;
+        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let innov = (
+            (fix.lat_deg.to_radians() - s.lat_rad) * rm_h,
+            earth::wrap_pi(fix.lon_deg.to_radians() - s.lon_rad) * rn_h,
+        );
         let (_, held) = self.integrity.check_fix(
             t_meas,
             fix.t_unix,
             fix.lat_deg.to_radians(),
             fix.lon_deg.to_radians(),
             gnss_update::velocity(g, fix),
+            innov.0.hypot(innov.1),
         );
         if held {
             self.stats.integrity = self.integrity.report();
@@ -753,12 +760,6 @@ impl Navigator {
             }
             UpdateOutcome::Rejected { .. } => {
                 self.stats.gnss.rejected_gate += 1;
-                let rm_h = r_m(s.lat_rad) + s.height_m;
-                let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-                let innov = (
-                    (fix.lat_deg.to_radians() - s.lat_rad) * rm_h,
-                    earth::wrap_pi(fix.lon_deg.to_radians() - s.lon_rad) * rn_h,
-                );
                 let dv = vel.map_or(0.0, |(ve, vn)| (ve - s.v_e).hypot(vn - s.v_n));
                 match self.integrity.on_rejected(t_meas, innov, dv, s_n.max(s_e)) {
                     Verdict::Hold => {}
