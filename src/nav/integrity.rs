@@ -265,7 +265,7 @@ impl Integrity {
             );
         }
         self.was_drifting = c.drifting;
-        let held = c.drifting && !(innov_m <= self.cfg.drift_hold_m);
+        let held = c.drifting && (innov_m > self.cfg.drift_hold_m || innov_m.is_nan());
         if held {
             self.report.gnss_held_drift += 1;
         }
