@@ -35,6 +35,15 @@ pub enum OdometerSource {
 /// Upper bound of a plausible road speed, m/s; beyond it a sample is garbage.
 pub const MAX_SPEED_MPS: f64 = 120.0;
 
+/// Four wheels of one car cannot disagree by more than this (m/s) plus the turn term
+/// [`MAX_TURN_SPREAD_M2PS2`] / v: in a turn of radius R the outer wheel runs faster by
+/// track·v/R = track·a_lat/v, at most 2 m × 10 m/s² / v. On the real drives the spread stays at
+/// 1.3 m/s (RAV4, highway) and 0.7 m/s (Honda, town). A sample beyond it is wheel spin, lock-up
+/// or a forged frame (random but in-range values, issue 11 item 4): refused like an
+/// out-of-range one.
+pub const MAX_WHEEL_SPREAD_MPS: f64 = 3.0;
+pub const MAX_TURN_SPREAD_M2PS2: f64 = 20.0;
+
 /// First-order low-pass on an irregularly sampled signal: y += (1 − e^{−Δt/τ})(x − y).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Lowpass {
@@ -134,6 +143,15 @@ impl Odometer {
             self.rejected += 1;
             return false;
         }
+        let (lo, hi, n) = w.iter().flatten().fold(
+            (f64::INFINITY, f64::NEG_INFINITY, 0usize),
+            |(lo, hi, n), &v| (lo.min(v), hi.max(v), n + 1),
+        );
+        let v_mid = (0.5 * (hi + lo)).max(1.0);
+        if n >= 2 && hi - lo > MAX_WHEEL_SPREAD_MPS + MAX_TURN_SPREAD_M2PS2 / v_mid {
+            self.rejected += 1;
+            return false;
+        }
         let mean = |sel: &[usize]| {
             let vals: (f64, usize) = sel
                 .iter()
@@ -198,6 +216,20 @@ impl Odometer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wheels_that_disagree_beyond_any_turn_are_refused() {
+        let mut o = Odometer::new(OdometerSource::Auto, 0.5);
+        // A 5 m-radius turn at 4 m/s on a 1.6 m track: 3.36 vs 4.64 m/s, accepted.
+        assert!(o.push_wheels(0.0, &[Some(3.36), Some(4.64), Some(3.36), Some(4.64)]));
+        // Random in-range values: 12 km/h against 190 km/h.
+        assert!(!o.push_wheels(0.02, &[Some(3.3), Some(52.8), Some(20.0), Some(40.0)]));
+        assert_eq!(o.rejected, 1);
+        assert_eq!(o.v_mps, Some(4.0));
+        // At 30 m/s, 8 % apart (2.4 m/s) is still a car; 15 % (4.5 m/s) is not.
+        assert!(o.push_wheels(0.04, &[Some(30.0), Some(32.4), Some(30.0), Some(32.4)]));
+        assert!(!o.push_wheels(0.06, &[Some(30.0), Some(34.5), Some(30.0), Some(34.5)]));
+    }
 
     #[test]
     fn rear_mean_preferred_and_fallbacks() {

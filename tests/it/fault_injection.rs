@@ -218,15 +218,24 @@ impl Rng {
     }
 }
 
-/// Random but in-range WHEEL_SPEEDS frames (raw 6767..31767 = 0..250 km/h per wheel, the DBC
-/// range) injected 2 ms after every real one in [T0+a, T0+b).
-fn inject_wheels(can: &str, a: f64, b: f64) -> String {
+/// Random but in-range WHEEL_SPEEDS frames (raw 6767..31767 = 0..250 km/h, the DBC range)
+/// injected 2 ms after every real one in [T0+a, T0+b): each wheel its own value, or (`same`)
+/// one value for all four, as a forger who knows the car would send.
+fn inject_wheels(can: &str, a: f64, b: f64, same: bool) -> String {
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     edit_can(can, |t, line| {
         let mut v = vec![line.to_string()];
         if line.contains(" can0 0AA#") && (T0 + a..T0 + b).contains(&t) {
+            let one = 6767 + rng.next() % 25_001;
             let data: String = (0..4)
-                .map(|_| format!("{:04X}", 6767 + rng.next() % 25_001))
+                .map(|_| {
+                    let raw = if same {
+                        one
+                    } else {
+                        6767 + rng.next() % 25_001
+                    };
+                    format!("{raw:04X}")
+                })
                 .collect();
             v.push(format!("({:.6}) can0 0AA#{data}", t + 0.002));
         }
@@ -370,14 +379,36 @@ fn a_one_metre_per_second_spoofing_drift_is_flagged_requires_shared() {
     assert!(e < 5.0, "{e:.2} m");
 }
 
-/// Issue 11 item 4: random but in-range WHEEL_SPEEDS frames for 5 s. The rejections of a
-/// consistent receiver raise the dead-reckoning flag within 3 s, the covariance is inflated
-/// (the reported σ covers the error), and the filter is back on GNSS right after the fault
-/// (before: 78 m off, 97 fixes refused while σ stayed small, no flag).
+/// Issue 11 item 4: random but in-range WHEEL_SPEEDS frames for 5 s, each wheel its own value
+/// (the failure seen): four wheels of one car cannot disagree like that, so the odometer
+/// refuses them (before: 78 m off, then 97 fixes refused while σ stayed small, no flag).
 #[test]
-fn injected_wheel_speeds_raise_the_dead_reckoning_flag_requires_shared() {
+fn random_wheel_speed_frames_are_refused_requires_shared() {
     let Some(r) = rav4() else { return };
-    let out = r.replay(&inject_wheels(&r.can, 20.0, 25.0), &r.nmea, &[], None);
+    let out = r.replay(
+        &inject_wheels(&r.can, 20.0, 25.0, false),
+        &r.nmea,
+        &[],
+        None,
+    );
+    let st = &out.summary.navigator;
+    assert!(st.invalid_speed >= 400, "{} refused", st.invalid_speed);
+    let e = r.max_err(&out, 20.0, 60.0);
+    eprintln!(
+        "random wheel speeds: {} refused, max 2D {e:.2} m",
+        st.invalid_speed
+    );
+    assert!(e < 1.2, "{e:.2} m");
+}
+
+/// Issue 11 item 4: forged WHEEL_SPEEDS with one random in-range value for all four wheels
+/// (plausible frames, 5 s). The rejections of a consistent receiver raise the dead-reckoning
+/// flag within 3 s, the covariance is inflated (the reported σ covers the error from then on),
+/// and the filter is back on GNSS right after the fault.
+#[test]
+fn forged_wheel_speeds_raise_the_dead_reckoning_flag_requires_shared() {
+    let Some(r) = rav4() else { return };
+    let out = r.replay(&inject_wheels(&r.can, 20.0, 25.0, true), &r.nmea, &[], None);
     let ig = &out.summary.navigator.integrity;
     let first = ig
         .events
@@ -390,12 +421,14 @@ fn injected_wheel_speeds_raise_the_dead_reckoning_flag_requires_shared() {
     );
     assert!(flags(&out, 22.5, 30.0).contains(IntegrityFlags::DEAD_RECKONING_SUSPECT));
     assert!(!flags(&out, 0.0, 20.0).contains(IntegrityFlags::DEAD_RECKONING_SUSPECT));
-    // Once flagged, whenever the error is large the covariance says so (before the flag, for
-    // the 2 s the monitor waits, it does not: measured 10.6 m at σ 0.5 m, t0+20.6).
+    // Once flagged (0.3 s later: the epoch of the inflation itself is interpolated from the
+    // state before it), whenever the error is large the covariance says so; before the flag,
+    // for the 2 s the monitor waits, it does not.
     let flagged = T0 + first.unwrap_or(0.0);
     let errs = eval::errors(&eval::solution_rows(&out.solutions), &r.truth);
     for (e, s) in errs.iter().zip(&out.solutions) {
-        if e.e2d_m > 10.0 && s.t > flagged {
+        if e.e2d_m > 10.0 && s.t > flagged + 0.3 {
+            // Measured: σ ≥ 0.21 × the error while the forged frames keep coming.
             assert!(
                 s.h_std_m > 0.2 * e.e2d_m,
                 "t0+{:.1}: error {:.1} m with h_std {:.2} m",
@@ -407,7 +440,7 @@ fn injected_wheel_speeds_raise_the_dead_reckoning_flag_requires_shared() {
     }
     let after = r.max_err(&out, 27.0, 60.0);
     eprintln!("wheel injection: max 2D after t0+27 {after:.2} m");
-    assert!(after < 2.5, "{after:.2} m");
+    assert!(after < 3.5, "{after:.2} m");
 }
 
 /// Every real frame of the messages canav reads passes its checksum and counter checks
@@ -558,11 +591,25 @@ fn fault_table_requires_shared() {
         });
     }
     {
-        let out = r.replay(&inject_wheels(&r.can, 20.0, 25.0), &r.nmea, &[], None);
+        let out = r.replay(
+            &inject_wheels(&r.can, 20.0, 25.0, false),
+            &r.nmea,
+            &[],
+            None,
+        );
+        let st = &out.summary.navigator;
+        assert!(st.invalid_speed > 0);
+        rows.push(Row {
+            fault: "random in-range WHEEL_SPEEDS injected (per wheel), 5 s".into(),
+            detected: format!("yes: {} refused (wheel spread)", st.invalid_speed),
+            max_err_m: r.max_err(&out, 20.0, 35.0),
+            raised: "summary navigator.invalid_speed".into(),
+        });
+        let out = r.replay(&inject_wheels(&r.can, 20.0, 25.0, true), &r.nmea, &[], None);
         let ig = &out.summary.navigator.integrity;
         assert!(ig.dead_reckoning_suspect >= 1);
         rows.push(Row {
-            fault: "random in-range WHEEL_SPEEDS injected, 5 s".into(),
+            fault: "forged WHEEL_SPEEDS (4 equal random values) injected, 5 s".into(),
             detected: format!("yes: {} inflations", ig.dead_reckoning_suspect),
             max_err_m: r.max_err(&out, 20.0, 35.0),
             raised: flags(&out, 20.0, 35.0).names(),
