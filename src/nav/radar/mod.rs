@@ -1,0 +1,3 @@
+//! ACC radar aiding (spec §5, issue 9).
+
+pub mod thesis;
