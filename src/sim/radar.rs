@@ -1,12 +1,29 @@
-//! ACC radar model: a lead vehicle following the route ahead of the host with an ACC time gap
-//! (its speed is the host's, shifted and modulated by the varying gap), stationary roadside
-//! objects, the ground reflection at the fixed range R2 = h_r / sin(θ_3dB / 2) (spec §5.2),
-//! spurious outlier tracks, field-of-view limits (the lead is lost in sharp turns) and random
-//! track loss. Tracks are reported per radar cycle in up to 16 slots.
+//! ACC radar world: what a production car's radar reports as its object list, per cycle in up
+//! to 16 slots, built to look like the real RAV4 drive (`shared/fixtures/real/rav4_comma2k19`,
+//! bus `can1`: ~10 occupied slots per 20 Hz cycle, stationary roadside objects about 6 m either
+//! side, traffic in the own and neighbouring lanes; `tests/it/sim_radar_world.rs` compares).
+//!
+//! Objects:
+//! - the lead vehicle, following the route ahead of the host with an ACC time gap (its speed is
+//!   the host's, shifted and modulated by the slowly varying gap), occasionally lost;
+//! - other traffic on lanes −1, 0, +1 (own lane: further ahead than the lead), each at its own
+//!   speed relative to the host's, replaced by a new vehicle when it leaves the radar's reach;
+//! - oncoming vehicles on the left, closing at the sum of both speeds;
+//! - stationary roadside objects (poles, signs, posts) at `roadside_offset_m` either side and
+//!   parked cars at the kerb, each with its own detection range (radar cross-section) and
+//!   flickering detection, so tracks restart as on the real car;
+//! - the ground reflection at the fixed range R2 = h_r / sin(θ_3dB / 2) (spec §5.2) with a
+//!   steady, weak level;
+//! - multipath ghosts of the lead (double bounce: twice its range and range rate) and isolated
+//!   spurious returns with no consistent range rate.
+//!
+//! Field of view: `fov_deg` at long range, `near_fov_deg` within `near_range_m`. Slots: an object
+//! keeps its slot while it is seen; a new one (or one seen again) takes the lowest free slot.
 
 use std::collections::BTreeMap;
 
 use rand::Rng;
+use rand_chacha::ChaCha20Rng;
 
 use super::geo::{self, mat_t_vec, mat_vec, r_b_l};
 use super::noise::{gauss, stream, GaussMarkov};
@@ -19,6 +36,7 @@ use super::trajectory::{TruthSample, TRUTH_HZ};
 pub struct Track {
     pub slot: u8,
     pub valid: bool,
+    /// The object moves over ground (truth label, for tests).
     pub moving: bool,
     /// Longitudinal distance from the radar, m (body y).
     pub dist_m: f64,
@@ -32,8 +50,13 @@ pub struct Track {
 /// What object a track belongs to (for tests and the manifest).
 pub const LEAD_ID: u32 = 0;
 const CLUTTER_ID: u32 = 1;
+const GHOST_ID: u32 = 2;
 const ROADSIDE_BASE: u32 = 100;
+const TRAFFIC_BASE: u32 = 50_000;
 const OUTLIER_BASE: u32 = 100_000;
+const SLOTS: usize = 16;
+/// Score at or above which the radar flags a track valid.
+const VALID_SCORE: f64 = 30.0;
 
 const S_RADAR: u64 = 13;
 
@@ -58,17 +81,25 @@ fn local_enu(truth: &[TruthSample]) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// Path point (ENU) at travelled distance `d`, or None past the end of the route.
-fn point_at_dist(truth: &[TruthSample], enu: &[[f64; 3]], d: f64) -> Option<[f64; 3]> {
-    let last = truth.last()?;
-    if d > last.dist_m {
-        return None;
+/// Path point (ENU) at travelled distance `d` shifted `lat` metres to the right of the path.
+/// Beyond either end the road continues straight along the end's azimuth (traffic does not
+/// vanish where the simulated route stops).
+fn point_at(truth: &[TruthSample], enu: &[[f64; 3]], d: f64, lat: f64) -> Option<[f64; 3]> {
+    let (first, last) = (truth.first()?, truth.last()?);
+    let on_line = |p: [f64; 3], az: f64, along: f64| {
+        let (s, c) = az.sin_cos();
+        // Forward = (sin A, cos A), right = (cos A, −sin A).
+        [p[0] + along * s + lat * c, p[1] + along * c - lat * s, p[2]]
+    };
+    if d >= last.dist_m {
+        return Some(on_line(*enu.last()?, last.azimuth, d - last.dist_m));
     }
-    let i = truth.partition_point(|s| s.dist_m < d);
-    let i = i.min(truth.len() - 1);
-    if i == 0 {
-        return Some(enu[0]);
+    if d <= first.dist_m {
+        return Some(on_line(*enu.first()?, first.azimuth, d - first.dist_m));
     }
+    let i = truth
+        .partition_point(|s| s.dist_m < d)
+        .clamp(1, truth.len() - 1);
     let (a, b) = (&truth[i - 1], &truth[i]);
     let span = b.dist_m - a.dist_m;
     let f = if span > 1e-9 {
@@ -76,9 +107,8 @@ fn point_at_dist(truth: &[TruthSample], enu: &[[f64; 3]], d: f64) -> Option<[f64
     } else {
         1.0
     };
-    Some(std::array::from_fn(|j| {
-        enu[i - 1][j] + f * (enu[i][j] - enu[i - 1][j])
-    }))
+    let p = std::array::from_fn(|j| enu[i - 1][j] + f * (enu[i][j] - enu[i - 1][j]));
+    Some(on_line(p, a.azimuth, 0.0))
 }
 
 /// Body-frame position (x right, y forward) of an ENU point seen from the radar at sample k.
@@ -100,9 +130,107 @@ fn body_of(
     mat_t_vec(&c, rel)
 }
 
-/// A candidate object of one cycle: id, body position now, body position one truth step
-/// earlier (None = no range rate, an outlier), moving over ground, score.
-type Object = (u32, [f64; 3], Option<[f64; 3]>, bool, f64);
+/// A candidate return of one cycle.
+struct Object {
+    id: u32,
+    /// Body position now.
+    b: [f64; 3],
+    /// Range rate, m/s (None: derive from `b_prev`).
+    rate: Option<f64>,
+    /// Body position one truth step earlier (for the range rate).
+    b_prev: Option<[f64; 3]>,
+    moving: bool,
+    score: f64,
+}
+
+/// A stationary object beside the road.
+struct Fixed {
+    p: [f64; 3],
+    /// Detected up to this range (its radar cross-section), m.
+    det_range_m: f64,
+    score: f64,
+}
+
+/// A vehicle driving along the route: its path coordinate relative to the host and its lane.
+struct Vehicle {
+    id: u32,
+    /// Path distance ahead of the host's reference point, m.
+    ahead_m: f64,
+    lat_m: f64,
+    /// Speed relative to the host as a fraction of the host speed (traffic), or its own
+    /// ground speed against the host's direction (oncoming, m/s).
+    rel_frac: f64,
+    oncoming_mps: Option<f64>,
+    score: f64,
+}
+
+fn side(rng: &mut ChaCha20Rng) -> f64 {
+    if rng.gen_bool(0.5) {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+fn place_fixed(
+    truth: &[TruthSample],
+    enu: &[[f64; 3]],
+    rng: &mut ChaCha20Rng,
+    n: usize,
+    offset_m: f64,
+    sigma_m: f64,
+    det: (f64, f64),
+    score: (f64, f64),
+) -> Vec<Fixed> {
+    let route_len = truth.last().map(|s| s.dist_m).unwrap_or(0.0).max(1.0);
+    (0..n)
+        .filter_map(|_| {
+            let d = rng.gen_range(0.0..route_len);
+            let lat = side(rng) * (offset_m + sigma_m * gauss(rng)).max(1.0);
+            let p = point_at(truth, enu, d, lat)?;
+            Some(Fixed {
+                p: [p[0], p[1], p[2] + 0.5],
+                det_range_m: rng.gen_range(det.0..det.1),
+                score: rng.gen_range(score.0..score.1),
+            })
+        })
+        .collect()
+}
+
+fn new_traffic(r: &Radar, rng: &mut ChaCha20Rng, id: u32, initial: bool) -> Vehicle {
+    // More traffic on the right than the left (a left-of-centre host lane, as on the real
+    // drive: 3182 returns on the right lane, 1093 on the left).
+    let w = r
+        .lane_weights
+        .map(|x| if x.is_finite() { x.max(0.0) } else { 0.0 });
+    let u: f64 = rng.gen_range(0.0..1.0) * w.iter().sum::<f64>();
+    let lane = if u < w[0] {
+        -1
+    } else if u < w[0] + w[1] || w.iter().sum::<f64>() <= 0.0 {
+        0
+    } else {
+        1
+    };
+    // A replacement appears anywhere in reach (it comes out of occlusion or changes lane into
+    // view), so the number of vehicles in view stays steady; own-lane traffic is beyond the lead.
+    let rel_frac = r.traffic_speed_sigma * gauss(rng);
+    let far = r.max_range_m.min(160.0);
+    let near = if initial { 20.0 } else { 30.0 };
+    let ahead_m = rng.gen_range(near..far.max(near + 1.0));
+    let ahead_m = if lane == 0 {
+        ahead_m.max(r.standstill_gap_m + 60.0)
+    } else {
+        ahead_m
+    };
+    Vehicle {
+        id,
+        ahead_m,
+        lat_m: f64::from(lane) * r.lane_width_m + 0.2 * gauss(rng),
+        rel_frac,
+        oncoming_mps: None,
+        score: rng.gen_range(60.0..100.0),
+    }
+}
 
 /// Simulates the radar cycles.
 pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>) {
@@ -113,120 +241,216 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
     let enu = local_enu(truth);
     let dt = 1.0 / r.rate_hz;
     let stride = (TRUTH_HZ / r.rate_hz).round().max(1.0) as usize;
-    // Roadside objects: poles, parked cars.
     let route_len = truth.last().map(|s| s.dist_m).unwrap_or(0.0);
-    let n_obj = (route_len / 1000.0 * r.roadside_per_km).round() as usize;
-    let mut roadside = Vec::with_capacity(n_obj);
-    for _ in 0..n_obj {
-        let d = rng.gen_range(0.0..route_len.max(1.0));
-        let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let off = side * rng.gen_range(2.5..6.0);
-        let i = truth.partition_point(|s| s.dist_m < d).min(truth.len() - 1);
-        let a = truth[i].azimuth;
-        // Perpendicular to the path, right = (cos A, −sin A).
-        roadside.push([
-            enu[i][0] + off * a.cos(),
-            enu[i][1] - off * a.sin(),
-            enu[i][2] + 0.5,
-        ]);
-    }
+    let per_km = |x: f64| (route_len / 1000.0 * x.max(0.0)).round() as usize;
+    let mut fixed = place_fixed(
+        truth,
+        &enu,
+        &mut rng,
+        per_km(r.roadside_per_km),
+        r.roadside_offset_m,
+        r.roadside_offset_sigma_m,
+        (30.0, r.max_range_m.max(31.0)),
+        (40.0, 80.0),
+    );
+    fixed.extend(place_fixed(
+        truth,
+        &enu,
+        &mut rng,
+        per_km(r.parked_per_km),
+        r.parked_offset_m,
+        0.3,
+        (60.0, r.max_range_m.max(61.0)),
+        (50.0, 95.0),
+    ));
+    let mut traffic: Vec<Vehicle> = (0..r.traffic_vehicles.min(32))
+        .map(|i| new_traffic(r, &mut rng, TRAFFIC_BASE + i as u32, true))
+        .collect();
+    let mut next_vehicle_id = TRAFFIC_BASE + 1000;
+    let oncoming_rate_per_m = r.oncoming_per_km.max(0.0) / 1000.0;
     let r2 = r.mount_height_m / (0.5 * r.beamwidth_deg.to_radians()).sin();
+    let clutter_score = rng.gen_range(32.0..40.0);
     let mut gap_gm = GaussMarkov::new(r.gap_variation_s, 20.0, dt, &mut rng);
     let mut lead_lost = false;
+    let mut ghost_left = 0u32;
     let mut slots: BTreeMap<u32, u8> = BTreeMap::new();
     let half_fov = 0.5 * r.fov_deg.to_radians();
+    let half_near = 0.5 * r.near_fov_deg.to_radians().max(r.fov_deg.to_radians());
     let mut outlier_n = 0u32;
+    let p_det = r.stationary_detect_prob.clamp(0.0, 1.0);
     for k in (stride..truth.len()).step_by(stride) {
         let s = &truth[k];
+        let v = s.speed_mps;
+        let step_m = v * dt;
         let tau = (r.time_gap_s + gap_gm.step(&mut rng)).max(0.3);
-        // (object id, body position now, body position 1 truth step earlier, moving, score)
         let mut objs: Vec<Object> = Vec::new();
+        let vehicle_at = |j: usize, ahead: f64, lat: f64| {
+            let p = point_at(truth, &enu, truth[j].dist_m + r.lever_arm_m[1] + ahead, lat)?;
+            Some(body_of(truth, &enu, j, p, r.lever_arm_m))
+        };
         if r.lead {
             lead_lost = if lead_lost {
                 !rng.gen_bool(0.3)
             } else {
                 rng.gen_bool(r.lead_dropout_prob.clamp(0.0, 1.0))
             };
-            let lead_d = |j: usize| {
-                truth[j].dist_m + r.lever_arm_m[1] + r.standstill_gap_m + tau * truth[j].speed_mps
-            };
-            if let (Some(p), Some(pp)) = (
-                point_at_dist(truth, &enu, lead_d(k)),
-                point_at_dist(truth, &enu, lead_d(k - 1)),
+            let gap = |j: usize| r.standstill_gap_m + tau * truth[j].speed_mps;
+            if let (Some(b), Some(bp)) = (
+                vehicle_at(k, gap(k), 0.0),
+                vehicle_at(k - 1, gap(k - 1), 0.0),
             ) {
+                let score = rng.gen_range(85.0..100.0);
                 if !lead_lost {
-                    let b = body_of(truth, &enu, k, p, r.lever_arm_m);
-                    let bp = body_of(truth, &enu, k - 1, pp, r.lever_arm_m);
-                    objs.push((LEAD_ID, b, Some(bp), true, rng.gen_range(85.0..100.0)));
+                    objs.push(Object {
+                        id: LEAD_ID,
+                        b,
+                        rate: None,
+                        b_prev: Some(bp),
+                        moving: true,
+                        score,
+                    });
+                }
+                if ghost_left == 0 && rng.gen_bool(r.ghost_prob.clamp(0.0, 1.0)) {
+                    ghost_left = rng.gen_range(2..8);
+                }
+                if ghost_left > 0 {
+                    ghost_left -= 1;
+                    let range = |x: [f64; 3]| (x[0] * x[0] + x[1] * x[1]).sqrt();
+                    let rate = (range(b) - range(bp)) * TRUTH_HZ;
+                    objs.push(Object {
+                        id: GHOST_ID,
+                        b: [2.0 * b[0], 2.0 * b[1], b[2]],
+                        rate: Some(2.0 * rate),
+                        b_prev: None,
+                        moving: true,
+                        score: rng.gen_range(30.0..50.0),
+                    });
                 }
             }
         }
         if rng.gen_bool(r.clutter_prob.clamp(0.0, 1.0)) {
-            // Ground reflection: fixed range, rel speed −v (the road is stationary).
-            let v = s.speed_mps;
-            objs.push((
-                CLUTTER_ID,
-                [0.0, r2, 0.0],
-                Some([0.0, r2 + v / TRUTH_HZ, 0.0]),
-                false,
-                rng.gen_range(15.0..35.0),
-            ));
+            // Ground reflection: fixed range, steady weak level, the road's Doppler −v.
+            objs.push(Object {
+                id: CLUTTER_ID,
+                b: [0.0, r2, 0.0],
+                rate: Some(-v),
+                b_prev: None,
+                moving: false,
+                score: clutter_score + 0.5 * gauss(&mut rng),
+            });
         }
-        for (i, p) in roadside.iter().enumerate() {
-            let dx = p[0] - enu[k][0];
-            let dy = p[1] - enu[k][1];
-            if dx * dx + dy * dy < (r.max_range_m + 5.0).powi(2) {
-                let b = body_of(truth, &enu, k, *p, r.lever_arm_m);
-                let bp = body_of(truth, &enu, k - 1, *p, r.lever_arm_m);
-                objs.push((
-                    ROADSIDE_BASE + i as u32,
+        for (i, f) in fixed.iter().enumerate() {
+            let (dx, dy) = (f.p[0] - enu[k][0], f.p[1] - enu[k][1]);
+            if dx * dx + dy * dy > (f.det_range_m + 5.0).powi(2) || !rng.gen_bool(p_det) {
+                continue;
+            }
+            let b = body_of(truth, &enu, k, f.p, r.lever_arm_m);
+            if (b[0] * b[0] + b[1] * b[1]).sqrt() > f.det_range_m {
+                continue;
+            }
+            let bp = body_of(truth, &enu, k - 1, f.p, r.lever_arm_m);
+            objs.push(Object {
+                id: ROADSIDE_BASE + i as u32,
+                b,
+                rate: None,
+                b_prev: Some(bp),
+                moving: false,
+                score: f.score + 2.0 * gauss(&mut rng),
+            });
+        }
+        // Traffic moves relative to the host; replace the ones out of reach.
+        let far = r.max_range_m.min(160.0) + 15.0;
+        for veh in traffic.iter_mut() {
+            veh.ahead_m += veh.rel_frac * step_m;
+            if veh.ahead_m > far || veh.ahead_m < -15.0 {
+                *veh = new_traffic(r, &mut rng, next_vehicle_id, false);
+                next_vehicle_id += 1;
+            }
+        }
+        if v > 1.0 && rng.gen_bool((oncoming_rate_per_m * 2.0 * step_m).clamp(0.0, 1.0)) {
+            traffic.push(Vehicle {
+                id: next_vehicle_id,
+                ahead_m: r.max_range_m.min(160.0),
+                lat_m: -r.oncoming_offset_m + 0.3 * gauss(&mut rng),
+                rel_frac: 0.0,
+                oncoming_mps: Some(rng.gen_range(0.7..1.2) * v),
+                score: rng.gen_range(60.0..100.0),
+            });
+            next_vehicle_id += 1;
+        }
+        traffic.retain_mut(|veh| match veh.oncoming_mps {
+            Some(u) => {
+                veh.ahead_m -= (u + v) * dt;
+                veh.ahead_m > -10.0
+            }
+            None => true,
+        });
+        for veh in &traffic {
+            let (back_m, rate) = match veh.oncoming_mps {
+                Some(u) => ((u + v) / TRUTH_HZ, None),
+                None => (-veh.rel_frac * v / TRUTH_HZ, None),
+            };
+            if let (Some(b), Some(bp)) = (
+                vehicle_at(k, veh.ahead_m, veh.lat_m),
+                vehicle_at(k - 1, veh.ahead_m + back_m, veh.lat_m),
+            ) {
+                objs.push(Object {
+                    id: veh.id,
                     b,
-                    Some(bp),
-                    false,
-                    rng.gen_range(40.0..80.0),
-                ));
+                    rate,
+                    b_prev: Some(bp),
+                    moving: true,
+                    score: veh.score + 2.0 * gauss(&mut rng),
+                });
             }
         }
         if rng.gen_bool(r.outlier_prob.clamp(0.0, 1.0)) {
             outlier_n += 1;
             let rg = rng.gen_range(r.min_range_m..r.max_range_m.min(60.0).max(r.min_range_m + 1.0));
-            objs.push((
-                OUTLIER_BASE + outlier_n,
-                [rng.gen_range(-3.0..3.0), rg, 0.0],
-                None,
-                rng.gen_bool(0.5),
-                rng.gen_range(5.0..50.0),
-            ));
+            objs.push(Object {
+                id: OUTLIER_BASE + outlier_n,
+                b: [rng.gen_range(-3.0..3.0), rg, 0.0],
+                rate: Some(rng.gen_range(-20.0..20.0)),
+                b_prev: None,
+                moving: rng.gen_bool(0.5),
+                score: rng.gen_range(5.0..50.0),
+            });
         }
-        // Field of view and range limits.
+        // Field of view, range limits and measurement noise.
         let mut seen: Vec<(u32, Track)> = Vec::new();
-        for (id, b, bp, moving, score) in objs {
+        for o in objs {
+            let b = o.b;
             let range = (b[0] * b[0] + b[1] * b[1]).sqrt();
-            let ang = b[0].atan2(b[1]);
-            if b[1] <= 0.0 || ang.abs() > half_fov || range < r.min_range_m || range > r.max_range_m
-            {
+            let ang = b[0].atan2(b[1]).abs();
+            let half = if range <= r.near_range_m {
+                half_near
+            } else {
+                half_fov
+            };
+            if b[1] <= 0.0 || ang > half || range < r.min_range_m || range > r.max_range_m {
                 continue;
             }
-            let rel = match bp {
-                Some(bp) => (range - (bp[0] * bp[0] + bp[1] * bp[1]).sqrt()) * TRUTH_HZ,
-                None => rng.gen_range(-20.0..20.0),
+            let rel = match (o.rate, o.b_prev) {
+                (Some(rate), _) => rate,
+                (None, Some(bp)) => (range - (bp[0] * bp[0] + bp[1] * bp[1]).sqrt()) * TRUTH_HZ,
+                (None, None) => 0.0,
             };
             let lat_sigma = r.lateral_sigma_m + 0.005 * range;
             seen.push((
-                id,
+                o.id,
                 Track {
                     slot: 0,
-                    valid: score >= 30.0,
-                    moving,
+                    valid: o.score >= VALID_SCORE,
+                    moving: o.moving,
                     dist_m: (b[1] + r.range_sigma_m * gauss(&mut rng)).max(0.0),
                     rel_speed_mps: rel + r.rel_speed_sigma_mps * gauss(&mut rng),
                     lat_m: b[0] + lat_sigma * gauss(&mut rng),
-                    score,
+                    score: o.score.clamp(0.0, 100.0),
                 },
             ));
         }
         seen.sort_by(|a, b| a.1.dist_m.total_cmp(&b.1.dist_m));
-        seen.truncate(16);
+        seen.truncate(SLOTS);
         // Slot allocation: objects keep their slot while tracked; new ones take the lowest free.
         slots.retain(|id, _| seen.iter().any(|(i, _)| i == id));
         let mut tracks = Vec::with_capacity(seen.len());
@@ -235,7 +459,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                 Some(s) => *s,
                 None => {
                     let used: Vec<u8> = slots.values().copied().collect();
-                    let free = (0u8..16).find(|x| !used.contains(x)).unwrap_or(15);
+                    let free = (0u8..SLOTS as u8).find(|x| !used.contains(x)).unwrap_or(15);
                     slots.insert(id, free);
                     free
                 }

@@ -368,10 +368,38 @@ pub struct Radar {
     pub beamwidth_deg: f64,
     /// Probability per cycle that the ground reflection appears as a track.
     pub clutter_prob: f64,
-    /// Stationary roadside objects per km.
+    /// Stationary roadside objects (poles, signs, posts) per km, both sides together.
     pub roadside_per_km: f64,
+    /// Their lateral distance from the path, m (either side), and its spread (1σ).
+    pub roadside_offset_m: f64,
+    pub roadside_offset_sigma_m: f64,
+    /// Parked cars per km (stationary, at the kerb).
+    pub parked_per_km: f64,
+    /// Lateral distance of parked cars from the path, m (either side).
+    pub parked_offset_m: f64,
     /// Probability per cycle of one spurious (outlier) track.
     pub outlier_prob: f64,
+    /// Full field of view near the radar, deg, within `near_range_m` (ACC radars have a wide
+    /// short-range beam and a narrow long-range one).
+    pub near_fov_deg: f64,
+    pub near_range_m: f64,
+    /// Other vehicles driving with the host (own and neighbouring lanes), kept in view.
+    pub traffic_vehicles: usize,
+    /// Lane width, m; traffic sits on lanes −1, 0, +1 around the host's.
+    pub lane_width_m: f64,
+    /// Share of the traffic on the left, own and right lane (normalised by the sum).
+    pub lane_weights: [f64; 3],
+    /// Relative speed spread of the traffic (fraction of the host speed, 1σ).
+    pub traffic_speed_sigma: f64,
+    /// Oncoming vehicles per km, on the left at `oncoming_offset_m`.
+    pub oncoming_per_km: f64,
+    pub oncoming_offset_m: f64,
+    /// Probability per cycle that a multipath ghost of the lead (double bounce: twice its range
+    /// and range rate) is reported.
+    pub ghost_prob: f64,
+    /// Probability per cycle that a seen stationary object is detected (tracks flicker and
+    /// restart as on the real car).
+    pub stationary_detect_prob: f64,
 }
 
 impl Default for Radar {
@@ -394,8 +422,22 @@ impl Default for Radar {
             mount_height_m: 0.5,
             beamwidth_deg: 8.5,
             clutter_prob: 0.5,
-            roadside_per_km: 15.0,
+            roadside_per_km: 25.0,
+            roadside_offset_m: 6.0,
+            roadside_offset_sigma_m: 0.4,
+            parked_per_km: 10.0,
+            parked_offset_m: 3.8,
             outlier_prob: 0.02,
+            near_fov_deg: 44.0,
+            near_range_m: 30.0,
+            traffic_vehicles: 4,
+            lane_width_m: 3.7,
+            lane_weights: [0.25, 0.2, 0.55],
+            traffic_speed_sigma: 0.08,
+            oncoming_per_km: 5.0,
+            oncoming_offset_m: 3.7,
+            ghost_prob: 0.02,
+            stationary_detect_prob: 0.85,
         }
     }
 }

@@ -38,6 +38,7 @@ mod service_metrics;
 mod service_tx_counts;
 mod sim_can;
 mod sim_nmea;
+mod sim_radar_world;
 mod sim_real_car;
 mod sim_sample;
 mod sim_trajectory;

@@ -234,7 +234,11 @@ fn magnetometer_field_norm_after_removing_iron_is_earth_field() {
 
 #[test]
 fn radar_lead_range_follows_time_gap_and_clutter_sits_at_r2() {
-    let s = urban(5.0, "[radar]\nlead_dropout_prob = 0.0\noutlier_prob = 0.0\nroadside_per_km = 0.0\nclutter_prob = 1.0\n");
+    let s = urban(
+        5.0,
+        "[radar]\nlead_dropout_prob = 0.0\noutlier_prob = 0.0\nroadside_per_km = 0.0\nparked_per_km = 0.0\n\
+         traffic_vehicles = 0\noncoming_per_km = 0.0\nghost_prob = 0.0\nclutter_prob = 1.0\n",
+    );
     let sim = simulate(&s, None, None).unwrap();
     let r = &sim.scenario.radar;
     let r2 = r.mount_height_m / (0.5 * r.beamwidth_deg.to_radians()).sin();

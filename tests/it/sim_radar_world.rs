@@ -1,0 +1,190 @@
+//! The simulator's radar world looks like the real RAV4 drive's ACC radar (`shared/fixtures/
+//! real/rav4_comma2k19`, bus `can1`): both go through the same path (TRACK_A/B frames, the RAV4
+//! profile, `VehicleDecoder`), and the statistics of the decoded object lists are compared. The
+//! expectations are the real drive's, measured here from its log and comma's reference speed.
+
+use canav::bus::candump::CandumpReader;
+use canav::bus::CanFrame;
+use canav::nav::{Event, Measurement};
+use canav::sim::can_car::{load_dbcs, write_candump_car};
+use canav::sim::car_conventions::TOYOTA_RAV4_2017;
+use canav::sim::scenario::Scenario;
+use canav::sim::simulate;
+use canav::vehicle::{VehicleDecoder, VehicleProfile};
+
+use crate::common::{root, shared_or_skip};
+
+/// Object-list statistics of a drive, over radar cycles with the host above 5 m/s.
+#[derive(Debug)]
+struct Stats {
+    cycles: usize,
+    median_valid: f64,
+    stationary_frac: f64,
+    stationary_lat_median_m: f64,
+    stationary_range_q05_m: f64,
+    range_median_m: f64,
+    /// Share of the moving returns in the own lane (|lateral| < 1.2 m).
+    own_lane_frac: f64,
+    /// Median range of the in-lane moving returns (mostly the lead), m.
+    in_lane_range_median_m: f64,
+}
+
+fn quantile(mut v: Vec<f64>, p: f64) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+fn decode(frames: &[CanFrame]) -> Vec<Event> {
+    let profile =
+        VehicleProfile::from_file(&root().join("config/vehicles/toyota_rav4_2017.toml")).unwrap();
+    let mut dec = VehicleDecoder::new(&profile).unwrap();
+    let mut ev = Vec::new();
+    for f in frames {
+        dec.decode(f, &mut ev);
+    }
+    dec.finish(&mut ev);
+    ev
+}
+
+/// `speed(t)`: the reference speed at CAN time t.
+fn stats(events: &[Event], speed: impl Fn(f64) -> f64) -> Stats {
+    let (mut counts, mut all_range) = (Vec::new(), Vec::new());
+    let (mut stat_lat, mut stat_range, mut lane_range) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut n_stat, mut n_moving, mut n_own) = (0usize, 0usize, 0usize);
+    for e in events {
+        let Measurement::Radar(ts) = &e.m else {
+            continue;
+        };
+        let v = speed(e.t);
+        if v < 5.0 {
+            continue;
+        }
+        counts.push(ts.len() as f64);
+        for t in ts {
+            all_range.push(t.range_m);
+            // Stationary: closing at the host speed (within 1 m/s: cos of the bearing, noise).
+            let stationary = t.rel_speed_mps.is_some_and(|r| (r + v).abs() < 1.0);
+            if stationary {
+                n_stat += 1;
+                stat_lat.push(t.lateral_m.abs());
+                stat_range.push(t.range_m);
+            } else {
+                n_moving += 1;
+                if t.lateral_m.abs() < 1.2 {
+                    n_own += 1;
+                    lane_range.push(t.range_m);
+                }
+            }
+        }
+    }
+    let n = (n_stat + n_moving).max(1) as f64;
+    Stats {
+        cycles: counts.len(),
+        median_valid: quantile(counts, 0.5),
+        stationary_frac: n_stat as f64 / n,
+        stationary_lat_median_m: quantile(stat_lat, 0.5),
+        stationary_range_q05_m: quantile(stat_range, 0.05),
+        range_median_m: quantile(all_range, 0.5),
+        own_lane_frac: n_own as f64 / n_moving.max(1) as f64,
+        in_lane_range_median_m: quantile(lane_range, 0.5),
+    }
+}
+
+fn read_frames(bytes: &[u8]) -> Vec<CanFrame> {
+    let mut rd = CandumpReader::new(bytes);
+    let mut out = Vec::new();
+    while let Some(f) = rd.next_frame() {
+        out.push(f);
+    }
+    out
+}
+
+fn real_stats() -> Option<Stats> {
+    let log = shared_or_skip("fixtures/real/rav4_comma2k19/rav4.candump.log")?;
+    let truth = shared_or_skip("fixtures/real/rav4_comma2k19/truth.csv")?;
+    let rows: Vec<(f64, f64)> = std::fs::read_to_string(truth)
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (f.len() == 5).then(|| (f[0], f[4]))
+        })
+        .collect();
+    let speed = |t: f64| {
+        let i = rows.partition_point(|r| r.0 < t).min(rows.len() - 1);
+        rows[i].1
+    };
+    let ev = decode(&read_frames(&std::fs::read(log).unwrap()));
+    Some(stats(&ev, speed))
+}
+
+fn sim_stats(seed: u64) -> Stats {
+    let sc = Scenario::from_file(&root().join("config/scenarios/real_car_highway.toml")).unwrap();
+    let s = simulate(&sc, None, Some(seed)).unwrap();
+    let dbcs = load_dbcs(&TOYOTA_RAV4_2017, &root()).unwrap();
+    let mut buf = Vec::new();
+    write_candump_car(
+        &s.records,
+        s.logger_unix(0.0),
+        &TOYOTA_RAV4_2017,
+        &dbcs,
+        s.stamping(),
+        &mut buf,
+    )
+    .unwrap();
+    let ev = decode(&read_frames(&buf));
+    let t0 = s.logger_unix(0.0);
+    stats(&ev, |t| {
+        let k = (((t - t0) * 200.0).round().max(0.0) as usize).min(s.truth.len() - 1);
+        s.truth[k].speed_mps
+    })
+}
+
+#[test]
+fn simulated_radar_world_matches_the_real_rav4_object_list_requires_shared() {
+    let Some(real) = real_stats() else {
+        return;
+    };
+    eprintln!("real: {real:?}");
+    // The real drive as measured (bench note in src/sim/radar.rs): 8 valid tracks per cycle,
+    // 15 % of the returns stationary, posts at 6.1 m either side seen from ~20 m outward.
+    assert_eq!(real.cycles, 1200);
+    assert_eq!(real.median_valid, 8.0);
+    assert!((real.stationary_frac - 0.147).abs() < 0.01, "{real:?}");
+    for seed in 1..=3 {
+        let sim = sim_stats(seed);
+        eprintln!("sim seed {seed}: {sim:?}");
+        assert!(sim.cycles > 1000, "{sim:?}");
+        assert!(
+            (sim.median_valid - real.median_valid).abs() <= 1.0,
+            "{sim:?}"
+        );
+        assert!(
+            (sim.stationary_frac - real.stationary_frac).abs() < 0.03,
+            "{sim:?}"
+        );
+        assert!(
+            (sim.stationary_lat_median_m - real.stationary_lat_median_m).abs() < 0.4,
+            "{sim:?}"
+        );
+        assert!(
+            (sim.stationary_range_q05_m - real.stationary_range_q05_m).abs() < 3.0,
+            "{sim:?}"
+        );
+        assert!(
+            (sim.range_median_m - real.range_median_m).abs() < 20.0,
+            "{sim:?}"
+        );
+        assert!(
+            (sim.own_lane_frac - real.own_lane_frac).abs() < 0.15,
+            "{sim:?}"
+        );
+        assert!(
+            (sim.in_lane_range_median_m - real.in_lane_range_median_m).abs() < 15.0,
+            "{sim:?}"
+        );
+    }
+}
