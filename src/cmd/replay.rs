@@ -30,11 +30,16 @@ pub struct Args {
     /// Date for GGA-only NMEA logs (YYYY-MM-DD); RMC sentences supply it otherwise.
     #[arg(long)]
     pub date: Option<chrono::NaiveDate>,
-    /// Integrated system: riss-gnss | mag-riss-gnss | fos (EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS +
-    /// the FOS error model of EKF2, spec §6.5; `[fos]` in --nav-config tunes it). The radar
-    /// systems are refused until radar aiding exists.
+    /// Integrated system: riss-gnss | mag-riss-gnss | rad-riss-gnss | mag-rad-riss-gnss (radar
+    /// aiding, see --radar-method) | fos (EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS + the FOS error
+    /// model of EKF2, spec §6.5; `[fos]` in --nav-config tunes it).
     #[arg(long, default_value = "riss-gnss")]
     pub system: String,
+    /// Radar method of rad-riss-gnss / mag-rad-riss-gnss: doppler (stationary-object Doppler
+    /// speed and landmark heading changes) or thesis (spec §5.2-5.5, refused until merged).
+    /// Overrides `[radar] method` of --nav-config.
+    #[arg(long)]
+    pub radar_method: Option<String>,
     /// Remove GNSS in a window, START_UNIX:SECONDS (repeatable).
     #[arg(long = "outage")]
     pub outages: Vec<String>,
@@ -74,6 +79,16 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("unknown --system '{}'", args.system))?;
     let mut nav = load_nav_config(args.nav_config.as_deref())?;
     nav.system = system;
+    if let Some(m) = &args.radar_method {
+        nav.radar.method = canav::nav::radar::RadarMethod::parse(m)
+            .with_context(|| format!("unknown --radar-method '{m}' (doppler | thesis)"))?;
+        if !nav.uses_radar() {
+            bail!(
+                "--radar-method needs a radar system (rad-riss-gnss or mag-rad-riss-gnss), not {}",
+                system.as_str()
+            );
+        }
+    }
     nav.validate()?;
     let outages = args
         .outages

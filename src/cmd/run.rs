@@ -52,6 +52,7 @@ pub fn run(args: Args) -> Result<()> {
         .context("[nav] is not a valid navigator configuration")?;
     // What the profile says about its sensors; the navigator checks it against GNSS.
     nav_cfg.sensors.accel_lon_gravity = profile.accel_lon_gravity();
+    profile.apply_radar_geometry(&mut nav_cfg.radar);
     nav_cfg.validate().context("[nav]")?;
     let dbc = Dbc::from_file(&cfg.output.dbc)
         .with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;

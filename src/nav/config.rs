@@ -245,6 +245,9 @@ pub struct NavConfig {
     pub time_jump_s: f64,
     /// The FOS error model of the decentralized pipeline (`--system fos`, spec §6.5).
     pub fos: crate::nav::fusion::FosConfig,
+    /// Radar aiding of the radar systems (spec §5, [`crate::nav::radar`]); the mounting
+    /// geometry comes from the vehicle profile.
+    pub radar: crate::nav::radar::RadarConfig,
 }
 
 impl Default for NavConfig {
@@ -272,6 +275,7 @@ impl Default for NavConfig {
             gnss_mode_timeout_s: 2.5,
             time_jump_s: 30.0,
             fos: Default::default(),
+            radar: Default::default(),
         }
     }
 }
@@ -303,6 +307,14 @@ impl NavConfig {
         matches!(
             self.system,
             SystemKind::MagRissGnss | SystemKind::MagRadRissGnss | SystemKind::FosRadRissGnss
+        )
+    }
+
+    /// Whether the configured system uses radar aiding.
+    pub fn uses_radar(&self) -> bool {
+        matches!(
+            self.system,
+            SystemKind::RadRissGnss | SystemKind::MagRadRissGnss
         )
     }
 
@@ -339,6 +351,10 @@ impl NavConfig {
         };
         if let Some(why) = self.system.unavailable() {
             return Err(NavConfigError::Unavailable(self.system.as_str(), why));
+        }
+        if self.uses_radar() {
+            crate::nav::radar::new_aiding(&self.radar)
+                .map_err(|e| NavConfigError::Radar(e.to_string()))?;
         }
         pos("output_rate_hz", self.output_rate_hz)?;
         nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
@@ -422,6 +438,8 @@ pub enum NavConfigError {
     Invalid(&'static str, f64),
     #[error("system {0}: {1}")]
     Unavailable(&'static str, &'static str),
+    #[error("{0}")]
+    Radar(String),
 }
 
 #[cfg(test)]
@@ -442,10 +460,15 @@ mod tests {
         assert_eq!(e, NavConfigError::Invalid("time_jump_s", -1.0));
         let e = NavConfig::from_toml("[gnss]\nuere_m = nan\n").unwrap_err();
         assert!(e.to_string().contains("gnss.uere_m = NaN"), "{e}");
-        assert!(NavConfig::from_toml("system = \"rad-riss-gnss\"\n")
-            .unwrap_err()
-            .to_string()
-            .contains("not implemented"));
+        let c = NavConfig::from_toml("system = \"rad-riss-gnss\"\n").expect("radar system");
+        assert!(c.uses_radar());
+        let e = NavConfig::from_toml("system = \"rad-riss-gnss\"\n[radar]\nmethod = \"thesis\"\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("--radar-method thesis"), "{e}");
+        let e =
+            NavConfig::from_toml("system = \"rad-riss-gnss\"\n[radar]\nrel_speed_scale = 3.0\n")
+                .unwrap_err();
+        assert!(e.to_string().contains("rel_speed_scale"), "{e}");
     }
 
     #[test]

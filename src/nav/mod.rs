@@ -48,6 +48,7 @@ pub mod grade;
 pub mod mag;
 pub mod navigator;
 pub mod odometer;
+pub mod radar;
 pub mod riss;
 pub mod selfcal;
 mod solution;

@@ -38,6 +38,7 @@ use super::{Event, Measurement, NavMode, Solution};
 use crate::gnss::GnssFix;
 
 mod output;
+mod radar;
 mod sensors;
 use output::lerp_state;
 
@@ -69,7 +70,8 @@ pub struct NavStats {
     pub zaru: u64,
     /// Times a diverged solution was re-anchored to GNSS.
     pub gnss_reanchors: u64,
-    pub radar_ignored: u64,
+    /// Radar cycles and radar-aid updates per kind (speed, yaw rate, heading change, position).
+    pub radar: super::radar::RadarStats,
     /// Restarts after a time jump (see `NavConfig::time_jump_s`).
     pub time_restarts: u64,
     pub initialized_at: Option<f64>,
@@ -171,6 +173,10 @@ pub struct Navigator {
     gnss_speed: Option<(f64, f64)>,
     /// Variance of the speed used this epoch when the odometer is stale, (m/s)².
     stale_speed_var: Option<f64>,
+    /// The radar method of the radar systems, its scratch output, its last accepted aid.
+    radar: Option<Box<dyn super::radar::RadarAiding>>,
+    radar_aids: Vec<super::radar::RadarAid>,
+    last_radar_accept_t: Option<f64>,
 }
 
 impl Navigator {
@@ -225,6 +231,12 @@ impl Navigator {
             t_accel: (f64::NEG_INFINITY, f64::NEG_INFINITY),
             gnss_speed: None,
             stale_speed_var: None,
+            radar: cfg
+                .uses_radar()
+                .then(|| super::radar::new_aiding(&cfg.radar).ok())
+                .flatten(),
+            radar_aids: Vec::new(),
+            last_radar_accept_t: None,
             cfg,
         }
     }
@@ -342,6 +354,7 @@ impl Navigator {
         let learned = self.persistent_state();
         let mut stats = std::mem::take(&mut self.stats);
         let mag = self.mag.clone();
+        let radar = self.radar.take();
         let (yaw, selfcal, lat_sign, gravity, clock) = (
             self.yaw.clone(),
             self.selfcal.clone(),
@@ -351,6 +364,9 @@ impl Navigator {
         );
         *self = Navigator::new(self.cfg.clone());
         self.mag = mag;
+        // The radar's scale calibration is a property of the car; its windows and tracks
+        // restart by themselves on the time jump.
+        self.radar = radar;
         self.restore(learned);
         // Conventions and the clock are properties of the car and logger, not of the run.
         self.yaw = yaw;
@@ -487,7 +503,7 @@ impl Navigator {
                     }
                 }
             }
-            Measurement::Radar(_) => self.stats.radar_ignored += 1,
+            Measurement::Radar(targets) => self.on_radar(t, targets),
         }
         if self.cfg.sensors.self_calibrate {
             for a in self.selfcal.take_actions() {
@@ -542,6 +558,11 @@ impl Navigator {
             NavMode::Init
         } else if self.gnss_mode(t) {
             NavMode::Gnss
+        } else if self
+            .last_radar_accept_t
+            .is_some_and(|ta| t - ta <= radar::RADAR_MODE_TIMEOUT_S)
+        {
+            NavMode::Radar
         } else {
             NavMode::DeadReckoning
         }

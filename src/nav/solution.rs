@@ -48,17 +48,17 @@ impl SystemKind {
         }
     }
 
-    /// Why this system cannot run yet, if it cannot. The radar systems need the radar aiding
-    /// of spec §5; until it exists the navigator would run plain RISS/GNSS under their label
-    /// (and the CAN status would advertise them), so they are refused instead.
+    /// Why this system cannot run yet, if it cannot. The radar systems run the radar aiding of
+    /// [`crate::nav::radar`] (its method, `--radar-method`, is checked when the navigator config
+    /// is validated).
     pub fn unavailable(self) -> Option<&'static str> {
         match self {
-            SystemKind::RissGnss | SystemKind::MagRissGnss => None,
-            SystemKind::RadRissGnss | SystemKind::MagRadRissGnss => Some(
-                "radar aiding (spec §5) is not implemented yet; use riss-gnss or mag-riss-gnss",
-            ),
+            SystemKind::RissGnss
+            | SystemKind::MagRissGnss
+            | SystemKind::RadRissGnss
+            | SystemKind::MagRadRissGnss => None,
             // Runs as EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS + FOS (`nav::fusion::Pipeline`); the
-            // radar aiding of EKF2 joins when spec §5 exists.
+            // radar aiding of EKF2 is not wired into the pipeline.
             SystemKind::FosRadRissGnss => None,
         }
     }

@@ -117,6 +117,9 @@ pub struct ReplaySummary {
     /// The EKF/FOS pipeline's counters (`--system fos` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fos: Option<FusionStats>,
+    /// The radar aiding (radar systems only): method, its counters, updates per aid kind.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radar: Option<crate::nav::radar::RadarSummary>,
     pub solutions: u64,
     pub conventions: ConventionReport,
     /// What the navigator learned: GNSS clock offset, corrected conventions, sensor errors.
@@ -216,6 +219,7 @@ pub fn run_replay(
     let mut nav_cfg = input.nav.clone();
     // What the profile says about its sensors; the navigator checks it.
     nav_cfg.sensors.accel_lon_gravity = input.profile.accel_lon_gravity();
+    input.profile.apply_radar_geometry(&mut nav_cfg.radar);
     let mut nav = Pipeline::new(nav_cfg);
     if let Some(st) = &input.initial_state {
         nav.restore(st.clone());
@@ -287,6 +291,7 @@ pub fn run_replay(
         outages: input.outages.clone(),
         navigator: nav.navigator().stats().clone(),
         fos: nav.fusion_stats(),
+        radar: nav.navigator().radar_summary(),
         solutions: solutions.len() as u64,
         conventions: conventions.report(),
         calibration,

@@ -189,9 +189,35 @@ pub struct RadarMap {
     pub score: Option<String>,
     /// Ranges at or beyond this are the radar's "no object" marker.
     pub max_range_m: Option<f64>,
+    /// Radar position ahead of / right of the navigation reference point (rear-axle
+    /// centre), m (radar aiding, `nav::radar`).
+    pub mount_forward_m: Option<f64>,
+    pub mount_right_m: Option<f64>,
+    /// What `rel_speed` measures: "range-rate" (Doppler) or "longitudinal".
+    pub rel_speed_kind: Option<crate::nav::radar::RelSpeedKind>,
+    /// True relative speed = scale × decoded (start of the online calibration).
+    pub rel_speed_scale: Option<f64>,
 }
 
 impl VehicleProfile {
+    /// The radar's mounting and relative-speed meaning from `[radar]`, into the navigator's
+    /// radar configuration (fields the profile leaves out keep the configuration's values).
+    pub fn apply_radar_geometry(&self, cfg: &mut crate::nav::radar::RadarConfig) {
+        let Some(r) = &self.radar else { return };
+        if let Some(x) = r.mount_forward_m {
+            cfg.mount_forward_m = x;
+        }
+        if let Some(y) = r.mount_right_m {
+            cfg.mount_right_m = y;
+        }
+        if let Some(k) = r.rel_speed_kind {
+            cfg.rel_speed_kind = k;
+        }
+        if let Some(s) = r.rel_speed_scale {
+            cfg.rel_speed_scale = s;
+        }
+    }
+
     /// Whether the longitudinal accelerometer includes gravity (profile `accel_lon.gravity`,
     /// default true).
     pub fn accel_lon_gravity(&self) -> bool {
@@ -342,6 +368,21 @@ impl VehicleProfile {
         if let Some(r) = &self.radar {
             if !has_bus(&r.bus) {
                 return bad(format!("radar: bus '{}' is not declared in [[bus]]", r.bus));
+            }
+            let mount_ok = r
+                .mount_forward_m
+                .is_none_or(|x| x.is_finite() && x.abs() <= 20.0)
+                && r.mount_right_m
+                    .is_none_or(|y| y.is_finite() && y.abs() <= 5.0);
+            if !mount_ok {
+                return bad(
+                    "radar: mount_forward_m (|x| <= 20 m) / mount_right_m (|y| <= 5 m)".into(),
+                );
+            }
+            if r.rel_speed_scale
+                .is_some_and(|k| !(k.is_finite() && (0.5..2.0).contains(&k)))
+            {
+                return bad("radar: rel_speed_scale must be in 0.5..2".into());
             }
             let templated = r.message.contains("{i}");
             if templated && r.slots.is_none() {
