@@ -216,9 +216,11 @@ fn new_traffic(r: &Radar, rng: &mut ChaCha20Rng, id: u32, initial: bool) -> Vehi
     let rel_frac = r.traffic_speed_sigma * gauss(rng);
     let far = r.max_range_m.min(160.0);
     let near = if initial { 20.0 } else { 30.0 };
-    let ahead_m = rng.gen_range(near..far.max(near + 1.0));
+    // Nearer vehicles are seen more often (less occlusion): density falling with range.
+    let u: f64 = rng.gen_range(0.0..1.0);
+    let ahead_m = near + (far - near).max(1.0) * u.powf(1.5);
     let ahead_m = if lane == 0 {
-        ahead_m.max(r.standstill_gap_m + 60.0)
+        ahead_m.max(r.standstill_gap_m + 20.0 * r.time_gap_s + 10.0)
     } else {
         ahead_m
     };
@@ -390,6 +392,13 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                 Some(u) => ((u + v) / TRUTH_HZ, None),
                 None => (-veh.rel_frac * v / TRUTH_HZ, None),
             };
+            // Occlusion: far vehicles, and own-lane ones behind the lead, are seen less often.
+            let behind_lead = r.lead && veh.lat_m.abs() < 0.5 * r.lane_width_m;
+            let p_seen = (1.0 - 0.5 * ((veh.ahead_m - 40.0) / 110.0).clamp(0.0, 1.0))
+                * if behind_lead { 0.7 } else { 1.0 };
+            if !rng.gen_bool(p_seen.clamp(0.0, 1.0)) {
+                continue;
+            }
             if let (Some(b), Some(bp)) = (
                 vehicle_at(k, veh.ahead_m, veh.lat_m),
                 vehicle_at(k - 1, veh.ahead_m + back_m, veh.lat_m),

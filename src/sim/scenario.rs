@@ -432,7 +432,7 @@ impl Default for Radar {
             near_range_m: 30.0,
             traffic_vehicles: 4,
             lane_width_m: 3.7,
-            lane_weights: [0.25, 0.2, 0.55],
+            lane_weights: [0.2, 0.4, 0.4],
             traffic_speed_sigma: 0.08,
             oncoming_per_km: 5.0,
             oncoming_offset_m: 3.7,

@@ -149,11 +149,14 @@ fn simulated_radar_world_matches_the_real_rav4_object_list_requires_shared() {
         return;
     };
     eprintln!("real: {real:?}");
-    // The real drive as measured (bench note in src/sim/radar.rs): 8 valid tracks per cycle,
-    // 15 % of the returns stationary, posts at 6.1 m either side seen from ~20 m outward.
+    // The real drive as measured here: 1200 cycles at 20 Hz, 8 valid tracks per cycle (median),
+    // 14 % of the returns stationary, posts at 6.1 m either side seen from ~22 m outward, all
+    // ranges' median 58 m, the own lane's moving returns (mostly the lead) at 38 m median and
+    // 35 % of the moving returns. Simulated seeds 1-3 measured: 7-9, 14-16 %, 5.9-6.2 m,
+    // 20.3-21.3 m, 56-62 m, 41-46 m, 21-31 %.
     assert_eq!(real.cycles, 1200);
     assert_eq!(real.median_valid, 8.0);
-    assert!((real.stationary_frac - 0.147).abs() < 0.01, "{real:?}");
+    assert!((real.stationary_frac - 0.141).abs() < 0.01, "{real:?}");
     for seed in 1..=3 {
         let sim = sim_stats(seed);
         eprintln!("sim seed {seed}: {sim:?}");
@@ -167,15 +170,15 @@ fn simulated_radar_world_matches_the_real_rav4_object_list_requires_shared() {
             "{sim:?}"
         );
         assert!(
-            (sim.stationary_lat_median_m - real.stationary_lat_median_m).abs() < 0.4,
+            (sim.stationary_lat_median_m - real.stationary_lat_median_m).abs() < 0.3,
             "{sim:?}"
         );
         assert!(
-            (sim.stationary_range_q05_m - real.stationary_range_q05_m).abs() < 3.0,
+            (sim.stationary_range_q05_m - real.stationary_range_q05_m).abs() < 2.0,
             "{sim:?}"
         );
         assert!(
-            (sim.range_median_m - real.range_median_m).abs() < 20.0,
+            (sim.range_median_m - real.range_median_m).abs() < 8.0,
             "{sim:?}"
         );
         assert!(
@@ -183,7 +186,7 @@ fn simulated_radar_world_matches_the_real_rav4_object_list_requires_shared() {
             "{sim:?}"
         );
         assert!(
-            (sim.in_lane_range_median_m - real.in_lane_range_median_m).abs() < 15.0,
+            (sim.in_lane_range_median_m - real.in_lane_range_median_m).abs() < 10.0,
             "{sim:?}"
         );
     }
