@@ -121,6 +121,10 @@ def main():
         b, e = "<!-- real-car:begin", "<!-- real-car:end -->"
         if b in old and e in old:
             real_block = old[old.index(b):old.index(e) + len(e)] + "\n\n"
+        # The radar section (bench/nav/radar.sh) is kept the same way.
+        b, e = "<!-- radar:begin", "<!-- radar:end -->"
+        if b in old and e in old:
+            real_block = old[old.index(b):old.index(e) + len(e)] + "\n\n" + real_block
     scenarios, presets, systems, seeds = a.scenarios.split(), a.presets.split(), a.systems.split(), a.seeds.split()
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()

@@ -274,6 +274,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
     let clutter_score = rng.gen_range(32.0..40.0);
     let mut gap_gm = GaussMarkov::new(r.gap_variation_s, 20.0, dt, &mut rng);
     let mut lead_lost = false;
+    let mut clutter_on = false;
     let mut ghost_left = 0u32;
     let mut slots: BTreeMap<u32, u8> = BTreeMap::new();
     let half_fov = 0.5 * r.fov_deg.to_radians();
@@ -330,7 +331,16 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                 }
             }
         }
-        if rng.gen_bool(r.clutter_prob.clamp(0.0, 1.0)) {
+        // The ground return comes and goes in episodes (road surface), ~2 s on average, present
+        // for `clutter_prob` of the cycles.
+        let p_c = r.clutter_prob.clamp(0.0, 1.0);
+        let leave = 1.0 / (2.0 * r.rate_hz).max(1.0);
+        clutter_on = if clutter_on {
+            !rng.gen_bool(leave)
+        } else {
+            p_c > 0.0 && rng.gen_bool((leave * p_c / (1.0 - p_c).max(1e-3)).clamp(0.0, 1.0))
+        };
+        if clutter_on {
             // Ground reflection: fixed range, steady weak level, the road's Doppler −v.
             objs.push(Object {
                 id: CLUTTER_ID,

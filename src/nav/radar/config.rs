@@ -147,6 +147,8 @@ pub struct RadarConfig {
     pub gate_prob: f64,
     pub doppler: DopplerConfig,
     pub landmark: LandmarkConfig,
+    /// The thesis method (`method = "thesis"`, `[radar.thesis]`).
+    pub thesis: super::thesis::ThesisConfig,
 }
 
 impl Default for RadarConfig {
@@ -166,6 +168,7 @@ impl Default for RadarConfig {
             gate_prob: 0.999,
             doppler: DopplerConfig::default(),
             landmark: LandmarkConfig::default(),
+            thesis: Default::default(),
         }
     }
 }
@@ -204,6 +207,7 @@ impl RadarConfig {
                 "landmark: window_s, lateral_sigma_m, range_sigma_m > 0, min_landmarks >= 1",
             );
         }
+        self.thesis.validate().map_err(RadarError::Config)?;
         if !(self.gate_prob >= 0.0 && self.gate_prob < 1.0) {
             return bad("gate_prob must be in [0, 1)");
         }

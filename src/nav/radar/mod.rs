@@ -14,7 +14,7 @@
 //!   yaw rate; [`landmark`] follows tracks labelled stationary over several cycles and gives the
 //!   heading change between two epochs (radar odometry), a gyro-error update.
 //! - `thesis`: the thesis's separation-time positioning (spec §5.2–5.5), position updates in
-//!   outages; built on its own branch, refused until it is merged.
+//!   outages ([`thesis`]).
 //!
 //! Geometry (canav's body frame: x right, y forward, z up; yaw rate positive to the left): the
 //! radar sits `mount_forward_m` ahead of and `mount_right_m` right of the navigation reference
@@ -142,8 +142,6 @@ pub struct RadarStats {
 /// Errors building a radar method.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RadarError {
-    #[error("--radar-method thesis: the thesis's radar positioning (spec §5.2-5.5) is not merged in this build; use --radar-method doppler")]
-    ThesisUnavailable,
     #[error("radar configuration: {0}")]
     Config(String),
 }
@@ -153,6 +151,6 @@ pub fn new_aiding(cfg: &RadarConfig) -> Result<Box<dyn RadarAiding>, RadarError>
     cfg.validate()?;
     match cfg.method {
         RadarMethod::Doppler => Ok(Box::new(doppler::DopplerAiding::new(cfg))),
-        RadarMethod::Thesis => Err(RadarError::ThesisUnavailable),
+        RadarMethod::Thesis => Ok(Box::new(thesis::ThesisAiding::new(cfg))),
     }
 }

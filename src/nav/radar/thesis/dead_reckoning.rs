@@ -12,7 +12,8 @@ use crate::nav::earth::OMEGA_IE;
 use super::lever_arm::{offset, LatLonH};
 
 /// Where the azimuth of the radar positioning comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum AzimuthSource {
     /// The navigator's corrected azimuth (with magnetic updates in Mag/Rad/RISS/GNSS).
     #[default]

@@ -19,7 +19,8 @@ use std::collections::{HashMap, VecDeque};
 use crate::nav::mag::dct::OrthoDct;
 
 /// Window and cut-off of the de-noiser.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DenoiseConfig {
     /// Sliding-window length N, cycles.
     pub window_cycles: usize,
@@ -65,7 +66,7 @@ pub fn line_fit(t: &[f64], y: &[f64], t_eval: f64) -> Option<(f64, f64)> {
 }
 
 /// Plans of the orthonormal DCT, one per window length (tracks start with short windows).
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct DctBank {
     plans: HashMap<usize, OrthoDct>,
 }

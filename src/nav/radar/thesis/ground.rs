@@ -23,7 +23,8 @@ pub fn ground_clutter_range_m(mount_height_m: f64, beamwidth_deg: f64) -> Option
 }
 
 /// Parameters of the clutter test.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct GroundConfig {
     /// Radar mounting height above the road, m.
     pub mount_height_m: f64,

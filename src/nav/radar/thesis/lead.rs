@@ -12,7 +12,8 @@
 //! between two cars side by side).
 
 /// Selection parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct LeadConfig {
     /// Valid range window, m (thesis: [0.5, 30] m for a 1 s gap in congestion; highway gaps are
     /// longer, so the default upper end is wider).

@@ -20,6 +20,7 @@
 //! the filter's own speed so the track stays continuous, and no update is produced until the
 //! lead has been tracked again.
 
+pub mod aiding;
 pub mod dead_reckoning;
 pub mod denoise;
 pub mod ground;
@@ -29,6 +30,8 @@ pub mod outlier;
 pub mod separation;
 
 use std::collections::BTreeMap;
+
+pub use aiding::ThesisAiding;
 
 use crate::nav::RadarTarget;
 
@@ -41,7 +44,8 @@ use outlier::{Jump, JumpConfig, JumpGate};
 use separation::{step_distance_m, GapCalibration, GapModel, SeparationModel};
 
 /// All parameters of the thesis method.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ThesisConfig {
     pub ground: GroundConfig,
     pub denoise: DenoiseConfig,
@@ -65,6 +69,8 @@ pub struct ThesisConfig {
     /// error is a random walk): σ² = σ0² + (σ_v² · τ_c) · t, σ_v from the gap fit, τ_c = the
     /// correlation time of the gap variation. 0 disables the growth (the thesis's constant R).
     pub speed_corr_s: f64,
+    /// A track missing from the list for longer than this is forgotten, s.
+    pub track_timeout_s: f64,
     /// A lead missing for up to this long keeps its last radar speed (a dropped cycle, a
     /// rejected spike), s.
     pub hold_s: f64,
@@ -89,8 +95,50 @@ impl Default for ThesisConfig {
             update_interval_s: 1.0,
             sigma_h_m: 5.0,
             speed_corr_s: 20.0,
+            track_timeout_s: 0.3,
             hold_s: 0.5,
             fallback_filter_speed: true,
+        }
+    }
+}
+
+impl ThesisConfig {
+    /// Rejects parameters that would make the method meaningless.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        let checks = [
+            (
+                pos(self.ground.range_resolution_m),
+                "ground.range_resolution_m > 0",
+            ),
+            (
+                pos(self.jump.range_resolution_m) && pos(self.jump.k),
+                "jump: k, range_resolution_m > 0",
+            ),
+            (
+                self.denoise.window_cycles >= 4,
+                "denoise.window_cycles >= 4",
+            ),
+            (
+                self.denoise.keep_fraction > 0.0 && self.denoise.keep_fraction <= 1.0,
+                "denoise.keep_fraction in (0, 1]",
+            ),
+            (pos(self.denoise.rate_window_s), "denoise.rate_window_s > 0"),
+            (
+                self.lead.min_range_m < self.lead.max_range_m && pos(self.lead.lateral_gate_m),
+                "lead: min_range_m < max_range_m, lateral_gate_m > 0",
+            ),
+            (pos(self.gap.time_gap_s), "gap.time_gap_s > 0"),
+            (pos(self.update_interval_s), "update_interval_s > 0"),
+            (pos(self.sigma_h_m), "sigma_h_m > 0"),
+            (
+                self.lever_arm_m.iter().all(|x| x.is_finite()),
+                "lever_arm_m finite",
+            ),
+        ];
+        match checks.iter().find(|c| !c.0) {
+            Some((_, what)) => Err(format!("thesis: {what}")),
+            None => Ok(()),
         }
     }
 }
@@ -139,6 +187,7 @@ pub struct ThesisStats {
 
 #[derive(Debug, Clone, Default)]
 struct TrackState {
+    last_seen: f64,
     clutter: ClutterHistory,
     gate: JumpGate,
     series: RangeSeries,
@@ -146,7 +195,7 @@ struct TrackState {
 }
 
 /// The thesis's radar positioning, one instance per radar.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct ThesisRadar {
     cfg: ThesisConfig,
     tracks: BTreeMap<u16, TrackState>,
@@ -228,9 +277,12 @@ impl ThesisRadar {
         } else {
             0.0
         };
-        // Tracks that left the list lose their history (a slot is re-used for a new object).
-        self.tracks
-            .retain(|id, _| targets.iter().any(|x| x.valid && x.id == *id));
+        // Tracks missing for longer than `track_timeout_s` lose their history (the slot is
+        // re-used for a new object); a single missed cycle does not.
+        let timeout = self.cfg.track_timeout_s;
+        self.tracks.retain(|id, st| {
+            targets.iter().any(|x| x.valid && x.id == *id) || t - st.last_seen <= timeout
+        });
         let mut cands = Vec::new();
         for x in targets.iter().filter(|x| x.valid) {
             if !(x.range_m.is_finite() && x.lateral_m.is_finite()) {
@@ -238,6 +290,11 @@ impl ThesisRadar {
             }
             self.stats.targets += 1;
             let st = self.tracks.entry(x.id).or_default();
+            // Back after a missed cycle: the radar may have given the slot to another object.
+            if dt > 0.0 && t - st.last_seen > 1.5 * dt {
+                *st = TrackState::default();
+            }
+            st.last_seen = t;
             let level = x.score.filter(|s| s.is_finite()).unwrap_or(0.0);
             if st
                 .clutter
@@ -246,7 +303,13 @@ impl ThesisRadar {
                 self.stats.clutter_removed += 1;
                 continue;
             }
-            match st.gate.check(&self.cfg.jump, t, x.range_m, st.rate_mps) {
+            // Until the series gives a rate, the radar's own relative speed predicts the range.
+            let gate_rate = if st.series.len() >= self.cfg.denoise.min_cycles {
+                st.rate_mps
+            } else {
+                x.rel_speed_mps.filter(|v| v.is_finite()).unwrap_or(0.0)
+            };
+            match st.gate.check(&self.cfg.jump, t, x.range_m, gate_rate) {
                 Jump::Rejected => {
                     self.stats.jumps_removed += 1;
                     continue;

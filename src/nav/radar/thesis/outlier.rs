@@ -9,7 +9,8 @@
 //! object and the gate restarts from the new range.
 
 /// Gate parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct JumpConfig {
     /// Allowed jump in range resolutions δR.
     pub k: f64,

@@ -14,7 +14,8 @@
 //! pipeline turns into the position update's uncertainty.
 
 /// Which reading of Eqs. 4.17-4.18 turns the range into travelled distance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SeparationModel {
     /// `v_host = (R − d0)/T_gap − ½ v_rel`, `Δd = v_host·Δt`.
     #[default]
@@ -24,7 +25,8 @@ pub enum SeparationModel {
 }
 
 /// The ACC spacing policy `R = d0 + T_gap · v`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct GapModel {
     pub time_gap_s: f64,
     pub standstill_gap_m: f64,
