@@ -48,6 +48,11 @@ pub enum RelSpeedKind {
 pub struct DopplerConfig {
     /// Fewest stationary tracks for a fit.
     pub min_inliers: usize,
+    /// A fit on a single object is used once it has been stationary this many cycles.
+    pub single_target_cycles: u32,
+    /// Speed hypotheses must lie within frac × |v_filter| + mps of the filter's speed.
+    pub prior_gate_frac: f64,
+    pub prior_gate_mps: f64,
     /// Inlier threshold on the relative-speed residual, m/s.
     pub inlier_mps: f64,
     /// Relative-speed noise of one track, 1σ, m/s (REL_SPEED resolution and tracker noise).
@@ -69,7 +74,10 @@ pub struct DopplerConfig {
 impl Default for DopplerConfig {
     fn default() -> Self {
         DopplerConfig {
-            min_inliers: 3,
+            min_inliers: 1,
+            single_target_cycles: 3,
+            prior_gate_frac: 0.03,
+            prior_gate_mps: 0.3,
             inlier_mps: 0.35,
             rel_speed_sigma_mps: 0.12,
             ransac_iterations: 40,
@@ -88,10 +96,10 @@ impl Default for DopplerConfig {
 pub struct LandmarkConfig {
     /// A track must be labelled stationary in this many consecutive cycles to be a landmark.
     pub min_stationary_cycles: u32,
-    /// Length of one heading-change window, s.
-    pub window_s: f64,
-    /// Fewest landmarks common to both ends of a window.
-    pub min_landmarks: usize,
+    /// Shortest and longest span of one landmark's heading change, s (the longest must stay
+    /// inside the navigator's state history, `history_s`).
+    pub min_window_s: f64,
+    pub max_window_s: f64,
     /// Landmarks nearer / farther than this are not used, m.
     pub min_range_m: f64,
     pub max_range_m: f64,
@@ -100,25 +108,34 @@ pub struct LandmarkConfig {
     pub bearing_sigma_rad: f64,
     /// Longitudinal noise of one landmark position, 1σ, m.
     pub range_sigma_m: f64,
-    /// Residual gate of one landmark in the fit, σ.
+    /// 1σ of the odometer distance over a window as a fraction (prior on the chord).
+    pub odo_sigma_frac: f64,
+    /// Residual gate of the fit, σ (an object that moved is not a landmark).
     pub residual_gate: f64,
     /// Use heading changes only when GNSS is not valid (outages).
     pub outages_only: bool,
+    /// 1σ of the GNSS-held filter's heading change over a span (misalignment calibration), rad.
+    pub filter_heading_sigma_rad: f64,
+    /// Forgetting time of the misalignment estimate, s.
+    pub misalignment_tau_s: f64,
 }
 
 impl Default for LandmarkConfig {
     fn default() -> Self {
         LandmarkConfig {
             min_stationary_cycles: 5,
-            window_s: 1.0,
-            min_landmarks: 2,
+            min_window_s: 0.5,
+            max_window_s: 2.5,
             min_range_m: 5.0,
             max_range_m: 120.0,
-            lateral_sigma_m: 0.1,
-            bearing_sigma_rad: 0.002,
+            lateral_sigma_m: 0.05,
+            bearing_sigma_rad: 0.001,
             range_sigma_m: 0.2,
+            odo_sigma_frac: 0.01,
             residual_gate: 4.0,
             outages_only: false,
+            filter_heading_sigma_rad: 0.05f64.to_radians(),
+            misalignment_tau_s: 600.0,
         }
     }
 }
@@ -131,6 +148,10 @@ pub struct RadarConfig {
     /// Radar position relative to the navigation reference point (rear-axle centre), m.
     pub mount_forward_m: f64,
     pub mount_right_m: f64,
+    /// Boresight yaw misalignment, degrees, positive looking left of the car's axis (start of
+    /// the online calibration), and its prior 1σ.
+    pub mount_yaw_left_deg: f64,
+    pub mount_yaw_sigma_deg: f64,
     pub rel_speed_kind: RelSpeedKind,
     /// True relative speed = scale × reported (the profile's value; the start of the online
     /// calibration).
@@ -140,6 +161,9 @@ pub struct RadarConfig {
     /// Prior 1σ of the scale and the forgetting time of its estimate, s.
     pub scale_sigma: f64,
     pub scale_tau_s: f64,
+    /// Floor of the scale's 1σ in the speed variance: on the real RAV4 drive the radar/GNSS
+    /// speed ratio varies by about ±0.5 % between 10 s segments.
+    pub scale_sigma_floor: f64,
     pub use_speed: bool,
     pub use_yaw_rate: bool,
     pub use_heading_change: bool,
@@ -155,11 +179,14 @@ impl Default for RadarConfig {
             method: RadarMethod::Doppler,
             mount_forward_m: 0.0,
             mount_right_m: 0.0,
+            mount_yaw_left_deg: 0.0,
+            mount_yaw_sigma_deg: 1.0,
             rel_speed_kind: RelSpeedKind::RangeRate,
             rel_speed_scale: 1.0,
             calibrate_scale: true,
             scale_sigma: 0.02,
             scale_tau_s: 600.0,
+            scale_sigma_floor: 0.005,
             use_speed: true,
             use_yaw_rate: true,
             use_heading_change: true,
@@ -176,12 +203,17 @@ impl RadarConfig {
         let finite = [
             self.mount_forward_m,
             self.mount_right_m,
+            self.mount_yaw_left_deg,
+            self.mount_yaw_sigma_deg,
             self.rel_speed_scale,
             self.scale_sigma,
             self.scale_tau_s,
         ];
         if finite.iter().any(|x| !x.is_finite()) {
             return bad("mounting, scale and its sigma/tau must be finite");
+        }
+        if self.mount_yaw_left_deg.abs() > 10.0 || self.mount_yaw_sigma_deg <= 0.0 {
+            return bad("mount_yaw_left_deg must be within ±10° and mount_yaw_sigma_deg > 0");
         }
         if !(0.5..2.0).contains(&self.rel_speed_scale) {
             return bad("rel_speed_scale must be in 0.5..2");
@@ -190,18 +222,23 @@ impl RadarConfig {
             return bad("radar mount must be within the car (|forward| <= 20 m, |right| <= 5 m)");
         }
         let d = &self.doppler;
-        if d.min_inliers < 2 || d.ransac_iterations == 0 {
-            return bad("doppler: min_inliers >= 2 and ransac_iterations >= 1");
+        if d.min_inliers < 1 || d.ransac_iterations == 0 {
+            return bad("doppler: min_inliers >= 1 and ransac_iterations >= 1");
+        }
+        if !(d.prior_gate_frac >= 0.0 && d.prior_gate_mps > 0.0) {
+            return bad("doppler: prior_gate_frac >= 0 and prior_gate_mps > 0");
         }
         if !(d.inlier_mps > 0.0 && d.rel_speed_sigma_mps > 0.0 && d.min_speed_sigma_mps >= 0.0) {
             return bad("doppler: inlier_mps and rel_speed_sigma_mps must be > 0");
         }
         let l = &self.landmark;
-        if !(l.window_s > 0.0 && l.lateral_sigma_m > 0.0 && l.range_sigma_m > 0.0)
-            || l.min_landmarks == 0
+        if !(l.min_window_s > 0.0
+            && l.max_window_s >= l.min_window_s
+            && l.lateral_sigma_m > 0.0
+            && l.range_sigma_m > 0.0)
         {
             return bad(
-                "landmark: window_s, lateral_sigma_m, range_sigma_m > 0, min_landmarks >= 1",
+                "landmark: 0 < min_window_s <= max_window_s, lateral_sigma_m, range_sigma_m > 0",
             );
         }
         if !(self.gate_prob >= 0.0 && self.gate_prob < 1.0) {

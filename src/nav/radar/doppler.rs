@@ -19,11 +19,13 @@
 //! **Fit (per cycle).** Deterministic RANSAC with a one-target minimal set: with ω from the
 //! corrected gyro, each target proposes v = (m_i − b_i ω)/a_i; the hypothesis with the most
 //! targets within `inlier_mps` wins (ties: smallest squared residual), is refined by least
-//! squares on its inliers and re-labelled (three rounds). Hypotheses farther than 15 % + 1 m/s
-//! from the filter's speed are not considered: a platoon moving with the host would otherwise
+//! squares on its inliers and re-labelled (three rounds). Hypotheses farther than 3 % + 0.3 m/s
+//! (`prior_gate_*`) from the filter's speed are not considered: a platoon moving with the host would otherwise
 //! propose v ≈ 0 and outvote the roadside. Moving objects and ghosts are the outliers; every
 //! track is labelled stationary or moving. The speed variance is the residual variance (never
-//! below the configured track noise) over Σa². The yaw rate comes from a separate two-parameter
+//! below the configured track noise) over Σa². A fit resting on one object (the RAV4 sees one or
+//! two stationary objects in most cycles) is used once that object has been labelled stationary
+//! in `single_target_cycles` consecutive cycles. The yaw rate comes from a separate two-parameter
 //! least-squares fit of (v, ω) on the inliers, used only where the geometry makes it observable
 //! (σ_ω below `max_yaw_sigma_rps`): with a forward-looking radar's ±20° field of view b_i is at
 //! most x_s sin 20° ≈ 1.2 m, so that is rare.
@@ -46,6 +48,8 @@ pub struct Geometry {
     pub x_fwd_m: f64,
     /// Radar position left of the reference point, m.
     pub y_left_m: f64,
+    /// Boresight yaw misalignment, rad, positive when the radar looks left of the car's axis.
+    pub yaw_left_rad: f64,
     pub kind: RelSpeedKind,
 }
 
@@ -54,6 +58,7 @@ impl Geometry {
         Geometry {
             x_fwd_m: cfg.mount_forward_m,
             y_left_m: -cfg.mount_right_m,
+            yaw_left_rad: cfg.mount_yaw_left_deg.to_radians(),
             kind: cfg.rel_speed_kind,
         }
     }
@@ -64,7 +69,7 @@ impl Geometry {
         let y = -right_m;
         match self.kind {
             RelSpeedKind::RangeRate => {
-                let th = y.atan2(range_m);
+                let th = y.atan2(range_m) + self.yaw_left_rad;
                 let (s, c) = th.sin_cos();
                 (-c, self.y_left_m * c - self.x_fwd_m * s)
             }
@@ -74,7 +79,16 @@ impl Geometry {
 
     /// Position of a track relative to the reference point, (forward, left), m.
     pub fn position(&self, t: &RadarTarget) -> [f64; 2] {
-        [self.x_fwd_m + t.range_m, self.y_left_m - t.lateral_m]
+        self.body_position([t.range_m, -t.lateral_m], self.yaw_left_rad)
+    }
+
+    /// A radar-frame position (forward, left) in the body frame for misalignment `yaw`.
+    pub fn body_position(&self, m: [f64; 2], yaw: f64) -> [f64; 2] {
+        let (s, c) = yaw.sin_cos();
+        [
+            self.x_fwd_m + c * m[0] - s * m[1],
+            self.y_left_m + s * m[0] + c * m[1],
+        ]
     }
 }
 
@@ -125,7 +139,7 @@ pub fn fit_cycle(
     if n_cand < cfg.min_inliers || !w_rps.is_finite() || !v_prior_mps.is_finite() {
         return None;
     }
-    let gate = 0.15 * v_prior_mps.abs() + 1.0;
+    let gate = cfg.prior_gate_frac * v_prior_mps.abs() + cfg.prior_gate_mps;
     let resid = |v: f64, o: &(usize, f64, f64, f64)| o.3 - o.1 * v - o.2 * w_rps;
     let score = |v: f64| {
         let mut n = 0usize;
@@ -299,6 +313,10 @@ pub struct DopplerAiding {
     yaw_observable: u64,
     /// Whether the last cycle's fit labelled each of its targets stationary.
     last_labels: Vec<(u16, bool)>,
+    /// Consecutive stationary labels per track id.
+    streaks: std::collections::HashMap<u16, u32>,
+    /// Fits resting on one object not yet seen stationary long enough.
+    unsupported: u64,
 }
 
 impl DopplerAiding {
@@ -308,7 +326,11 @@ impl DopplerAiding {
             geo: Geometry::from_config(cfg),
             scale: ScaleCal::new(cfg),
             acc: SpeedAcc::default(),
-            landmarks: LandmarkTracker::new(cfg.landmark, Geometry::from_config(cfg)),
+            landmarks: LandmarkTracker::new(
+                cfg.landmark,
+                Geometry::from_config(cfg),
+                cfg.mount_yaw_sigma_deg.to_radians(),
+            ),
             cycles: 0,
             fits: 0,
             no_fit: 0,
@@ -317,6 +339,8 @@ impl DopplerAiding {
             moving: 0,
             yaw_observable: 0,
             last_labels: Vec::new(),
+            streaks: std::collections::HashMap::new(),
+            unsupported: 0,
         }
     }
 
@@ -337,7 +361,7 @@ impl DopplerAiding {
         }
         let v = a.swv / a.sw;
         let t = a.swt / a.sw;
-        let (k, sk) = (self.scale.value(), self.scale.sigma());
+        let (k, sk) = (self.scale.value(), self.scale.sigma().max(self.cfg.scale_sigma_floor));
         // The cycles were fitted with scale 1: v is linear in the scale.
         let v_true = v * k;
         let var =
@@ -355,18 +379,19 @@ impl DopplerAiding {
             });
         }
     }
-}
 
-impl RadarAiding for DopplerAiding {
-    fn method(&self) -> RadarMethod {
-        RadarMethod::Doppler
-    }
-
-    fn cycle(&mut self, targets: &[RadarTarget], ctx: &RadarContext, out: &mut Vec<RadarAid>) {
+    fn cycle_inner(&mut self, targets: &[RadarTarget], ctx: &RadarContext, out: &mut Vec<RadarAid>) {
         self.cycles += 1;
         self.targets += targets.len() as u64;
         self.last_labels.clear();
         let d = self.cfg.doppler;
+        if self
+            .acc
+            .t0
+            .is_some_and(|t0| ctx.t - t0 >= d.update_interval_s || ctx.t < t0)
+        {
+            self.flush_speed(out);
+        }
         let moving_host = ctx.speed_mps.abs() >= d.min_speed_mps;
         let k = self.scale.value();
         let fit = if moving_host && ctx.t.is_finite() {
@@ -384,6 +409,7 @@ impl RadarAiding for DopplerAiding {
         };
         let Some(fit) = fit else {
             self.no_fit += 1;
+            self.streaks.clear();
             self.landmarks.cycle(targets, &[], ctx, out);
             return;
         };
@@ -406,12 +432,24 @@ impl RadarAiding for DopplerAiding {
                 });
             }
         }
-        if self
-            .acc
-            .t0
-            .is_some_and(|t0| ctx.t - t0 >= d.update_interval_s || ctx.t < t0)
-        {
-            self.flush_speed(out);
+        // Labels persist per track: a fit resting on a single object counts once that object
+        // has looked stationary for a few cycles (a lone moving object is rarely that steady).
+        let mut streaks = std::collections::HashMap::with_capacity(targets.len());
+        for (t, st) in targets.iter().zip(&fit.stationary) {
+            let prev = self.streaks.get(&t.id).copied().unwrap_or(0);
+            streaks.insert(t.id, if *st { prev + 1 } else { 0 });
+        }
+        self.streaks = streaks;
+        let supported = fit.n_inliers >= 2
+            || targets
+                .iter()
+                .zip(&fit.stationary)
+                .any(|(t, st)| *st && self.streaks.get(&t.id).is_some_and(|n| *n >= d.single_target_cycles));
+        self.landmarks.cycle(targets, &fit.stationary, ctx, out);
+        self.geo.yaw_left_rad = self.landmarks.misalignment().0;
+        if !supported {
+            self.unsupported += 1;
+            return;
         }
         let w = 1.0 / fit.v_var.max(1e-12);
         let a = &mut self.acc;
@@ -424,7 +462,27 @@ impl RadarAiding for DopplerAiding {
         a.swt += w * ctx.t;
         a.swf += w * ctx.speed_mps;
         a.gnss_all &= ctx.gnss_valid;
-        self.landmarks.cycle(targets, &fit.stationary, ctx, out);
+    }
+}
+
+impl RadarAiding for DopplerAiding {
+    fn method(&self) -> RadarMethod {
+        RadarMethod::Doppler
+    }
+
+    fn cycle(&mut self, targets: &[RadarTarget], ctx: &RadarContext, out: &mut Vec<RadarAid>) {
+        let n0 = out.len();
+        self.cycle_inner(targets, ctx, out);
+        if !self.cfg.use_heading_change {
+            let mut i = n0;
+            while i < out.len() {
+                if matches!(out[i], RadarAid::HeadingChange { .. }) {
+                    out.remove(i);
+                } else {
+                    i += 1;
+                }
+            }
+        }
     }
 
     fn report(&self) -> RadarMethodReport {
@@ -437,6 +495,7 @@ impl RadarAiding for DopplerAiding {
             ("stationary_labels", self.stationary),
             ("moving_labels", self.moving),
             ("yaw_observable", self.yaw_observable),
+            ("single_object_unsupported", self.unsupported),
             ("scale_samples", self.scale.samples),
         ]
         .into_iter()
@@ -445,7 +504,15 @@ impl RadarAiding for DopplerAiding {
         RadarMethodReport {
             method: RadarMethod::Doppler.as_str(),
             counters,
-            estimates: [("rel_speed_scale", k), ("rel_speed_scale_sigma", sk)]
+            estimates: [
+                ("rel_speed_scale", k),
+                ("rel_speed_scale_sigma", sk),
+                ("mount_yaw_left_deg", self.landmarks.misalignment().0.to_degrees()),
+                (
+                    "mount_yaw_left_sigma_deg",
+                    self.landmarks.misalignment().1.to_degrees(),
+                ),
+            ]
                 .into_iter()
                 .collect(),
         }

@@ -1,21 +1,24 @@
 //! Stationary-object landmarks: radar odometry of the heading.
 //!
 //! A track the Doppler fit labels stationary in `min_stationary_cycles` consecutive cycles is a
-//! landmark. Between a key cycle at t0 and a cycle at t1 ≥ t0 + `window_s`, the landmarks seen
-//! at both ends (same slot, continuously tracked and stationary) fix the host's planar motion:
-//! with positions p relative to the reference point (forward, left) and a host that turns by
-//! Δψ (positive left) while its reference point moves along a circular arc of chord s (a car's
-//! reference point has no sideways velocity, so the chord points at Δψ/2),
+//! landmark; its position then is its anchor. While the object stays stationary and tracked,
+//! its position relative to the anchor fixes the host's planar motion since: with positions p
+//! relative to the reference point (forward, left) and a host that turns by Δψ (positive left)
+//! while its reference point moves along a circular arc of chord s (a car's reference point has
+//! no sideways velocity, so the chord points at Δψ/2),
 //!
 //! ```text
 //! p1 = R(−Δψ) (p0 − s (cos Δψ/2, sin Δψ/2))
 //! ```
 //!
-//! solved for (s, Δψ) by weighted Gauss–Newton over all common landmarks, the worst landmark
-//! dropped while its normalized residual exceeds `residual_gate`. The lateral offsets carry the
-//! heading: a landmark x ahead drifts sideways by ≈ x·Δψ. The heading change goes to the filter
-//! as [`RadarAid::HeadingChange`] (azimuth change = −Δψ), independent of the gyro. Windows do
-//! not overlap (the end cycle becomes the next key), so no radar sample is used twice.
+//! solved for (s, Δψ) by weighted Gauss–Newton with the odometer distance as a prior on s. The
+//! lateral drift carries the heading: a landmark x ahead moves sideways by ≈ x·Δψ. The heading
+//! change goes to the filter as [`RadarAid::HeadingChange`] (azimuth change = −Δψ),
+//! independent of the gyro. A landmark's span closes when it reaches `max_window_s` (the end
+//! becomes the next anchor, so no sample is used twice), or when the object is lost, stops
+//! looking stationary or its slot is reused (then the span up to its last stationary sample is
+//! used if it lasted `min_window_s`). Measured on the real RAV4 drive (`tests/it/real_radar.rs`)
+//! the lateral offset of a stationary object scatters by 2–3 cm over a second at 20–80 m.
 //!
 //! A slot whose position jumps by more than the host motion explains (the radar reassigned it
 //! to another object) starts a new track.
@@ -29,18 +32,50 @@ use crate::nav::RadarTarget;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Track {
+    /// Latest sample (any label).
     t: f64,
     p: [f64; 2],
     /// Consecutive stationary labels.
     streak: u32,
-    /// Time the current stationary streak began.
-    since: f64,
+    /// Odometer distance integrated since the anchor, m.
+    dist_m: f64,
+    /// Landmark anchor and the latest stationary sample.
+    anchor: Option<Mark>,
+    last_st: Option<Mark>,
 }
 
-#[derive(Debug, Clone, PartialEq)]
-struct Key {
+/// One landmark sample: time, radar-frame position (forward, left), odometer distance since
+/// the anchor, filter azimuth and whether GNSS held the filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Mark {
     t: f64,
-    points: Vec<(u16, [f64; 2], f64)>,
+    m: [f64; 2],
+    dist_m: f64,
+    azimuth_rad: f64,
+    gnss: bool,
+}
+
+/// Online boresight misalignment: Δψ_radar(α) ≈ Δψ_radar(0) + g α is fitted to the filter's
+/// heading change while GNSS holds it (weighted, exponentially forgotten, prior from the
+/// profile).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Misalignment {
+    prior: f64,
+    prior_w: f64,
+    sgg: f64,
+    sge: f64,
+    last_t: Option<f64>,
+    samples: u64,
+}
+
+impl Misalignment {
+    fn value(&self) -> f64 {
+        (self.prior_w * self.prior + self.sge) / (self.prior_w + self.sgg)
+    }
+
+    fn sigma(&self) -> f64 {
+        (1.0 / (self.prior_w + self.sgg)).sqrt()
+    }
 }
 
 /// Heading change of one window.
@@ -53,6 +88,8 @@ pub struct HeadingFit {
     pub chord_m: f64,
     pub used: usize,
     pub dropped: usize,
+    /// Largest normalized residual of the landmarks kept (odometer prior included).
+    pub max_z: f64,
 }
 
 /// Follows landmarks and emits heading changes.
@@ -61,37 +98,110 @@ pub struct LandmarkTracker {
     cfg: LandmarkConfig,
     geo: Geometry,
     tracks: HashMap<u16, Track>,
-    key: Option<Key>,
-    windows: u64,
+    align: Misalignment,
+    spans: u64,
     fits: u64,
-    too_few: u64,
+    short: u64,
     slot_reuse: u64,
-    dropped: u64,
+    rejected: u64,
 }
 
 impl LandmarkTracker {
-    pub fn new(cfg: LandmarkConfig, geo: Geometry) -> Self {
+    /// `yaw_sigma_rad`: prior 1σ of the boresight misalignment (its prior value is the
+    /// geometry's).
+    pub fn new(cfg: LandmarkConfig, geo: Geometry, yaw_sigma_rad: f64) -> Self {
         LandmarkTracker {
             cfg,
             geo,
             tracks: HashMap::new(),
-            key: None,
-            windows: 0,
+            align: Misalignment {
+                prior: geo.yaw_left_rad,
+                prior_w: 1.0 / yaw_sigma_rad.max(1e-5).powi(2),
+                sgg: 0.0,
+                sge: 0.0,
+                last_t: None,
+                samples: 0,
+            },
+            spans: 0,
             fits: 0,
-            too_few: 0,
+            short: 0,
             slot_reuse: 0,
-            dropped: 0,
+            rejected: 0,
         }
     }
 
     pub fn counters(&self) -> Vec<(&'static str, u64)> {
         vec![
-            ("landmark_windows", self.windows),
+            ("landmark_spans", self.spans),
             ("landmark_fits", self.fits),
-            ("landmark_too_few", self.too_few),
+            ("landmark_short", self.short),
             ("landmark_slot_reuse", self.slot_reuse),
-            ("landmark_dropped", self.dropped),
+            ("landmark_rejected", self.rejected),
+            ("misalignment_samples", self.align.samples),
         ]
+    }
+
+    /// Boresight misalignment estimate and its 1σ, rad (positive: looking left).
+    pub fn misalignment(&self) -> (f64, f64) {
+        (self.align.value(), self.align.sigma())
+    }
+
+    /// Closes a landmark's span at its last stationary sample.
+    fn close(&mut self, tr: &Track, out: &mut Vec<RadarAid>) {
+        let (Some(a), Some(b)) = (tr.anchor, tr.last_st) else {
+            return;
+        };
+        if b.t - a.t < self.cfg.min_window_s {
+            self.short += 1;
+            return;
+        }
+        self.spans += 1;
+        let solve = |yaw: f64| {
+            let pair = (
+                self.geo.body_position(a.m, yaw),
+                self.geo.body_position(b.m, yaw),
+            );
+            solve_heading(&[pair], &self.cfg, b.dist_m)
+        };
+        let (yaw, yaw_sigma) = self.misalignment();
+        let eps = 1e-3;
+        let (Some(f), Some(f_eps)) = (solve(yaw), solve(yaw + eps)) else {
+            self.rejected += 1;
+            return;
+        };
+        if !(f.dropped == 0 && f.max_z <= self.cfg.residual_gate) {
+            self.rejected += 1;
+            return;
+        }
+        let g = (f_eps.d_psi_rad - f.d_psi_rad) / eps;
+        if a.gnss && b.gnss {
+            // Calibrate α against the GNSS-held filter: ψ(α) = ψ(yaw) + g (α − yaw).
+            let psi_filter = -crate::nav::earth::wrap_pi(b.azimuth_rad - a.azimuth_rad);
+            let e = psi_filter - f.d_psi_rad + g * yaw;
+            let var = f.var + (self.cfg.filter_heading_sigma_rad).powi(2);
+            let al = &mut self.align;
+            if let Some(t0) = al.last_t {
+                let k = (-(b.t - t0).max(0.0) / self.cfg.misalignment_tau_s).exp();
+                al.sgg *= k;
+                al.sge *= k;
+            }
+            al.last_t = Some(b.t);
+            if e.is_finite() && g.is_finite() {
+                al.sgg += g * g / var;
+                al.sge += g * e / var;
+                al.samples += 1;
+            }
+        }
+        if self.cfg.outages_only && b.gnss {
+            return;
+        }
+        self.fits += 1;
+        out.push(RadarAid::HeadingChange {
+            t0: a.t,
+            t1: b.t,
+            d_azimuth_rad: -f.d_psi_rad,
+            var: f.var + (g * yaw_sigma).powi(2),
+        });
     }
 
     /// One cycle; `stationary` are the Doppler labels (empty: no fit this cycle).
@@ -103,119 +213,107 @@ impl LandmarkTracker {
         out: &mut Vec<RadarAid>,
     ) {
         let t = ctx.t;
-        if !t.is_finite() {
+        if !(t.is_finite() && ctx.speed_mps.is_finite() && ctx.yaw_rate_rps.is_finite()) {
             return;
         }
+        let c = self.cfg;
         let mut seen: Vec<u16> = Vec::with_capacity(targets.len());
+        let (az, gnss) = (ctx.azimuth_rad, ctx.gnss_valid);
         for (i, tg) in targets.iter().enumerate() {
             if !(tg.valid && tg.range_m.is_finite() && tg.lateral_m.is_finite()) {
                 continue;
             }
+            let m = [tg.range_m, -tg.lateral_m];
             let p = self.geo.position(tg);
-            let st = stationary.get(i).copied().unwrap_or(false);
+            let st = stationary.get(i).copied().unwrap_or(false)
+                && (c.min_range_m..=c.max_range_m).contains(&p[0]);
             seen.push(tg.id);
-            let entry = self.tracks.get(&tg.id).copied();
-            let mut streak = if st { 1 } else { 0 };
-            let mut since = t;
-            if let Some(old) = entry {
-                let dt = t - old.t;
-                // Where a stationary object would be now, from the host's motion.
-                let dpsi = ctx.yaw_rate_rps * dt;
-                let dx = ctx.speed_mps * dt;
-                let q = [
-                    old.p[0] - dx + dpsi * old.p[1],
-                    old.p[1] - dpsi * (old.p[0] - dx),
-                ];
-                let jump = (p[0] - q[0]).hypot(p[1] - q[1]);
-                let tol = 1.5 + 0.03 * p[0].abs() + 2.0 * dt.max(0.0);
-                if dt > 0.0 && dt < 0.5 && jump < tol {
-                    if st {
-                        streak = old.streak + 1;
-                        since = if old.streak > 0 { old.since } else { t };
+            let mark = |dist_m: f64| Mark {
+                t,
+                m,
+                dist_m,
+                azimuth_rad: az,
+                gnss,
+            };
+            let mut tr = match self.tracks.get(&tg.id).copied() {
+                Some(old) => {
+                    let dt = t - old.t;
+                    // Where a stationary object would be now, from the host's motion.
+                    let dpsi = ctx.yaw_rate_rps * dt;
+                    let dx = ctx.speed_mps * dt;
+                    let q = [
+                        old.p[0] - dx + dpsi * old.p[1],
+                        old.p[1] - dpsi * (old.p[0] - dx),
+                    ];
+                    let jump = (p[0] - q[0]).hypot(p[1] - q[1]);
+                    let tol = 1.5 + 0.03 * p[0].abs();
+                    if dt > 0.0 && dt < 0.5 && jump < tol {
+                        Track {
+                            t,
+                            p,
+                            dist_m: old.dist_m + dx,
+                            ..old
+                        }
+                    } else {
+                        if old.anchor.is_some() && jump >= tol {
+                            self.slot_reuse += 1;
+                        }
+                        self.close(&old, out);
+                        Track {
+                            t,
+                            p,
+                            streak: 0,
+                            dist_m: 0.0,
+                            anchor: None,
+                            last_st: None,
+                        }
                     }
-                } else if dt > 0.0 && old.streak > 0 && jump >= tol {
-                    self.slot_reuse += 1;
                 }
-            }
-            self.tracks.insert(
-                tg.id,
-                Track {
+                None => Track {
                     t,
                     p,
-                    streak,
-                    since,
+                    streak: 0,
+                    dist_m: 0.0,
+                    anchor: None,
+                    last_st: None,
                 },
-            );
+            };
+            if st {
+                tr.streak += 1;
+                if tr.anchor.is_none() && tr.streak >= c.min_stationary_cycles {
+                    tr.dist_m = 0.0;
+                    tr.anchor = Some(mark(tr.dist_m));
+                }
+                if tr.anchor.is_some() {
+                    tr.last_st = Some(mark(tr.dist_m));
+                }
+                if tr.anchor.is_some_and(|a| t - a.t >= c.max_window_s) {
+                    self.close(&tr, out);
+                    tr.dist_m = 0.0;
+                    tr.anchor = Some(mark(0.0));
+                    tr.last_st = tr.anchor;
+                }
+            } else if stationary.is_empty() {
+                // No fit this cycle: nothing is known about the label; the span goes on.
+            } else {
+                self.close(&tr, out);
+                tr.streak = 0;
+                tr.anchor = None;
+                tr.last_st = None;
+            }
+            self.tracks.insert(tg.id, tr);
         }
-        self.tracks
-            .retain(|id, tr| seen.contains(id) || t - tr.t < 0.5);
-        let c = self.cfg;
-        let landmarks: Vec<(u16, [f64; 2], f64)> = self
+        // Objects no longer reported close their span.
+        let lost: Vec<u16> = self
             .tracks
             .iter()
-            .filter(|(id, tr)| {
-                seen.contains(id)
-                    && tr.streak >= c.min_stationary_cycles
-                    && tr.p[0] >= c.min_range_m
-                    && tr.p[0] <= c.max_range_m
-            })
-            .map(|(id, tr)| (*id, tr.p, tr.since))
+            .filter(|(id, tr)| !seen.contains(id) && t - tr.t >= 0.5)
+            .map(|(id, _)| *id)
             .collect();
-        let moving = ctx.speed_mps.abs() >= 1.0;
-        let Some(key) = self.key.as_ref() else {
-            if moving {
-                self.key = Some(Key {
-                    t,
-                    points: landmarks,
-                });
+        for id in lost {
+            if let Some(tr) = self.tracks.remove(&id) {
+                self.close(&tr, out);
             }
-            return;
-        };
-        let age = t - key.t;
-        if !moving || !(0.0..=3.0 * c.window_s).contains(&age) {
-            self.key = moving.then_some(Key {
-                t,
-                points: landmarks,
-            });
-            return;
-        }
-        if age < c.window_s {
-            return;
-        }
-        self.windows += 1;
-        let mut pairs: Vec<([f64; 2], [f64; 2])> = Vec::new();
-        for (id, p1, since) in &landmarks {
-            // Continuously stationary since before the key: the same object at both ends.
-            if *since > key.t {
-                continue;
-            }
-            if let Some((_, p0, _)) = key.points.iter().find(|(k, _, _)| k == id) {
-                pairs.push((*p0, *p1));
-            }
-        }
-        let t0 = key.t;
-        self.key = Some(Key {
-            t,
-            points: landmarks,
-        });
-        if pairs.len() < c.min_landmarks {
-            self.too_few += 1;
-            return;
-        }
-        let s0 = ctx.speed_mps * age;
-        if let Some(f) = solve_heading(&pairs, &c, s0) {
-            self.dropped += f.dropped as u64;
-            if f.used >= c.min_landmarks && !(c.outages_only && ctx.gnss_valid) {
-                self.fits += 1;
-                out.push(RadarAid::HeadingChange {
-                    t0,
-                    t1: t,
-                    d_azimuth_rad: -f.d_psi_rad,
-                    var: f.var,
-                });
-            }
-        } else {
-            self.too_few += 1;
         }
     }
 }
@@ -230,11 +328,15 @@ fn predict(p0: [f64; 2], s: f64, psi: f64) -> [f64; 2] {
 
 /// Weighted Gauss–Newton for (s, Δψ) over landmark pairs (p0 at the key, p1 now), dropping
 /// the worst landmark while its normalized residual exceeds the gate.
+/// `s0` is the odometer's distance over the window, a prior on the chord with 1σ
+/// `odo_sigma_frac` × s0 + 0.05 m (it makes a single landmark usable; the heading rests on the
+/// landmarks' lateral drift either way).
 pub fn solve_heading(
     pairs: &[([f64; 2], [f64; 2])],
     cfg: &LandmarkConfig,
     s0: f64,
 ) -> Option<HeadingFit> {
+    let s_var = (cfg.odo_sigma_frac * s0.abs() + 0.05).powi(2);
     let mut active: Vec<bool> = vec![true; pairs.len()];
     let sig = |p: &[f64; 2]| {
         let r = p[0].hypot(p[1]);
@@ -245,7 +347,7 @@ pub fn solve_heading(
     let mut dropped = 0;
     loop {
         let used: Vec<usize> = (0..pairs.len()).filter(|&i| active[i]).collect();
-        if used.len() < cfg.min_landmarks.max(1) {
+        if used.is_empty() {
             return None;
         }
         let (mut s, mut psi) = (if s0.is_finite() { s0 } else { 0.0 }, 0.0);
@@ -271,6 +373,10 @@ pub fn solve_heading(
                     }
                 }
             }
+            if s0.is_finite() {
+                jtj[0][0] += 1.0 / s_var;
+                jtr[0] += (s0 - s) / s_var;
+            }
             let det = jtj[0][0] * jtj[1][1] - jtj[0][1] * jtj[1][0];
             if !(det.is_finite() && det > 0.0) {
                 return None;
@@ -288,7 +394,11 @@ pub fn solve_heading(
             return None;
         }
         // Normalized residuals; chi² for the variance scale.
-        let mut chi2 = 0.0;
+        let mut chi2 = if s0.is_finite() {
+            (s - s0).powi(2) / s_var
+        } else {
+            0.0
+        };
         let mut worst: Option<(usize, f64)> = None;
         for &i in &used {
             let (p0, p1) = pairs[i];
@@ -302,14 +412,14 @@ pub fn solve_heading(
             }
         }
         if let Some((i, z)) = worst {
-            if z > cfg.residual_gate && used.len() > cfg.min_landmarks.max(2) {
+            if z > cfg.residual_gate && used.len() > 1 {
                 active[i] = false;
                 dropped += 1;
                 continue;
             }
         }
         let det = info[0][0] * info[1][1] - info[0][1] * info[1][0];
-        let dof = (2 * used.len()).saturating_sub(2);
+        let dof = (2 * used.len() + usize::from(s0.is_finite())).saturating_sub(2);
         let inflate = if dof > 0 {
             (chi2 / dof as f64).max(1.0)
         } else {
@@ -325,6 +435,11 @@ pub fn solve_heading(
             chord_m: s,
             used: used.len(),
             dropped,
+            max_z: worst.map_or(0.0, |w| w.1).max(if s0.is_finite() {
+                (s - s0).abs() / s_var.sqrt()
+            } else {
+                0.0
+            }),
         });
     }
 }

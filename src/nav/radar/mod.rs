@@ -126,6 +126,8 @@ pub struct RadarSummary {
 }
 
 /// Radar cycles and the accepted/rejected updates per aid kind (navigator counters).
+/// `rejected_invalid` of `speed` also counts speeds refused as not informative (the filter's
+/// own speed more precise, see [`update::speed`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub struct RadarStats {
     /// Cycles handed to the method.
