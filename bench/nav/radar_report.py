@@ -104,6 +104,7 @@ def section(out, scenarios, presets, seeds):
                 w(f"| {oi + 1} | {dur:.0f} s | " + " | ".join(cells) + " |")
             w("")
     w("### Next to the thesis (XBOW-class IMU; thesis T4 and T5.2)\n")
+    w("Cells pool every outage of that length over the seeds (mean ± sd over outages and seeds).\n")
     w("| Case | Preset | System | This work: 2D RMSE | This work: 2D max | vs RISS/GNSS (RMSE) | Thesis RMSE | Thesis max | Thesis source |")
     w("|---|---|---|---|---|---|---|---|---|")
     for (sc, preset, key, name), (rm, mx) in sorted(summary.items(), key=lambda kv: (kv[0][1], int(kv[0][2][:-1]), kv[0][0])):
@@ -120,6 +121,27 @@ def section(out, scenarios, presets, seeds):
     w("\"vs RISS/GNSS\" is the RMSE reduction relative to RISS/GNSS on the same drives (positive = better). "
       "The thesis's radar rows are its Rad/RISS/GNSS and Mag/Rad/RISS/GNSS; the Doppler method is beyond the "
       "thesis and has no thesis figure.")
+    w("")
+    verdict = []
+    for preset in presets:
+        for key, case in (("60s", "60 s"), ("120s", "2 min"), ("300s", "5 min"), ("600s", "10 min")):
+            base = [summary.get((sc, preset, key, "RISS/GNSS"), ([], []))[0] for sc in scenarios]
+            base = [x for b in base for x in b]
+            if not base:
+                continue
+            parts = []
+            for name in ("Rad/RISS/GNSS (thesis)", "Mag/Rad/RISS/GNSS (thesis)", "Rad/RISS/GNSS (Doppler)", "Mag/Rad/RISS/GNSS (Doppler)"):
+                v = [x for sc in scenarios for x in summary.get((sc, preset, key, name), ([], []))[0]]
+                if v:
+                    parts.append(f"{name} {statistics.fmean(v):.1f} m")
+            verdict.append(f"{preset}, {case}: RISS/GNSS {statistics.fmean(base):.1f} m; " + ", ".join(parts))
+    w("**Closing note (radar).** Mean 2D RMSE per outage length: " + "; ".join(verdict) + ". "
+      "The thesis's radar positioning does not beat RISS/GNSS on these drives: its distance comes from the "
+      "ACC gap, whose natural variation (the simulated time gap wanders ±0.3 s around 1 s) is a ~30 % speed "
+      "error, far worse than the calibrated odometer the RISS already integrates, and its azimuth is the "
+      "filter's own, so it cannot remove cross-track drift. Its updates therefore carry a σ that grows with "
+      "the speed noise measured against GNSS, and their effect stays within the seed spread. The "
+      "magnetometer is what bounds the long outages (Mag/Rad ≈ Mag/RISS).")
     w("<!-- radar:end -->")
     return "\n".join(L) + "\n"
 

@@ -144,6 +144,7 @@ struct Object {
 }
 
 /// A stationary object beside the road.
+#[derive(Clone, Copy)]
 struct Fixed {
     p: [f64; 3],
     /// Detected up to this range (its radar cross-section), m.
@@ -172,16 +173,30 @@ fn side(rng: &mut ChaCha20Rng) -> f64 {
     }
 }
 
+/// Where and how visible a class of stationary objects is.
+struct Placement {
+    n: usize,
+    /// Lateral distance from the path (either side) and its spread, m.
+    offset_m: f64,
+    sigma_m: f64,
+    /// Detection range and score, uniform in these intervals.
+    det: (f64, f64),
+    score: (f64, f64),
+}
+
 fn place_fixed(
     truth: &[TruthSample],
     enu: &[[f64; 3]],
     rng: &mut ChaCha20Rng,
-    n: usize,
-    offset_m: f64,
-    sigma_m: f64,
-    det: (f64, f64),
-    score: (f64, f64),
+    pl: &Placement,
 ) -> Vec<Fixed> {
+    let Placement {
+        n,
+        offset_m,
+        sigma_m,
+        det,
+        score,
+    } = *pl;
     let route_len = truth.last().map(|s| s.dist_m).unwrap_or(0.0).max(1.0);
     (0..n)
         .filter_map(|_| {
@@ -249,21 +264,25 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
         truth,
         &enu,
         &mut rng,
-        per_km(r.roadside_per_km),
-        r.roadside_offset_m,
-        r.roadside_offset_sigma_m,
-        (30.0, r.max_range_m.max(31.0)),
-        (40.0, 80.0),
+        &Placement {
+            n: per_km(r.roadside_per_km),
+            offset_m: r.roadside_offset_m,
+            sigma_m: r.roadside_offset_sigma_m,
+            det: (30.0, r.max_range_m.max(31.0)),
+            score: (40.0, 80.0),
+        },
     );
     fixed.extend(place_fixed(
         truth,
         &enu,
         &mut rng,
-        per_km(r.parked_per_km),
-        r.parked_offset_m,
-        0.3,
-        (60.0, r.max_range_m.max(61.0)),
-        (50.0, 95.0),
+        &Placement {
+            n: per_km(r.parked_per_km),
+            offset_m: r.parked_offset_m,
+            sigma_m: 0.3,
+            det: (60.0, r.max_range_m.max(61.0)),
+            score: (50.0, 95.0),
+        },
     ));
     let mut traffic: Vec<Vehicle> = (0..r.traffic_vehicles.min(32))
         .map(|i| new_traffic(r, &mut rng, TRAFFIC_BASE + i as u32, true))

@@ -361,7 +361,10 @@ impl DopplerAiding {
         }
         let v = a.swv / a.sw;
         let t = a.swt / a.sw;
-        let (k, sk) = (self.scale.value(), self.scale.sigma().max(self.cfg.scale_sigma_floor));
+        let (k, sk) = (
+            self.scale.value(),
+            self.scale.sigma().max(self.cfg.scale_sigma_floor),
+        );
         // The cycles were fitted with scale 1: v is linear in the scale.
         let v_true = v * k;
         let var =
@@ -380,7 +383,12 @@ impl DopplerAiding {
         }
     }
 
-    fn cycle_inner(&mut self, targets: &[RadarTarget], ctx: &RadarContext, out: &mut Vec<RadarAid>) {
+    fn cycle_inner(
+        &mut self,
+        targets: &[RadarTarget],
+        ctx: &RadarContext,
+        out: &mut Vec<RadarAid>,
+    ) {
         self.cycles += 1;
         self.targets += targets.len() as u64;
         self.last_labels.clear();
@@ -441,10 +449,12 @@ impl DopplerAiding {
         }
         self.streaks = streaks;
         let supported = fit.n_inliers >= 2
-            || targets
-                .iter()
-                .zip(&fit.stationary)
-                .any(|(t, st)| *st && self.streaks.get(&t.id).is_some_and(|n| *n >= d.single_target_cycles));
+            || targets.iter().zip(&fit.stationary).any(|(t, st)| {
+                *st && self
+                    .streaks
+                    .get(&t.id)
+                    .is_some_and(|n| *n >= d.single_target_cycles)
+            });
         self.landmarks.cycle(targets, &fit.stationary, ctx, out);
         self.geo.yaw_left_rad = self.landmarks.misalignment().0;
         if !supported {
@@ -507,14 +517,17 @@ impl RadarAiding for DopplerAiding {
             estimates: [
                 ("rel_speed_scale", k),
                 ("rel_speed_scale_sigma", sk),
-                ("mount_yaw_left_deg", self.landmarks.misalignment().0.to_degrees()),
+                (
+                    "mount_yaw_left_deg",
+                    self.landmarks.misalignment().0.to_degrees(),
+                ),
                 (
                     "mount_yaw_left_sigma_deg",
                     self.landmarks.misalignment().1.to_degrees(),
                 ),
             ]
-                .into_iter()
-                .collect(),
+            .into_iter()
+            .collect(),
         }
     }
 

@@ -91,7 +91,8 @@ impl LeadConfig {
             return Err(NotLead::Score);
         }
         let path = path_lateral_m(c.range_m, speed_mps, yaw_rate_rps);
-        if !((c.lateral_m - path).abs() <= self.lateral_gate_m) {
+        let off = (c.lateral_m - path).abs();
+        if off.is_nan() || off > self.lateral_gate_m {
             return Err(NotLead::Lane);
         }
         let ground = speed_mps + c.rel_speed_mps;
