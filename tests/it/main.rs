@@ -30,6 +30,7 @@ mod nmea_epoch;
 mod nmea_fuzz;
 mod nmea_gpsd;
 mod readme_help;
+mod real_radar;
 mod real_rav4;
 mod replay_cli;
 mod replay_rav4;

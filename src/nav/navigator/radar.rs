@@ -15,10 +15,10 @@ const GYRO_SAMPLE_S: f64 = 0.05;
 /// Which radar counter an outcome goes to.
 #[derive(Debug, Clone, Copy)]
 enum SourceCount {
-    RadarSpeed,
-    RadarYawRate,
-    RadarHeading,
-    RadarPosition,
+    Speed,
+    YawRate,
+    Heading,
+    Position,
 }
 
 impl Navigator {
@@ -71,7 +71,7 @@ impl Navigator {
                     Some(s) => radar::update::speed(&mut self.ekf, &s, v_mps, var, gate),
                     None => UpdateOutcome::Invalid,
                 };
-                (o, SourceCount::RadarSpeed)
+                (o, SourceCount::Speed)
             }
             RadarAid::YawRate { t, w_rps, var } => {
                 let o = match self.state_at(t.min(t_now)) {
@@ -85,7 +85,7 @@ impl Navigator {
                     ),
                     None => UpdateOutcome::Invalid,
                 };
-                (o, SourceCount::RadarYawRate)
+                (o, SourceCount::YawRate)
             }
             RadarAid::HeadingChange {
                 t0,
@@ -108,7 +108,7 @@ impl Navigator {
                     ),
                     _ => UpdateOutcome::Invalid,
                 };
-                (o, SourceCount::RadarHeading)
+                (o, SourceCount::Heading)
             }
             RadarAid::Position {
                 t,
@@ -127,7 +127,7 @@ impl Navigator {
                     UpdateOutcome::Invalid
                 };
                 // push_position already fed the correction back.
-                self.count_radar(SourceCount::RadarPosition, o, false);
+                self.count_radar(SourceCount::Position, o, false);
                 return;
             }
         };
@@ -137,10 +137,10 @@ impl Navigator {
     fn count_radar(&mut self, which: SourceCount, o: UpdateOutcome, feedback: bool) {
         let st = &mut self.stats.radar;
         let c = match which {
-            SourceCount::RadarSpeed => &mut st.speed,
-            SourceCount::RadarYawRate => &mut st.yaw_rate,
-            SourceCount::RadarHeading => &mut st.heading_change,
-            SourceCount::RadarPosition => &mut st.position,
+            SourceCount::Speed => &mut st.speed,
+            SourceCount::YawRate => &mut st.yaw_rate,
+            SourceCount::Heading => &mut st.heading_change,
+            SourceCount::Position => &mut st.position,
         };
         match o {
             UpdateOutcome::Accepted { .. } => {

@@ -195,24 +195,36 @@ pub fn fit_cycle(
     let saa: f64 = inl.iter().map(|o| o.1 * o.1).sum();
     let v_var = sigma2 / saa;
 
-    // Two-parameter fit for ω where the bearing spread makes it observable.
+    // Two-parameter fit for ω where the bearing spread makes it observable, re-labelled twice
+    // with the fitted (v, ω) at 3σ of the residual noise (the one-parameter inlier band is
+    // wide enough to let a slow object in, which would tilt ω).
     let yaw = if n >= 3 {
-        let (mut n00, mut n01, mut n11, mut y0, mut y1) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for o in &inl {
-            n00 += o.1 * o.1;
-            n01 += o.1 * o.2;
-            n11 += o.2 * o.2;
-            y0 += o.1 * o.3;
-            y1 += o.2 * o.3;
+        let mut set: Vec<&(usize, f64, f64, f64)> = inl.clone();
+        let mut result = None;
+        for _ in 0..3 {
+            let (mut n00, mut n01, mut n11, mut y0, mut y1) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for o in &set {
+                n00 += o.1 * o.1;
+                n01 += o.1 * o.2;
+                n11 += o.2 * o.2;
+                y0 += o.1 * o.3;
+                y1 += o.2 * o.3;
+            }
+            let det = n00 * n11 - n01 * n01;
+            if !(det > 1e-9 * n00 * n11.max(1e-12) && det > 0.0) || set.len() < 3 {
+                result = None;
+                break;
+            }
+            let v2 = (n11 * y0 - n01 * y1) / det;
+            let w2 = (n00 * y1 - n01 * y0) / det;
+            let r2 = |o: &(usize, f64, f64, f64)| o.3 - o.1 * v2 - o.2 * w2;
+            let ss2: f64 = set.iter().map(|o| r2(o).powi(2)).sum();
+            let s2 = (ss2 / (set.len() as f64 - 2.0).max(1.0)).max(cfg.rel_speed_sigma_mps.powi(2));
+            result = Some((w2, s2 * n00 / det));
+            let band = (3.0 * s2.sqrt()).min(cfg.inlier_mps);
+            set = inl.iter().copied().filter(|o| r2(o).abs() < band).collect();
         }
-        let det = n00 * n11 - n01 * n01;
-        if det > 1e-9 * n00 * n11.max(1e-12) && det > 0.0 {
-            let w = (n00 * y1 - n01 * y0) / det;
-            let var_w = sigma2 * n00 / det;
-            (var_w.sqrt() < cfg.max_yaw_sigma_rps && w.is_finite()).then_some((w, var_w))
-        } else {
-            None
-        }
+        result.filter(|(w, var)| w.is_finite() && var.sqrt() < cfg.max_yaw_sigma_rps)
     } else {
         None
     };
@@ -361,7 +373,10 @@ impl DopplerAiding {
         }
         let v = a.swv / a.sw;
         let t = a.swt / a.sw;
-        let (k, sk) = (self.scale.value(), self.scale.sigma().max(self.cfg.scale_sigma_floor));
+        let (k, sk) = (
+            self.scale.value(),
+            self.scale.sigma().max(self.cfg.scale_sigma_floor),
+        );
         // The cycles were fitted with scale 1: v is linear in the scale.
         let v_true = v * k;
         let var =
@@ -380,7 +395,12 @@ impl DopplerAiding {
         }
     }
 
-    fn cycle_inner(&mut self, targets: &[RadarTarget], ctx: &RadarContext, out: &mut Vec<RadarAid>) {
+    fn cycle_inner(
+        &mut self,
+        targets: &[RadarTarget],
+        ctx: &RadarContext,
+        out: &mut Vec<RadarAid>,
+    ) {
         self.cycles += 1;
         self.targets += targets.len() as u64;
         self.last_labels.clear();
@@ -441,10 +461,12 @@ impl DopplerAiding {
         }
         self.streaks = streaks;
         let supported = fit.n_inliers >= 2
-            || targets
-                .iter()
-                .zip(&fit.stationary)
-                .any(|(t, st)| *st && self.streaks.get(&t.id).is_some_and(|n| *n >= d.single_target_cycles));
+            || targets.iter().zip(&fit.stationary).any(|(t, st)| {
+                *st && self
+                    .streaks
+                    .get(&t.id)
+                    .is_some_and(|n| *n >= d.single_target_cycles)
+            });
         self.landmarks.cycle(targets, &fit.stationary, ctx, out);
         self.geo.yaw_left_rad = self.landmarks.misalignment().0;
         if !supported {
@@ -507,14 +529,17 @@ impl RadarAiding for DopplerAiding {
             estimates: [
                 ("rel_speed_scale", k),
                 ("rel_speed_scale_sigma", sk),
-                ("mount_yaw_left_deg", self.landmarks.misalignment().0.to_degrees()),
+                (
+                    "mount_yaw_left_deg",
+                    self.landmarks.misalignment().0.to_degrees(),
+                ),
                 (
                     "mount_yaw_left_sigma_deg",
                     self.landmarks.misalignment().1.to_degrees(),
                 ),
             ]
-                .into_iter()
-                .collect(),
+            .into_iter()
+            .collect(),
         }
     }
 

@@ -455,13 +455,13 @@ mod tests {
         let s = 20.0;
         let lm = [[40.0, 6.0], [60.0, -6.0], [90.0, 7.0], [35.0, -5.5]];
         let pairs: Vec<_> = lm.iter().map(|p| (*p, predict(*p, s, psi))).collect();
-        let f = solve_heading(&pairs, &LandmarkConfig::default(), 19.0).expect("fit");
+        let f = solve_heading(&pairs, &LandmarkConfig::default(), 20.0).expect("fit");
         assert!((f.d_psi_rad - psi).abs() < 1e-6, "{}", f.d_psi_rad);
         assert!((f.chord_m - s).abs() < 1e-4);
         // An object that moved 3 m sideways between the ends is dropped.
         let mut bad = pairs.clone();
         bad.push(([50.0, 3.0], [30.0, 0.0]));
-        let f = solve_heading(&bad, &LandmarkConfig::default(), 19.0).expect("fit");
+        let f = solve_heading(&bad, &LandmarkConfig::default(), 20.0).expect("fit");
         assert_eq!(f.dropped, 1);
         assert!((f.d_psi_rad - psi).abs() < 1e-6);
     }

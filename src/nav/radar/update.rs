@@ -42,7 +42,7 @@ pub fn speed(ekf: &mut Ekf, s: &RissState, v_mps: f64, var: f64, gate: f64) -> U
         }
     }
     let hph = (h * ekf.p * h.transpose())[(0, 0)];
-    if !(hph > var) {
+    if hph.is_nan() || hph <= var {
         return UpdateOutcome::Invalid;
     }
     let dz = SVector::<f64, 1>::new(s.v_od - v_mps);

@@ -1,0 +1,255 @@
+//! Radar aiding on the real RAV4 drive (comma2k19, `../shared/fixtures/real/rav4_comma2k19`,
+//! ACC radar on can1). The references are recorded data that share no code with the radar
+//! method: the u-blox's own speed (RMC), comma's reference trajectory (`truth.csv`), and
+//! `canav eval`-style 2D errors of whole replays against it.
+//!
+//! Figures measured when these tests were written (t0 = first truth row):
+//! - Radar speed (Doppler fit, 0.5 s aids) against the u-blox speed: raw (scale 1) median
+//!   −0.62 %; scale calibrated against GNSS over the first 15 s, then held: median +0.32 %,
+//!   median |deviation| 0.40 % over the remaining 45 s (44 aids).
+//! - 30 s outages from t0+15/20/25, 2D RMSE / max in m: riss-gnss 1.57/3.63, 0.50/0.89,
+//!   1.47/3.62; rad-riss-gnss (Doppler + landmark heading changes) 0.97/1.46, 0.65/0.94,
+//!   0.91/1.97. The radar halves the max error of the t0+15 and t0+25 outages; over t0+20
+//!   (0.89 m max without it) it is 0.05 m worse, and t0+25 stays above 1.5 m: the landmark
+//!   heading changes scatter by about 0.2° per 1–2 s span against the reference course.
+
+use std::path::{Path, PathBuf};
+
+use canav::nav::radar::{self, RadarAid, RadarConfig, RadarContext};
+use canav::nav::{Event, Measurement, NavConfig, SystemKind};
+use canav::replay::{run_replay, Outage, ReplayInput, ReplayOutput};
+use canav::sim::eval;
+use canav::sim::truth::NavRow;
+use canav::vehicle::{VehicleDecoder, VehicleProfile};
+
+use crate::common::{root, shared_or_skip};
+
+const T0: f64 = 1533226488.193115;
+const DIR: &str = "fixtures/real/rav4_comma2k19";
+/// Logger clock minus GNSS time (the fixture README; bench/real/measure.py: −85 ms).
+const GNSS_CLOCK_S: f64 = -0.085;
+
+fn fixture() -> Option<PathBuf> {
+    shared_or_skip(&format!("{DIR}/truth.csv")).and_then(|p| p.parent().map(Path::to_path_buf))
+}
+
+fn profile() -> VehicleProfile {
+    VehicleProfile::from_file(&root().join("config/vehicles/toyota_rav4_2017.toml"))
+        .expect("RAV4 profile")
+}
+
+/// Every decoded event of the drive, in time order.
+fn events(dir: &Path) -> Vec<Event> {
+    let (frames, _) =
+        canav::bus::candump::read_candump_file(&dir.join("rav4.candump.log")).expect("candump log");
+    let mut dec = VehicleDecoder::new(&profile()).expect("decoder");
+    let mut out = Vec::new();
+    for f in &frames {
+        dec.decode(f, &mut out);
+    }
+    dec.finish(&mut out);
+    out.sort_by(|a, b| a.t.total_cmp(&b.t));
+    out
+}
+
+/// (t on the bus clock, speed m/s) of the u-blox fixes.
+fn gnss_speeds(dir: &Path) -> Vec<(f64, f64)> {
+    let (fixes, _) =
+        canav::gnss::log::read_nmea_file(&dir.join("rav4.nmea"), None).expect("NMEA log");
+    fixes
+        .iter()
+        .filter_map(|f| f.speed_mps.map(|v| (f.t_unix + GNSS_CLOCK_S, v)))
+        .collect()
+}
+
+fn interp(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let i = series.partition_point(|(ts, _)| *ts <= t);
+    let (a, b) = (series.get(i.checked_sub(1)?)?, series.get(i)?);
+    (b.0 - a.0 < 0.5).then(|| a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+}
+
+/// Runs the Doppler method alone over the drive with a dead-reckoning context from the raw
+/// wheel speeds and yaw rate (the hypothesis gate's prior, the track-continuity prediction).
+/// `calibrate_until`: the scale is calibrated against GNSS speed before this time, then held.
+fn doppler_over_drive(dir: &Path, cfg: RadarConfig, calibrate_until: f64) -> Vec<RadarAid> {
+    let mut a = radar::new_aiding(&cfg).expect("doppler");
+    let gnss = gnss_speeds(dir);
+    let (mut v, mut w) = (0.0, 0.0);
+    let mut aids = Vec::new();
+    for ev in events(dir) {
+        match &ev.m {
+            Measurement::WheelSpeeds(ws) => {
+                let s: Vec<f64> = ws.iter().flatten().copied().collect();
+                if !s.is_empty() {
+                    v = s.iter().sum::<f64>() / s.len() as f64;
+                }
+            }
+            // The car's zero-rate offset, bench/real/measured.json.
+            Measurement::YawRate(y) => w = y + 0.403f64.to_radians(),
+            Measurement::Radar(targets) => {
+                let cal = ev.t < calibrate_until;
+                let ctx = RadarContext {
+                    t: ev.t,
+                    speed_mps: if cal {
+                        interp(&gnss, ev.t).unwrap_or(v)
+                    } else {
+                        v
+                    },
+                    yaw_rate_rps: w,
+                    gnss_valid: cal && interp(&gnss, ev.t).is_some(),
+                    ..RadarContext::default()
+                };
+                a.cycle(targets.as_slice(), &ctx, &mut aids);
+            }
+            _ => {}
+        }
+    }
+    aids
+}
+
+fn median(mut x: Vec<f64>) -> f64 {
+    x.sort_by(f64::total_cmp);
+    x[x.len() / 2]
+}
+
+fn rav4_radar_config() -> RadarConfig {
+    let mut c = NavConfig::default().radar;
+    profile().apply_radar_geometry(&mut c);
+    c
+}
+
+#[test]
+fn real_drive_radar_speed_matches_gnss_requires_shared() {
+    let Some(dir) = fixture() else { return };
+    let gnss = gnss_speeds(&dir);
+    let ratios = |aids: &[RadarAid], from: f64| -> Vec<f64> {
+        aids.iter()
+            .filter_map(|a| match *a {
+                RadarAid::Speed { t, v_mps, .. } if t >= from => interp(&gnss, t)
+                    .filter(|g| *g > 5.0)
+                    .map(|g| v_mps / g - 1.0),
+                _ => None,
+            })
+            .collect()
+    };
+    // The profile's scale (1), no calibration: the raw radar.
+    let raw_cfg = RadarConfig {
+        calibrate_scale: false,
+        ..rav4_radar_config()
+    };
+    let raw = ratios(&doppler_over_drive(&dir, raw_cfg, 0.0), 0.0);
+    // Calibrated against GNSS over the first 15 s, judged on the remaining 45 s.
+    let cal = ratios(
+        &doppler_over_drive(&dir, rav4_radar_config(), T0 + 15.0),
+        T0 + 15.0,
+    );
+    let (m_raw, m_cal) = (median(raw.clone()), median(cal.clone()));
+    let abs_cal = median(cal.iter().map(|r| r.abs()).collect());
+    eprintln!(
+        "radar speed vs GNSS: raw n={} median {:+.4}; calibrated n={} median {:+.4}, median |dev| {:.4}",
+        raw.len(),
+        m_raw,
+        cal.len(),
+        m_cal,
+        abs_cal
+    );
+    assert!(
+        raw.len() >= 60 && cal.len() >= 40,
+        "{} {}",
+        raw.len(),
+        cal.len()
+    );
+    // The raw radar reads low (also against comma's reference speed: scale 0.994).
+    assert!((-0.009..-0.004).contains(&m_raw), "raw median {m_raw}");
+    assert!(m_cal.abs() < 0.0045, "calibrated median {m_cal}");
+    assert!(abs_cal < 0.0055, "calibrated median |deviation| {abs_cal}");
+}
+
+fn replay(dir: &Path, system: SystemKind, outage_from_t0: f64) -> ReplayOutput {
+    let nav = NavConfig {
+        system,
+        ..NavConfig::default()
+    };
+    let input = ReplayInput {
+        profile: profile(),
+        can_logs: vec![dir.join("rav4.candump.log")],
+        nmea: Some(dir.join("rav4.nmea")),
+        nmea_date: None,
+        outages: vec![Outage {
+            start_unix: T0 + outage_from_t0,
+            duration_s: 30.0,
+        }],
+        nav,
+        initial_state: None,
+    };
+    run_replay(&input, &mut (), |_, _| {}).expect("replay")
+}
+
+/// (2D RMSE, max) over the outage, as `canav eval` scores it.
+fn outage_errors(out: &ReplayOutput, truth: &[NavRow], from: f64) -> (f64, f64) {
+    let o = eval::Outage {
+        start_unix: T0 + from,
+        duration_s: 30.0,
+    };
+    let errs = eval::errors(&eval::solution_rows(&out.solutions), truth);
+    let m = eval::metrics(
+        errs.iter()
+            .filter(|e| e.initialized && o.contains(e.t_unix)),
+    )
+    .expect("epochs in the outage");
+    (m.rmse_2d_m, m.max_2d_m)
+}
+
+#[test]
+fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
+    let Some(dir) = fixture() else { return };
+    let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
+    // Measured (module doc): rad-riss-gnss max 1.46 / 0.94 / 1.97 m, RMSE 0.97 / 0.65 / 0.91 m.
+    let limits = [(15.0, 1.05, 1.6), (20.0, 0.72, 1.05), (25.0, 1.0, 2.15)];
+    for (from, rmse_max, max_max) in limits {
+        let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);
+        let out = replay(&dir, SystemKind::RadRissGnss, from);
+        let rad = outage_errors(&out, &truth, from);
+        eprintln!(
+            "outage t0+{from}: riss-gnss {:.2}/{:.2} m, rad-riss-gnss {:.2}/{:.2} m",
+            base.0, base.1, rad.0, rad.1
+        );
+        assert!(rad.0 <= rmse_max && rad.1 <= max_max, "t0+{from}: {rad:?}");
+        // Not worse than riss-gnss by more than 0.1 m anywhere; clearly better where the gyro
+        // bias drifts (t0+15, t0+25: 3.6 m max without radar).
+        assert!(rad.1 <= base.1 + 0.1, "t0+{from}: {rad:?} vs {base:?}");
+        if from != 20.0 {
+            assert!(rad.1 < 0.6 * base.1, "t0+{from}: {rad:?} vs {base:?}");
+        }
+        let r = out.summary.radar.as_ref().expect("radar summary");
+        assert_eq!(r.method.method, "doppler");
+        assert!(r.updates.heading_change.accepted >= 20, "{:?}", r.updates);
+        assert!(r.updates.cycles > 1500, "{:?}", r.updates);
+        // The wheel scale learned from GNSS is better than the radar's: no speed update.
+        assert_eq!(r.updates.speed.accepted, 0, "{:?}", r.updates);
+    }
+}
+
+#[test]
+fn radar_method_thesis_is_refused_until_merged() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_canav"))
+        .args([
+            "replay",
+            "--vehicle",
+            "no-such-profile.toml",
+            "--can",
+            "no-such.log",
+            "--system",
+            "rad-riss-gnss",
+            "--radar-method",
+            "thesis",
+        ])
+        .output()
+        .expect("canav runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--radar-method thesis") && err.contains("not merged"),
+        "{err}"
+    );
+}
