@@ -56,6 +56,7 @@ pub mod integrity;
 pub mod mag;
 pub mod navigator;
 pub mod odometer;
+pub mod radar;
 pub mod riss;
 pub mod selfcal;
 mod solution;
