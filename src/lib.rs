@@ -17,6 +17,7 @@
 //! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
 //! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, log inputs, metrics).
 //! - [`output`]: client outputs on the solution stream (gpsd protocol, NMEA, MQTT, CAN log).
+//! - [`text`]: allocation-free number and line formatting for the text outputs.
 
 pub mod bounded_line;
 pub mod bus;
@@ -29,4 +30,5 @@ pub mod output;
 pub mod replay;
 pub mod service;
 pub mod sim;
+pub mod text;
 pub mod vehicle;

@@ -139,6 +139,14 @@ pub struct BusNames {
 }
 
 impl BusNames {
+    /// [`Self::intern`] for a name given as bytes; `None` when they are not UTF-8.
+    pub fn intern_bytes(&mut self, name: &[u8]) -> Option<Arc<str>> {
+        match self.names.iter().find(|n| n.as_bytes() == name) {
+            Some(n) => Some(n.clone()),
+            None => Some(self.intern(std::str::from_utf8(name).ok()?)),
+        }
+    }
+
     pub fn intern(&mut self, name: &str) -> Arc<str> {
         if let Some(n) = self.names.iter().find(|n| &***n == name) {
             return n.clone();
@@ -182,6 +190,10 @@ impl<R: BufRead> CandumpReader<R> {
                 }
                 Ok(LineRead::Line) => {
                     self.stats.lines += 1;
+                    if let Some(f) = parse_plain_frame(&self.buf, &mut self.names) {
+                        self.stats.frames += 1;
+                        return Some(f);
+                    }
                     let parsed = match std::str::from_utf8(&self.buf) {
                         Ok(text) => parse_line_with(text, &mut self.names),
                         Err(_) => Err(LineError::NotUtf8),
@@ -360,13 +372,99 @@ pub fn parse_line_with(line: &str, names: &mut BusNames) -> Result<Line, LineErr
 
 /// `seconds.fraction`, digits only (no sign, exponent, inf or nan).
 fn parse_timestamp(ts: &str) -> Option<f64> {
-    let (secs, frac) = ts.split_once('.').unwrap_or((ts, ""));
-    let digits = |s: &str| s.bytes().all(|b| b.is_ascii_digit());
+    parse_timestamp_bytes(ts.as_bytes())
+}
+
+/// [`parse_timestamp`] on bytes. The digits are read once, as integers: `N = seconds·10^f +
+/// fraction` is exact below 2^53 (any microsecond timestamp before the year 2255), and then
+/// `N / 10^f` is one correctly rounded IEEE division of two exact numbers, which is the very
+/// double a decimal parser returns. Longer fields go through the decimal parser.
+fn parse_timestamp_bytes(ts: &[u8]) -> Option<f64> {
+    let mut n: u64 = 0;
+    let mut n_digits = 0usize;
+    let mut dot = None;
+    for (i, &b) in ts.iter().enumerate() {
+        match b {
+            b'0'..=b'9' => {
+                // At most 19 digits fit a u64; longer fields take the decimal parser below.
+                if n_digits < 19 {
+                    n = n * 10 + u64::from(b - b'0');
+                }
+                n_digits += 1;
+            }
+            b'.' if dot.is_none() => dot = Some(i),
+            _ => return None,
+        }
+    }
+    let secs_len = dot.unwrap_or(ts.len());
+    let frac_len = ts.len() - secs_len - usize::from(dot.is_some());
     // 12 digits of seconds reach the year 33,658; a 400-digit field would parse as `inf`.
-    if secs.is_empty() || secs.len() > 12 || !digits(secs) || !digits(frac) {
+    if secs_len == 0 || secs_len > 12 {
         return None;
     }
-    ts.parse::<f64>().ok().filter(|t| t.is_finite())
+    const EXACT: u64 = 1 << 53;
+    if n_digits <= 19 && frac_len < POW10.len() && n < EXACT {
+        return Some(n as f64 / POW10[frac_len]);
+    }
+    std::str::from_utf8(ts)
+        .ok()?
+        .parse::<f64>()
+        .ok()
+        .filter(|t| t.is_finite())
+}
+
+const POW10: [f64; 10] = [1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9];
+
+/// The common line, parsed straight from bytes: `(<secs>.<frac>) <iface> <id>#<hex pairs>`
+/// with single spaces, a 3- or 8-digit id and a classic payload (optionally `\r`/space at the
+/// end). Anything else (CAN FD, remote and error frames, dotted payloads, a direction column,
+/// comments, malformed lines) returns `None` and goes to [`parse_line_with`], which accepts
+/// every line this accepts with the same result (`tests::plain_fast_path_agrees` checks it).
+fn parse_plain_frame(line: &[u8], names: &mut BusNames) -> Option<CanFrame> {
+    // Lines are short: a plain scan beats memchr's set-up here.
+    let find = |s: &[u8], c: u8| s.iter().position(|&b| b == c);
+    let line = line.trim_ascii_end();
+    let rest = line.strip_prefix(b"(")?;
+    let close = find(rest, b')')?;
+    let t = parse_timestamp_bytes(&rest[..close])?;
+    let rest = rest[close + 1..].strip_prefix(b" ")?;
+    let sp = find(rest, b' ')?;
+    let (iface, frame) = (&rest[..sp], &rest[sp + 1..]);
+    let hash = find(frame, b'#')?;
+    let (id_text, hex) = (&frame[..hash], &frame[hash + 1..]);
+    if iface.is_empty() || iface.iter().any(u8::is_ascii_whitespace) {
+        return None;
+    }
+    let extended = match id_text.len() {
+        3 => false,
+        8 => true,
+        _ => return None,
+    };
+    let mut id = 0u32;
+    for &c in id_text {
+        id = (id << 4) | u32::from(hex_val(c)?);
+    }
+    let id_ok = if extended {
+        id <= CAN_EFF_MASK
+    } else {
+        id <= 0x7FF
+    };
+    if !id_ok || hex.len() % 2 != 0 || hex.len() > 16 {
+        return None;
+    }
+    let mut data = [0u8; 8];
+    for (d, pair) in data.iter_mut().zip(hex.chunks_exact(2)) {
+        *d = (hex_val(pair[0])? << 4) | hex_val(pair[1])?;
+    }
+    let bus = names.intern_bytes(iface)?;
+    CanFrame::new(
+        t,
+        bus,
+        id,
+        extended,
+        FrameKind::Classic,
+        &data[..hex.len() / 2],
+    )
 }
 
 fn is_fd_length(n: usize) -> bool {
@@ -555,6 +653,101 @@ mod tests {
             parse_line("(1.0) can0 123#00 junk"),
             Err(LineError::Trailing(_))
         ));
+    }
+
+    /// Lines built from fragments of valid and invalid candump syntax.
+    fn arb_line() -> impl proptest::strategy::Strategy<Value = String> {
+        use proptest::prelude::*;
+        let ts = prop_oneof![
+            (0u64..10_000_000_000_000, 0u32..7).prop_map(|(s, d)| {
+                let s = s.to_string();
+                let (a, b) = s.split_at(s.len().saturating_sub(d as usize));
+                if d == 0 {
+                    a.to_string()
+                } else {
+                    format!("{a}.{b}")
+                }
+            }),
+            "[0-9]{0,14}\\.?[0-9]{0,12}",
+            Just("9999999999999.123456".to_string()),
+            Just("12.".to_string()),
+            Just("-1.0".to_string()),
+        ];
+        let iface = prop_oneof![
+            Just("can0".to_string()),
+            Just("vcan1".to_string()),
+            "[a-z0-9\\t\u{a0}]{0,6}",
+        ];
+        let id = prop_oneof!["[0-9A-F]{3}", "[0-9a-f]{8}", "[0-9A-Fa-fxX+ ]{0,9}"];
+        let data = prop_oneof!["([0-9A-Fa-f]{2}){0,9}", "[0-9A-Fa-f.#Rr_g ]{0,20}"];
+        let tail = prop_oneof![
+            Just(String::new()),
+            Just("\r".to_string()),
+            Just(" ".to_string()),
+            Just(" R".to_string()),
+            Just("\u{a0}".to_string()),
+        ];
+        (ts, iface, id, data, tail, 0u8..4).prop_map(|(ts, iface, id, data, tail, sep)| {
+            let sp = [" ", "  ", "\t", ""][sep as usize];
+            format!("({ts}){sp}{iface} {id}#{data}{tail}")
+        })
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(20_000))]
+
+        /// The byte fast path accepts only lines the reference parser accepts, with the
+        /// same frame (timestamps bit for bit).
+        #[test]
+        fn plain_fast_path_agrees(line in arb_line()) {
+            let mut names = BusNames::default();
+            if let Some(fast) = parse_plain_frame(line.as_bytes(), &mut names) {
+                match parse_line_with(&line, &mut names) {
+                    Ok(Line::Frame(slow)) => {
+                        proptest::prop_assert_eq!(fast.t.to_bits(), slow.t.to_bits());
+                        proptest::prop_assert_eq!(fast, slow);
+                    }
+                    other => proptest::prop_assert!(false, "{line:?}: fast path accepted, reference {other:?}"),
+                }
+            }
+        }
+
+        /// Integer timestamp reading gives the double the decimal parser gives.
+        #[test]
+        fn timestamp_digits_read_once_equal_decimal_parse(secs in 0u64..1_000_000_000_000, frac in "[0-9]{0,12}") {
+            let ts = if frac.is_empty() { secs.to_string() } else { format!("{secs}.{frac}") };
+            let want: f64 = ts.parse().unwrap();
+            proptest::prop_assert_eq!(parse_timestamp(&ts).map(f64::to_bits), Some(want.to_bits()));
+        }
+    }
+
+    #[test]
+    fn fast_path_takes_the_common_lines() {
+        let mut names = BusNames::default();
+        for line in [
+            "(1436509052.249713) can0 1D0#0102030405060708",
+            "(1436509052.249713) vcan1 12345678#\r",
+            "(1.5) can0 7FF#FF ",
+        ] {
+            assert!(
+                parse_plain_frame(line.as_bytes(), &mut names).is_some(),
+                "{line}"
+            );
+        }
+        for line in [
+            "(1.0) can0 123##1AA",
+            "(1.0) can0 123#R",
+            "(1.0) can0 123#01.02",
+            "(1.0) can0 123#01 R",
+            "(1.0) can0 20000080#0000000000000000",
+            "(1.0) can0 800#00",
+            "(1.0)  can0 123#00",
+        ] {
+            assert!(
+                parse_plain_frame(line.as_bytes(), &mut names).is_none(),
+                "{line}"
+            );
+        }
     }
 
     #[test]

@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use canav::bus::candump::CandumpReader;
-use canav::bus::CanFrame;
-use canav::dbc::{check, ByteOrder, Dbc, Message, MuxRole, ValueKind};
+use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
+use canav::text::decoded::{self, DecodedWriter};
 
 /// Arguments of `canav dbc`.
 #[derive(clap::Args)]
@@ -101,10 +101,14 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     };
     let mut reader = CandumpReader::new(input);
     let stdout = io::stdout();
-    let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
+    let format = match args.format {
+        Format::Jsonl => decoded::Format::Jsonl,
+        Format::Csv => decoded::Format::Csv,
+    };
+    let mut out = DecodedWriter::new(stdout.lock(), format, args.choices);
     let mut counts = Counts::default();
-    let result =
-        decode_stream(&dbc, &mut reader, &mut out, &args, &mut counts).and_then(|()| out.flush());
+    let result = decode_stream(&dbc, &mut reader, &mut out, &args, &mut counts)
+        .and_then(|()| out.finish().map(drop));
     match result {
         Ok(()) => {}
         // `| head` closed the pipe: stop quietly, the reader got what it wanted.
@@ -126,17 +130,14 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn decode_stream<R: BufRead>(
+fn decode_stream<R: BufRead, W: Write>(
     dbc: &Dbc,
     reader: &mut CandumpReader<R>,
-    out: &mut impl Write,
+    out: &mut DecodedWriter<W>,
     args: &DecodeArgs,
     counts: &mut Counts,
 ) -> io::Result<()> {
     let mut values = Vec::with_capacity(64);
-    if matches!(args.format, Format::Csv) {
-        out.write_all(b"t,bus,id,message,signals\n")?;
-    }
     while let Some(f) = reader.next_frame() {
         counts.frames += 1;
         if args.bus.as_deref().is_some_and(|b| b != &*f.bus) {
@@ -153,101 +154,9 @@ fn decode_stream<R: BufRead>(
             continue;
         }
         counts.decoded += 1;
-        match args.format {
-            Format::Jsonl => write_jsonl(out, &f, m, &values, args.choices)?,
-            Format::Csv => write_csv(out, &f, m, &values, args.choices)?,
-        }
+        out.frame(&f, m, &values)?;
     }
     Ok(())
-}
-
-/// The value-table name of a decoded signal, when asked for and defined.
-fn choice<'a>(m: &'a Message, f: &CanFrame, i: usize, enabled: bool) -> Option<&'a str> {
-    if !enabled {
-        return None;
-    }
-    let s = &m.signals()[i];
-    if s.value_names().is_empty() {
-        return None;
-    }
-    s.raw_bits(f.data())
-        .and_then(|b| s.value_name(s.raw_value(b)))
-}
-
-fn write_json_str(out: &mut impl Write, s: &str) -> io::Result<()> {
-    out.write_all(b"\"")?;
-    let mut start = 0;
-    for (i, c) in s.char_indices() {
-        let esc: Option<&[u8]> = match c {
-            '"' => Some(b"\\\""),
-            '\\' => Some(b"\\\\"),
-            '\n' => Some(b"\\n"),
-            '\r' => Some(b"\\r"),
-            '\t' => Some(b"\\t"),
-            c if (c as u32) < 0x20 => None,
-            _ => continue,
-        };
-        out.write_all(&s.as_bytes()[start..i])?;
-        match esc {
-            Some(e) => out.write_all(e)?,
-            None => write!(out, "\\u{:04x}", c as u32)?,
-        }
-        start = i + c.len_utf8();
-    }
-    out.write_all(&s.as_bytes()[start..])?;
-    out.write_all(b"\"")
-}
-
-fn write_jsonl(
-    out: &mut impl Write,
-    f: &CanFrame,
-    m: &Message,
-    values: &[(usize, f64)],
-    choices: bool,
-) -> io::Result<()> {
-    write!(out, "{{\"t\":{:.6},\"bus\":", f.t)?;
-    write_json_str(out, &f.bus)?;
-    write!(out, ",\"id\":{},\"message\":", f.id)?;
-    write_json_str(out, m.name())?;
-    out.write_all(b",\"signals\":{")?;
-    for (k, &(i, v)) in values.iter().enumerate() {
-        if k > 0 {
-            out.write_all(b",")?;
-        }
-        write_json_str(out, m.signals()[i].name())?;
-        out.write_all(b":")?;
-        match choice(m, f, i, choices) {
-            Some(name) => write_json_str(out, name)?,
-            // Rust's f64 Display is the shortest text that reads back to the same value.
-            None if v.is_finite() => write!(out, "{v}")?,
-            None => out.write_all(b"null")?,
-        }
-    }
-    out.write_all(b"}}\n")
-}
-
-fn write_csv(
-    out: &mut impl Write,
-    f: &CanFrame,
-    m: &Message,
-    values: &[(usize, f64)],
-    choices: bool,
-) -> io::Result<()> {
-    let width = if f.extended { 8 } else { 3 };
-    write!(out, "{:.6},{},{:0width$X},{}", f.t, f.bus, f.id, m.name())?;
-    for &(i, v) in values {
-        match choice(m, f, i, choices) {
-            // Quote value names: they may contain commas or spaces.
-            Some(name) => write!(
-                out,
-                ",\"{}={}\"",
-                m.signals()[i].name(),
-                name.replace('"', "\"\"")
-            )?,
-            None => write!(out, ",{}={v}", m.signals()[i].name())?,
-        }
-    }
-    out.write_all(b"\n")
 }
 
 fn check_file(args: CheckArgs) -> anyhow::Result<()> {

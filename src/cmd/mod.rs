@@ -5,5 +5,6 @@ pub mod eval;
 pub mod fos;
 pub mod nmea;
 pub mod replay;
+pub mod replay_batch;
 pub mod run;
 pub mod sim;

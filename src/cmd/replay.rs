@@ -9,7 +9,7 @@ use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use canav::nav::{NavConfig, SystemKind};
+use canav::nav::{FusionState, NavConfig, SystemKind};
 use canav::replay::{run_replay, write_solution_csv, Outage, ReplayInput, ReplayOutput};
 use canav::vehicle::VehicleProfile;
 
@@ -54,44 +54,40 @@ pub struct Args {
     /// earlier replay or of `canav run`.
     #[arg(long)]
     pub state_in: Option<PathBuf>,
+    /// Batch: replay many drives instead of --can/--nmea (repeatable). Each is a drive
+    /// directory (its `*.log` candump files and at most one `*.nmea`), a directory of drive
+    /// directories, or a text file listing drive directories. Outputs go to
+    /// `<out>/<drive>/`, a summary table across drives to stdout and `<out>/drives.csv`.
+    #[arg(long = "drives", conflicts_with_all = ["can", "nmea", "outages", "can_out"])]
+    pub drives: Vec<PathBuf>,
+    /// Batch: drives replayed at once, one per thread (default: the number of cores).
+    #[arg(long, requires = "drives")]
+    pub jobs: Option<usize>,
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if !args.drives.is_empty() {
+        return batch(args);
+    }
     if args.vehicle.is_none() && args.can.is_empty() && args.nmea.is_none() {
         return demo(args.out.as_deref());
     }
-    let Some(vehicle) = &args.vehicle else {
+    if args.vehicle.is_none() {
         bail!("--vehicle PROFILE.toml is required (or give no arguments for the demo)")
-    };
+    }
     if args.can.is_empty() {
         bail!("at least one --can CANDUMP log is required");
     }
+    let (profile, nav, initial_state) = shared_settings(&args)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/replay"));
-    let system = SystemKind::parse(&args.system)
-        .with_context(|| format!("unknown --system '{}'", args.system))?;
-    let mut nav = load_nav_config(args.nav_config.as_deref())?;
-    nav.system = system;
-    nav.validate()?;
     let outages = args
         .outages
         .iter()
         .map(|s| Outage::parse(s))
         .collect::<Result<Vec<_>, _>>()?;
-    let profile = VehicleProfile::from_file(vehicle)?;
-    let initial_state = match &args.state_in {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            Some(
-                serde_json::from_str(&text)
-                    .with_context(|| format!("{} is not a saved navigator state", p.display()))?,
-            )
-        }
-        None => None,
-    };
     let input = ReplayInput {
         profile,
         can_logs: args.can.clone(),
@@ -121,14 +117,101 @@ fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {
     }
 }
 
+/// Settings shared by every drive of a batch: profile, system, tuning, saved state.
+fn shared_settings(args: &Args) -> Result<(VehicleProfile, NavConfig, Option<FusionState>)> {
+    let Some(vehicle) = &args.vehicle else {
+        bail!("--vehicle PROFILE.toml is required (or give no arguments for the demo)")
+    };
+    let system = SystemKind::parse(&args.system)
+        .with_context(|| format!("unknown --system '{}'", args.system))?;
+    let mut nav = load_nav_config(args.nav_config.as_deref())?;
+    nav.system = system;
+    nav.validate()?;
+    let profile = VehicleProfile::from_file(vehicle)?;
+    let initial_state = match &args.state_in {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(
+                serde_json::from_str(&text)
+                    .with_context(|| format!("{} is not a saved navigator state", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    Ok((profile, nav, initial_state))
+}
+
+/// `--drives`: every drive replayed with the same settings, `--jobs` at a time.
+fn batch(args: Args) -> Result<()> {
+    let (profile, nav, initial_state) = shared_settings(&args)?;
+    let drives = super::replay_batch::find_drives(&args.drives)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/replay"));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let jobs = match args.jobs {
+        Some(0) => bail!("--jobs must be at least 1"),
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    eprintln!(
+        "canav replay: {} drives, {} at a time -> {}",
+        drives.len(),
+        jobs.min(drives.len()),
+        out.display()
+    );
+    let started = std::time::Instant::now();
+    let make_input = |d: &super::replay_batch::Drive| -> Result<ReplayInput> {
+        Ok(ReplayInput {
+            profile: profile.clone(),
+            can_logs: d.can_logs.clone(),
+            nmea: d.nmea.clone(),
+            nmea_date: args.date,
+            outages: Vec::new(),
+            nav: nav.clone(),
+            initial_state: initial_state.clone(),
+        })
+    };
+    let rows = super::replay_batch::run_batch(&drives, jobs, &out, &make_input);
+    let (table, csv) = super::replay_batch::format_rows(
+        &rows,
+        started.elapsed().as_secs_f64(),
+        jobs.min(drives.len()),
+    );
+    let csv_path = out.join("drives.csv");
+    std::fs::write(&csv_path, csv).with_context(|| format!("writing {}", csv_path.display()))?;
+    print!("{table}");
+    let failed = rows.iter().filter(|r| r.result.is_err()).count();
+    if failed > 0 {
+        bail!("{failed} of {} drives failed (see the table)", rows.len());
+    }
+    Ok(())
+}
+
+/// One replay without a progress bar (for batches), outputs written into `out`.
+pub fn replay_quiet(input: &ReplayInput, out: &Path) -> Result<ReplayOutput> {
+    replay_to_dir_with(input, out, None, false)
+}
+
 /// Runs one replay with a progress bar on a terminal and writes the outputs into `out`.
 pub fn replay_to_dir(
     input: &ReplayInput,
     out: &Path,
     can_out: Option<&Path>,
 ) -> Result<ReplayOutput> {
+    replay_to_dir_with(input, out, can_out, true)
+}
+
+fn replay_to_dir_with(
+    input: &ReplayInput,
+    out: &Path,
+    can_out: Option<&Path>,
+    progress_bar: bool,
+) -> Result<ReplayOutput> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let bar = std::io::stderr().is_terminal().then(|| {
+    let bar = (progress_bar && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(1);
         b.set_style(
             indicatif::ProgressStyle::with_template(

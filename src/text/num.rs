@@ -1,0 +1,242 @@
+//! Numbers into a `Vec<u8>`, byte-identical to `std::fmt`.
+//!
+//! Shortest round-trip floats come from `ryu` (the algorithm `serde_json` uses), integers
+//! from `itoa`; both print the same digits as `Display`, which picks the shortest digit string
+//! that reads back to the same double, nearest to it when there are several. Where the two
+//! styles differ (`ryu` writes `1e-7` and `5.0`, `Display` writes `0.0000001` and `5`) the
+//! integer path or a `std::fmt` fallback is taken, so the text never changes.
+
+use std::io::Write;
+
+/// Appends `v` as `format!("{v}")` does.
+#[inline]
+pub fn push_f64(buf: &mut Vec<u8>, v: f64) {
+    // |v| < 2^53: every such integer-valued double is an exact i64.
+    if v == v.trunc() && v.abs() < 9_007_199_254_740_992.0 {
+        if v == 0.0 && v.is_sign_negative() {
+            buf.extend_from_slice(b"-0");
+        } else {
+            buf.extend_from_slice(itoa::Buffer::new().format(v as i64).as_bytes());
+        }
+        return;
+    }
+    if v.is_finite() {
+        let mut b = ryu::Buffer::new();
+        let s = b.format_finite(v);
+        // Integer-valued doubles beyond 2^53 come out as `N.0` from ryu: not `Display`'s form.
+        // Two shortest candidates can tie, and ryu breaks ties to even where `Display`
+        // rounds half away; `may_tie` sends those to `Display`.
+        if !s.as_bytes().contains(&b'e') && !s.ends_with(".0") && !may_tie(v, s) {
+            buf.extend_from_slice(s.as_bytes());
+            return;
+        }
+    }
+    // Exponent range and non-finite values: rare, let `Display` spell them.
+    let _ = write!(buf, "{v}");
+}
+
+/// Whether the shortest digits `s` of `v` (plain decimal, not integer-valued) could be one
+/// of two equally near candidates.
+///
+/// With up to 15 significant digits the shortest string is unique: 15-digit decimals are at
+/// least 10^-15 apart relative to the value, wider than a double's rounding interval (2^-52).
+/// A tie between two n-digit candidates needs the exact binary value to be their midpoint,
+/// i.e. its exact decimal expansion must end at digit n + 1 ≤ 18. A double `m·2^e` (m odd)
+/// has exactly `-e` decimals, so the expansion has `int_digits + (-e)` significant digits for
+/// |v| ≥ 1 and `(-e) - leading_zeros` for |v| < 1. Both digit counts are read off `s`, which
+/// may differ from the exact value's by one where rounding crosses a power of ten, so the test
+/// allows one digit of slack: it may send a few non-ties to `Display`, never a tie to ryu.
+fn may_tie(v: f64, s: &str) -> bool {
+    let b = s.as_bytes();
+    let unsigned = b.strip_prefix(b"-").unwrap_or(b);
+    let dot = unsigned
+        .iter()
+        .position(|&c| c == b'.')
+        .unwrap_or(unsigned.len());
+    let (int_part, frac_part) = (&unsigned[..dot], unsigned.get(dot + 1..).unwrap_or(&[]));
+    let significant = if int_part == b"0" {
+        frac_part.iter().skip_while(|&&c| c == b'0').count()
+    } else {
+        int_part.len() + frac_part.len()
+    };
+    if significant <= 15 {
+        return false;
+    }
+    let bits = v.to_bits();
+    let biased = ((bits >> 52) & 0x7FF) as i32;
+    let (m, e) = if biased == 0 {
+        (bits & ((1 << 52) - 1), -1074)
+    } else {
+        ((bits & ((1 << 52) - 1)) | (1 << 52), biased - 1075)
+    };
+    let e = e + m.trailing_zeros() as i32;
+    let exact_decimals = (-e).max(0) as usize;
+    if int_part == b"0" {
+        let zeros = frac_part.iter().take_while(|&&c| c == b'0').count();
+        exact_decimals <= 19 + zeros
+    } else {
+        int_part.len() - 1 + exact_decimals <= 18
+    }
+}
+
+/// Appends a non-negative integer in decimal.
+#[inline]
+pub fn push_u64(buf: &mut Vec<u8>, v: u64) {
+    buf.extend_from_slice(itoa::Buffer::new().format(v).as_bytes());
+}
+
+/// Appends `v` as `format!("{v:.6}")` does (timestamps to the microsecond).
+///
+/// `p = v·10^6` is computed with one rounding, so the exact product lies within ulp(p)/2 of
+/// it, which is at most 0.25 below 2^52 (Unix times up to the year 2112). When `p` is also
+/// within 0.25 of an integer `m`, the exact product is less than half a microsecond from `m`,
+/// so `m` is the rounded microsecond count `{:.6}` prints. Anything else (negative, huge,
+/// within a quarter microsecond of a tie, non-finite) goes through `std::fmt`.
+#[inline]
+pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
+    let p = v * 1e6;
+    let m = p.round();
+    if v.is_sign_positive() && p < 4_503_599_627_370_496.0 && (p - m).abs() < 0.25 {
+        let m = m as u64;
+        push_u64(buf, m / 1_000_000);
+        let frac = m % 1_000_000;
+        let mut digits = [b'0'; 7];
+        digits[0] = b'.';
+        let mut f = frac;
+        for d in digits[1..].iter_mut().rev() {
+            *d = b'0' + (f % 10) as u8;
+            f /= 10;
+        }
+        buf.extend_from_slice(&digits);
+        return;
+    }
+    let _ = write!(buf, "{v:.6}");
+}
+
+const HEX_UPPER: &[u8; 16] = b"0123456789ABCDEF";
+
+/// Appends `v` as `format!("{v:0width$X}")` does.
+#[inline]
+pub fn push_hex_upper(buf: &mut Vec<u8>, v: u32, width: usize) {
+    let digits = (8 - (v.leading_zeros() / 4) as usize).max(1);
+    for _ in digits..width {
+        buf.push(b'0');
+    }
+    for k in (0..digits).rev() {
+        buf.push(HEX_UPPER[((v >> (4 * k)) & 0xF) as usize]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn f64_text(v: f64) -> String {
+        let mut b = Vec::new();
+        push_f64(&mut b, v);
+        String::from_utf8(b).unwrap()
+    }
+
+    fn fixed6_text(v: f64) -> String {
+        let mut b = Vec::new();
+        push_fixed6(&mut b, v);
+        String::from_utf8(b).unwrap()
+    }
+
+    #[test]
+    fn edge_values_match_display() {
+        for v in [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1,
+            0.29,
+            28.86,
+            -5.0,
+            1e-5,
+            1e-7,
+            1.5e-300,
+            123456789.125,
+            1e15,
+            1e16,
+            1e21,
+            9_007_199_254_740_991.0,
+            -114539036240179.125,
+            9_007_199_254_740_993.0,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            assert_eq!(f64_text(v), format!("{v}"), "{v:e}");
+        }
+        for v in [
+            0.0,
+            -0.0,
+            1533226488.193115,
+            1533226488.0000005,
+            0.0000005,
+            0.0000015,
+            -1.5,
+            2.5e9,
+            1e300,
+            f64::NAN,
+            f64::INFINITY,
+        ] {
+            assert_eq!(fixed6_text(v), format!("{v:.6}"), "{v:e}");
+        }
+        // The fast path still takes 17-digit values that cannot tie.
+        assert!(!may_tie(0.1 + 0.2, "0.30000000000000004"));
+        assert!(!may_tie(3.0 * 0.01 - 40.0, "-39.97"));
+        assert!(may_tie(-114539036240179.125, "-114539036240179.12"));
+        for (v, w) in [
+            (0x1D0, 3),
+            (0, 3),
+            (0x7FF, 3),
+            (0x1234567, 8),
+            (0xFFFF_FFFF, 8),
+            (5, 0),
+        ] {
+            let mut b = Vec::new();
+            push_hex_upper(&mut b, v, w);
+            assert_eq!(String::from_utf8(b).unwrap(), format!("{v:0w$X}"));
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        #[test]
+        fn any_double_matches_display(bits in any::<u64>()) {
+            let v = f64::from_bits(bits);
+            prop_assert_eq!(f64_text(v), format!("{v}"));
+        }
+
+        /// Values as CAN signals give them: raw integer times a decimal factor plus offset.
+        #[test]
+        fn scaled_signals_match_display(raw in -70_000i64..70_000, f in prop::sample::select(vec![0.01, 0.1, 0.05, 1.0 / 3.0, 0.0625, 0.001, 1e-6, 0.24, 1.8e-4]), off in prop::sample::select(vec![0.0, -40.0, -67.67, 100.5])) {
+            let v = raw as f64 * f + off;
+            prop_assert_eq!(f64_text(v), format!("{v}"));
+        }
+
+        /// Doubles with few binary decimals and 16-17 significant digits: where ties are.
+        #[test]
+        fn short_binary_fractions_match_display(int in 0u64..1 << 50, k in 0u32..256, neg in any::<bool>(), scale in -60i32..4) {
+            let v = (int as f64 + f64::from(k) / 256.0) * 2f64.powi(scale) * if neg { -1.0 } else { 1.0 };
+            prop_assert_eq!(f64_text(v), format!("{v}"));
+        }
+
+        #[test]
+        fn timestamps_match_fixed6(us in 0u64..4_000_000_000_000_000, jitter in -3i32..=3, any_bits in any::<u64>()) {
+            let v = us as f64 / 1e6;
+            let v = f64::from_bits((v.to_bits() as i64 + i64::from(jitter)) as u64);
+            prop_assert_eq!(fixed6_text(v), format!("{v:.6}"));
+            let w = f64::from_bits(any_bits);
+            prop_assert_eq!(fixed6_text(w), format!("{w:.6}"));
+        }
+    }
+}
