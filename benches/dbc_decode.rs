@@ -1,8 +1,10 @@
-//! Decode throughput: candump `-L` parsing, DBC decoding, and both together, in frames/s.
+//! Decode throughput: candump `-L` parsing, DBC decoding per frame, both together, and the
+//! JSONL/CSV lines of `canav dbc decode`, in frames/s.
 //!
-//! The log is synthetic but realistic: the Honda Civic DBC's messages in round-robin with
-//! random payloads (the real Honda log is GPL and not bundled; when the shared fixtures are
-//! present it is benchmarked too). Run with `cargo bench --bench dbc_decode`.
+//! Three DBCs: Honda Civic, Toyota RAV4 powertrain, and Hyundai's multiplexed C-CAN. Each log
+//! is synthetic but realistic: the DBC's messages in round-robin with random payloads. When
+//! the shared fixtures are present, the real Honda log and the real RAV4 drive are benchmarked
+//! too. Run with `cargo bench --bench dbc_decode`.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -11,15 +13,17 @@ use std::sync::Arc;
 use canav::bus::candump::{format_frame, CandumpReader};
 use canav::bus::{CanFrame, FrameKind};
 use canav::dbc::Dbc;
+use canav::text::decoded::{DecodedWriter, Format};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rand::{Rng, SeedableRng};
 
 const FRAMES: usize = 100_000;
 
-fn honda() -> Dbc {
+fn opendbc(name: &str) -> Dbc {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/opendbc/honda_civic_hatchback_ex_2017_can_generated.dbc");
-    Dbc::from_file(&p).expect("honda DBC")
+        .join("tests/data/opendbc")
+        .join(name);
+    Dbc::from_file(&p).expect("bundled DBC")
 }
 
 fn synthetic_log(dbc: &Dbc) -> String {
@@ -43,7 +47,7 @@ fn synthetic_log(dbc: &Dbc) -> String {
     text
 }
 
-fn real_log() -> Option<PathBuf> {
+fn real_log(rel: &str) -> Option<PathBuf> {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
     [
         std::env::var_os("CANAV_SHARED").map(PathBuf::from),
@@ -52,7 +56,7 @@ fn real_log() -> Option<PathBuf> {
     ]
     .into_iter()
     .flatten()
-    .map(|d| d.join("fixtures/can/honda_civic_2019_typer_turnonanddrive.candump.log"))
+    .map(|d| d.join("fixtures").join(rel))
     .find(|p| p.is_file())
 }
 
@@ -75,46 +79,87 @@ fn parse_and_decode(dbc: &Dbc, text: &str, out: &mut Vec<(usize, f64)>) -> usize
     n
 }
 
-fn bench(c: &mut Criterion) {
-    let dbc = honda();
-    let text = synthetic_log(&dbc);
-    let frames = parse_all(&text);
-    let mut g = c.benchmark_group("honda_synthetic");
+fn decode_all(dbc: &Dbc, frames: &[CanFrame], out: &mut Vec<(usize, f64)>) -> usize {
+    let mut n = 0;
+    for f in frames {
+        if let Some(m) = dbc.message_by_id(f.id, f.extended) {
+            out.clear();
+            if m.decode(f.data(), out).is_ok() {
+                n += out.len();
+            }
+        }
+    }
+    n
+}
+
+fn write_all(dbc: &Dbc, frames: &[CanFrame], format: Format, sink: &mut Vec<u8>) -> usize {
+    sink.clear();
+    let mut w = DecodedWriter::new(sink, format, false);
+    let mut values = Vec::with_capacity(64);
+    for f in frames {
+        if let Some(m) = dbc.message_by_id(f.id, f.extended) {
+            values.clear();
+            if m.decode(f.data(), &mut values).is_ok() {
+                w.frame(f, m, &values).expect("write to memory");
+            }
+        }
+    }
+    w.finish().expect("write to memory").len()
+}
+
+fn bench_dbc(c: &mut Criterion, group: &str, dbc: &Dbc, text: &str) {
+    let frames = parse_all(text);
+    let mut g = c.benchmark_group(group);
     g.throughput(Throughput::Elements(frames.len() as u64));
     g.sample_size(20);
     g.bench_function("candump_parse", |b| {
-        b.iter(|| black_box(parse_all(black_box(&text))).len())
+        b.iter(|| black_box(parse_all(black_box(text))).len())
     });
     let mut out = Vec::with_capacity(64);
     g.bench_function("dbc_decode", |b| {
-        b.iter(|| {
-            let mut n = 0;
-            for f in &frames {
-                if let Some(m) = dbc.message_by_id(f.id, f.extended) {
-                    out.clear();
-                    if m.decode(f.data(), &mut out).is_ok() {
-                        n += out.len();
-                    }
-                }
-            }
-            black_box(n)
-        })
+        b.iter(|| black_box(decode_all(dbc, black_box(&frames), &mut out)))
     });
     g.bench_function("parse_and_decode", |b| {
-        b.iter(|| black_box(parse_and_decode(&dbc, black_box(&text), &mut out)))
+        b.iter(|| black_box(parse_and_decode(dbc, black_box(text), &mut out)))
     });
-    g.finish();
-
-    if let Some(p) = real_log() {
-        let text = std::fs::read_to_string(p).expect("read log");
-        let n = text.lines().count();
-        let mut g = c.benchmark_group("honda_real_log");
-        g.throughput(Throughput::Elements(n as u64));
-        g.sample_size(20);
-        g.bench_function("parse_and_decode", |b| {
-            b.iter(|| black_box(parse_and_decode(&dbc, black_box(&text), &mut out)))
+    let mut sink = Vec::with_capacity(text.len() * 3);
+    for (name, format) in [("write_jsonl", Format::Jsonl), ("write_csv", Format::Csv)] {
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(write_all(dbc, black_box(&frames), format, &mut sink)))
         });
-        g.finish();
+    }
+    g.finish();
+}
+
+fn bench(c: &mut Criterion) {
+    for (group, file) in [
+        ("honda_synthetic", "honda_civic_hatchback_ex_2017_can_generated.dbc"),
+        ("toyota_rav4_synthetic", "toyota_rav4_2017_pt_generated.dbc"),
+        ("hyundai_multiplexed_synthetic", "hyundai_2015_ccan.dbc"),
+    ] {
+        let dbc = opendbc(file);
+        let text = synthetic_log(&dbc);
+        bench_dbc(c, group, &dbc, &text);
+    }
+    for (group, file, log) in [
+        (
+            "honda_real_log",
+            "honda_civic_hatchback_ex_2017_can_generated.dbc",
+            "can/honda_civic_2019_typer_turnonanddrive.candump.log",
+        ),
+        (
+            "rav4_real_drive",
+            "toyota_rav4_2017_pt_generated.dbc",
+            "real/rav4_comma2k19/rav4.candump.log",
+        ),
+    ] {
+        match real_log(log) {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).expect("read log");
+                bench_dbc(c, group, &opendbc(file), &text);
+            }
+            None => eprintln!("SKIPPED {group}: shared fixture {log} not found"),
+        }
     }
 }
 

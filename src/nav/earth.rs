@@ -136,6 +136,10 @@ pub fn dlatlon_to_en_m(lat_rad: f64, height_m: f64, dlat_rad: f64, dlon_rad: f64
 
 /// Wrap an angle to [0, 2π).
 pub fn wrap_2pi(a: f64) -> f64 {
+    // Already in range: `rem_euclid` would return `a` itself, at the cost of an fmod.
+    if (0.0..std::f64::consts::TAU).contains(&a) {
+        return a;
+    }
     let t = a.rem_euclid(std::f64::consts::TAU);
     if t >= std::f64::consts::TAU {
         0.0
