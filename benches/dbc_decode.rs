@@ -133,7 +133,10 @@ fn bench_dbc(c: &mut Criterion, group: &str, dbc: &Dbc, text: &str) {
 
 fn bench(c: &mut Criterion) {
     for (group, file) in [
-        ("honda_synthetic", "honda_civic_hatchback_ex_2017_can_generated.dbc"),
+        (
+            "honda_synthetic",
+            "honda_civic_hatchback_ex_2017_can_generated.dbc",
+        ),
         ("toyota_rav4_synthetic", "toyota_rav4_2017_pt_generated.dbc"),
         ("hyundai_multiplexed_synthetic", "hyundai_2015_ccan.dbc"),
     ] {

@@ -73,7 +73,12 @@ fn bench_core(c: &mut Criterion) {
             e.reset_state_variance(idx::BZ, 1e-6);
         })
     });
-    fn update_bench<const M: usize>(c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>, name: &str, rows: [usize; M], sigma: f64) {
+    fn update_bench<const M: usize>(
+        c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+        name: &str,
+        rows: [usize; M],
+        sigma: f64,
+    ) {
         let mut h = SMatrix::<f64, M, N>::zeros();
         for (k, &i) in rows.iter().enumerate() {
             h[(k, i)] = 1.0;
@@ -90,7 +95,12 @@ fn bench_core(c: &mut Criterion) {
         });
     }
     update_bench::<1>(&mut g, "ekf_update_azimuth_1d", [idx::AZ], 0.02);
-    update_bench::<3>(&mut g, "ekf_update_position_3d", [idx::LAT, idx::LON, idx::H], 1e-6);
+    update_bench::<3>(
+        &mut g,
+        "ekf_update_position_3d",
+        [idx::LAT, idx::LON, idx::H],
+        1e-6,
+    );
     update_bench::<5>(
         &mut g,
         "ekf_update_posvel_5d",

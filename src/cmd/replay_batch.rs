@@ -193,8 +193,18 @@ pub fn run_batch(
                 let started = Instant::now();
                 let result = make_input(d)
                     .and_then(|input| super::replay::replay_quiet(&input, &out.join(&d.name)))
-                    .map(|r| DriveFigures::of(&r, started.elapsed().as_secs_f64()))
-                    .map_err(|e| format!("{e:#}"));
+                    .map_err(|e| format!("{e:#}"))
+                    .and_then(|r| {
+                        // A log that stopped on a read error is a failed drive, not a short one.
+                        match r.summary.can_logs.iter().find_map(|l| {
+                            l.io_error
+                                .as_ref()
+                                .map(|e| format!("reading {}: {e}", l.path))
+                        }) {
+                            Some(e) => Err(e),
+                            None => Ok(DriveFigures::of(&r, started.elapsed().as_secs_f64())),
+                        }
+                    });
                 let row = DriveRow {
                     name: d.name.clone(),
                     result,

@@ -264,3 +264,86 @@ fn honda_without_gnss_says_so_and_still_decodes_requires_shared() {
         "solutions without GNSS must be mode init"
     );
 }
+
+/// `--drives`: two copies of the sample drive and a drive whose CAN log cannot be read, on two
+/// threads. Each good drive's solution must be byte-identical to a single replay of it (the
+/// batch shares nothing between drives), the table has one row per drive plus a total, and
+/// the broken drive is a FAILED row with a non-zero exit status.
+#[test]
+fn batch_replay_matches_single_replays_and_reports_failures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sample = root().join("data/sample");
+    let fleet = tmp.path().join("fleet");
+    for d in ["a", "b"] {
+        std::fs::create_dir_all(fleet.join(d)).unwrap();
+        for f in ["can.candump.log", "gnss.nmea"] {
+            std::fs::copy(sample.join(f), fleet.join(d).join(f)).unwrap();
+        }
+    }
+    // A CAN log that cannot be read: /proc/self/mem is a regular file whose first page
+    // is unmapped, so reading it fails with EIO.
+    std::fs::create_dir_all(fleet.join("c")).unwrap();
+    std::os::unix::fs::symlink("/proc/self/mem", fleet.join("c/can.candump.log")).unwrap();
+    let single = tmp.path().join("single");
+    let out = canav()
+        .args(["replay", "--vehicle"])
+        .arg(root().join("config/vehicles/reference.toml"))
+        .arg("--can")
+        .arg(sample.join("can.candump.log"))
+        .arg("--nmea")
+        .arg(sample.join("gnss.nmea"))
+        .arg("--out")
+        .arg(&single)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let batch = tmp.path().join("batch");
+    let out = canav()
+        .args(["replay", "--vehicle"])
+        .arg(root().join("config/vehicles/reference.toml"))
+        .arg("--drives")
+        .arg(&fleet)
+        .args(["--jobs", "2", "--out"])
+        .arg(&batch)
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        !out.status.success(),
+        "a failed drive must fail the batch:\n{table}"
+    );
+    let want = std::fs::read(single.join("solution.csv")).unwrap();
+    for d in ["a", "b"] {
+        assert_eq!(
+            std::fs::read(batch.join(d).join("solution.csv")).unwrap(),
+            want,
+            "drive {d}"
+        );
+    }
+    let rows: Vec<&str> = table.lines().collect();
+    assert_eq!(rows.len(), 5, "{table}");
+    assert!(
+        rows[1].starts_with("a ") && rows[1].ends_with(" ok"),
+        "{table}"
+    );
+    assert!(
+        rows[2].starts_with("b ") && rows[2].ends_with(" ok"),
+        "{table}"
+    );
+    assert!(
+        rows[3].starts_with("c ") && rows[3].contains("FAILED"),
+        "{table}"
+    );
+    assert!(
+        rows[4].starts_with("total") && rows[4].contains("2 ok, 1 failed"),
+        "{table}"
+    );
+    let csv = std::fs::read_to_string(batch.join("drives.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("1 of 3 drives failed"), "{err}");
+}
