@@ -42,6 +42,10 @@ struct Track {
     /// Landmark anchor and the latest stationary sample.
     anchor: Option<Mark>,
     last_st: Option<Mark>,
+    /// Σ and count of squared cycle-to-cycle lateral innovations (motion-compensated) since
+    /// the anchor: this track's own lateral noise, 2σ² per difference.
+    jitter2: f64,
+    jitter_n: u32,
 }
 
 /// One landmark sample: time, radar-frame position (forward, left), odometer distance since
@@ -156,12 +160,24 @@ impl LandmarkTracker {
             return;
         }
         self.spans += 1;
+        // The track's own lateral scatter where it exceeds the configured noise (radars and
+        // objects differ: 2-3 cm at 50 m on the RAV4, decimetres for a noisier sensor).
+        let mut cfg = self.cfg;
+        if tr.jitter_n >= 4 {
+            let own = (tr.jitter2 / (2.0 * f64::from(tr.jitter_n))).sqrt();
+            let range = a.m[0].hypot(a.m[1]).max(b.m[0].hypot(b.m[1]));
+            let model = cfg.lateral_sigma_m + range * cfg.bearing_sigma_rad;
+            if own > model {
+                cfg.lateral_sigma_m = own;
+                cfg.bearing_sigma_rad = 0.0;
+            }
+        }
         let solve = |yaw: f64| {
             let pair = (
                 self.geo.body_position(a.m, yaw),
                 self.geo.body_position(b.m, yaw),
             );
-            solve_heading(&[pair], &self.cfg, b.dist_m)
+            solve_heading(&[pair], &cfg, b.dist_m)
         };
         let (yaw, yaw_sigma) = self.misalignment();
         let eps = 1e-3;
@@ -169,7 +185,7 @@ impl LandmarkTracker {
             self.rejected += 1;
             return;
         };
-        if !(f.dropped == 0 && f.max_z <= self.cfg.residual_gate) {
+        if !(f.dropped == 0 && f.max_z <= cfg.residual_gate) {
             self.rejected += 1;
             return;
         }
@@ -248,10 +264,17 @@ impl LandmarkTracker {
                     let jump = (p[0] - q[0]).hypot(p[1] - q[1]);
                     let tol = 1.5 + 0.03 * p[0].abs();
                     if dt > 0.0 && dt < 0.5 && jump < tol {
+                        let (j2, jn) = if old.anchor.is_some() {
+                            (old.jitter2 + (p[1] - q[1]).powi(2), old.jitter_n + 1)
+                        } else {
+                            (0.0, 0)
+                        };
                         Track {
                             t,
                             p,
                             dist_m: old.dist_m + dx,
+                            jitter2: j2,
+                            jitter_n: jn,
                             ..old
                         }
                     } else {
@@ -266,6 +289,8 @@ impl LandmarkTracker {
                             dist_m: 0.0,
                             anchor: None,
                             last_st: None,
+                            jitter2: 0.0,
+                            jitter_n: 0,
                         }
                     }
                 }
@@ -276,6 +301,8 @@ impl LandmarkTracker {
                     dist_m: 0.0,
                     anchor: None,
                     last_st: None,
+                    jitter2: 0.0,
+                    jitter_n: 0,
                 },
             };
             if st {
@@ -292,6 +319,8 @@ impl LandmarkTracker {
                     tr.dist_m = 0.0;
                     tr.anchor = Some(mark(0.0));
                     tr.last_st = tr.anchor;
+                    tr.jitter2 = 0.0;
+                    tr.jitter_n = 0;
                 }
             } else if stationary.is_empty() {
                 // No fit this cycle: nothing is known about the label; the span goes on.
