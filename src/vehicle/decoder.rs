@@ -150,15 +150,12 @@ struct BusDecoder {
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
 ///
-/// Radars send every slot once per cycle, not always in slot order (the RAV4 sends 0-7, then
-/// 15 down to 8); the cycle ends when all of the profile's slots have come (or, without a
-/// slot range, at slot 0's number `last_slot`), when a slot repeats (a lost frame must not merge two cycles), or when no track frame has
+/// Radars send their slots in order once per cycle; the cycle ends at the highest slot number,
+/// when a slot repeats (a lost frame must not merge two cycles), or when no track frame has
 /// come for [`RADAR_CYCLE_GAP_S`] (radars that send only occupied slots).
 #[derive(Default)]
 struct RadarCycle {
     last_slot: u16,
-    /// Slots per cycle from the profile's slot range (0 = unknown).
-    n_slots: usize,
     pending: Vec<RadarTarget>,
     t_last: f64,
     scores: HashMap<u16, f64>,
@@ -202,12 +199,6 @@ impl VehicleDecoder {
             .as_ref()
             .and_then(|r| r.slots)
             .map(|s| s[1])
-            .unwrap_or(0);
-        dec.radar.n_slots = profile
-            .radar
-            .as_ref()
-            .and_then(|r| r.slots)
-            .map(|s| usize::from(s[1].saturating_sub(s[0])) + 1)
             .unwrap_or(0);
         Ok(dec)
     }
@@ -694,9 +685,7 @@ impl VehicleDecoder {
                 });
             }
             self.radar.t_last = t;
-            let n = self.radar.n_slots;
-            if (n > 0 && self.radar.pending.len() >= n) || (n == 0 && slot == self.radar.last_slot)
-            {
+            if slot == self.radar.last_slot {
                 self.flush_radar(out);
             }
         }

@@ -170,6 +170,10 @@ fn replay(dir: &Path, system: SystemKind, outage_from_t0: f64) -> ReplayOutput {
         system,
         ..NavConfig::default()
     };
+    replay_with(dir, nav, outage_from_t0)
+}
+
+fn replay_with(dir: &Path, nav: NavConfig, outage_from_t0: f64) -> ReplayOutput {
     let input = ReplayInput {
         profile: profile(),
         can_logs: vec![dir.join("rav4.candump.log")],
@@ -231,25 +235,29 @@ fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
 }
 
 #[test]
-fn radar_method_thesis_is_refused_until_merged() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_canav"))
-        .args([
-            "replay",
-            "--vehicle",
-            "no-such-profile.toml",
-            "--can",
-            "no-such.log",
-            "--system",
-            "rad-riss-gnss",
-            "--radar-method",
-            "thesis",
-        ])
-        .output()
-        .expect("canav runs");
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("--radar-method thesis") && err.contains("not merged"),
-        "{err}"
-    );
+fn thesis_method_on_the_real_drive_stays_with_riss_gnss_requires_shared() {
+    // The thesis's separation-time positioning (`--radar-method thesis`) on the real drive: the
+    // lead is tracked in nearly every cycle and position updates are made in each outage, but
+    // the ACC gap is a coarse speed sensor next to the GNSS-calibrated wheels, so the updates
+    // carry a large sigma. Measured max 2D: 3.70 / 0.93 / 3.62 m against riss-gnss 3.63 / 0.89 /
+    // 3.62 m.
+    let Some(dir) = fixture() else { return };
+    let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
+    for from in [15.0, 20.0, 25.0] {
+        let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);
+        let mut nav = NavConfig {
+            system: SystemKind::RadRissGnss,
+            ..NavConfig::default()
+        };
+        nav.radar.method = canav::nav::radar::RadarMethod::Thesis;
+        let out = replay_with(&dir, nav, from);
+        let th = outage_errors(&out, &truth, from);
+        eprintln!("outage t0+{from}: riss-gnss {base:?}, thesis {th:?}");
+        assert!(th.1 <= base.1 + 0.1, "t0+{from}: {th:?} vs {base:?}");
+        assert!(th.0 <= base.0 + 0.06, "t0+{from}: {th:?} vs {base:?}");
+        let r = out.summary.radar.as_ref().expect("radar summary");
+        assert_eq!(r.method.method, "thesis");
+        assert!(r.method.counters["lead_cycles"] > 1150, "{:?}", r.method);
+        assert!(r.updates.position.accepted >= 20, "{:?}", r.updates);
+    }
 }

@@ -70,7 +70,7 @@ mod tests {
     use super::*;
 
     const P: LatLonH = LatLonH {
-        lat_rad: 0.7854,
+        lat_rad: 0.8,
         lon_rad: -1.3,
         h_m: 100.0,
     };

@@ -69,6 +69,8 @@ pub struct ThesisConfig {
     /// error is a random walk): σ² = σ0² + (σ_v² · τ_c) · t, σ_v from the gap fit, τ_c = the
     /// correlation time of the gap variation. 0 disables the growth (the thesis's constant R).
     pub speed_corr_s: f64,
+    /// The lead must have been tracked this long before its distance makes a fix, s.
+    pub min_lead_s: f64,
     /// A track missing from the list for longer than this is forgotten, s.
     pub track_timeout_s: f64,
     /// A lead missing for up to this long keeps its last radar speed (a dropped cycle, a
@@ -95,6 +97,7 @@ impl Default for ThesisConfig {
             update_interval_s: 1.0,
             sigma_h_m: 5.0,
             speed_corr_s: 20.0,
+            min_lead_s: 0.5,
             track_timeout_s: 0.3,
             hold_s: 0.5,
             fallback_filter_speed: true,
@@ -188,6 +191,8 @@ pub struct ThesisStats {
 #[derive(Debug, Clone, Default)]
 struct TrackState {
     last_seen: f64,
+    /// This track's revisit interval (EMA), s.
+    period_s: f64,
     clutter: ClutterHistory,
     gate: JumpGate,
     series: RangeSeries,
@@ -205,7 +210,9 @@ pub struct ThesisRadar {
     dr: Option<RadarDr>,
     last_t: Option<f64>,
     last_fix_t: f64,
-    lead_run: usize,
+    /// Since when the lead has been tracked, and when it was last seen.
+    lead_since: Option<f64>,
+    last_lead_t: f64,
     /// Last radar-derived speed and when the lead gave it.
     last_radar: Option<(f64, f64)>,
     stats: ThesisStats,
@@ -227,7 +234,8 @@ impl ThesisRadar {
             dr: None,
             last_t: None,
             last_fix_t: f64::NEG_INFINITY,
-            lead_run: 0,
+            lead_since: None,
+            last_lead_t: f64::NEG_INFINITY,
             last_radar: None,
             stats: ThesisStats::default(),
         }
@@ -290,9 +298,18 @@ impl ThesisRadar {
             }
             self.stats.targets += 1;
             let st = self.tracks.entry(x.id).or_default();
-            // Back after a missed cycle: the radar may have given the slot to another object.
-            if dt > 0.0 && t - st.last_seen > 1.5 * dt {
+            // Back after a missed cycle (longer than 1.8 × this track's own revisit interval,
+            // which stays right when a bus splits one scan into several events): the radar may
+            // have given the slot to another object.
+            let gap = t - st.last_seen;
+            if st.period_s > 0.0 && gap > 1.8 * st.period_s {
                 *st = TrackState::default();
+            } else if st.last_seen > 0.0 && gap > 0.0 {
+                st.period_s = if st.period_s > 0.0 {
+                    0.8 * st.period_s + 0.2 * gap
+                } else {
+                    gap
+                };
             }
             st.last_seen = t;
             let level = x.score.filter(|s| s.is_finite()).unwrap_or(0.0);
@@ -346,10 +363,15 @@ impl ThesisRadar {
             .and_then(|l| cands.iter().find(|c| c.0.id == l.id).map(|c| c.1));
         if lead.is_some() {
             self.stats.lead_cycles += 1;
-            self.lead_run += 1;
+            self.lead_since.get_or_insert(t);
+            self.last_lead_t = t;
         } else {
             self.stats.no_lead_cycles += 1;
-            self.lead_run = 0;
+            // An event without the lead (a dropped cycle, a scan split into several events)
+            // ends the lead only after `hold_s`.
+            if t - self.last_lead_t > self.cfg.hold_s {
+                self.lead_since = None;
+            }
         }
         if host.gnss_valid {
             // Table 4.1 step 2: GNSS drives the filter; the radar only learns its spacing policy.
@@ -398,7 +420,9 @@ impl ThesisRadar {
         let h_rad = host.height_m
             + lever_arm::body_to_enu(host.azimuth_rad, host.pitch_rad, host.roll_rad, dp)[2];
         dr.advance(step, azimuth, h_rad);
-        let tracked = self.lead_run >= self.cfg.denoise.min_cycles.max(1);
+        let tracked = self
+            .lead_since
+            .is_some_and(|t0| t - t0 >= self.cfg.min_lead_s);
         if !(from_radar && tracked && t - self.last_fix_t >= self.cfg.update_interval_s - 1e-6) {
             return None;
         }
