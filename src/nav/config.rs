@@ -472,9 +472,10 @@ mod tests {
         assert!(e.to_string().contains("gnss.uere_m = NaN"), "{e}");
         let c = NavConfig::from_toml("system = \"rad-riss-gnss\"\n").expect("radar system");
         assert!(c.uses_radar());
-        let e = NavConfig::from_toml("system = \"rad-riss-gnss\"\n[radar]\nmethod = \"thesis\"\n")
-            .unwrap_err();
-        assert!(e.to_string().contains("--radar-method thesis"), "{e}");
+        let c = NavConfig::from_toml("system = \"rad-riss-gnss\"\n[radar]\nmethod = \"thesis\"\n")
+            .expect("the thesis method");
+        assert_eq!(c.radar.method, crate::nav::radar::RadarMethod::Thesis);
+        assert!(NavConfig::from_toml("[radar]\nmethod = \"lidar\"\n").is_err());
         let e =
             NavConfig::from_toml("system = \"rad-riss-gnss\"\n[radar]\nrel_speed_scale = 3.0\n")
                 .unwrap_err();
