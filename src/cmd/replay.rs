@@ -83,12 +83,10 @@ pub fn run(args: Args) -> Result<()> {
     let profile = VehicleProfile::from_file(vehicle)?;
     let initial_state = match &args.state_in {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            Some(
-                serde_json::from_str(&text)
-                    .with_context(|| format!("{} is not a saved navigator state", p.display()))?,
-            )
+            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+            let st = canav::service::state::parse_nav_state(&bytes)
+                .map_err(|e| anyhow::anyhow!("--state-in {}: {e}", p.display()))?;
+            Some(st)
         }
         None => None,
     };
@@ -165,9 +163,18 @@ pub fn replay_to_dir(
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
     let state_path = out.join("nav_state.json");
-    let state = serde_json::to_string_pretty(&result.final_state)?;
-    std::fs::write(&state_path, state + "\n")
-        .with_context(|| format!("writing {}", state_path.display()))?;
+    match result.final_state.validate() {
+        Ok(()) => {
+            let state = serde_json::to_string_pretty(&result.final_state)?;
+            std::fs::write(&state_path, state + "\n")
+                .with_context(|| format!("writing {}", state_path.display()))?;
+        }
+        Err(e) => {
+            // Never a file that --state-in would refuse; no stale one from an earlier run either.
+            let _ = std::fs::remove_file(&state_path);
+            eprintln!("warning: {} not written: {e}", state_path.display());
+        }
+    }
     Ok(result)
 }
 

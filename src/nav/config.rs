@@ -179,7 +179,7 @@ impl Default for StopConfig {
 /// What the vehicle profile says about its sensors, and whether the navigator may correct it
 /// (see [`super::selfcal`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SensorConfig {
     /// The longitudinal accelerometer measures specific force (gravity included). Set from the
     /// profile's `accel_lon.gravity`.
@@ -409,6 +409,73 @@ impl NavConfig {
             pos("yaw_rate.quantization_rps", q)?;
         }
         pos("stops.zaru_min_sigma_rps", self.stops.zaru_min_sigma_rps)?;
+        self.validate_rest()
+    }
+
+    /// The settings the first version of [`Self::validate`] did not reach (issue 11 item 5):
+    /// every remaining number, and upper bounds where a huge value would make the navigator
+    /// allocate without limit (history length, solution rate, FOS window).
+    fn validate_rest(&self) -> Result<(), NavConfigError> {
+        let within = |name: &'static str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(NavConfigError::Invalid(name, v))
+            }
+        };
+        let pos = |name: &'static str, v: f64| within(name, v, f64::MIN_POSITIVE, f64::MAX);
+        let nonneg = |name: &'static str, v: f64| within(name, v, 0.0, f64::MAX);
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        within("output_rate_hz", self.output_rate_hz, 0.0, 100.0)?;
+        within("history_s", self.history_s, 0.0, 60.0)?;
+        within("riss.max_tilt_rad", self.riss.max_tilt_rad, 1e-3, half_pi)?;
+        within("grade.max_pitch_rad", self.grade.max_pitch_rad, 0.0, half_pi)?;
+        let g = &self.gnss;
+        pos("gnss.dgps_factor", g.dgps_factor)?;
+        pos("gnss.rtk_fixed_sigma_m", g.rtk_fixed_sigma_m)?;
+        pos("gnss.rtk_float_sigma_m", g.rtk_float_sigma_m)?;
+        pos("gnss.vertical_factor", g.vertical_factor)?;
+        nonneg("gnss.min_course_speed_mps", g.min_course_speed_mps)?;
+        nonneg("gnss.standstill_speed_mps", g.standstill_speed_mps)?;
+        pos("gnss.max_hdop", g.max_hdop)?;
+        pos("gnss.max_clock_skew_s", g.max_clock_skew_s)?;
+        within("gnss.latency_s", g.latency_s, 0.0, 5.0)?;
+        pos("gnss.reanchor_after_s", g.reanchor_after_s)?;
+        let i = &self.init;
+        nonneg("init.min_speed_mps", i.min_speed_mps)?;
+        pos("init.max_fix_age_s", i.max_fix_age_s)?;
+        pos("init.velocity_sigma_mps", i.velocity_sigma_mps)?;
+        pos("init.a_od_sigma_mps2", i.a_od_sigma_mps2)?;
+        nonneg("init.min_standstill_s", i.min_standstill_s)?;
+        nonneg("init.mag_fallback_after_s", i.mag_fallback_after_s)?;
+        pos("init.mag_azimuth_sigma_deg", i.mag_azimuth_sigma_deg)?;
+        nonneg("stops.after_s", self.stops.after_s)?;
+        nonneg("stops.speed_threshold_mps", self.stops.speed_threshold_mps)?;
+        pos("stops.interval_s", self.stops.interval_s)?;
+        pos("max_imu_gap_s", self.max_imu_gap_s)?;
+        pos("gnss_mode_timeout_s", self.gnss_mode_timeout_s)?;
+        within(
+            "mag.cal_min_coverage_deg",
+            self.mag.cal_min_coverage_deg,
+            90.0,
+            360.0,
+        )?;
+        if let Some(y) = self.mag.decimal_year_override {
+            within("mag.decimal_year_override", y, 1900.0, 2100.0)?;
+        }
+        self.mag
+            .validate()
+            .map_err(|e| NavConfigError::Other(format!("[mag]: {e}")))?;
+        let f = &self.fos;
+        // The training window is held in memory: bound its sample count.
+        within("fos.window_s × fos.rate_hz", f.window_s * f.rate_hz, 4.0, 1e5)?;
+        within("fos.max_terms", f.max_terms as f64, 1.0, 64.0)?;
+        within("fos.max_order", f.max_order as f64, 1.0, 4.0)?;
+        nonneg("fos.noise_factor", f.noise_factor)?;
+        nonneg("fos.mse_ratio_threshold", f.mse_ratio_threshold)?;
+        for &(l, k) in &f.delay_models {
+            within("fos.delay_models (largest delay)", l.max(k) as f64, 0.0, 60.0)?;
+        }
         Ok(())
     }
 }
@@ -422,6 +489,8 @@ pub enum NavConfigError {
     Invalid(&'static str, f64),
     #[error("system {0}: {1}")]
     Unavailable(&'static str, &'static str),
+    #[error("navigator config: {0}")]
+    Other(String),
 }
 
 #[cfg(test)]
@@ -446,6 +515,46 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("not implemented"));
+    }
+
+    /// Every number of the configuration is range-checked (issue 11 item 5), not only the
+    /// first batch: each of these used to be accepted.
+    #[test]
+    fn the_remaining_settings_are_range_checked() {
+        for (toml, field) in [
+            ("history_s = 1e9", "history_s"),
+            ("output_rate_hz = 1e6", "output_rate_hz"),
+            ("max_imu_gap_s = -1.0", "max_imu_gap_s"),
+            ("gnss_mode_timeout_s = nan", "gnss_mode_timeout_s"),
+            ("[gnss]\nmax_hdop = -2.0", "gnss.max_hdop"),
+            ("[gnss]\nlatency_s = -0.1", "gnss.latency_s"),
+            ("[gnss]\nreanchor_after_s = 0.0", "gnss.reanchor_after_s"),
+            ("[gnss]\nrtk_fixed_sigma_m = inf", "gnss.rtk_fixed_sigma_m"),
+            ("[init]\nmax_fix_age_s = -1.0", "init.max_fix_age_s"),
+            ("[init]\nmin_speed_mps = nan", "init.min_speed_mps"),
+            ("[stops]\ninterval_s = 0.0", "stops.interval_s"),
+            ("[riss]\nmax_tilt_rad = 7.0", "riss.max_tilt_rad"),
+            ("[grade]\nmax_pitch_rad = -0.1", "grade.max_pitch_rad"),
+            ("[mag]\ncal_min_coverage_deg = 10.0", "mag.cal_min_coverage_deg"),
+            ("[fos]\nwindow_s = 1e9", "fos.window_s × fos.rate_hz"),
+            ("[fos]\nmax_terms = 100000", "fos.max_terms"),
+        ] {
+            match NavConfig::from_toml(toml) {
+                Err(NavConfigError::Invalid(f, _)) => assert_eq!(f, field, "{toml}"),
+                other => panic!("{toml}: {other:?}"),
+            }
+        }
+        let e = NavConfig::from_toml("[mag]\ndct_window = 3\n").unwrap_err();
+        assert!(e.to_string().contains("dct_window"), "{e}");
+        for toml in [
+            "[sensors]\ninput_timeout = 1.0",
+            "[yaw_rate]\nquantization = 0.01",
+            "[grade]\ntau = 1.0",
+            "[fos]\nwindow = 30.0",
+        ] {
+            let e = NavConfig::from_toml(toml).unwrap_err();
+            assert!(e.to_string().contains("unknown field"), "{toml}: {e}");
+        }
     }
 
     #[test]

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 pub const MIN_BASE_M: f64 = 10.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct GradeConfig {
     /// Low-pass time constant of the GNSS grade, s.
     pub tau_s: f64,

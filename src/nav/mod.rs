@@ -49,6 +49,7 @@ pub mod mag;
 pub mod navigator;
 pub mod odometer;
 pub mod riss;
+pub mod saved_state;
 pub mod selfcal;
 mod solution;
 pub mod testgen;

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 /// Yaw-rate options.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct YawRateConfig {
     /// Quantization step of the yaw-rate signal, rad/s; `None` = detect it from the data.
     pub quantization_rps: Option<f64>,

@@ -119,7 +119,16 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
     /// Loads persisted state into the navigator; a corrupt file is reported, moved aside and
     /// ignored.
     pub fn restore_state(&mut self) {
-        match self.store.load::<N::State>(NAV_STATE) {
+        let loaded = self.store.load::<N::State>(NAV_STATE).and_then(|s| match s {
+            Some(s) => N::check_state(&s)
+                .map(|()| Some(s))
+                .map_err(|reason| StateError::Corrupt {
+                    path: self.store.path(NAV_STATE),
+                    reason,
+                }),
+            None => Ok(None),
+        });
+        match loaded {
             Ok(Some(s)) => {
                 self.nav.restore(s);
                 self.state_restored = true;
@@ -146,7 +155,14 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
 
     pub fn save_state(&mut self) {
         let state = self.nav.persistent_state();
-        let label = match self.store.save(NAV_STATE, &state, super::now_unix()) {
+        // A state the next start would refuse is not written over the last good one.
+        let saved = N::check_state(&state)
+            .map_err(|reason| StateError::Corrupt {
+                path: self.store.path(NAV_STATE),
+                reason: format!("not saved: {reason}"),
+            })
+            .and_then(|()| self.store.save(NAV_STATE, &state, super::now_unix()));
+        let label = match saved {
             Ok(()) => {
                 self.summary.state_saves += 1;
                 "ok"

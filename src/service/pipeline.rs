@@ -46,6 +46,11 @@ pub trait NavEngine: Send + 'static {
     fn push(&mut self, ev: &Event, out: &mut Vec<Solution>);
     fn persistent_state(&self) -> Self::State;
     fn restore(&mut self, state: Self::State);
+    /// Range check of a state read from disk or about to be saved (a state that fails it is
+    /// neither restored nor written).
+    fn check_state(_state: &Self::State) -> Result<(), String> {
+        Ok(())
+    }
     /// Cumulative update counts per source (replaced into `out`).
     fn update_counts(&self, out: &mut Vec<UpdateCount>);
     /// The GNSS clock offset applied to fixes, s (None when the engine has none).
@@ -82,6 +87,9 @@ impl NavEngine for crate::nav::Navigator {
     fn restore(&mut self, state: Self::State) {
         crate::nav::Navigator::restore(self, state)
     }
+    fn check_state(state: &Self::State) -> Result<(), String> {
+        state.validate().map_err(|e| e.to_string())
+    }
     fn clock_offset_s(&self) -> Option<f64> {
         Some(crate::nav::Navigator::clock_offset_s(self))
     }
@@ -114,6 +122,9 @@ impl NavEngine for crate::nav::Pipeline {
     }
     fn restore(&mut self, state: Self::State) {
         crate::nav::Pipeline::restore(self, state)
+    }
+    fn check_state(state: &Self::State) -> Result<(), String> {
+        state.validate().map_err(|e| e.to_string())
     }
     fn update_counts(&self, out: &mut Vec<UpdateCount>) {
         NavEngine::update_counts(self.navigator(), out)

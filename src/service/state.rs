@@ -47,6 +47,32 @@ struct EnvelopeIn<T> {
     state: T,
 }
 
+/// Reads a saved navigator state as `canav replay --state-in` takes it: either the bare state
+/// (the `nav_state.json` a replay writes) or the file `canav run` keeps in its state directory
+/// (this module's envelope, `{"format":"canav-state","version":1,"saved_unix":..,"state":{..}}`).
+/// Every field is range-checked ([`crate::nav::saved_state`]); the error names the field.
+pub fn parse_nav_state(bytes: &[u8]) -> Result<crate::nav::FusionState, String> {
+    let value: serde_json::Value =
+        serde_json::from_slice(bytes).map_err(|e| format!("not JSON: {e}"))?;
+    let state = match value.as_object().and_then(|o| o.get("format")) {
+        Some(format) => {
+            let env: EnvelopeIn<crate::nav::FusionState> = serde_json::from_slice(bytes)
+                .map_err(|e| format!("not a canav state file: {e}"))?;
+            if env.format != FORMAT || env.version != VERSION {
+                return Err(format!(
+                    "format {format} version {} (expected {FORMAT:?} {VERSION})",
+                    env.version
+                ));
+            }
+            env.state
+        }
+        None => serde_json::from_slice(bytes)
+            .map_err(|e| format!("not a saved navigator state: {e}"))?,
+    };
+    state.validate().map_err(|e| e.to_string())?;
+    Ok(state)
+}
+
 /// A directory of named state files (`<name>.json`).
 #[derive(Debug, Clone)]
 pub struct StateStore {
@@ -231,6 +257,44 @@ mod tests {
         assert!(store.load::<Calib>("nav").unwrap().is_none());
         store.save("nav", &sample(), 0.0).unwrap();
         assert_eq!(store.load::<Calib>("nav").unwrap(), Some(sample()));
+    }
+
+    /// `--state-in` takes both the bare `nav_state.json` of a replay and the file `canav run`
+    /// keeps (it used to ignore the wrapper silently: every field missing, so all defaults).
+    #[test]
+    fn nav_state_reads_both_formats_and_refuses_out_of_range_fields() {
+        use crate::nav::{FusionState, NavState};
+        let st = FusionState {
+            ekf1: NavState {
+                gyro_bias_rps: Some(-3e-4),
+                odo_scale: Some(1.02),
+                mag_calibration: Some(Default::default()),
+                ..NavState::default()
+            },
+            ..FusionState::default()
+        };
+        let bare = serde_json::to_vec_pretty(&st).unwrap();
+        // Debug images: the calibration's NaN fields compare unequal under PartialEq.
+        let image = |s: &FusionState| format!("{s:?}");
+        assert_eq!(image(&parse_nav_state(&bare).unwrap()), image(&st));
+        let dir = tempfile::tempdir().unwrap();
+        let store = StateStore::new(dir.path());
+        store.save("nav", &st, 1.7e9).unwrap();
+        let wrapped = fs::read(store.path("nav")).unwrap();
+        let back = parse_nav_state(&wrapped).unwrap();
+        assert_eq!(image(&back), image(&st));
+        assert_eq!(back.ekf1.gyro_bias_rps, Some(-3e-4));
+
+        let e = parse_nav_state(br#"{"gyro_bias_rps": 1e308}"#).unwrap_err();
+        assert!(e.contains("gyro_bias_rps = 1e308 is outside [-0.1, 0.1] rad/s"), "{e}");
+        let e = parse_nav_state(
+            br#"{"format":"canav-state","version":1,"state":{"odo_scale":-1}}"#,
+        )
+        .unwrap_err();
+        assert!(e.contains("odo_scale = -1"), "{e}");
+        let e = parse_nav_state(br#"{"format":"other","version":1,"state":{}}"#).unwrap_err();
+        assert!(e.contains("expected \"canav-state\" 1"), "{e}");
+        assert!(parse_nav_state(b"{\"gyro_bias_rps\": ").is_err());
     }
 
     #[test]

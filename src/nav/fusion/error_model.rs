@@ -23,7 +23,7 @@ use crate::nav::fos::{fos_search, CandidateSpec, FosModel, FosOptions};
 
 /// Settings of the FOS error model (`[fos]` in the navigator TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FosConfig {
     /// Training window, s (thesis: 1 min).
     pub window_s: f64,

@@ -125,10 +125,14 @@ pub struct MagCalibration {
     pub heading_coverage_deg: f64,
     /// Number of samples in the learning set.
     pub samples: u64,
-    /// Time of the sample that completed the learning set (NaN when loaded without one).
+    /// Time of the sample that completed the learning set (NaN when loaded without one;
+    /// JSON `null`).
+    #[serde(with = "crate::nav::saved_state::nan_as_null")]
     pub learned_at_t: f64,
     pub method: CalibrationMethod,
-    /// RMS of `|u| − 1` over the bin means (normalised units): the ellipse-model residual.
+    /// RMS of `|u| − 1` over the bin means (normalised units): the ellipse-model residual
+    /// (NaN when not fitted; JSON `null`).
+    #[serde(with = "crate::nav::saved_state::nan_as_null")]
     pub fit_rms: f64,
     /// The axis check of the learning set, if one was run.
     pub axis_check: Option<AxisCheck>,
