@@ -223,9 +223,10 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
         );
     }
     if let Some(n) = &s.gnss.nmea {
+        let t = &s.gnss.time;
         eprintln!(
-            "NMEA: {} lines, {} sentences, {} malformed, {} bad checksum, {} late (out of order)",
-            n.lines, n.sentences, n.malformed, n.bad_checksum, n.late
+            "NMEA: {} lines, {} sentences, {} malformed, {} bad checksum, {} late (out of order), {} bad epoch times dropped, {} clock steps ({} epochs re-stamped)",
+            n.lines, n.sentences, n.malformed, n.bad_checksum, n.late, t.bad_timestamps, t.clock_steps, t.restamped
         );
     }
     eprintln!(

@@ -429,7 +429,12 @@ impl NavConfig {
         within("output_rate_hz", self.output_rate_hz, 0.0, 100.0)?;
         within("history_s", self.history_s, 0.0, 60.0)?;
         within("riss.max_tilt_rad", self.riss.max_tilt_rad, 1e-3, half_pi)?;
-        within("grade.max_pitch_rad", self.grade.max_pitch_rad, 0.0, half_pi)?;
+        within(
+            "grade.max_pitch_rad",
+            self.grade.max_pitch_rad,
+            0.0,
+            half_pi,
+        )?;
         let g = &self.gnss;
         pos("gnss.dgps_factor", g.dgps_factor)?;
         pos("gnss.rtk_fixed_sigma_m", g.rtk_fixed_sigma_m)?;
@@ -468,13 +473,23 @@ impl NavConfig {
             .map_err(|e| NavConfigError::Other(format!("[mag]: {e}")))?;
         let f = &self.fos;
         // The training window is held in memory: bound its sample count.
-        within("fos.window_s × fos.rate_hz", f.window_s * f.rate_hz, 4.0, 1e5)?;
+        within(
+            "fos.window_s × fos.rate_hz",
+            f.window_s * f.rate_hz,
+            4.0,
+            1e5,
+        )?;
         within("fos.max_terms", f.max_terms as f64, 1.0, 64.0)?;
         within("fos.max_order", f.max_order as f64, 1.0, 4.0)?;
         nonneg("fos.noise_factor", f.noise_factor)?;
         nonneg("fos.mse_ratio_threshold", f.mse_ratio_threshold)?;
         for &(l, k) in &f.delay_models {
-            within("fos.delay_models (largest delay)", l.max(k) as f64, 0.0, 60.0)?;
+            within(
+                "fos.delay_models (largest delay)",
+                l.max(k) as f64,
+                0.0,
+                60.0,
+            )?;
         }
         Ok(())
     }
@@ -535,7 +550,10 @@ mod tests {
             ("[stops]\ninterval_s = 0.0", "stops.interval_s"),
             ("[riss]\nmax_tilt_rad = 7.0", "riss.max_tilt_rad"),
             ("[grade]\nmax_pitch_rad = -0.1", "grade.max_pitch_rad"),
-            ("[mag]\ncal_min_coverage_deg = 10.0", "mag.cal_min_coverage_deg"),
+            (
+                "[mag]\ncal_min_coverage_deg = 10.0",
+                "mag.cal_min_coverage_deg",
+            ),
             ("[fos]\nwindow_s = 1e9", "fos.window_s × fos.rate_hz"),
             ("[fos]\nmax_terms = 100000", "fos.max_terms"),
         ] {

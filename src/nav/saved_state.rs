@@ -52,17 +52,15 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Sta
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(err(field, format!("{v:?}"), &format!("[{lo:?}, {hi:?}] {unit}")))
+        Err(err(
+            field,
+            format!("{v:?}"),
+            &format!("[{lo:?}, {hi:?}] {unit}"),
+        ))
     }
 }
 
-fn opt(
-    field: &str,
-    v: Option<f64>,
-    lo: f64,
-    hi: f64,
-    unit: &str,
-) -> Result<(), StateRangeError> {
+fn opt(field: &str, v: Option<f64>, lo: f64, hi: f64, unit: &str) -> Result<(), StateRangeError> {
     v.map_or(Ok(()), |v| in_range(field, v, lo, hi, unit))
 }
 
@@ -81,13 +79,37 @@ impl NavState {
         let (s_lo, s_hi) = (*SCALE_RANGE.start(), *SCALE_RANGE.end());
         let b = MAX_GYRO_BIAS_RPS;
         opt(&f("gyro_bias_rps"), self.gyro_bias_rps, -b, b, "rad/s")?;
-        opt(&f("gyro_bias_sigma_rps"), self.gyro_bias_sigma_rps, 0.0, b, "rad/s")?;
+        opt(
+            &f("gyro_bias_sigma_rps"),
+            self.gyro_bias_sigma_rps,
+            0.0,
+            b,
+            "rad/s",
+        )?;
         opt(&f("odo_scale"), self.odo_scale, s_lo, s_hi, "")?;
-        opt(&f("odo_scale_sigma"), self.odo_scale_sigma, 0.0, MAX_SCALE_SIGMA, "")?;
+        opt(
+            &f("odo_scale_sigma"),
+            self.odo_scale_sigma,
+            0.0,
+            MAX_SCALE_SIGMA,
+            "",
+        )?;
         opt(&f("gyro_scale"), self.gyro_scale, s_lo, s_hi, "")?;
-        opt(&f("gyro_scale_sigma"), self.gyro_scale_sigma, 0.0, MAX_SCALE_SIGMA, "")?;
+        opt(
+            &f("gyro_scale_sigma"),
+            self.gyro_scale_sigma,
+            0.0,
+            MAX_SCALE_SIGMA,
+            "",
+        )?;
         let tau = MAX_TIME_OFFSET_S;
-        opt(&f("gnss_time_offset_s"), self.gnss_time_offset_s, -tau, tau, "s")?;
+        opt(
+            &f("gnss_time_offset_s"),
+            self.gnss_time_offset_s,
+            -tau,
+            tau,
+            "s",
+        )?;
         opt(
             &f("gnss_time_offset_sigma_s"),
             self.gnss_time_offset_sigma_s,
@@ -120,8 +142,20 @@ fn validate_mag(m: &MagCalibration, p: &str) -> Result<(), StateRangeError> {
         return Err(err(&f("s_z"), m.s_z, "(0, ∞)"));
     }
     let two_pi = std::f64::consts::TAU;
-    in_range(&f("heading_offset_rad"), m.heading_offset_rad, -two_pi, two_pi, "rad")?;
-    in_range(&f("heading_coverage_deg"), m.heading_coverage_deg, 0.0, 360.0, "°")?;
+    in_range(
+        &f("heading_offset_rad"),
+        m.heading_offset_rad,
+        -two_pi,
+        two_pi,
+        "rad",
+    )?;
+    in_range(
+        &f("heading_coverage_deg"),
+        m.heading_coverage_deg,
+        0.0,
+        360.0,
+        "°",
+    )?;
     // NaN means "not known" for these two (written as null); infinities are corruption.
     if m.learned_at_t.is_infinite() {
         return Err(err(&f("learned_at_t"), m.learned_at_t, "finite or null"));
@@ -143,7 +177,11 @@ fn validate_mag(m: &MagCalibration, p: &str) -> Result<(), StateRangeError> {
         let v = serde_json::to_value(check)
             .map_err(|e| err(&f("axis_check"), e, "serializable values"))?;
         if has_null(&v) {
-            return Err(err(&f("axis_check"), "a non-finite number", "finite numbers"));
+            return Err(err(
+                &f("axis_check"),
+                "a non-finite number",
+                "finite numbers",
+            ));
         }
     }
     Ok(())

@@ -100,6 +100,9 @@ pub struct GnssSummary {
     /// Epochs removed by `--outage`.
     pub fixes_in_outages: u64,
     pub nmea: Option<NmeaStats>,
+    /// Epoch-time plausibility of the NMEA log: isolated bad epoch times dropped, clock steps
+    /// found (the same [`TimeGuard`] as each CAN log's, see [`GNSS_JUMP_S`]).
+    pub time: TimeGuardStats,
     /// Human-readable note when there is no GNSS at all.
     pub note: Option<String>,
 }
@@ -199,6 +202,8 @@ pub fn run_replay(
                 })?;
             gnss.log = Some(path.display().to_string());
             gnss.fixes_read = fixes.len() as u64;
+            let (fixes, time) = guard_gnss_times(fixes);
+            gnss.time = time;
             gnss.nmea = Some(stats);
             if fixes.is_empty() {
                 gnss.note = Some(
@@ -303,6 +308,25 @@ pub fn run_replay(
         summary,
         final_state: nav.persistent_state(),
     })
+}
+
+/// Largest forward gap between GNSS epochs accepted without confirmation, s. Receivers emit an
+/// epoch every cycle even without a fix, so the log's epochs are spaced 0.05-1 s; a fix 5 s or
+/// more ahead of its neighbours is a corrupt time or date unless the epochs after it agree.
+pub const GNSS_JUMP_S: f64 = 5.0;
+/// Epochs that must agree before a GNSS time break counts as a clock step.
+pub const GNSS_CONFIRM_EPOCHS: usize = 5;
+
+/// The NMEA log's epochs through their own [`TimeGuard`]: epoch times never go backwards
+/// (the assembler closes an epoch when the time of day changes), so there is no tolerance back.
+fn guard_gnss_times(fixes: Vec<GnssFix>) -> (Vec<GnssFix>, TimeGuardStats) {
+    let mut guard = TimeGuard::new(0.0, GNSS_JUMP_S).with_confirm(GNSS_CONFIRM_EPOCHS);
+    let mut out = Vec::with_capacity(fixes.len());
+    for f in fixes {
+        guard.push(f, &mut out);
+    }
+    guard.finish(&mut out);
+    (out, guard.stats().clone())
 }
 
 fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Option<Event> {

@@ -18,13 +18,42 @@
 //!   Otherwise the held frames were isolated bad lines and are dropped.
 //!
 //! Every decision is counted in [`TimeGuardStats`], which the replay reports.
+//!
+//! The guard works on anything [`Stamped`]: CAN frames (per candump log) and GNSS epochs (the
+//! NMEA log, whose epoch times come from the receiver: one corrupt date or time of day puts a
+//! fix a year or hours away, which held every later fix back just as a CAN frame did).
 
 use serde::Serialize;
 
 use crate::bus::CanFrame;
+use crate::gnss::GnssFix;
 
-/// Held frames that must agree before a break counts as a clock step.
+/// Held frames that must agree before a break counts as a clock step (CAN logs).
 pub const CONFIRM_FRAMES: usize = 20;
+
+/// An item with a log timestamp the guard may correct.
+pub trait Stamped {
+    fn t(&self) -> f64;
+    fn set_t(&mut self, t: f64);
+}
+
+impl Stamped for CanFrame {
+    fn t(&self) -> f64 {
+        self.t
+    }
+    fn set_t(&mut self, t: f64) {
+        self.t = t;
+    }
+}
+
+impl Stamped for GnssFix {
+    fn t(&self) -> f64 {
+        self.t_unix
+    }
+    fn set_t(&mut self, t: f64) {
+        self.t_unix = t;
+    }
+}
 
 /// What the guard did to one source.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -45,32 +74,46 @@ const KEEP: usize = 20;
 
 /// Per-source timestamp guard; see the module documentation.
 #[derive(Debug, Clone)]
-pub struct TimeGuard {
+pub struct TimeGuard<T = CanFrame> {
     back_tol_s: f64,
     jump_s: f64,
+    confirm: usize,
     /// Correction added to raw timestamps (non-zero after a backward step).
     offset_s: f64,
     t_out: Option<f64>,
-    held: Vec<CanFrame>,
+    /// Last forward spacing of accepted items: a re-stamped block continues one spacing after
+    /// the source's time (one GNSS epoch is 0.1-1 s: continuing *at* it would put a whole
+    /// block one epoch early).
+    dt_s: f64,
+    held: Vec<T>,
     index: u64,
     held_first_index: u64,
     stats: TimeGuardStats,
 }
 
-impl TimeGuard {
+impl<T: Stamped> TimeGuard<T> {
     /// `back_tol_s`: how far a frame may lag the source's time (logger reordering);
     /// `jump_s`: the largest forward gap accepted without confirmation.
     pub fn new(back_tol_s: f64, jump_s: f64) -> Self {
         Self {
             back_tol_s,
             jump_s,
+            confirm: CONFIRM_FRAMES,
             offset_s: 0.0,
             t_out: None,
+            dt_s: 0.0,
             held: Vec::new(),
             index: 0,
             held_first_index: 0,
             stats: TimeGuardStats::default(),
         }
+    }
+
+    /// Held items that must agree before a break counts as a clock step (default
+    /// [`CONFIRM_FRAMES`]; a 1-10 Hz GNSS log needs fewer, or a real gap would hold seconds).
+    pub fn with_confirm(mut self, n: usize) -> Self {
+        self.confirm = n.max(2);
+        self
     }
 
     pub fn stats(&self) -> &TimeGuardStats {
@@ -82,18 +125,31 @@ impl TimeGuard {
     }
 
     /// Feeds one frame in log order; accepted frames (re-stamped where needed) go to `out`.
-    pub fn push(&mut self, mut f: CanFrame, out: &mut Vec<CanFrame>) {
+    pub fn push(&mut self, mut f: T, out: &mut Vec<T>) {
         let idx = self.index;
         self.index += 1;
         let Some(t_out) = self.t_out else {
             self.start(f, idx, out);
             return;
         };
-        let t = f.t + self.offset_s;
+        if self.offset_s != 0.0 && self.fits(t_out, f.t()) {
+            // The raw clock is back where the source is: the block before was shifted, not the
+            // clock. Checked before the corrected time, which may fit too when the shift was
+            // smaller than `jump_s` (it would then shift the rest of the log).
+            self.stats.clock_steps += 1;
+            if self.stats.steps.len() < KEEP {
+                self.stats.steps.push((t_out, self.offset_s));
+            }
+            self.offset_s = 0.0;
+        }
+        let t = f.t() + self.offset_s;
         if self.fits(t_out, t) {
             self.drop_held();
-            f.t = t;
+            f.set_t(t);
             self.stats.restamped += u64::from(self.offset_s != 0.0);
+            if t > t_out {
+                self.dt_s = t - t_out;
+            }
             self.t_out = Some(t_out.max(t));
             out.push(f);
             return;
@@ -101,24 +157,24 @@ impl TimeGuard {
         let joins_held = self
             .held
             .last()
-            .is_some_and(|h| self.fits(h.t, f.t) || self.fits(f.t, h.t));
+            .is_some_and(|h| self.fits(h.t(), f.t()) || self.fits(f.t(), h.t()));
         if !joins_held {
             self.drop_held();
             self.held_first_index = idx;
         }
         self.held.push(f);
-        if self.held.len() >= CONFIRM_FRAMES {
+        if self.held.len() >= self.confirm {
             self.confirm_step(t_out, out);
         }
     }
 
     /// Before the source has a time: its first frames must agree, so that a bad first line
     /// cannot become the base every good frame is then measured against.
-    fn start(&mut self, f: CanFrame, idx: u64, out: &mut Vec<CanFrame>) {
+    fn start(&mut self, f: T, idx: u64, out: &mut Vec<T>) {
         let joins = self
             .held
             .last()
-            .is_none_or(|h| self.fits(h.t, f.t) || self.fits(f.t, h.t));
+            .is_none_or(|h| self.fits(h.t(), f.t()) || self.fits(f.t(), h.t()));
         if joins {
             if self.held.is_empty() {
                 self.held_first_index = idx;
@@ -130,17 +186,17 @@ impl TimeGuard {
             self.held_first_index = idx;
             self.held.push(f);
         } else {
-            self.bad(idx, f.t);
+            self.bad(idx, f.t());
         }
-        if self.held.len() >= CONFIRM_FRAMES {
+        if self.held.len() >= self.confirm {
             self.emit_held_as_base(out);
         }
     }
 
-    fn emit_held_as_base(&mut self, out: &mut Vec<CanFrame>) {
+    fn emit_held_as_base(&mut self, out: &mut Vec<T>) {
         let mut t_max = f64::NEG_INFINITY;
         for h in self.held.drain(..) {
-            t_max = t_max.max(h.t);
+            t_max = t_max.max(h.t());
             out.push(h);
         }
         self.t_out = Some(t_max);
@@ -154,8 +210,8 @@ impl TimeGuard {
     }
 
     /// The held frames agree with each other: a clock step.
-    fn confirm_step(&mut self, t_out: f64, out: &mut Vec<CanFrame>) {
-        let raw0 = self.held[0].t;
+    fn confirm_step(&mut self, t_out: f64, out: &mut Vec<T>) {
+        let raw0 = self.held[0].t();
         let step = raw0 + self.offset_s - t_out;
         self.stats.clock_steps += 1;
         if self.stats.steps.len() < KEEP {
@@ -164,14 +220,18 @@ impl TimeGuard {
         if step < 0.0 || (self.offset_s != 0.0 && self.fits(t_out, raw0)) {
             // Backward: continue from where the source was. Forward but continuous with the
             // raw clock: an earlier backward correction is undone.
-            self.offset_s = if step < 0.0 { t_out - raw0 } else { 0.0 };
+            self.offset_s = if step < 0.0 {
+                t_out + self.dt_s - raw0
+            } else {
+                0.0
+            };
         }
         // A forward step with no correction to undo is a gap: times stay as logged.
         let mut t_max = t_out;
         for mut h in self.held.drain(..) {
-            h.t += self.offset_s;
+            h.set_t(h.t() + self.offset_s);
             self.stats.restamped += u64::from(self.offset_s != 0.0);
-            t_max = t_max.max(h.t);
+            t_max = t_max.max(h.t());
             out.push(h);
         }
         self.t_out = Some(t_max);
@@ -181,14 +241,14 @@ impl TimeGuard {
         let first = self.held_first_index;
         let held = std::mem::take(&mut self.held);
         for (k, h) in held.iter().enumerate() {
-            self.bad(first + k as u64, h.t);
+            self.bad(first + k as u64, h.t());
         }
     }
 
     /// End of the source. Frames still held after a break never reached confirmation and are
     /// bad lines; a source too short to confirm its start (under [`CONFIRM_FRAMES`] frames)
     /// is emitted as it is.
-    pub fn finish(&mut self, out: &mut Vec<CanFrame>) {
+    pub fn finish(&mut self, out: &mut Vec<T>) {
         if self.t_out.is_none() {
             self.emit_held_as_base(out);
         } else {
@@ -270,11 +330,26 @@ mod tests {
             .zip(&truth)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
-        // Re-stamped to continue at the last good frame: off by one frame period at most.
-        assert!(worst <= 0.0100001, "worst {worst}");
+        // Re-stamped to continue one spacing after the last good frame: the block's own times.
+        assert!(worst <= 1e-9, "worst {worst}");
         assert_eq!(st.clock_steps, 2);
         assert_eq!(st.restamped, 200);
         assert_eq!(st.bad_timestamps, 0);
+    }
+
+    #[test]
+    fn a_block_moved_back_by_less_than_the_jump_limit_does_not_shift_the_rest() {
+        // 0.5 s back: after the block the corrected time would still fit (0.5 < jump_s), so
+        // only the raw clock's return can end the correction.
+        let mut ts = ramp(100.0, 600);
+        for t in &mut ts[200..400] {
+            *t -= 0.5;
+        }
+        let (out, st) = run(&ts);
+        assert_eq!(out.len(), 600);
+        assert_eq!(&out[400..], &ramp(100.0, 600)[400..]);
+        assert_eq!(st.clock_steps, 2);
+        assert_eq!(st.restamped, 200);
     }
 
     #[test]

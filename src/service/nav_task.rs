@@ -119,15 +119,20 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
     /// Loads persisted state into the navigator; a corrupt file is reported, moved aside and
     /// ignored.
     pub fn restore_state(&mut self) {
-        let loaded = self.store.load::<N::State>(NAV_STATE).and_then(|s| match s {
-            Some(s) => N::check_state(&s)
-                .map(|()| Some(s))
-                .map_err(|reason| StateError::Corrupt {
-                    path: self.store.path(NAV_STATE),
-                    reason,
-                }),
-            None => Ok(None),
-        });
+        let loaded = self
+            .store
+            .load::<N::State>(NAV_STATE)
+            .and_then(|s| match s {
+                Some(s) => {
+                    N::check_state(&s)
+                        .map(|()| Some(s))
+                        .map_err(|reason| StateError::Corrupt {
+                            path: self.store.path(NAV_STATE),
+                            reason,
+                        })
+                }
+                None => Ok(None),
+            });
         match loaded {
             Ok(Some(s)) => {
                 self.nav.restore(s);

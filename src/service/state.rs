@@ -286,11 +286,13 @@ mod tests {
         assert_eq!(back.ekf1.gyro_bias_rps, Some(-3e-4));
 
         let e = parse_nav_state(br#"{"gyro_bias_rps": 1e308}"#).unwrap_err();
-        assert!(e.contains("gyro_bias_rps = 1e308 is outside [-0.1, 0.1] rad/s"), "{e}");
-        let e = parse_nav_state(
-            br#"{"format":"canav-state","version":1,"state":{"odo_scale":-1}}"#,
-        )
-        .unwrap_err();
+        assert!(
+            e.contains("gyro_bias_rps = 1e308 is outside [-0.1, 0.1] rad/s"),
+            "{e}"
+        );
+        let e =
+            parse_nav_state(br#"{"format":"canav-state","version":1,"state":{"odo_scale":-1}}"#)
+                .unwrap_err();
         assert!(e.contains("odo_scale = -1"), "{e}");
         let e = parse_nav_state(br#"{"format":"other","version":1,"state":{}}"#).unwrap_err();
         assert!(e.contains("expected \"canav-state\" 1"), "{e}");

@@ -21,6 +21,7 @@ mod eval_cli;
 mod eval_end_to_end;
 mod fos_cli;
 mod fos_sysidentpy;
+mod gnss_time_faults;
 mod junk_lines;
 mod mag_pipeline;
 mod nav_drives;
