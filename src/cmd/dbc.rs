@@ -123,6 +123,13 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     if let Some(e) = &s.io_error {
         anyhow::bail!("reading {}: {e}", args.log.display());
     }
+    if counts.frames == 0 && s.malformed > 0 {
+        anyhow::bail!(
+            "no CAN frames in {}: all {} non-empty lines malformed; is this a candump -L log?",
+            args.log.display(),
+            s.malformed
+        );
+    }
     Ok(())
 }
 

@@ -101,7 +101,56 @@ pub fn run(args: Args) -> Result<()> {
     };
     let result = replay_to_dir(&input, &out, args.can_out.as_deref())?;
     print_summary(&result, &out);
-    Ok(())
+    nothing_useful(&result.summary)
+}
+
+/// The replay ran but produced nothing anyone could use: say why and exit non-zero (the
+/// outputs, summary.json included, are still written for diagnosis).
+fn nothing_useful(s: &canav::replay::ReplaySummary) -> Result<()> {
+    for log in &s.can_logs {
+        if let Some(e) = &log.io_error {
+            bail!("reading CAN log {}: {e}", log.path);
+        }
+    }
+    if s.can_logs.iter().all(|l| l.frames == 0) {
+        let lines: usize = s.can_logs.iter().map(|l| l.lines).sum();
+        let malformed: usize = s.can_logs.iter().map(|l| l.malformed).sum();
+        let first = s
+            .can_logs
+            .iter()
+            .find_map(|l| l.first_malformed.first())
+            .map(|m| format!(" (first: {m})"))
+            .unwrap_or_default();
+        bail!(
+            "no CAN frames in the --can log(s): {lines} lines, {malformed} malformed{first}; is this a candump -L log?"
+        );
+    }
+    if s.solutions > 0 || s.gnss.log.is_none() {
+        // Without --nmea, decoding alone is the expected outcome (the note says so).
+        return Ok(());
+    }
+    let why = match (s.gnss.span_unix, s.can_span_unix) {
+        _ if s.gnss.fixes_read == 0 => "the NMEA log produced no GNSS epochs".to_string(),
+        (Some((g0, g1)), Some((c0, c1))) if g1 < c0 || g0 > c1 => {
+            let offset = g0 - c0;
+            let days = (offset / 86_400.0).round();
+            let hint = if days != 0.0 && (offset - days * 86_400.0).abs() < 3_600.0 {
+                format!(
+                    " — about {days:+} day(s): a wrong --date, or an RMC date the receiver got wrong?"
+                )
+            } else {
+                " — the GNSS and CAN loggers are not on one clock".to_string()
+            };
+            format!(
+                "the GNSS epochs ({g0:.1}..{g1:.1}) do not overlap the CAN log ({c0:.1}..{c1:.1}): GNSS is {offset:+.1} s off{hint}"
+            )
+        }
+        _ => format!(
+            "the navigator never initialized ({} of {} GNSS epochs used; it needs a valid fix while moving faster than init.min_speed_mps)",
+            s.gnss.fixes_used, s.gnss.fixes_read
+        ),
+    };
+    bail!("no solution: {why}")
 }
 
 fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {

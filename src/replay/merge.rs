@@ -82,7 +82,15 @@ impl FrameMerger {
                 path: path.clone(),
                 source,
             })?;
-            total_bytes += file.metadata().map(|m| m.len()).unwrap_or(0);
+            let meta = file.metadata().ok();
+            if meta.as_ref().is_some_and(|m| m.is_dir()) {
+                // Opening a directory succeeds; only the first read fails.
+                return Err(ReplayError::Candump {
+                    path: path.clone(),
+                    source: std::io::Error::other("is a directory, not a candump log"),
+                });
+            }
+            total_bytes += meta.map(|m| m.len()).unwrap_or(0);
             let count = Rc::new(Cell::new(0));
             let counting = Counting {
                 inner: file,

@@ -82,6 +82,15 @@ pub enum ReplayError {
     Nmea { path: PathBuf, msg: String },
     #[error("bad --outage '{0}': expected START_UNIX:SECONDS with SECONDS > 0")]
     Outage(String),
+    #[error("--outage {start}:{duration} removes no GNSS: the NMEA epochs span {first:.1} to {last:.1} (unix seconds; START is a unix time, not seconds into the drive)")]
+    OutageOutside {
+        start: f64,
+        duration: f64,
+        first: f64,
+        last: f64,
+    },
+    #[error("--outage needs GNSS to remove: give --nmea")]
+    OutageWithoutGnss,
     #[error("cannot write {path}: {source}")]
     Write {
         path: PathBuf,
@@ -99,6 +108,8 @@ pub struct GnssSummary {
     pub fixes_used: u64,
     /// Epochs removed by `--outage`.
     pub fixes_in_outages: u64,
+    /// First and last epoch time of the log (after the time guard), unix seconds.
+    pub span_unix: Option<(f64, f64)>,
     pub nmea: Option<NmeaStats>,
     /// Epoch-time plausibility of the NMEA log: isolated bad epoch times dropped, clock steps
     /// found (the same [`TimeGuard`] as each CAN log's, see [`GNSS_JUMP_S`]).
@@ -130,6 +141,8 @@ pub struct ReplaySummary {
     pub run_time_s: f64,
     /// Time span of the input, seconds.
     pub span_s: f64,
+    /// First and last CAN frame time, unix seconds.
+    pub can_span_unix: Option<(f64, f64)>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -204,6 +217,22 @@ pub fn run_replay(
             gnss.fixes_read = fixes.len() as u64;
             let (fixes, time) = guard_gnss_times(fixes);
             gnss.time = time;
+            gnss.span_unix = fixes
+                .first()
+                .zip(fixes.last())
+                .map(|(a, b)| (a.t_unix, b.t_unix));
+            if let Some((first, last)) = gnss.span_unix {
+                for o in &input.outages {
+                    if o.start_unix > last || o.start_unix + o.duration_s <= first {
+                        return Err(ReplayError::OutageOutside {
+                            start: o.start_unix,
+                            duration: o.duration_s,
+                            first,
+                            last,
+                        });
+                    }
+                }
+            }
             gnss.nmea = Some(stats);
             if fixes.is_empty() {
                 gnss.note = Some(
@@ -212,6 +241,7 @@ pub fn run_replay(
             }
             fixes
         }
+        None if !input.outages.is_empty() => return Err(ReplayError::OutageWithoutGnss),
         None => {
             gnss.note = Some("no GNSS input (--nmea not given): CAN is decoded, but the navigator cannot initialize without a fix, so there is no solution".into());
             Vec::new()
@@ -302,6 +332,7 @@ pub fn run_replay(
         } else {
             0.0
         },
+        can_span_unix: (t_last >= t_first).then_some((t_first, t_last)),
     };
     Ok(ReplayOutput {
         solutions,

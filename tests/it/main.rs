@@ -19,6 +19,7 @@ mod dbc_parse_fuzz;
 mod dbc_roundtrip;
 mod eval_cli;
 mod eval_end_to_end;
+mod exit_codes;
 mod fos_cli;
 mod fos_sysidentpy;
 mod gnss_time_faults;
