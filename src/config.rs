@@ -175,7 +175,7 @@ fn default_epoch_gap() -> f64 {
 pub struct OutputConfig {
     #[serde(default = "yes")]
     pub enabled: bool,
-    /// Interface to transmit on (may be one of the inputs).
+    /// Interface to transmit on (never one of the inputs: canav would read its own frames).
     #[serde(default = "default_out_iface")]
     pub iface: String,
     /// DBC that defines the transmitted messages.
@@ -189,6 +189,23 @@ pub struct OutputConfig {
     /// Write the frames to this candump log instead of transmitting on `iface` (which then
     /// only names the bus in the log).
     pub log: Option<PathBuf>,
+    /// Never transmit on any bus (`canav run --listen-only` sets it too): the encoder still
+    /// runs for the status gauges, no frame leaves canav.
+    #[serde(default)]
+    pub listen_only: bool,
+    /// Hard ceiling on transmitted frames per second over all messages; frames above it are
+    /// dropped and counted (`canav_can_tx_errors_total{reason="rate_limit"}`). At most
+    /// [`MAX_TX_FRAMES_PER_S`]; the configured rates must fit under it.
+    #[serde(default = "default_max_frames_per_s")]
+    pub max_frames_per_s: f64,
+}
+
+/// The largest `[output] max_frames_per_s` accepted: 1000 classic frames/s of 8 bytes are about
+/// 13 % of a 1 Mbit/s bus, 25 % of a 500 kbit/s powertrain bus.
+pub const MAX_TX_FRAMES_PER_S: f64 = 1000.0;
+
+fn default_max_frames_per_s() -> f64 {
+    200.0
 }
 
 fn yes() -> bool {
@@ -210,6 +227,8 @@ impl Default for OutputConfig {
             rates: OutputRates::default(),
             ids: BTreeMap::new(),
             log: None,
+            listen_only: false,
+            max_frames_per_s: default_max_frames_per_s(),
         }
     }
 }
@@ -378,6 +397,31 @@ impl ServiceConfig {
         Ok(cfg)
     }
 
+    /// An output interface that is also an input is refused while canav transmits (call again
+    /// after a command-line flag such as `--listen-only` changed the output).
+    pub fn check_output_iface(&self) -> Result<(), String> {
+        if self.transmits() {
+            if let Some(c) = self
+                .can
+                .iter()
+                .find(|c| c.iface.as_deref() == Some(self.output.iface.as_str()))
+            {
+                return Err(format!(
+                    "output.iface {:?} is also an input ([[can]] iface {:?}): canav would read its own frames back; transmit on another interface, or set [output] log or listen_only",
+                    self.output.iface,
+                    c.iface.as_deref().unwrap_or_default()
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether canav transmits on a CAN interface (output enabled, not to a log, not
+    /// listen-only).
+    pub fn transmits(&self) -> bool {
+        self.output.enabled && self.output.log.is_none() && !self.output.listen_only
+    }
+
     /// Live or log timing of the inputs; mixing live and log inputs, or logs at different
     /// speeds, is an error (their clocks could not be merged).
     pub fn input_timing(&self) -> Result<InputTiming, String> {
@@ -474,6 +518,23 @@ impl ServiceConfig {
                     "output.ids.{name} = {id:#x} does not fit a 29-bit CAN id"
                 ));
             }
+        }
+        let max = self.output.max_frames_per_s;
+        if !(max.is_finite() && max > 0.0 && max <= MAX_TX_FRAMES_PER_S) {
+            return Err(format!(
+                "output.max_frames_per_s = {max} must be in (0, {MAX_TX_FRAMES_PER_S}]"
+            ));
+        }
+        // CANAV_Time goes with every position frame.
+        let total = 2.0 * r.position_hz
+            + r.velocity_hz
+            + r.height_attitude_hz
+            + r.accuracy_hz
+            + r.status_hz;
+        if self.output.enabled && total > max {
+            return Err(format!(
+                "output.rates ask for {total} frames/s (CANAV_Time counts with each position), above output.max_frames_per_s = {max}"
+            ));
         }
         let f = &self.faults;
         for (name, v) in [

@@ -30,6 +30,9 @@ pub struct Args {
     /// Worker threads of the runtime (the navigator runs on one; I/O tasks share the rest).
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Never transmit on any CAN bus (same as `[output] listen_only = true`).
+    #[arg(long)]
+    pub listen_only: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -44,6 +47,10 @@ pub fn run(args: Args) -> Result<()> {
         .try_init();
 
     let mut cfg = ServiceConfig::from_file(&args.config)?;
+    cfg.output.listen_only |= args.listen_only;
+    cfg.check_output_iface()
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}", args.config.display()))?;
     let profile = VehicleProfile::from_file(&cfg.vehicle)
         .with_context(|| format!("vehicle profile {}", cfg.vehicle.display()))?;
     let decoder = VehicleDecoder::new(&profile).context("loading the vehicle profile's DBCs")?;
@@ -65,6 +72,31 @@ pub fn run(args: Args) -> Result<()> {
             system: nav_cfg.system,
         },
     )?;
+    if cfg.output.enabled {
+        let dbcs = profile
+            .buses
+            .iter()
+            .map(|b| {
+                let path = profile.dbc_path(b);
+                Dbc::from_file(&path)
+                    .map(|d| (b.name.as_str(), path.display().to_string(), d))
+                    .with_context(|| format!("input DBC {}", path.display()))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let inputs: Vec<_> = dbcs
+            .iter()
+            .map(|(bus, path, dbc)| service::tx_safety::InputDbc {
+                bus,
+                path: path.clone(),
+                dbc,
+            })
+            .collect();
+        let out_dbc = Dbc::from_file(&cfg.output.dbc)
+            .with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;
+        service::tx_safety::check(&canout, &out_dbc, &inputs)
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("{}: unsafe CAN output", args.config.display()))?;
+    }
     if let Some(m) = cfg.mqtt.as_mut() {
         m.set_vehicle(&profile.vehicle.name);
     }
@@ -123,7 +155,13 @@ pub fn run(args: Args) -> Result<()> {
         if let Some(m) = &cfg.mqtt {
             println!("  MQTT {} topic {} at {} Hz", m.url, m.topic, m.rate_hz);
         }
-        if cfg.output.enabled {
+        if cfg.output.enabled && cfg.output.listen_only && cfg.output.log.is_none() {
+            println!("  output: listen-only (nothing is transmitted)");
+        } else if cfg.output.enabled {
+            println!(
+                "  output ceiling {} frames/s (hard limit)",
+                cfg.output.max_frames_per_s
+            );
             for (name, id, ext) in canout.message_ids() {
                 println!(
                     "  output {} {name} id {id:#X}{}",

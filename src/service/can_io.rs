@@ -395,8 +395,11 @@ pub async fn tx_task(
     metrics: Metrics,
     ready: Arc<Readiness>,
     mut backoff: Backoff,
+    max_frames_per_s: f64,
 ) -> TxTotals {
     let mut totals = TxTotals::default();
+    let mut limit = super::tx_safety::RateLimit::new(max_frames_per_s);
+    let t0 = tokio::time::Instant::now();
     let label = Metrics::bus(&iface);
     let sent = metrics.can_tx_frames.get_or_create(&label).clone();
     let up = metrics.can_bus_up.get_or_create(&label).clone();
@@ -449,6 +452,11 @@ pub async fn tx_task(
                 err(&mut totals, "unsupported_frame", 1);
                 continue;
             };
+            if !limit.allow(t0.elapsed().as_secs_f64()) {
+                // The hard ceiling: whatever the schedule asks, the bus never sees more.
+                err(&mut totals, "rate_limit", 1);
+                continue;
+            }
             match s.write_frame(frame).await {
                 Ok(()) => {
                     sent.inc();

@@ -42,6 +42,7 @@ pub fn spawn(
             metrics,
             ready,
             can_io::Backoff::new(cfg.faults.reopen_min_s, cfg.faults.reopen_max_s),
+            cfg.output.max_frames_per_s,
         )),
     };
     Ok((tx, join))

@@ -27,6 +27,7 @@ pub mod pipeline;
 pub mod serial;
 pub mod source;
 pub mod state;
+pub mod tx_safety;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -151,7 +152,10 @@ where
 {
     let (metrics, registry) = metrics::Metrics::new();
     let registry = Arc::new(registry);
-    let output_on = cfg.output.enabled && parts.canout.is_some();
+    // Listen-only: nothing goes onto a bus (a candump-file output is no bus and stays).
+    let output_on = cfg.output.enabled
+        && (cfg.output.log.is_some() || !cfg.output.listen_only)
+        && parts.canout.is_some();
     let ready = Arc::new(http::Readiness::new(cfg.can.len(), output_on));
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
 

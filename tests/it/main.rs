@@ -46,4 +46,5 @@ mod sim_trajectory;
 mod sim_truth;
 mod skip_report;
 mod time_faults;
+mod tx_safety;
 mod vehicle_profiles;
