@@ -17,6 +17,11 @@
 //! - [`sim`]: trajectory and sensor simulator, evaluation metrics.
 //! - [`service`]: the live gateway (tokio tasks, SocketCAN, serial, log inputs, metrics).
 //! - [`output`]: client outputs on the solution stream (gpsd protocol, NMEA, MQTT, CAN log).
+//!
+//! No `unsafe` code (forbidden crate-wide; the tests' libc calls for ptys and signals are test
+//! code only).
+
+#![forbid(unsafe_code)]
 
 pub mod bounded_line;
 pub mod bus;

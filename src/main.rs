@@ -1,6 +1,8 @@
 //! `canav` command-line entry point. Each subcommand lives in `src/cmd/<name>.rs` with its own
 //! clap `Args` and a `run` function; this file only dispatches.
 
+#![forbid(unsafe_code)]
+
 mod cmd;
 
 use clap::{Parser, Subcommand};

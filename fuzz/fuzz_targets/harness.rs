@@ -16,8 +16,14 @@ use canav::dbc::{Dbc, RangeCheck};
 use canav::gnss::{GnssFix, NmeaLogReader, NmeaParser};
 use canav::nav::{Event, Measurement, NavConfig, Pipeline, Solution, SystemKind};
 
+/// The canav checkout: the fuzz crate's parent, or the crate itself under `cargo test`.
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    if here.ends_with("fuzz") {
+        here.join("..")
+    } else {
+        here.to_path_buf()
+    }
 }
 
 /// candump `-L` lines: the streaming reader over the whole input, and every frame it yields
@@ -27,13 +33,21 @@ pub fn candump(data: &[u8]) {
     while let Some(f) = reader.next_frame() {
         assert!(f.t.is_finite() && f.t >= 0.0, "timestamp {}", f.t);
         assert!(f.len() <= 64);
-        assert!(if f.extended { f.id <= 0x1FFF_FFFF } else { f.id <= 0x7FF });
+        assert!(if f.extended {
+            f.id <= 0x1FFF_FFFF
+        } else {
+            f.id <= 0x7FF
+        });
         let line = format_frame(&f);
         match parse_line(&line) {
             Ok(Line::Frame(g)) => {
                 let tol = 1e-6 + f.t.abs() * 4.0 * f64::EPSILON;
                 assert!((g.t - f.t).abs() <= tol, "{line}: t {} vs {}", g.t, f.t);
-                assert_eq!((g.id, g.extended, g.kind), (f.id, f.extended, f.kind), "{line}");
+                assert_eq!(
+                    (g.id, g.extended, g.kind),
+                    (f.id, f.extended, f.kind),
+                    "{line}"
+                );
                 assert_eq!(g.data(), f.data(), "{line}");
                 assert_eq!(&*g.bus, &*f.bus, "{line}");
             }
@@ -63,7 +77,11 @@ pub fn dbc(data: &[u8]) {
         // Payload bytes from the input itself, so that the fuzzer steers them.
         let n = m.size().min(64);
         let payload: Vec<u8> = (0..n)
-            .map(|i| data.get((k * 7 + i * 13) % data.len().max(1)).copied().unwrap_or(0))
+            .map(|i| {
+                data.get((k * 7 + i * 13) % data.len().max(1))
+                    .copied()
+                    .unwrap_or(0)
+            })
             .collect();
         values.clear();
         raw.clear();

@@ -168,7 +168,7 @@ fn validate_mag(m: &MagCalibration, p: &str) -> Result<(), StateRangeError> {
             finite(&f(&format!("soft_iron_xy[{}][{}]", k / 2, k % 2)), *v)?;
         }
         let det = w[0][0] * w[1][1] - w[0][1] * w[1][0];
-        if !(det > 0.0) {
+        if det.is_nan() || det <= 0.0 {
             return Err(err(&f("soft_iron_xy determinant"), det, "(0, ∞)"));
         }
     }

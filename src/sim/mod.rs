@@ -21,6 +21,7 @@ pub mod plot;
 pub mod radar;
 pub mod scenario;
 pub mod sensors;
+pub mod soak;
 pub mod trajectory;
 pub mod truth;
 
