@@ -53,7 +53,7 @@ struct EnvelopeIn<T> {
 /// Every field is range-checked ([`crate::nav::saved_state`]); the error names the field.
 pub fn parse_nav_state(bytes: &[u8]) -> Result<crate::nav::FusionState, String> {
     let value: serde_json::Value =
-        serde_json::from_slice(bytes).map_err(|e| format!("not JSON: {e}"))?;
+        serde_json::from_slice(bytes).map_err(|e| format!("not a saved navigator state: {e}"))?;
     let state = match value.as_object().and_then(|o| o.get("format")) {
         Some(format) => {
             let env: EnvelopeIn<crate::nav::FusionState> = serde_json::from_slice(bytes)

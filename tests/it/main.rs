@@ -47,6 +47,7 @@ mod sim_trajectory;
 mod sim_truth;
 mod skip_report;
 mod soak;
+mod state_in;
 mod time_faults;
 mod tx_safety;
 mod vehicle_profiles;
