@@ -104,7 +104,56 @@ pub fn run(args: Args) -> Result<()> {
     };
     let result = replay_to_dir(&input, &out, args.can_out.as_deref())?;
     print_summary(&result, &out);
-    Ok(())
+    nothing_useful(&result.summary)
+}
+
+/// The replay ran but produced nothing anyone could use: say why and exit non-zero (the
+/// outputs, summary.json included, are still written for diagnosis).
+fn nothing_useful(s: &canav::replay::ReplaySummary) -> Result<()> {
+    for log in &s.can_logs {
+        if let Some(e) = &log.io_error {
+            bail!("reading CAN log {}: {e}", log.path);
+        }
+    }
+    if s.can_logs.iter().all(|l| l.frames == 0) {
+        let lines: usize = s.can_logs.iter().map(|l| l.lines).sum();
+        let malformed: usize = s.can_logs.iter().map(|l| l.malformed).sum();
+        let first = s
+            .can_logs
+            .iter()
+            .find_map(|l| l.first_malformed.first())
+            .map(|m| format!(" (first: {m})"))
+            .unwrap_or_default();
+        bail!(
+            "no CAN frames in the --can log(s): {lines} lines, {malformed} malformed{first}; is this a candump -L log?"
+        );
+    }
+    if s.solutions > 0 || s.gnss.log.is_none() {
+        // Without --nmea, decoding alone is the expected outcome (the note says so).
+        return Ok(());
+    }
+    let why = match (s.gnss.span_unix, s.can_span_unix) {
+        _ if s.gnss.fixes_read == 0 => "the NMEA log produced no GNSS epochs".to_string(),
+        (Some((g0, g1)), Some((c0, c1))) if g1 < c0 || g0 > c1 => {
+            let offset = g0 - c0;
+            let days = (offset / 86_400.0).round();
+            let hint = if days != 0.0 && (offset - days * 86_400.0).abs() < 3_600.0 {
+                format!(
+                    " — about {days:+} day(s): a wrong --date, or an RMC date the receiver got wrong?"
+                )
+            } else {
+                " — the GNSS and CAN loggers are not on one clock".to_string()
+            };
+            format!(
+                "the GNSS epochs ({g0:.1}..{g1:.1}) do not overlap the CAN log ({c0:.1}..{c1:.1}): GNSS is {offset:+.1} s off{hint}"
+            )
+        }
+        _ => format!(
+            "the navigator never initialized ({} of {} GNSS epochs used; it needs a valid fix while moving faster than init.min_speed_mps)",
+            s.gnss.fixes_used, s.gnss.fixes_read
+        ),
+    };
+    bail!("no solution: {why}")
 }
 
 fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {
@@ -145,12 +194,10 @@ fn shared_settings(args: &Args) -> Result<(VehicleProfile, NavConfig, Option<Fus
     let profile = VehicleProfile::from_file(vehicle)?;
     let initial_state = match &args.state_in {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            Some(
-                serde_json::from_str(&text)
-                    .with_context(|| format!("{} is not a saved navigator state", p.display()))?,
-            )
+            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+            let st = canav::service::state::parse_nav_state(&bytes)
+                .map_err(|e| anyhow::anyhow!("--state-in {}: {e}", p.display()))?;
+            Some(st)
         }
         None => None,
     };
@@ -263,9 +310,18 @@ fn replay_to_dir_with(
     std::fs::write(&summary_path, json + "\n")
         .with_context(|| format!("writing {}", summary_path.display()))?;
     let state_path = out.join("nav_state.json");
-    let state = serde_json::to_string_pretty(&result.final_state)?;
-    std::fs::write(&state_path, state + "\n")
-        .with_context(|| format!("writing {}", state_path.display()))?;
+    match result.final_state.validate() {
+        Ok(()) => {
+            let state = serde_json::to_string_pretty(&result.final_state)?;
+            std::fs::write(&state_path, state + "\n")
+                .with_context(|| format!("writing {}", state_path.display()))?;
+        }
+        Err(e) => {
+            // Never a file that --state-in would refuse; no stale one from an earlier run either.
+            let _ = std::fs::remove_file(&state_path);
+            eprintln!("warning: {} not written: {e}", state_path.display());
+        }
+    }
     Ok(result)
 }
 
@@ -314,9 +370,10 @@ fn print_summary(r: &ReplayOutput, out: &Path) {
         );
     }
     if let Some(n) = &s.gnss.nmea {
+        let t = &s.gnss.time;
         eprintln!(
-            "NMEA: {} lines, {} sentences, {} malformed, {} bad checksum, {} late (out of order)",
-            n.lines, n.sentences, n.malformed, n.bad_checksum, n.late
+            "NMEA: {} lines, {} sentences, {} malformed, {} bad checksum, {} late (out of order), {} bad epoch times dropped, {} clock steps ({} epochs re-stamped)",
+            n.lines, n.sentences, n.malformed, n.bad_checksum, n.late, t.bad_timestamps, t.clock_steps, t.restamped
         );
     }
     eprintln!(

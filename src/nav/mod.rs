@@ -58,6 +58,7 @@ pub mod navigator;
 pub mod odometer;
 pub mod radar;
 pub mod riss;
+pub mod saved_state;
 pub mod selfcal;
 mod solution;
 pub mod testgen;
