@@ -576,7 +576,7 @@ mod tests {
             ("gnss_mode_timeout_s = nan", "gnss_mode_timeout_s"),
             ("[gnss]\nmax_hdop = -2.0", "gnss.max_hdop"),
             ("[gnss]\nlatency_s = -0.1", "gnss.latency_s"),
-            ("[gnss]\nreanchor_after_s = 0.0", "gnss.reanchor_after_s"),
+            ("[guard]\nreanchor_min_s = 10.0", "guard.reanchor_min_s"),
             ("[gnss]\nrtk_fixed_sigma_m = inf", "gnss.rtk_fixed_sigma_m"),
             ("[init]\nmax_fix_age_s = -1.0", "init.max_fix_age_s"),
             ("[init]\nmin_speed_mps = nan", "init.min_speed_mps"),
