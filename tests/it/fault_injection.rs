@@ -65,6 +65,18 @@ impl Rav4 {
         outages: &[Outage],
         profile: Option<&str>,
     ) -> ReplayOutput {
+        self.replay_with(NavConfig::default(), can, nmea, outages, profile)
+    }
+
+    /// [`Self::replay`] with a chosen navigator configuration (system).
+    fn replay_with(
+        &self,
+        nav: NavConfig,
+        can: &str,
+        nmea: &str,
+        outages: &[Outage],
+        profile: Option<&str>,
+    ) -> ReplayOutput {
         let c = self.tmp.path().join("can.log");
         let n = self.tmp.path().join("gnss.nmea");
         std::fs::write(&c, can).expect("write");
@@ -78,7 +90,7 @@ impl Rav4 {
             nmea: Some(n),
             nmea_date: None,
             outages: outages.to_vec(),
-            nav: NavConfig::default(),
+            nav,
             initial_state: None,
         };
         run_replay(&input, &mut (), |_, _| {}).expect("replay")
@@ -904,4 +916,149 @@ fn simulated_rows() -> Vec<Row> {
         raised: f.names(),
     });
     rows
+}
+
+/// opendbc's `toyota_checksum` (can/common.cc), written here from its definition rather than
+/// taken from canav: the id's bytes, the length and every data byte but the last, mod 256.
+fn toyota_checksum(id: u32, data: &[u8]) -> u8 {
+    let mut s = (id & 0xFF) + (id >> 8) + data.len() as u32;
+    for &b in &data[..data.len() - 1] {
+        s += u32::from(b);
+    }
+    (s & 0xFF) as u8
+}
+
+/// Radar ghosts on the real drive: in [T0+a, T0+b) the valid tracks of four of the sixteen
+/// TRACK_A slots (0x212, 0x215, 0x218, 0x21B) become ghosts — on even frames the multipath image
+/// of the real object (twice its range and range rate, as an ACC radar sees behind a truck),
+/// on odd frames a random in-range object — re-encoded with the frame's own counter and a valid
+/// checksum, so only the navigator's stationary-world fit can tell them from real objects.
+/// Returns the log and the number of ghost frames.
+fn inject_radar_ghosts(can: &str, a: f64, b: f64) -> (String, usize) {
+    let dbc = canav::dbc::Dbc::from_file(&root().join("dbc/opendbc/toyota_adas.dbc"))
+        .expect("toyota_adas.dbc");
+    let mut rng = Rng(0x2545_F491_4F6C_DD1D);
+    let mut n = 0usize;
+    let mut k = 0u64;
+    let text = edit_can(can, |t, line| {
+        let keep = vec![line.to_string()];
+        if !(T0 + a..T0 + b).contains(&t) {
+            return keep;
+        }
+        let Some(i) = line.find(" can1 21") else {
+            return keep;
+        };
+        let rest = &line[i + 6..];
+        let Some((id_hex, hex)) = rest.split_once('#') else {
+            return keep;
+        };
+        let Ok(id) = u32::from_str_radix(id_hex, 16) else {
+            return keep;
+        };
+        if ![0x212, 0x215, 0x218, 0x21B].contains(&id) {
+            return keep;
+        }
+        let Some(msg) = dbc.message_by_id(id, false) else {
+            return keep;
+        };
+        let mut data: Vec<u8> = (0..hex.len() / 2)
+            .filter_map(|j| u8::from_str_radix(&hex[2 * j..2 * j + 2], 16).ok())
+            .collect();
+        let get = |name: &str, d: &[u8]| {
+            msg.signal_index(name)
+                .and_then(|ix| msg.decode_signal(ix, d).ok().flatten())
+        };
+        if get("VALID", &data) != Some(1.0) {
+            return keep;
+        }
+        let (Some(range), Some(lat), Some(rel)) = (
+            get("LONG_DIST", &data),
+            get("LAT_DIST", &data),
+            get("REL_SPEED", &data),
+        ) else {
+            return keep;
+        };
+        k += 1;
+        let (g_range, g_lat, g_rel) = if k.is_multiple_of(2) {
+            (
+                (2.0 * range).min(299.0),
+                2.0 * lat,
+                (2.0 * rel).clamp(-99.0, 99.0),
+            )
+        } else {
+            let u = |r: &mut Rng| (r.next() % 10_000) as f64 / 10_000.0;
+            (
+                5.0 + 145.0 * u(&mut rng),
+                -10.0 + 20.0 * u(&mut rng),
+                -40.0 + 45.0 * u(&mut rng),
+            )
+        };
+        let ix = |name: &str| msg.signal_index(name).expect("TRACK_A signal");
+        msg.encode_indexed(
+            &[
+                (ix("LONG_DIST"), g_range),
+                (ix("LAT_DIST"), g_lat.clamp(-49.0, 49.0)),
+                (ix("REL_SPEED"), g_rel),
+            ],
+            &mut data,
+        )
+        .expect("ghost in range");
+        let last = data.len() - 1;
+        data[last] = toyota_checksum(id, &data);
+        n += 1;
+        let hex: String = data.iter().map(|b| format!("{b:02X}")).collect();
+        vec![format!("{}{id_hex}#{hex}", &line[..i + 6])]
+    });
+    (text, n)
+}
+
+/// Issue 11 item 8, radar ghosts: with ghosts in four of sixteen track slots through the whole
+/// t0+25 outage, `rad-riss-gnss` on the real drive stays close to its clean result, every ghost
+/// frame passes the frame checks (so the fit is what must reject them), and no ghost adds a
+/// stationary object.
+#[test]
+fn radar_ghosts_do_not_steer_the_radar_aided_outage_requires_shared() {
+    let Some(r) = rav4() else { return };
+    let mut nav = NavConfig::default();
+    nav.system = canav::nav::SystemKind::RadRissGnss;
+    let outage = [Outage {
+        start_unix: T0 + 25.0,
+        duration_s: 30.0,
+    }];
+    let clean = r.replay_with(nav.clone(), &r.can, &r.nmea, &outage, None);
+    let (ghosted, n) = inject_radar_ghosts(&r.can, 20.0, 55.0);
+    let out = r.replay_with(nav, &ghosted, &r.nmea, &outage, None);
+    let radar = &out.summary.decoder.buses["can1"];
+    assert!(
+        radar.rejected.is_empty(),
+        "ghosts must pass the frame checks: {:?}",
+        radar.rejected
+    );
+    let (e_clean, e_ghost) = (r.max_err(&clean, 25.0, 55.0), r.max_err(&out, 25.0, 55.0));
+    let moved = max_diff_m(&clean.solutions, &out.solutions);
+    let labels = |o: &ReplayOutput, key: &str| {
+        o.summary
+            .radar
+            .as_ref()
+            .and_then(|s| s.method.counters.get(key).copied())
+            .unwrap_or(0)
+    };
+    let (st_clean, st_ghost) = (
+        labels(&clean, "stationary_labels"),
+        labels(&out, "stationary_labels"),
+    );
+    let (fits_clean, fits_ghost) = (labels(&clean, "fits"), labels(&out, "fits"));
+    eprintln!(
+        "| radar ghosts in 4 of 16 slots, t0+20..55 ({n} frames), rad-riss-gnss | as outliers of the fit: stationary labels {st_clean} → {st_ghost}, fits {fits_clean} → {fits_ghost} | {e_ghost:.2} m (clean {e_clean:.2} m, moved {moved:.2} m) | none (radar counters only) |"
+    );
+    assert!(n > 500, "only {n} ghost frames");
+    // A ghost never becomes a stationary object: the fit labels fewer stationary tracks, not
+    // more (measured 1356 → 1252; the ghosts replace real tracks).
+    assert!(st_ghost <= st_clean, "{st_ghost} > {st_clean}");
+    // Measured: 2.24 m against 1.97 m clean, solutions 0.52 m apart.
+    assert!(
+        e_ghost <= e_clean + 0.35,
+        "ghosts: {e_ghost:.2} m, clean {e_clean:.2} m"
+    );
+    assert!(moved <= 0.7, "moved {moved:.2} m");
 }
