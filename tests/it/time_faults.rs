@@ -2,55 +2,7 @@
 //! in the future, one with a 400-digit timestamp, and a 10,000-line block written 2 s early.
 //! Each is detected and reported, and the solution stays within 0.5 m of the clean replay's.
 
-use std::path::Path;
-
-use crate::common::{rav4_replay, shared_or_skip};
-
-fn replay(
-    can: &Path,
-    nmea: &Path,
-    out: &Path,
-) -> (serde_json::Value, Vec<(f64, f64, f64)>, String) {
-    let o = rav4_replay(can, nmea, out).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "{stderr}");
-    let summary =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    let csv = std::fs::read_to_string(out.join("solution.csv")).unwrap();
-    let mut lines = csv.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
-    let (ct, cla, clo) = (col("t_unix"), col("lat_deg"), col("lon_deg"));
-    let rows = lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[ct].parse().unwrap(),
-                f[cla].parse().unwrap(),
-                f[clo].parse().unwrap(),
-            )
-        })
-        .collect();
-    (summary, rows, stderr)
-}
-
-/// Largest horizontal distance between rows of equal time, and the share of clean rows matched.
-fn max_diff_m(a: &[(f64, f64, f64)], b: &[(f64, f64, f64)]) -> (f64, f64) {
-    let mut j = 0;
-    let (mut worst, mut matched) = (0.0f64, 0usize);
-    for &(t, la, lo) in a {
-        while j < b.len() && b[j].0 < t - 1e-6 {
-            j += 1;
-        }
-        if j < b.len() && (b[j].0 - t).abs() < 1e-6 {
-            matched += 1;
-            let dn = (b[j].1 - la).to_radians() * 6_371_000.0;
-            let de = (b[j].2 - lo).to_radians() * 6_371_000.0 * la.to_radians().cos();
-            worst = worst.max(dn.hypot(de));
-        }
-    }
-    (worst, matched as f64 / a.len() as f64)
-}
+use crate::common::{max_diff_m, rav4_replay_outputs as replay, shared_or_skip};
 
 fn fixture() -> Option<(std::path::PathBuf, std::path::PathBuf)> {
     let d = shared_or_skip("fixtures/real/rav4_comma2k19")?;
