@@ -15,6 +15,8 @@
 #   bench/compare.sh                 # all but (d); builds canav --release first
 #   BEFORE=path/to/old/canav bench/compare.sh   # adds before/after ratios for (a) and (b)
 #   COMPARE_VM=1 bench/compare.sh    # also (d)
+#   SECTIONS=a bench/compare.sh      # only the sections named (letters from a b c d; d still
+#                                    # needs COMPARE_VM=1 or SECTIONS containing d)
 #
 # Times are CPU seconds (user+sys, from /usr/bin/time) of the best of $REPS runs (3): the
 # machine is shared, and CPU time of the best run is what moves least with other load. Wall
@@ -39,6 +41,9 @@ fi
 nice -n 5 cargo build --release --bin canav >&2
 CANAV=${CANAV:-target/release/canav}
 BEFORE=${BEFORE:-}
+SECTIONS=${SECTIONS:-abc${COMPARE_VM:+d}}
+[[ $SECTIONS =~ ^[abcd]+$ ]] || { echo "compare.sh: SECTIONS must be letters from abcd, not '$SECTIONS'" >&2; exit 2; }
+section() { [[ $SECTIONS == *"$1"* ]]; }
 
 # cpu_time OUT CMD...: runs CMD $REPS times (stdout to OUT), prints "cpu_s wall_s maxrss_kib"
 # of the run with the least CPU time.
@@ -59,6 +64,7 @@ ratio() { python3 -c "print(f'{$1 / $2:.1f}')"; }
 
 echo "canav compare: $(date -u +%FT%TZ), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg), canav $(git rev-parse --short HEAD)$(git diff --quiet || echo '+dirty')"
 
+if section a; then
 echo
 echo "== (a) canav dbc decode vs python-cantools $("$PY" -c 'import cantools; print(cantools.__version__)')"
 LOG=$DATA/rav4x10.log
@@ -78,7 +84,9 @@ for fmt in jsonl csv; do
   fi
   printf '%-6s %10s %10s %10s %11sx %9s  %s\n' "$fmt" "${ct%% *}" "${cv%% *}" "$bf" "$(ratio "${ct%% *}" "${cv%% *}")" "$bfr" "$same"
 done
+fi
 
+if section b; then
 echo
 echo "== (b) canav replay, simulated drives"
 sim() {
@@ -115,12 +123,15 @@ for jobs in 1 2; do
   /usr/bin/time -f "%e" -o "$DATA/time.txt" "$CANAV" replay --vehicle config/vehicles/toyota_rav4_2017.toml --drives "$DATA/fleet" --jobs "$jobs" --out "$DATA/out/fleet-j$jobs" > "$DATA/fleet-j$jobs.txt" 2>/dev/null
   echo "  --jobs $jobs: $(cat "$DATA/time.txt") s wall; $(tail -1 "$DATA/fleet-j$jobs.txt" | sed 's/.*; //')"
 done
+fi
 
+if section c; then
 echo
 echo "== (c) FOS vs naive forward selection vs SysIdentPy FROLS (bench/fos/compare.sh)"
 CANAV_PYTHON=$PY bash bench/fos/compare.sh 2>/dev/null
+fi
 
-if [[ -n ${COMPARE_VM:-} ]]; then
+if section d; then
   echo
   echo "== (d) live path in the vcan VM (bench/latency/run.sh)"
   bash bench/latency/run.sh "${COMPARE_VM_SECONDS:-60}" 2>&1 | grep -E '^BENCH|vcan-vm:'

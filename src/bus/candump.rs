@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::frame::{CanFrame, FrameKind, MAX_DATA_LEN};
+use super::plain_line;
 use crate::bounded_line::{read_bounded_line, LineRead};
 
 /// Linux `CAN_ERR_FLAG`: set in the id of error frames.
@@ -141,10 +142,14 @@ pub struct BusNames {
 impl BusNames {
     /// [`Self::intern`] for a name given as bytes; `None` when they are not UTF-8.
     pub fn intern_bytes(&mut self, name: &[u8]) -> Option<Arc<str>> {
-        match self.names.iter().find(|n| n.as_bytes() == name) {
-            Some(n) => Some(n.clone()),
+        match self.find_bytes(name) {
+            Some(n) => Some(n),
             None => Some(self.intern(std::str::from_utf8(name).ok()?)),
         }
+    }
+
+    pub(super) fn find_bytes(&self, name: &[u8]) -> Option<Arc<str>> {
+        self.names.iter().find(|n| n.as_bytes() == name).cloned()
     }
 
     pub fn intern(&mut self, name: &str) -> Arc<str> {
@@ -181,31 +186,68 @@ impl<R: BufRead> CandumpReader<R> {
     /// is recorded in [`CandumpStats::io_error`]). Error frames and bad lines are counted and
     /// skipped.
     pub fn next_frame(&mut self) -> Option<CanFrame> {
+        self.next_selected(|_, _, _| true)
+    }
+
+    /// The next frame that `keep(interface, id, extended)` accepts. Every data and remote
+    /// frame is shown to `keep` once; a refused one is skipped, and on lines of the common
+    /// shape (see [`plain_line`]) it is never built. Refused frames count in
+    /// [`CandumpStats::frames`] like returned ones, and a line is refused only once it is known
+    /// to be a valid frame line, so every counter is that of [`Self::next_frame`].
+    pub fn next_selected(
+        &mut self,
+        mut keep: impl FnMut(&[u8], u32, bool) -> bool,
+    ) -> Option<CanFrame> {
         while !self.done {
+            // Whole lines inside the input's buffer are parsed where they are, common ones
+            // without even a search for their newline; a line across the buffer's end, a last
+            // line without newline and an over-long line are copied out by
+            // `read_bounded_line`, as every line was before.
+            let chunk = match self.input.fill_buf() {
+                Ok(c) => c,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    self.stats.io_error = Some(e.to_string());
+                    self.done = true;
+                    break;
+                }
+            };
+            let mut used = 0;
+            let mut got = None;
+            while let Some((p, len)) = plain_line::split_first(&chunk[used..], MAX_LINE_LEN) {
+                used += len;
+                self.stats.lines += 1;
+                self.stats.frames += 1;
+                if keep(p.iface, p.id, p.extended) {
+                    got = Some(p.frame(&mut self.names));
+                    break;
+                }
+            }
+            if got.is_none() && used == 0 {
+                if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl <= MAX_LINE_LEN) {
+                    self.stats.lines += 1;
+                    got = take_line(&chunk[..nl], &mut self.names, &mut self.stats, &mut keep);
+                    used = nl + 1;
+                }
+            }
+            if used > 0 {
+                self.input.consume(used);
+                if got.is_some() {
+                    return got;
+                }
+                continue;
+            }
             match read_bounded_line(&mut self.input, &mut self.buf, MAX_LINE_LEN) {
                 Ok(LineRead::Eof) => self.done = true,
                 Ok(LineRead::TooLong(len)) => {
                     self.stats.lines += 1;
-                    self.malformed(LineError::LineTooLong(len));
+                    record_malformed(&mut self.stats, LineError::LineTooLong(len));
                 }
                 Ok(LineRead::Line) => {
                     self.stats.lines += 1;
-                    if let Some(f) = parse_plain_frame(&self.buf, &mut self.names) {
-                        self.stats.frames += 1;
-                        return Some(f);
-                    }
-                    let parsed = match std::str::from_utf8(&self.buf) {
-                        Ok(text) => parse_line_with(text, &mut self.names),
-                        Err(_) => Err(LineError::NotUtf8),
-                    };
-                    match parsed {
-                        Ok(Line::Frame(f)) => {
-                            self.stats.frames += 1;
-                            return Some(f);
-                        }
-                        Ok(Line::Error(_)) => self.stats.error_frames += 1,
-                        Ok(Line::Empty) => self.stats.empty += 1,
-                        Err(reason) => self.malformed(reason),
+                    let got = take_line(&self.buf, &mut self.names, &mut self.stats, &mut keep);
+                    if got.is_some() {
+                        return got;
                     }
                 }
                 Err(e) => {
@@ -220,15 +262,51 @@ impl<R: BufRead> CandumpReader<R> {
     pub fn stats(&self) -> &CandumpStats {
         &self.stats
     }
+}
 
-    fn malformed(&mut self, reason: LineError) {
-        self.stats.malformed += 1;
-        if self.stats.malformed_lines.len() < MAX_KEPT_MALFORMED {
-            self.stats.malformed_lines.push(Malformed {
-                line: self.stats.lines,
-                reason,
-            });
+/// One line (numbered `stats.lines`): the frame on it when `keep` accepts it; `None` for a
+/// refused frame and for a line without data or remote frame (counted as error frame, empty or
+/// malformed).
+fn take_line(
+    line: &[u8],
+    names: &mut BusNames,
+    stats: &mut CandumpStats,
+    keep: &mut impl FnMut(&[u8], u32, bool) -> bool,
+) -> Option<CanFrame> {
+    let parsed = match plain_line::split(line) {
+        Some(p) => Ok(Line::Frame(p.frame(names))),
+        None => match std::str::from_utf8(line) {
+            Ok(text) => parse_line_with(text, names),
+            Err(_) => Err(LineError::NotUtf8),
+        },
+    };
+    match parsed {
+        Ok(Line::Frame(f)) => {
+            stats.frames += 1;
+            keep(f.bus.as_bytes(), f.id, f.extended).then_some(f)
         }
+        Ok(Line::Error(_)) => {
+            stats.error_frames += 1;
+            None
+        }
+        Ok(Line::Empty) => {
+            stats.empty += 1;
+            None
+        }
+        Err(reason) => {
+            record_malformed(stats, reason);
+            None
+        }
+    }
+}
+
+fn record_malformed(stats: &mut CandumpStats, reason: LineError) {
+    stats.malformed += 1;
+    if stats.malformed_lines.len() < MAX_KEPT_MALFORMED {
+        stats.malformed_lines.push(Malformed {
+            line: stats.lines,
+            reason,
+        });
     }
 }
 
@@ -415,58 +493,6 @@ fn parse_timestamp_bytes(ts: &[u8]) -> Option<f64> {
 
 const POW10: [f64; 10] = [1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9];
 
-/// The common line, parsed straight from bytes: `(<secs>.<frac>) <iface> <id>#<hex pairs>`
-/// with single spaces, a 3- or 8-digit id and a classic payload (optionally `\r`/space at the
-/// end). Anything else (CAN FD, remote and error frames, dotted payloads, a direction column,
-/// comments, malformed lines) returns `None` and goes to [`parse_line_with`], which accepts
-/// every line this accepts with the same result (`tests::plain_fast_path_agrees` checks it).
-fn parse_plain_frame(line: &[u8], names: &mut BusNames) -> Option<CanFrame> {
-    // Lines are short: a plain scan beats memchr's set-up here.
-    let find = |s: &[u8], c: u8| s.iter().position(|&b| b == c);
-    let line = line.trim_ascii_end();
-    let rest = line.strip_prefix(b"(")?;
-    let close = find(rest, b')')?;
-    let t = parse_timestamp_bytes(&rest[..close])?;
-    let rest = rest[close + 1..].strip_prefix(b" ")?;
-    let sp = find(rest, b' ')?;
-    let (iface, frame) = (&rest[..sp], &rest[sp + 1..]);
-    let hash = find(frame, b'#')?;
-    let (id_text, hex) = (&frame[..hash], &frame[hash + 1..]);
-    if iface.is_empty() || iface.iter().any(u8::is_ascii_whitespace) {
-        return None;
-    }
-    let extended = match id_text.len() {
-        3 => false,
-        8 => true,
-        _ => return None,
-    };
-    let mut id = 0u32;
-    for &c in id_text {
-        id = (id << 4) | u32::from(hex_val(c)?);
-    }
-    let id_ok = if extended {
-        id <= CAN_EFF_MASK
-    } else {
-        id <= 0x7FF
-    };
-    if !id_ok || hex.len() % 2 != 0 || hex.len() > 16 {
-        return None;
-    }
-    let mut data = [0u8; 8];
-    for (d, pair) in data.iter_mut().zip(hex.chunks_exact(2)) {
-        *d = (hex_val(pair[0])? << 4) | hex_val(pair[1])?;
-    }
-    let bus = names.intern_bytes(iface)?;
-    CanFrame::new(
-        t,
-        bus,
-        id,
-        extended,
-        FrameKind::Classic,
-        &data[..hex.len() / 2],
-    )
-}
-
 fn is_fd_length(n: usize) -> bool {
     matches!(n, 0..=8 | 12 | 16 | 20 | 24 | 32 | 48 | 64)
 }
@@ -557,6 +583,10 @@ pub fn format_frame(frame: &CanFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn parse_plain_frame(line: &[u8], names: &mut BusNames) -> Option<CanFrame> {
+        plain_line::split(line).map(|p| p.frame(names))
+    }
 
     fn frame(line: &str) -> CanFrame {
         match parse_line(line) {
@@ -669,6 +699,11 @@ mod tests {
                 }
             }),
             "[0-9]{0,14}\\.?[0-9]{0,12}",
+            // candump's own `%010lu.%06lu`, around 2^53 microseconds too, and near misses.
+            (0u64..9_999_999_999, 0u32..1_000_000).prop_map(|(s, f)| format!("{s:010}.{f:06}")),
+            (9_007_199_254u64..9_007_199_255, 0u32..1_000_000)
+                .prop_map(|(s, f)| format!("{s}.{f:06}")),
+            "[0-9]{10}[.,][0-9a-f/:]{6}",
             Just("9999999999999.123456".to_string()),
             Just("12.".to_string()),
             Just("-1.0".to_string()),
@@ -710,6 +745,54 @@ mod tests {
                     other => proptest::prop_assert!(false, "{line:?}: fast path accepted, reference {other:?}"),
                 }
             }
+        }
+
+        /// The reader's search-free path for a line followed by its newline takes exactly the
+        /// lines (and fields) the per-line fast path takes.
+        #[test]
+        fn newline_fused_path_agrees(line in arb_line(), crlf in proptest::prelude::any::<bool>()) {
+            let text = format!("{line}{}(1.0) can0 123#00\n", if crlf { "\r\n" } else { "\n" });
+            if let Some((p, len)) = plain_line::split_first(text.as_bytes(), MAX_LINE_LEN) {
+                proptest::prop_assert_eq!(Some(p), plain_line::split(line.as_bytes()), "{:?}", line);
+                proptest::prop_assert_eq!(len, line.len() + if crlf { 2 } else { 1 });
+            }
+        }
+
+        /// Reading a log through a filter drops exactly the frames the reference parser gives
+        /// that the filter refuses, returns the others unchanged and keeps every counter and
+        /// malformed-line report of the plain reader; small input buffers put lines across
+        /// buffer ends.
+        #[test]
+        fn filtered_reader_agrees_with_reference(lines in proptest::collection::vec(arb_line(), 1..40), cap in 8usize..200) {
+            let keep = |iface: &[u8], id: u32, ext: bool| iface == b"can0" && (!id.is_multiple_of(3) || ext);
+            let log = lines.join("\n");
+            let mut want = Vec::new();
+            let (mut want_dropped, mut errors, mut empty, mut malformed) = (0, 0, 0, Vec::new());
+            for (k, line) in lines.iter().enumerate() {
+                match parse_line(line) {
+                    Ok(Line::Frame(f)) if keep(f.bus.as_bytes(), f.id, f.extended) => want.push(f),
+                    Ok(Line::Frame(_)) => want_dropped += 1,
+                    Ok(Line::Error(_)) => errors += 1,
+                    Ok(Line::Empty) => empty += 1,
+                    Err(reason) => malformed.push(Malformed { line: k + 1, reason }),
+                }
+            }
+            let mut r = CandumpReader::new(io::BufReader::with_capacity(cap, log.as_bytes()));
+            let (mut got, mut calls) = (Vec::new(), 0);
+            while let Some(f) = r.next_selected(|i, id, e| { calls += 1; keep(i, id, e) }) {
+                got.push(f);
+            }
+            let s = r.stats();
+            proptest::prop_assert_eq!(&got, &want);
+            for (g, w) in got.iter().zip(&want) {
+                proptest::prop_assert_eq!(g.t.to_bits(), w.t.to_bits());
+            }
+            proptest::prop_assert_eq!(calls, want.len() + want_dropped);
+            proptest::prop_assert_eq!(
+                (s.lines, s.frames, s.error_frames, s.empty),
+                (lines.len(), want.len() + want_dropped, errors, empty)
+            );
+            proptest::prop_assert_eq!(&s.malformed_lines, &malformed);
         }
 
         /// Integer timestamp reading gives the double the decimal parser gives.

@@ -70,6 +70,29 @@ impl CanFrame {
         })
     }
 
+    /// A classic data frame of `data[..len]`, for a parser that has checked the id against
+    /// its format (11 or 29 bits); a `len` above 8 is taken as 8.
+    pub(super) fn classic(
+        t: f64,
+        bus: Arc<str>,
+        id: u32,
+        extended: bool,
+        data: [u8; 8],
+        len: u8,
+    ) -> Self {
+        let mut buf = [0u8; MAX_DATA_LEN];
+        buf[..8].copy_from_slice(&data);
+        Self {
+            t,
+            bus,
+            id,
+            extended,
+            kind: FrameKind::Classic,
+            len: len.min(8),
+            data: buf,
+        }
+    }
+
     /// Builds a remote frame requesting `dlc` bytes.
     pub fn remote(t: f64, bus: Arc<str>, id: u32, extended: bool, dlc: u8) -> Option<Self> {
         let mut f = Self::new(t, bus, id, extended, FrameKind::Remote, &[])?;

@@ -5,6 +5,7 @@
 
 pub mod candump;
 mod frame;
+pub mod plain_line;
 
 pub use candump::{format_frame, read_candump_file, write_frame, CandumpReader, CandumpStats};
 pub use frame::{CanFrame, FrameKind, MAX_DATA_LEN};

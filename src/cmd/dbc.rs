@@ -90,14 +90,17 @@ struct Counts {
     too_short: u64,
 }
 
+/// Input read size: lines are parsed inside this buffer (only one per block is copied).
+const INPUT_BUFFER: usize = 1 << 18;
+
 fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     let dbc = Dbc::from_file(&args.dbc)?;
     let input: Box<dyn BufRead> = if args.log == Path::new("-") {
-        Box::new(BufReader::with_capacity(1 << 16, io::stdin()))
+        Box::new(BufReader::with_capacity(INPUT_BUFFER, io::stdin()))
     } else {
         let f =
             File::open(&args.log).with_context(|| format!("cannot open {}", args.log.display()))?;
-        Box::new(BufReader::with_capacity(1 << 16, f))
+        Box::new(BufReader::with_capacity(INPUT_BUFFER, f))
     };
     let mut reader = CandumpReader::new(input);
     let stdout = io::stdout();
@@ -145,14 +148,23 @@ fn decode_stream<R: BufRead, W: Write>(
     counts: &mut Counts,
 ) -> io::Result<()> {
     let mut values = Vec::with_capacity(64);
-    while let Some(f) = reader.next_frame() {
+    let bus = args.bus.as_deref().map(str::as_bytes);
+    // Frames of other buses and of ids the DBC does not define are counted and dropped by
+    // the reader before it builds them (most of a two-bus log).
+    let keep = |counts: &mut Counts, iface: &[u8], id: u32, extended: bool| {
         counts.frames += 1;
-        if args.bus.as_deref().is_some_and(|b| b != &*f.bus) {
+        if bus.is_some_and(|b| b != iface) {
             counts.other_bus += 1;
-            continue;
-        }
-        let Some(m) = dbc.message_by_id(f.id, f.extended) else {
+            false
+        } else if dbc.message_by_id(id, extended).is_none() {
             counts.unknown_id += 1;
+            false
+        } else {
+            true
+        }
+    };
+    while let Some(f) = reader.next_selected(|iface, id, ext| keep(counts, iface, id, ext)) {
+        let Some(m) = dbc.message_by_id(f.id, f.extended) else {
             continue;
         };
         values.clear();

@@ -10,7 +10,7 @@
 
 use std::io::{self, Write};
 
-use super::num::{push_f64, push_fixed6, push_hex_upper, push_u64};
+use super::num::{push_fixed6, push_hex_upper, push_u64, F64TextMemo};
 use crate::bus::CanFrame;
 use crate::dbc::Message;
 
@@ -32,6 +32,7 @@ pub struct DecodedWriter<W: Write> {
     buf: Vec<u8>,
     format: Format,
     choices: bool,
+    values: F64TextMemo,
 }
 
 impl<W: Write> DecodedWriter<W> {
@@ -47,6 +48,7 @@ impl<W: Write> DecodedWriter<W> {
             buf,
             format,
             choices,
+            values: F64TextMemo::default(),
         }
     }
 
@@ -103,7 +105,7 @@ impl<W: Write> DecodedWriter<W> {
             self.buf.push(b':');
             match self.choice(m, f, i) {
                 Some(text) => push_json_str(&mut self.buf, text),
-                None if v.is_finite() => push_f64(&mut self.buf, v),
+                None if v.is_finite() => self.values.push(&mut self.buf, v),
                 None => self.buf.extend_from_slice(b"null"),
             }
         }
@@ -137,7 +139,7 @@ impl<W: Write> DecodedWriter<W> {
                     self.buf.push(b',');
                     self.buf.extend_from_slice(name.as_bytes());
                     self.buf.push(b'=');
-                    push_f64(&mut self.buf, v);
+                    self.values.push(&mut self.buf, v);
                 }
             }
         }

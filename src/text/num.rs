@@ -95,9 +95,10 @@ pub fn push_u64(buf: &mut Vec<u8>, v: u64) {
 #[inline]
 pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
     let p = v * 1e6;
-    let m = p.round();
-    if v.is_sign_positive() && p < 4_503_599_627_370_496.0 && (p - m).abs() < 0.25 {
-        let m = m as u64;
+    // `p + 0.5` truncated is the integer nearest `p`, unless the sum rounds across an
+    // integer; then `p` is near a half and fails the quarter test below.
+    let m = (p + 0.5) as u64;
+    if v.is_sign_positive() && p < 4_503_599_627_370_496.0 && (p - m as f64).abs() < 0.25 {
         push_u64(buf, m / 1_000_000);
         let frac = m % 1_000_000;
         let mut digits = [b'0'; 7];
@@ -111,6 +112,66 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
         return;
     }
     let _ = write!(buf, "{v:.6}");
+}
+
+/// The text of recently printed doubles, by bit pattern: [`push_f64`] once per distinct value.
+///
+/// CAN signals are small integers times a factor and take few distinct values (the ×10 RAV4
+/// log's 1.2 M decoded values have 7,136 distinct texts), so nearly every value is one printed
+/// before. The memo is direct-mapped: each bit pattern has one slot, and a slot holds the last
+/// value that hashed to it; texts longer than a slot are not kept. The text is a function of
+/// the bits alone, so the output is byte-identical with or without the memo.
+pub struct F64TextMemo {
+    slots: Vec<MemoSlot>,
+}
+
+#[derive(Clone, Copy)]
+struct MemoSlot {
+    bits: u64,
+    /// 0: empty (every text is at least one byte long).
+    len: u8,
+    text: [u8; MEMO_TEXT],
+}
+
+const MEMO_TEXT: usize = 23;
+const MEMO_SLOTS_LOG2: u32 = 12;
+
+impl Default for F64TextMemo {
+    fn default() -> Self {
+        let empty = MemoSlot {
+            bits: 0,
+            len: 0,
+            text: [0; MEMO_TEXT],
+        };
+        Self {
+            slots: vec![empty; 1 << MEMO_SLOTS_LOG2],
+        }
+    }
+}
+
+impl F64TextMemo {
+    /// Appends `v` as [`push_f64`] (and `format!("{v}")`) does.
+    #[inline]
+    pub fn push(&mut self, buf: &mut Vec<u8>, v: f64) {
+        let bits = v.to_bits();
+        // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
+        let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_SLOTS_LOG2)) as usize;
+        let Some(slot) = self.slots.get_mut(i) else {
+            return push_f64(buf, v);
+        };
+        if slot.len != 0 && slot.bits == bits {
+            buf.extend_from_slice(&slot.text[..usize::from(slot.len)]);
+            return;
+        }
+        let start = buf.len();
+        push_f64(buf, v);
+        let text = &buf[start..];
+        if text.len() <= MEMO_TEXT {
+            slot.bits = bits;
+            slot.len = text.len() as u8;
+            slot.text[..text.len()].copy_from_slice(text);
+        }
+    }
 }
 
 const HEX_UPPER: &[u8; 16] = b"0123456789ABCDEF";
@@ -231,6 +292,22 @@ mod tests {
         fn short_binary_fractions_match_display(int in 0u64..1 << 50, k in 0u32..256, neg in any::<bool>(), scale in -60i32..4) {
             let v = (int as f64 + f64::from(k) / 256.0) * 2f64.powi(scale) * if neg { -1.0 } else { 1.0 };
             prop_assert_eq!(f64_text(v), format!("{v}"));
+        }
+
+        /// The memo prints what `Display` prints, over a stream with repeats and slot
+        /// collisions (a few hundred values for 4096 slots, and random bit patterns).
+        #[test]
+        fn memo_matches_display(picks in prop::collection::vec((0usize..300, any::<u64>(), any::<bool>()), 1..400)) {
+            let pool: Vec<f64> = (0..300).map(|k| f64::from(k - 150) * 0.01 - 0.5 * f64::from(k % 3)).collect();
+            let mut memo = F64TextMemo::default();
+            let (mut got, mut want) = (Vec::new(), String::new());
+            for (k, bits, random) in picks {
+                let v = if random { f64::from_bits(bits) } else { pool[k] };
+                memo.push(&mut got, v);
+                want.push_str(&format!("{v};"));
+                got.push(b';');
+            }
+            prop_assert_eq!(String::from_utf8(got).unwrap(), want);
         }
 
         #[test]
