@@ -30,10 +30,12 @@ pub struct Args {
     /// Date for GGA-only NMEA logs (YYYY-MM-DD); RMC sentences supply it otherwise.
     #[arg(long)]
     pub date: Option<chrono::NaiveDate>,
-    /// Integrated system: riss-gnss | mag-riss-gnss | rad-riss-gnss | mag-rad-riss-gnss (radar
+    /// Integrated system: auto (default: `system` of --nav-config if it names one, else every
+    /// aiding sensor the vehicle profile has: mag- with a magnetometer or compass, rad- with an
+    /// ACC radar) | riss-gnss | mag-riss-gnss | rad-riss-gnss | mag-rad-riss-gnss (radar
     /// aiding, see --radar-method) | fos (EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS + the FOS error
     /// model of EKF2, spec §6.5; `[fos]` in --nav-config tunes it).
-    #[arg(long, default_value = "riss-gnss")]
+    #[arg(long, default_value = "auto")]
     pub system: String,
     /// Radar method of rad-riss-gnss / mag-rad-riss-gnss: doppler (stationary-object Doppler
     /// speed and landmark heading changes) or thesis (spec §5.2-5.5, refused until merged).
@@ -156,17 +158,18 @@ fn nothing_useful(s: &canav::replay::ReplaySummary) -> Result<()> {
     bail!("no solution: {why}")
 }
 
-fn load_nav_config(path: Option<&Path>) -> Result<NavConfig> {
+/// The --nav-config file (or the defaults) and the system it names, if it names one.
+fn load_nav_config(path: Option<&Path>) -> Result<(NavConfig, Option<SystemKind>)> {
     match path {
-        None => Ok(NavConfig::default()),
+        None => Ok((NavConfig::default(), None)),
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let c: NavConfig = toml::from_str(&text)
-                .with_context(|| format!("{} is not a valid navigator config", p.display()))?;
-            c.validate()
-                .with_context(|| format!("{} is not a valid navigator config", p.display()))?;
-            Ok(c)
+            let bad = || format!("{} is not a valid navigator config", p.display());
+            let table: toml::Table = toml::from_str(&text).with_context(bad)?;
+            let (c, system) = NavConfig::from_table_with_system_choice(table).with_context(bad)?;
+            c.validate().with_context(bad)?;
+            Ok((c, system))
         }
     }
 }
@@ -176,10 +179,15 @@ fn shared_settings(args: &Args) -> Result<(VehicleProfile, NavConfig, Option<Fus
     let Some(vehicle) = &args.vehicle else {
         bail!("--vehicle PROFILE.toml is required (or give no arguments for the demo)")
     };
-    let system = SystemKind::parse(&args.system)
-        .with_context(|| format!("unknown --system '{}'", args.system))?;
-    let mut nav = load_nav_config(args.nav_config.as_deref())?;
-    nav.system = system;
+    let profile = VehicleProfile::from_file(vehicle)?;
+    let (mut nav, configured) = load_nav_config(args.nav_config.as_deref())?;
+    nav.system = match args.system.as_str() {
+        "auto" => configured.unwrap_or_else(|| profile.default_system()),
+        s => SystemKind::parse(s).with_context(|| {
+            format!("unknown --system '{s}' (auto | riss-gnss | mag-riss-gnss | rad-riss-gnss | mag-rad-riss-gnss | fos)")
+        })?,
+    };
+    let system = nav.system;
     if let Some(m) = &args.radar_method {
         nav.radar.method = canav::nav::radar::RadarMethod::parse(m)
             .with_context(|| format!("unknown --radar-method '{m}' (doppler | thesis)"))?;
@@ -191,7 +199,6 @@ fn shared_settings(args: &Args) -> Result<(VehicleProfile, NavConfig, Option<Fus
         }
     }
     nav.validate()?;
-    let profile = VehicleProfile::from_file(vehicle)?;
     let initial_state = match &args.state_in {
         Some(p) => {
             let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;

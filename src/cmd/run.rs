@@ -54,9 +54,10 @@ pub fn run(args: Args) -> Result<()> {
     let profile = VehicleProfile::from_file(&cfg.vehicle)
         .with_context(|| format!("vehicle profile {}", cfg.vehicle.display()))?;
     let decoder = VehicleDecoder::new(&profile).context("loading the vehicle profile's DBCs")?;
-    let mut nav_cfg: NavConfig = toml::Value::Table(cfg.nav.clone())
-        .try_into()
+    let (mut nav_cfg, system) = NavConfig::from_table_with_system_choice(cfg.nav.clone())
         .context("[nav] is not a valid navigator configuration")?;
+    // `system` absent or "auto": every aiding sensor the profile has.
+    nav_cfg.system = system.unwrap_or_else(|| profile.default_system());
     // What the profile says about its sensors; the navigator checks it against GNSS.
     nav_cfg.sensors.accel_lon_gravity = profile.accel_lon_gravity();
     profile.apply_radar_geometry(&mut nav_cfg.radar);

@@ -189,6 +189,9 @@ pub struct SensorConfig {
     pub input_timeout_s: f64,
     /// Speed uncertainty while the odometer is stale and no fresh GNSS speed replaces it, m/s.
     pub stale_speed_sigma_mps: f64,
+    /// After a convention correction, re-run the events of the first this many seconds with
+    /// the corrected convention (0 = correct in place only), s.
+    pub rerun_window_s: f64,
 }
 
 impl Default for SensorConfig {
@@ -198,6 +201,7 @@ impl Default for SensorConfig {
             self_calibrate: true,
             input_timeout_s: 0.5,
             stale_speed_sigma_mps: 2.0,
+            rerun_window_s: 120.0,
         }
     }
 }
@@ -323,6 +327,31 @@ impl NavConfig {
     }
 
     /// Parse from TOML text (every field optional), then [`NavConfig::validate`].
+    /// A navigator configuration table whose `system` may be `"auto"` (or absent): the
+    /// configuration with the default system, and the system it names, if it names one.
+    pub fn from_table_with_system_choice(
+        mut t: toml::Table,
+    ) -> Result<(Self, Option<SystemKind>), NavConfigError> {
+        let system = match t.remove("system") {
+            None => None,
+            Some(toml::Value::String(s)) if s == "auto" => None,
+            Some(toml::Value::String(s)) => Some(SystemKind::parse(&s).ok_or_else(|| {
+                NavConfigError::Parse(format!(
+                    "unknown system '{s}' (auto | riss-gnss | mag-riss-gnss | rad-riss-gnss | mag-rad-riss-gnss | fos)"
+                ))
+            })?),
+            Some(v) => {
+                return Err(NavConfigError::Parse(format!(
+                    "system must be a string, not {v}"
+                )))
+            }
+        };
+        let c: NavConfig = toml::Value::Table(t)
+            .try_into()
+            .map_err(|e: toml::de::Error| NavConfigError::Parse(e.to_string()))?;
+        Ok((c, system))
+    }
+
     pub fn from_toml(s: &str) -> Result<Self, NavConfigError> {
         let c: NavConfig = toml::from_str(s).map_err(|e| NavConfigError::Parse(e.to_string()))?;
         c.validate()?;
@@ -425,6 +454,7 @@ impl NavConfig {
             "sensors.stale_speed_sigma_mps",
             self.sensors.stale_speed_sigma_mps,
         )?;
+        nonneg("sensors.rerun_window_s", self.sensors.rerun_window_s)?;
         pos("grade.tau_s", self.grade.tau_s)?;
         pos("grade.hold_tau_s", self.grade.hold_tau_s)?;
         nonneg(

@@ -41,6 +41,7 @@ use crate::gnss::GnssFix;
 
 mod output;
 mod radar;
+mod rerun;
 mod sensors;
 use output::lerp_state;
 
@@ -76,6 +77,8 @@ pub struct NavStats {
     pub radar: super::radar::RadarStats,
     /// Restarts after a time jump (see `NavConfig::time_jump_s`).
     pub time_restarts: u64,
+    /// Re-runs from the start after self-calibration corrected a convention (see `rerun`).
+    pub convention_reruns: u64,
     pub initialized_at: Option<f64>,
     pub solutions: u64,
     /// Mechanization epochs with a stale odometer (replaced by GNSS speed, or held with a
@@ -182,6 +185,11 @@ pub struct Navigator {
     radar: Option<Box<dyn super::radar::RadarAiding>>,
     radar_aids: Vec<super::radar::RadarAid>,
     last_radar_accept_t: Option<f64>,
+    /// Events recorded for a re-run after a convention correction ([`rerun`]).
+    rerun: Option<Box<rerun::Rerun>>,
+    rerun_state: rerun::RerunState,
+    /// Epoch of the latest solution emitted.
+    last_emitted_t: Option<f64>,
 }
 
 impl Navigator {
@@ -243,6 +251,9 @@ impl Navigator {
                 .flatten(),
             radar_aids: Vec::new(),
             last_radar_accept_t: None,
+            rerun: None,
+            rerun_state: rerun::RerunState::default(),
+            last_emitted_t: None,
             cfg,
         }
     }
@@ -368,7 +379,9 @@ impl Navigator {
             self.accel_lon_gravity,
             self.clock.clone(),
         );
+        let rerun = self.take_rerun();
         *self = Navigator::new(self.cfg.clone());
+        self.put_rerun(rerun);
         self.mag = mag;
         // The radar's scale calibration is a property of the car; its windows and tracks
         // restart by themselves on the time jump.
@@ -411,8 +424,8 @@ impl Navigator {
         self.restored = st;
     }
 
-    /// Consume one event; append any solutions whose epochs have passed.
-    pub fn push(&mut self, ev: &Event, out: &mut Vec<Solution>) {
+    /// Consume one event (see [`Navigator::push`], which also records it for a re-run).
+    fn push_event(&mut self, ev: &Event, out: &mut Vec<Solution>) {
         self.stats.events += 1;
         if !ev.t.is_finite() {
             self.stats.out_of_order += 1;
@@ -512,7 +525,7 @@ impl Navigator {
             }
             Measurement::Radar(targets) => self.on_radar(t, targets),
         }
-        if self.cfg.sensors.self_calibrate {
+        if self.selfcal_acts() {
             for a in self.selfcal.take_actions() {
                 self.apply(a);
             }

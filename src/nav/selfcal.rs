@@ -518,6 +518,13 @@ impl SelfCal {
         }
     }
 
+    /// Every convention has its verdict (nothing left to correct).
+    pub fn all_decided(&self) -> bool {
+        [&self.yaw, &self.lat, &self.grav]
+            .iter()
+            .all(|c| c.verdict != "undecided")
+    }
+
     /// Corrections decided since the last call.
     pub fn take_actions(&mut self) -> Vec<Action> {
         std::mem::take(&mut self.actions)

@@ -63,6 +63,19 @@ impl SystemKind {
         }
     }
 
+    /// The single-EKF system that uses every aiding sensor a car has (`--system auto`, the
+    /// default): magnetic-azimuth updates where it has a magnetometer or compass, radar aiding
+    /// where it has an ACC radar. On the real RAV4 drive (radar, no magnetometer) the radar
+    /// system keeps 30 s outages at 0.65-0.97 m RMSE where RISS/GNSS alone reaches 1.57 m.
+    pub fn for_sensors(magnetic: bool, radar: bool) -> SystemKind {
+        match (magnetic, radar) {
+            (false, false) => SystemKind::RissGnss,
+            (true, false) => SystemKind::MagRissGnss,
+            (false, true) => SystemKind::RadRissGnss,
+            (true, true) => SystemKind::MagRadRissGnss,
+        }
+    }
+
     /// A system name; `fos` is short for `fos-rad-riss-gnss`.
     pub fn parse(s: &str) -> Option<Self> {
         if s == "fos" {

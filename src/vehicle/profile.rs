@@ -218,6 +218,15 @@ impl VehicleProfile {
         }
     }
 
+    /// The system `--system auto` runs on this car: every aiding sensor the profile maps
+    /// ([`crate::nav::SystemKind::for_sensors`]).
+    pub fn default_system(&self) -> crate::nav::SystemKind {
+        crate::nav::SystemKind::for_sensors(
+            self.magnetometer.is_some() || self.compass.is_some(),
+            self.radar.is_some(),
+        )
+    }
+
     /// Whether the longitudinal accelerometer includes gravity (profile `accel_lon.gravity`,
     /// default true).
     pub fn accel_lon_gravity(&self) -> bool {

@@ -299,6 +299,8 @@ dbc = "{}"
 dir = "{}"
 [metrics]
 bind = "127.0.0.1:{}"
+[nav]
+system = "riss-gnss"
 {outputs}
 "#,
         vehicle.display(),
@@ -315,14 +317,24 @@ bind = "127.0.0.1:{}"
 }
 
 /// The offline replay of the same logs (the independent expectation).
+/// With the system `log_config` pins, riss-gnss. These tests compare the service with the
+/// offline replay to 1 mm, which holds for a system whose every update is applied at its own
+/// epoch; the radar methods take the filter's azimuth, GNSS status and latest GNSS speed as
+/// they are at each radar cycle, which live depends on when the serial line delivered the
+/// latest fix (measured: 3.7 mm apart with the reference vehicle's default system).
 pub fn replay(vehicle: &Path, can_log: &Path, nmea_log: &Path) -> Vec<Solution> {
+    let profile = VehicleProfile::from_file(vehicle).unwrap();
+    let nav = NavConfig {
+        system: canav::nav::SystemKind::RissGnss,
+        ..NavConfig::default()
+    };
     let input = ReplayInput {
-        profile: VehicleProfile::from_file(vehicle).unwrap(),
+        profile,
         can_logs: vec![can_log.to_path_buf()],
         nmea: Some(nmea_log.to_path_buf()),
         nmea_date: None,
         outages: Vec::new(),
-        nav: NavConfig::default(),
+        nav,
         initial_state: None,
     };
     run_replay(&input, &mut (), |_, _| {}).unwrap().solutions

@@ -4,17 +4,17 @@
 //! test: the reference clock offset is found here by scanning shifts of the raw fixes against
 //! truth, and the wrong profile is made by flipping the shipped one's signs.
 //!
-//! Figures measured when these tests were written (t0 = first truth row; `bench/real/run.sh`):
+//! Figures measured when these tests were written (t0 = first truth row; `bench/real/run.sh`;
+//! default system = `--system auto` = rad-riss-gnss on the RAV4):
 //! - GNSS throughout, t0+5..55: 2D RMSE 0.46 m; clock offset −83.3 ms vs −85 ms reference.
-//! - Cold start, 30 s outages from t0+15/20/25: 1.58/3.65, 0.54/0.72, 1.44/3.54 m (RMSE/max).
-//!   t0+20 meets issue 8's target; t0+15 and t0+25 do not: the gyro bias the GNSS data before
-//!   those outages supports (−0.39 / −0.40 °/s, also the batch least-squares optimum over the
-//!   same data) differs from the bias during them (−0.40 / −0.41 °/s) by more than the targets
-//!   allow. The thresholds below pin what is achieved.
-//! - Warm start (nav_state.json of a previous pass, as `canav run` persists it): 0.39/0.53,
-//!   0.97/1.22, 0.63/1.57 m — all targets met.
-//! - Wrong profile (yaw sign, lateral sign and gravity all wrong): each detected and corrected;
-//!   1.32/2.91, 1.06/1.31, 1.09/2.77 m.
+//! - Cold start, 30 s outages from t0+15/20/25: 0.97/1.46, 0.65/0.94, 0.91/1.97 m (RMSE/max),
+//!   issue 8's targets (1.5/3.0, 1.2/2.0, 1.2/2.0). RISS/GNSS alone: 1.57/3.63, 0.50/0.89,
+//!   1.47/3.62 — the gyro bias the 15–25 s of GNSS before t0+15 and t0+25 support differs from
+//!   the bias during them; the radar's landmark heading changes track it.
+//! - Warm start (nav_state.json of a previous pass, as `canav run` persists it): 0.67/1.03,
+//!   1.17/1.58, 0.41/0.68 m.
+//! - Wrong profile (yaw sign, lateral sign and gravity all wrong): each detected and corrected,
+//!   the drive so far re-run at each correction: 1.10/1.68, 0.74/1.05, 0.91/1.97 m.
 
 use std::path::{Path, PathBuf};
 
@@ -59,6 +59,12 @@ fn replay(
     outage_from_t0: Option<f64>,
     state: Option<FusionState>,
 ) -> ReplayOutput {
+    // The default system (`--system auto`): what the profile's sensors allow, rad-riss-gnss on
+    // the RAV4.
+    let nav = NavConfig {
+        system: profile.default_system(),
+        ..NavConfig::default()
+    };
     let input = ReplayInput {
         profile,
         can_logs: vec![dir.join("rav4.candump.log")],
@@ -71,7 +77,7 @@ fn replay(
             })
             .into_iter()
             .collect(),
-        nav: NavConfig::default(),
+        nav,
         initial_state: state,
     };
     run_replay(&input, &mut (), |_, _| {}).expect("replay")
@@ -220,10 +226,8 @@ fn real_drive_outages_cold_start_requires_shared() {
         return;
     };
     let truth = truth(&dir);
-    // (start from t0, RMSE limit, max limit): t0+20 is issue 8's target; t0+15 and t0+25 pin
-    // what a cold start achieves (see the module docs for why the data before them is short of
-    // the targets).
-    for (start, rmse_lim, max_lim) in [(15.0, 1.75, 4.0), (20.0, 1.2, 2.0), (25.0, 1.6, 3.9)] {
+    // (start from t0, RMSE limit, max limit): issue 8's targets.
+    for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.0)] {
         let out = replay(&dir, profile(&shipped_profile_text()), Some(start), None);
         let (rmse, max) = window(&out, &truth, start, 30.0);
         eprintln!("cold outage t0+{start}: RMSE {rmse:.2} m, max {max:.2} m");
@@ -286,7 +290,7 @@ fn real_drive_wrong_profile_is_detected_requires_shared() {
     };
     let truth = truth(&dir);
     let text = wrong_profile_text();
-    for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 3.0)] {
+    for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.0)] {
         let out = replay(&dir, profile(&text), Some(start), None);
         let conv = &out.summary.calibration.conventions;
         assert_eq!(conv.yaw_rate_sign.verdict, "inverted", "{conv:?}");
@@ -315,4 +319,39 @@ fn real_drive_wrong_profile_is_detected_requires_shared() {
             "t0+{start}: {rmse:.2}/{max:.2} m"
         );
     }
+}
+
+#[test]
+fn real_drive_yaw_sign_corrected_by_a_rerun_requires_shared() {
+    let Some(dir) = fixture("real_drive_yaw_sign_corrected_by_a_rerun_requires_shared") else {
+        return;
+    };
+    // Only the yaw-rate sign wrong: once it is found, the navigator re-runs the drive so far
+    // with the corrected sign, and from then on it is the navigator of the right profile —
+    // every later solution bit for bit (the other two conventions are right, so nothing else
+    // differs between the runs).
+    let s = shipped_profile_text();
+    let from = "signal = \"YAW_RATE\"\nsign = 1\n";
+    assert!(s.contains(from), "profile layout changed");
+    let wrong = s.replace(from, "signal = \"YAW_RATE\"\nsign = -1\n");
+    let right = replay(&dir, profile(&s), Some(25.0), None);
+    let fixed = replay(&dir, profile(&wrong), Some(25.0), None);
+    let conv = &fixed.summary.calibration.conventions;
+    assert_eq!(conv.yaw_rate_sign.verdict, "inverted", "{conv:?}");
+    let decided = conv.yaw_rate_sign.decided_at.expect("decided");
+    assert!(decided < T0 + 15.0, "decided at t0+{}", decided - T0);
+    assert_eq!(fixed.summary.navigator.convention_reruns, 1);
+    let after = |o: &ReplayOutput| -> Vec<(f64, f64, f64, f64)> {
+        o.solutions
+            .iter()
+            .filter(|x| x.t > decided)
+            .map(|x| (x.t, x.lat_deg, x.lon_deg, x.azimuth_deg))
+            .collect()
+    };
+    let (a, b) = (after(&right), after(&fixed));
+    assert!(a.len() > 400, "{} solutions after the decision", a.len());
+    assert_eq!(a, b);
+    // Before the decision the emitted solutions are the wrong profile's (not re-written).
+    let before = |o: &ReplayOutput| o.solutions.iter().filter(|x| x.t <= decided).count();
+    assert_eq!(before(&right), before(&fixed));
 }
