@@ -149,7 +149,10 @@ impl BusNames {
     }
 
     pub(super) fn find_bytes(&self, name: &[u8]) -> Option<Arc<str>> {
-        self.names.iter().find(|n| n.as_bytes() == name).cloned()
+        self.names
+            .iter()
+            .find(|n| plain_line::same_name(n.as_bytes(), name))
+            .cloned()
     }
 
     pub fn intern(&mut self, name: &str) -> Arc<str> {
@@ -714,7 +717,13 @@ mod tests {
             "[a-z0-9\\t\u{a0}]{0,6}",
         ];
         let id = prop_oneof!["[0-9A-F]{3}", "[0-9a-f]{8}", "[0-9A-Fa-fxX+ ]{0,9}"];
-        let data = prop_oneof!["([0-9A-Fa-f]{2}){0,9}", "[0-9A-Fa-f.#Rr_g ]{0,20}"];
+        // The 16-digit payload is read 8 characters at a time: bytes at the edges of the
+        // hex ranges in it.
+        let data = prop_oneof![
+            "([0-9A-Fa-f]{2}){0,9}",
+            "[0-9A-Fa-f.#Rr_g ]{0,20}",
+            "[0-9A-Fa-f/:@G`g\u{10}\u{7f}\u{b0}]{15,17}",
+        ];
         let tail = prop_oneof![
             Just(String::new()),
             Just("\r".to_string()),

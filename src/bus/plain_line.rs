@@ -11,6 +11,13 @@
 //! exactly, malformed lines) gives `None` and is left to the reference parser
 //! ([`super::candump::parse_line_with`]), which accepts every line [`split`] accepts, with
 //! the same frame (`candump::tests::plain_fast_path_agrees` checks it on mutated lines).
+//!
+//! The two long fields, candump's 16-digit timestamp and an 8-byte payload, are checked 8
+//! characters at a time in a u64 (bytewise range tests with carries kept inside each byte),
+//! and their values are only computed for lines that are kept: on the ×10 RAV4 log 63 % of
+//! the lines are another bus or an id the DBC lacks, and this reading takes the per-line cost
+//! from ~1,200 to ~1,000 instructions (callgrind). `tests::hex8_matches_table` and
+//! `tests::dec8_matches_parse` check the word reading against per-character reading.
 
 use std::sync::Arc;
 
@@ -38,26 +45,94 @@ const fn hex_table() -> [u8; 256] {
 }
 
 /// The fields of a line of the common shape. `iface` is ASCII (graphic characters only).
-#[derive(Debug, Clone, PartialEq)]
+///
+/// The timestamp and the payload are checked when the line is split but their values are
+/// only computed when asked for: most lines of a two-bus log are dropped for their bus or id
+/// and never need them.
+#[derive(Debug, Clone)]
 pub struct PlainLine<'a> {
-    pub t: f64,
     pub iface: &'a [u8],
     pub id: u32,
     pub extended: bool,
-    len: u8,
-    data: [u8; 8],
+    stamp: Stamp,
+    payload: Payload,
+}
+
+/// A checked timestamp.
+#[derive(Debug, Clone, Copy)]
+enum Stamp {
+    /// candump's `%010lu.%06lu` as two words of 8 digits ([`dec8`]) whose 16-digit number of
+    /// microseconds is below [`EXACT`].
+    Micros(u64, u64),
+    Value(f64),
+}
+
+/// A checked payload.
+#[derive(Debug, Clone, Copy)]
+enum Payload {
+    /// 8 bytes as two words of 8 hex digits ([`hex8`]).
+    Digits(u64, u64),
+    Bytes {
+        len: u8,
+        data: [u8; 8],
+    },
 }
 
 impl PlainLine<'_> {
-    pub fn data(&self) -> &[u8] {
-        &self.data[..usize::from(self.len)]
+    pub fn t(&self) -> f64 {
+        match self.stamp {
+            // Below 2^53 the integer is exact and one correctly rounded division gives the
+            // double the decimal parser returns.
+            Stamp::Micros(hi, lo) => (dec8_value(hi) * 100_000_000 + dec8_value(lo)) as f64 / 1e6,
+            Stamp::Value(t) => t,
+        }
+    }
+
+    /// The payload bytes (the first `len` of `data`) as `(data, len)`.
+    pub fn data(&self) -> ([u8; 8], u8) {
+        match self.payload {
+            Payload::Digits(a, b) => {
+                let mut data = [0u8; 8];
+                data[..4].copy_from_slice(&hex8_value(a).to_le_bytes());
+                data[4..].copy_from_slice(&hex8_value(b).to_le_bytes());
+                (data, 8)
+            }
+            Payload::Bytes { len, data } => (data, len),
+        }
     }
 
     /// The frame, with the interface name taken from `names`.
     pub fn frame(&self, names: &mut BusNames) -> CanFrame {
         let bus = names.intern_ascii(self.iface);
-        CanFrame::classic(self.t, bus, self.id, self.extended, self.data, self.len)
+        let (data, len) = self.data();
+        CanFrame::classic(self.t(), bus, self.id, self.extended, data, len)
     }
+}
+
+/// Lines are equal when their fields are, however they were checked.
+impl PartialEq for PlainLine<'_> {
+    fn eq(&self, other: &Self) -> bool {
+        (
+            self.iface,
+            self.id,
+            self.extended,
+            self.t().to_bits(),
+            self.data(),
+        ) == (
+            other.iface,
+            other.id,
+            other.extended,
+            other.t().to_bits(),
+            other.data(),
+        )
+    }
+}
+
+/// `a == b` for short names: a byte loop, where a call to `memcmp` would cost more than the
+/// compare of a 4-byte interface name.
+#[inline]
+pub fn same_name(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y)
 }
 
 /// Largest integer below which every integer is an exact double.
@@ -93,7 +168,7 @@ pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)
 #[inline]
 fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     let rest = line.strip_prefix(b"(")?;
-    let (t, close) = timestamp(rest)?;
+    let (stamp, close) = timestamp(rest)?;
     let rest = rest[close + 1..].strip_prefix(b" ")?;
     let sp = rest.iter().position(|&b| !b.is_ascii_graphic())?;
     let (iface, frame) = (&rest[..sp], rest[sp..].strip_prefix(b" ")?);
@@ -123,34 +198,27 @@ fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     if id > id_max {
         return None;
     }
-    let (data, len) = payload(hex)?;
+    let (payload, len) = payload(hex)?;
     let p = PlainLine {
-        t,
         iface,
         id,
         extended,
-        len: len as u8,
-        data,
+        stamp,
+        payload,
     };
     Some((p, &hex[2 * len..]))
 }
 
 /// The whole hex bytes at the start of `hex` (at most 8) and their count; `None` for a ninth.
 #[inline]
-fn payload(hex: &[u8]) -> Option<([u8; 8], usize)> {
-    // Most frames carry 8 bytes: 16 digits read into one integer without a per-pair exit.
-    if let Some(digits) = hex.get(..16) {
-        let (mut acc, mut bad) = (0u64, 0u8);
-        for &c in digits {
-            let v = HEX_VALUE[usize::from(c)];
-            bad |= v;
-            acc = (acc << 4) | u64::from(v & 0xF);
-        }
+fn payload(hex: &[u8]) -> Option<(Payload, usize)> {
+    // Most frames carry 8 bytes: 16 digits checked as two words, 8 digits at a time.
+    if let (Some(a), Some(b)) = (le_word(hex, 0), le_word(hex, 8)) {
         let ninth = hex
             .get(16)
             .is_some_and(|&c| HEX_VALUE[usize::from(c)] != NOT_HEX);
-        if bad <= 0xF && !ninth {
-            return Some((acc.to_be_bytes(), 8));
+        if is_hex8(a) && is_hex8(b) && !ninth {
+            return Some((Payload::Digits(a, b), 8));
         }
     }
     let mut data = [0u8; 8];
@@ -164,7 +232,87 @@ fn payload(hex: &[u8]) -> Option<([u8; 8], usize)> {
         *data.get_mut(len)? = (hi << 4) | lo;
         len += 1;
     }
-    Some((data, len))
+    Some((
+        Payload::Bytes {
+            len: len as u8,
+            data,
+        },
+        len,
+    ))
+}
+
+// Eight characters at a time ("SWAR"): a u64 holds 8 text bytes, the first in its low byte.
+const ONES: u64 = 0x0101_0101_0101_0101;
+const HIGH: u64 = 0x8080_8080_8080_8080;
+
+/// `text[at..at + 8]` as a little-endian word.
+#[inline]
+fn le_word(text: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(text.get(at..at + 8)?.try_into().ok()?))
+}
+
+/// 0x80 in each byte of `x` that lies in `lo..=hi`, 0 in the others; every byte of `x` must
+/// be below 0x80, so that no lane's sum carries into the next.
+#[inline]
+fn lanes_in(x: u64, lo: u8, hi: u8) -> u64 {
+    let at_least_lo = x.wrapping_add(ONES * u64::from(0x80 - lo));
+    let above_hi = x.wrapping_add(ONES * u64::from(0x7F - hi));
+    at_least_lo & !above_hi & HIGH
+}
+
+/// Whether the 8 characters in `x` are hex digits.
+#[inline]
+fn is_hex8(x: u64) -> bool {
+    let digit = lanes_in(x, b'0', b'9');
+    x & HIGH == 0 && digit | hex_letters(x) == HIGH
+}
+
+/// 0x80 in each byte of `x` (all below 0x80) that is a hex letter of either case.
+#[inline]
+fn hex_letters(x: u64) -> u64 {
+    // `| 0x20` maps 'A'..='F' (and only them and 'a'..='f') onto 'a'..='f'.
+    lanes_in(x | (ONES * 0x20), b'a', b'f')
+}
+
+/// The 8 hex digits in `x` (checked by [`is_hex8`]) as 4 bytes, the first pair in the low
+/// byte.
+#[inline]
+fn hex8_value(x: u64) -> u32 {
+    // '0'..'9' end in 0..9 and both letter cases in 1..6, which need 9 more.
+    let nibbles = (x & (ONES * 0x0F)) + (hex_letters(x) >> 7) * 9;
+    // Pairs of nibbles into bytes, then the bytes (at every other lane) together.
+    let bytes = ((nibbles << 4) | (nibbles >> 8)) & 0x00FF_00FF_00FF_00FF;
+    let bytes = (bytes | (bytes >> 8)) & 0x0000_FFFF_0000_FFFF;
+    (bytes | (bytes >> 16)) as u32
+}
+
+/// [`hex8_value`] of `x` when [`is_hex8`].
+#[cfg(test)]
+fn hex8(x: u64) -> Option<u32> {
+    is_hex8(x).then(|| hex8_value(x))
+}
+
+/// Whether the 8 characters in `x` are decimal digits.
+#[inline]
+fn is_dec8(x: u64) -> bool {
+    x & HIGH == 0 && lanes_in(x, b'0', b'9') == HIGH
+}
+
+/// The value of the 8 decimal digits in `x` (checked by [`is_dec8`]), the first in the low
+/// byte.
+#[inline]
+fn dec8_value(x: u64) -> u64 {
+    // Neighbouring lanes combined: 2 digits per 16 bits, 4 per 32 bits, then all 8
+    // (the multiply-and-shift of simdjson's `parse_eight_digits_unrolled`).
+    let x = ((x & (ONES * 0x0F)).wrapping_mul((10 << 8) | 1)) >> 8;
+    let x = ((x & 0x00FF_00FF_00FF_00FF).wrapping_mul((100 << 16) | 1)) >> 16;
+    ((x & 0x0000_FFFF_0000_FFFF).wrapping_mul((10_000 << 32) | 1)) >> 32
+}
+
+/// [`dec8_value`] of `x` when [`is_dec8`].
+#[cfg(test)]
+fn dec8(x: u64) -> Option<u64> {
+    is_dec8(x).then(|| dec8_value(x))
 }
 
 /// The timestamp at the start of `text` (after the `(`) and the index of its `)`.
@@ -173,22 +321,24 @@ fn payload(hex: &[u8]) -> Option<([u8; 8], usize)> {
 /// `N / 10^f` is one correctly rounded division of two exact numbers: the double the decimal
 /// parser returns. Other timestamps go to the reference parser.
 #[inline]
-fn timestamp(text: &[u8]) -> Option<(f64, usize)> {
-    // candump writes `%010lu.%06lu`: that shape is read without a loop over its length.
-    if let Some(&[s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, b'.', f0, f1, f2, f3, f4, f5, b')']) =
-        text.get(..18)
-    {
-        let mut n = 0u64;
-        let mut bad = false;
-        for b in [
-            s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, f0, f1, f2, f3, f4, f5,
-        ] {
-            let d = b.wrapping_sub(b'0');
-            bad |= d > 9;
-            n = n * 10 + u64::from(d);
-        }
-        if !bad && n < EXACT {
-            return Some((n as f64 / 1e6, 17));
+fn timestamp(text: &[u8]) -> Option<(Stamp, usize)> {
+    // candump writes `%010lu.%06lu`: that shape is checked as two words of 8 digits, the
+    // first 8 digits of the seconds and then their last 2 followed by the 6 of the fraction.
+    if let (Some(b'.'), Some(b')'), Some(head), Some(frac)) = (
+        text.get(10),
+        text.get(17),
+        le_word(text, 0),
+        le_word(text, 10),
+    ) {
+        let s8_s9 = u64::from(u16::from_le_bytes([text[8], text[9]]));
+        let tail = s8_s9 | ((frac >> 8) & 0xFFFF_FFFF_FFFF) << 16;
+        // A first digit below 9 keeps the microseconds below 9·10^15 < 2^53; after a 9 the
+        // value decides.
+        if is_dec8(head)
+            && is_dec8(tail)
+            && (text[0] < b'9' || dec8_value(head) * 100_000_000 + dec8_value(tail) < EXACT)
+        {
+            return Some((Stamp::Micros(head, tail), 17));
         }
     }
     let mut n: u64 = 0;
@@ -216,7 +366,7 @@ fn timestamp(text: &[u8]) -> Option<(f64, usize)> {
     if secs_len == 0 || secs_len > 12 || n_digits > 19 || n >= EXACT || frac_len >= POW10.len() {
         return None;
     }
-    Some((n as f64 / POW10[frac_len], i))
+    Some((Stamp::Value(n as f64 / POW10[frac_len]), i))
 }
 
 impl BusNames {
@@ -225,6 +375,53 @@ impl BusNames {
         match self.find_bytes(name) {
             Some(n) => n,
             None => self.intern(&String::from_utf8_lossy(name)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Bytes near the edges of the digit and letter ranges, and non-ASCII ones.
+    fn edgy_byte() -> impl Strategy<Value = u8> {
+        prop_oneof![
+            prop::sample::select(b"0123456789abcdefABCDEF".to_vec()),
+            prop::sample::select(b"/:@G`g\x10\x19\x30\x7f\x80\xb0\xc1\xe6\xff ".to_vec()),
+            any::<u8>(),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        /// Eight characters at a time give the per-character table's bytes and refusals.
+        #[test]
+        fn hex8_matches_table(text in prop::array::uniform8(edgy_byte())) {
+            let want: Option<Vec<u8>> = text
+                .chunks(2)
+                .map(|p| {
+                    let (hi, lo) = (HEX_VALUE[usize::from(p[0])], HEX_VALUE[usize::from(p[1])]);
+                    ((hi | lo) <= 0xF).then_some((hi << 4) | lo)
+                })
+                .collect();
+            let got = hex8(u64::from_le_bytes(text)).map(|w| w.to_le_bytes().to_vec());
+            prop_assert_eq!(got, want);
+        }
+
+        /// Eight decimal digits at a time give `str::parse`'s value and refusals.
+        #[test]
+        fn dec8_matches_parse(text in prop::array::uniform8(prop_oneof![
+            prop::sample::select(b"0123456789".to_vec()),
+            edgy_byte(),
+        ])) {
+            let want = text
+                .iter()
+                .all(u8::is_ascii_digit)
+                .then(|| std::str::from_utf8(&text).ok()?.parse::<u64>().ok())
+                .flatten();
+            prop_assert_eq!(dec8(u64::from_le_bytes(text)), want);
         }
     }
 }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use canav::bus::candump::CandumpReader;
+use canav::bus::plain_line::same_name;
 use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
 use canav::text::decoded::{self, DecodedWriter};
 
@@ -153,7 +154,7 @@ fn decode_stream<R: BufRead, W: Write>(
     // the reader before it builds them (most of a two-bus log).
     let keep = |counts: &mut Counts, iface: &[u8], id: u32, extended: bool| {
         counts.frames += 1;
-        if bus.is_some_and(|b| b != iface) {
+        if bus.is_some_and(|b| !same_name(b, iface)) {
             counts.other_bus += 1;
             false
         } else if dbc.message_by_id(id, extended).is_none() {

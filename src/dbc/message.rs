@@ -94,9 +94,18 @@ impl Message {
     pub fn decode(&self, data: &[u8], out: &mut Vec<(usize, f64)>) -> Result<(), DecodeError> {
         self.check_len(data)?;
         let page = self.page_of(data);
+        // A classic payload is one zero-padded word: each signal is a shift and a mask of it.
+        let mut word = [0u8; 8];
+        let head = data.len().min(8);
+        word[..head].copy_from_slice(&data[..head]);
+        let (le, be) = (u64::from_le_bytes(word), u64::from_be_bytes(word));
         for (i, s) in self.signals.iter().enumerate() {
             if Self::present(s, page) {
-                out.push((i, s.physical(s.layout.extract(data))));
+                let raw = s
+                    .layout
+                    .extract_word(le, be)
+                    .unwrap_or_else(|| s.layout.extract(data));
+                out.push((i, s.physical(raw)));
             }
         }
         Ok(())

@@ -55,6 +55,10 @@ pub enum RangeCheck {
 /// as one integer (little-endian for Intel, big-endian for Motorola), shifted right by `shift`
 /// and masked to `size` bits. A 64-bit signal that does not start on a byte boundary touches 9
 /// bytes, hence the u128 window.
+///
+/// A signal inside the first 8 bytes (every signal of a classic frame) is also a shift of the
+/// whole payload read as one u64 (`word_shift`), which [`Message::decode`](super::Message::decode)
+/// uses to read all signals of a frame from one load instead of a byte loop per signal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct BitLayout {
     order: ByteOrder,
@@ -62,7 +66,12 @@ pub(crate) struct BitLayout {
     n_bytes: u8,
     shift: u8,
     mask: u64,
+    /// Shift of the signal's lsb in the first 8 payload bytes read as one little-endian
+    /// (Intel) or big-endian (Motorola) u64; [`NO_WORD`] when the signal reaches past byte 8.
+    word_shift: u8,
 }
+
+const NO_WORD: u8 = u8::MAX;
 
 impl BitLayout {
     /// Compiles a DBC start bit and length; `None` when the bits do not fit in `msg_bytes`
@@ -77,14 +86,16 @@ impl BitLayout {
             return None;
         }
         let total_bits = msg_bytes.checked_mul(8)?;
-        let (first, last, shift) = match order {
+        let (first, last, shift, word_shift) = match order {
             ByteOrder::Intel => {
                 let lsb = start_bit as usize;
                 let msb = lsb + size as usize - 1;
                 if msb >= total_bits {
                     return None;
                 }
-                (lsb / 8, msb / 8, lsb % 8)
+                // Bit b of the payload is bit b of the little-endian word.
+                let word = if msb < 64 { lsb as u8 } else { NO_WORD };
+                (lsb / 8, msb / 8, lsb % 8, word)
             }
             ByteOrder::Motorola => {
                 let sb = start_bit as usize;
@@ -96,7 +107,13 @@ impl BitLayout {
                 let first = pos_msb / 8;
                 let last = pos_lsb / 8;
                 let window_bits = (last - first + 1) * 8;
-                (first, last, window_bits - 1 - (pos_lsb - first * 8))
+                // Linear position p is bit 63 - p of the big-endian word.
+                let word = if pos_lsb < 64 {
+                    (63 - pos_lsb) as u8
+                } else {
+                    NO_WORD
+                };
+                (first, last, window_bits - 1 - (pos_lsb - first * 8), word)
             }
         };
         let mask = if size == 64 {
@@ -110,7 +127,22 @@ impl BitLayout {
             n_bytes: u8::try_from(last - first + 1).ok()?,
             shift: shift as u8,
             mask,
+            word_shift,
         })
+    }
+
+    /// [`Self::extract`] from the first 8 payload bytes (zero-padded) read as little-endian
+    /// (`le`) and big-endian (`be`) words; `None` when the signal reaches past byte 8.
+    #[inline]
+    pub(crate) fn extract_word(&self, le: u64, be: u64) -> Option<u64> {
+        if self.word_shift == NO_WORD {
+            return None;
+        }
+        let word = match self.order {
+            ByteOrder::Intel => le,
+            ByteOrder::Motorola => be,
+        };
+        Some((word >> self.word_shift) & self.mask)
     }
 
     /// Number of payload bytes that must be present to read this signal.
@@ -413,6 +445,18 @@ mod tests {
         let mut buf = [0u8; 8];
         l.insert(&mut buf, 0xFF);
         assert_eq!(&buf[..2], &[0x0F, 0xF0]);
+    }
+
+    proptest::proptest! {
+        /// The one-word read gives the byte-window read's bits for every layout in 8 bytes.
+        #[test]
+        fn word_extract_matches_window(motorola: bool, start in 0u32..64, size in 1u32..=64, data: [u8; 8]) {
+            let order = if motorola { ByteOrder::Motorola } else { ByteOrder::Intel };
+            if let Some(l) = BitLayout::new(order, start, size, 8) {
+                let (le, be) = (u64::from_le_bytes(data), u64::from_be_bytes(data));
+                proptest::prop_assert_eq!(l.extract_word(le, be), Some(l.extract(&data)));
+            }
+        }
     }
 
     #[test]
