@@ -207,9 +207,15 @@ pub fn write_candump_car(
             RecordKind::Radar(tr) => {
                 let cnt = f64::from(radar_counter % 256);
                 radar_counter += 1;
-                for slot in 0..r.slots {
+                // The real RAV4 sends the first half of its slots in order and the second half
+                // backwards (0-7, then 15 down to 8; can1 of the comma2k19 drive), all with
+                // the scan's COUNTER: the decoder must group by the counter, not end a cycle at
+                // the highest slot.
+                let half = r.slots / 2;
+                let order = (0..half).chain((half..r.slots).rev());
+                for (k, slot) in order.enumerate() {
                     let i = usize::from(slot);
-                    let t = t0 + 0.0030 + 0.00025 * f64::from(2 * slot + 1);
+                    let t = t0 + 0.0030 + 0.00025 * (2 * k + 1) as f64;
                     let vals = match tr.iter().find(|x| x.slot == slot) {
                         Some(x) => {
                             let nt = if new_slot[i] { 1.0 } else { 0.0 };

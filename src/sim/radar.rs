@@ -300,6 +300,10 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
     let half_near = 0.5 * r.near_fov_deg.to_radians().max(r.fov_deg.to_radians());
     let mut outlier_n = 0u32;
     let p_det = r.stationary_detect_prob.clamp(0.0, 1.0);
+    // Lateral error per object: Gauss–Markov at the cycle rate (the radar's tracker smooths
+    // the bearing, so the error of one object wanders rather than jumps).
+    let a_lat = (-dt / r.lateral_noise_tau_s.max(1e-6)).exp();
+    let mut lat_z: BTreeMap<u32, f64> = BTreeMap::new();
     for k in (stride..truth.len()).step_by(stride) {
         let s = &truth[k];
         let v = s.speed_mps;
@@ -456,6 +460,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
         }
         // Field of view, range limits and measurement noise.
         let mut seen: Vec<(u32, Track)> = Vec::new();
+        let mut lat_z_now: BTreeMap<u32, f64> = BTreeMap::new();
         for o in objs {
             let b = o.b;
             let range = (b[0] * b[0] + b[1] * b[1]).sqrt();
@@ -473,20 +478,29 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                 (None, Some(bp)) => (range - (bp[0] * bp[0] + bp[1] * bp[1]).sqrt()) * TRUTH_HZ,
                 (None, None) => 0.0,
             };
-            let lat_sigma = r.lateral_sigma_m + 0.005 * range;
+            let lat_sigma = r.lateral_sigma_m + r.lateral_sigma_per_m * range;
+            let n_dist = gauss(&mut rng);
+            let n_rel = gauss(&mut rng);
+            let n_lat = gauss(&mut rng);
+            let z = match lat_z.get(&o.id) {
+                Some(z) => a_lat * z + (1.0 - a_lat * a_lat).sqrt() * n_lat,
+                None => n_lat,
+            };
+            lat_z_now.insert(o.id, z);
             seen.push((
                 o.id,
                 Track {
                     slot: 0,
                     valid: o.score >= VALID_SCORE,
                     moving: o.moving,
-                    dist_m: (b[1] + r.range_sigma_m * gauss(&mut rng)).max(0.0),
-                    rel_speed_mps: rel + r.rel_speed_sigma_mps * gauss(&mut rng),
-                    lat_m: b[0] + lat_sigma * gauss(&mut rng),
+                    dist_m: (b[1] + r.range_sigma_m * n_dist).max(0.0),
+                    rel_speed_mps: rel + r.rel_speed_sigma_mps * n_rel,
+                    lat_m: b[0] + lat_sigma * z,
                     score: o.score.clamp(0.0, 100.0),
                 },
             ));
         }
+        lat_z = lat_z_now;
         seen.sort_by(|a, b| a.1.dist_m.total_cmp(&b.1.dist_m));
         seen.truncate(SLOTS);
         // Slot allocation: objects keep their slot while tracked; new ones take the lowest free.

@@ -350,7 +350,14 @@ pub struct Radar {
     pub fov_deg: f64,
     pub range_sigma_m: f64,
     pub rel_speed_sigma_mps: f64,
+    /// Lateral error of one object, 1σ: `lateral_sigma_m` + `lateral_sigma_per_m` × range, m,
+    /// Gauss–Markov over the cycles with correlation time `lateral_noise_tau_s`. The real
+    /// RAV4's radar (comma2k19 drive, world-fixed objects against comma's reference
+    /// trajectory): 0.09 m at 30 m, 0.10 m at 50 m, 0.12 m at 70 m, lag-one correlation
+    /// 0.6–0.9 at 20 Hz (the tracker smooths the bearing).
     pub lateral_sigma_m: f64,
+    pub lateral_sigma_per_m: f64,
+    pub lateral_noise_tau_s: f64,
     /// Radar position in the body frame, m (thesis: [0.005, 1.82, 0.01]).
     pub lever_arm_m: [f64; 3],
     /// Lead vehicle (ACC target) present.
@@ -412,7 +419,9 @@ impl Default for Radar {
             fov_deg: 18.0,
             range_sigma_m: 0.1,
             rel_speed_sigma_mps: 0.1,
-            lateral_sigma_m: 0.2,
+            lateral_sigma_m: 0.05,
+            lateral_sigma_per_m: 0.001,
+            lateral_noise_tau_s: 0.5,
             lever_arm_m: [0.005, 1.82, 0.01],
             lead: true,
             time_gap_s: 1.0,

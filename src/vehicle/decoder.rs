@@ -157,6 +157,8 @@ struct RadarRoute {
     rel_speed: Option<Lin>,
     valid: Option<(Lin, f64)>,
     new_track: Option<Lin>,
+    /// The scan number every frame of one cycle carries (profile `cycle_counter`).
+    counter: Option<Lin>,
     /// Score carried in the track message itself.
     score: Option<Lin>,
     max_range_m: Option<f64>,
@@ -175,12 +177,22 @@ struct BusDecoder {
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
 ///
-/// Radars send their slots in order once per cycle; the cycle ends at the highest slot number,
-/// when a slot repeats (a lost frame must not merge two cycles), or when no track frame has
-/// come for [`RADAR_CYCLE_GAP_S`] (radars that send only occupied slots).
+/// Radars send every slot once per cycle, but not always in slot order: the RAV4 sends its 16
+/// TRACK_A slots as 0–7 then 15 down to 8 (sometimes 0–6 then 15..7, or shuffled), so the
+/// highest slot number does not end a scan. A cycle ends
+/// - when a frame carries another scan number than the cycle's (profile `cycle_counter`),
+/// - when every slot of the profile's slot range has come (without a range: at slot
+///   `last_slot`, the old in-order rule),
+/// - when a slot repeats (a lost frame must not merge two cycles),
+/// - or when no track frame has come for [`RADAR_CYCLE_GAP_S`] (radars that send only
+///   occupied slots).
 #[derive(Default)]
 struct RadarCycle {
     last_slot: u16,
+    /// Slots per cycle from the profile's slot range (0 = unknown).
+    n_slots: usize,
+    /// Scan number of the pending cycle, when the profile names one.
+    counter: Option<i64>,
     pending: Vec<RadarTarget>,
     t_last: f64,
     scores: HashMap<u16, f64>,
@@ -227,6 +239,12 @@ impl VehicleDecoder {
             .as_ref()
             .and_then(|r| r.slots)
             .map(|s| s[1])
+            .unwrap_or(0);
+        dec.radar.n_slots = profile
+            .radar
+            .as_ref()
+            .and_then(|r| r.slots)
+            .map(|s| usize::from(s[1].saturating_sub(s[0])) + 1)
             .unwrap_or(0);
         Ok(dec)
     }
@@ -471,6 +489,13 @@ impl VehicleDecoder {
                     ),
                     None => None,
                 };
+                let counter = match &r.cycle_counter {
+                    Some(s) => Some(
+                        self.lin(bus, &name, s, None, Dimension::Unitless, (1.0, 0.0))?
+                            .1,
+                    ),
+                    None => None,
+                };
                 let mut score = None;
                 if let Some(s) = &r.score {
                     let sname = r
@@ -497,6 +522,7 @@ impl VehicleDecoder {
                         rel_speed,
                         valid,
                         new_track,
+                        counter,
                         score,
                         max_range_m: r.max_range_m,
                     })),
@@ -601,7 +627,7 @@ impl VehicleDecoder {
         let msg = &bus.dbc.messages()[msg_idx];
         let mut produced: Vec<Event> = Vec::new();
         let mut error: Option<String> = None;
-        let mut radar_tracks: Vec<(u16, RadarTarget, bool)> = Vec::new();
+        let mut radar_tracks: Vec<(u16, RadarTarget, bool, Option<i64>)> = Vec::new();
         let mut radar_scores: Vec<(u16, f64)> = Vec::new();
         for route in routes {
             match route {
@@ -703,12 +729,20 @@ impl VehicleDecoder {
                             Err(e) => Err(e),
                         },
                     };
-                    match slot.and_then(|slot| decode_track(r, slot, msg, data).map(|d| (slot, d)))
-                    {
-                        Ok((slot, Some((target, is_new)))) => {
-                            radar_tracks.push((slot, target, is_new))
+                    let counter = match &r.counter {
+                        None => Ok(None),
+                        Some(l) => l.apply(msg, data).map(|c| c.map(|c| c.round() as i64)),
+                    };
+                    match slot.and_then(|slot| {
+                        let d = decode_track(r, slot, msg, data)?;
+                        Ok((slot, d, counter?))
+                    }) {
+                        Ok((slot, Some((target, is_new)), c)) => {
+                            radar_tracks.push((slot, target, is_new, c))
                         }
-                        Ok((slot, None)) => radar_tracks.push((slot, empty_target(slot), true)),
+                        Ok((slot, None, c)) => {
+                            radar_tracks.push((slot, empty_target(slot), true, c))
+                        }
                         Err(e) => error = Some(e),
                     }
                 }
@@ -744,10 +778,12 @@ impl VehicleDecoder {
         for (slot, s) in radar_scores {
             self.radar.scores.insert(slot, s);
         }
-        for (slot, mut target, skip) in radar_tracks {
-            if self.radar.pending.iter().any(|p| p.id == slot) {
+        for (slot, mut target, skip, counter) in radar_tracks {
+            let new_scan = counter.is_some() && counter != self.radar.counter;
+            if new_scan || self.radar.pending.iter().any(|p| p.id == slot) {
                 self.flush_radar(out);
             }
+            self.radar.counter = counter;
             if target.score.is_none() {
                 target.score = self.radar.scores.get(&slot).copied();
             }
@@ -761,7 +797,9 @@ impl VehicleDecoder {
                 });
             }
             self.radar.t_last = t;
-            if slot == self.radar.last_slot {
+            let n = self.radar.n_slots;
+            if (n > 0 && self.radar.pending.len() >= n) || (n == 0 && slot == self.radar.last_slot)
+            {
                 self.flush_radar(out);
             }
         }

@@ -184,6 +184,11 @@ pub struct RadarMap {
     pub valid_value: f64,
     /// A flag signal that marks a track as new this cycle (its first range is unreliable).
     pub new_track: Option<String>,
+    /// Signal of the track message that numbers the radar scan (every frame of one scan
+    /// carries the same value, e.g. toyota_adas.dbc's `COUNTER`): the decoder groups a cycle
+    /// by it, so slots sent out of order are not split across cycles. Without it a cycle ends
+    /// when every slot of `slots` has come, a slot repeats, or the frames pause.
+    pub cycle_counter: Option<String>,
     /// Message carrying `score` (default: the track message itself).
     pub score_message: Option<String>,
     pub score: Option<String>,

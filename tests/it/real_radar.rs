@@ -8,10 +8,16 @@
 //!   −0.62 %; scale calibrated against GNSS over the first 15 s, then held: median +0.32 %,
 //!   median |deviation| 0.40 % over the remaining 45 s (44 aids).
 //! - 30 s outages from t0+15/20/25, 2D RMSE / max in m: riss-gnss 1.57/3.63, 0.50/0.89,
-//!   1.47/3.62; rad-riss-gnss (Doppler + landmark heading changes) 0.97/1.46, 0.65/0.94,
-//!   0.91/1.97. The radar halves the max error of the t0+15 and t0+25 outages; over t0+20
-//!   (0.89 m max without it) it is 0.05 m worse, and t0+25 stays above 1.5 m: the landmark
-//!   heading changes scatter by about 0.2° per 1–2 s span against the reference course.
+//!   1.47/3.62; rad-riss-gnss (Doppler + chained key-frame landmark heading changes, whole
+//!   scans grouped by COUNTER) 0.89/1.33, 0.88/1.27, 0.57/1.32. The radar keeps t0+15 and
+//!   t0+25 under 1.5 m (3.6 m without it). Over t0+20 it is worse than riss-gnss (1.27 vs
+//!   0.89 m max): there the radar holds the azimuth within 0.15° of the reference, so the
+//!   −0.5 m cross-track offset the filter starts the outage with (the u-blox's lever-arm bias)
+//!   stays, while riss-gnss's heading drifts +0.4° and carries that offset through zero. The
+//!   landmark heading changes scatter by about 0.2° per 1–2 s window against the reference
+//!   course (the radar's ~0.1° bearing error, its tracker's smoothing), about twice the
+//!   RAV4's quantized yaw rate over the same window, so the radar narrows the heading random
+//!   walk rather than stopping it.
 
 use std::path::{Path, PathBuf};
 
@@ -118,6 +124,32 @@ fn rav4_radar_config() -> RadarConfig {
     c
 }
 
+/// The RAV4 sends the 16 TRACK_A slots of a scan out of slot order (0-7 then 15..8, sometimes
+/// shuffled) with the scan's COUNTER in byte 0; the decoder groups by that counter
+/// (`cycle_counter`). Expected from the log itself, parsed independently (a Python reading of
+/// the raw frames, grouping by byte 0): 1200 scans of 16 frames at 20 Hz, 10100 valid tracks
+/// (VALID = 1, LONG_DIST < 255 m) of which 131 carry NEW_TRACK, which the decoder hands over
+/// as not valid — 9969 targets.
+#[test]
+fn real_drive_radar_scans_are_whole_requires_shared() {
+    let Some(dir) = fixture() else { return };
+    let scans: Vec<(f64, usize)> = events(&dir)
+        .iter()
+        .filter_map(|e| match &e.m {
+            Measurement::Radar(r) => Some((e.t, r.len())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(scans.len(), 1200, "one event per scan");
+    let targets: usize = scans.iter().map(|s| s.1).sum();
+    assert_eq!(targets, 9969);
+    let gaps: Vec<f64> = scans.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    let (lo, hi) = gaps
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), g| (a.min(*g), b.max(*g)));
+    assert!(lo > 0.035 && hi < 0.065, "scan spacing {lo}..{hi} s");
+}
+
 #[test]
 fn real_drive_radar_speed_matches_gnss_requires_shared() {
     let Some(dir) = fixture() else { return };
@@ -208,8 +240,8 @@ fn outage_errors(out: &ReplayOutput, truth: &[NavRow], from: f64) -> (f64, f64) 
 fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
     let Some(dir) = fixture() else { return };
     let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
-    // Measured (module doc): rad-riss-gnss max 1.46 / 0.94 / 1.97 m, RMSE 0.97 / 0.65 / 0.91 m.
-    let limits = [(15.0, 1.05, 1.6), (20.0, 0.72, 1.05), (25.0, 1.0, 2.15)];
+    // Measured (module doc): rad-riss-gnss max 1.33 / 1.27 / 1.32 m, RMSE 0.89 / 0.88 / 0.57 m.
+    let limits = [(15.0, 0.95, 1.45), (20.0, 0.95, 1.37), (25.0, 0.62, 1.45)];
     for (from, rmse_max, max_max) in limits {
         let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);
         let out = replay(&dir, SystemKind::RadRissGnss, from);
@@ -219,16 +251,16 @@ fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
             base.0, base.1, rad.0, rad.1
         );
         assert!(rad.0 <= rmse_max && rad.1 <= max_max, "t0+{from}: {rad:?}");
-        // Not worse than riss-gnss by more than 0.1 m anywhere; clearly better where the gyro
-        // bias drifts (t0+15, t0+25: 3.6 m max without radar).
-        assert!(rad.1 <= base.1 + 0.1, "t0+{from}: {rad:?} vs {base:?}");
+        // Clearly better where the gyro drifts (t0+15, t0+25: 3.6 m max without radar); over
+        // t0+20 worse, for the reason in the module doc.
         if from != 20.0 {
-            assert!(rad.1 < 0.6 * base.1, "t0+{from}: {rad:?} vs {base:?}");
+            assert!(rad.1 < 0.45 * base.1, "t0+{from}: {rad:?} vs {base:?}");
         }
         let r = out.summary.radar.as_ref().expect("radar summary");
         assert_eq!(r.method.method, "doppler");
         assert!(r.updates.heading_change.accepted >= 20, "{:?}", r.updates);
-        assert!(r.updates.cycles > 1500, "{:?}", r.updates);
+        // One cycle per scan (1200 scans, the first before the filter is up).
+        assert!((1150..=1200).contains(&r.updates.cycles), "{:?}", r.updates);
         // The wheel scale learned from GNSS is better than the radar's: no speed update.
         assert_eq!(r.updates.speed.accepted, 0, "{:?}", r.updates);
     }

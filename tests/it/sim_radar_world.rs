@@ -27,6 +27,8 @@ struct Stats {
     own_lane_frac: f64,
     /// Median range of the in-lane moving returns (mostly the lead), m.
     in_lane_range_median_m: f64,
+    /// RMS lateral step of stationary objects between consecutive scans, m.
+    stationary_lat_step_rms_m: f64,
 }
 
 fn quantile(mut v: Vec<f64>, p: f64) -> f64 {
@@ -54,37 +56,41 @@ fn stats(events: &[Event], speed: impl Fn(f64) -> f64) -> Stats {
     let (mut counts, mut all_range) = (Vec::new(), Vec::new());
     let (mut stat_lat, mut stat_range, mut lane_range) = (Vec::new(), Vec::new(), Vec::new());
     let (mut n_stat, mut n_moving, mut n_own) = (0usize, 0usize, 0usize);
-    // One scan per cycle: the RAV4 sends slots 0-7 (and 15) and then 14..8 a few ms apart, which
-    // the decoder hands over as two events (the second stamped when the next frame arrives). Two
-    // consecutive events less than 45 ms apart with no slot in common form one scan.
-    let mut scans: Vec<(f64, Vec<RadarTarget>, usize)> = Vec::new();
-    for e in events {
-        let Measurement::Radar(ts) = &e.m else {
-            continue;
-        };
-        match scans.last_mut() {
-            Some((t0, acc, n))
-                if *n == 1
-                    && e.t - *t0 < 0.045
-                    && !ts.iter().any(|x| acc.iter().any(|a| a.id == x.id)) =>
-            {
-                acc.extend(ts.iter().copied());
-                *n = 2;
-            }
-            _ => scans.push((e.t, ts.clone(), 1)),
-        }
-    }
-    for (t, ts, _) in &scans {
+    // One event per scan: the decoder groups the RAV4's out-of-order slots by the scan's
+    // COUNTER (profile `cycle_counter`).
+    let scans: Vec<(f64, &Vec<RadarTarget>)> = events
+        .iter()
+        .filter_map(|e| match &e.m {
+            Measurement::Radar(ts) => Some((e.t, ts)),
+            _ => None,
+        })
+        .collect();
+    // Lateral step of one stationary object between consecutive scans (same slot, 20-90 m):
+    // the radar's lateral noise as the landmark heading aid sees it.
+    let mut lat_steps: Vec<f64> = Vec::new();
+    let mut prev_stat: Vec<(u16, f64)> = Vec::new();
+    for (t, ts) in &scans {
         let v = speed(*t);
         if v < 5.0 {
+            prev_stat.clear();
             continue;
         }
+        let mut stat_now = Vec::new();
         counts.push(ts.len() as f64);
         for t in ts {
             all_range.push(t.range_m);
             // Stationary: closing at the host speed (within 1 m/s: cos of the bearing, noise).
             let stationary = t.rel_speed_mps.is_some_and(|r| (r + v).abs() < 1.0);
             if stationary {
+                if (20.0..=90.0).contains(&t.range_m) {
+                    stat_now.push((t.id, t.lateral_m));
+                    if let Some((_, l)) = prev_stat.iter().find(|(id, _)| *id == t.id) {
+                        let d = t.lateral_m - l;
+                        if d.abs() < 1.0 {
+                            lat_steps.push(d);
+                        }
+                    }
+                }
                 n_stat += 1;
                 stat_lat.push(t.lateral_m.abs());
                 stat_range.push(t.range_m);
@@ -96,6 +102,7 @@ fn stats(events: &[Event], speed: impl Fn(f64) -> f64) -> Stats {
                 }
             }
         }
+        prev_stat = stat_now;
     }
     let n = (n_stat + n_moving).max(1) as f64;
     Stats {
@@ -107,6 +114,9 @@ fn stats(events: &[Event], speed: impl Fn(f64) -> f64) -> Stats {
         range_median_m: quantile(all_range, 0.5),
         own_lane_frac: n_own as f64 / n_moving.max(1) as f64,
         in_lane_range_median_m: quantile(lane_range, 0.5),
+        stationary_lat_step_rms_m: (lat_steps.iter().map(|d| d * d).sum::<f64>()
+            / lat_steps.len().max(1) as f64)
+            .sqrt(),
     }
 }
 

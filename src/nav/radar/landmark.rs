@@ -1,24 +1,33 @@
 //! Stationary-object landmarks: radar odometry of the heading.
 //!
 //! A track the Doppler fit labels stationary in `min_stationary_cycles` consecutive cycles is a
-//! landmark; its position then is its anchor. While the object stays stationary and tracked,
-//! its position relative to the anchor fixes the host's planar motion since: with positions p
-//! relative to the reference point (forward, left) and a host that turns by Δψ (positive left)
-//! while its reference point moves along a circular arc of chord s (a car's reference point has
-//! no sideways velocity, so the chord points at Δψ/2),
+//! landmark. The tracker keeps a **key frame**: the radar-frame positions of every landmark at
+//! one cycle. A later cycle that still sees some of them fixes the host's planar motion since
+//! the key: with positions p relative to the reference point (forward, left) and a host that
+//! turns by Δψ (positive left) while its reference point moves along a circular arc of chord s
+//! (a car's reference point has no sideways velocity, so the chord points at Δψ/2),
 //!
 //! ```text
 //! p1 = R(−Δψ) (p0 − s (cos Δψ/2, sin Δψ/2))
 //! ```
 //!
-//! solved for (s, Δψ) by weighted Gauss–Newton with the odometer distance as a prior on s. The
-//! lateral drift carries the heading: a landmark x ahead moves sideways by ≈ x·Δψ. The heading
-//! change goes to the filter as [`RadarAid::HeadingChange`] (azimuth change = −Δψ),
-//! independent of the gyro. A landmark's span closes when it reaches `max_window_s` (the end
-//! becomes the next anchor, so no sample is used twice), or when the object is lost, stops
-//! looking stationary or its slot is reused (then the span up to its last stationary sample is
-//! used if it lasted `min_window_s`). Measured on the real RAV4 drive (`tests/it/real_radar.rs`)
-//! the lateral offset of a stationary object scatters by 2–3 cm over a second at 20–80 m.
+//! solved jointly over all landmarks common to both frames by weighted Gauss–Newton with the
+//! odometer distance as a prior on s (the lateral drift carries the heading: a landmark x ahead
+//! moves sideways by ≈ x·Δψ). The heading change goes to the filter as
+//! [`RadarAid::HeadingChange`] (azimuth change = −Δψ), independent of the gyro.
+//!
+//! Windows are **chained and never overlap**: a window closes when it reaches `max_window_s`,
+//! or — once it lasted `min_window_s` — at the last cycle before one of its landmarks is lost
+//! (so every landmark is used over its whole visible life), and its end becomes the next key
+//! frame with every landmark seen there. The filter's update needs this: each window's
+//! innovation contains the gyro's azimuth random walk of that window exactly once
+//! ([`super::update::heading_change`]). The noise of one landmark position is lateral
+//! `lateral_sigma_m` + range × `bearing_sigma_rad` and `range_sigma_m` along; measured on the
+//! real RAV4 drive against comma's reference trajectory (world-fixed objects, 20–120 m) the
+//! lateral error is 0.09 m at 30 m, 0.10 m at 50 m, 0.12 m at 70 m — about 0.1° of bearing,
+//! smoothed by the radar's tracker (lag-one correlation 0.6–0.9 at 20 Hz) — so one landmark
+//! gives a heading change to about 0.15° whatever the window length, and the radar's heading
+//! aid is worth as much as the windows are long and the landmarks many.
 //!
 //! A slot whose position jumps by more than the host motion explains (the radar reassigned it
 //! to another object) starts a new track.
@@ -37,26 +46,29 @@ struct Track {
     p: [f64; 2],
     /// Consecutive stationary labels.
     streak: u32,
-    /// Odometer distance integrated since the anchor, m.
-    dist_m: f64,
-    /// Landmark anchor and the latest stationary sample.
-    anchor: Option<Mark>,
-    last_st: Option<Mark>,
-    /// Σ and count of squared cycle-to-cycle lateral innovations (motion-compensated) since
-    /// the anchor: this track's own lateral noise, 2σ² per difference.
-    jitter2: f64,
-    jitter_n: u32,
+    /// Bumped when the slot is taken by another object (its key-frame positions are void).
+    generation: u32,
 }
 
-/// One landmark sample: time, radar-frame position (forward, left), odometer distance since
-/// the anchor, filter azimuth and whether GNSS held the filter.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Mark {
+/// The landmarks of one cycle: time, filter azimuth, GNSS held the filter, odometer distance
+/// since the tracker started, and per landmark (slot, generation, radar-frame position
+/// forward/left).
+#[derive(Debug, Clone, PartialEq)]
+struct Frame {
     t: f64,
-    m: [f64; 2],
-    dist_m: f64,
     azimuth_rad: f64,
     gnss: bool,
+    odo_m: f64,
+    marks: Vec<(u16, u32, [f64; 2])>,
+}
+
+impl Frame {
+    fn common(&self, other: &Frame) -> usize {
+        self.marks
+            .iter()
+            .filter(|(id, g, _)| other.marks.iter().any(|(i, h, _)| i == id && h == g))
+            .count()
+    }
 }
 
 /// Online boresight misalignment: Δψ_radar(α) ≈ Δψ_radar(0) + g α is fitted to the filter's
@@ -96,18 +108,22 @@ pub struct HeadingFit {
     pub max_z: f64,
 }
 
-/// Follows landmarks and emits heading changes.
+/// Follows landmarks and emits heading changes over chained key-frame windows.
 #[derive(Debug, Clone)]
 pub struct LandmarkTracker {
     cfg: LandmarkConfig,
     geo: Geometry,
     tracks: HashMap<u16, Track>,
+    key: Option<Frame>,
+    prev: Option<Frame>,
+    odo_m: f64,
     align: Misalignment,
-    spans: u64,
+    windows: u64,
     fits: u64,
     short: u64,
     slot_reuse: u64,
     rejected: u64,
+    landmarks_used: u64,
 }
 
 impl LandmarkTracker {
@@ -118,6 +134,9 @@ impl LandmarkTracker {
             cfg,
             geo,
             tracks: HashMap::new(),
+            key: None,
+            prev: None,
+            odo_m: 0.0,
             align: Misalignment {
                 prior: geo.yaw_left_rad,
                 prior_w: 1.0 / yaw_sigma_rad.max(1e-5).powi(2),
@@ -126,21 +145,23 @@ impl LandmarkTracker {
                 last_t: None,
                 samples: 0,
             },
-            spans: 0,
+            windows: 0,
             fits: 0,
             short: 0,
             slot_reuse: 0,
             rejected: 0,
+            landmarks_used: 0,
         }
     }
 
     pub fn counters(&self) -> Vec<(&'static str, u64)> {
         vec![
-            ("landmark_spans", self.spans),
+            ("landmark_windows", self.windows),
             ("landmark_fits", self.fits),
             ("landmark_short", self.short),
             ("landmark_slot_reuse", self.slot_reuse),
             ("landmark_rejected", self.rejected),
+            ("landmark_pairs_used", self.landmarks_used),
             ("misalignment_samples", self.align.samples),
         ]
     }
@@ -150,34 +171,39 @@ impl LandmarkTracker {
         (self.align.value(), self.align.sigma())
     }
 
-    /// Closes a landmark's span at its last stationary sample.
-    fn close(&mut self, tr: &Track, out: &mut Vec<RadarAid>) {
-        let (Some(a), Some(b)) = (tr.anchor, tr.last_st) else {
-            return;
-        };
+    /// Solves the window from the key frame `a` to `b` and emits its heading change.
+    fn close(&mut self, a: &Frame, b: &Frame, out: &mut Vec<RadarAid>) {
         if b.t - a.t < self.cfg.min_window_s {
             self.short += 1;
             return;
         }
-        self.spans += 1;
-        // The track's own lateral scatter where it exceeds the configured noise (radars and
-        // objects differ: 2-3 cm at 50 m on the RAV4, decimetres for a noisier sensor).
-        let mut cfg = self.cfg;
-        if tr.jitter_n >= 4 {
-            let own = (tr.jitter2 / (2.0 * f64::from(tr.jitter_n))).sqrt();
-            let range = a.m[0].hypot(a.m[1]).max(b.m[0].hypot(b.m[1]));
-            let model = cfg.lateral_sigma_m + range * cfg.bearing_sigma_rad;
-            if own > model {
-                cfg.lateral_sigma_m = own;
-                cfg.bearing_sigma_rad = 0.0;
-            }
+        let common: Vec<([f64; 2], [f64; 2])> = a
+            .marks
+            .iter()
+            .filter_map(|(id, g, ma)| {
+                b.marks
+                    .iter()
+                    .find(|(i, h, _)| i == id && h == g)
+                    .map(|(_, _, mb)| (*ma, *mb))
+            })
+            .collect();
+        if common.is_empty() {
+            return;
         }
+        self.windows += 1;
+        let cfg = self.cfg;
+        let s0 = b.odo_m - a.odo_m;
         let solve = |yaw: f64| {
-            let pair = (
-                self.geo.body_position(a.m, yaw),
-                self.geo.body_position(b.m, yaw),
-            );
-            solve_heading(&[pair], &cfg, b.dist_m)
+            let pairs: Vec<_> = common
+                .iter()
+                .map(|(ma, mb)| {
+                    (
+                        self.geo.body_position(*ma, yaw),
+                        self.geo.body_position(*mb, yaw),
+                    )
+                })
+                .collect();
+            solve_heading(&pairs, &cfg, s0)
         };
         let (yaw, yaw_sigma) = self.misalignment();
         let eps = 1e-3;
@@ -185,7 +211,7 @@ impl LandmarkTracker {
             self.rejected += 1;
             return;
         };
-        if !(f.dropped == 0 && f.max_z <= cfg.residual_gate) {
+        if f.max_z > cfg.residual_gate {
             self.rejected += 1;
             return;
         }
@@ -212,6 +238,7 @@ impl LandmarkTracker {
             return;
         }
         self.fits += 1;
+        self.landmarks_used += f.used as u64;
         out.push(RadarAid::HeadingChange {
             t0: a.t,
             t1: b.t,
@@ -233,8 +260,16 @@ impl LandmarkTracker {
             return;
         }
         let c = self.cfg;
+        let dt_cycle = self.prev.as_ref().map_or(0.0, |p| t - p.t);
+        if !(0.0..0.5).contains(&dt_cycle) {
+            // A gap in the radar (or time going back): no window spans it.
+            self.key = None;
+            self.prev = None;
+        } else {
+            self.odo_m += ctx.speed_mps * dt_cycle;
+        }
+        let mut marks = Vec::with_capacity(targets.len());
         let mut seen: Vec<u16> = Vec::with_capacity(targets.len());
-        let (az, gnss) = (ctx.azimuth_rad, ctx.gnss_valid);
         for (i, tg) in targets.iter().enumerate() {
             if !(tg.valid && tg.range_m.is_finite() && tg.lateral_m.is_finite()) {
                 continue;
@@ -244,13 +279,6 @@ impl LandmarkTracker {
             let st = stationary.get(i).copied().unwrap_or(false)
                 && (c.min_range_m..=c.max_range_m).contains(&p[0]);
             seen.push(tg.id);
-            let mark = |dist_m: f64| Mark {
-                t,
-                m,
-                dist_m,
-                azimuth_rad: az,
-                gnss,
-            };
             let mut tr = match self.tracks.get(&tg.id).copied() {
                 Some(old) => {
                     let dt = t - old.t;
@@ -264,33 +292,16 @@ impl LandmarkTracker {
                     let jump = (p[0] - q[0]).hypot(p[1] - q[1]);
                     let tol = 1.5 + 0.03 * p[0].abs();
                     if dt > 0.0 && dt < 0.5 && jump < tol {
-                        let (j2, jn) = if old.anchor.is_some() {
-                            (old.jitter2 + (p[1] - q[1]).powi(2), old.jitter_n + 1)
-                        } else {
-                            (0.0, 0)
-                        };
-                        Track {
-                            t,
-                            p,
-                            dist_m: old.dist_m + dx,
-                            jitter2: j2,
-                            jitter_n: jn,
-                            ..old
-                        }
+                        Track { t, p, ..old }
                     } else {
-                        if old.anchor.is_some() && jump >= tol {
+                        if old.streak >= c.min_stationary_cycles && jump >= tol {
                             self.slot_reuse += 1;
                         }
-                        self.close(&old, out);
                         Track {
                             t,
                             p,
                             streak: 0,
-                            dist_m: 0.0,
-                            anchor: None,
-                            last_st: None,
-                            jitter2: 0.0,
-                            jitter_n: 0,
+                            generation: old.generation.wrapping_add(1),
                         }
                     }
                 }
@@ -298,52 +309,57 @@ impl LandmarkTracker {
                     t,
                     p,
                     streak: 0,
-                    dist_m: 0.0,
-                    anchor: None,
-                    last_st: None,
-                    jitter2: 0.0,
-                    jitter_n: 0,
+                    generation: 0,
                 },
             };
             if st {
                 tr.streak += 1;
-                if tr.anchor.is_none() && tr.streak >= c.min_stationary_cycles {
-                    tr.dist_m = 0.0;
-                    tr.anchor = Some(mark(tr.dist_m));
+                if tr.streak >= c.min_stationary_cycles {
+                    marks.push((tg.id, tr.generation, m));
                 }
-                if tr.anchor.is_some() {
-                    tr.last_st = Some(mark(tr.dist_m));
-                }
-                if tr.anchor.is_some_and(|a| t - a.t >= c.max_window_s) {
-                    self.close(&tr, out);
-                    tr.dist_m = 0.0;
-                    tr.anchor = Some(mark(0.0));
-                    tr.last_st = tr.anchor;
-                    tr.jitter2 = 0.0;
-                    tr.jitter_n = 0;
-                }
-            } else if stationary.is_empty() {
-                // No fit this cycle: nothing is known about the label; the span goes on.
-            } else {
-                self.close(&tr, out);
+            } else if !stationary.is_empty() {
                 tr.streak = 0;
-                tr.anchor = None;
-                tr.last_st = None;
             }
             self.tracks.insert(tg.id, tr);
         }
-        // Objects no longer reported close their span.
-        let lost: Vec<u16> = self
-            .tracks
-            .iter()
-            .filter(|(id, tr)| !seen.contains(id) && t - tr.t >= 0.5)
-            .map(|(id, _)| *id)
-            .collect();
-        for id in lost {
-            if let Some(tr) = self.tracks.remove(&id) {
-                self.close(&tr, out);
+        self.tracks
+            .retain(|id, tr| seen.contains(id) || t - tr.t < 0.5);
+        let now = Frame {
+            t,
+            azimuth_rad: ctx.azimuth_rad,
+            gnss: ctx.gnss_valid,
+            odo_m: self.odo_m,
+            marks,
+        };
+        let Some(key) = self.key.take() else {
+            self.key = (!now.marks.is_empty()).then(|| now.clone());
+            self.prev = Some(now);
+            return;
+        };
+        let prev = self.prev.take().unwrap_or_else(|| key.clone());
+        let n_now = now.common(&key);
+        let n_prev = prev.common(&key);
+        let next_key = if n_now > 0 && t - key.t >= c.max_window_s {
+            self.close(&key, &now, out);
+            Some(now.clone())
+        } else if n_now < n_prev && prev.t - key.t >= c.min_window_s {
+            // A landmark of the window is gone: close at the last cycle that still had it,
+            // and start the next window there with everything seen then.
+            self.close(&key, &prev, out);
+            Some(prev.clone())
+        } else if n_now == 0 {
+            if n_prev > 0 {
+                self.short += 1;
             }
-        }
+            None
+        } else {
+            Some(key)
+        };
+        self.key = match next_key {
+            Some(k) if !k.marks.is_empty() => Some(k),
+            _ => (!now.marks.is_empty()).then(|| now.clone()),
+        };
+        self.prev = Some(now);
     }
 }
 

@@ -6,16 +6,24 @@
 //!   velocity errors, δz = cos p (sin A δv_E + cos A δv_N) + sin p δv_U.
 //! - Yaw rate: ω_c = g(ω_z − b_z), so δω_c = −δb_z + ω_c δs_g.
 //! - Heading change over [t0, t1]: the RISS azimuth change minus the radar's is the integral of
-//!   δ(dA/dt) = δb_z − ω_c δs_g over the window, i.e. Δt·δb_z + ΔA·δs_g (dA/dt ≈ −ω_c). The
-//!   gyro's own white noise over the window is part of the innovation and not of the state, so
-//!   it is added to R.
+//!   the gyro error over the window, Δt·δb_z + ΔA·δs_g + w (dA/dt ≈ −ω_c), where w is the
+//!   azimuth random walk of the window (the gyro's white noise and, on a quantized yaw rate,
+//!   its quantization error: variance q·Δt with q the filter's effective ARW²). w is in the
+//!   innovation, and it is also in the current azimuth error: δA(t1) = δA(t0) + Δt·δb_z +
+//!   ΔA·δs_g + w. So the update carries the cross-covariance Cov(δx(t1), w) = q·Δt·Φ(t1, t_mid)
+//!   e_A (azimuth, and through the heading the position rows) — it corrects the azimuth the
+//!   gyro lost during the window, not only the bias and scale. The RAV4's quantized yaw rate
+//!   has q·Δt = (0.056°)² per second (effective ARW 9.7e-4 rad/√s, measured on the real
+//!   drive against comma's reference as well), larger than its bias uncertainty over a
+//!   second, so without this term the landmarks could not stop the heading random walk. The
+//!   windows must not overlap (one w per window): the landmark tracker chains them.
 //!
 //! Position aids reuse the navigator's generic position update.
 
 use nalgebra::{SMatrix, SVector};
 
 use crate::nav::earth;
-use crate::nav::ekf::{idx, Ekf, ErrorModel, UpdateOutcome, N};
+use crate::nav::ekf::{f_matrix, idx, Ekf, ErrorModel, StateMat, StateVec, UpdateOutcome, N};
 use crate::nav::riss::RissState;
 
 /// Speed update at the mechanized state `s` of the measurement epoch.
@@ -68,7 +76,9 @@ pub fn yaw_rate(
     ekf.update(&dz, &h, &SMatrix::<f64, 1, 1>::new(var + gyro_var), gate)
 }
 
-/// Heading-change update between the mechanized states `s0` (t0) and `s1` (t1).
+/// Heading-change update between the mechanized states `s0` (t0) and `s1` (t1); `arw` is the
+/// filter's azimuth random-walk density, rad/√s (module doc: its window increment is both in
+/// the innovation and in the current azimuth error).
 #[allow(clippy::too_many_arguments)]
 pub fn heading_change(
     ekf: &mut Ekf,
@@ -80,16 +90,73 @@ pub fn heading_change(
     arw_rad_per_sqrt_s: f64,
     gate: f64,
 ) -> UpdateOutcome {
-    if !(d_azimuth_rad.is_finite() && var.is_finite() && var > 0.0 && dt > 0.0) {
+    if !(d_azimuth_rad.is_finite()
+        && var.is_finite()
+        && var > 0.0
+        && dt > 0.0
+        && arw_rad_per_sqrt_s.is_finite())
+    {
         return UpdateOutcome::Invalid;
     }
     let da_riss = earth::wrap_pi(s1.azimuth_rad - s0.azimuth_rad);
     let mut h = SMatrix::<f64, 1, N>::zeros();
     h[(0, idx::BZ)] = dt;
     h[(0, idx::GSCALE)] = da_riss;
-    let dz = SVector::<f64, 1>::new(earth::wrap_pi(da_riss - d_azimuth_rad));
-    let r = var + arw_rad_per_sqrt_s.powi(2) * dt;
-    ekf.update(&dz, &h, &SMatrix::<f64, 1, 1>::new(r), gate)
+    let dz = earth::wrap_pi(da_riss - d_azimuth_rad);
+    let q_w = arw_rad_per_sqrt_s.powi(2) * dt;
+    // Cov(δx(t1), w): the random walk entered the azimuth around the window's middle and the
+    // position since. Never more than the filter's own azimuth variance (an update inside the
+    // window, e.g. a magnetic azimuth, already took part of w out).
+    let mut g = StateVec::zeros();
+    g[idx::AZ] = 1.0;
+    let f: StateMat = f_matrix(s1, ekf.model, &ekf.noise);
+    let g = g + f * g * (0.5 * dt);
+    let c_w = q_w.min(ekf.p[(idx::AZ, idx::AZ)].max(0.0));
+    let mut c_w_vec = g * c_w;
+    for i in (0..N).filter(|&i| ekf.frozen[i]) {
+        c_w_vec[i] = 0.0;
+    }
+    correlated_update(ekf, dz, &h, var + q_w, &c_w_vec, gate)
+}
+
+/// Scalar update z = H δx + v where the noise v (variance `r`) is correlated with the state:
+/// Cov(δx, v) = `c`. Optimal gain K = (P Hᵀ + c) / S, S = H P Hᵀ + r + 2 H c; P ← P − K S Kᵀ.
+fn correlated_update(
+    ekf: &mut Ekf,
+    dz: f64,
+    h: &SMatrix<f64, 1, N>,
+    r: f64,
+    c: &StateVec,
+    gate: f64,
+) -> UpdateOutcome {
+    if !(dz.is_finite() && r.is_finite() && h.iter().all(|v| v.is_finite()))
+        || !c.iter().all(|v| v.is_finite())
+    {
+        return UpdateOutcome::Invalid;
+    }
+    let y = dz - (h * ekf.x)[(0, 0)];
+    let pht: StateVec = ekf.p * h.transpose();
+    let cross = pht + c;
+    let s = (h * pht)[(0, 0)] + r + 2.0 * (h * c)[(0, 0)];
+    if !(s.is_finite() && s > 0.0) {
+        return UpdateOutcome::Invalid;
+    }
+    let nis = y * y / s;
+    if gate > 0.0 && nis > gate {
+        return UpdateOutcome::Rejected { nis };
+    }
+    let k = cross / s;
+    ekf.x += k * y;
+    ekf.p -= k * k.transpose() * s;
+    let pt = ekf.p.transpose();
+    ekf.p = (ekf.p + pt) * 0.5;
+    for i in (0..N).filter(|&i| ekf.frozen[i]) {
+        for j in 0..N {
+            ekf.p[(i, j)] = 0.0;
+            ekf.p[(j, i)] = 0.0;
+        }
+    }
+    UpdateOutcome::Accepted { nis }
 }
 
 #[cfg(test)]
