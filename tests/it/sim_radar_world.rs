@@ -77,7 +77,7 @@ fn stats(events: &[Event], speed: impl Fn(f64) -> f64) -> Stats {
         }
         let mut stat_now = Vec::new();
         counts.push(ts.len() as f64);
-        for t in ts {
+        for t in ts.iter() {
             all_range.push(t.range_m);
             // Stationary: closing at the host speed (within 1 m/s: cos of the bearing, noise).
             let stationary = t.rel_speed_mps.is_some_and(|r| (r + v).abs() < 1.0);
