@@ -9,15 +9,20 @@
 //!   median |deviation| 0.40 % over the remaining 45 s (44 aids).
 //! - 30 s outages from t0+15/20/25, 2D RMSE / max in m: riss-gnss 1.57/3.63, 0.50/0.89,
 //!   1.47/3.62; rad-riss-gnss (Doppler + chained key-frame landmark heading changes, whole
-//!   scans grouped by COUNTER) 0.89/1.33, 0.88/1.27, 0.57/1.32. The radar keeps t0+15 and
-//!   t0+25 under 1.5 m (3.6 m without it). Over t0+20 it is worse than riss-gnss (1.27 vs
-//!   0.89 m max): there the radar holds the azimuth within 0.15° of the reference, so the
-//!   −0.5 m cross-track offset the filter starts the outage with (the u-blox's lever-arm bias)
-//!   stays, while riss-gnss's heading drifts +0.4° and carries that offset through zero. The
-//!   landmark heading changes scatter by about 0.2° per 1–2 s window against the reference
-//!   course (the radar's ~0.1° bearing error, its tracker's smoothing), about twice the
-//!   RAV4's quantized yaw rate over the same window, so the radar narrows the heading random
-//!   walk rather than stopping it.
+//!   scans grouped by COUNTER, each window ended where its information T·I is largest)
+//!   0.84/1.34, 0.86/1.20, 0.68/1.62 (with windows cut at the first lost landmark:
+//!   0.89/1.33, 0.88/1.27, 0.57/1.32). The radar more than halves the max error of t0+15 and
+//!   t0+25 (3.6 m without it). Over t0+20 it is worse than riss-gnss (1.20 vs 0.89 m max):
+//!   there the radar holds the azimuth within 0.15° of the reference, so the −0.5 m
+//!   cross-track offset the filter starts the outage with (the u-blox's lever-arm bias) stays,
+//!   while riss-gnss's heading drifts +0.4° and carries that offset through zero. On this
+//!   highway the radar rarely holds more than one landmark (20 windows in 60 s, 1.15
+//!   landmarks per window, 22 key frames whose landmarks were all gone within 0.5 s); one
+//!   landmark's heading change
+//!   scatters by about 0.2° per window against the reference course (the radar's ~0.1°
+//!   bearing error, its tracker's smoothing), about the RAV4's quantized-yaw-rate random walk
+//!   over the same window, so the radar narrows the heading random walk rather than stopping
+//!   it.
 
 use std::path::{Path, PathBuf};
 
@@ -240,8 +245,8 @@ fn outage_errors(out: &ReplayOutput, truth: &[NavRow], from: f64) -> (f64, f64) 
 fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
     let Some(dir) = fixture() else { return };
     let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
-    // Measured (module doc): rad-riss-gnss max 1.33 / 1.27 / 1.32 m, RMSE 0.89 / 0.88 / 0.57 m.
-    let limits = [(15.0, 0.95, 1.45), (20.0, 0.95, 1.37), (25.0, 0.62, 1.45)];
+    // Measured (module doc): rad-riss-gnss max 1.34 / 1.20 / 1.62 m, RMSE 0.84 / 0.86 / 0.68 m.
+    let limits = [(15.0, 0.9, 1.45), (20.0, 0.92, 1.3), (25.0, 0.75, 1.75)];
     for (from, rmse_max, max_max) in limits {
         let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);
         let out = replay(&dir, SystemKind::RadRissGnss, from);
@@ -254,11 +259,12 @@ fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
         // Clearly better where the gyro drifts (t0+15, t0+25: 3.6 m max without radar); over
         // t0+20 worse, for the reason in the module doc.
         if from != 20.0 {
-            assert!(rad.1 < 0.45 * base.1, "t0+{from}: {rad:?} vs {base:?}");
+            assert!(rad.1 < 0.5 * base.1, "t0+{from}: {rad:?} vs {base:?}");
         }
         let r = out.summary.radar.as_ref().expect("radar summary");
         assert_eq!(r.method.method, "doppler");
-        assert!(r.updates.heading_change.accepted >= 20, "{:?}", r.updates);
+        // About one window per 3 s of drive (20 in the t0+25 run).
+        assert!(r.updates.heading_change.accepted >= 15, "{:?}", r.updates);
         // One cycle per scan (1200 scans, the first before the filter is up).
         assert!((1150..=1200).contains(&r.updates.cycles), "{:?}", r.updates);
         // The wheel scale learned from GNSS is better than the radar's: no speed update.

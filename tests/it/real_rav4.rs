@@ -7,14 +7,14 @@
 //! Figures measured when these tests were written (t0 = first truth row; `bench/real/run.sh`;
 //! default system = `--system auto` = rad-riss-gnss on the RAV4):
 //! - GNSS throughout, t0+5..55: 2D RMSE 0.46 m; clock offset −83.3 ms vs −85 ms reference.
-//! - Cold start, 30 s outages from t0+15/20/25: 0.97/1.46, 0.65/0.94, 0.91/1.97 m (RMSE/max),
+//! - Cold start, 30 s outages from t0+15/20/25: 0.84/1.34, 0.86/1.20, 0.68/1.62 m (RMSE/max),
 //!   issue 8's targets (1.5/3.0, 1.2/2.0, 1.2/2.0). RISS/GNSS alone: 1.57/3.63, 0.50/0.89,
 //!   1.47/3.62 — the gyro bias the 15–25 s of GNSS before t0+15 and t0+25 support differs from
 //!   the bias during them; the radar's landmark heading changes track it.
-//! - Warm start (nav_state.json of a previous pass, as `canav run` persists it): 0.67/1.03,
-//!   1.17/1.58, 0.41/0.68 m.
+//! - Warm start (nav_state.json of a previous pass, as `canav run` persists it): 0.65/1.00,
+//!   1.14/1.57, 0.40/0.71 m.
 //! - Wrong profile (yaw sign, lateral sign and gravity all wrong): each detected and corrected,
-//!   the drive so far re-run at each correction: 1.10/1.68, 0.74/1.05, 0.91/1.97 m.
+//!   the drive so far re-run at each correction: 0.99/1.56, 0.90/1.27, 0.68/1.62 m.
 
 use std::path::{Path, PathBuf};
 

@@ -200,4 +200,18 @@ fn simulated_radar_world_matches_the_real_rav4_object_list_requires_shared() {
     // The weakest match (the real own lane often holds a second car seen past the lead).
     assert!(d(|s| s.own_lane_frac) < 0.15, "own-lane share");
     assert!(d(|s| s.in_lane_range_median_m) < 12.0, "lead range");
+    // Lateral step of a stationary object from scan to scan (what the landmark heading aid
+    // differences): real 0.034 m; simulated 0.058-0.072 m (mean 0.064 m). The simulated radar
+    // is noisier scan to scan than the RAV4's (its tracker smooths harder), so simulated
+    // landmark results are not optimistic; it must stay that way and not run away.
+    let step = mean(|s| s.stationary_lat_step_rms_m);
+    assert!(
+        (real.stationary_lat_step_rms_m - 0.034).abs() < 0.005,
+        "{real:?}"
+    );
+    assert!(
+        step > real.stationary_lat_step_rms_m && step < 2.5 * real.stationary_lat_step_rms_m,
+        "sim {step} vs real {}",
+        real.stationary_lat_step_rms_m
+    );
 }

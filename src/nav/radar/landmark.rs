@@ -16,12 +16,24 @@
 //! moves sideways by ≈ x·Δψ). The heading change goes to the filter as
 //! [`RadarAid::HeadingChange`] (azimuth change = −Δψ), independent of the gyro.
 //!
-//! Windows are **chained and never overlap**: a window closes when it reaches `max_window_s`,
-//! or — once it lasted `min_window_s` — at the last cycle before one of its landmarks is lost
-//! (so every landmark is used over its whole visible life), and its end becomes the next key
-//! frame with every landmark seen there. The filter's update needs this: each window's
-//! innovation contains the gyro's azimuth random walk of that window exactly once
-//! ([`super::update::heading_change`]). The noise of one landmark position is lateral
+//! Windows are **chained and never overlap**: the end of one is the key frame of the next
+//! (with every landmark seen there), so each window's innovation contains the gyro's azimuth
+//! random walk of that window exactly once, as the filter's update assumes
+//! ([`super::update::heading_change`]). Where a window ends is chosen for the information it
+//! carries: over landmarks i common to both ends, at mean forward distance x̄ᵢ and position 1σ
+//! σ₀ᵢ, σ₁ᵢ at the ends, the heading change has variance V ≈ 1 / I with I = Σ x̄ᵢ² / (σ₀ᵢ² +
+//! σ₁ᵢ²), whatever the window's length T (the landmark noise is at the ends, not
+//! accumulated). Chained over a drive of length D the radar's azimuth then walks with variance
+//! D / (T·I), and a window tells the gyro bias with precision T²·I, i.e. T·I per second —
+//! both say: end the window where T·I is largest. The tracker keeps the frames since the key
+//! and, once the window can grow no more (none of its landmarks seen for `FLICKER_S`, or
+//! `max_window_s` reached), closes it at the frame of largest T·I among those at least
+//! `min_window_s` after the key; the frames after it are judged again against the new key.
+//! Losing one of several landmarks, or a detection missing for a cycle, therefore does not cut
+//! a window short; the aid comes at most `max_window_s` late,
+//! inside the navigator's state history.
+//!
+//! The noise of one landmark position is lateral
 //! `lateral_sigma_m` + range × `bearing_sigma_rad` and `range_sigma_m` along; measured on the
 //! real RAV4 drive against comma's reference trajectory (world-fixed objects, 20–120 m) the
 //! lateral error is 0.09 m at 30 m, 0.10 m at 50 m, 0.12 m at 70 m — about 0.1° of bearing,
@@ -49,6 +61,10 @@ struct Track {
     /// Bumped when the slot is taken by another object (its key-frame positions are void).
     generation: u32,
 }
+
+/// How long none of a window's landmarks may be seen before the window can grow no more, s
+/// (a few cycles: the RAV4 radar and the simulated one drop a seen object for single cycles).
+const FLICKER_S: f64 = 0.3;
 
 /// The landmarks of one cycle: time, filter azimuth, GNSS held the filter, odometer distance
 /// since the tracker started, and per landmark (slot, generation, radar-frame position
@@ -115,7 +131,9 @@ pub struct LandmarkTracker {
     geo: Geometry,
     tracks: HashMap<u16, Track>,
     key: Option<Frame>,
-    prev: Option<Frame>,
+    /// Frames after the key, oldest first (candidate window ends).
+    after: Vec<Frame>,
+    last_t: Option<f64>,
     odo_m: f64,
     align: Misalignment,
     windows: u64,
@@ -135,7 +153,8 @@ impl LandmarkTracker {
             geo,
             tracks: HashMap::new(),
             key: None,
-            prev: None,
+            after: Vec::new(),
+            last_t: None,
             odo_m: 0.0,
             align: Misalignment {
                 prior: geo.yaw_left_rad,
@@ -260,11 +279,12 @@ impl LandmarkTracker {
             return;
         }
         let c = self.cfg;
-        let dt_cycle = self.prev.as_ref().map_or(0.0, |p| t - p.t);
+        let dt_cycle = self.last_t.map_or(0.0, |p| t - p);
+        self.last_t = Some(t);
         if !(0.0..0.5).contains(&dt_cycle) {
             // A gap in the radar (or time going back): no window spans it.
             self.key = None;
-            self.prev = None;
+            self.after.clear();
         } else {
             self.odo_m += ctx.speed_mps * dt_cycle;
         }
@@ -276,8 +296,8 @@ impl LandmarkTracker {
             }
             let m = [tg.range_m, -tg.lateral_m];
             let p = self.geo.position(tg);
-            let st = stationary.get(i).copied().unwrap_or(false)
-                && (c.min_range_m..=c.max_range_m).contains(&p[0]);
+            let in_range = (c.min_range_m..=c.max_range_m).contains(&p[0]);
+            let st = stationary.get(i).copied().unwrap_or(false) && in_range;
             seen.push(tg.id);
             let mut tr = match self.tracks.get(&tg.id).copied() {
                 Some(old) => {
@@ -317,7 +337,14 @@ impl LandmarkTracker {
                 if tr.streak >= c.min_stationary_cycles {
                     marks.push((tg.id, tr.generation, m));
                 }
-            } else if !stationary.is_empty() {
+            } else if stationary.is_empty() {
+                // No Doppler fit this cycle (too few returns, a stop): nothing is known about
+                // the label, so an established landmark stays one (the jump test above still
+                // catches a reassigned slot, the fit's residual gate an object that moved).
+                if in_range && tr.streak >= c.min_stationary_cycles {
+                    marks.push((tg.id, tr.generation, m));
+                }
+            } else {
                 tr.streak = 0;
             }
             self.tracks.insert(tg.id, tr);
@@ -331,35 +358,74 @@ impl LandmarkTracker {
             odo_m: self.odo_m,
             marks,
         };
-        let Some(key) = self.key.take() else {
-            self.key = (!now.marks.is_empty()).then(|| now.clone());
-            self.prev = Some(now);
+        if self.key.is_none() {
+            self.key = (!now.marks.is_empty()).then_some(now);
             return;
-        };
-        let prev = self.prev.take().unwrap_or_else(|| key.clone());
-        let n_now = now.common(&key);
-        let n_prev = prev.common(&key);
-        let next_key = if n_now > 0 && t - key.t >= c.max_window_s {
-            self.close(&key, &now, out);
-            Some(now.clone())
-        } else if n_now < n_prev && prev.t - key.t >= c.min_window_s {
-            // A landmark of the window is gone: close at the last cycle that still had it,
-            // and start the next window there with everything seen then.
-            self.close(&key, &prev, out);
-            Some(prev.clone())
-        } else if n_now == 0 {
-            if n_prev > 0 {
-                self.short += 1;
+        }
+        self.after.push(now);
+        self.settle(out);
+    }
+
+    /// Information on the heading change between frames `a` and `b` (module doc: I).
+    fn info(&self, a: &Frame, b: &Frame) -> f64 {
+        let c = &self.cfg;
+        let var =
+            |m: &[f64; 2]| (c.lateral_sigma_m + m[0].hypot(m[1]) * c.bearing_sigma_rad).powi(2);
+        a.marks
+            .iter()
+            .filter_map(|(id, g, ma)| {
+                b.marks
+                    .iter()
+                    .find(|(i, h, _)| i == id && h == g)
+                    .map(|(_, _, mb)| (0.5 * (ma[0] + mb[0])).powi(2) / (var(ma) + var(mb)))
+            })
+            .sum()
+    }
+
+    /// Closes windows that can grow no more, each at its frame of largest T·I (module doc).
+    fn settle(&mut self, out: &mut Vec<RadarAid>) {
+        let c = self.cfg;
+        loop {
+            let (Some(key), Some(last)) = (self.key.as_ref(), self.after.last()) else {
+                return;
+            };
+            // A landmark missing for a cycle or two is a detection that flickered, not an
+            // object gone: the window still grows while one was seen within FLICKER_S.
+            let t_seen = self
+                .after
+                .iter()
+                .rev()
+                .find(|f| f.common(key) > 0)
+                .map_or(key.t, |f| f.t);
+            if last.t - t_seen < FLICKER_S && last.t - key.t < c.max_window_s {
+                return;
             }
-            None
-        } else {
-            Some(key)
-        };
-        self.key = match next_key {
-            Some(k) if !k.marks.is_empty() => Some(k),
-            _ => (!now.marks.is_empty()).then(|| now.clone()),
-        };
-        self.prev = Some(now);
+            let best = self
+                .after
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| f.t - key.t >= c.min_window_s)
+                .map(|(j, f)| (j, (f.t - key.t) * self.info(key, f)))
+                .filter(|(_, score)| *score > 0.0)
+                .max_by(|x, y| x.1.total_cmp(&y.1));
+            match best {
+                Some((j, _)) => {
+                    let key = key.clone();
+                    let end = self.after[j].clone();
+                    self.close(&key, &end, out);
+                    self.after.drain(..=j);
+                    self.key = Some(end);
+                }
+                None => {
+                    // Every landmark of the key went within `min_window_s`: start again at
+                    // the latest frame.
+                    self.short += 1;
+                    let last = self.after.pop();
+                    self.after.clear();
+                    self.key = last.filter(|f| !f.marks.is_empty());
+                }
+            }
+        }
     }
 }
 
@@ -509,6 +575,80 @@ mod tests {
         let f = solve_heading(&bad, &LandmarkConfig::default(), 20.0).expect("fit");
         assert_eq!(f.dropped, 1);
         assert!((f.d_psi_rad - psi).abs() < 1e-6);
+    }
+
+    /// A straight drive past posts whose detections flicker: the windows still run for
+    /// seconds (until the posts of the key pass out of range), chained end to key, and report
+    /// no turn.
+    #[test]
+    fn flickering_landmarks_give_full_chained_windows() {
+        let cfg = LandmarkConfig::default();
+        let geo = Geometry {
+            x_fwd_m: 0.0,
+            y_left_m: 0.0,
+            yaw_left_rad: 0.0,
+            kind: Default::default(),
+        };
+        let mut lt = LandmarkTracker::new(cfg, geo, 0.01);
+        // Posts every 25 m, 6 m either side; host at 20 m/s, 20 Hz.
+        let posts: Vec<[f64; 2]> = (0..40)
+            .map(|k| {
+                [
+                    30.0 + 25.0 * f64::from(k),
+                    if k % 2 == 0 { 6.0 } else { -6.0 },
+                ]
+            })
+            .collect();
+        let mut out = Vec::new();
+        for n in 0..200u32 {
+            let t = 0.05 * f64::from(n);
+            let x = 20.0 * t;
+            let mut targets = Vec::new();
+            for (k, p) in posts.iter().enumerate() {
+                let fwd = p[0] - x;
+                // Every post misses one cycle in five (at a different phase).
+                if !(10.0..100.0).contains(&fwd) || (n as usize + k) % 5 == 0 {
+                    continue;
+                }
+                targets.push(RadarTarget {
+                    id: k as u16,
+                    range_m: fwd,
+                    lateral_m: -p[1],
+                    rel_speed_mps: Some(-20.0),
+                    valid: true,
+                    score: None,
+                });
+            }
+            let stationary = vec![true; targets.len()];
+            let ctx = RadarContext {
+                t,
+                speed_mps: 20.0,
+                ..Default::default()
+            };
+            lt.cycle(&targets, &stationary, &ctx, &mut out);
+        }
+        let w: Vec<(f64, f64, f64)> = out
+            .iter()
+            .filter_map(|a| match a {
+                RadarAid::HeadingChange {
+                    t0,
+                    t1,
+                    d_azimuth_rad,
+                    ..
+                } => Some((*t0, *t1, *d_azimuth_rad)),
+                _ => None,
+            })
+            .collect();
+        assert!(w.len() >= 3, "{w:?}");
+        for (i, (t0, t1, d)) in w.iter().enumerate() {
+            // The old rule (close when a landmark goes) ended every window at min_window_s.
+            assert!(t1 - t0 >= 3.0 * cfg.min_window_s, "window {i}: {t0}..{t1}");
+            assert!(t1 - t0 <= cfg.max_window_s + 1e-9, "window {i}: {t0}..{t1}");
+            assert!(d.abs() < 1e-6, "{d}");
+            if i > 0 {
+                assert!((w[i - 1].1 - t0).abs() < 1e-9, "not chained: {w:?}");
+            }
+        }
     }
 
     #[test]
