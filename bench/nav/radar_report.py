@@ -141,7 +141,13 @@ def section(out, scenarios, presets, seeds):
       "error, far worse than the calibrated odometer the RISS already integrates, and its azimuth is the "
       "filter's own, so it cannot remove cross-track drift. Its updates therefore carry a σ that grows with "
       "the speed noise measured against GNSS, and their effect stays within the seed spread. The "
-      "magnetometer is what bounds the long outages (Mag/Rad ≈ Mag/RISS).")
+      "magnetometer is what bounds the long outages (Mag/Rad ≈ Mag/RISS). The Doppler method's landmark "
+      "heading changes (`src/nav/radar/landmark.rs`) are a heading aid independent of the gyro: they help most "
+      "where the gyro drifts most (the longest outages), but each window's heading change carries the radar's "
+      "~0.1° bearing error at both ends, and on these drives a window rarely holds more than one landmark "
+      "(stationary objects flicker out of the 16 slots and come back as new tracks; about 30 % of the "
+      "windows fail the residual gate), so the chained heading walks by about 0.15° per window — somewhat "
+      "better than a poor gyro, no match for the magnetometer. The real RAV4 drive is in the next subsection.")
     w("<!-- radar:end -->")
     return "\n".join(L) + "\n"
 

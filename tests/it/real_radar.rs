@@ -18,11 +18,10 @@
 //!   while riss-gnss's heading drifts +0.4° and carries that offset through zero. On this
 //!   highway the radar rarely holds more than one landmark (20 windows in 60 s, 1.15
 //!   landmarks per window, 22 key frames whose landmarks were all gone within 0.5 s); one
-//!   landmark's heading change
-//!   scatters by about 0.2° per window against the reference course (the radar's ~0.1°
-//!   bearing error, its tracker's smoothing), about the RAV4's quantized-yaw-rate random walk
-//!   over the same window, so the radar narrows the heading random walk rather than stopping
-//!   it.
+//!   landmark's heading change scatters by about 0.2° per window against the reference course
+//!   (the radar's ~0.1° bearing error, its tracker's smoothing), about the RAV4's
+//!   quantized-yaw-rate random walk over the same window, so the radar narrows the heading
+//!   random walk rather than stopping it.
 
 use std::path::{Path, PathBuf};
 
