@@ -607,7 +607,7 @@ mod tests {
             for (k, p) in posts.iter().enumerate() {
                 let fwd = p[0] - x;
                 // Every post misses one cycle in five (at a different phase).
-                if !(10.0..100.0).contains(&fwd) || (n as usize + k) % 5 == 0 {
+                if !(10.0..100.0).contains(&fwd) || (n as usize + k).is_multiple_of(5) {
                     continue;
                 }
                 targets.push(RadarTarget {

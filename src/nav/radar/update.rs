@@ -129,8 +129,10 @@ fn correlated_update(
     c: &StateVec,
     gate: f64,
 ) -> UpdateOutcome {
-    if !(dz.is_finite() && r.is_finite() && h.iter().all(|v| v.is_finite()))
-        || !c.iter().all(|v| v.is_finite())
+    if !(dz.is_finite()
+        && r.is_finite()
+        && h.iter().all(|v| v.is_finite())
+        && c.iter().all(|v| v.is_finite()))
     {
         return UpdateOutcome::Invalid;
     }
