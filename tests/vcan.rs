@@ -25,6 +25,8 @@
 mod common;
 #[path = "vm/drive.rs"]
 mod drive;
+#[path = "vm/load.rs"]
+mod load;
 #[path = "vm/support.rs"]
 mod support;
 
@@ -855,62 +857,242 @@ fn generated_drive_replays_to_can_out() {
     );
 }
 
-/// Latency/memory benchmark (not a pass/fail test; `bench/latency/run.sh` runs it in the VM):
-/// a generated drive of `CANAV_BENCH_SECONDS` (default 300) replayed in real time on vcan0
-/// with GNSS on the pty; prints p50/p99 loop latency from canav's histogram, the solution age
-/// on the bus from candump, and canav's RSS (VmRSS, VmHWM) at the end.
+/// Latency/memory benchmark of the live path (not a pass/fail test; `bench/latency/run.sh`
+/// runs it in the VM). The Toyota RAV4 profile on two input buses (vcan0 = can0 powertrain,
+/// vcan1 = can1 radar), GNSS on a pty, solutions out on vcan2. Scenarios
+/// (`CANAV_BENCH_SCENARIOS`, comma-separated, default `real,real-sat`):
+/// - `real`: the real RAV4 drive (../shared, 60 s, both buses at the car's own rates);
+/// - `sim`: a simulated RAV4 drive (`CANAV_BENCH_SIM_DIR`, written by `canav sim --car
+///   toyota_rav4_2017`), its first `CANAV_BENCH_SECONDS` (default 300);
+/// - `-sat` on either: the same drive plus filler frames so that each bus carries
+///   `CANAV_BENCH_RATE` (default 8900) frames/s, a saturated 1 Mbit/s bus.
+///
+/// For each it prints canav's loop latency (its histogram: kernel rx timestamp of the
+/// triggering frame -> solution frames written), the same sockets' latency for a plain reader
+/// running alongside (kernel rx timestamp -> read() returns), the rate each bus really carried
+/// (counted by that reader), drops (kernel -> canav: frames written minus frames canav
+/// received; canav's own queue; output), canav's CPU time and RSS.
 #[test]
-#[ignore = "benchmark, needs vcan0/vcan1: run by bench/latency/run.sh"]
+#[ignore = "benchmark, needs vcan0/vcan1/vcan2: run by bench/latency/run.sh"]
 fn bench_latency_and_memory_requires_vcan() {
     if vcan_or_skip().is_none() {
         return;
     }
-    let seconds: f64 = std::env::var("CANAV_BENCH_SECONDS")
+    if !Path::new("/sys/class/net/vcan2").exists() {
+        assert!(
+            sh("ip link add dev vcan2 type vcan && ip link set up vcan2"),
+            "vcan2 (the output bus) is missing and cannot be created"
+        );
+    }
+    let scenarios =
+        std::env::var("CANAV_BENCH_SCENARIOS").unwrap_or_else(|_| "real,real-sat".into());
+    let rate: f64 = std::env::var("CANAV_BENCH_RATE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(8900.0);
+    let sim_seconds: f64 = std::env::var("CANAV_BENCH_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(300.0);
+    for sc in scenarios.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (base, sat) = match sc.strip_suffix("-sat") {
+            Some(b) => (b, true),
+            None => (sc, false),
+        };
+        let (can_log, nmea_log, seconds) = match base {
+            "real" => {
+                let Some(can) = common::shared_or_skip("fixtures/real/rav4_comma2k19/rav4.candump.log")
+                else {
+                    continue;
+                };
+                let nmea = can.with_file_name("rav4.nmea");
+                (can, nmea, 60.0)
+            }
+            "sim" => {
+                let dir = PathBuf::from(
+                    std::env::var_os("CANAV_BENCH_SIM_DIR")
+                        .expect("scenario sim needs CANAV_BENCH_SIM_DIR (bench/latency/run.sh)"),
+                );
+                (
+                    dir.join("can.candump.log"),
+                    dir.join("gnss.nmea"),
+                    sim_seconds,
+                )
+            }
+            other => panic!("unknown scenario {other} (real, sim, real-sat, sim-sat)"),
+        };
+        bench_scenario(sc, &can_log, &nmea_log, seconds, sat.then_some(rate));
+    }
+}
+
+/// Filler ids for one bus: ids its DBC defines and ids it does not (a real bus carries
+/// both), none that the profile reads or that the drive itself sends.
+fn filler_ids(
+    dbc: &Dbc,
+    routed: &[(u32, bool)],
+    in_drive: &std::collections::BTreeSet<(u32, bool)>,
+) -> Vec<load::FillerId> {
+    let free = |k: (u32, bool)| !routed.contains(&k) && !in_drive.contains(&k);
+    let mut ids: Vec<load::FillerId> = dbc
+        .messages()
+        .iter()
+        .filter(|m| !m.extended() && free((m.id(), false)))
+        .take(48)
+        .map(|m| load::FillerId {
+            id: m.id(),
+            extended: false,
+            len: m.size().min(8) as u8,
+        })
+        .collect();
+    ids.extend(
+        (0x700..0x800u32)
+            .filter(|&i| dbc.message_by_id(i, false).is_none() && free((i, false)))
+            .take(16)
+            .map(|id| load::FillerId {
+                id,
+                extended: false,
+                len: 8,
+            }),
+    );
+    ids
+}
+
+fn proc_stat_cpu_s(pid: u32) -> f64 {
+    let s = fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // Fields after the parenthesised command name: utime and stime are the 12th and 13th.
+    let rest = s.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .skip(11)
+        .take(2)
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    f.iter().sum::<f64>() / 100.0
+}
+
+fn proc_rss_kib(pid: u32) -> (u64, u64) {
+    let s = fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let kb = |k: &str| {
+        s.lines()
+            .find(|l| l.starts_with(k))
+            .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+            .unwrap_or(0)
+    };
+    (kb("VmRSS:"), kb("VmHWM:"))
+}
+
+fn bench_scenario(name: &str, can_log: &Path, nmea_log: &Path, seconds: f64, rate: Option<f64>) {
+    let profile_path = crate_dir().join("config/vehicles/toyota_rav4_2017.toml");
+    let profile = canav::vehicle::VehicleProfile::from_file(&profile_path).unwrap();
+    let decoder = canav::vehicle::VehicleDecoder::new(&profile).unwrap();
+    let buses = ["can0", "can1"];
+    let ifaces = ["vcan0", "vcan1"];
+
+    let (all, _) = read_candump_file(can_log).unwrap();
+    let log_t0 = all
+        .iter()
+        .filter(|f| buses.contains(&&*f.bus))
+        .map(|f| f.t)
+        .fold(f64::INFINITY, f64::min);
+    let mut frames: Vec<load::LoadFrame> = Vec::new();
+    let mut in_drive = vec![std::collections::BTreeSet::new(); buses.len()];
+    for f in &all {
+        let Some(b) = buses.iter().position(|b| **b == *f.bus) else {
+            continue;
+        };
+        if f.t >= log_t0 + seconds || f.kind != canav::bus::FrameKind::Classic {
+            continue;
+        }
+        in_drive[b].insert((f.id, f.extended));
+        let mut data = [0u8; 8];
+        data[..f.data().len()].copy_from_slice(f.data());
+        frames.push(load::LoadFrame {
+            t: f.t - log_t0,
+            bus: b,
+            id: f.id,
+            extended: f.extended,
+            len: f.data().len() as u8,
+            data,
+        });
+    }
+    frames.sort_by(|a, b| a.t.total_cmp(&b.t));
+    let span = frames.last().map_or(0.0, |f| f.t);
+    let epochs: Vec<(f64, Vec<String>)> = nmea_epochs(nmea_log)
+        .into_iter()
+        .filter(|(t, _)| *t > log_t0 && *t < log_t0 + span)
+        .collect();
+    let filler: Vec<Vec<load::FillerId>> = profile
+        .buses
+        .iter()
+        .take(buses.len())
+        .enumerate()
+        .map(|(i, b)| {
+            let dbc = Dbc::from_file(&profile.dbc_path(b)).unwrap();
+            let routed = decoder.routed_ids(&b.name).unwrap_or_default();
+            filler_ids(&dbc, &routed, &in_drive[i])
+        })
+        .collect();
+
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let (can_log, nmea_log) = drive::write_drive(dir, seconds);
-    let d = Drive {
-        can_log: can_log.clone(),
-        nmea_log: nmea_log.clone(),
-        vehicle: crate_dir().join("config/vehicles/reference.toml"),
-        bus: "can0".into(),
-    };
-    let epochs = nmea_epochs(&nmea_log);
-    let (frames, _) = read_candump_file(&can_log).unwrap();
-    let log_t0 = frames[0].t;
     let mut pty = Pty::open().unwrap();
-    let cfg = write_config(dir, &d, &pty.slave_path);
+    let cfg = format!(
+        r#"
+vehicle = "{vehicle}"
+[[can]]
+iface = "vcan0"
+bus = "can0"
+[[can]]
+iface = "vcan1"
+bus = "can1"
+[gnss]
+device = "{pty}"
+baud = 115200
+epoch_gap_s = 0.02
+[output]
+iface = "vcan2"
+dbc = "{dbc}"
+[state]
+dir = "{state}"
+save_interval_s = 5
+[metrics]
+bind = "{METRICS}"
+"#,
+        vehicle = profile_path.display(),
+        pty = pty.slave_path.display(),
+        dbc = crate_dir().join("dbc/canav.dbc").display(),
+        state = dir.join("state").display(),
+    );
+    let cfg_path = dir.join("canav.toml");
+    fs::write(&cfg_path, cfg).unwrap();
     let capture = dir.join("capture.log");
-    let dump = spawn_candump(&["-L", "vcan0", "vcan1"], &capture);
+    let dump = spawn_candump(&["-L", "vcan2"], &capture);
     std::thread::sleep(Duration::from_millis(300));
-    let svc = Service::start(&cfg, &dir.join("canav.log"));
-    svc.wait_metrics("ready to receive", |m| {
-        sample(m, "canav_can_bus_up{bus=\"can0\"}") == Some(1.0)
+    let svc = Service::start(&cfg_path, &dir.join("canav.log"));
+    svc.wait_metrics("inputs up and serial open", |m| {
+        buses
+            .iter()
+            .all(|b| sample(m, &format!("canav_can_bus_up{{bus=\"{b}\"}}")) == Some(1.0))
+            && sample(m, "canav_gnss_serial_up") == Some(1.0)
     });
-    let rss = |pid: u32| -> (u64, u64) {
-        let s = fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-        let kb = |k: &str| {
-            s.lines()
-                .find(|l| l.starts_with(k))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
-                .unwrap_or(0)
-        };
-        (kb("VmRSS:"), kb("VmHWM:"))
-    };
     let pid = svc.child.id();
-    let rss_start = rss(pid);
-    let player = Command::new("canplayer")
-        .arg("-I")
-        .arg(&can_log)
-        .arg("vcan0=can0")
-        .spawn()
-        .unwrap();
-    let first_rx =
-        first_capture_time(&capture, "vcan0", Duration::from_secs(10)).expect("no frame on vcan0");
-    let offset = first_rx - log_t0;
+    let rss_start = proc_rss_kib(pid);
+    let cpu_start = proc_stat_cpu_s(pid);
+
+    let start = unix_now() + 1.0;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let readers: Vec<_> = ifaces
+        .iter()
+        .map(|i| {
+            let (i, stop) = (i.to_string(), stop.clone());
+            std::thread::spawn(move || load::read_plain(&i, start, stop))
+        })
+        .collect();
+    let gen = {
+        let filler = filler.clone();
+        std::thread::spawn(move || load::generate(&ifaces, &frames, rate, &filler, start))
+    };
+    let offset = start - log_t0;
     for (t, lines) in &epochs {
         let wait = t + offset - unix_now();
         if wait > 0.0 {
@@ -921,18 +1103,32 @@ fn bench_latency_and_memory_requires_vcan() {
                 .unwrap();
         }
     }
-    player.wait_with_output().unwrap();
+    let gen = gen.join().unwrap().expect("generator failed");
     std::thread::sleep(Duration::from_secs(1));
     let m = svc.metrics().unwrap();
-    let rss_end = rss(pid);
+    let cpu = proc_stat_cpu_s(pid) - cpu_start;
+    let rss_end = proc_rss_kib(pid);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let reads: Vec<load::ReadReport> = readers
+        .into_iter()
+        .map(|r| r.join().unwrap().expect("plain reader failed"))
+        .collect();
     stop_child(dump);
+    assert!(svc.stop().success(), "canav did not exit cleanly");
+
     let q = |p| {
         canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)
             .unwrap_or(f64::NAN)
             * 1e3
     };
+    let mut lat: Vec<u32> = reads
+        .iter()
+        .flat_map(|r| r.latency_us.iter().copied())
+        .collect();
+    lat.sort_unstable();
+    let rq = |p| load::quantile(&lat, p) / 1e3;
     let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
-    let mut ages: Vec<f64> = positions(&dbc, &capture, Some("vcan1"))
+    let mut ages: Vec<f64> = positions(&dbc, &capture, Some("vcan2"))
         .iter()
         .map(|p| (p.3 - p.0) * 1e3)
         .collect();
@@ -942,39 +1138,94 @@ fn bench_latency_and_memory_requires_vcan() {
             .copied()
             .unwrap_or(f64::NAN)
     };
+    let rates: Vec<String> = reads
+        .iter()
+        .zip(buses)
+        .map(|(r, b)| {
+            // Whole seconds only: the first and last are partial.
+            let mut s: Vec<u64> = r
+                .per_second
+                .iter()
+                .copied()
+                .skip(1)
+                .take(r.per_second.len().saturating_sub(2))
+                .collect();
+            s.sort_unstable();
+            let med = s.get(s.len() / 2).copied().unwrap_or(0);
+            let min = s.first().copied().unwrap_or(0);
+            format!("{b} median {med}/s (min {min}/s)")
+        })
+        .collect();
+    let received = |b: &str| {
+        sample(&m, &format!("canav_can_frames_received_total{{bus=\"{b}\"}}")).unwrap_or(0.0)
+            as u64
+    };
+    let kernel_drops: Vec<String> = buses
+        .iter()
+        .enumerate()
+        .map(|(i, b)| format!("{b} {}", gen.sent[i].saturating_sub(received(b))))
+        .collect();
+    let reader_drops: Vec<String> = buses
+        .iter()
+        .enumerate()
+        .map(|(i, b)| format!("{b} {}", gen.sent[i].saturating_sub(reads[i].frames)))
+        .collect();
+    let input_queue: f64 = buses
+        .iter()
+        .map(|b| {
+            sample(
+                &m,
+                &format!("canav_channel_dropped_total{{channel=\"input\",source=\"{b}\"}}"),
+            )
+            .unwrap_or(0.0)
+        })
+        .sum();
     println!(
-        "BENCH drive {seconds:.0} s, {} frames in, {} frames out",
-        frames.len(),
-        sample(&m, "canav_can_tx_frames_total{bus=\"vcan1\"}").unwrap_or(0.0)
+        "BENCH [{name}] input {:.0} s: sent {:?} frames ({:?} of them the drive's, the rest filler), {} retries, drive frames at most {:.1} ms late; per-second rate seen by the plain reader: {}",
+        gen.wall_s,
+        gen.sent,
+        gen.drive_sent,
+        gen.retries,
+        gen.max_lag_ms,
+        rates.join(", ")
     );
     println!(
-        "BENCH loop latency (kernel rx timestamp -> solution frames written): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, n {}",
+        "BENCH [{name}] canav loop latency (kernel rx timestamp -> solution frames written): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, n {}",
         q(0.5),
         q(0.9),
         q(0.99),
         sample(&m, "canav_loop_latency_seconds_count").unwrap_or(0.0)
     );
     println!(
-        "BENCH solution age on the bus (candump - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
+        "BENCH [{name}] plain reader latency (kernel rx timestamp -> read() returned, both buses): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, max {:.3} ms, n {}",
+        rq(0.5),
+        rq(0.9),
+        rq(0.99),
+        rq(1.0),
+        lat.len()
+    );
+    println!(
+        "BENCH [{name}] solution age on the bus (candump - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
         pick(0.5),
         pick(0.99)
     );
     println!(
-        "BENCH RSS: start {} KiB, end {} KiB, peak (VmHWM) {} KiB",
-        rss_start.0, rss_end.0, rss_end.1
-    );
-    println!(
-        "BENCH drops: input {}, output {}",
-        sample(
-            &m,
-            "canav_channel_dropped_total{channel=\"input\",source=\"can0\"}"
-        )
-        .unwrap_or(0.0),
+        "BENCH [{name}] drops: kernel -> canav {}; canav input queue {input_queue}; output {}; kernel -> plain reader {}",
+        kernel_drops.join(", "),
         sample(
             &m,
             "canav_channel_dropped_total{channel=\"output\",source=\"nav\"}"
         )
-        .unwrap_or(0.0)
+        .unwrap_or(0.0),
+        reader_drops.join(", ")
     );
-    assert!(svc.stop().success());
+    println!(
+        "BENCH [{name}] canav CPU {:.1} s in {:.0} s ({:.0} % of one vCPU); RSS start {} KiB, end {} KiB, peak (VmHWM) {} KiB",
+        cpu,
+        gen.wall_s + 1.0,
+        cpu / (gen.wall_s + 1.0) * 100.0,
+        rss_start.0,
+        rss_end.0,
+        rss_end.1
+    );
 }

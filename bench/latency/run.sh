@@ -1,27 +1,45 @@
 #!/usr/bin/env bash
-# bench/latency/run.sh - loop latency (CAN frame in -> solution frames out) and memory of
-# `canav run` on real SocketCAN, in the vcan VM (tests/vm/vcan-vm.sh).
+# bench/latency/run.sh - the live path's latency, drops and memory: `canav run` (release build)
+# on real SocketCAN in the vcan VM (tests/vm/vcan-vm.sh), Toyota RAV4 profile, two input buses.
 #
-#   bench/latency/run.sh [SECONDS]      # default 300 s of generated drive, replayed in real time
+#   bench/latency/run.sh [SCENARIOS]     # default real,real-sat,sim-sat
 #
-# Replays a generated drive (reference vehicle, ~260 frames/s on vcan0, 10 Hz GNSS on a pty)
-# with canplayer in real time and prints (lines starting with BENCH):
-#   - p50/p90/p99 of canav_loop_latency_seconds: kernel receive timestamp of the triggering
-#     frame -> the solution's frames written to vcan1 (bucket-interpolated, ±12%);
-#   - the solution age on the bus: candump time of CANAV_Position - its CANAV_Time epoch
-#     (includes waiting for the frame that crosses the output epoch);
-#   - canav's RSS at start and end, and its peak (VmHWM).
-# Build: the dev profile (dependencies at opt-level 2) unless CANAV_BENCH_OPT=2, which builds
-# canav itself at opt-level 2 too. Under software emulation (TCG) expect several times the
-# latency of real hardware; the numbers are an upper bound.
+# Scenarios (tests/vcan.rs `bench_latency_and_memory_requires_vcan`, comma-separated):
+#   real      the real RAV4 drive (../shared/fixtures/real/rav4_comma2k19, 60 s): can0
+#             powertrain on vcan0 and can1 radar on vcan1 at the car's own rates, its u-blox
+#             NMEA on a pty, solutions out on vcan2;
+#   sim       a simulated RAV4 drive (`canav sim --car toyota_rav4_2017` of
+#             bench/scenarios/rav4_30min.toml, made here on the host), its first
+#             CANAV_BENCH_SECONDS (default 300) s, for stabler percentiles;
+#   real-sat, sim-sat  the same plus filler frames (ids the DBC has and ids it does not) so that
+#             each bus carries CANAV_BENCH_RATE (default 8900) frames/s: a saturated 1 Mbit/s bus.
+# The frames are written by the test's own paced generator (tests/vm/load.rs; canplayer cannot
+# reach these rates under emulation), and a plain reader on the same sockets measures the rate
+# each bus really carried and the latency a trivial program gets (kernel rx timestamp ->
+# read() returns), the reference for what the emulator itself costs.
+#
+# Printed (lines starting with BENCH, per scenario): canav's loop latency p50/p90/p99 (its
+# histogram canav_loop_latency_seconds, kernel rx timestamp of the triggering frame -> the
+# solution's frames written, bucket-interpolated, ±12 %), the plain reader's, the solution age
+# on the bus, drops (kernel -> canav, canav's queues, output, kernel -> plain reader), canav's
+# CPU time and RSS. Under software emulation (TCG: no vmx/svm on this host) every figure is
+# several times what real hardware gives; compare canav with the plain reader, not with 10 ms.
+#
+# Environment: CANAV_BENCH_SECONDS (sim length, 300), CANAV_BENCH_RATE (8900),
+# CANAV_BENCH_PROFILE (release; `dev` for the debug build), VCAN_VM_* (tests/vm/vcan-vm.sh).
 set -uo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 root=$(cd "$here/../.." && pwd)
 cd "$root"
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$root/target}
-export CANAV_BENCH_SECONDS=${1:-${CANAV_BENCH_SECONDS:-300}}
-[[ -n ${CANAV_BENCH_OPT:-} ]] && export CARGO_PROFILE_DEV_OPT_LEVEL=$CANAV_BENCH_OPT CARGO_PROFILE_TEST_OPT_LEVEL=$CANAV_BENCH_OPT
-cargo build --bin canav || exit 1
+export CANAV_BENCH_SCENARIOS=${1:-${CANAV_BENCH_SCENARIOS:-real,real-sat,sim-sat}}
+export CANAV_BENCH_SECONDS=${CANAV_BENCH_SECONDS:-300}
+profile=${CANAV_BENCH_PROFILE:-release}
+case $profile in
+release) cargo build --release --bin canav || exit 1; export CANAV_BIN=$CARGO_TARGET_DIR/release/canav ;;
+dev) cargo build --bin canav || exit 1; export CANAV_BIN=$CARGO_TARGET_DIR/debug/canav ;;
+*) echo "CANAV_BENCH_PROFILE must be release or dev" >&2; exit 2 ;;
+esac
 json=$(cargo test --no-run --test vcan --message-format=json) || exit 1
 bin=$(printf '%s\n' "$json" | python3 -c '
 import json, sys
@@ -29,6 +47,22 @@ for line in sys.stdin:
     m = json.loads(line)
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "vcan":
         print(m["executable"])' | head -n1)
-export CANAV_BIN=$CARGO_TARGET_DIR/debug/canav VCAN_VM_IFACES="vcan0 vcan1"
-export VCAN_VM_TIMEOUT=$((${CANAV_BENCH_SECONDS%.*} + 300))
+[[ -n $bin ]] || { echo "cannot find the vcan test binary" >&2; exit 1; }
+if [[ $CANAV_BENCH_SCENARIOS == *sim* ]]; then
+    export CANAV_BENCH_SIM_DIR=$CARGO_TARGET_DIR/bench-data/latency-rav4-sim
+    if [[ ! -s $CANAV_BENCH_SIM_DIR/can.candump.log ]]; then
+        rm -rf "$CANAV_BENCH_SIM_DIR"
+        "$CANAV_BIN" sim --scenario bench/scenarios/rav4_30min.toml --car toyota_rav4_2017 \
+            --out "$CANAV_BENCH_SIM_DIR" >/dev/null || exit 1
+    fi
+fi
+# Guest time: each scenario's drive in real time plus start-up and teardown.
+budget=120
+IFS=, read -ra scs <<<"$CANAV_BENCH_SCENARIOS"
+for s in "${scs[@]}"; do
+    case $s in real*) budget=$((budget + 120)) ;; *) budget=$((budget + ${CANAV_BENCH_SECONDS%.*} + 90)) ;; esac
+done
+export VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-$budget}
+export VCAN_VM_IFACES="vcan0 vcan1 vcan2"
+echo "latency bench: $profile build, scenarios $CANAV_BENCH_SCENARIOS, host $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 bash "$root/tests/vm/vcan-vm.sh" "$bin" --ignored --exact bench_latency_and_memory_requires_vcan --nocapture --test-threads=1

@@ -535,6 +535,17 @@ impl VehicleDecoder {
         &self.stats
     }
 
+    /// The (id, extended) pairs of the messages the profile reads on `bus`, sorted; None for
+    /// a bus the profile does not declare. Every other frame on that bus is only counted
+    /// (`decoded` when the DBC defines it, else `unknown_id`), so a receiver may drop the
+    /// rest before decoding without changing any event.
+    pub fn routed_ids(&self, bus: &str) -> Option<Vec<(u32, bool)>> {
+        let b = self.buses.iter().find(|b| &*b.name == bus)?;
+        let mut ids: Vec<(u32, bool)> = b.routes.keys().copied().collect();
+        ids.sort_unstable();
+        Some(ids)
+    }
+
     /// Names of the profile's buses, in declaration order.
     pub fn bus_names(&self) -> impl Iterator<Item = &str> {
         self.buses.iter().map(|b| &*b.name)

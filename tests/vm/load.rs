@@ -1,0 +1,234 @@
+//! Bus load for the live-path benchmark (included with `#[path]` by tests/vcan.rs): a paced
+//! CAN generator that plays a drive's frames on several vcan interfaces at their recorded
+//! times and tops every bus up with filler frames to a target rate, and a plain reader that
+//! measures what a trivial program gets from the same sockets (kernel receive timestamp ->
+//! user space) as the reference for canav's loop latency.
+//!
+//! Why a generator and not canplayer: canplayer sleeps between frames (one nanosleep and one
+//! write per frame); under software emulation its timer wake-ups alone cap it far below
+//! 8.9k frames/s per bus. This one wakes once per millisecond and writes every frame that is
+//! due, so the rate holds as long as the writes themselves fit in the CPU time. Frames due in
+//! one tick go out as one burst (filler first, then the drive's frames): the triggering frame
+//! of a solution then waits behind up to a tick's worth of filler, which is harsher than a real
+//! bus, where frames arrive evenly spaced.
+#![allow(dead_code)]
+
+use std::io;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use socketcan::{CanFrame, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
+
+/// One frame of the drive, `t` seconds after the drive's first frame.
+#[derive(Debug, Clone, Copy)]
+pub struct LoadFrame {
+    pub t: f64,
+    pub bus: usize,
+    pub id: u32,
+    pub extended: bool,
+    pub len: u8,
+    pub data: [u8; 8],
+}
+
+/// An id the filler sends on one bus, with its payload length.
+#[derive(Debug, Clone, Copy)]
+pub struct FillerId {
+    pub id: u32,
+    pub extended: bool,
+    pub len: u8,
+}
+
+/// What the generator did.
+#[derive(Debug, Clone, Default)]
+pub struct GenReport {
+    /// Frames written per bus (drive + filler).
+    pub sent: Vec<u64>,
+    /// Of those, the drive's own frames.
+    pub drive_sent: Vec<u64>,
+    /// Writes that returned ENOBUFS and were retried.
+    pub retries: u64,
+    /// Wall seconds from the first to the last write.
+    pub wall_s: f64,
+    /// Largest lag of a drive frame behind its due time, ms.
+    pub max_lag_ms: f64,
+}
+
+pub fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+fn frame(id: u32, extended: bool, data: &[u8]) -> Option<CanFrame> {
+    let id: Id = if extended {
+        ExtendedId::new(id)?.into()
+    } else {
+        StandardId::new(u16::try_from(id).ok()?)?.into()
+    };
+    CanFrame::new(id, data)
+}
+
+fn write(sock: &socketcan::CanSocket, f: &CanFrame, retries: &mut u64) -> io::Result<()> {
+    loop {
+        match sock.write_frame(f) {
+            // The interface queue is momentarily full: a real controller would wait for the
+            // bus too.
+            Err(e) if e.raw_os_error() == Some(105) => {
+                *retries += 1;
+                std::thread::yield_now();
+            }
+            r => return r,
+        }
+    }
+}
+
+/// Plays `frames` (sorted by `t`) on `ifaces` starting at unix time `start`, topping bus `b`
+/// up with `filler[b]` ids so that it carries `rate_fps` frames per second in total (no filler
+/// when `rate_fps` is None or `filler[b]` is empty). Returns when the last drive frame is sent.
+pub fn generate(
+    ifaces: &[&str],
+    frames: &[LoadFrame],
+    rate_fps: Option<f64>,
+    filler: &[Vec<FillerId>],
+    start: f64,
+) -> io::Result<GenReport> {
+    let socks: Vec<socketcan::CanSocket> = ifaces
+        .iter()
+        .map(|i| socketcan::CanSocket::open(i))
+        .collect::<io::Result<_>>()?;
+    for s in &socks {
+        // The generator's own copies would only cost time.
+        s.set_loopback(true)?;
+        s.set_recv_own_msgs(false)?;
+        s.set_filter_drop_all()?;
+    }
+    let n = ifaces.len();
+    let mut rep = GenReport {
+        sent: vec![0; n],
+        drive_sent: vec![0; n],
+        ..Default::default()
+    };
+    let mut fill_next = vec![0usize; n];
+    let mut counter: u64 = 0;
+    let wait = start - unix_now();
+    if wait > 0.0 {
+        std::thread::sleep(Duration::from_secs_f64(wait));
+    }
+    let t_first = unix_now();
+    let mut next = 0usize;
+    let tick = Duration::from_micros(1000);
+    let mut k: u64 = 0;
+    while next < frames.len() {
+        let el = unix_now() - start;
+        if let Some(rate) = rate_fps {
+            for b in 0..n {
+                if filler.get(b).is_none_or(|f| f.is_empty()) {
+                    continue;
+                }
+                let due = (rate * el) as u64;
+                while rep.sent[b] < due {
+                    let ids = &filler[b];
+                    let fid = ids[fill_next[b] % ids.len()];
+                    fill_next[b] += 1;
+                    counter = counter.wrapping_add(1);
+                    let bytes = counter.to_le_bytes();
+                    let Some(f) = frame(fid.id, fid.extended, &bytes[..usize::from(fid.len)])
+                    else {
+                        continue;
+                    };
+                    write(&socks[b], &f, &mut rep.retries)?;
+                    rep.sent[b] += 1;
+                }
+            }
+        }
+        while next < frames.len() && frames[next].t <= el {
+            let lf = &frames[next];
+            next += 1;
+            let Some(f) = frame(lf.id, lf.extended, &lf.data[..usize::from(lf.len)]) else {
+                continue;
+            };
+            rep.max_lag_ms = rep.max_lag_ms.max((el - lf.t) * 1e3);
+            write(&socks[lf.bus], &f, &mut rep.retries)?;
+            rep.sent[lf.bus] += 1;
+            rep.drive_sent[lf.bus] += 1;
+        }
+        // Absolute ticks: a late wake-up is caught up at the next one, not accumulated.
+        k += 1;
+        let due = start + k as f64 * tick.as_secs_f64();
+        let now = unix_now();
+        if due > now {
+            std::thread::sleep(Duration::from_secs_f64(due - now));
+        } else {
+            k = ((now - start) / tick.as_secs_f64()) as u64;
+        }
+    }
+    rep.wall_s = unix_now() - t_first;
+    Ok(rep)
+}
+
+/// What the plain reader saw on one interface.
+#[derive(Debug, Clone, Default)]
+pub struct ReadReport {
+    pub frames: u64,
+    /// Kernel receive timestamp -> read() returned, µs, one per frame.
+    pub latency_us: Vec<u32>,
+    /// Frames per whole second since `start` (by kernel timestamp).
+    pub per_second: Vec<u64>,
+    /// Frames without a timestamp control message.
+    pub no_timestamp: u64,
+}
+
+/// Reads `iface` until `stop` is set (and the socket has been quiet for 200 ms), one frame per
+/// read, as candump does.
+pub fn read_plain(iface: &str, start: f64, stop: Arc<AtomicBool>) -> io::Result<ReadReport> {
+    let s = socketcan::CanSocket::open(iface)?;
+    s.set_recv_timestamp(true)?;
+    s.set_read_timeout(Duration::from_millis(200))?;
+    // Under emulation the reader is descheduled for long stretches; a large queue keeps it
+    // from dropping what it is there to count (root may exceed rmem_max).
+    let _ = s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, 8 << 20);
+    let mut rep = ReadReport::default();
+    loop {
+        match s.read_frame_with_timestamps() {
+            Ok((_, ts)) => {
+                let now = unix_now();
+                rep.frames += 1;
+                let Some(t) = ts.socket else {
+                    rep.no_timestamp += 1;
+                    continue;
+                };
+                let t = t
+                    .duration_since(UNIX_EPOCH)
+                    .map(|d| d.as_secs_f64())
+                    .unwrap_or(0.0);
+                rep.latency_us
+                    .push(((now - t) * 1e6).clamp(0.0, u32::MAX as f64) as u32);
+                let sec = (t - start).max(0.0) as usize;
+                if rep.per_second.len() <= sec {
+                    rep.per_second.resize(sec + 1, 0);
+                }
+                rep.per_second[sec] += 1;
+            }
+            Err(e)
+                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut =>
+            {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(rep);
+                }
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// The `q` quantile (0..1) of a sample, nearest rank; NaN when empty.
+pub fn quantile(sorted: &[u32], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1;
+    f64::from(sorted[i])
+}
