@@ -123,5 +123,5 @@ CANAV_PYTHON=$PY bash bench/fos/compare.sh 2>/dev/null
 if [[ -n ${COMPARE_VM:-} ]]; then
   echo
   echo "== (d) live path in the vcan VM (bench/latency/run.sh)"
-  bash bench/latency/run.sh "${COMPARE_VM_SECONDS:-60}" 2>&1 | grep -E '^BENCH|vcan-vm:'
+  CANAV_BENCH_SECONDS=${COMPARE_VM_SECONDS:-60} bash bench/latency/run.sh 2>&1 | grep -E '^BENCH|vcan-vm:'
 fi

@@ -90,6 +90,12 @@ pub struct CanBusConfig {
     /// Open the socket in CAN FD mode (receives FD and classic frames).
     #[serde(default)]
     pub fd: bool,
+    /// Have the kernel deliver only the frames the vehicle profile reads on this bus
+    /// (CAN_RAW_FILTER from the profile's routes; error frames still come through). The other
+    /// frames then cost canav nothing, but are not counted either
+    /// (`canav_can_frames_received_total` counts the delivered ones). Interfaces only.
+    #[serde(default = "default_true")]
+    pub kernel_filter: bool,
     /// Log replay pace: 1.0 = the log's own timing, 4.0 = four times faster.
     pub speed: Option<f64>,
 }
@@ -717,4 +723,8 @@ log = "out.log"
         assert!(!cfg.can.is_empty());
         assert!(cfg.output.dbc.exists(), "{}", cfg.output.dbc.display());
     }
+}
+
+fn default_true() -> bool {
+    true
 }

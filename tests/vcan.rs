@@ -865,7 +865,8 @@ fn generated_drive_replays_to_can_out() {
 /// - `sim`: a simulated RAV4 drive (`CANAV_BENCH_SIM_DIR`, written by `canav sim --car
 ///   toyota_rav4_2017`), its first `CANAV_BENCH_SECONDS` (default 300);
 /// - `-sat` on either: the same drive plus filler frames so that each bus carries
-///   `CANAV_BENCH_RATE` (default 8900) frames/s, a saturated 1 Mbit/s bus.
+///   `CANAV_BENCH_RATE` (default 8900) frames/s, a saturated 1 Mbit/s bus;
+/// - `-nofilter` after either: canav with `kernel_filter = false` (every frame delivered).
 ///
 /// For each it prints canav's loop latency (its histogram: kernel rx timestamp of the
 /// triggering frame -> solution frames written), the same sockets' latency for a plain reader
@@ -894,14 +895,24 @@ fn bench_latency_and_memory_requires_vcan() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(300.0);
-    for sc in scenarios.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let (base, sat) = match sc.strip_suffix("-sat") {
+    for sc in scenarios
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
+        // `-nofilter`: `kernel_filter = false`, every frame up to canav (the filter's effect).
+        let (sc_base, filter) = match sc.strip_suffix("-nofilter") {
+            Some(b) => (b, false),
+            None => (sc, true),
+        };
+        let (base, sat) = match sc_base.strip_suffix("-sat") {
             Some(b) => (b, true),
-            None => (sc, false),
+            None => (sc_base, false),
         };
         let (can_log, nmea_log, seconds) = match base {
             "real" => {
-                let Some(can) = common::shared_or_skip("fixtures/real/rav4_comma2k19/rav4.candump.log")
+                let Some(can) =
+                    common::shared_or_skip("fixtures/real/rav4_comma2k19/rav4.candump.log")
                 else {
                     continue;
                 };
@@ -921,7 +932,14 @@ fn bench_latency_and_memory_requires_vcan() {
             }
             other => panic!("unknown scenario {other} (real, sim, real-sat, sim-sat)"),
         };
-        bench_scenario(sc, &can_log, &nmea_log, seconds, sat.then_some(rate));
+        bench_scenario(
+            sc,
+            &can_log,
+            &nmea_log,
+            seconds,
+            sat.then_some(rate),
+            filter,
+        );
     }
 }
 
@@ -981,7 +999,14 @@ fn proc_rss_kib(pid: u32) -> (u64, u64) {
     (kb("VmRSS:"), kb("VmHWM:"))
 }
 
-fn bench_scenario(name: &str, can_log: &Path, nmea_log: &Path, seconds: f64, rate: Option<f64>) {
+fn bench_scenario(
+    name: &str,
+    can_log: &Path,
+    nmea_log: &Path,
+    seconds: f64,
+    rate: Option<f64>,
+    kernel_filter: bool,
+) {
     let profile_path = crate_dir().join("config/vehicles/toyota_rav4_2017.toml");
     let profile = canav::vehicle::VehicleProfile::from_file(&profile_path).unwrap();
     let decoder = canav::vehicle::VehicleDecoder::new(&profile).unwrap();
@@ -994,6 +1019,10 @@ fn bench_scenario(name: &str, can_log: &Path, nmea_log: &Path, seconds: f64, rat
         .filter(|f| buses.contains(&&*f.bus))
         .map(|f| f.t)
         .fold(f64::INFINITY, f64::min);
+    let routed: Vec<Vec<(u32, bool)>> = buses
+        .iter()
+        .map(|b| decoder.routed_ids(b).unwrap_or_default())
+        .collect();
     let mut frames: Vec<load::LoadFrame> = Vec::new();
     let mut in_drive = vec![std::collections::BTreeSet::new(); buses.len()];
     for f in &all {
@@ -1013,6 +1042,7 @@ fn bench_scenario(name: &str, can_log: &Path, nmea_log: &Path, seconds: f64, rat
             extended: f.extended,
             len: f.data().len() as u8,
             data,
+            routed: routed[b].contains(&(f.id, f.extended)),
         });
     }
     frames.sort_by(|a, b| a.t.total_cmp(&b.t));
@@ -1042,9 +1072,11 @@ vehicle = "{vehicle}"
 [[can]]
 iface = "vcan0"
 bus = "can0"
+kernel_filter = {kf}
 [[can]]
 iface = "vcan1"
 bus = "can1"
+kernel_filter = {kf}
 [gnss]
 device = "{pty}"
 baud = 115200
@@ -1062,6 +1094,7 @@ bind = "{METRICS}"
         pty = pty.slave_path.display(),
         dbc = crate_dir().join("dbc/canav.dbc").display(),
         state = dir.join("state").display(),
+        kf = kernel_filter,
     );
     let cfg_path = dir.join("canav.toml");
     fs::write(&cfg_path, cfg).unwrap();
@@ -1078,16 +1111,34 @@ bind = "{METRICS}"
     let pid = svc.child.id();
     let rss_start = proc_rss_kib(pid);
     let cpu_start = proc_stat_cpu_s(pid);
+    let rx_dropped = |i: &str| {
+        fs::read_to_string(format!("/sys/class/net/{i}/statistics/rx_dropped"))
+            .ok()
+            .and_then(|s| s.trim().parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    let rx_dropped_start: Vec<u64> = ifaces.iter().map(|i| rx_dropped(i)).collect();
+    let out_dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
+    let (time_id, position_id) = (
+        out_dbc.message_by_name("CANAV_Time").unwrap().id(),
+        out_dbc.message_by_name("CANAV_Position").unwrap().id(),
+    );
 
     let start = unix_now() + 1.0;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let readers: Vec<_> = ifaces
         .iter()
-        .map(|i| {
+        .enumerate()
+        .map(|(b, i)| {
             let (i, stop) = (i.to_string(), stop.clone());
-            std::thread::spawn(move || load::read_plain(&i, start, stop))
+            let filter = kernel_filter.then(|| routed[b].clone());
+            std::thread::spawn(move || load::read_plain(&i, filter, start, stop))
         })
         .collect();
+    let client = {
+        let stop = stop.clone();
+        std::thread::spawn(move || load::read_solutions("vcan2", time_id, position_id, stop))
+    };
     let gen = {
         let filler = filler.clone();
         std::thread::spawn(move || load::generate(&ifaces, &frames, rate, &filler, start))
@@ -1113,6 +1164,11 @@ bind = "{METRICS}"
         .into_iter()
         .map(|r| r.join().unwrap().expect("plain reader failed"))
         .collect();
+    let seen = client.join().unwrap().expect("solution client failed");
+    let (mut e2e, not_can) = load::end_to_end_us(&gen.routed_writes, &seen);
+    e2e.sort_unstable();
+    let eq = |p| load::quantile(&e2e, p) / 1e3;
+    let rx_dropped_end: Vec<u64> = ifaces.iter().map(|i| rx_dropped(i)).collect();
     stop_child(dump);
     assert!(svc.stop().success(), "canav did not exit cleanly");
 
@@ -1157,18 +1213,47 @@ bind = "{METRICS}"
         })
         .collect();
     let received = |b: &str| {
-        sample(&m, &format!("canav_can_frames_received_total{{bus=\"{b}\"}}")).unwrap_or(0.0)
-            as u64
+        sample(
+            &m,
+            &format!("canav_can_frames_received_total{{bus=\"{b}\"}}"),
+        )
+        .unwrap_or(0.0) as u64
     };
+    // With its kernel filter canav's socket gets the routed frames only.
     let kernel_drops: Vec<String> = buses
         .iter()
         .enumerate()
-        .map(|(i, b)| format!("{b} {}", gen.sent[i].saturating_sub(received(b))))
+        .map(|(i, b)| {
+            let filtered = sample(&m, &format!("canav_can_rx_filter_ids{{bus=\"{b}\"}}"))
+                .is_some_and(|n| n > 0.0);
+            let expected = if filtered {
+                gen.routed_sent[i]
+            } else {
+                gen.sent[i]
+            };
+            format!(
+                "{b} {} of {expected}{}",
+                expected.saturating_sub(received(b)),
+                if filtered { " (kernel filter on)" } else { "" }
+            )
+        })
+        .collect();
+    let netdev_drops: Vec<String> = ifaces
+        .iter()
+        .enumerate()
+        .map(|(i, n)| format!("{n} {}", rx_dropped_end[i] - rx_dropped_start[i]))
         .collect();
     let reader_drops: Vec<String> = buses
         .iter()
         .enumerate()
-        .map(|(i, b)| format!("{b} {}", gen.sent[i].saturating_sub(reads[i].frames)))
+        .map(|(i, b)| {
+            let expected = if kernel_filter {
+                gen.routed_sent[i]
+            } else {
+                gen.sent[i]
+            };
+            format!("{b} {}", expected.saturating_sub(reads[i].frames))
+        })
         .collect();
     let input_queue: f64 = buses
         .iter()
@@ -1181,12 +1266,16 @@ bind = "{METRICS}"
         })
         .sum();
     println!(
-        "BENCH [{name}] input {:.0} s: sent {:?} frames ({:?} of them the drive's, the rest filler), {} retries, drive frames at most {:.1} ms late; per-second rate seen by the plain reader: {}",
+        "BENCH [{name}] input {:.0} s: sent {:?} frames ({:?} of them the drive's, the rest filler), {} retries, drive frames at most {:.1} ms late; written {:?} frames/s; frames/s delivered to the plain reader (after its filter): {}",
         gen.wall_s,
         gen.sent,
         gen.drive_sent,
         gen.retries,
         gen.max_lag_ms,
+        gen.sent
+            .iter()
+            .map(|&n| (n as f64 / gen.wall_s.max(1e-9)).round() as u64)
+            .collect::<Vec<_>>(),
         rates.join(", ")
     );
     println!(
@@ -1195,6 +1284,16 @@ bind = "{METRICS}"
         q(0.9),
         q(0.99),
         sample(&m, "canav_loop_latency_seconds_count").unwrap_or(0.0)
+    );
+    println!(
+        "BENCH [{name}] end to end (generator write of the triggering frame -> client read() of CANAV_Position on vcan2): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, max {:.3} ms, n {} ({} solutions of {} read not CAN-triggered)",
+        eq(0.5),
+        eq(0.9),
+        eq(0.99),
+        eq(1.0),
+        e2e.len(),
+        not_can,
+        seen.len()
     );
     println!(
         "BENCH [{name}] plain reader latency (kernel rx timestamp -> read() returned, both buses): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, max {:.3} ms, n {}",
@@ -1210,8 +1309,9 @@ bind = "{METRICS}"
         pick(0.99)
     );
     println!(
-        "BENCH [{name}] drops: kernel -> canav {}; canav input queue {input_queue}; output {}; kernel -> plain reader {}",
+        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output {}; kernel -> plain reader {}",
         kernel_drops.join(", "),
+        netdev_drops.join(", "),
         sample(
             &m,
             "canav_channel_dropped_total{channel=\"output\",source=\"nav\"}"

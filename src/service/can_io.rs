@@ -5,6 +5,11 @@
 //! (ENODEV: `ip link del`) or cannot be opened, it marks the bus down and reopens by name with
 //! exponential backoff, so a recreated interface (new ifindex) is picked up again.
 //!
+//! Kernel filter: given the ids the profile reads on the bus, the socket gets a CAN_RAW_FILTER
+//! of exactly those (error frames still pass). On a busy bus most frames are ids nobody reads;
+//! dropped in the kernel's receive hash they cost no wake-up, copy or decode here. The kernel
+//! takes at most CAN_RAW_FILTER_MAX (512) entries; a longer list falls back to every frame.
+//!
 //! Timestamps: SO_TIMESTAMPNS (socketcan's `set_recv_timestamp`) gives the time the frame
 //! entered the socket layer, on CLOCK_REALTIME, which is the time base of the whole live
 //! pipeline (GNSS lines are stamped on the same clock). A frame that arrives without the
@@ -159,8 +164,38 @@ enum RxSocket {
     Fd(CanFdSocket),
 }
 
+/// linux/can/raw.h: the most filters one socket takes.
+const CAN_RAW_FILTER_MAX: usize = 512;
+
+/// Exact-match filters for `ids` (the RTR bit in the mask: remote frames carry no data to
+/// decode), or None when there are none or too many for the kernel.
+fn exact_filters(ids: &[(u32, bool)]) -> Option<Vec<socketcan::CanFilter>> {
+    if ids.is_empty() || ids.len() > CAN_RAW_FILTER_MAX {
+        return None;
+    }
+    let eff = libc::CAN_EFF_FLAG;
+    let rtr = libc::CAN_RTR_FLAG;
+    Some(
+        ids.iter()
+            .map(|&(id, ext)| {
+                if ext {
+                    socketcan::CanFilter::new(
+                        (id & libc::CAN_EFF_MASK) | eff,
+                        libc::CAN_EFF_MASK | eff | rtr,
+                    )
+                } else {
+                    socketcan::CanFilter::new(
+                        id & libc::CAN_SFF_MASK,
+                        libc::CAN_SFF_MASK | eff | rtr,
+                    )
+                }
+            })
+            .collect(),
+    )
+}
+
 impl RxSocket {
-    fn open(iface: &str, fd: bool) -> io::Result<Self> {
+    fn open(iface: &str, fd: bool, filters: Option<&[socketcan::CanFilter]>) -> io::Result<Self> {
         if !iface_up(iface)? {
             return Err(io::Error::new(
                 io::ErrorKind::NotConnected,
@@ -176,10 +211,16 @@ impl RxSocket {
             RxSocket::Classic(x) => {
                 x.set_recv_timestamp(true)?;
                 x.set_error_filter_accept_all()?;
+                if let Some(f) = filters {
+                    x.set_filters(f)?;
+                }
             }
             RxSocket::Fd(x) => {
                 x.set_recv_timestamp(true)?;
                 x.set_error_filter_accept_all()?;
+                if let Some(f) = filters {
+                    x.set_filters(f)?;
+                }
             }
         }
         Ok(s)
@@ -229,13 +270,15 @@ pub fn convert(frame: &CanAnyFrame, t: f64, bus: &Arc<str>) -> Result<Option<Can
     }
 }
 
-/// Receive task of one interface. `bus` is the name frames carry (profile bus name).
+/// Receive task of one interface. `bus` is the name frames carry (profile bus name);
+/// `filter` the ids to ask the kernel for (None: every frame).
 #[allow(clippy::too_many_arguments)]
 pub async fn rx_task(
     index: usize,
     iface: String,
     bus: Arc<str>,
     fd: bool,
+    filter: Option<Vec<(u32, bool)>>,
     tx: mpsc::Sender<Input>,
     metrics: Metrics,
     ready: Arc<Readiness>,
@@ -252,6 +295,11 @@ pub async fn rx_task(
     let reopens = metrics.can_reopens.get_or_create(&label).clone();
     let bus_off = metrics.can_bus_off.get_or_create(&label).clone();
     let dropped = metrics.drop_counter("input", &bus);
+    let filters = filter.as_deref().and_then(exact_filters);
+    metrics
+        .can_rx_filter_ids
+        .get_or_create(&label)
+        .set(filters.as_ref().map_or(0, |f| f.len() as i64));
     let set_up = |v: bool| {
         up.set(i64::from(v));
         if let Some(flag) = ready.inputs.get(index) {
@@ -266,7 +314,9 @@ pub async fn rx_task(
             reopens.inc();
         }
         first = false;
-        match iface_index(&iface).and_then(|ix| RxSocket::open(&iface, fd).map(|s| (ix, s))) {
+        match iface_index(&iface)
+            .and_then(|ix| RxSocket::open(&iface, fd, filters.as_deref()).map(|s| (ix, s)))
+        {
             Ok((ifindex, sock)) => {
                 tracing::info!(%iface, bus = %bus, fd, "CAN interface open");
                 last_err = None;
@@ -541,6 +591,6 @@ mod tests {
     #[test]
     fn missing_interface_is_an_error_not_a_panic() {
         assert!(iface_up("canav-none0").is_err());
-        assert!(RxSocket::open("canav-none0", false).is_err());
+        assert!(RxSocket::open("canav-none0", false, None).is_err());
     }
 }

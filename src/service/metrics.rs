@@ -97,6 +97,7 @@ pub struct Metrics {
     pub can_bus_up: Family<BusLabel, Gauge>,
     pub can_reopens: Family<BusLabel, Counter>,
     pub can_rx_timestamp_fallback: Family<BusLabel, Counter>,
+    pub can_rx_filter_ids: Family<BusLabel, Gauge>,
     pub can_tx_frames: Family<BusLabel, Counter>,
     pub can_tx_errors: Family<BusReasonLabel, Counter>,
     pub gnss_lines: Counter,
@@ -137,6 +138,7 @@ impl Metrics {
             can_bus_up: Family::default(),
             can_reopens: Family::default(),
             can_rx_timestamp_fallback: Family::default(),
+            can_rx_filter_ids: Family::default(),
             can_tx_frames: Family::default(),
             can_tx_errors: Family::default(),
             gnss_lines: Counter::default(),
@@ -202,6 +204,11 @@ impl Metrics {
             "can_rx_timestamp_fallback",
             "Frames without a kernel receive timestamp (stamped with receive time instead)",
             m.can_rx_timestamp_fallback.clone(),
+        );
+        r.register(
+            "can_rx_filter_ids",
+            "Ids in the receive socket's kernel filter (0: every frame is delivered)",
+            m.can_rx_filter_ids.clone(),
         );
         r.register(
             "can_tx_frames",

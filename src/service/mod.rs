@@ -140,6 +140,21 @@ impl Running {
     }
 }
 
+/// Per `[[can]]` entry, the ids its receive socket asks the kernel for (None: every frame).
+fn kernel_filters<D: FrameDecoder>(
+    cfg: &ServiceConfig,
+    decoder: &D,
+) -> Vec<Option<Vec<(u32, bool)>>> {
+    cfg.can
+        .iter()
+        .map(|c| {
+            c.kernel_filter
+                .then(|| decoder.routed_ids(c.bus_name()))
+                .flatten()
+        })
+        .collect()
+}
+
 /// Starts every task; returns once the HTTP endpoint is bound.
 pub async fn start<N, D, P>(
     cfg: &ServiceConfig,
@@ -195,7 +210,14 @@ where
         clock,
         rx: in_rx,
         tasks: sources,
-    } = source::start(cfg, parts.parser, &metrics, &ready, &shutdown_rx)?;
+    } = source::start(
+        cfg,
+        parts.parser,
+        &kernel_filters(cfg, &parts.decoder),
+        &metrics,
+        &ready,
+        &shutdown_rx,
+    )?;
 
     let mut nav = nav_task::NavLoop::new(
         parts.nav,

@@ -38,6 +38,11 @@ pub trait FrameDecoder: Send + 'static {
     fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>);
     /// Cumulative counts per bus (replaced, not appended, into `out`).
     fn counts(&self, out: &mut Vec<BusCounts>);
+    /// The (id, extended) pairs whose frames can produce events on `bus`; None when every
+    /// frame may matter. A receiver may have the kernel drop all others.
+    fn routed_ids(&self, _bus: &str) -> Option<Vec<(u32, bool)>> {
+        None
+    }
 }
 
 /// Events -> solutions, with persistent calibration state.
@@ -147,6 +152,9 @@ impl NavEngine for crate::nav::Pipeline {
 impl FrameDecoder for crate::vehicle::VehicleDecoder {
     fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
         crate::vehicle::VehicleDecoder::decode(self, frame, out)
+    }
+    fn routed_ids(&self, bus: &str) -> Option<Vec<(u32, bool)>> {
+        crate::vehicle::VehicleDecoder::routed_ids(self, bus)
     }
     fn counts(&self, out: &mut Vec<BusCounts>) {
         out.clear();

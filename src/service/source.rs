@@ -88,6 +88,7 @@ pub struct Started {
 pub fn start<P: LineParser>(
     cfg: &ServiceConfig,
     parser: P,
+    filters: &[Option<Vec<(u32, bool)>>],
     metrics: &Metrics,
     ready: &Arc<Readiness>,
     shutdown: &watch::Receiver<bool>,
@@ -103,14 +104,16 @@ pub fn start<P: LineParser>(
         reopen_min_s: cfg.faults.reopen_min_s,
         reopen_max_s: cfg.faults.reopen_max_s,
     };
-    let tasks = spawn_all(cfg, parser, &ctx)?;
+    let tasks = spawn_all(cfg, parser, filters, &ctx)?;
     Ok(Started { clock, rx, tasks })
 }
 
-/// Starts one task per configured input.
+/// Starts one task per configured input; `filters[i]` is the kernel filter of `cfg.can[i]`
+/// (see [`can_io::rx_task`]).
 pub fn spawn_all<P: LineParser>(
     cfg: &ServiceConfig,
     parser: P,
+    filters: &[Option<Vec<(u32, bool)>>],
     ctx: &SourceCtx,
 ) -> Result<Vec<JoinHandle<()>>, ServiceError> {
     let mut tasks = Vec::new();
@@ -121,6 +124,7 @@ pub fn spawn_all<P: LineParser>(
                 iface.clone(),
                 Arc::from(c.bus_name()),
                 c.fd,
+                filters.get(i).cloned().flatten(),
                 ctx.tx.clone(),
                 ctx.metrics.clone(),
                 ctx.ready.clone(),

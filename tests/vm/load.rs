@@ -29,6 +29,9 @@ pub struct LoadFrame {
     pub extended: bool,
     pub len: u8,
     pub data: [u8; 8],
+    /// The profile reads this id (canav's kernel filter lets it through; it can trigger a
+    /// solution).
+    pub routed: bool,
 }
 
 /// An id the filler sends on one bus, with its payload length.
@@ -46,6 +49,11 @@ pub struct GenReport {
     pub sent: Vec<u64>,
     /// Of those, the drive's own frames.
     pub drive_sent: Vec<u64>,
+    /// Of those, frames of ids the profile reads (all that canav's socket should deliver).
+    pub routed_sent: Vec<u64>,
+    /// Unix time right before and right after each write of a routed drive frame, in write
+    /// order: the start of the end-to-end latency.
+    pub routed_writes: Vec<(f64, f64)>,
     /// Writes that returned ENOBUFS and were retried.
     pub retries: u64,
     /// Wall seconds from the first to the last write.
@@ -108,6 +116,8 @@ pub fn generate(
     let mut rep = GenReport {
         sent: vec![0; n],
         drive_sent: vec![0; n],
+        routed_sent: vec![0; n],
+        routed_writes: Vec::with_capacity(frames.iter().filter(|f| f.routed).count()),
         ..Default::default()
     };
     let mut fill_next = vec![0usize; n];
@@ -150,7 +160,12 @@ pub fn generate(
                 continue;
             };
             rep.max_lag_ms = rep.max_lag_ms.max((el - lf.t) * 1e3);
+            let before = unix_now();
             write(&socks[lf.bus], &f, &mut rep.retries)?;
+            if lf.routed {
+                rep.routed_writes.push((before, unix_now()));
+                rep.routed_sent[lf.bus] += 1;
+            }
             rep.sent[lf.bus] += 1;
             rep.drive_sent[lf.bus] += 1;
         }
@@ -181,10 +196,35 @@ pub struct ReadReport {
 }
 
 /// Reads `iface` until `stop` is set (and the socket has been quiet for 200 ms), one frame per
-/// read, as candump does.
-pub fn read_plain(iface: &str, start: f64, stop: Arc<AtomicBool>) -> io::Result<ReadReport> {
+/// read, as candump does. `filter`: the same exact-id kernel filter canav sets (None: every
+/// frame), so that the reference does the same work per delivered frame.
+pub fn read_plain(
+    iface: &str,
+    filter: Option<Vec<(u32, bool)>>,
+    start: f64,
+    stop: Arc<AtomicBool>,
+) -> io::Result<ReadReport> {
     let s = socketcan::CanSocket::open(iface)?;
     s.set_recv_timestamp(true)?;
+    if let Some(ids) = filter {
+        let f: Vec<socketcan::CanFilter> = ids
+            .iter()
+            .map(|&(id, ext)| {
+                if ext {
+                    socketcan::CanFilter::new(
+                        id | libc::CAN_EFF_FLAG,
+                        libc::CAN_EFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG,
+                    )
+                } else {
+                    socketcan::CanFilter::new(
+                        id,
+                        libc::CAN_SFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG,
+                    )
+                }
+            })
+            .collect();
+        s.set_filters(&f)?;
+    }
     s.set_read_timeout(Duration::from_millis(200))?;
     // Under emulation the reader is descheduled for long stretches; a large queue keeps it
     // from dropping what it is there to count (root may exceed rmem_max).
@@ -222,6 +262,88 @@ pub fn read_plain(iface: &str, start: f64, stop: Arc<AtomicBool>) -> io::Result<
             Err(e) => return Err(e),
         }
     }
+}
+
+/// One solution as a client on the output bus saw it.
+#[derive(Debug, Clone, Copy)]
+pub struct SolutionSeen {
+    /// The solution's epoch (CANAV_Time SolutionTime), unix s.
+    pub epoch: f64,
+    /// Unix time when read() of its CANAV_Position frame returned.
+    pub read_at: f64,
+}
+
+/// Reads the solution frames on `iface` until `stop` is set: the client end of the
+/// end-to-end latency. `time_id`/`position_id` are CANAV_Time and CANAV_Position
+/// (dbc/canav.dbc); SolutionTime is the first 48 bits little-endian, 1 ms resolution.
+pub fn read_solutions(
+    iface: &str,
+    time_id: u32,
+    position_id: u32,
+    stop: Arc<AtomicBool>,
+) -> io::Result<Vec<SolutionSeen>> {
+    let s = socketcan::CanSocket::open(iface)?;
+    s.set_read_timeout(Duration::from_millis(200))?;
+    let _ = s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, 1 << 20);
+    let mut out = Vec::new();
+    let mut epoch: Option<f64> = None;
+    loop {
+        match s.read_frame() {
+            Ok(f) => {
+                let now = unix_now();
+                let id = match f.id() {
+                    Id::Standard(i) => u32::from(i.as_raw()),
+                    Id::Extended(i) => i.as_raw(),
+                };
+                let d = f.data();
+                if id == time_id && d.len() >= 6 {
+                    let mut b = [0u8; 8];
+                    b[..6].copy_from_slice(&d[..6]);
+                    epoch = Some(u64::from_le_bytes(b) as f64 * 1e-3);
+                } else if id == position_id {
+                    if let Some(epoch) = epoch.take() {
+                        out.push(SolutionSeen {
+                            epoch,
+                            read_at: now,
+                        });
+                    }
+                }
+            }
+            Err(e)
+                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut =>
+            {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(out);
+                }
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// End-to-end latencies, µs: for each solution, the first routed drive frame whose write had
+/// returned by the epoch's time is taken as its trigger (canav emits the epoch's solution
+/// on the first event at or after it; a frame whose write returned before the epoch may
+/// still carry a kernel timestamp past it, so that choice is the later-or-equal candidate,
+/// the latency the earlier, i.e. an upper bound) and the latency is the solution's read time
+/// minus the trigger's write start. Solutions read before any such write (triggered by a
+/// GNSS epoch, not a CAN frame) are counted in the second value and left out.
+pub fn end_to_end_us(writes: &[(f64, f64)], seen: &[SolutionSeen]) -> (Vec<u32>, u64) {
+    let mut lat = Vec::with_capacity(seen.len());
+    let mut other = 0u64;
+    for s in seen {
+        // Epochs are exact to 1 ms in CANAV_Time; 0.5 ms of slack keeps a frame stamped at
+        // the epoch itself from being skipped by the rounding.
+        let i = writes.partition_point(|w| w.1 < s.epoch - 5e-4);
+        match writes.get(i) {
+            Some(w) if w.0 <= s.read_at => {
+                lat.push(((s.read_at - w.0) * 1e6).clamp(0.0, u32::MAX as f64) as u32)
+            }
+            _ => other += 1,
+        }
+    }
+    (lat, other)
 }
 
 /// The `q` quantile (0..1) of a sample, nearest rank; NaN when empty.
