@@ -227,10 +227,15 @@ struct Service {
 
 impl Service {
     fn start(cfg: &Path, log: &Path) -> Service {
+        Self::start_with(cfg, log, &[])
+    }
+
+    fn start_with(cfg: &Path, log: &Path, args: &[&str]) -> Service {
         let f = fs::File::create(log).unwrap();
         let child = Command::new(canav_bin())
             .args(["run", "--config"])
             .arg(cfg)
+            .args(args)
             .env("RUST_LOG", "info")
             .stdout(f.try_clone().unwrap())
             .stderr(f)
@@ -1063,8 +1068,16 @@ fn bench_scenario(
         })
         .collect();
 
-    let tmp = tempfile::tempdir().unwrap();
+    // Under target/ (shared with the host by the VM): canav's log can be read while it runs.
+    let scratch = crate_dir().join("target/bench-latency");
+    fs::create_dir_all(&scratch).unwrap();
+    let tmp = tempfile::tempdir_in(&scratch).unwrap();
     let dir = tmp.path();
+    eprintln!(
+        "bench [{name}]: {} frames to play over {span:.0} s, working in {}",
+        frames.len(),
+        dir.display()
+    );
     let mut pty = Pty::open().unwrap();
     let cfg = format!(
         r#"
@@ -1098,16 +1111,21 @@ bind = "{METRICS}"
     );
     let cfg_path = dir.join("canav.toml");
     fs::write(&cfg_path, cfg).unwrap();
-    let capture = dir.join("capture.log");
-    let dump = spawn_candump(&["-L", "vcan2"], &capture);
     std::thread::sleep(Duration::from_millis(300));
-    let svc = Service::start(&cfg_path, &dir.join("canav.log"));
+    // CANAV_BENCH_THREADS: canav's `--threads` (runtime worker threads; its default otherwise).
+    let threads = std::env::var("CANAV_BENCH_THREADS").ok();
+    let extra: Vec<&str> = threads
+        .as_deref()
+        .map(|t| vec!["--threads", t])
+        .unwrap_or_default();
+    let svc = Service::start_with(&cfg_path, &dir.join("canav.log"), &extra);
     svc.wait_metrics("inputs up and serial open", |m| {
         buses
             .iter()
             .all(|b| sample(m, &format!("canav_can_bus_up{{bus=\"{b}\"}}")) == Some(1.0))
             && sample(m, "canav_gnss_serial_up") == Some(1.0)
     });
+    eprintln!("bench [{name}]: canav up");
     let pid = svc.child.id();
     let rss_start = proc_rss_kib(pid);
     let cpu_start = proc_stat_cpu_s(pid);
@@ -1154,7 +1172,9 @@ bind = "{METRICS}"
                 .unwrap();
         }
     }
+    eprintln!("bench [{name}]: GNSS written");
     let gen = gen.join().unwrap().expect("generator failed");
+    eprintln!("bench [{name}]: generator done");
     std::thread::sleep(Duration::from_secs(1));
     let m = svc.metrics().unwrap();
     let cpu = proc_stat_cpu_s(pid) - cpu_start;
@@ -1169,7 +1189,6 @@ bind = "{METRICS}"
     e2e.sort_unstable();
     let eq = |p| load::quantile(&e2e, p) / 1e3;
     let rx_dropped_end: Vec<u64> = ifaces.iter().map(|i| rx_dropped(i)).collect();
-    stop_child(dump);
     assert!(svc.stop().success(), "canav did not exit cleanly");
 
     let q = |p| {
@@ -1183,11 +1202,9 @@ bind = "{METRICS}"
         .collect();
     lat.sort_unstable();
     let rq = |p| load::quantile(&lat, p) / 1e3;
-    let dbc = Dbc::from_file(&crate_dir().join("dbc/canav.dbc")).unwrap();
-    let mut ages: Vec<f64> = positions(&dbc, &capture, Some("vcan2"))
-        .iter()
-        .map(|p| (p.3 - p.0) * 1e3)
-        .collect();
+    // From the client's reads, not a candump capture: under this load candump itself loses
+    // frames, and a CANAV_Position whose CANAV_Time was lost has no epoch.
+    let mut ages: Vec<f64> = seen.iter().map(|s| (s.read_at - s.epoch) * 1e3).collect();
     ages.sort_by(f64::total_cmp);
     let pick = |q: f64| {
         ages.get(((ages.len().max(1) - 1) as f64 * q) as usize)
@@ -1255,6 +1272,11 @@ bind = "{METRICS}"
             format!("{b} {}", expected.saturating_sub(reads[i].frames))
         })
         .collect();
+    let tx_errors: f64 = m
+        .lines()
+        .filter(|l| l.starts_with("canav_can_tx_errors_total{"))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum();
     let input_queue: f64 = buses
         .iter()
         .map(|b| {
@@ -1304,12 +1326,12 @@ bind = "{METRICS}"
         lat.len()
     );
     println!(
-        "BENCH [{name}] solution age on the bus (candump - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
+        "BENCH [{name}] solution age at the client (read() - CANAV_Time): p50 {:.1} ms, p99 {:.1} ms",
         pick(0.5),
         pick(0.99)
     );
     println!(
-        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output {}; kernel -> plain reader {}",
+        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output queue {}, tx errors {tx_errors}; kernel -> plain reader {}",
         kernel_drops.join(", "),
         netdev_drops.join(", "),
         sample(
@@ -1320,7 +1342,8 @@ bind = "{METRICS}"
         reader_drops.join(", ")
     );
     println!(
-        "BENCH [{name}] canav CPU {:.1} s in {:.0} s ({:.0} % of one vCPU); RSS start {} KiB, end {} KiB, peak (VmHWM) {} KiB",
+        "BENCH [{name}] canav (--threads {}) CPU {:.1} s in {:.0} s ({:.0} % of one vCPU); RSS start {} KiB, end {} KiB, peak (VmHWM) {} KiB",
+        threads.as_deref().unwrap_or("default"),
         cpu,
         gen.wall_s + 1.0,
         cpu / (gen.wall_s + 1.0) * 100.0,

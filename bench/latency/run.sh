@@ -30,7 +30,7 @@
 # several times what real hardware gives; compare canav with the plain reader, not with 10 ms.
 #
 # Environment: CANAV_BENCH_SECONDS (sim length, 300), CANAV_BENCH_RATE (8900),
-# CANAV_BENCH_PROFILE (release; `dev` for the debug build), CANAV_BIN (a given binary, no build),
+# CANAV_BENCH_THREADS (canav's --threads), CANAV_BENCH_PROFILE (release; `dev` for the debug build), CANAV_BIN (a given binary, no build),
 # VCAN_VM_* (tests/vm/vcan-vm.sh).
 set -uo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)

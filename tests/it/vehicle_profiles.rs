@@ -275,3 +275,54 @@ fn radar_cycles_are_assembled_from_track_frames() {
         .count();
     assert_eq!(n, 1, "a repeated slot closes the cycle: {events:?}");
 }
+
+/// The kernel filter canav's receive sockets ask for (`VehicleDecoder::routed_ids`) must not
+/// change what the decoder makes of a real drive: decoding only the routed frames gives exactly
+/// the events of decoding every frame, while about half the drive's frames are left out.
+#[test]
+fn routed_ids_keep_every_event_of_the_real_rav4_drive_requires_shared() {
+    let Some(log) = shared_or_skip("fixtures/real/rav4_comma2k19/rav4.candump.log") else {
+        return;
+    };
+    let profile = root().join("config/vehicles/toyota_rav4_2017.toml");
+    let (all_events, dec) = decode_all(&profile, &log);
+    let routed: Vec<(String, Vec<(u32, bool)>)> = dec
+        .bus_names()
+        .map(|b| (b.to_string(), dec.routed_ids(b).unwrap()))
+        .collect();
+    assert!(dec.routed_ids("no-such-bus").is_none());
+    let mut filtered = VehicleDecoder::new(&VehicleProfile::from_file(&profile).unwrap()).unwrap();
+    let (frames, _) = read_candump_file(&log).unwrap();
+    let mut events = Vec::new();
+    let mut kept = 0usize;
+    for f in &frames {
+        // A bus the profile does not declare gets no filter in canav: every frame passes.
+        let pass = routed
+            .iter()
+            .find(|(b, _)| *b == *f.bus)
+            .is_none_or(|(_, ids)| ids.binary_search(&(f.id, f.extended)).is_ok());
+        if pass {
+            kept += 1;
+            filtered.decode(f, &mut events);
+        }
+    }
+    filtered.finish(&mut events);
+    assert!(!all_events.is_empty());
+    assert!(
+        events == all_events,
+        "{} events from the routed frames, {} from all",
+        events.len(),
+        all_events.len()
+    );
+    eprintln!(
+        "routed ids keep {kept} of {} frames: {routed:?}",
+        frames.len()
+    );
+    // Measured: 50,901 of 98,800 (can0: 4 ids of its powertrain traffic; can1: the radar's 32
+    // track slots, nearly all of that bus).
+    assert!(
+        kept * 100 < frames.len() * 55,
+        "the filter keeps {kept} of {} frames",
+        frames.len()
+    );
+}

@@ -183,6 +183,21 @@ pub fn generate(
     Ok(rep)
 }
 
+/// A reader's end: 300 ms after `stop` is set (what was already queued is still read). Checked
+/// on every frame, not only on a quiet socket: canav's 10 Hz status frames never let the
+/// output bus go quiet for a read timeout.
+#[derive(Default)]
+struct Stopping(Option<std::time::Instant>);
+
+impl Stopping {
+    fn done(&mut self, stop: &AtomicBool) -> bool {
+        if !stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        self.0.get_or_insert_with(std::time::Instant::now).elapsed() > Duration::from_millis(300)
+    }
+}
+
 /// What the plain reader saw on one interface.
 #[derive(Debug, Clone, Default)]
 pub struct ReadReport {
@@ -195,8 +210,7 @@ pub struct ReadReport {
     pub no_timestamp: u64,
 }
 
-/// Reads `iface` until `stop` is set (and the socket has been quiet for 200 ms), one frame per
-/// read, as candump does. `filter`: the same exact-id kernel filter canav sets (None: every
+/// Reads `iface` until `stop` is set (see [`Stopping`]), one frame per read, as candump does. `filter`: the same exact-id kernel filter canav sets (None: every
 /// frame), so that the reference does the same work per delivered frame.
 pub fn read_plain(
     iface: &str,
@@ -230,7 +244,11 @@ pub fn read_plain(
     // from dropping what it is there to count (root may exceed rmem_max).
     let _ = s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, 8 << 20);
     let mut rep = ReadReport::default();
+    let mut stopping = Stopping::default();
     loop {
+        if stopping.done(&stop) {
+            return Ok(rep);
+        }
         match s.read_frame_with_timestamps() {
             Ok((_, ts)) => {
                 let now = unix_now();
@@ -252,11 +270,7 @@ pub fn read_plain(
                 rep.per_second[sec] += 1;
             }
             Err(e)
-                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut =>
-            {
-                if stop.load(Ordering::Relaxed) {
-                    return Ok(rep);
-                }
+                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut => {
             }
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
             Err(e) => return Err(e),
@@ -287,7 +301,11 @@ pub fn read_solutions(
     let _ = s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, 1 << 20);
     let mut out = Vec::new();
     let mut epoch: Option<f64> = None;
+    let mut stopping = Stopping::default();
     loop {
+        if stopping.done(&stop) {
+            return Ok(out);
+        }
         match s.read_frame() {
             Ok(f) => {
                 let now = unix_now();
@@ -310,11 +328,7 @@ pub fn read_solutions(
                 }
             }
             Err(e)
-                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut =>
-            {
-                if stop.load(Ordering::Relaxed) {
-                    return Ok(out);
-                }
+                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut => {
             }
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
             Err(e) => return Err(e),
