@@ -1331,7 +1331,7 @@ bind = "{METRICS}"
         pick(0.99)
     );
     println!(
-        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output queue {}, tx errors {tx_errors}; kernel -> plain reader {}",
+        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output queue {}, tx errors {}; kernel -> plain reader {}",
         kernel_drops.join(", "),
         netdev_drops.join(", "),
         sample(
@@ -1339,6 +1339,7 @@ bind = "{METRICS}"
             "canav_channel_dropped_total{channel=\"output\",source=\"nav\"}"
         )
         .unwrap_or(0.0),
+        tx_errors as u64,
         reader_drops.join(", ")
     );
     println!(
