@@ -210,6 +210,10 @@ pub struct OutputConfig {
 /// 13 % of a 1 Mbit/s bus, 25 % of a 500 kbit/s powertrain bus.
 pub const MAX_TX_FRAMES_PER_S: f64 = 1000.0;
 
+fn default_true() -> bool {
+    true
+}
+
 fn default_max_frames_per_s() -> f64 {
     200.0
 }
@@ -723,8 +727,4 @@ log = "out.log"
         assert!(!cfg.can.is_empty());
         assert!(cfg.output.dbc.exists(), "{}", cfg.output.dbc.display());
     }
-}
-
-fn default_true() -> bool {
-    true
 }
