@@ -134,5 +134,5 @@ fi
 if section d; then
   echo
   echo "== (d) live path in the vcan VM (bench/latency/run.sh)"
-  bash bench/latency/run.sh "${COMPARE_VM_SECONDS:-60}" 2>&1 | grep -E '^BENCH|vcan-vm:'
+  CANAV_BENCH_SECONDS=${COMPARE_VM_SECONDS:-60} bash bench/latency/run.sh 2>&1 | grep -E '^BENCH|vcan-vm:'
 fi

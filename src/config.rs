@@ -90,6 +90,12 @@ pub struct CanBusConfig {
     /// Open the socket in CAN FD mode (receives FD and classic frames).
     #[serde(default)]
     pub fd: bool,
+    /// Have the kernel deliver only the frames the vehicle profile reads on this bus
+    /// (CAN_RAW_FILTER from the profile's routes; error frames still come through). The other
+    /// frames then cost canav nothing, but are not counted either
+    /// (`canav_can_frames_received_total` counts the delivered ones). Interfaces only.
+    #[serde(default = "default_true")]
+    pub kernel_filter: bool,
     /// Log replay pace: 1.0 = the log's own timing, 4.0 = four times faster.
     pub speed: Option<f64>,
 }
@@ -203,6 +209,10 @@ pub struct OutputConfig {
 /// The largest `[output] max_frames_per_s` accepted: 1000 classic frames/s of 8 bytes are about
 /// 13 % of a 1 Mbit/s bus, 25 % of a 500 kbit/s powertrain bus.
 pub const MAX_TX_FRAMES_PER_S: f64 = 1000.0;
+
+fn default_true() -> bool {
+    true
+}
 
 fn default_max_frames_per_s() -> f64 {
     200.0
