@@ -359,8 +359,11 @@ impl ClockOffset {
                 })
                 .collect();
             let mut abs: Vec<f64> = res.iter().map(|x| x.abs()).collect();
-            abs.sort_by(f64::total_cmp);
-            let sigma = (1.4826 * abs[abs.len() / 2]).max(0.01);
+            // The median by selection, not a full sort (this was 11 % of a replay): under the
+            // total order the element at rank n/2 is one bit pattern however it is found.
+            let mid = abs.len() / 2;
+            let median = *abs.select_nth_unstable_by(mid, f64::total_cmp).1;
+            let sigma = (1.4826 * median).max(0.01);
             for (kp, r) in keep.iter_mut().zip(res.iter_mut()) {
                 *kp = r.abs() <= 4.0 * sigma;
             }

@@ -18,8 +18,6 @@
 //! interpolated between the two mechanization epochs that bracket them, so the output is
 //! deterministic and independent of how events happen to be batched.
 
-use std::collections::VecDeque;
-
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -39,9 +37,11 @@ use super::yaw_rate::{Standstill, YawRate};
 use super::{Event, Measurement, NavMode, Solution};
 use crate::gnss::GnssFix;
 
+mod history;
 mod output;
 mod radar;
 mod sensors;
+use history::{Correction, History, Stamped};
 use output::lerp_state;
 
 /// Accepted / rejected counters of one update source.
@@ -127,12 +127,6 @@ pub struct NavState {
     pub gnss_time_offset_sigma_s: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Stamped {
-    t: f64,
-    s: RissState,
-}
-
 /// The navigator.
 #[derive(Debug, Clone)]
 pub struct Navigator {
@@ -147,7 +141,7 @@ pub struct Navigator {
     f_x: Lowpass,
     f_y: Lowpass,
     last_yaw: Option<(f64, f64)>,
-    history: VecDeque<Stamped>,
+    history: History,
     last_t: f64,
     next_out: Option<i64>,
     pending_fix: Option<GnssFix>,
@@ -213,7 +207,7 @@ impl Navigator {
             f_x: Lowpass::new(cfg.attitude_smoothing_s),
             f_y: Lowpass::new(cfg.attitude_smoothing_s),
             last_yaw: None,
-            history: VecDeque::with_capacity(hist_cap),
+            history: History::with_capacity(hist_cap),
             last_t: f64::NEG_INFINITY,
             next_out: None,
             pending_fix: None,
@@ -618,14 +612,8 @@ impl Navigator {
         // The magnetic error is Gauss–Markov: its estimate decays like the state would.
         self.mag_bias_rad *= (-dt / self.cfg.noise.mag_gm_tau_s).exp();
         let cur = Stamped { t, s: cur_state };
-        self.history.push_back(cur);
-        while self
-            .history
-            .front()
-            .is_some_and(|h| t - h.t > self.cfg.history_s)
-        {
-            self.history.pop_front();
-        }
+        self.history.push(cur);
+        self.history.evict(t, self.cfg.history_s);
         self.stop_updates(t);
         // Feedback may have changed the current state.
         let cur = Stamped {
@@ -704,8 +692,8 @@ impl Navigator {
     /// before it, and extrapolated along the current velocity (≤ 0.5 s) after it — the replay
     /// delivers a fix at its own epoch, up to one yaw-rate period after the last mechanization
     /// epoch (20 ms = 0.4 m at 20 m/s).
-    fn state_at(&self, t: f64) -> Option<RissState> {
-        let last = self.history.back()?;
+    fn state_at(&mut self, t: f64) -> Option<RissState> {
+        let last = self.history.last()?;
         if t >= last.t {
             let mut s = last.s;
             let dt = (t - last.t).min(0.5);
@@ -717,14 +705,14 @@ impl Navigator {
             s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad + dt * s.azimuth_rate_rps);
             return Some(s);
         }
-        let first = self.history.front()?;
+        let first = self.history.first()?;
         if t <= first.t {
             return Some(first.s);
         }
-        let i = self.history.partition_point(|h| h.t <= t);
+        let i = self.history.count_at_or_before(t);
         let a = self.history.get(i.checked_sub(1)?)?;
         let b = self.history.get(i)?;
-        Some(lerp_state(a, b, t))
+        Some(lerp_state(&a, &b, t))
     }
 
     fn on_gnss(&mut self, t: f64, fix: &GnssFix) {
@@ -859,10 +847,7 @@ impl Navigator {
             }
         }
         let s = r.state;
-        for h in self.history.iter_mut() {
-            h.s.lat_rad += d_lat;
-            h.s.lon_rad += d_lon;
-        }
+        self.history.correct(Correction::Shift { d_lat, d_lon });
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
         self.ekf
@@ -1022,28 +1007,19 @@ impl Navigator {
         // Keep the history consistent with the corrected trajectory for delayed measurements:
         // a fix compared with an uncorrected past velocity would re-apply the same heading or
         // scale correction at every 10 Hz epoch.
-        let k = 1.0 / (1.0 + dx[idx::SCALE]);
-        let extended = self.cfg.model == ErrorModel::Extended;
-        for h in self.history.iter_mut() {
-            let hs = &mut h.s;
-            hs.lat_rad -= dx[idx::LAT];
-            hs.lon_rad -= dx[idx::LON];
-            hs.height_m -= dx[idx::H];
-            hs.azimuth_rad = earth::wrap_2pi(hs.azimuth_rad - dx[idx::AZ]);
-            if extended {
-                hs.v_od *= k;
-                let (sa, ca) = hs.azimuth_rad.sin_cos();
-                let (sp, cp) = hs.pitch_rad.sin_cos();
-                hs.v_e = hs.v_od * sa * cp;
-                hs.v_n = hs.v_od * ca * cp;
-                hs.v_u = hs.v_od * sp;
-            }
-            hs.v_e -= dx[idx::VE];
-            hs.v_n -= dx[idx::VN];
-            hs.v_u -= dx[idx::VU];
-        }
-        if let (Some(last), Some(r)) = (self.history.back_mut(), self.riss.as_ref()) {
-            last.s = r.state;
+        self.history.correct(Correction::Feedback {
+            d_lat: dx[idx::LAT],
+            d_lon: dx[idx::LON],
+            d_h: dx[idx::H],
+            d_az: dx[idx::AZ],
+            d_ve: dx[idx::VE],
+            d_vn: dx[idx::VN],
+            d_vu: dx[idx::VU],
+            k: 1.0 / (1.0 + dx[idx::SCALE]),
+            extended: self.cfg.model == ErrorModel::Extended,
+        });
+        if let Some(r) = self.riss.as_ref() {
+            self.history.set_last(r.state);
         }
     }
 
@@ -1186,7 +1162,7 @@ impl Navigator {
             .effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
         self.mag_bias_rad = 0.0;
         self.history.clear();
-        self.history.push_back(Stamped { t, s: riss.state });
+        self.history.push(Stamped { t, s: riss.state });
         self.riss = Some(riss);
         self.stats.initialized_at = Some(t);
         self.last_gnss_accept_t = Some(t);
