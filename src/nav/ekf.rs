@@ -32,6 +32,8 @@ use serde::{Deserialize, Serialize};
 use super::earth::{r_m, r_n, OMEGA_IE};
 use super::riss::RissState;
 
+mod propagate;
+
 /// Number of error states in the shared layout.
 pub const N: usize = 12;
 pub type StateVec = SVector<f64, N>;
@@ -296,12 +298,10 @@ impl Ekf {
         }
         let phi = self.transition(s, dt);
         let q = self.process_noise(s, dt);
-        self.x = phi * self.x;
-        self.p = phi * self.p * phi.transpose();
-        for i in 0..N {
-            self.p[(i, i)] += q[i];
-        }
-        self.symmetrize();
+        // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the dense
+        // products; see `propagate`).
+        self.x = propagate::propagate_state(&phi, &self.x);
+        self.p = propagate::propagate_covariance(&phi, &self.p, &q, &self.frozen);
     }
 
     /// Take state `i` out of the filter (zero variance and correlations from now on).
