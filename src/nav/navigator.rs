@@ -137,6 +137,8 @@ pub struct Navigator {
     gates_gnss: Gates,
     gate_mag: f64,
     gate_pos: [f64; 3],
+    /// χ²(1) gate of the radar aids (a bisection on the CDF: computed once, not per aid).
+    gate_radar: f64,
     riss: Option<Riss>,
     ekf: Ekf,
     corr: RissCorrections,
@@ -203,11 +205,17 @@ impl Navigator {
         let gate_mag = gate(1, cfg.mag_gate_prob);
         let pp = cfg.position_gate_prob;
         let gate_pos = [gate(1, pp), gate(2, pp), gate(3, pp)];
+        let gate_radar = if cfg.radar.gate_prob > 0.0 {
+            chi2_quantile(1, cfg.radar.gate_prob)
+        } else {
+            0.0
+        };
         let hist_cap = ((cfg.history_s.max(0.1) * 200.0) as usize).min(4096);
         Navigator {
             gates_gnss,
             gate_mag,
             gate_pos,
+            gate_radar,
             riss: None,
             ekf: Ekf::new(cfg.model, cfg.noise, &[0.0; N]),
             corr: RissCorrections::default(),

@@ -2,7 +2,7 @@
 //! with the corrected state, and each aid it returns becomes an EKF update
 //! ([`crate::nav::radar::update`]), counted per kind in `NavStats::radar`.
 
-use super::{chi2_quantile, Navigator, UpdateOutcome};
+use super::{Navigator, UpdateOutcome};
 use crate::nav::radar::{self, RadarAid, RadarContext};
 use crate::nav::RadarTarget;
 
@@ -57,12 +57,7 @@ impl Navigator {
     }
 
     fn apply_radar_aid(&mut self, aid: &RadarAid) {
-        let gate = chi2_quantile(1, self.cfg.radar.gate_prob);
-        let gate = if self.cfg.radar.gate_prob > 0.0 {
-            gate
-        } else {
-            0.0
-        };
+        let gate = self.gate_radar;
         let arw = self.ekf.noise.gyro_arw_rad_per_sqrt_s;
         let t_now = self.last_t;
         let (outcome, count): (UpdateOutcome, SourceCount) = match *aid {
