@@ -778,9 +778,17 @@ impl VehicleDecoder {
         let jumps_before = check.counter_jumps;
         let r = check.check(msg, frame.t, frame.id, frame.extended, frame.data());
         let jumps = check.counter_jumps - jumps_before;
-        let name = msg.name().to_string();
-        let bus_name = b.name.clone();
-        let st = self.bus_stats(&bus_name).checks.entry(name).or_default();
+        // Looked up by &str: the bus and message names are allocated only for their first
+        // frame (this runs for every checked frame).
+        let buses = &mut self.stats.buses;
+        if !buses.contains_key(&*b.name) {
+            buses.insert(b.name.to_string(), BusStats::default());
+        }
+        let checks = &mut buses.get_mut(&*b.name)?.checks;
+        if !checks.contains_key(msg.name()) {
+            checks.insert(msg.name().to_string(), MessageCheckStats::default());
+        }
+        let st = checks.get_mut(msg.name())?;
         st.counter_jumps += jumps;
         match r {
             Ok(()) => {

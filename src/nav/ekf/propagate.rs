@@ -20,56 +20,36 @@
 
 use super::{StateMat, StateVec, N};
 
-/// Nonzero entries of each row of Φ, in ascending column order.
-struct SparseRows {
-    len: [usize; N],
-    col: [[usize; N]; N],
-    val: [[f64; N]; N],
+/// x ← Φ x (the dense product: 144 multiply-adds, not worth a structure).
+pub(super) fn propagate_state(phi: &StateMat, x: &StateVec) -> StateVec {
+    phi * x
 }
 
-impl SparseRows {
-    /// The entries of `m` that are nonzero and in a column with `keep[col]`.
-    fn of(m: &StateMat, keep: &[bool; N]) -> SparseRows {
-        let mut r = SparseRows {
-            len: [0; N],
-            col: [[0; N]; N],
-            val: [[0.0; N]; N],
+/// Indices `k` with `keep[k]`, ascending, in a fixed-size list (no allocation, no zeroing
+/// beyond `N` bytes: this runs at the 100 Hz prediction rate).
+struct IndexList {
+    len: usize,
+    idx: [u8; N],
+}
+
+impl IndexList {
+    fn of(keep: impl Fn(usize) -> bool) -> IndexList {
+        let mut l = IndexList {
+            len: 0,
+            idx: [0; N],
         };
-        for i in 0..N {
-            for k in (0..N).filter(|&k| keep[k]) {
-                let v = m[(i, k)];
-                if v != 0.0 {
-                    let n = r.len[i];
-                    r.col[i][n] = k;
-                    r.val[i][n] = v;
-                    r.len[i] = n + 1;
-                }
+        for k in 0..N {
+            if keep(k) {
+                l.idx[l.len] = k as u8;
+                l.len += 1;
             }
         }
-        r
+        l
     }
 
-    fn row(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
-        let n = self.len[i];
-        self.col[i][..n]
-            .iter()
-            .copied()
-            .zip(self.val[i][..n].iter().copied())
+    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.idx[..self.len].iter().map(|&k| k as usize)
     }
-}
-
-/// x ← Φ x.
-pub(super) fn propagate_state(phi: &StateMat, x: &StateVec) -> StateVec {
-    let rows = SparseRows::of(phi, &[true; N]);
-    let mut out = StateVec::zeros();
-    for i in 0..N {
-        let mut acc = 0.0;
-        for (k, v) in rows.row(i) {
-            acc += v * x[k];
-        }
-        out[i] = acc;
-    }
-    out
 }
 
 /// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
@@ -82,42 +62,60 @@ pub(super) fn propagate_covariance(
     frozen: &[bool; N],
 ) -> StateMat {
     // States whose row or column of P may be nonzero.
-    let live: [bool; N] = std::array::from_fn(|k| {
+    let live = IndexList::of(|k| {
         !frozen[k] || (0..N).any(|j| p[(k, j)] != 0.0 || p[(j, k)] != 0.0)
     });
-    let active: [bool; N] = std::array::from_fn(|k| !frozen[k]);
-    let rows = SparseRows::of(phi, &live);
-
-    // A = Φ P, the rows the active block of the result needs and the live columns (the other
-    // columns of A are zero: P's columns there are).
-    let mut a = StateMat::zeros();
-    for i in (0..N).filter(|&i| active[i]) {
-        for j in (0..N).filter(|&j| live[j]) {
-            let mut acc = 0.0;
-            for (k, v) in rows.row(i) {
-                acc += v * p[(k, j)];
+    let active = IndexList::of(|k| !frozen[k]);
+    // Row i of Φ restricted to its nonzero entries in live columns, ascending (the rows the
+    // active block of the result needs).
+    let mut row_len = [0usize; N];
+    let mut row_col = [[0u8; N]; N];
+    let mut row_val = [[0.0f64; N]; N];
+    for i in active.iter() {
+        let mut n = 0;
+        for k in live.iter() {
+            let v = phi[(i, k)];
+            if v != 0.0 {
+                row_col[i][n] = k as u8;
+                row_val[i][n] = v;
+                n += 1;
             }
-            a[(i, j)] = acc;
+        }
+        row_len[i] = n;
+    }
+    // A = Φ P on the active rows and live columns (the other columns of A are zero: P's
+    // columns there are), row-major by state index. Each entry still receives its terms in
+    // ascending k, as in the dense product.
+    let mut a = [[0.0f64; N]; N];
+    for i in active.iter() {
+        let ai = &mut a[i];
+        for n in 0..row_len[i] {
+            let (k, v) = (row_col[i][n] as usize, row_val[i][n]);
+            for j in live.iter() {
+                ai[j] += v * p[(k, j)];
+            }
         }
     }
-    // B = A Φᵀ on the active block: B[i,j] = Σ_k A[i,k] Φ[j,k].
-    let mut b = StateMat::zeros();
-    for i in (0..N).filter(|&i| active[i]) {
-        for j in (0..N).filter(|&j| active[j]) {
+    // B = A Φᵀ on the active block: B[i,j] = Σ_k A[i,k] Φ[j,k] (the dense product's order:
+    // A[i,k]·Φ[j,k], k ascending).
+    let mut b = [[0.0f64; N]; N];
+    for i in active.iter() {
+        let ai = &a[i];
+        for j in active.iter() {
             let mut acc = 0.0;
-            for (k, v) in rows.row(j) {
-                acc += a[(i, k)] * v;
+            for n in 0..row_len[j] {
+                acc += ai[row_col[j][n] as usize] * row_val[j][n];
             }
-            b[(i, j)] = acc;
+            b[i][j] = acc;
         }
-        b[(i, i)] += q[i];
+        b[i][i] += q[i];
     }
     // Symmetrize: (B[i,j] + B[j,i])/2 is the same double in either order of the sum, so the
     // upper triangle is mirrored.
     let mut out = StateMat::zeros();
-    for i in (0..N).filter(|&i| active[i]) {
-        for j in (i..N).filter(|&j| active[j]) {
-            let v = (b[(i, j)] + b[(j, i)]) * 0.5;
+    for i in active.iter() {
+        for j in active.iter().filter(|&j| j >= i) {
+            let v = (b[i][j] + b[j][i]) * 0.5;
             out[(i, j)] = v;
             out[(j, i)] = v;
         }
