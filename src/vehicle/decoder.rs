@@ -8,6 +8,7 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
+use super::id_map::IdMap;
 use super::frame_check::{CheckFailure, ChecksumKind, MessageCheck};
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
@@ -166,11 +167,11 @@ struct BusDecoder {
     name: Arc<str>,
     dbc: Dbc,
     /// (id, extended) → (message index in the DBC, what to extract).
-    routes: HashMap<(u32, bool), (usize, Vec<Route>)>,
+    routes: IdMap<(usize, Vec<Route>)>,
     /// The DBC's checksum algorithm (opendbc's file-name rule).
     checksum: Option<ChecksumKind>,
     /// Checksum / counter state of the routed messages that have them.
-    checks: HashMap<(u32, bool), MessageCheck>,
+    checks: IdMap<MessageCheck>,
 }
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
@@ -209,9 +210,9 @@ impl VehicleDecoder {
             buses.push(BusDecoder {
                 name: Arc::from(b.name.as_str()),
                 dbc,
-                routes: HashMap::new(),
+                routes: IdMap::default(),
                 checksum: ChecksumKind::for_dbc(&path),
-                checks: HashMap::new(),
+                checks: IdMap::default(),
             });
         }
         let mut dec = VehicleDecoder {

@@ -7,6 +7,7 @@
 
 mod decoder;
 pub mod frame_check;
+mod id_map;
 mod profile;
 
 use std::path::PathBuf;
