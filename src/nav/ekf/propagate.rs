@@ -25,11 +25,11 @@ pub(super) fn propagate_state(phi: &StateMat, x: &StateVec) -> StateVec {
     phi * x
 }
 
-/// Indices `k` with `keep[k]`, ascending, in a fixed-size list (no allocation: this runs at
-/// the 100 Hz prediction rate).
+/// Indices `k` with `keep[k]`, ascending, in a fixed-size list (no allocation, no zeroing
+/// beyond `N` bytes: this runs at the 100 Hz prediction rate).
 struct IndexList {
     len: usize,
-    idx: [usize; N],
+    idx: [u8; N],
 }
 
 impl IndexList {
@@ -40,92 +40,84 @@ impl IndexList {
         };
         for k in 0..N {
             if keep(k) {
-                l.idx[l.len] = k;
+                l.idx[l.len] = k as u8;
                 l.len += 1;
             }
         }
         l
     }
 
-    fn as_slice(&self) -> &[usize] {
-        &self.idx[..self.len]
+    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.idx[..self.len].iter().map(|&k| k as usize)
     }
 }
 
 /// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
 /// sym(M) = (M + Mᵀ)/2: what `Ekf::predict` computed with dense products and
 /// `Ekf::symmetrize`.
-///
-/// Works on compact copies indexed by position in the list of live states (those whose row
-/// or column of P may be nonzero), so the inner loops run over contiguous slices.
 pub(super) fn propagate_covariance(
     phi: &StateMat,
     p: &StateMat,
     q: &StateVec,
     frozen: &[bool; N],
 ) -> StateMat {
+    // States whose row or column of P may be nonzero.
     let live = IndexList::of(|k| {
         !frozen[k] || (0..N).any(|j| p[(k, j)] != 0.0 || p[(j, k)] != 0.0)
     });
-    let live = live.as_slice();
-    let m = live.len();
-    // Positions (in `live`) of the active states: the rows and columns of the result.
-    let act = IndexList::of(|c| c < m && !frozen[live[c]]);
-    let act = act.as_slice();
-
-    let mut pc = [[0.0f64; N]; N];
-    for (r, &k) in pc.iter_mut().zip(live) {
-        for (v, &j) in r.iter_mut().zip(live) {
-            *v = p[(k, j)];
-        }
-    }
-    // Row i of Φ on the live columns: its nonzero entries (position, value), ascending.
+    let active = IndexList::of(|k| !frozen[k]);
+    // Row i of Φ restricted to its nonzero entries in live columns, ascending (the rows the
+    // active block of the result needs).
     let mut row_len = [0usize; N];
-    let mut row = [[(0usize, 0.0f64); N]; N];
-    for &ic in act {
-        let i = live[ic];
+    let mut row_col = [[0u8; N]; N];
+    let mut row_val = [[0.0f64; N]; N];
+    for i in active.iter() {
         let mut n = 0;
-        for (c, &k) in live.iter().enumerate() {
+        for k in live.iter() {
             let v = phi[(i, k)];
             if v != 0.0 {
-                row[ic][n] = (c, v);
+                row_col[i][n] = k as u8;
+                row_val[i][n] = v;
                 n += 1;
             }
         }
-        row_len[ic] = n;
+        row_len[i] = n;
     }
-    // A = Φ P on the active rows (the other rows are not needed, the frozen columns of P are
-    // zero). Each entry receives its terms in ascending k, as in the dense product.
+    // A = Φ P on the active rows and live columns (the other columns of A are zero: P's
+    // columns there are), row-major by state index. Each entry still receives its terms in
+    // ascending k, as in the dense product.
     let mut a = [[0.0f64; N]; N];
-    for &ic in act {
-        let ai = &mut a[ic][..m];
-        for &(c, v) in &row[ic][..row_len[ic]] {
-            for (x, pv) in ai.iter_mut().zip(&pc[c][..m]) {
-                *x += v * pv;
+    for i in active.iter() {
+        let ai = &mut a[i];
+        for n in 0..row_len[i] {
+            let (k, v) = (row_col[i][n] as usize, row_val[i][n]);
+            for j in live.iter() {
+                ai[j] += v * p[(k, j)];
             }
         }
     }
-    // B = A Φᵀ on the active block: B[i,j] = Σ_k A[i,k] Φ[j,k], k ascending.
+    // B = A Φᵀ on the active block: B[i,j] = Σ_k A[i,k] Φ[j,k] (the dense product's order:
+    // A[i,k]·Φ[j,k], k ascending).
     let mut b = [[0.0f64; N]; N];
-    for &ic in act {
-        let ai = &a[ic];
-        for &jc in act {
+    for i in active.iter() {
+        let ai = &a[i];
+        for j in active.iter() {
             let mut acc = 0.0;
-            for &(c, v) in &row[jc][..row_len[jc]] {
-                acc += ai[c] * v;
+            for n in 0..row_len[j] {
+                acc += ai[row_col[j][n] as usize] * row_val[j][n];
             }
-            b[ic][jc] = acc;
+            b[i][j] = acc;
         }
-        b[ic][ic] += q[live[ic]];
+        b[i][i] += q[i];
     }
     // Symmetrize: (B[i,j] + B[j,i])/2 is the same double in either order of the sum, so the
     // upper triangle is mirrored.
     let mut out = StateMat::zeros();
-    for (n, &ic) in act.iter().enumerate() {
-        for &jc in &act[n..] {
-            let v = (b[ic][jc] + b[jc][ic]) * 0.5;
-            out[(live[ic], live[jc])] = v;
-            out[(live[jc], live[ic])] = v;
+    for i in active.iter() {
+        for j in active.iter().filter(|&j| j >= i) {
+            let v = (b[i][j] + b[j][i]) * 0.5;
+            out[(i, j)] = v;
+            out[(j, i)] = v;
         }
     }
     out
