@@ -5,7 +5,8 @@
 #       frames), same DBC, same JSONL and CSV columns; the outputs are compared value by
 #       value (bench/decode/same_values.py), not only timed;
 #   (b) `canav replay` of simulated drives: the 31-min two-bus RAV4 drive
-#       (bench/scenarios/rav4_30min.toml) with the default system and --system fos, and the
+#       (bench/scenarios/rav4_30min.toml) with the default system (auto: the profile's full
+#       system, rad-riss-gnss on the RAV4), riss-gnss and --system fos, and the
 #       1-hour drive with every sensor (bench/scenarios/full_1h.toml) with --system fos:
 #       x real time and peak RSS; plus a batch replay of 4 drives with --jobs 1 and 2;
 #   (c) FOS vs naive forward selection vs SysIdentPy FROLS (bench/fos/compare.sh);
@@ -88,7 +89,7 @@ sim() {
 sim rav4_30min --car toyota_rav4_2017
 sim full_1h
 printf '%-11s %-10s %8s %9s %8s %9s %9s %9s %10s\n' drive system frames "span s" "cpu s" "x real" "RSS MiB" "before s" "after/bef"
-for spec in "rav4_30min riss-gnss toyota_rav4_2017" "rav4_30min fos toyota_rav4_2017" "full_1h fos reference"; do
+for spec in "rav4_30min auto toyota_rav4_2017" "rav4_30min riss-gnss toyota_rav4_2017" "rav4_30min fos toyota_rav4_2017" "full_1h fos reference"; do
   read -r name sys veh <<< "$spec"
   D=$DATA/$name
   args=(replay --vehicle "config/vehicles/$veh.toml" --can "$D/can.candump.log" --nmea "$D/gnss.nmea" --system "$sys")

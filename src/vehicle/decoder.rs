@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use super::id_map::IdMap;
 use super::frame_check::{CheckFailure, ChecksumKind, MessageCheck};
+use super::id_map::IdMap;
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
 use crate::bus::CanFrame;

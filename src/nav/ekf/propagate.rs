@@ -62,9 +62,8 @@ pub(super) fn propagate_covariance(
     frozen: &[bool; N],
 ) -> StateMat {
     // States whose row or column of P may be nonzero.
-    let live = IndexList::of(|k| {
-        !frozen[k] || (0..N).any(|j| p[(k, j)] != 0.0 || p[(j, k)] != 0.0)
-    });
+    let live =
+        IndexList::of(|k| !frozen[k] || (0..N).any(|j| p[(k, j)] != 0.0 || p[(j, k)] != 0.0));
     let active = IndexList::of(|k| !frozen[k]);
     // Row i of Φ restricted to its nonzero entries in live columns, ascending (the rows the
     // active block of the result needs).
@@ -180,7 +179,9 @@ mod tests {
     /// A random covariance L Lᵀ of widely different scales, zero in the frozen rows, like
     /// the filter's.
     fn random_p(rng: &mut Rng, frozen: &[bool; N]) -> StateMat {
-        let scale = [1e-7, 1e-7, 3.0, 0.2, 0.2, 0.2, 0.02, 0.1, 1e-4, 1e-2, 1e-2, 0.03];
+        let scale = [
+            1e-7, 1e-7, 3.0, 0.2, 0.2, 0.2, 0.02, 0.1, 1e-4, 1e-2, 1e-2, 0.03,
+        ];
         let l = StateMat::from_fn(|i, j| {
             if j <= i && !frozen[i] && !frozen[j] {
                 scale[i] * rng.next()

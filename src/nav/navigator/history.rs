@@ -273,7 +273,11 @@ mod tests {
                     let k = (next() as usize) % eager.len();
                     assert_eq!(lazy.get(k), Some(eager[k]), "entry {k} at step {i}");
                 }
-                assert!(lazy.log.len() <= 51, "log bounded by the window: {}", lazy.log.len());
+                assert!(
+                    lazy.log.len() <= 51,
+                    "log bounded by the window: {}",
+                    lazy.log.len()
+                );
             }
             for k in 0..eager.len() {
                 assert_eq!(lazy.get(k), Some(eager[k]));
@@ -287,12 +291,18 @@ mod tests {
     fn corrections_do_not_reach_later_entries_and_clear_empties() {
         let mut h = History::with_capacity(4);
         h.correct(feedback(0, true)); // nothing recorded yet: nothing to correct
-        h.push(Stamped { t: 0.0, s: state(0) });
+        h.push(Stamped {
+            t: 0.0,
+            s: state(0),
+        });
         h.correct(Correction::Shift {
             d_lat: 1.0,
             d_lon: 2.0,
         });
-        h.push(Stamped { t: 0.1, s: state(1) });
+        h.push(Stamped {
+            t: 0.1,
+            s: state(1),
+        });
         assert_eq!(h.get(1).map(|e| e.s), Some(state(1)));
         let first = h.first().map(|e| e.s.lat_rad);
         assert_eq!(first, Some(state(0).lat_rad + 1.0));

@@ -89,7 +89,8 @@ impl Navigator {
                 var,
             } => {
                 // Both ends must lie in the state history (no clamping to its start).
-                let covered = self.history.first_t().is_some_and(|t_first| t_first <= t0) && t1 > t0;
+                let covered =
+                    self.history.first_t().is_some_and(|t_first| t_first <= t0) && t1 > t0;
                 let o = match (covered, self.state_at(t0), self.state_at(t1.min(t_now))) {
                     (true, Some(s0), Some(s1)) => radar::update::heading_change(
                         &mut self.ekf,

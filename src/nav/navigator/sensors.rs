@@ -104,7 +104,8 @@ impl Navigator {
         let (d_lat, d_lon) = (-d_tau * s.v_n / rm_h, -d_tau * s.v_e / rn_h);
         r.state.lat_rad += d_lat;
         r.state.lon_rad += d_lon;
-        self.history.correct(super::Correction::Shift { d_lat, d_lon });
+        self.history
+            .correct(super::Correction::Shift { d_lat, d_lon });
         let var = (s.v_od * d_tau).powi(2);
         self.ekf.p[(idx::LAT, idx::LAT)] += var / (rm_h * rm_h);
         self.ekf.p[(idx::LON, idx::LON)] += var / (rn_h * rn_h);
