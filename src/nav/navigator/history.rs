@@ -279,8 +279,8 @@ mod tests {
                     lazy.log.len()
                 );
             }
-            for k in 0..eager.len() {
-                assert_eq!(lazy.get(k), Some(eager[k]));
+            for (k, e) in eager.iter().enumerate() {
+                assert_eq!(lazy.get(k), Some(*e));
             }
             assert_eq!(lazy.last(), eager.back().copied());
             assert_eq!(lazy.first(), eager.front().copied());
