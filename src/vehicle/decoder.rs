@@ -9,6 +9,7 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use super::frame_check::{CheckFailure, ChecksumKind, MessageCheck};
+use super::id_map::IdMap;
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
 use crate::bus::CanFrame;
@@ -168,11 +169,11 @@ struct BusDecoder {
     name: Arc<str>,
     dbc: Dbc,
     /// (id, extended) → (message index in the DBC, what to extract).
-    routes: HashMap<(u32, bool), (usize, Vec<Route>)>,
+    routes: IdMap<(usize, Vec<Route>)>,
     /// The DBC's checksum algorithm (opendbc's file-name rule).
     checksum: Option<ChecksumKind>,
     /// Checksum / counter state of the routed messages that have them.
-    checks: HashMap<(u32, bool), MessageCheck>,
+    checks: IdMap<MessageCheck>,
 }
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
@@ -221,9 +222,9 @@ impl VehicleDecoder {
             buses.push(BusDecoder {
                 name: Arc::from(b.name.as_str()),
                 dbc,
-                routes: HashMap::new(),
+                routes: IdMap::default(),
                 checksum: ChecksumKind::for_dbc(&path),
-                checks: HashMap::new(),
+                checks: IdMap::default(),
             });
         }
         let mut dec = VehicleDecoder {
@@ -827,9 +828,17 @@ impl VehicleDecoder {
         let jumps_before = check.counter_jumps;
         let r = check.check(msg, frame.t, frame.id, frame.extended, frame.data());
         let jumps = check.counter_jumps - jumps_before;
-        let name = msg.name().to_string();
-        let bus_name = b.name.clone();
-        let st = self.bus_stats(&bus_name).checks.entry(name).or_default();
+        // Looked up by &str: the bus and message names are allocated only for their first
+        // frame (this runs for every checked frame).
+        let buses = &mut self.stats.buses;
+        if !buses.contains_key(&*b.name) {
+            buses.insert(b.name.to_string(), BusStats::default());
+        }
+        let checks = &mut buses.get_mut(&*b.name)?.checks;
+        if !checks.contains_key(msg.name()) {
+            checks.insert(msg.name().to_string(), MessageCheckStats::default());
+        }
+        let st = checks.get_mut(msg.name())?;
         st.counter_jumps += jumps;
         match r {
             Ok(()) => {
