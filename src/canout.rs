@@ -405,7 +405,7 @@ impl CanOutput {
                     && fix.lon_deg.is_finite();
                 if valid {
                     self.last_gnss_t = Some(ev.t);
-                    self.last_fix = Some(fix.clone());
+                    self.last_fix = Some(GnssFix::clone(fix));
                 }
             }
             _ => {}
@@ -638,7 +638,7 @@ mod tests {
     fn fix_event(t: f64) -> Event {
         Event {
             t,
-            m: Measurement::Gnss(GnssFix {
+            m: Measurement::gnss(GnssFix {
                 t_unix: t,
                 lat_deg: 45.0,
                 lon_deg: -73.0,

@@ -262,7 +262,7 @@ fn drive(seconds: f64) -> Vec<Event> {
             let dt = t - t0;
             evs.push(Event {
                 t,
-                m: Measurement::Gnss(GnssFix {
+                m: Measurement::gnss(GnssFix {
                     t_unix: t,
                     lat_deg: 37.0 + dt * 10.0 / 111_000.0,
                     lon_deg: -122.0,

@@ -45,8 +45,32 @@ pub enum Measurement {
     CompassHeading { heading_rad: f64, is_true: bool },
     /// All radar tracks of one radar cycle.
     Radar(Vec<RadarTarget>),
-    /// A GNSS epoch.
-    Gnss(GnssFix),
+    /// A GNSS epoch. Boxed: a fix is ≈ 190 bytes, every other variant ≤ 64, and events are
+    /// stored in bulk (the navigator's convention re-run record keeps up to two minutes of them).
+    Gnss(Box<GnssFix>),
     /// The gear selector: true while reverse is engaged (wheel speeds then count backwards).
     ReverseGear(bool),
+}
+
+impl Measurement {
+    /// A GNSS epoch (boxes the fix).
+    pub fn gnss(fix: GnssFix) -> Self {
+        Measurement::Gnss(Box::new(fix))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_stay_compact_for_bulk_storage() {
+        // The widest inline variant is the four optional wheel speeds (64 bytes); a fix inline
+        // made every event ≈ 200 bytes and doubled the peak memory of a re-run record.
+        assert!(
+            std::mem::size_of::<Event>() <= 80,
+            "{}",
+            std::mem::size_of::<Event>()
+        );
+    }
 }

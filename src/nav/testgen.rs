@@ -379,7 +379,7 @@ pub fn generate(
             };
             pending_gnss.push(Event {
                 t: t + sp.gnss_latency_s,
-                m: Measurement::Gnss(fix),
+                m: Measurement::gnss(fix),
             });
         }
         // Deliver GNSS whose delivery time has come (keeps events time-ordered).

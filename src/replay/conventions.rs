@@ -176,7 +176,7 @@ mod tests {
     fn fix(t: f64, course_deg: f64) -> Event {
         Event {
             t,
-            m: Measurement::Gnss(GnssFix {
+            m: Measurement::gnss(GnssFix {
                 t_unix: t,
                 lat_deg: 0.0,
                 lon_deg: 0.0,

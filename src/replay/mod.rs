@@ -373,6 +373,6 @@ fn gnss_event(fix: &GnssFix, outages: &[Outage], gnss: &mut GnssSummary) -> Opti
     gnss.fixes_used += 1;
     Some(Event {
         t: fix.t_unix,
-        m: Measurement::Gnss(fix.clone()),
+        m: Measurement::gnss(fix.clone()),
     })
 }

@@ -191,7 +191,7 @@ pub async fn gnss_log_task<R: BufRead + Send + 'static, P: LineParser>(
         n_fixes += 1;
         let ev = Event {
             t: fix.t_unix,
-            m: Measurement::Gnss(fix),
+            m: Measurement::gnss(fix),
         };
         if !send(&mut ctx, Input::Gnss(ev)).await {
             set_up(&ctx, false);

@@ -115,7 +115,7 @@ pub async fn serial_task<P: LineParser>(
                     fixes.inc();
                     let ev = Event {
                         t: t - latency_s,
-                        m: Measurement::Gnss(fix),
+                        m: Measurement::gnss(fix),
                     };
                     if tx.try_send(Input::Gnss(ev)).is_err() {
                         dropped.inc();

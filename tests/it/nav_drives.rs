@@ -341,7 +341,7 @@ fn garbage_inputs_are_counted_not_fatal() {
                 Measurement::AccelLon(f64::INFINITY),
                 Measurement::WheelSpeeds([Some(f64::NAN), Some(1e9), None, None]),
                 Measurement::VehicleSpeed(-f64::NAN),
-                Measurement::Gnss(bad_fix.clone()),
+                Measurement::gnss(bad_fix.clone()),
             ] {
                 nav.push(&Event { t: ev.t, m }, &mut out);
             }

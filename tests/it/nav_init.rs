@@ -11,7 +11,7 @@ fn fix(t: f64, north_m: f64, speed: f64) -> Event {
     let lat0: f64 = 44.0;
     Event {
         t,
-        m: Measurement::Gnss(GnssFix {
+        m: Measurement::gnss(GnssFix {
             t_unix: t,
             lat_deg: lat0 + north_m / 111_132.0,
             lon_deg: -76.0,

@@ -161,7 +161,7 @@ mod tests {
             }
             push(Measurement::YawRate(0.0));
             if k % 10 == 0 {
-                push(Measurement::Gnss(GnssFix {
+                push(Measurement::gnss(GnssFix {
                     t_unix: t,
                     lat_deg: 45.0 + north_m / 111_132.0,
                     lon_deg: 7.0,
