@@ -1063,8 +1063,10 @@ fn radar_ghosts_do_not_steer_the_radar_aided_outage_requires_shared() {
         "ghosts: {e_ghost:.2} m, clean {e_clean:.2} m"
     );
     assert!(moved <= 0.7, "moved {moved:.2} m");
-    let mut plain = NavConfig::default();
-    plain.system = canav::nav::SystemKind::RissGnss;
+    let plain = NavConfig {
+        system: canav::nav::SystemKind::RissGnss,
+        ..NavConfig::default()
+    };
     let no_radar = r.replay_with(plain, &r.can, &r.nmea, &outage, None);
     let e_plain = r.max_err(&no_radar, 25.0, 55.0);
     // Measured: 3.62 m without the radar.
