@@ -542,18 +542,40 @@ fn live_gateway_on_vcan_requires_vcan() {
         &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
     )
     .unwrap();
-    assert_eq!(
-        rx as usize, n_frames,
-        "canav counted {rx} frames, canplayer sent {n_frames}"
+    // canav asks the kernel for the ids its profile reads only (`[[can]] kernel_filter`, on by
+    // default), so it receives exactly the replayed frames with those ids, every one of them.
+    let profile = canav::vehicle::VehicleProfile::from_file(&drive.vehicle).unwrap();
+    let routed = canav::vehicle::VehicleDecoder::new(&profile)
+        .unwrap()
+        .routed_ids(&drive.bus)
+        .unwrap_or_default();
+    let (sent, _) = read_candump_file(&cut).unwrap();
+    let n_routed = sent
+        .iter()
+        .filter(|f| routed.contains(&(f.id, f.extended)))
+        .count();
+    assert!(
+        n_routed > 0,
+        "no replayed frame has an id the profile reads"
     );
+    assert_eq!(
+        rx as usize, n_routed,
+        "canav counted {rx} frames, canplayer sent {n_routed} with ids the profile reads ({n_frames} in all)"
+    );
+    let filter_ids = sample(
+        &m,
+        &format!("canav_can_rx_filter_ids{{bus=\"{}\"}}", drive.bus),
+    )
+    .unwrap_or(0.0);
+    assert_eq!(filter_ids as usize, routed.len(), "kernel filter size");
     let decoded = sample(
         &m,
         &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus),
     )
     .unwrap_or(0.0);
     assert!(
-        decoded > 0.9 * n_frames as f64,
-        "only {decoded} of {n_frames} frames decoded"
+        decoded > 0.9 * n_routed as f64,
+        "only {decoded} of {n_routed} frames decoded"
     );
     // Status heartbeats keep flowing at 10 Hz: count what was on vcan1 up to the scrape (a
     // frame in flight at that very moment may land on either side).
