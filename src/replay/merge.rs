@@ -55,7 +55,13 @@ impl Source {
         while self.queue.is_empty() && !self.done {
             self.scratch.clear();
             match self.reader.next_frame() {
-                Some(f) => self.guard.push(f, &mut self.scratch),
+                // Nearly every frame fits the source's time: it goes out directly, not
+                // through the guard's vector and the queue (the queue is empty, so the order
+                // is the same).
+                Some(f) => match self.guard.pass(f) {
+                    Ok(f) => return Some(f),
+                    Err(f) => self.guard.push(f, &mut self.scratch),
+                },
                 None => {
                     self.guard.finish(&mut self.scratch);
                     self.done = true;

@@ -321,7 +321,7 @@ pub fn run_replay(
         vehicle: input.profile.vehicle.name.clone(),
         system: input.nav.system.as_str().to_string(),
         can_logs: merger.summaries(),
-        decoder: decoder.stats().clone(),
+        decoder: decoder.stats(),
         gnss,
         outages: input.outages.clone(),
         navigator: nav.navigator().stats().clone(),

@@ -168,6 +168,28 @@ impl<T: Stamped> TimeGuard<T> {
         }
     }
 
+    /// [`Self::push`] for the common frame, without the output vector: when nothing is held,
+    /// no correction is active and the frame fits the source's time, it is accepted as it is
+    /// (`Ok`, with `push`'s bookkeeping); any other frame comes back (`Err`) for `push`. The
+    /// merge calls this first for every frame (a frame through `push`'s vector and the
+    /// merge's queue was ≈ 10 % of a replay), so its decisions must be exactly `push`'s.
+    pub fn pass(&mut self, mut f: T) -> Result<T, T> {
+        let Some(t_out) = self.t_out else {
+            return Err(f);
+        };
+        let t = f.t() + self.offset_s;
+        if self.offset_s != 0.0 || !self.held.is_empty() || !self.fits(t_out, t) {
+            return Err(f);
+        }
+        self.index += 1;
+        f.set_t(t);
+        if t > t_out {
+            self.dt_s = t - t_out;
+        }
+        self.t_out = Some(t_out.max(t));
+        Ok(f)
+    }
+
     /// Before the source has a time: its first frames must agree, so that a bad first line
     /// cannot become the base every good frame is then measured against.
     fn start(&mut self, f: T, idx: u64, out: &mut Vec<T>) {
@@ -275,6 +297,62 @@ mod tests {
         }
         g.finish(&mut out);
         (out.iter().map(|f| f.t).collect(), g.stats().clone())
+    }
+
+    /// `pass` first and `push` for what it refuses gives what `push` alone gives, frame for
+    /// frame and in every counter, on logs with bad lines, steps back and forward, and
+    /// re-stamped blocks.
+    #[test]
+    fn pass_then_push_equals_push() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut seen = TimeGuardStats::default();
+        for case in 0..300 {
+            let mut ts = Vec::new();
+            let mut t = 1000.0;
+            for _ in 0..400 {
+                t += (rnd() % 20) as f64 * 0.001;
+                let r = rnd() % 1000;
+                let shift = match r {
+                    0..=4 => 1e6,    // one bad line
+                    5..=7 => -30.0,  // a step back
+                    8..=9 => 40.0,   // a step forward
+                    10..=14 => -0.2, // reordering
+                    _ => 0.0,
+                };
+                if matches!(r, 5..=9) {
+                    t += shift;
+                    ts.push(t);
+                } else {
+                    ts.push(t + shift);
+                }
+            }
+            let (want, want_stats) = run(&ts);
+            let mut g = TimeGuard::new(0.25, 1.0);
+            let mut out = Vec::new();
+            for &t in &ts {
+                match g.pass(frame(t)) {
+                    Ok(f) => out.push(f),
+                    Err(f) => g.push(f, &mut out),
+                }
+            }
+            g.finish(&mut out);
+            let got: Vec<f64> = out.iter().map(|f| f.t).collect();
+            assert_eq!(got, want, "case {case}");
+            assert_eq!(g.stats(), &want_stats, "case {case}");
+            seen.bad_timestamps += want_stats.bad_timestamps;
+            seen.clock_steps += want_stats.clock_steps;
+            seen.restamped += want_stats.restamped;
+        }
+        // The logs did exercise every path of the guard.
+        assert!(seen.bad_timestamps > 100, "{seen:?}");
+        assert!(seen.clock_steps > 100, "{seen:?}");
+        assert!(seen.restamped > 1000, "{seen:?}");
     }
 
     fn ramp(t0: f64, n: usize) -> Vec<f64> {

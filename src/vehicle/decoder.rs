@@ -2,14 +2,20 @@
 //!
 //! Resolution happens once (names → message and signal indices, units → SI factors), so the per
 //! frame path is a hash lookup plus the bit extraction of the few signals canav needs.
+//!
+//! The per-frame counters are plain integers kept by bus index and by checked-message slot
+//! ([`BusCounters`], [`CheckedMessage`]); the name-keyed [`DecoderStats`] of `summary.json` and
+//! `/metrics` is built from them only when asked for ([`VehicleDecoder::stats`]). With the
+//! counters in `BTreeMap<String, _>`s every frame paid two to four string-keyed lookups
+//! (≈ 20 % of a replay, callgrind).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::Serialize;
 
 use super::frame_check::{CheckFailure, ChecksumKind, MessageCheck};
-use super::id_map::IdMap;
+use super::id_map::{FastMap, IdMap};
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
 use crate::bus::CanFrame;
@@ -168,12 +174,50 @@ struct RadarRoute {
 struct BusDecoder {
     name: Arc<str>,
     dbc: Dbc,
-    /// (id, extended) → (message index in the DBC, what to extract).
-    routes: IdMap<(usize, Vec<Route>)>,
+    /// (id, extended) → the message and what to extract from it (one lookup per frame).
+    routes: IdMap<RoutedMessage>,
     /// The DBC's checksum algorithm (opendbc's file-name rule).
     checksum: Option<ChecksumKind>,
-    /// Checksum / counter state of the routed messages that have them.
-    checks: IdMap<MessageCheck>,
+    /// Checksum / counter state and counters of the routed messages that have them, indexed
+    /// by [`RoutedMessage::check`].
+    checks: Vec<CheckedMessage>,
+    counts: BusCounters,
+}
+
+/// A message the profile reads.
+#[derive(Debug, Clone)]
+struct RoutedMessage {
+    /// Index of the message in the bus's DBC.
+    msg_idx: usize,
+    routes: Vec<Route>,
+    /// Slot in [`BusDecoder::checks`] when the message carries a checksum or counter.
+    check: Option<usize>,
+}
+
+/// Checksum / counter state of one routed message with its counters.
+struct CheckedMessage {
+    check: MessageCheck,
+    stats: MessageCheckStats,
+}
+
+/// The hot counters of one bus; [`BusStats`] without the per-message checks.
+#[derive(Debug, Clone, Default)]
+struct BusCounters {
+    frames: u64,
+    decoded: u64,
+    unknown_id: u64,
+    routed: u64,
+    /// Rare (a rejected frame), so a name-keyed map costs nothing on the common path.
+    rejected: BTreeMap<String, u64>,
+}
+
+/// Per-frame scratch space of [`VehicleDecoder::decode`], kept between frames so that no frame
+/// allocates (a `Vec` per frame was ≈ 5 % of a replay in `malloc`/`free`).
+#[derive(Default)]
+struct Scratch {
+    produced: Vec<Event>,
+    tracks: Vec<(u16, RadarTarget, bool, Option<i64>)>,
+    scores: Vec<(u16, f64)>,
 }
 
 /// Collects the track messages of one radar cycle into a single [`Measurement::Radar`] event.
@@ -196,14 +240,17 @@ struct RadarCycle {
     counter: Option<i64>,
     pending: Vec<RadarTarget>,
     t_last: f64,
-    scores: HashMap<u16, f64>,
+    scores: FastMap<u16, f64>,
 }
 
 /// Turns CAN frames into navigation [`Event`]s according to a [`VehicleProfile`].
 pub struct VehicleDecoder {
     buses: Vec<BusDecoder>,
-    stats: DecoderStats,
+    unknown_bus_frames: u64,
+    /// Events emitted, by [`measurement_slot`].
+    events: [u64; MEASUREMENT_NAMES.len()],
     radar: RadarCycle,
+    scratch: Scratch,
     last_t: f64,
 }
 
@@ -211,26 +258,27 @@ impl VehicleDecoder {
     /// Loads every bus's DBC and resolves the profile's signal names, units and signs.
     pub fn new(profile: &VehicleProfile) -> Result<Self, VehicleError> {
         let mut buses = Vec::with_capacity(profile.buses.len());
-        let mut stats = DecoderStats::default();
         for b in &profile.buses {
             let path = profile.dbc_path(b);
             let dbc = Dbc::from_file(&path).map_err(|source| VehicleError::Dbc {
                 path: path.clone(),
                 source,
             })?;
-            stats.buses.insert(b.name.clone(), BusStats::default());
             buses.push(BusDecoder {
                 name: Arc::from(b.name.as_str()),
                 dbc,
                 routes: IdMap::default(),
                 checksum: ChecksumKind::for_dbc(&path),
-                checks: IdMap::default(),
+                checks: Vec::new(),
+                counts: BusCounters::default(),
             });
         }
         let mut dec = VehicleDecoder {
             buses,
-            stats,
+            unknown_bus_frames: 0,
+            events: [0; MEASUREMENT_NAMES.len()],
             radar: RadarCycle::default(),
+            scratch: Scratch::default(),
             last_t: f64::NEG_INFINITY,
         };
         dec.resolve(profile)?;
@@ -318,8 +366,12 @@ impl VehicleDecoder {
         let key = (m.id(), m.extended());
         b.routes
             .entry(key)
-            .or_insert_with(|| (msg_idx, Vec::new()))
-            .1
+            .or_insert_with(|| RoutedMessage {
+                msg_idx,
+                routes: Vec::new(),
+                check: None,
+            })
+            .routes
             .push(route);
     }
 
@@ -536,30 +588,58 @@ impl VehicleDecoder {
     /// Checksum / counter checks for every routed message that carries them.
     fn setup_checks(&mut self) {
         for b in &mut self.buses {
-            let mut names = Vec::new();
-            for (key, (msg_idx, _)) in &b.routes {
-                let msg = &b.dbc.messages()[*msg_idx];
+            for routed in b.routes.values_mut() {
+                let msg = &b.dbc.messages()[routed.msg_idx];
                 if let Some(c) = MessageCheck::for_message(msg, b.checksum) {
-                    names.push((
-                        msg.name().to_string(),
-                        MessageCheckStats {
+                    routed.check = Some(b.checks.len());
+                    b.checks.push(CheckedMessage {
+                        stats: MessageCheckStats {
                             checksum: c.has_checksum(),
                             counter: c.has_counter(),
                             ..Default::default()
                         },
-                    ));
-                    b.checks.insert(*key, c);
+                        check: c,
+                    });
                 }
-            }
-            if let Some(st) = self.stats.buses.get_mut(&*b.name) {
-                st.checks.extend(names);
             }
         }
     }
 
-    /// Counters so far.
-    pub fn stats(&self) -> &DecoderStats {
-        &self.stats
+    /// Counters so far, by bus and message name (built from the decoder's indexed counters;
+    /// call it for a summary or a metrics tick, not per frame).
+    pub fn stats(&self) -> DecoderStats {
+        let mut stats = DecoderStats {
+            unknown_bus_frames: self.unknown_bus_frames,
+            ..Default::default()
+        };
+        for b in &self.buses {
+            let st = stats.buses.entry(b.name.to_string()).or_default();
+            let c = &b.counts;
+            st.frames += c.frames;
+            st.decoded += c.decoded;
+            st.unknown_id += c.unknown_id;
+            st.routed += c.routed;
+            for (reason, n) in &c.rejected {
+                *st.rejected.entry(reason.clone()).or_insert(0) += n;
+            }
+            for routed in b.routes.values() {
+                let Some(ci) = routed.check else { continue };
+                let name = b.dbc.messages()[routed.msg_idx].name().to_string();
+                let (m, e) = (&b.checks[ci].stats, st.checks.entry(name).or_default());
+                e.checksum = m.checksum;
+                e.counter = m.counter;
+                e.passed += m.passed;
+                e.checksum_failed += m.checksum_failed;
+                e.counter_dropped += m.counter_dropped;
+                e.counter_jumps += m.counter_jumps;
+            }
+        }
+        for (name, &n) in MEASUREMENT_NAMES.iter().zip(&self.events) {
+            if n > 0 {
+                stats.events.insert(name, n);
+            }
+        }
+        stats
     }
 
     /// The (id, extended) pairs of the messages the profile reads on `bus`, sorted; None for
@@ -583,12 +663,15 @@ impl VehicleDecoder {
     /// Unknown buses and ids are counted; frames that fail to decode or give implausible values
     /// are counted by reason and produce nothing. Never panics on frame content.
     pub fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
+        // The reader interns interface names, so the pointer compare nearly always decides;
+        // the name compare is for frames built elsewhere.
         let Some(bi) = self
             .buses
             .iter()
-            .position(|b| Arc::ptr_eq(&b.name, &frame.bus) || *b.name == *frame.bus)
+            .position(|b| Arc::ptr_eq(&b.name, &frame.bus))
+            .or_else(|| self.buses.iter().position(|b| *b.name == *frame.bus))
         else {
-            self.stats.unknown_bus_frames += 1;
+            self.unknown_bus_frames += 1;
             return;
         };
         let t = frame.t;
@@ -599,198 +682,59 @@ impl VehicleDecoder {
         if !self.radar.pending.is_empty() && t - self.radar.t_last > RADAR_CYCLE_GAP_S {
             self.flush_radar(out);
         }
-        let bus = &self.buses[bi];
-        let bus_name = bus.name.clone();
-        let Some((msg_idx, _)) = bus.routes.get(&(frame.id, frame.extended)) else {
-            let known = bus.dbc.message_by_id(frame.id, frame.extended).is_some();
-            let st = self.bus_stats(&bus_name);
-            st.frames += 1;
-            if known {
-                st.decoded += 1;
+        let bus = &mut self.buses[bi];
+        bus.counts.frames += 1;
+        let Some(routed) = bus.routes.get(&(frame.id, frame.extended)) else {
+            if bus.dbc.message_by_id(frame.id, frame.extended).is_some() {
+                bus.counts.decoded += 1;
             } else {
-                st.unknown_id += 1;
+                bus.counts.unknown_id += 1;
             }
             return;
         };
         let data = frame.data();
-        let msg_idx = *msg_idx;
-        if let Some(verdict) = self.run_checks(bi, msg_idx, frame) {
-            let name = self.buses[bi].dbc.messages()[msg_idx].name().to_string();
-            let st = self.bus_stats(&bus_name);
-            st.frames += 1;
-            let c = st.checks.entry(name).or_default();
+        let msg = &bus.dbc.messages()[routed.msg_idx];
+        if let Some(ci) = routed.check {
+            let c = &mut bus.checks[ci];
+            let jumps_before = c.check.counter_jumps;
+            let verdict = c.check.check(msg, t, frame.id, frame.extended, data);
+            c.stats.counter_jumps += c.check.counter_jumps - jumps_before;
             let reason = match verdict {
-                CheckFailure::Checksum => {
-                    c.checksum_failed += 1;
-                    "checksum"
+                Ok(()) => {
+                    c.stats.passed += 1;
+                    None
                 }
-                CheckFailure::Counter => {
-                    c.counter_dropped += 1;
-                    "counter"
+                Err(CheckFailure::Checksum) => {
+                    c.stats.checksum_failed += 1;
+                    Some("checksum")
+                }
+                Err(CheckFailure::Counter) => {
+                    c.stats.counter_dropped += 1;
+                    Some("counter")
                 }
             };
-            *st.rejected.entry(reason.to_string()).or_insert(0) += 1;
-            return;
-        }
-        let bus = &self.buses[bi];
-        let Some((_, routes)) = bus.routes.get(&(frame.id, frame.extended)) else {
-            return;
-        };
-        let msg = &bus.dbc.messages()[msg_idx];
-        let mut produced: Vec<Event> = Vec::new();
-        let mut error: Option<String> = None;
-        let mut radar_tracks: Vec<(u16, RadarTarget, bool, Option<i64>)> = Vec::new();
-        let mut radar_scores: Vec<(u16, f64)> = Vec::new();
-        for route in routes {
-            match route {
-                Route::Scalar { kind, lin } => match lin.apply(msg, data) {
-                    Ok(Some(v)) if v.abs() <= kind.limit() => {
-                        let m = match kind {
-                            ScalarKind::VehicleSpeed => Measurement::VehicleSpeed(v),
-                            ScalarKind::YawRate => Measurement::YawRate(v),
-                            ScalarKind::AccelLon => Measurement::AccelLon(v),
-                            ScalarKind::AccelLat => Measurement::AccelLat(v),
-                        };
-                        produced.push(Event { t, m });
-                    }
-                    Ok(Some(_)) => error = Some(format!("{} out of range", kind.name())),
-                    Ok(None) => {}
-                    Err(e) => error = Some(e),
-                },
-                Route::Wheels {
-                    lins,
-                    differential_track_m,
-                } => {
-                    let mut w = [None; 4];
-                    let mut bad = false;
-                    for (i, lin) in lins.iter().enumerate() {
-                        if let Some(lin) = lin {
-                            match lin.apply(msg, data) {
-                                Ok(Some(v)) if (-1.0..=MAX_SPEED_MPS).contains(&v) => {
-                                    w[i] = Some(v.max(0.0))
-                                }
-                                Ok(Some(_)) => bad = true,
-                                Ok(None) => {}
-                                Err(e) => error = Some(e),
-                            }
-                        }
-                    }
-                    if bad {
-                        error = Some("wheel speed out of range".into());
-                    } else if w.iter().any(Option::is_some) {
-                        // ω = (v_RR − v_RL)/track: the outer wheel runs faster; a left turn
-                        // (positive yaw) has the right wheel outside.
-                        if let (Some(tw), Some(rl), Some(rr)) = (differential_track_m, w[2], w[3]) {
-                            produced.push(Event {
-                                t,
-                                m: Measurement::YawRate((rr - rl) / tw),
-                            });
-                        }
-                        produced.push(Event {
-                            t,
-                            m: Measurement::WheelSpeeds(w),
-                        });
-                    }
-                }
-                Route::Mag { axes } => {
-                    let mut v = [0.0; 3];
-                    let mut ok = true;
-                    for (i, lin) in axes.iter().enumerate() {
-                        match lin.apply(msg, data) {
-                            Ok(Some(x)) => v[i] = x,
-                            Ok(None) => ok = false,
-                            Err(e) => {
-                                error = Some(e);
-                                ok = false;
-                            }
-                        }
-                    }
-                    if ok {
-                        produced.push(Event {
-                            t,
-                            m: Measurement::Magnetometer {
-                                x: v[0],
-                                y: v[1],
-                                z: v[2],
-                            },
-                        });
-                    }
-                }
-                Route::Compass { lin, is_true } => match lin.apply(msg, data) {
-                    Ok(Some(h)) => {
-                        let heading_rad = h.rem_euclid(std::f64::consts::TAU);
-                        produced.push(Event {
-                            t,
-                            m: Measurement::CompassHeading {
-                                heading_rad,
-                                is_true: *is_true,
-                            },
-                        });
-                    }
-                    Ok(None) => {}
-                    Err(e) => error = Some(e),
-                },
-                Route::RadarTrack(r) => {
-                    let slot = match &r.slot_lin {
-                        None => Ok(r.slot),
-                        Some(l) => match l.apply(msg, data) {
-                            Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => {
-                                Ok(v.round() as u16)
-                            }
-                            Ok(_) => Err("radar slot out of range".to_string()),
-                            Err(e) => Err(e),
-                        },
-                    };
-                    let counter = match &r.counter {
-                        None => Ok(None),
-                        Some(l) => l.apply(msg, data).map(|c| c.map(|c| c.round() as i64)),
-                    };
-                    match slot.and_then(|slot| {
-                        let d = decode_track(r, slot, msg, data)?;
-                        Ok((slot, d, counter?))
-                    }) {
-                        Ok((slot, Some((target, is_new)), c)) => {
-                            radar_tracks.push((slot, target, is_new, c))
-                        }
-                        Ok((slot, None, c)) => {
-                            radar_tracks.push((slot, empty_target(slot), true, c))
-                        }
-                        Err(e) => error = Some(e),
-                    }
-                }
-                Route::Gear {
-                    lin,
-                    reverse_values,
-                } => match lin.apply(msg, data) {
-                    Ok(Some(raw)) => produced.push(Event {
-                        t,
-                        m: Measurement::ReverseGear(reverse_values.contains(&(raw.round() as i64))),
-                    }),
-                    Ok(None) => {}
-                    Err(e) => error = Some(e),
-                },
-                Route::RadarScore { slot, lin } => match lin.apply(msg, data) {
-                    Ok(Some(s)) => radar_scores.push((*slot, s)),
-                    Ok(None) => {}
-                    Err(e) => error = Some(e),
-                },
+            if let Some(reason) = reason {
+                *bus.counts.rejected.entry(reason.to_string()).or_insert(0) += 1;
+                return;
             }
         }
+        let error = eval_routes(&routed.routes, msg, data, t, &mut self.scratch);
+        let counts = &mut bus.counts;
         if let Some(reason) = error {
             // A frame with any bad field is dropped whole: its other fields share its fate.
-            let st = self.bus_stats(&bus_name);
-            st.frames += 1;
-            *st.rejected.entry(reason).or_insert(0) += 1;
+            *counts.rejected.entry(reason).or_insert(0) += 1;
+            self.scratch.clear();
             return;
         }
-        let st = self.bus_stats(&bus_name);
-        st.frames += 1;
-        st.decoded += 1;
-        st.routed += 1;
-        for (slot, s) in radar_scores {
+        counts.decoded += 1;
+        counts.routed += 1;
+        for &(slot, s) in &self.scratch.scores {
             self.radar.scores.insert(slot, s);
         }
-        for (slot, mut target, skip, counter) in radar_tracks {
+        // Taken out of the scratch space for the loop, which needs `self` whole; put back
+        // empty (keeping its capacity) below.
+        let mut tracks = std::mem::take(&mut self.scratch.tracks);
+        for (slot, mut target, skip, counter) in tracks.drain(..) {
             let new_scan = counter.is_some() && counter != self.radar.counter;
             if new_scan || self.radar.pending.iter().any(|p| p.id == slot) {
                 self.flush_radar(out);
@@ -815,38 +759,13 @@ impl VehicleDecoder {
                 self.flush_radar(out);
             }
         }
-        for e in produced {
+        self.scratch.tracks = tracks;
+        let mut produced = std::mem::take(&mut self.scratch.produced);
+        for e in produced.drain(..) {
             self.emit(e, out);
         }
-    }
-
-    /// Runs the message's checksum / counter checks; `Some` when the frame must be dropped.
-    fn run_checks(&mut self, bi: usize, msg_idx: usize, frame: &CanFrame) -> Option<CheckFailure> {
-        let b = &mut self.buses[bi];
-        let check = b.checks.get_mut(&(frame.id, frame.extended))?;
-        let msg = &b.dbc.messages()[msg_idx];
-        let jumps_before = check.counter_jumps;
-        let r = check.check(msg, frame.t, frame.id, frame.extended, frame.data());
-        let jumps = check.counter_jumps - jumps_before;
-        // Looked up by &str: the bus and message names are allocated only for their first
-        // frame (this runs for every checked frame).
-        let buses = &mut self.stats.buses;
-        if !buses.contains_key(&*b.name) {
-            buses.insert(b.name.to_string(), BusStats::default());
-        }
-        let checks = &mut buses.get_mut(&*b.name)?.checks;
-        if !checks.contains_key(msg.name()) {
-            checks.insert(msg.name().to_string(), MessageCheckStats::default());
-        }
-        let st = checks.get_mut(msg.name())?;
-        st.counter_jumps += jumps;
-        match r {
-            Ok(()) => {
-                st.passed += 1;
-                None
-            }
-            Err(f) => Some(f),
-        }
+        self.scratch.produced = produced;
+        self.scratch.clear();
     }
 
     /// Emits a radar cycle that is still being assembled (call at end of input).
@@ -875,25 +794,172 @@ impl VehicleDecoder {
             e.t = self.last_t;
         }
         self.last_t = e.t;
-        *self.stats.events.entry(measurement_name(&e.m)).or_insert(0) += 1;
+        self.events[measurement_slot(&e.m)] += 1;
         out.push(e);
     }
 
     fn reject(&mut self, bi: usize, reason: &str) {
-        let name = self.buses[bi].name.clone();
-        let st = self.bus_stats(&name);
-        st.frames += 1;
-        *st.rejected.entry(reason.to_string()).or_insert(0) += 1;
+        let c = &mut self.buses[bi].counts;
+        c.frames += 1;
+        *c.rejected.entry(reason.to_string()).or_insert(0) += 1;
     }
+}
 
-    fn bus_stats(&mut self, name: &str) -> &mut BusStats {
-        if !self.stats.buses.contains_key(name) {
-            self.stats
-                .buses
-                .insert(name.to_string(), BusStats::default());
-        }
-        self.stats.buses.get_mut(name).expect("inserted above")
+impl Scratch {
+    fn clear(&mut self) {
+        self.produced.clear();
+        self.tracks.clear();
+        self.scores.clear();
     }
+}
+
+/// Evaluates one frame's routes into `scratch` (events, radar tracks and scores); the reason
+/// when a field is bad, in which case the frame is dropped whole.
+fn eval_routes(
+    routes: &[Route],
+    msg: &Message,
+    data: &[u8],
+    t: f64,
+    scratch: &mut Scratch,
+) -> Option<String> {
+    let Scratch {
+        produced,
+        tracks: radar_tracks,
+        scores: radar_scores,
+    } = scratch;
+    let mut error: Option<String> = None;
+    for route in routes {
+        match route {
+            Route::Scalar { kind, lin } => match lin.apply(msg, data) {
+                Ok(Some(v)) if v.abs() <= kind.limit() => {
+                    let m = match kind {
+                        ScalarKind::VehicleSpeed => Measurement::VehicleSpeed(v),
+                        ScalarKind::YawRate => Measurement::YawRate(v),
+                        ScalarKind::AccelLon => Measurement::AccelLon(v),
+                        ScalarKind::AccelLat => Measurement::AccelLat(v),
+                    };
+                    produced.push(Event { t, m });
+                }
+                Ok(Some(_)) => error = Some(format!("{} out of range", kind.name())),
+                Ok(None) => {}
+                Err(e) => error = Some(e),
+            },
+            Route::Wheels {
+                lins,
+                differential_track_m,
+            } => {
+                let mut w = [None; 4];
+                let mut bad = false;
+                for (i, lin) in lins.iter().enumerate() {
+                    if let Some(lin) = lin {
+                        match lin.apply(msg, data) {
+                            Ok(Some(v)) if (-1.0..=MAX_SPEED_MPS).contains(&v) => {
+                                w[i] = Some(v.max(0.0))
+                            }
+                            Ok(Some(_)) => bad = true,
+                            Ok(None) => {}
+                            Err(e) => error = Some(e),
+                        }
+                    }
+                }
+                if bad {
+                    error = Some("wheel speed out of range".into());
+                } else if w.iter().any(Option::is_some) {
+                    // ω = (v_RR − v_RL)/track: the outer wheel runs faster; a left turn
+                    // (positive yaw) has the right wheel outside.
+                    if let (Some(tw), Some(rl), Some(rr)) = (differential_track_m, w[2], w[3]) {
+                        produced.push(Event {
+                            t,
+                            m: Measurement::YawRate((rr - rl) / tw),
+                        });
+                    }
+                    produced.push(Event {
+                        t,
+                        m: Measurement::WheelSpeeds(w),
+                    });
+                }
+            }
+            Route::Mag { axes } => {
+                let mut v = [0.0; 3];
+                let mut ok = true;
+                for (i, lin) in axes.iter().enumerate() {
+                    match lin.apply(msg, data) {
+                        Ok(Some(x)) => v[i] = x,
+                        Ok(None) => ok = false,
+                        Err(e) => {
+                            error = Some(e);
+                            ok = false;
+                        }
+                    }
+                }
+                if ok {
+                    produced.push(Event {
+                        t,
+                        m: Measurement::Magnetometer {
+                            x: v[0],
+                            y: v[1],
+                            z: v[2],
+                        },
+                    });
+                }
+            }
+            Route::Compass { lin, is_true } => match lin.apply(msg, data) {
+                Ok(Some(h)) => {
+                    let heading_rad = h.rem_euclid(std::f64::consts::TAU);
+                    produced.push(Event {
+                        t,
+                        m: Measurement::CompassHeading {
+                            heading_rad,
+                            is_true: *is_true,
+                        },
+                    });
+                }
+                Ok(None) => {}
+                Err(e) => error = Some(e),
+            },
+            Route::RadarTrack(r) => {
+                let slot = match &r.slot_lin {
+                    None => Ok(r.slot),
+                    Some(l) => match l.apply(msg, data) {
+                        Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => Ok(v.round() as u16),
+                        Ok(_) => Err("radar slot out of range".to_string()),
+                        Err(e) => Err(e),
+                    },
+                };
+                let counter = match &r.counter {
+                    None => Ok(None),
+                    Some(l) => l.apply(msg, data).map(|c| c.map(|c| c.round() as i64)),
+                };
+                match slot.and_then(|slot| {
+                    let d = decode_track(r, slot, msg, data)?;
+                    Ok((slot, d, counter?))
+                }) {
+                    Ok((slot, Some((target, is_new)), c)) => {
+                        radar_tracks.push((slot, target, is_new, c))
+                    }
+                    Ok((slot, None, c)) => radar_tracks.push((slot, empty_target(slot), true, c)),
+                    Err(e) => error = Some(e),
+                }
+            }
+            Route::Gear {
+                lin,
+                reverse_values,
+            } => match lin.apply(msg, data) {
+                Ok(Some(raw)) => produced.push(Event {
+                    t,
+                    m: Measurement::ReverseGear(reverse_values.contains(&(raw.round() as i64))),
+                }),
+                Ok(None) => {}
+                Err(e) => error = Some(e),
+            },
+            Route::RadarScore { slot, lin } => match lin.apply(msg, data) {
+                Ok(Some(s)) => radar_scores.push((*slot, s)),
+                Ok(None) => {}
+                Err(e) => error = Some(e),
+            },
+        }
+    }
+    error
 }
 
 fn empty_target(slot: u16) -> RadarTarget {
@@ -952,18 +1018,37 @@ fn decode_track(
     )))
 }
 
+/// Names of the measurement kinds, indexed by [`measurement_slot`].
+const MEASUREMENT_NAMES: [&str; 10] = [
+    "wheel_speeds",
+    "vehicle_speed",
+    "yaw_rate",
+    "accel_lon",
+    "accel_lat",
+    "magnetometer",
+    "compass",
+    "radar",
+    "gnss",
+    "gear",
+];
+
+/// Index of a measurement kind in [`MEASUREMENT_NAMES`] (the decoder's event counters).
+fn measurement_slot(m: &Measurement) -> usize {
+    match m {
+        Measurement::WheelSpeeds(_) => 0,
+        Measurement::VehicleSpeed(_) => 1,
+        Measurement::YawRate(_) => 2,
+        Measurement::AccelLon(_) => 3,
+        Measurement::AccelLat(_) => 4,
+        Measurement::Magnetometer { .. } => 5,
+        Measurement::CompassHeading { .. } => 6,
+        Measurement::Radar(_) => 7,
+        Measurement::Gnss(_) => 8,
+        Measurement::ReverseGear(_) => 9,
+    }
+}
+
 /// Short stable name of a measurement kind (for counters).
 pub fn measurement_name(m: &Measurement) -> &'static str {
-    match m {
-        Measurement::WheelSpeeds(_) => "wheel_speeds",
-        Measurement::VehicleSpeed(_) => "vehicle_speed",
-        Measurement::YawRate(_) => "yaw_rate",
-        Measurement::AccelLon(_) => "accel_lon",
-        Measurement::AccelLat(_) => "accel_lat",
-        Measurement::Magnetometer { .. } => "magnetometer",
-        Measurement::CompassHeading { .. } => "compass",
-        Measurement::Radar(_) => "radar",
-        Measurement::Gnss(_) => "gnss",
-        Measurement::ReverseGear(_) => "gear",
-    }
+    MEASUREMENT_NAMES[measurement_slot(m)]
 }

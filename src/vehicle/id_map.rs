@@ -1,5 +1,5 @@
-//! Hash maps keyed by a CAN id, `(id, extended)`, with a multiplicative hash instead of the
-//! standard library's SipHash.
+//! Hash maps keyed by a CAN id, `(id, extended)`, or another small integer (a radar slot),
+//! with a multiplicative hash instead of the standard library's SipHash.
 //!
 //! The decoder looks up every frame's id in its route and check tables (three lookups per
 //! frame); with SipHash, whose DoS resistance buys nothing for keys that are 29-bit ids of
@@ -11,7 +11,10 @@ use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
 /// `(id, extended)` → `V`.
-pub(super) type IdMap<V> = HashMap<(u32, bool), V, BuildHasherDefault<IdHasher>>;
+pub(super) type IdMap<V> = FastMap<(u32, bool), V>;
+
+/// Small integer keys (CAN ids, radar slots) → `V`.
+pub(super) type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<IdHasher>>;
 
 /// Folds the written integers into one word and multiplies it by 2⁶⁴/φ.
 #[derive(Default)]
@@ -26,6 +29,10 @@ impl Hasher for IdHasher {
 
     fn write_u8(&mut self, i: u8) {
         self.0 = (self.0.rotate_left(8) ^ u64::from(i)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+
+    fn write_u16(&mut self, i: u16) {
+        self.write_u32(u32::from(i));
     }
 
     fn write_u32(&mut self, i: u32) {
