@@ -11,6 +11,12 @@
 //! - the body must be printable ASCII and at most [`MAX_SENTENCE_LEN`] bytes. The standard says
 //!   82, but survey receivers (Trimble, NovAtel) legitimately send ~100-byte GGAs with 8-digit
 //!   minutes, so the limit only guards against run-away garbage.
+//!
+//! The `$`, `*` and `,` searches are byte searches: all three are ASCII, which never occurs
+//! inside a multi-byte UTF-8 sequence, so a byte position is the char position `str::rfind` and
+//! `str::split` find, without their per-char searcher (which was most of a replay's NMEA time:
+//! ≈ 2.9 k instructions per line, callgrind). `tests::byte_search_framing_matches_str_framing`
+//! checks it against the `str` methods on random lines.
 
 use std::fmt;
 
@@ -92,7 +98,7 @@ fn hex_digit(b: u8) -> Option<u8> {
 /// Frame one line (trailing CR/LF and surrounding whitespace allowed).
 pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError> {
     let line = line.trim();
-    let start = line.rfind('$').ok_or(FrameError::NoStart)?;
+    let start = memchr::memrchr(b'$', line.as_bytes()).ok_or(FrameError::NoStart)?;
     let sentence = &line[start + 1..];
     if sentence.len() + 1 > MAX_SENTENCE_LEN {
         return Err(FrameError::TooLong(sentence.len() + 1));
@@ -100,7 +106,7 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
     if !sentence.bytes().all(|b| (0x20..=0x7e).contains(&b)) {
         return Err(FrameError::NonPrintable);
     }
-    let (body, cs) = match sentence.rfind('*') {
+    let (body, cs) = match memchr::memrchr(b'*', sentence.as_bytes()) {
         Some(star) => {
             let tail = &sentence.as_bytes()[star + 1..];
             let expected = match tail {
@@ -120,8 +126,10 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
         None if require_checksum => return Err(FrameError::ChecksumRequired),
         None => (sentence, Checksum::Missing),
     };
-    let mut parts = body.split(',');
-    let address = parts.next().unwrap_or("");
+    let (address, rest) = match memchr::memchr(b',', body.as_bytes()) {
+        Some(c) => (&body[..c], Some(&body[c + 1..])),
+        None => (body, None),
+    };
     if address.len() < 3
         || !address
             .bytes()
@@ -137,14 +145,111 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
     Ok(Frame {
         talker,
         kind,
-        fields: parts.collect(),
+        fields: rest.map(split_fields).unwrap_or_default(),
         checksum: cs,
     })
+}
+
+/// `text.split(',')` collected, by byte search (see the module documentation).
+fn split_fields(text: &str) -> Vec<&str> {
+    // A GGA has 14 fields, an RMC 12-13: one allocation for the common sentences.
+    let mut fields = Vec::with_capacity(16);
+    let mut start = 0;
+    for c in memchr::memchr_iter(b',', text.as_bytes()) {
+        fields.push(&text[start..c]);
+        start = c + 1;
+    }
+    fields.push(&text[start..]);
+    fields
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// The framing as written with the `str` searches, before the byte searches.
+    fn frame_with_str_search(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError> {
+        let line = line.trim();
+        let start = line.rfind('$').ok_or(FrameError::NoStart)?;
+        let sentence = &line[start + 1..];
+        if sentence.len() + 1 > MAX_SENTENCE_LEN {
+            return Err(FrameError::TooLong(sentence.len() + 1));
+        }
+        if !sentence.bytes().all(|b| (0x20..=0x7e).contains(&b)) {
+            return Err(FrameError::NonPrintable);
+        }
+        let (body, cs) = match sentence.rfind('*') {
+            Some(star) => {
+                let tail = &sentence.as_bytes()[star + 1..];
+                let expected = match tail {
+                    [h, l] => match (hex_digit(*h), hex_digit(*l)) {
+                        (Some(h), Some(l)) => (h << 4) | l,
+                        _ => return Err(FrameError::BadChecksumField),
+                    },
+                    _ => return Err(FrameError::BadChecksumField),
+                };
+                let body = &sentence[..star];
+                let computed = checksum(body.as_bytes());
+                if computed != expected {
+                    return Err(FrameError::ChecksumMismatch { expected, computed });
+                }
+                (body, Checksum::Valid)
+            }
+            None if require_checksum => return Err(FrameError::ChecksumRequired),
+            None => (sentence, Checksum::Missing),
+        };
+        let mut parts = body.split(',');
+        let address = parts.next().unwrap_or("");
+        if address.len() < 3
+            || !address
+                .bytes()
+                .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit())
+        {
+            return Err(FrameError::BadAddress);
+        }
+        let (talker, kind) = if address.starts_with('P') || address.len() != 5 {
+            ("", address)
+        } else {
+            address.split_at(2)
+        };
+        Ok(Frame {
+            talker,
+            kind,
+            fields: parts.collect(),
+            checksum: cs,
+        })
+    }
+
+    /// A line with its checksum fixed with probability 1/2, so that most lines reach the split.
+    fn nmea_like() -> impl Strategy<Value = String> {
+        (
+            r"[ a-zA-Z0-9é$*,.\-\r\n]{0,12}",
+            "(GP|GN|P|)[A-Z0-9]{0,5}",
+            proptest::collection::vec(r"[0-9A-Za-z.\-é$*]{0,6}", 0..16),
+            any::<bool>(),
+            r"[ \r\n]{0,2}",
+        )
+            .prop_map(|(junk, addr, fields, fix, end)| {
+                let body = std::iter::once(addr)
+                    .chain(fields)
+                    .collect::<Vec<_>>()
+                    .join(",");
+                let tail = if fix {
+                    format!("*{:02X}", checksum(body.as_bytes()))
+                } else {
+                    String::new()
+                };
+                format!("{junk}${body}{tail}{end}")
+            })
+    }
+
+    proptest! {
+        #[test]
+        fn byte_search_framing_matches_str_framing(line in nmea_like(), req in any::<bool>()) {
+            prop_assert_eq!(frame(&line, req), frame_with_str_search(&line, req));
+        }
+    }
 
     #[test]
     fn valid_sentence_is_split_into_talker_kind_fields() {
