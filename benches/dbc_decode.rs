@@ -94,13 +94,13 @@ fn decode_all(dbc: &Dbc, frames: &[CanFrame], out: &mut Vec<(usize, f64)>) -> us
 
 fn write_all(dbc: &Dbc, frames: &[CanFrame], format: Format, sink: &mut Vec<u8>) -> usize {
     sink.clear();
-    let mut w = DecodedWriter::new(sink, format, false);
+    let mut w = DecodedWriter::new(sink, dbc, format, false);
     let mut values = Vec::with_capacity(64);
     for f in frames {
-        if let Some(m) = dbc.message_by_id(f.id, f.extended) {
+        if let Some(i) = dbc.message_index(f.id, f.extended) {
             values.clear();
-            if m.decode(f.data(), &mut values).is_ok() {
-                w.frame(f, m, &values).expect("write to memory");
+            if dbc.messages()[i].decode(f.data(), &mut values).is_ok() {
+                w.frame(f, i, &values).expect("write to memory");
             }
         }
     }

@@ -199,8 +199,21 @@ impl<R: BufRead> CandumpReader<R> {
     /// to be a valid frame line, so every counter is that of [`Self::next_frame`].
     pub fn next_selected(
         &mut self,
-        mut keep: impl FnMut(&[u8], u32, bool) -> bool,
+        keep: impl FnMut(&[u8], u32, bool) -> bool,
     ) -> Option<CanFrame> {
+        self.next_selected_as(keep, |p, names| p.frame(names), |f| f)
+    }
+
+    /// [`Self::next_selected`] for a reader that does not need a [`CanFrame`]: a kept line of
+    /// the common shape is given as `plain(fields, names)` without building its frame (no
+    /// bus-name reference count, no 64-byte payload copy), any other kept frame as
+    /// `other(frame)`.
+    pub fn next_selected_as<T>(
+        &mut self,
+        mut keep: impl FnMut(&[u8], u32, bool) -> bool,
+        mut plain: impl FnMut(&plain_line::PlainLine<'_>, &mut BusNames) -> T,
+        mut other: impl FnMut(CanFrame) -> T,
+    ) -> Option<T> {
         while !self.done {
             // Whole lines inside the input's buffer are parsed where they are, common ones
             // without even a search for their newline; a line across the buffer's end, a last
@@ -222,14 +235,15 @@ impl<R: BufRead> CandumpReader<R> {
                 self.stats.lines += 1;
                 self.stats.frames += 1;
                 if keep(p.iface, p.id, p.extended) {
-                    got = Some(p.frame(&mut self.names));
+                    got = Some(plain(&p, &mut self.names));
                     break;
                 }
             }
             if got.is_none() && used == 0 {
                 if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl <= MAX_LINE_LEN) {
                     self.stats.lines += 1;
-                    got = take_line(&chunk[..nl], &mut self.names, &mut self.stats, &mut keep);
+                    got = take_line(&chunk[..nl], &mut self.names, &mut self.stats, &mut keep)
+                        .map(&mut other);
                     used = nl + 1;
                 }
             }
@@ -249,8 +263,8 @@ impl<R: BufRead> CandumpReader<R> {
                 Ok(LineRead::Line) => {
                     self.stats.lines += 1;
                     let got = take_line(&self.buf, &mut self.names, &mut self.stats, &mut keep);
-                    if got.is_some() {
-                        return got;
+                    if let Some(f) = got {
+                        return Some(other(f));
                     }
                 }
                 Err(e) => {

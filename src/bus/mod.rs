@@ -4,6 +4,7 @@
 //! Knows nothing of DBC semantics.
 
 pub mod candump;
+mod fixed_line;
 mod frame;
 pub mod plain_line;
 

@@ -22,6 +22,7 @@
 use std::sync::Arc;
 
 use super::candump::BusNames;
+use super::fixed_line;
 use super::frame::CanFrame;
 
 /// Value of each byte as a hex digit, or [`NOT_HEX`].
@@ -54,24 +55,36 @@ pub struct PlainLine<'a> {
     pub iface: &'a [u8],
     pub id: u32,
     pub extended: bool,
-    stamp: Stamp,
-    payload: Payload,
+    pub(super) stamp: Stamp,
+    pub(super) payload: Payload,
 }
 
 /// A checked timestamp.
 #[derive(Debug, Clone, Copy)]
-enum Stamp {
+pub(super) enum Stamp {
     /// candump's `%010lu.%06lu` as two words of 8 digits ([`dec8`]) whose 16-digit number of
     /// microseconds is below [`EXACT`].
     Micros(u64, u64),
     Value(f64),
 }
 
+impl Stamp {
+    /// The number of microseconds of a [`Stamp::Micros`].
+    #[inline]
+    pub(super) fn micros(self) -> Option<u64> {
+        match self {
+            Stamp::Micros(hi, lo) => Some(dec8_value(hi) * 100_000_000 + dec8_value(lo)),
+            Stamp::Value(_) => None,
+        }
+    }
+}
+
 /// A checked payload.
 #[derive(Debug, Clone, Copy)]
-enum Payload {
-    /// 8 bytes as two words of 8 hex digits ([`hex8`]).
-    Digits(u64, u64),
+pub(super) enum Payload {
+    /// `len` bytes (at most 8) as the hex digits of two words ([`hex8`]); the digits past
+    /// `2 * len` are not hex digits and are ignored.
+    Digits(u64, u64, u8),
     Bytes {
         len: u8,
         data: [u8; 8],
@@ -88,14 +101,30 @@ impl PlainLine<'_> {
         }
     }
 
+    /// The 16 digits of a timestamp in candump's `%010lu.%06lu` (seconds and microseconds,
+    /// without the dot), for printing it without arithmetic; `None` for other timestamps.
+    #[inline]
+    pub fn stamp_digits(&self) -> Option<[u8; 16]> {
+        match self.stamp {
+            Stamp::Micros(hi, lo) => {
+                let mut d = [0u8; 16];
+                d[..8].copy_from_slice(&hi.to_le_bytes());
+                d[8..].copy_from_slice(&lo.to_le_bytes());
+                Some(d)
+            }
+            Stamp::Value(_) => None,
+        }
+    }
+
     /// The payload bytes (the first `len` of `data`) as `(data, len)`.
     pub fn data(&self) -> ([u8; 8], u8) {
         match self.payload {
-            Payload::Digits(a, b) => {
-                let mut data = [0u8; 8];
-                data[..4].copy_from_slice(&hex8_value(a).to_le_bytes());
-                data[4..].copy_from_slice(&hex8_value(b).to_le_bytes());
-                (data, 8)
+            Payload::Digits(a, b, len) => {
+                // Lanes past the digits hold other bytes: their top bits are cleared so that
+                // `hex8_value` stays within each lane, and their bytes are masked off.
+                let word = u64::from(hex8_value(a & !HIGH)) | u64::from(hex8_value(b & !HIGH)) << 32;
+                let mask = u64::MAX.checked_shr(64 - 8 * u32::from(len)).unwrap_or(0);
+                ((word & mask).to_le_bytes(), len)
             }
             Payload::Bytes { len, data } => (data, len),
         }
@@ -136,7 +165,7 @@ pub fn same_name(a: &[u8], b: &[u8]) -> bool {
 }
 
 /// Largest integer below which every integer is an exact double.
-const EXACT: u64 = 1 << 53;
+pub(super) const EXACT: u64 = 1 << 53;
 const POW10: [f64; 10] = [1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9];
 
 /// Splits one line (without its `\n`; trailing `\r` or spaces are allowed) of the common
@@ -167,6 +196,13 @@ pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)
 /// payload (which ends at the first byte that does not continue it with a hex pair).
 #[inline]
 fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
+    // candump's own shape by template words; every other shape by the scan below.
+    fixed_line::fields(line).or_else(|| general_fields(line))
+}
+
+/// [`fields`] by a scan of each field in turn.
+#[inline]
+pub(super) fn general_fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     let rest = line.strip_prefix(b"(")?;
     let (stamp, close) = timestamp(rest)?;
     let rest = rest[close + 1..].strip_prefix(b" ")?;
@@ -218,7 +254,7 @@ fn payload(hex: &[u8]) -> Option<(Payload, usize)> {
             .get(16)
             .is_some_and(|&c| HEX_VALUE[usize::from(c)] != NOT_HEX);
         if is_hex8(a) && is_hex8(b) && !ninth {
-            return Some((Payload::Digits(a, b), 8));
+            return Some((Payload::Digits(a, b, 8), 8));
         }
     }
     let mut data = [0u8; 8];
@@ -242,19 +278,19 @@ fn payload(hex: &[u8]) -> Option<(Payload, usize)> {
 }
 
 // Eight characters at a time ("SWAR"): a u64 holds 8 text bytes, the first in its low byte.
-const ONES: u64 = 0x0101_0101_0101_0101;
-const HIGH: u64 = 0x8080_8080_8080_8080;
+pub(super) const ONES: u64 = 0x0101_0101_0101_0101;
+pub(super) const HIGH: u64 = 0x8080_8080_8080_8080;
 
 /// `text[at..at + 8]` as a little-endian word.
 #[inline]
-fn le_word(text: &[u8], at: usize) -> Option<u64> {
+pub(super) fn le_word(text: &[u8], at: usize) -> Option<u64> {
     Some(u64::from_le_bytes(text.get(at..at + 8)?.try_into().ok()?))
 }
 
 /// 0x80 in each byte of `x` that lies in `lo..=hi`, 0 in the others; every byte of `x` must
 /// be below 0x80, so that no lane's sum carries into the next.
 #[inline]
-fn lanes_in(x: u64, lo: u8, hi: u8) -> u64 {
+pub(super) fn lanes_in(x: u64, lo: u8, hi: u8) -> u64 {
     let at_least_lo = x.wrapping_add(ONES * u64::from(0x80 - lo));
     let above_hi = x.wrapping_add(ONES * u64::from(0x7F - hi));
     at_least_lo & !above_hi & HIGH
@@ -277,7 +313,7 @@ fn hex_letters(x: u64) -> u64 {
 /// The 8 hex digits in `x` (checked by [`is_hex8`]) as 4 bytes, the first pair in the low
 /// byte.
 #[inline]
-fn hex8_value(x: u64) -> u32 {
+pub(super) fn hex8_value(x: u64) -> u32 {
     // '0'..'9' end in 0..9 and both letter cases in 1..6, which need 9 more.
     let nibbles = (x & (ONES * 0x0F)) + (hex_letters(x) >> 7) * 9;
     // Pairs of nibbles into bytes, then the bytes (at every other lane) together.

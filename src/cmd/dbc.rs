@@ -8,7 +8,8 @@ use anyhow::Context;
 use canav::bus::candump::CandumpReader;
 use canav::bus::plain_line::same_name;
 use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
-use canav::text::decoded::{self, DecodedWriter};
+use canav::bus::CanFrame;
+use canav::text::decoded::{self, DecodedWriter, Row, Stamp};
 
 /// Arguments of `canav dbc`.
 #[derive(clap::Args)]
@@ -109,7 +110,7 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
         Format::Jsonl => decoded::Format::Jsonl,
         Format::Csv => decoded::Format::Csv,
     };
-    let mut out = DecodedWriter::new(stdout.lock(), format, args.choices);
+    let mut out = DecodedWriter::new(stdout.lock(), &dbc, format, args.choices);
     let mut counts = Counts::default();
     let result = decode_stream(&dbc, &mut reader, &mut out, &args, &mut counts)
         .and_then(|()| out.finish().map(drop));
@@ -141,6 +142,16 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A kept frame as the reader gives it: the fields of a common line, or a frame.
+enum Kept {
+    Plain {
+        t: Stamp,
+        bus: usize,
+        data: ([u8; 8], u8),
+    },
+    Frame(CanFrame),
+}
+
 fn decode_stream<R: BufRead, W: Write>(
     dbc: &Dbc,
     reader: &mut CandumpReader<R>,
@@ -151,32 +162,64 @@ fn decode_stream<R: BufRead, W: Write>(
     let mut values = Vec::with_capacity(64);
     let bus = args.bus.as_deref().map(str::as_bytes);
     // Frames of other buses and of ids the DBC does not define are counted and dropped by
-    // the reader before it builds them (most of a two-bus log).
-    let keep = |counts: &mut Counts, iface: &[u8], id: u32, extended: bool| {
-        counts.frames += 1;
-        if bus.is_some_and(|b| !same_name(b, iface)) {
-            counts.other_bus += 1;
-            false
-        } else if dbc.message_by_id(id, extended).is_none() {
-            counts.unknown_id += 1;
-            false
-        } else {
-            true
-        }
-    };
-    while let Some(f) = reader.next_selected(|iface, id, ext| keep(counts, iface, id, ext)) {
-        let Some(m) = dbc.message_by_id(f.id, f.extended) else {
+    // the reader before it builds them (most of a two-bus log). The message of the frame
+    // kept is the one `keep` found last.
+    let mut message = None;
+    loop {
+        let kept = reader.next_selected_as(
+            |iface, id, extended| {
+                counts.frames += 1;
+                if bus.is_some_and(|b| !same_name(b, iface)) {
+                    counts.other_bus += 1;
+                    return false;
+                }
+                message = dbc.message_index(id, extended);
+                if message.is_none() {
+                    counts.unknown_id += 1;
+                }
+                message.is_some()
+            },
+            |p, _| Kept::Plain {
+                t: p.stamp_digits()
+                    .map_or_else(|| Stamp::Seconds(p.t()), Stamp::Candump),
+                bus: out.bus(p.iface),
+                data: p.data(),
+            },
+            Kept::Frame,
+        );
+        let Some(kept) = kept else {
+            return Ok(());
+        };
+        let (Some(index), Some(m)) = (message, message.and_then(|i| dbc.messages().get(i)))
+        else {
             continue;
         };
+        let row = match &kept {
+            Kept::Plain {
+                t,
+                bus,
+                data: (data, len),
+            } => Row {
+                t: *t,
+                bus: *bus,
+                message: index,
+                data: &data[..usize::from(*len)],
+            },
+            Kept::Frame(f) => Row {
+                t: Stamp::Seconds(f.t),
+                bus: out.bus(f.bus.as_bytes()),
+                message: index,
+                data: f.data(),
+            },
+        };
         values.clear();
-        if m.decode(f.data(), &mut values).is_err() {
+        if m.decode(row.data, &mut values).is_err() {
             counts.too_short += 1;
             continue;
         }
         counts.decoded += 1;
-        out.frame(&f, m, &values)?;
+        out.row(&row, &values)?;
     }
-    Ok(())
 }
 
 fn check_file(args: CheckArgs) -> anyhow::Result<()> {

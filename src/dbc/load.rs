@@ -324,12 +324,18 @@ impl Dbc {
     /// The message with this identifier and frame format.
     #[inline]
     pub fn message_by_id(&self, id: u32, extended: bool) -> Option<&Message> {
+        self.messages.get(self.message_index(id, extended)?)
+    }
+
+    /// Index in [`Self::messages`] of the message with this identifier and frame format.
+    #[inline]
+    pub fn message_index(&self, id: u32, extended: bool) -> Option<usize> {
         let i = if !extended && (id as usize) < STD_ID_COUNT {
             self.std_index[id as usize]
         } else {
             *self.other_index.get(&(id, extended))?
         };
-        self.messages.get(i as usize)
+        (i != NO_MESSAGE).then_some(i as usize)
     }
 
     pub fn message_by_name(&self, name: &str) -> Option<&Message> {

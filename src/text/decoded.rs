@@ -7,12 +7,22 @@
 //! csv: `1436509052.249713,can0,1D0,WHEEL_SPEEDS,WHEEL_SPEED_FL=28.86,...` under the header
 //! `t,bus,id,message,signals` (id in hex as candump writes it; a value-table name is quoted,
 //! `"NAME=text"`, because it may hold commas).
+//!
+//! Everything in a line but the timestamp and the values is fixed per bus, message and
+//! signal, so it is rendered (and JSON-escaped) once, when the writer is made or a bus is
+//! first seen, into [`Piece`]s: a line is the timestamp, a bus piece, a message piece and a
+//! signal piece before each value. A piece of up to 32 bytes is copied as all 32 and the
+//! buffer cut back, one fixed-size move where a `memcpy` call for a name of a few bytes cost
+//! more than the copy. candump's timestamp digits are copied as they are
+//! ([`push_candump_stamp`]). `tests::rows_match_the_format_reference` checks the lines
+//! against a `format!` rendering of the formats above.
 
 use std::io::{self, Write};
 
-use super::num::{push_fixed6, push_hex_upper, push_u64, F64TextMemo};
+use super::num::{push_candump_stamp, push_fixed6, F64TextMemo};
+use crate::bus::plain_line::same_name;
 use crate::bus::CanFrame;
-use crate::dbc::Message;
+use crate::dbc::{Dbc, Message};
 
 /// Output format of [`DecodedWriter`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -26,44 +36,211 @@ pub const CSV_HEADER: &[u8] = b"t,bus,id,message,signals\n";
 
 const FLUSH_AT: usize = 1 << 16;
 
+/// A frame's timestamp as the writer is given it.
+#[derive(Debug, Clone, Copy)]
+pub enum Stamp {
+    /// The 16 digits of candump's `%010lu.%06lu` (see [`push_candump_stamp`]).
+    Candump([u8; 16]),
+    /// Seconds, printed as `{:.6}`.
+    Seconds(f64),
+}
+
+/// One decoded frame: timestamp, bus (an index from [`DecodedWriter::bus`]), message (an
+/// index into [`Dbc::messages`]) and payload.
+#[derive(Debug, Clone, Copy)]
+pub struct Row<'a> {
+    pub t: Stamp,
+    pub bus: usize,
+    pub message: usize,
+    pub data: &'a [u8],
+}
+
+/// Fixed text of a line, padded for [`push_piece`].
+#[derive(Debug, Clone)]
+enum Piece {
+    Short([u8; SHORT_PIECE], u8),
+    Long(Box<[u8]>),
+}
+
+const SHORT_PIECE: usize = 32;
+
+impl Piece {
+    fn new(text: &[u8]) -> Self {
+        if text.len() <= SHORT_PIECE {
+            let mut padded = [0; SHORT_PIECE];
+            padded[..text.len()].copy_from_slice(text);
+            Piece::Short(padded, text.len() as u8)
+        } else {
+            Piece::Long(text.into())
+        }
+    }
+}
+
+#[inline]
+fn push_piece(buf: &mut Vec<u8>, p: &Piece) {
+    match p {
+        Piece::Short(padded, len) => {
+            let start = buf.len();
+            buf.extend_from_slice(padded);
+            buf.truncate(start + usize::from(*len));
+        }
+        Piece::Long(text) => buf.extend_from_slice(text),
+    }
+}
+
+/// The fixed text of a message's lines.
+struct MessageText {
+    /// csv `,1D0,WHEEL_SPEEDS`; jsonl `,"id":464,"message":"WHEEL_SPEEDS","signals":`.
+    head: Piece,
+    /// Before each signal's value: csv `,NAME=`; jsonl `,"NAME":` (the first `,` becomes
+    /// the object's `{`).
+    signals: Vec<Piece>,
+}
+
+/// A bus name and its text: csv `,can0`; jsonl `,"bus":"can0"`.
+struct BusText {
+    name: Box<[u8]>,
+    piece: Piece,
+}
+
 /// Writes decoded frames as JSONL or CSV lines.
-pub struct DecodedWriter<W: Write> {
+pub struct DecodedWriter<'d, W: Write> {
     out: W,
     buf: Vec<u8>,
     format: Format,
     choices: bool,
+    dbc: &'d Dbc,
+    messages: Vec<MessageText>,
+    buses: Vec<BusText>,
     values: F64TextMemo,
 }
 
-impl<W: Write> DecodedWriter<W> {
-    /// `choices`: print value-table (`VAL_`) names instead of numbers where the DBC has one.
-    /// The CSV header is written first.
-    pub fn new(out: W, format: Format, choices: bool) -> Self {
+impl<'d, W: Write> DecodedWriter<'d, W> {
+    /// A writer for frames of the messages of `dbc`. `choices`: print value-table (`VAL_`)
+    /// names instead of numbers where the DBC has one. The CSV header is written first.
+    pub fn new(out: W, dbc: &'d Dbc, format: Format, choices: bool) -> Self {
         let mut buf = Vec::with_capacity(FLUSH_AT + 4096);
         if format == Format::Csv {
             buf.extend_from_slice(CSV_HEADER);
         }
+        let messages = dbc
+            .messages()
+            .iter()
+            .map(|m| message_text(m, format))
+            .collect();
         Self {
             out,
             buf,
             format,
             choices,
+            dbc,
+            messages,
+            buses: Vec::new(),
             values: F64TextMemo::default(),
         }
     }
 
-    /// One line for a frame of message `m` decoded into `values` (`(signal index, value)`, as
-    /// [`Message::decode`] gives them).
-    pub fn frame(&mut self, f: &CanFrame, m: &Message, values: &[(usize, f64)]) -> io::Result<()> {
+    /// The index of bus `name` for [`Row::bus`] (its text is made on first sight).
+    #[inline]
+    pub fn bus(&mut self, name: &[u8]) -> usize {
+        if let Some(i) = self.buses.iter().position(|b| same_name(&b.name, name)) {
+            return i;
+        }
+        let mut text = Vec::new();
         match self.format {
-            Format::Jsonl => self.jsonl(f, m, values),
-            Format::Csv => self.csv(f, m, values),
+            Format::Csv => {
+                text.push(b',');
+                text.extend_from_slice(name);
+            }
+            Format::Jsonl => {
+                text.extend_from_slice(b",\"bus\":");
+                push_json_str(&mut text, &String::from_utf8_lossy(name));
+            }
+        }
+        self.buses.push(BusText {
+            name: name.into(),
+            piece: Piece::new(&text),
+        });
+        self.buses.len() - 1
+    }
+
+    /// One line for a frame decoded into `values` (`(signal index, value)`, as
+    /// [`Message::decode`] gives them).
+    pub fn row(&mut self, r: &Row<'_>, values: &[(usize, f64)]) -> io::Result<()> {
+        let (Some(m), Some(text), Some(bus)) = (
+            self.dbc.messages().get(r.message),
+            self.messages.get(r.message),
+            self.buses.get(r.bus),
+        ) else {
+            return Err(io::Error::other("row of an unknown message or bus"));
+        };
+        let buf = &mut self.buf;
+        match self.format {
+            Format::Jsonl => {
+                buf.extend_from_slice(b"{\"t\":");
+                push_stamp(buf, r.t);
+                push_piece(buf, &bus.piece);
+                push_piece(buf, &text.head);
+                let open = buf.len();
+                for &(i, v) in values {
+                    let Some(name) = text.signals.get(i) else {
+                        continue;
+                    };
+                    push_piece(buf, name);
+                    match choice(self.choices, m, r.data, i) {
+                        Some(t) => push_json_str(buf, t),
+                        None if v.is_finite() => self.values.push(buf, v),
+                        None => buf.extend_from_slice(b"null"),
+                    }
+                }
+                // The first signal's `,` opens the object.
+                match buf.get_mut(open) {
+                    Some(c) => *c = b'{',
+                    None => buf.push(b'{'),
+                }
+                buf.extend_from_slice(b"}}\n");
+            }
+            Format::Csv => {
+                push_stamp(buf, r.t);
+                push_piece(buf, &bus.piece);
+                push_piece(buf, &text.head);
+                for &(i, v) in values {
+                    let Some(name) = text.signals.get(i) else {
+                        continue;
+                    };
+                    match choice(self.choices, m, r.data, i) {
+                        Some(t) => push_csv_choice(buf, m, i, t),
+                        None => {
+                            push_piece(buf, name);
+                            self.values.push(buf, v);
+                        }
+                    }
+                }
+                buf.push(b'\n');
+            }
         }
         if self.buf.len() >= FLUSH_AT {
             self.out.write_all(&self.buf)?;
             self.buf.clear();
         }
         Ok(())
+    }
+
+    /// [`Self::row`] for a frame of message `message` (an index into [`Dbc::messages`]).
+    pub fn frame(
+        &mut self,
+        f: &CanFrame,
+        message: usize,
+        values: &[(usize, f64)],
+    ) -> io::Result<()> {
+        let bus = self.bus(f.bus.as_bytes());
+        let row = Row {
+            t: Stamp::Seconds(f.t),
+            bus,
+            message,
+            data: f.data(),
+        };
+        self.row(&row, values)
     }
 
     /// Writes what is buffered and flushes the output; returns it.
@@ -73,78 +250,78 @@ impl<W: Write> DecodedWriter<W> {
         self.out.flush()?;
         Ok(self.out)
     }
+}
 
-    fn choice<'m>(&self, m: &'m Message, f: &CanFrame, i: usize) -> Option<&'m str> {
-        if !self.choices {
-            return None;
+fn message_text(m: &Message, format: Format) -> MessageText {
+    let mut head = Vec::new();
+    let signals = match format {
+        Format::Csv => {
+            // Hex as candump writes ids: 3 digits for 11-bit ids, 8 for 29-bit ones.
+            if m.extended() {
+                head.extend_from_slice(format!(",{:08X},", m.id()).as_bytes());
+            } else {
+                head.extend_from_slice(format!(",{:03X},", m.id()).as_bytes());
+            }
+            head.extend_from_slice(m.name().as_bytes());
+            m.signals()
+                .iter()
+                .map(|s| Piece::new(format!(",{}=", s.name()).as_bytes()))
+                .collect()
         }
-        let s = m.signals().get(i)?;
-        if s.value_names().is_empty() {
-            return None;
+        Format::Jsonl => {
+            head.extend_from_slice(format!(",\"id\":{},\"message\":", m.id()).as_bytes());
+            push_json_str(&mut head, m.name());
+            head.extend_from_slice(b",\"signals\":");
+            m.signals()
+                .iter()
+                .map(|s| {
+                    let mut t = vec![b','];
+                    push_json_str(&mut t, s.name());
+                    t.push(b':');
+                    Piece::new(&t)
+                })
+                .collect()
         }
-        s.raw_bits(f.data())
-            .and_then(|b| s.value_name(s.raw_value(b)))
+    };
+    MessageText {
+        head: Piece::new(&head),
+        signals,
     }
+}
 
-    fn jsonl(&mut self, f: &CanFrame, m: &Message, values: &[(usize, f64)]) {
-        self.buf.extend_from_slice(b"{\"t\":");
-        push_fixed6(&mut self.buf, f.t);
-        self.buf.extend_from_slice(b",\"bus\":");
-        push_json_str(&mut self.buf, &f.bus);
-        self.buf.extend_from_slice(b",\"id\":");
-        push_u64(&mut self.buf, u64::from(f.id));
-        self.buf.extend_from_slice(b",\"message\":");
-        push_json_str(&mut self.buf, m.name());
-        self.buf.extend_from_slice(b",\"signals\":{");
-        for (k, &(i, v)) in values.iter().enumerate() {
-            if k > 0 {
-                self.buf.push(b',');
-            }
-            let name = m.signals().get(i).map_or("", |s| s.name());
-            push_json_str(&mut self.buf, name);
-            self.buf.push(b':');
-            match self.choice(m, f, i) {
-                Some(text) => push_json_str(&mut self.buf, text),
-                None if v.is_finite() => self.values.push(&mut self.buf, v),
-                None => self.buf.extend_from_slice(b"null"),
-            }
-        }
-        self.buf.extend_from_slice(b"}}\n");
+#[inline]
+fn push_stamp(buf: &mut Vec<u8>, t: Stamp) {
+    match t {
+        Stamp::Candump(digits) => push_candump_stamp(buf, &digits),
+        Stamp::Seconds(t) => push_fixed6(buf, t),
     }
+}
 
-    fn csv(&mut self, f: &CanFrame, m: &Message, values: &[(usize, f64)]) {
-        push_fixed6(&mut self.buf, f.t);
-        self.buf.push(b',');
-        self.buf.extend_from_slice(f.bus.as_bytes());
-        self.buf.push(b',');
-        push_hex_upper(&mut self.buf, f.id, if f.extended { 8 } else { 3 });
-        self.buf.push(b',');
-        self.buf.extend_from_slice(m.name().as_bytes());
-        for &(i, v) in values {
-            let name = m.signals().get(i).map_or("", |s| s.name());
-            match self.choice(m, f, i) {
-                Some(text) => {
-                    self.buf.extend_from_slice(b",\"");
-                    self.buf.extend_from_slice(name.as_bytes());
-                    self.buf.push(b'=');
-                    for part in text.split('"').enumerate() {
-                        if part.0 > 0 {
-                            self.buf.extend_from_slice(b"\"\"");
-                        }
-                        self.buf.extend_from_slice(part.1.as_bytes());
-                    }
-                    self.buf.push(b'"');
-                }
-                None => {
-                    self.buf.push(b',');
-                    self.buf.extend_from_slice(name.as_bytes());
-                    self.buf.push(b'=');
-                    self.values.push(&mut self.buf, v);
-                }
-            }
-        }
-        self.buf.push(b'\n');
+/// The value-table name of signal `i` in `data`, when `choices` asks for them and it has one.
+fn choice<'m>(choices: bool, m: &'m Message, data: &[u8], i: usize) -> Option<&'m str> {
+    if !choices {
+        return None;
     }
+    let s = m.signals().get(i)?;
+    if s.value_names().is_empty() {
+        return None;
+    }
+    s.raw_bits(data).and_then(|b| s.value_name(s.raw_value(b)))
+}
+
+/// `,"NAME=text"` with the text's quotes doubled.
+fn push_csv_choice(buf: &mut Vec<u8>, m: &Message, i: usize, text: &str) {
+    let name = m.signals().get(i).map_or("", |s| s.name());
+    buf.extend_from_slice(b",\"");
+    buf.extend_from_slice(name.as_bytes());
+    buf.push(b'=');
+    for (k, part) in text.split('"').enumerate() {
+        if k > 0 {
+            buf.extend_from_slice(b"\"\"");
+        }
+        buf.extend_from_slice(part.as_bytes());
+    }
+    buf.push(b'"');
 }
 
 /// Appends `s` as a JSON string: `"` and `\` escaped, control characters as `\n`, `\r`, `\t`
@@ -181,6 +358,108 @@ pub fn push_json_str(buf: &mut Vec<u8>, s: &str) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// Short and long (> 32-byte pieces) names, an extended id, a multiplexed message, signed,
+    /// scaled and IEEE signals, value tables.
+    const DBC: &str = r#"VERSION ""
+
+BU_: A
+
+BO_ 464 WHEEL_SPEEDS: 8 A
+ SG_ WHEEL_SPEED_FR : 7|16@0+ (0.01,-67.67) [0|250] "kph" A
+ SG_ WHEEL_SPEED_FL : 23|16@0+ (0.01,-67.67) [0|250] "kph" A
+ SG_ GEAR : 32|3@1+ (1,0) [0|7] "" A
+
+BO_ 2566844926 A_MESSAGE_WITH_A_RATHER_LONG_NAME_FOR_ITS_PIECE: 8 A
+ SG_ A_SIGNAL_NAME_LONGER_THAN_THIRTY_TWO_BYTES : 0|12@1- (0.5,0) [-1024|1023] "" A
+ SG_ F : 32|32@1- (1,0) [0|0] "" A
+
+BO_ 2 MUXED: 3 A
+ SG_ S M : 0|2@1+ (1,0) [0|3] "" A
+ SG_ P0 m0 : 8|8@1- (0.1,0) [0|0] "" A
+ SG_ P1 m1 : 8|16@1+ (1,0) [0|0] "" A
+
+VAL_ 464 GEAR 0 "P" 1 "R, back" 2 "N" ;
+SIG_VALTYPE_ 2566844926 F : 1;
+"#;
+
+    /// The line by `format!` and serde_json, as the module doc describes it.
+    fn reference(format: Format, choices: bool, t: f64, bus: &str, m: &Message, data: &[u8], values: &[(usize, f64)]) -> String {
+        let named = |i: usize| {
+            let s = &m.signals()[i];
+            choice(choices, m, data, i).map(|t| (s.name(), t))
+        };
+        match format {
+            Format::Csv => {
+                let id = if m.extended() { format!("{:08X}", m.id()) } else { format!("{:03X}", m.id()) };
+                let mut line = format!("{t:.6},{bus},{id},{}", m.name());
+                for &(i, v) in values {
+                    match named(i) {
+                        Some((name, text)) => line += &format!(",\"{name}={}\"", text.replace('"', "\"\"")),
+                        None => line += &format!(",{}={v}", m.signals()[i].name()),
+                    }
+                }
+                line + "\n"
+            }
+            Format::Jsonl => {
+                let json = |s: &str| serde_json::to_string(s).unwrap();
+                let signals: Vec<String> = values
+                    .iter()
+                    .map(|&(i, v)| {
+                        let value = match named(i) {
+                            Some((_, text)) => json(text),
+                            None if v.is_finite() => format!("{v}"),
+                            None => "null".into(),
+                        };
+                        format!("{}:{value}", json(m.signals()[i].name()))
+                    })
+                    .collect();
+                format!(
+                    "{{\"t\":{t:.6},\"bus\":{},\"id\":{},\"message\":{},\"signals\":{{{}}}}}\n",
+                    json(bus),
+                    m.id(),
+                    json(m.name()),
+                    signals.join(",")
+                )
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2_000))]
+
+        /// Rows of random payloads on random buses, with candump-digit and plain timestamps,
+        /// are the reference's lines, in both formats, with and without value names.
+        #[test]
+        fn rows_match_the_format_reference(
+            frames in prop::collection::vec((0usize..3, any::<[u8; 8]>(), 0u64..4_000_000_000_000_000, any::<bool>(), 0usize..3), 1..30),
+            csv in any::<bool>(),
+            choices in any::<bool>(),
+        ) {
+            let dbc = Dbc::parse(DBC).unwrap();
+            let format = if csv { Format::Csv } else { Format::Jsonl };
+            let buses = ["can0", "vcan12", "a\"b\\c"];
+            let mut w = DecodedWriter::new(Vec::new(), &dbc, format, choices);
+            let mut want = if csv { String::from_utf8(CSV_HEADER.to_vec()).unwrap() } else { String::new() };
+            let mut values = Vec::new();
+            for (message, data, us, digits, bus) in frames {
+                let m = &dbc.messages()[message];
+                values.clear();
+                m.decode(&data, &mut values).unwrap();
+                let t = us as f64 / 1e6;
+                let stamp = if digits {
+                    Stamp::Candump(format!("{us:016}").into_bytes().try_into().unwrap())
+                } else {
+                    Stamp::Seconds(t)
+                };
+                let b = w.bus(buses[bus].as_bytes());
+                w.row(&Row { t: stamp, bus: b, message, data: &data }, &values).unwrap();
+                want += &reference(format, choices, t, buses[bus], m, &data, &values);
+            }
+            prop_assert_eq!(String::from_utf8(w.finish().unwrap()).unwrap(), want);
+        }
+    }
 
     #[test]
     fn json_strings_escape_like_serde_json() {

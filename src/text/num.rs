@@ -114,13 +114,45 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
     let _ = write!(buf, "{v:.6}");
 }
 
+/// Appends the timestamp whose candump text `(%010lu.%06lu)` had the 16 digits `digits`
+/// (seconds, then microseconds) as `format!("{t:.6}")` does for the double `t` the candump
+/// reader gives for it (`N as f64 / 1e6`, `N` the 16-digit number): the digits themselves,
+/// without the seconds' leading zeros.
+///
+/// `t` is within half an ulp of `N / 10^6`, and below 2^33 s (8.6·10^9, the year 2242)
+/// half an ulp is at most 2^-20 s < 0.5 µs, so `N / 10^6` is the one 6-decimal number
+/// nearest `t`, which `{:.6}` prints. Seconds from 8·10^9 on are converted and formatted.
+#[inline]
+pub fn push_candump_stamp(buf: &mut Vec<u8>, digits: &[u8; 16]) {
+    if digits[0] >= b'8' {
+        let n = digits
+            .iter()
+            .fold(0u64, |n, &d| n * 10 + u64::from(d.wrapping_sub(b'0')));
+        return push_fixed6(buf, n as f64 / 1e6);
+    }
+    let mut text = [b'.'; 17];
+    text[..10].copy_from_slice(&digits[..10]);
+    text[11..].copy_from_slice(&digits[10..]);
+    // `{:.6}` keeps one digit before the point.
+    let zeros = digits[..9].iter().take_while(|&&d| d == b'0').count();
+    if zeros == 0 {
+        buf.extend_from_slice(&text);
+    } else {
+        buf.extend_from_slice(&text[zeros..]);
+    }
+}
+
 /// The text of recently printed doubles, by bit pattern: [`push_f64`] once per distinct value.
 ///
 /// CAN signals are small integers times a factor and take few distinct values (the ×10 RAV4
 /// log's 1.2 M decoded values have 7,136 distinct texts), so nearly every value is one printed
 /// before. The memo is direct-mapped: each bit pattern has one slot, and a slot holds the last
 /// value that hashed to it; texts longer than a slot are not kept. The text is a function of
-/// the bits alone, so the output is byte-identical with or without the memo.
+/// the bits alone, so the output is byte-identical with or without the memo. 16,384 slots
+/// (512 KiB, within a 1 MiB L2 cache) hold the log's 7,136 texts with few collisions; 4,096
+/// missed 9 % of the values on the first 200 k lines, each miss a ~500-instruction `ryu`.
+/// A hit is copied as the whole slot text, a fixed-size move instead of a `memcpy` call of
+/// a few bytes, and the buffer is cut back to the text's length.
 pub struct F64TextMemo {
     slots: Vec<MemoSlot>,
 }
@@ -134,7 +166,7 @@ struct MemoSlot {
 }
 
 const MEMO_TEXT: usize = 23;
-const MEMO_SLOTS_LOG2: u32 = 12;
+const MEMO_SLOTS_LOG2: u32 = 14;
 
 impl Default for F64TextMemo {
     fn default() -> Self {
@@ -160,7 +192,9 @@ impl F64TextMemo {
             return push_f64(buf, v);
         };
         if slot.len != 0 && slot.bits == bits {
-            buf.extend_from_slice(&slot.text[..usize::from(slot.len)]);
+            let start = buf.len();
+            buf.extend_from_slice(&slot.text);
+            buf.truncate(start + usize::from(slot.len));
             return;
         }
         let start = buf.len();
@@ -308,6 +342,23 @@ mod tests {
                 got.push(b';');
             }
             prop_assert_eq!(String::from_utf8(got).unwrap(), want);
+        }
+
+        /// candump's digits print as `{:.6}` of the double the reader makes of them, over
+        /// the whole range the reader takes this way (below 2^53 µs) and near its edges.
+        #[test]
+        fn candump_stamps_match_fixed6(us in prop_oneof![
+            0u64..9_007_199_254_740_992,
+            0u64..10_000_000,
+            7_999_999_000_000_000u64..8_000_001_000_000_000,
+            8_589_934_000_000_000u64..8_589_935_000_000_000,
+            9_007_199_000_000_000u64..9_007_199_254_740_992,
+        ]) {
+            let digits: [u8; 16] = format!("{us:016}").into_bytes().try_into().unwrap();
+            let t = us as f64 / 1e6;
+            let mut b = Vec::new();
+            push_candump_stamp(&mut b, &digits);
+            prop_assert_eq!(String::from_utf8(b).unwrap(), format!("{t:.6}"));
         }
 
         #[test]
