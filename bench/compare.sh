@@ -21,8 +21,9 @@
 #
 # Times are CPU seconds (user+sys, from /usr/bin/time) of the best of $REPS runs (3): the
 # machine is shared, and CPU time of the best run is what moves least with other load. Wall
-# times are printed beside them. Python: a venv in target/bench-venv (cantools 45.1.0,
-# sysidentpy 0.9.0), created on first use.
+# times are printed beside them. Python: a venv in target/bench-venv from BENCH_PYTHON
+# (default /usr/bin/python3) with bench/requirements.txt (cantools 45.1.0, bitstruct 8.24.0,
+# sysidentpy 0.9.0, ...), made on first use and remade when it does not match.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPS=${REPS:-3}
@@ -33,12 +34,23 @@ for d in "$SHARED" ../shared /work/shared; do
   [[ -n $d && -f $d/fixtures/real/rav4_comma2k19/rav4.candump.log ]] && { SHARED=$d; break; }
 done
 [[ -f $SHARED/fixtures/real/rav4_comma2k19/rav4.candump.log ]] || { echo "compare.sh: the shared RAV4 drive is needed (CANAV_SHARED)" >&2; exit 2; }
+# The Python side: a venv from BENCH_PYTHON with the versions pinned in bench/requirements.txt,
+# remade when it does not match them. The default is the system's python3: Debian's is a
+# static PGO/LTO build, and pyenv's builds (shared libpython, no PGO) run cantools about 1.5x
+# slower, which would flatter canav. check_env.py also fails when cantools would decode with
+# pure-Python bitstruct instead of its C extension.
+BENCH_PYTHON=${BENCH_PYTHON:-/usr/bin/python3}
+[[ -x $BENCH_PYTHON ]] || BENCH_PYTHON=$(command -v python3)
 PY=target/bench-venv/bin/python
-if ! "$PY" -c 'import cantools, sysidentpy' 2>/dev/null; then
-  echo "== creating $PY (cantools, sysidentpy)" >&2
-  python3 -m venv target/bench-venv
-  target/bench-venv/bin/pip install --quiet cantools==45.1.0 sysidentpy==0.9.0
+DBC=tests/data/opendbc/toyota_rav4_2017_pt_generated.dbc
+check_env() { "$PY" bench/decode/check_env.py bench/requirements.txt "$DBC" --base "$BENCH_PYTHON"; }
+if ! check_env >/dev/null 2>&1; then
+  echo "== making target/bench-venv from $BENCH_PYTHON (bench/requirements.txt)" >&2
+  rm -rf target/bench-venv
+  "$BENCH_PYTHON" -m venv target/bench-venv
+  target/bench-venv/bin/pip install --quiet -r bench/requirements.txt
 fi
+PY_ENV=$(check_env) || exit 2
 nice -n 5 cargo build --release --bin canav >&2
 CANAV=${CANAV:-target/release/canav}
 BEFORE=${BEFORE:-}
@@ -67,10 +79,10 @@ echo "canav compare: $(date -u +%FT%TZ), $(nproc) cores, load $(cut -d' ' -f1-3 
 
 if section a; then
 echo
-echo "== (a) canav dbc decode vs python-cantools $("$PY" -c 'import cantools; print(cantools.__version__)')"
+echo "== (a) canav dbc decode vs python-cantools"
+echo "python side: $PY_ENV"
 LOG=$DATA/rav4x10.log
 [[ -f $LOG ]] || "$PY" bench/decode/repeat_log.py "$SHARED/fixtures/real/rav4_comma2k19/rav4.candump.log" 10 > "$LOG"
-DBC=tests/data/opendbc/toyota_rav4_2017_pt_generated.dbc
 echo "input: real RAV4 drive x10 ($(wc -l < "$LOG") frames, $(grep -c ' can0 ' "$LOG") on can0), --bus can0, $DBC"
 printf '%-6s %10s %10s %10s %12s %9s  %s\n' format "cantools s" "canav s" "before s" "cantools/canav" "after/bef" "values"
 for fmt in jsonl csv; do

@@ -18,6 +18,9 @@
 //! the lines are another bus or an id the DBC lacks, and this reading takes the per-line cost
 //! from ~1,200 to ~1,000 instructions (callgrind). `tests::hex8_matches_table` and
 //! `tests::dec8_matches_parse` check the word reading against per-character reading.
+//! Lines in candump's exact output shape are split first by [`super::fixed_line`], which
+//! checks the fixed positions of that shape a word at a time and gives the same fields as the
+//! scan here ([`general_fields`]) or leaves the line to it.
 
 use std::sync::Arc;
 
