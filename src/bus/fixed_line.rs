@@ -15,7 +15,9 @@
 //! end of the read buffer that its words do not fit, and anything malformed.
 //! `tests::template_agrees_with_general_split` checks that on mutated candump lines.
 
-use super::plain_line::{hex8_value, lanes_in, le_word, Payload, PlainLine, Stamp, EXACT, HIGH, ONES};
+use super::plain_line::{
+    hex8_value, lanes_in, le_word, Payload, PlainLine, Stamp, EXACT, HIGH, ONES,
+};
 
 /// Template lane: any decimal digit.
 const DIGIT: u8 = 0;
@@ -182,7 +184,12 @@ mod tests {
         ];
         let sep = prop::sample::select(vec![" ", " ", " ", "  ", "\t"]);
         let tail = prop::sample::select(vec!["\n", "\r\n", " \n", "#", ".1", "\n"]);
-        let next = prop::sample::select(vec!["(1.0) can0 123#00\n", "", "\n", "ABCDEF0123456789ABCDEF"]);
+        let next = prop::sample::select(vec![
+            "(1.0) can0 123#00\n",
+            "",
+            "\n",
+            "ABCDEF0123456789ABCDEF",
+        ]);
         (ts, sep, iface, id, data, tail, next).prop_map(|(ts, sep, iface, id, data, tail, next)| {
             format!("({ts}){sep}{iface} {id}#{data}{tail}{next}")
         })

@@ -125,7 +125,8 @@ impl PlainLine<'_> {
             Payload::Digits(a, b, len) => {
                 // Lanes past the digits hold other bytes: their top bits are cleared so that
                 // `hex8_value` stays within each lane, and their bytes are masked off.
-                let word = u64::from(hex8_value(a & !HIGH)) | u64::from(hex8_value(b & !HIGH)) << 32;
+                let word =
+                    u64::from(hex8_value(a & !HIGH)) | u64::from(hex8_value(b & !HIGH)) << 32;
                 let mask = u64::MAX.checked_shr(64 - 8 * u32::from(len)).unwrap_or(0);
                 ((word & mask).to_le_bytes(), len)
             }

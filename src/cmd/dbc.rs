@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use canav::bus::candump::CandumpReader;
 use canav::bus::plain_line::same_name;
-use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
 use canav::bus::CanFrame;
+use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
 use canav::text::decoded::{self, DecodedWriter, Row, Stamp};
 
 /// Arguments of `canav dbc`.
@@ -190,8 +190,7 @@ fn decode_stream<R: BufRead, W: Write>(
         let Some(kept) = kept else {
             return Ok(());
         };
-        let (Some(index), Some(m)) = (message, message.and_then(|i| dbc.messages().get(i)))
-        else {
+        let (Some(index), Some(m)) = (message, message.and_then(|i| dbc.messages().get(i))) else {
             continue;
         };
         let row = match &kept {

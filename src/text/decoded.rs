@@ -385,18 +385,32 @@ SIG_VALTYPE_ 2566844926 F : 1;
 "#;
 
     /// The line by `format!` and serde_json, as the module doc describes it.
-    fn reference(format: Format, choices: bool, t: f64, bus: &str, m: &Message, data: &[u8], values: &[(usize, f64)]) -> String {
+    fn reference(
+        format: Format,
+        choices: bool,
+        t: f64,
+        bus: &str,
+        m: &Message,
+        data: &[u8],
+        values: &[(usize, f64)],
+    ) -> String {
         let named = |i: usize| {
             let s = &m.signals()[i];
             choice(choices, m, data, i).map(|t| (s.name(), t))
         };
         match format {
             Format::Csv => {
-                let id = if m.extended() { format!("{:08X}", m.id()) } else { format!("{:03X}", m.id()) };
+                let id = if m.extended() {
+                    format!("{:08X}", m.id())
+                } else {
+                    format!("{:03X}", m.id())
+                };
                 let mut line = format!("{t:.6},{bus},{id},{}", m.name());
                 for &(i, v) in values {
                     match named(i) {
-                        Some((name, text)) => line += &format!(",\"{name}={}\"", text.replace('"', "\"\"")),
+                        Some((name, text)) => {
+                            line += &format!(",\"{name}={}\"", text.replace('"', "\"\""))
+                        }
                         None => line += &format!(",{}={v}", m.signals()[i].name()),
                     }
                 }
