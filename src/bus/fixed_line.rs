@@ -209,14 +209,15 @@ mod tests {
         }
     }
 
-    /// The template takes the lines candump writes (so the test above compares something).
+    /// The template takes the lines candump writes (so the test above compares something),
+    /// when 16 bytes from the payload's start are in the buffer (the next line's, here).
     #[test]
     fn template_takes_candump_lines() {
         for line in [
             "(1533226488.193115) can0 1D0#0102030405060708\n",
             "(1533226488.193115) can1 2E4#0102\n(1533226488.193",
-            "(0000000001.000000) vcan12 12345678#\r\nabcdefgh",
-            "(1533226488.193115) can0 7ff#aBcDeF\n12345678",
+            "(0000000001.000000) vcan12 12345678#\r\n(1533226488.1931",
+            "(1533226488.193115) can0 7ff#aBcDeF\n(1533226488.1931",
             "(8999999999.999999) can0 000#0000000000000000\n",
         ] {
             let got = fields(line.as_bytes());
