@@ -60,7 +60,7 @@ pub fn run(args: Args) -> Result<()> {
     nav_cfg.system = system.unwrap_or_else(|| profile.default_system());
     // What the profile says about its sensors; the navigator checks it against GNSS.
     nav_cfg.sensors.accel_lon_gravity = profile.accel_lon_gravity();
-    profile.apply_radar_geometry(&mut nav_cfg.radar);
+    profile.apply_mounting(&mut nav_cfg);
     nav_cfg.validate().context("[nav]")?;
     let dbc = Dbc::from_file(&cfg.output.dbc)
         .with_context(|| format!("output DBC {}", cfg.output.dbc.display()))?;

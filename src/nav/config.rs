@@ -63,6 +63,10 @@ pub struct GnssConfig {
     /// measurement time is taken as event time − `latency_s`.
     pub max_clock_skew_s: f64,
     pub latency_s: f64,
+    /// Antenna position relative to the navigation reference point in the body frame (right,
+    /// forward, up), m: the receiver reports the antenna, the solution is the reference
+    /// point. From the vehicle profile's `[gnss]` (see [`super::gnss_update::antenna_enu`]).
+    pub antenna_m: [f64; 3],
 }
 
 impl Default for GnssConfig {
@@ -89,6 +93,7 @@ impl Default for GnssConfig {
             max_time_offset_s: 0.5,
             max_clock_skew_s: 1.0,
             latency_s: 0.1,
+            antenna_m: [0.0; 3],
         }
     }
 }
@@ -501,6 +506,9 @@ impl NavConfig {
         pos("gnss.max_hdop", g.max_hdop)?;
         pos("gnss.max_clock_skew_s", g.max_clock_skew_s)?;
         within("gnss.latency_s", g.latency_s, 0.0, 5.0)?;
+        for a in g.antenna_m {
+            within("gnss.antenna_m", a, -10.0, 10.0)?;
+        }
         let i = &self.init;
         nonneg("init.min_speed_mps", i.min_speed_mps)?;
         pos("init.max_fix_age_s", i.max_fix_age_s)?;

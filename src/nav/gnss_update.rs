@@ -70,6 +70,36 @@ pub fn height(fix: &GnssFix) -> Option<f64> {
     fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite())
 }
 
+/// The antenna's offset from the navigation reference point in ENU metres at attitude `s`
+/// (R_b^l of spec §2.7 applied to the body lever arm `antenna_m`, right/forward/up).
+pub fn antenna_enu(g: &GnssConfig, s: &RissState) -> [f64; 3] {
+    let l = g.antenna_m;
+    if l == [0.0; 3] {
+        return l;
+    }
+    let (sa, ca) = s.azimuth_rad.sin_cos();
+    let (sp, cp) = s.pitch_rad.sin_cos();
+    let (sr, cr) = s.roll_rad.sin_cos();
+    let c = [
+        [ca * cr + sa * sp * sr, sa * cp, ca * sr - sa * sp * cr],
+        [-sa * cr + ca * sp * sr, ca * cp, -sa * sr - ca * sp * cr],
+        [-cp * sr, sp, cp * cr],
+    ];
+    std::array::from_fn(|i| c[i][0] * l[0] + c[i][1] * l[1] + c[i][2] * l[2])
+}
+
+/// The fix moved from the antenna to the navigation reference point with the attitude of `s`:
+/// (lat, lon) rad, for the navigator's innovation checks, resets and initialization.
+pub fn reference_latlon(g: &GnssConfig, fix: &GnssFix, s: &RissState) -> (f64, f64) {
+    let arm = antenna_enu(g, s);
+    let lat = fix.lat_deg.to_radians();
+    let h = height(fix).unwrap_or(s.height_m);
+    (
+        lat - arm[1] / (r_m(lat) + h),
+        fix.lon_deg.to_radians() - arm[0] / ((r_n(lat) + h) * lat.cos()),
+    )
+}
+
 /// Chi-square gates for 3 and 5 rows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gates {
@@ -89,12 +119,16 @@ pub fn update(
     let (s_n, s_e, s_h) = sigmas(g, fix);
     let rm_h = r_m(s.lat_rad) + s.height_m;
     let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+    // The fix is the antenna: predicted fix = reference point + R_b^l l. Its azimuth error
+    // moves the predicted antenna by ∂(R l)/∂A δA = (a_N, −a_E) (level car), so the position
+    // rows also observe the azimuth (a few cm per degree for a 0.4 m arm).
+    let arm = antenna_enu(g, s);
     let (dh, var_h) = match (height(fix), g.use_height) {
-        (Some(h), true) => (s.height_m - h, s_h * s_h),
+        (Some(h), true) => (s.height_m + arm[2] - h, s_h * s_h),
         _ => (0.0, 1e8),
     };
-    let d_lat = s.lat_rad - fix.lat_deg.to_radians();
-    let d_lon = earth::wrap_pi(s.lon_rad - fix.lon_deg.to_radians());
+    let d_lat = s.lat_rad + arm[1] / rm_h - fix.lat_deg.to_radians();
+    let d_lon = earth::wrap_pi(s.lon_rad + arm[0] / rn_h - fix.lon_deg.to_radians());
     let vel = if g.use_velocity {
         velocity(g, fix)
     } else {
@@ -104,8 +138,23 @@ pub fn update(
     pos_rows[(0, idx::LAT)] = 1.0;
     pos_rows[(1, idx::LON)] = 1.0;
     pos_rows[(2, idx::H)] = 1.0;
+    if ekf.model == ErrorModel::Extended {
+        pos_rows[(0, idx::AZ)] = -arm[0] / rm_h;
+        pos_rows[(1, idx::AZ)] = arm[1] / rn_h;
+    }
     if let Some((ve, vn)) = vel {
-        let dz = SVector::<f64, 5>::new(d_lat, d_lon, dh, s.v_e - ve, s.v_n - vn);
+        // Antenna velocity = reference velocity + R_b^l (ω × l), ω = (0, 0, ω_z) (up, left
+        // positive): ω × l = (−ω_z l_y, ω_z l_x, 0) in the body frame.
+        let l = g.antenna_m;
+        let w = s.yaw_rate_corr_rps;
+        let rot = antenna_enu(
+            &GnssConfig {
+                antenna_m: [-w * l[1], w * l[0], 0.0],
+                ..*g
+            },
+            s,
+        );
+        let dz = SVector::<f64, 5>::new(d_lat, d_lon, dh, s.v_e + rot[0] - ve, s.v_n + rot[1] - vn);
         let mut h = SMatrix::<f64, 5, N>::zeros();
         h.fixed_rows_mut::<3>(0).copy_from(&pos_rows);
         h[(3, idx::VE)] = 1.0;

@@ -764,9 +764,10 @@ impl Navigator {
         let vel = gnss_update::velocity(g, fix).filter(|_| g.use_velocity);
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
+        let (ref_lat, ref_lon) = gnss_update::reference_latlon(g, fix, &s);
         let innov = (
-            (fix.lat_deg.to_radians() - s.lat_rad) * rm_h,
-            earth::wrap_pi(fix.lon_deg.to_radians() - s.lon_rad) * rn_h,
+            (ref_lat - s.lat_rad) * rm_h,
+            earth::wrap_pi(ref_lon - s.lon_rad) * rn_h,
         );
         let (_, held) = self.integrity.check_fix(
             t_meas,
@@ -854,12 +855,14 @@ impl Navigator {
             return;
         };
         // Shift by the innovation so the motion since t_meas is kept.
-        let d_lat = fix.lat_deg.to_radians() - s_then.lat_rad;
-        let d_lon = earth::wrap_pi(fix.lon_deg.to_radians() - s_then.lon_rad);
+        let g = &self.cfg.gnss;
+        let (ref_lat, ref_lon) = gnss_update::reference_latlon(g, fix, &s_then);
+        let d_lat = ref_lat - s_then.lat_rad;
+        let d_lon = earth::wrap_pi(ref_lon - s_then.lon_rad);
         r.state.lat_rad += d_lat;
         r.state.lon_rad += d_lon;
         if let Some(h) = fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite()) {
-            r.state.height_m += h - s_then.height_m;
+            r.state.height_m += h - gnss_update::antenna_enu(g, &s_then)[2] - s_then.height_m;
         }
         if let Some((ve, vn)) = vel {
             if ve.hypot(vn) > self.cfg.init.min_speed_mps {
@@ -1150,6 +1153,11 @@ impl Navigator {
             self.cfg.riss.roll_compensation,
             self.cfg.riss.max_tilt_rad,
         );
+        // The fix is the antenna; start the reference point under it.
+        let (ref_lat, ref_lon) = gnss_update::reference_latlon(&self.cfg.gnss, &fix, &state);
+        state.height_m -= gnss_update::antenna_enu(&self.cfg.gnss, &state)[2];
+        state.lat_rad = ref_lat;
+        state.lon_rad = ref_lon;
         let mut riss = Riss::new(state, self.cfg.riss);
         riss.refresh_velocity();
         // Carry the fix forward to now along the initial heading.

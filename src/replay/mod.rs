@@ -254,7 +254,7 @@ pub fn run_replay(
     let mut nav_cfg = input.nav.clone();
     // What the profile says about its sensors; the navigator checks it.
     nav_cfg.sensors.accel_lon_gravity = input.profile.accel_lon_gravity();
-    input.profile.apply_radar_geometry(&mut nav_cfg.radar);
+    input.profile.apply_mounting(&mut nav_cfg);
     let mut nav = Pipeline::new(nav_cfg);
     if let Some(st) = &input.initial_state {
         nav.restore(st.clone());

@@ -31,6 +31,8 @@ pub struct VehicleProfile {
     pub magnetometer: Option<MagnetometerMap>,
     pub compass: Option<CompassMap>,
     pub radar: Option<RadarMap>,
+    /// Where the GNSS antenna sits on the car.
+    pub gnss: Option<GnssMap>,
     /// Selected gear: gives the sign of the wheel speeds (which are magnitudes on most cars).
     pub gear: Option<GearMap>,
     /// Directory the profile was read from; relative DBC paths resolve against it.
@@ -204,7 +206,30 @@ pub struct RadarMap {
     pub rel_speed_scale: Option<f64>,
 }
 
+/// `[gnss]`: the antenna's position relative to the navigation reference point (rear-axle
+/// centre), body frame, m. The receiver reports the antenna; the navigator moves each fix to
+/// the reference point with the current attitude.
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GnssMap {
+    #[serde(default)]
+    pub antenna_right_m: f64,
+    #[serde(default)]
+    pub antenna_forward_m: f64,
+    #[serde(default)]
+    pub antenna_up_m: f64,
+}
+
 impl VehicleProfile {
+    /// What the profile says about where its sensors sit (radar mounting and relative-speed
+    /// meaning, GNSS antenna), into the navigator's configuration.
+    pub fn apply_mounting(&self, cfg: &mut crate::nav::NavConfig) {
+        self.apply_radar_geometry(&mut cfg.radar);
+        if let Some(g) = self.gnss {
+            cfg.gnss.antenna_m = [g.antenna_right_m, g.antenna_forward_m, g.antenna_up_m];
+        }
+    }
+
     /// The radar's mounting and relative-speed meaning from `[radar]`, into the navigator's
     /// radar configuration (fields the profile leaves out keep the configuration's values).
     pub fn apply_radar_geometry(&self, cfg: &mut crate::nav::radar::RadarConfig) {
@@ -378,6 +403,14 @@ impl VehicleProfile {
         }
         if self.wheel_speeds.is_none() && self.vehicle_speed.is_none() {
             return bad("map wheel_speeds or vehicle_speed: the RISS needs an odometer".into());
+        }
+        if let Some(g) = &self.gnss {
+            let arm = [g.antenna_right_m, g.antenna_forward_m, g.antenna_up_m];
+            if !arm.iter().all(|a| a.is_finite() && a.abs() <= 10.0) {
+                return bad(
+                    "gnss: antenna_right_m / _forward_m / _up_m must be within 10 m".into(),
+                );
+            }
         }
         if let Some(r) = &self.radar {
             if !has_bus(&r.bus) {
