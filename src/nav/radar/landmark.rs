@@ -51,7 +51,15 @@
 //! aid is worth as much as the windows are long and the landmarks many.
 //!
 //! A slot whose position jumps by more than the host motion explains (the radar reassigned it
-//! to another object) starts a new track.
+//! to another object) starts a new track. A track whose Doppler says stationary but which does
+//! not stay put in the world is no landmark either: each track carries an anchor, a point fixed
+//! in the world moved with the host's motion since it was set (re-set every `ANCHOR_S`), and
+//! the stationary streak restarts when the track leaves it by more than its noise and the
+//! odometer's error allow. That is the ground reflection: a return at an almost fixed range
+//! ahead (spec §5.2 step 1) whose range rate is the ground's, −v cos θ. In simulation
+//! (urban_6x60, xbow, seed 1) it made a third of all windows (153 of 478): one "landmark" about
+//! 5 m ahead of the radar that stays there while the car drives 10–27 m, each window refused
+//! by the residual gate. The real RAV4's radar suppresses it (no valid track at that range).
 
 use std::collections::HashMap;
 
@@ -69,6 +77,22 @@ struct Track {
     streak: u32,
     /// Bumped when the slot is taken by another object (its key-frame positions are void).
     generation: u32,
+    /// Where a world-fixed object seen at `anchor_t` would be now, and the host's distance
+    /// travelled since.
+    anchor: [f64; 2],
+    anchor_t: f64,
+    anchor_dist_m: f64,
+}
+
+/// How long an anchor is kept before it is re-set to the latest position, s (the odometer's
+/// and the gyro's errors grow with it, a reflection's offset with the distance driven).
+const ANCHOR_S: f64 = 2.0;
+
+/// A stationary-labelled track that left its anchor by more than this is not world-fixed:
+/// 4σ of the position difference (two samples of ~0.2 m range noise) plus 2 % of the distance
+/// travelled since the anchor (odometer scale and heading errors), m.
+fn anchor_tolerance(range_m: f64, dist_m: f64) -> f64 {
+    0.8 + 0.01 * range_m.abs() + 0.02 * dist_m.abs()
 }
 
 /// How long none of a window's landmarks may be seen before the window can grow no more, s
@@ -155,6 +179,7 @@ pub struct LandmarkTracker {
     fits: u64,
     short: u64,
     slot_reuse: u64,
+    not_fixed: u64,
     rejected: u64,
     landmarks_used: u64,
 }
@@ -185,6 +210,7 @@ impl LandmarkTracker {
             fits: 0,
             short: 0,
             slot_reuse: 0,
+            not_fixed: 0,
             rejected: 0,
             landmarks_used: 0,
         }
@@ -196,6 +222,7 @@ impl LandmarkTracker {
             ("landmark_fits", self.fits),
             ("landmark_short", self.short),
             ("landmark_slot_reuse", self.slot_reuse),
+            ("landmark_not_world_fixed", self.not_fixed),
             ("landmark_rejected", self.rejected),
             ("landmark_pairs_used", self.landmarks_used),
             ("misalignment_samples", self.align.samples),
@@ -335,7 +362,43 @@ impl LandmarkTracker {
                     let jump = (p[0] - q[0]).hypot(p[1] - q[1]);
                     let tol = 1.5 + 0.03 * p[0].abs();
                     if dt > 0.0 && dt < 0.5 && jump < tol {
-                        Track { t, p, ..old }
+                        let a = [
+                            old.anchor[0] - dx + dpsi * old.anchor[1],
+                            old.anchor[1] - dpsi * (old.anchor[0] - dx),
+                        ];
+                        let dist = old.anchor_dist_m + dx.abs();
+                        let off = (p[0] - a[0]).hypot(p[1] - a[1]);
+                        if off > anchor_tolerance(p[0], dist) {
+                            if old.streak > 0 {
+                                self.not_fixed += 1;
+                            }
+                            Track {
+                                t,
+                                p,
+                                streak: 0,
+                                anchor: p,
+                                anchor_t: t,
+                                anchor_dist_m: 0.0,
+                                ..old
+                            }
+                        } else if t - old.anchor_t > ANCHOR_S {
+                            Track {
+                                t,
+                                p,
+                                anchor: p,
+                                anchor_t: t,
+                                anchor_dist_m: 0.0,
+                                ..old
+                            }
+                        } else {
+                            Track {
+                                t,
+                                p,
+                                anchor: a,
+                                anchor_dist_m: dist,
+                                ..old
+                            }
+                        }
                     } else {
                         if old.streak >= c.min_stationary_cycles && jump >= tol {
                             self.slot_reuse += 1;
@@ -345,6 +408,9 @@ impl LandmarkTracker {
                             p,
                             streak: 0,
                             generation: old.generation.wrapping_add(1),
+                            anchor: p,
+                            anchor_t: t,
+                            anchor_dist_m: 0.0,
                         }
                     }
                 }
@@ -353,6 +419,9 @@ impl LandmarkTracker {
                     p,
                     streak: 0,
                     generation: 0,
+                    anchor: p,
+                    anchor_t: t,
+                    anchor_dist_m: 0.0,
                 },
             };
             if st {
@@ -711,18 +780,16 @@ mod tests {
         let off = end[1].atan2(end[0]) - 0.5 * psi;
         assert!(off < -0.05, "{off}");
         let lm = [[40.0, 6.0], [60.0, -6.0], [90.0, 7.0], [35.0, -5.5]];
-        let pairs: Vec<_> = lm
-            .iter()
-            .map(|p| (*p, predict(*p, s, psi, off)))
-            .collect();
+        let pairs: Vec<_> = lm.iter().map(|p| (*p, predict(*p, s, psi, off))).collect();
         let c = LandmarkConfig::default();
         let f = solve_heading(&pairs, &c, s, off).expect("fit");
         assert!((f.d_psi_rad - psi).abs() < 1e-6, "{}", f.d_psi_rad);
         assert_eq!(f.dropped, 0);
         let arc = solve_heading(&pairs, &c, l1 + l2, 0.0);
         assert!(
-            arc.is_none_or(|f| f.max_z > c.residual_gate
-                || (f.d_psi_rad - psi).abs() > 1f64.to_radians()),
+            arc.is_none_or(
+                |f| f.max_z > c.residual_gate || (f.d_psi_rad - psi).abs() > 1f64.to_radians()
+            ),
             "{arc:?}"
         );
     }
