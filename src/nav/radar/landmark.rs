@@ -13,16 +13,7 @@
 //!
 //! solved jointly over all landmarks common to both frames by weighted Gauss–Newton with the
 //! odometer distance as a prior on s (the lateral drift carries the heading: a landmark x ahead
-//! moves sideways by ≈ x·Δψ). The chord points at Δψ/2 only on an arc of constant curvature;
-//! a window that runs from a straight into a turn (or out of one) has its chord nearer the
-//! straight's direction (a window half straight, half on an arc turning Δψ: ≈ Δψ/4), and its
-//! length is shorter than the odometer's path. So the tracker dead-reckons each window with the
-//! odometer and the corrected yaw rate, and the model takes the chord's direction as
-//! Δψ/2 + (β_DR − Δψ_DR/2) and its prior length as |chord_DR|: the gyro gives the shape of the
-//! path inside the window, the landmarks its total turn (the gyro's error over one window moves
-//! the chord direction by half of it, which the Δψ/2 term carries). Measured in simulation
-//! (urban_6x60, xbow, seed 1) before this: 153 of 478 windows failed the residual gate, the
-//! urban turns' windows. The heading change goes to the filter as
+//! moves sideways by ≈ x·Δψ). The heading change goes to the filter as
 //! [`RadarAid::HeadingChange`] (azimuth change = −Δψ), independent of the gyro.
 //!
 //! Windows are **chained and never overlap**: the end of one is the key frame of the next
@@ -108,10 +99,6 @@ struct Frame {
     azimuth_rad: f64,
     gnss: bool,
     odo_m: f64,
-    /// Dead-reckoned heading (left positive) and position (in the tracker's own frame) from
-    /// the odometer and the corrected yaw rate: the path's shape inside a window.
-    dr_psi: f64,
-    dr_pos: [f64; 2],
     marks: Vec<(u16, u32, [f64; 2])>,
 }
 
@@ -172,8 +159,6 @@ pub struct LandmarkTracker {
     after: Vec<Frame>,
     last_t: Option<f64>,
     odo_m: f64,
-    dr_psi: f64,
-    dr_pos: [f64; 2],
     align: Misalignment,
     windows: u64,
     fits: u64,
@@ -196,8 +181,6 @@ impl LandmarkTracker {
             after: Vec::new(),
             last_t: None,
             odo_m: 0.0,
-            dr_psi: 0.0,
-            dr_pos: [0.0; 2],
             align: Misalignment {
                 prior: geo.yaw_left_rad,
                 prior_w: 1.0 / yaw_sigma_rad.max(1e-5).powi(2),
@@ -255,7 +238,7 @@ impl LandmarkTracker {
         }
         self.windows += 1;
         let cfg = self.cfg;
-        let (s0, chord_off) = dr_chord(a, b);
+        let s0 = b.odo_m - a.odo_m;
         let solve = |yaw: f64| {
             let pairs: Vec<_> = common
                 .iter()
@@ -266,7 +249,7 @@ impl LandmarkTracker {
                     )
                 })
                 .collect();
-            solve_heading(&pairs, &cfg, s0, chord_off)
+            solve_heading(&pairs, &cfg, s0)
         };
         let (yaw, yaw_sigma) = self.misalignment();
         let eps = 1e-3;
@@ -331,12 +314,6 @@ impl LandmarkTracker {
             self.after.clear();
         } else {
             self.odo_m += ctx.speed_mps * dt_cycle;
-            let d_psi = ctx.yaw_rate_rps * dt_cycle;
-            let mid = self.dr_psi + 0.5 * d_psi;
-            let ds = ctx.speed_mps * dt_cycle;
-            self.dr_pos[0] += ds * mid.cos();
-            self.dr_pos[1] += ds * mid.sin();
-            self.dr_psi += d_psi;
         }
         let mut marks = Vec::with_capacity(targets.len());
         let mut seen: Vec<u16> = Vec::with_capacity(targets.len());
@@ -448,8 +425,6 @@ impl LandmarkTracker {
             azimuth_rad: ctx.azimuth_rad,
             gnss: ctx.gnss_valid,
             odo_m: self.odo_m,
-            dr_psi: self.dr_psi,
-            dr_pos: self.dr_pos,
             marks,
         };
         if self.key.is_none() {
@@ -523,29 +498,9 @@ impl LandmarkTracker {
     }
 }
 
-/// The dead-reckoned chord of the window from `a` to `b` in `a`'s body frame: its length and
-/// the offset of its direction from half the dead-reckoned turn (0 on a constant-curvature arc).
-fn dr_chord(a: &Frame, b: &Frame) -> (f64, f64) {
-    let psi = b.dr_psi - a.dr_psi;
-    let (sa, ca) = a.dr_psi.sin_cos();
-    let (dx, dy) = (b.dr_pos[0] - a.dr_pos[0], b.dr_pos[1] - a.dr_pos[1]);
-    let d = [ca * dx + sa * dy, -sa * dx + ca * dy];
-    let s = d[0].hypot(d[1]);
-    if !(s.is_finite() && psi.is_finite()) || s < 1e-3 {
-        return (b.odo_m - a.odo_m, 0.0);
-    }
-    // A reversing car: the chord points backwards; keep s signed along the car's axis.
-    let (s, beta) = if d[0] < 0.0 {
-        (-s, (-d[1]).atan2(-d[0]))
-    } else {
-        (s, d[1].atan2(d[0]))
-    };
-    (s, crate::nav::earth::wrap_pi(beta - 0.5 * psi))
-}
-
-/// p1 predicted from p0 for a host motion (chord s pointing at ψ/2 + `off`, heading change ψ).
-fn predict(p0: [f64; 2], s: f64, psi: f64, off: f64) -> [f64; 2] {
-    let (sh, ch) = (0.5 * psi + off).sin_cos();
+/// p1 predicted from p0 for a host motion (chord s, heading change ψ).
+fn predict(p0: [f64; 2], s: f64, psi: f64) -> [f64; 2] {
+    let (sh, ch) = (0.5 * psi).sin_cos();
     let d = [p0[0] - s * ch, p0[1] - s * sh];
     let (sp, cp) = psi.sin_cos();
     [cp * d[0] + sp * d[1], -sp * d[0] + cp * d[1]]
@@ -553,14 +508,13 @@ fn predict(p0: [f64; 2], s: f64, psi: f64, off: f64) -> [f64; 2] {
 
 /// Weighted Gauss–Newton for (s, Δψ) over landmark pairs (p0 at the key, p1 now), dropping
 /// the worst landmark while its normalized residual exceeds the gate.
-/// `s0` is the dead-reckoned chord length over the window, a prior on the chord with 1σ
+/// `s0` is the odometer's distance over the window, a prior on the chord with 1σ
 /// `odo_sigma_frac` × s0 + 0.05 m (it makes a single landmark usable; the heading rests on the
-/// landmarks' lateral drift either way); the chord points at ψ/2 + `chord_off` (module doc).
+/// landmarks' lateral drift either way).
 pub fn solve_heading(
     pairs: &[([f64; 2], [f64; 2])],
     cfg: &LandmarkConfig,
     s0: f64,
-    chord_off: f64,
 ) -> Option<HeadingFit> {
     let s_var = (cfg.odo_sigma_frac * s0.abs() + 0.05).powi(2);
     let mut active: Vec<bool> = vec![true; pairs.len()];
@@ -584,10 +538,10 @@ pub fn solve_heading(
             for &i in &used {
                 let (p0, p1) = pairs[i];
                 let (vx, vy) = sig(&p0);
-                let q = predict(p0, s, psi, chord_off);
+                let q = predict(p0, s, psi);
                 let eps = 1e-6;
-                let qs = predict(p0, s + eps, psi, chord_off);
-                let qp = predict(p0, s, psi + eps, chord_off);
+                let qs = predict(p0, s + eps, psi);
+                let qp = predict(p0, s, psi + eps);
                 for (k, w) in [(0usize, 1.0 / vx), (1, 1.0 / vy)] {
                     let r = p1[k] - q[k];
                     let j = [(qs[k] - q[k]) / eps, (qp[k] - q[k]) / eps];
@@ -629,7 +583,7 @@ pub fn solve_heading(
         for &i in &used {
             let (p0, p1) = pairs[i];
             let (vx, vy) = sig(&p0);
-            let q = predict(p0, s, psi, chord_off);
+            let q = predict(p0, s, psi);
             let e = (p1[0] - q[0]).powi(2) / vx + (p1[1] - q[1]).powi(2) / vy;
             chi2 += e;
             let z = e.sqrt();
@@ -680,14 +634,14 @@ mod tests {
         let psi = 2f64.to_radians();
         let s = 20.0;
         let lm = [[40.0, 6.0], [60.0, -6.0], [90.0, 7.0], [35.0, -5.5]];
-        let pairs: Vec<_> = lm.iter().map(|p| (*p, predict(*p, s, psi, 0.0))).collect();
-        let f = solve_heading(&pairs, &LandmarkConfig::default(), 20.0, 0.0).expect("fit");
+        let pairs: Vec<_> = lm.iter().map(|p| (*p, predict(*p, s, psi))).collect();
+        let f = solve_heading(&pairs, &LandmarkConfig::default(), 20.0).expect("fit");
         assert!((f.d_psi_rad - psi).abs() < 1e-6, "{}", f.d_psi_rad);
         assert!((f.chord_m - s).abs() < 1e-4);
         // An object that moved 3 m sideways between the ends is dropped.
         let mut bad = pairs.clone();
         bad.push(([50.0, 3.0], [30.0, 0.0]));
-        let f = solve_heading(&bad, &LandmarkConfig::default(), 20.0, 0.0).expect("fit");
+        let f = solve_heading(&bad, &LandmarkConfig::default(), 20.0).expect("fit");
         assert_eq!(f.dropped, 1);
         assert!((f.d_psi_rad - psi).abs() < 1e-6);
     }
@@ -766,39 +720,11 @@ mod tests {
         }
     }
 
-    /// A window that runs 10 m straight and then 15 m on an arc turning 30° left: its chord
-    /// does not point at half the turn. With the dead-reckoned chord direction (here the exact
-    /// one) the turn is recovered; taking the chord at ψ/2, as on a constant-curvature arc, the
-    /// landmarks do not fit (the residual gate rejects them or the turn is off by degrees).
-    #[test]
-    fn a_window_from_a_straight_into_a_turn_uses_the_chord_of_the_path() {
-        let psi = 30f64.to_radians();
-        let (l1, l2) = (10.0, 15.0);
-        let r = l2 / psi;
-        let end = [l1 + r * psi.sin(), r * (1.0 - psi.cos())];
-        let s = end[0].hypot(end[1]);
-        let off = end[1].atan2(end[0]) - 0.5 * psi;
-        assert!(off < -0.05, "{off}");
-        let lm = [[40.0, 6.0], [60.0, -6.0], [90.0, 7.0], [35.0, -5.5]];
-        let pairs: Vec<_> = lm.iter().map(|p| (*p, predict(*p, s, psi, off))).collect();
-        let c = LandmarkConfig::default();
-        let f = solve_heading(&pairs, &c, s, off).expect("fit");
-        assert!((f.d_psi_rad - psi).abs() < 1e-6, "{}", f.d_psi_rad);
-        assert_eq!(f.dropped, 0);
-        let arc = solve_heading(&pairs, &c, l1 + l2, 0.0);
-        assert!(
-            arc.is_none_or(
-                |f| f.max_z > c.residual_gate || (f.d_psi_rad - psi).abs() > 1f64.to_radians()
-            ),
-            "{arc:?}"
-        );
-    }
-
     #[test]
     fn degenerate_input_gives_none() {
         let c = LandmarkConfig::default();
-        assert!(solve_heading(&[], &c, 10.0, 0.0).is_none());
+        assert!(solve_heading(&[], &c, 10.0).is_none());
         let nan = [([f64::NAN, 0.0], [1.0, 0.0]), ([2.0, 1.0], [1.0, 1.0])];
-        assert!(solve_heading(&nan, &c, 10.0, 0.0).is_none());
+        assert!(solve_heading(&nan, &c, 10.0).is_none());
     }
 }
