@@ -7,19 +7,23 @@
 //! - Radar speed (Doppler fit, 0.5 s aids) against the u-blox speed: raw (scale 1) median
 //!   −0.62 %; scale calibrated against GNSS over the first 15 s, then held: median +0.32 %,
 //!   median |deviation| 0.40 % over the remaining 45 s (44 aids).
-//! - 30 s outages from t0+15/20/25, 2D RMSE / max in m: riss-gnss 1.57/3.63, 0.50/0.89,
-//!   1.47/3.62; rad-riss-gnss (Doppler + chained key-frame landmark heading changes, whole
-//!   scans grouped by COUNTER, each window ended where its information T·I is largest)
-//!   0.84/1.34, 0.86/1.20, 0.68/1.62 (with windows cut at the first lost landmark:
-//!   0.89/1.33, 0.88/1.27, 0.57/1.32). The radar more than halves the max error of t0+15 and
-//!   t0+25 (3.6 m without it). Over t0+20 it is worse than riss-gnss (1.20 vs 0.89 m max):
-//!   there the radar holds the azimuth within 0.15° of the reference, so the −0.5 m
-//!   cross-track offset the filter starts the outage with (the u-blox's lever-arm bias) stays,
-//!   while riss-gnss's heading drifts +0.4° and carries that offset through zero. On this
-//!   highway the radar rarely holds more than one landmark (20 windows in 60 s, 1.15
-//!   landmarks per window, 22 key frames whose landmarks were all gone within 0.5 s); one
-//!   landmark's heading change scatters by about 0.2° per window against the reference course
-//!   (the radar's ~0.1° bearing error, its tracker's smoothing), about the RAV4's
+//! - 30 s outages from t0+15/20/25, 2D RMSE / max in m, with the profile's GNSS antenna lever
+//!   arm (0.38 m left, 1.06 m up: the u-blox fixes' mean offset from the reference track):
+//!   riss-gnss 1.84/4.00, 0.44/1.25, 1.73/3.99; rad-riss-gnss (Doppler + chained key-frame
+//!   landmark heading changes, whole scans grouped by COUNTER, each window ended where its
+//!   information T·I is largest) 1.08/1.63, 0.55/0.86, 0.89/1.86. Without the lever arm
+//!   (the filter tracked the antenna) they were riss-gnss 1.57/3.63, 0.50/0.89, 1.47/3.62 and
+//!   rad-riss-gnss 0.84/1.34, 0.86/1.20, 0.68/1.62: the filter entered every outage ≈ 0.4 m
+//!   left of the track, which over t0+15/25 cancelled part of the drift to the right and over
+//!   t0+20 was the error the radar held. With the lever arm the cross-track error at entry is
+//!   0.1–0.2 m and what is left is the azimuth drifting right by 0.3–0.45° over the outage
+//!   (t0+25: +0.07° at t0+35, +0.44° at t0+50), in the stretches without landmarks and through
+//!   the boresight misalignment, learned from GNSS as 0.30 ± 0.15°: fixing it at 0°, 0.3° or
+//!   0.6° moves the t0+25 max from 3.6 m to 2.1 m to 0.9 m but t0+20's from 1.6 to 0.5 to
+//!   1.9 m, so no single boresight fits all windows. On this highway the radar rarely holds
+//!   more than one landmark (20 windows in 60 s, 1.15 landmarks per window); one landmark's
+//!   heading change scatters by about 0.2° per window against the reference course (the
+//!   radar's ~0.1° bearing error, its tracker's smoothing), about the RAV4's
 //!   quantized-yaw-rate random walk over the same window, so the radar narrows the heading
 //!   random walk rather than stopping it.
 
@@ -244,8 +248,9 @@ fn outage_errors(out: &ReplayOutput, truth: &[NavRow], from: f64) -> (f64, f64) 
 fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
     let Some(dir) = fixture() else { return };
     let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
-    // Measured (module doc): rad-riss-gnss max 1.34 / 1.20 / 1.62 m, RMSE 0.84 / 0.86 / 0.68 m.
-    let limits = [(15.0, 0.9, 1.45), (20.0, 0.92, 1.3), (25.0, 0.75, 1.75)];
+    // Measured (module doc): rad-riss-gnss max 1.63 / 0.86 / 1.86 m, RMSE 1.08 / 0.55 / 0.89 m
+    // (riss-gnss 4.00 / 1.25 / 3.99 m max).
+    let limits = [(15.0, 1.15, 1.75), (20.0, 0.6, 0.95), (25.0, 0.95, 2.0)];
     for (from, rmse_max, max_max) in limits {
         let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);
         let out = replay(&dir, SystemKind::RadRissGnss, from);
@@ -255,8 +260,9 @@ fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
             base.0, base.1, rad.0, rad.1
         );
         assert!(rad.0 <= rmse_max && rad.1 <= max_max, "t0+{from}: {rad:?}");
-        // Clearly better where the gyro drifts (t0+15, t0+25: 3.6 m max without radar); over
-        // t0+20 worse, for the reason in the module doc.
+        // Never worse than riss-gnss; clearly better where the gyro drifts (t0+15, t0+25: 4.0 m
+        // max without radar).
+        assert!(rad.1 <= base.1, "t0+{from}: {rad:?} vs {base:?}");
         if from != 20.0 {
             assert!(rad.1 < 0.5 * base.1, "t0+{from}: {rad:?} vs {base:?}");
         }
