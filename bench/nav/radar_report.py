@@ -64,7 +64,26 @@ def metric(run, si, oi, key):
     return o[oi]["metrics"][key]
 
 
+def landmark_counters(out, scenarios, presets, seeds):
+    """Doppler-method counters summed over every Doppler replay (summary.json "radar")."""
+    tot = {}
+    for sc in scenarios:
+        for preset in presets:
+            for seed in seeds:
+                for name in ("rad-riss-gnss-doppler", "mag-rad-riss-gnss-doppler"):
+                    p = os.path.join(out, sc, preset, f"seed{seed}", name, "summary.json")
+                    if not os.path.exists(p):
+                        continue
+                    with open(p) as f:
+                        c = (json.load(f).get("radar") or {}).get("counters", {})
+                    for k in ("landmark_windows", "landmark_rejected", "landmark_not_world_fixed",
+                              "yaw_observable", "fits"):
+                        tot[k] = tot.get(k, 0) + c.get(k, 0)
+    return tot
+
+
 def section(out, scenarios, presets, seeds):
+    lm = landmark_counters(out, scenarios, presets, seeds)
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     except OSError:
@@ -145,9 +164,14 @@ def section(out, scenarios, presets, seeds):
       "heading changes (`src/nav/radar/landmark.rs`) are a heading aid independent of the gyro: they help most "
       "where the gyro drifts most (the longest outages), but each window's heading change carries the radar's "
       "~0.1° bearing error at both ends, and on these drives a window rarely holds more than one landmark "
-      "(stationary objects flicker out of the 16 slots and come back as new tracks; about 30 % of the "
-      "windows fail the residual gate), so the chained heading walks by about 0.15° per window — somewhat "
-      "better than a poor gyro, no match for the magnetometer. The real RAV4 drive is in the next subsection.")
+      "(stationary objects flicker out of the 16 slots and come back as new tracks; "
+      f"{lm.get('landmark_rejected', 0)} of {lm.get('landmark_windows', 0)} windows fail the residual gate, "
+      f"and {lm.get('landmark_not_world_fixed', 0)} times a stationary-labelled track left its world-fixed "
+      "anchor: the ground reflection, a return at a fixed range ahead with the ground's range rate, which "
+      "before the anchor test made a third of all windows and failed the gate in each), so the chained heading "
+      "walks by about 0.15° per window — somewhat better than a poor gyro, no match for the magnetometer. "
+      f"Doppler yaw-rate fits observable (bearing spread): {lm.get('yaw_observable', 0)} of "
+      f"{lm.get('fits', 0)} Doppler fits. The real RAV4 drive is in the next subsection.")
     w("<!-- radar:end -->")
     return "\n".join(L) + "\n"
 
