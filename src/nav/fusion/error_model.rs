@@ -21,6 +21,18 @@ use serde::{Deserialize, Serialize};
 
 use crate::nav::fos::{fos_search, CandidateSpec, FosModel, FosOptions};
 
+/// Which formulation of the pipeline runs (`fos.anchor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FosAnchor {
+    /// The thesis's: EKF2 anchored once at its start, FOS models its error against EKF1 on a
+    /// sliding window ([`ErrorModel`], spec §6.5).
+    Once,
+    /// EKF2 re-anchored to EKF1 for repeated shadow outages while GNSS is good; FOS learns the
+    /// dead-reckoning drift (`super::shadow`).
+    Shadow,
+}
+
 /// Settings of the FOS error model (`[fos]` in the navigator TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -55,8 +67,23 @@ pub struct FosConfig {
     /// GNSS updates EKF2 still receives after its initialization, s (it is then left alone,
     /// so FOS learns its drift).
     pub ekf2_gnss_s: f64,
-    /// EKF2 uses the magnetometer (Mag/RISS) or not (RISS only).
+    /// EKF2 uses the magnetometer (Mag/Rad/RISS) or not (Rad/RISS).
     pub ekf2_mag: bool,
+    /// The formulation (see [`FosAnchor`]).
+    pub anchor: FosAnchor,
+    /// `shadow`: length of one shadow outage, s, and the interval between their starts (they
+    /// overlap when shorter than the length).
+    pub shadow_s: f64,
+    pub shadow_every_s: f64,
+    /// `shadow`: contiguous GNSS time before the first shadow of a segment, s (EKF1's biases
+    /// settle after a start or an outage).
+    pub shadow_warmup_s: f64,
+    /// `shadow`: completed shadows pooled for a fit, and needed before the first one.
+    pub shadow_pool: usize,
+    pub shadow_min: usize,
+    /// `shadow`: a model is kept only if it cuts the held-back shadows' RMS drift to this
+    /// fraction of no correction.
+    pub shadow_accept_ratio: f64,
 }
 
 impl Default for FosConfig {
@@ -75,6 +102,13 @@ impl Default for FosConfig {
             guard_m_per_min: 10.0,
             ekf2_gnss_s: 120.0,
             ekf2_mag: true,
+            anchor: FosAnchor::Shadow,
+            shadow_s: 120.0,
+            shadow_every_s: 30.0,
+            shadow_warmup_s: 60.0,
+            shadow_pool: 16,
+            shadow_min: 4,
+            shadow_accept_ratio: 0.9,
         }
     }
 }
@@ -107,7 +141,32 @@ impl FosConfig {
         if self.ekf2_gnss_s.is_nan() || self.ekf2_gnss_s < 0.0 {
             return Err(Invalid("fos.ekf2_gnss_s", self.ekf2_gnss_s));
         }
+        pos("fos.shadow_s", self.shadow_s)?;
+        pos("fos.shadow_every_s", self.shadow_every_s)?;
+        if self.shadow_s / self.shadow_every_s > 16.0 {
+            // Each running shadow is a full navigator.
+            return Err(Invalid("fos.shadow_s / fos.shadow_every_s", self.shadow_s / self.shadow_every_s));
+        }
+        if self.shadow_warmup_s.is_nan() || self.shadow_warmup_s < 0.0 {
+            return Err(Invalid("fos.shadow_warmup_s", self.shadow_warmup_s));
+        }
+        if self.shadow_min < 2 || self.shadow_pool < self.shadow_min {
+            return Err(Invalid("fos.shadow_min / fos.shadow_pool", self.shadow_min as f64));
+        }
+        if !(self.shadow_accept_ratio > 0.0 && self.shadow_accept_ratio <= 1.0) {
+            return Err(Invalid("fos.shadow_accept_ratio", self.shadow_accept_ratio));
+        }
         Ok(())
+    }
+
+    /// EKF1's system in the `shadow` formulation: every sensor (the fallback is then the best
+    /// single EKF); a car without a magnetometer or radar runs it with what it has.
+    pub fn ekf1_system(&self) -> crate::nav::SystemKind {
+        if self.ekf2_mag {
+            crate::nav::SystemKind::MagRadRissGnss
+        } else {
+            crate::nav::SystemKind::RadRissGnss
+        }
     }
 
     pub fn window_samples(&self) -> usize {

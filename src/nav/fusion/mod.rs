@@ -9,7 +9,9 @@
 //! yet, or the prediction guard tripped). [`error_model`] owns the window, refits, validation
 //! and prediction.
 
+pub mod drift_model;
 pub mod error_model;
+pub mod shadow;
 
 use std::collections::VecDeque;
 
@@ -17,7 +19,11 @@ use serde::{Deserialize, Serialize};
 
 use super::earth::{dlatlon_to_en_m, r_m, r_n};
 use super::{Event, Measurement, NavConfig, NavMode, NavState, Navigator, Solution, SystemKind};
-pub use error_model::{AxisModels, ErrorModel, FosConfig, FosStats, OutagePredictor, Sample};
+pub use drift_model::{DriftModel, DriftStats};
+pub use error_model::{
+    AxisModels, ErrorModel, FosAnchor, FosConfig, FosStats, OutagePredictor, Sample,
+};
+pub use shadow::ShadowFusion;
 
 /// What the pipeline persists: EKF1's learned sensor errors (flattened, so a plain
 /// `nav_state.json` restores EKF1), EKF2's, and the last validated FOS model.
@@ -29,20 +35,27 @@ pub struct FusionState {
     pub ekf2: Option<NavState>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fos_model: Option<AxisModels>,
+    /// The drift model of the `shadow` pipeline.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drift_model: Option<DriftModel>,
 }
 
 /// The navigation engine a configuration asks for: one navigator, or the EKF/FOS pipeline
-/// for `fos-rad-riss-gnss`. Replay and the live service run this, so no path can run a plain
-/// navigator under the FOS label.
+/// for `fos-rad-riss-gnss` (`fos.anchor` picks the formulation). Replay and the live service
+/// run this, so no path can run a plain navigator under the FOS label.
 pub enum Pipeline {
     Single(Box<Navigator>),
     Fos(Box<Fusion>),
+    Shadow(Box<ShadowFusion>),
 }
 
 impl Pipeline {
     pub fn new(cfg: NavConfig) -> Pipeline {
         if cfg.system == SystemKind::FosRadRissGnss {
-            Pipeline::Fos(Box::new(Fusion::new(cfg)))
+            match cfg.fos.anchor {
+                FosAnchor::Once => Pipeline::Fos(Box::new(Fusion::new(cfg))),
+                FosAnchor::Shadow => Pipeline::Shadow(Box::new(ShadowFusion::new(cfg))),
+            }
         } else {
             Pipeline::Single(Box::new(Navigator::new(cfg)))
         }
@@ -52,6 +65,7 @@ impl Pipeline {
         match self {
             Pipeline::Single(n) => n.push(ev, out),
             Pipeline::Fos(f) => f.push(ev, out),
+            Pipeline::Shadow(f) => f.push(ev, out),
         }
     }
 
@@ -60,6 +74,7 @@ impl Pipeline {
         match self {
             Pipeline::Single(n) => n,
             Pipeline::Fos(f) => f.ekf1(),
+            Pipeline::Shadow(f) => f.ekf1(),
         }
     }
 
@@ -67,6 +82,7 @@ impl Pipeline {
         match self {
             Pipeline::Single(_) => None,
             Pipeline::Fos(f) => Some(f.stats()),
+            Pipeline::Shadow(f) => Some(f.stats()),
         }
     }
 
@@ -78,6 +94,7 @@ impl Pipeline {
                 ..FusionState::default()
             },
             Pipeline::Fos(f) => f.persistent_state(),
+            Pipeline::Shadow(f) => f.persistent_state(),
         }
     }
 
@@ -85,6 +102,7 @@ impl Pipeline {
         match self {
             Pipeline::Single(n) => n.restore(st.ekf1),
             Pipeline::Fos(f) => f.restore(st),
+            Pipeline::Shadow(f) => f.restore(st),
         }
     }
 }
@@ -96,8 +114,11 @@ pub struct FusionStats {
     /// Output epochs per source.
     pub epochs_ekf1: u64,
     pub epochs_fos: u64,
-    /// GNSS epochs withheld from EKF2.
+    /// GNSS epochs withheld from EKF2 (from the shadow copies).
     pub gnss_withheld_from_ekf2: u64,
+    /// The drift learner's counters (`shadow` pipeline).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub drift: Option<DriftStats>,
 }
 
 struct Outage {
@@ -141,17 +162,18 @@ fn pos(s: &Solution) -> (f64, f64, f64) {
 }
 
 impl Fusion {
-    /// `cfg.system` labels the output; EKF1 runs Mag/RISS/GNSS, EKF2 Mag/RISS (or RISS when
-    /// `cfg.fos.ekf2_mag` is false), both with the rest of `cfg`.
+    /// `cfg.system` labels the output; EKF1 runs Mag/RISS/GNSS, EKF2 Mag/Rad/RISS (or Rad/RISS
+    /// when `cfg.fos.ekf2_mag` is false; the thesis's pair), both with the rest of `cfg`. A
+    /// car without a magnetometer or radar runs them with the sensors it has.
     pub fn new(cfg: NavConfig) -> Fusion {
         let fos = cfg.fos.clone();
         let mut c1 = cfg.clone();
         c1.system = SystemKind::MagRissGnss;
         let mut c2 = cfg.clone();
         c2.system = if fos.ekf2_mag {
-            SystemKind::MagRissGnss
+            SystemKind::MagRadRissGnss
         } else {
-            SystemKind::RissGnss
+            SystemKind::RadRissGnss
         };
         Fusion {
             em: ErrorModel::new(fos.clone()),
@@ -194,6 +216,7 @@ impl Fusion {
             ekf1: self.ekf1.persistent_state(),
             ekf2: Some(self.ekf2.persistent_state()),
             fos_model: self.em.model().cloned(),
+            drift_model: None,
         }
     }
 
