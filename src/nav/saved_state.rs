@@ -13,7 +13,8 @@
 //! `null` and read back as NaN.
 
 use super::fos::candidates::Factor;
-use super::fusion::{AxisModels, FusionState};
+use super::fusion::drift_model::N_REG;
+use super::fusion::{AxisModels, DriftModel, FusionState};
 use super::mag::calibration::MagCalibration;
 use super::navigator::NavState;
 
@@ -264,8 +265,46 @@ fn validate_fos(m: &AxisModels) -> Result<(), StateRangeError> {
     Ok(())
 }
 
+/// The shadow pipeline's drift model: one coefficient per term, each term one undelayed
+/// candidate regressor (the only form its predictor evaluates).
+fn validate_drift(m: &DriftModel) -> Result<(), StateRangeError> {
+    let p = "drift_model.";
+    let model = &m.model;
+    if model.n_inputs != N_REG {
+        return Err(err(&format!("{p}model.n_inputs"), model.n_inputs, &format!("{{{N_REG}}}")));
+    }
+    if model.coefs.len() != model.terms.len() {
+        return Err(err(
+            &format!("{p}model.coefs"),
+            format!("{} coefficients", model.coefs.len()),
+            &format!("one per term ({})", model.terms.len()),
+        ));
+    }
+    for (k, c) in model.coefs.iter().enumerate() {
+        finite(&format!("{p}model.coefs[{k}]"), *c)?;
+    }
+    for (k, term) in model.terms.iter().enumerate() {
+        let ok = matches!(term.factors(), [Factor::Input { input, lag: 0 }] if *input < N_REG);
+        if !ok {
+            return Err(err(
+                &format!("{p}model.terms[{k}]"),
+                format!("{:?}", term.factors()),
+                "one undelayed candidate input",
+            ));
+        }
+    }
+    for (name, v) in [
+        ("growth_mps", m.growth_mps),
+        ("holdout_rms_m", m.holdout_rms_m),
+        ("none_rms_m", m.none_rms_m),
+    ] {
+        finite(&format!("{p}{name}"), v)?;
+    }
+    Ok(())
+}
+
 impl FusionState {
-    /// Checks EKF1's and EKF2's fields and the FOS model (see the module documentation).
+    /// Checks EKF1's and EKF2's fields and the FOS models (see the module documentation).
     pub fn validate(&self) -> Result<(), StateRangeError> {
         self.ekf1.validate()?;
         if let Some(e2) = &self.ekf2 {
@@ -273,6 +312,9 @@ impl FusionState {
         }
         if let Some(m) = &self.fos_model {
             validate_fos(m)?;
+        }
+        if let Some(m) = &self.drift_model {
+            validate_drift(m)?;
         }
         Ok(())
     }
@@ -327,6 +369,7 @@ mod tests {
             ekf1: learned(),
             ekf2: Some(learned()),
             fos_model: None,
+            drift_model: None,
         };
         f.ekf2.as_mut().unwrap().odo_scale = Some(3.0);
         assert_eq!(f.validate().unwrap_err().field, "ekf2.odo_scale");
@@ -398,6 +441,7 @@ mod tests {
             ekf1: learned(),
             ekf2: None,
             fos_model: Some(m),
+            drift_model: None,
         };
         st(axis(1, 2, 3)).validate().unwrap();
         // Input 5 of a 2-input model, and a seed too short for lag 2: both would index out of
@@ -478,7 +522,12 @@ mod tests {
         /// validates again: what canav writes, canav reads.
         #[test]
         fn every_valid_state_round_trips_exactly(a in nav_state(), b in proptest::option::of(nav_state())) {
-            let st = FusionState { ekf1: a, ekf2: b, fos_model: None };
+            let st = FusionState {
+                ekf1: a,
+                ekf2: b,
+                fos_model: None,
+                drift_model: None,
+            };
             prop_assert!(st.validate().is_ok(), "{:?}", st.validate());
             let text = serde_json::to_string_pretty(&st).unwrap();
             let back: FusionState = serde_json::from_str(&text).unwrap();

@@ -9,12 +9,16 @@
 //! over the tick (N, E), J·d = (−d_E, d_N) its left-perpendicular, τ the time since the anchor,
 //! ψ the DR heading and Δψ its change since the anchor, an error growth
 //! de ≈ s·d + φ·J·d (scale error s, heading error φ) makes the candidates
-//! - s constant: d; s drifting: τ·d; s heading-dependent: cos ψ·d, sin ψ·d; Δψ·d;
-//! - φ constant: J·d; φ growing with a residual rate bias: τ·J·d; with a residual gyro scale
-//!   factor: Δψ·J·d; with a magnetic-calibration residual (a function of heading with one and
-//!   two cycles per turn): cos ψ·J·d, sin ψ·J·d, cos 2ψ·J·d, sin 2ψ·J·d; a turn-rate-dependent
-//!   slip or mounting term: δψ·J·d (δψ the heading change over the tick);
-//! - a constant drift velocity: (Δt, 0), (0, Δt).
+//! - s constant: d; s heading-dependent: cos ψ·d, sin ψ·d; Δψ·d;
+//! - φ constant: J·d; with a residual gyro scale factor: Δψ·J·d; with a magnetic-calibration
+//!   residual (a function of heading with one and two cycles per turn): cos ψ·J·d, sin ψ·J·d,
+//!   cos 2ψ·J·d, sin 2ψ·J·d; a turn-rate-dependent slip or mounting term: δψ·J·d (δψ the
+//!   heading change over the tick).
+//!
+//! \[D\] No candidate grows with the time since the anchor (a residual rate bias τ·J·d, a
+//! drift velocity): learned on 2-min shadows they extrapolate quadratically or linearly over a
+//! 10-min outage, and on the simulated drives such terms, fitted to the reference's own
+//! correlated error, made long outages several times worse.
 //!
 //! A model is only kept when, fitted on the older shadows, it predicts the newer ones better
 //! than no correction; the prediction then starts at zero at the anchor.
@@ -26,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::nav::fos::{fos_search, Factor, FosModel, FosOptions, Term};
 
 /// Number of candidate regressors (see the module documentation for the list).
-pub const N_REG: usize = 15;
+pub const N_REG: usize = 11;
 
 /// What the candidates are built from at one tick of a dead-reckoned track.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -53,22 +57,15 @@ impl Step {
         let sc = |k: f64, v: [f64; 2]| [k * v[0], k * v[1]];
         let (s1, c1) = self.psi_rad.sin_cos();
         let (s2, c2) = (2.0 * self.psi_rad).sin_cos();
-        // τ in minutes keeps the columns of similar magnitude (FOS is scale-invariant, but the
-        // collinearity guard compares against mean(p²)).
-        let tau = self.tau_s / 60.0;
         [
             d,
             jd,
-            sc(tau, jd),
             sc(self.dpsi_rad, jd),
             sc(c1, jd),
             sc(s1, jd),
             sc(c2, jd),
             sc(s2, jd),
-            sc(tau, d),
             sc(self.dpsi_rad, d),
-            [self.dt_s, 0.0],
-            [0.0, self.dt_s],
             sc(c1, d),
             sc(s1, d),
             sc(self.step_dpsi_rad, jd),
@@ -126,6 +123,9 @@ pub struct DriftStats {
     pub outages_without_model: u64,
     /// Corrections abandoned by the guard.
     pub guard_trips: u64,
+    /// The last refit's held-back RMS drift with its model and with no correction, m.
+    pub last_holdout_rms_m: f64,
+    pub last_none_rms_m: f64,
 }
 
 impl DriftStats {
@@ -232,7 +232,16 @@ impl DriftLearner {
         self.stats.refits += 1;
         let all: Vec<&[DriftSample]> = self.pool.iter().map(|(_, s)| s.as_slice()).collect();
         let h = (all.len() / 4).max(1);
-        let (train, test) = all.split_at(all.len() - h);
+        let test = &all[all.len() - h..];
+        // Shadows overlap in time: train only on those that ended before the first held-back
+        // one started, so the validation sees drift the fit has not.
+        let test_start = self.pool[all.len() - h].0 - self.pool[all.len() - h].1.last().map_or(0.0, |s| s.step.tau_s);
+        let n_train = self.pool.iter().take(all.len() - h).filter(|(t_end, _)| *t_end <= test_start + 1e-6).count();
+        if n_train < 2 {
+            self.stats.failed += 1;
+            return;
+        }
+        let train = &all[..n_train];
         let Some(m) = fit(&self.cfg, train) else {
             self.stats.failed += 1;
             return;
@@ -242,6 +251,8 @@ impl DriftLearner {
             (errs.iter().map(|e| f(e).powi(2)).sum::<f64>() / errs.len().max(1) as f64).sqrt()
         };
         let (with, none) = (rms(&|e| e.1), rms(&|e| e.2));
+        self.stats.last_holdout_rms_m = with;
+        self.stats.last_none_rms_m = none;
         if !(with.is_finite() && with < self.cfg.accept_ratio * none) {
             self.stats.rejected += 1;
             return;
@@ -362,7 +373,7 @@ mod tests {
         }
         let m = l.model().cloned().unwrap_or_else(|| panic!("{:?}", l.stats));
         let terms = m.model.term_strings();
-        // x1 = d (scale), x4 = Δψ·J·d (gyro scale factor), in the module's 1-based names.
+        // x1 = d (scale), x3 = Δψ·J·d (gyro scale factor), in the module's 1-based names.
         let coef = |name: &str| {
             terms
                 .iter()
@@ -371,7 +382,7 @@ mod tests {
                 .unwrap_or_else(|| panic!("{name} not selected: {terms:?}"))
         };
         assert!((coef("x1(n)") - 0.008).abs() < 5e-4, "{terms:?} {:?}", m.model.coefs);
-        assert!((coef("x4(n)") - 0.015).abs() < 1.5e-3, "{terms:?} {:?}", m.model.coefs);
+        assert!((coef("x3(n)") - 0.015).abs() < 1.5e-3, "{terms:?} {:?}", m.model.coefs);
         // A 10-min outage with no initial heading error: the uncorrected drift is tens of
         // metres; the prediction must remove nearly all of it.
         let test = shadow(99, 600, 0.0, 0.0);

@@ -254,9 +254,9 @@ impl ShadowFusion {
                     o.dist_m += st.d_ne_m[0].hypot(st.d_ne_m[1]);
                     if let Some(p) = o.predictor.as_mut() {
                         let d = p.step(&st);
-                        // A correction larger than a fifth of the distance driven (plus a
-                        // few metres) is no scale or heading residual: a runaway.
-                        let bound = 0.2 * o.dist_m + 5.0;
+                        // A correction beyond 3 % of the distance driven (plus 2 m) is no
+                        // residual of a GNSS-calibrated scale or heading: a runaway.
+                        let bound = 0.03 * o.dist_m + 2.0;
                         if !(d[0].is_finite() && d[1].is_finite() && d[0].hypot(d[1]) <= bound) {
                             o.tripped = true;
                             self.learner.stats.guard_trips += 1;

@@ -1,5 +1,7 @@
 //! The pipeline on a generated drive: it leaves EKF1 untouched while GNSS is good, switches to
-//! FOS-corrected EKF2 during an outage once a model exists, and persists the model.
+//! FOS-corrected EKF2 during an outage once a model exists, and persists the model; the
+//! `shadow` formulation equals plain EKF1 without a model and applies a model exactly as its
+//! terms say.
 
 use super::*;
 use crate::nav::earth::{horizontal_distance_m, Geodetic};
@@ -57,11 +59,132 @@ fn outage_rmse(d: &Drive, sols: &[Solution], outages: &[(f64, f64)]) -> f64 {
     (s / n.max(1) as f64).sqrt()
 }
 
+/// The thesis's once-anchored formulation.
 fn cfg() -> NavConfig {
-    NavConfig {
+    let mut c = NavConfig {
         system: SystemKind::FosRadRissGnss,
         ..NavConfig::default()
+    };
+    c.fos.anchor = FosAnchor::Once;
+    c
+}
+
+fn shadow_cfg() -> NavConfig {
+    let mut c = cfg();
+    c.fos.anchor = FosAnchor::Shadow;
+    c
+}
+
+fn ekf1_alone(d: &Drive, outages: &[(f64, f64)]) -> Vec<Solution> {
+    let mut ekf1 = Navigator::new(NavConfig {
+        system: SystemKind::MagRadRissGnss,
+        ..NavConfig::default()
+    });
+    let mut sols = Vec::new();
+    feed(d, outages, |ev| ekf1.push(ev, &mut sols));
+    sols
+}
+
+#[test]
+fn shadow_pipeline_without_an_accepted_model_is_plain_ekf1() {
+    let d = drive();
+    let outages = [(500.0, 120.0)];
+    let mut p = Pipeline::new(shadow_cfg());
+    let mut sols = Vec::new();
+    feed(&d, &outages, |ev| p.push(ev, &mut sols));
+    let st = p.fusion_stats().expect("pipeline stats");
+    let drift = st.drift.expect("shadow counters");
+    // Shadows start after 60 s of GNSS, every 30 s, 120 s long: by the outage at 500 s at
+    // least ten have completed, and each refit was either accepted or rejected.
+    assert!(drift.shadows_completed >= 10, "{drift:?}");
+    assert_eq!(
+        drift.refits,
+        drift.accepted + drift.rejected + drift.failed,
+        "{drift:?}"
+    );
+    assert_eq!(drift.outages_with_model + drift.outages_without_model, 1);
+    let plain = ekf1_alone(&d, &outages);
+    assert_eq!(sols.len(), plain.len());
+    for (a, b) in sols.iter().zip(&plain) {
+        assert_eq!(a.t, b.t);
+        if a.mode != NavMode::Fos {
+            assert_eq!((a.lat_deg, a.lon_deg, a.h_std_m), (b.lat_deg, b.lon_deg, b.h_std_m));
+        }
     }
+    if drift.outages_with_model == 0 {
+        assert!(sols.iter().all(|s| s.mode != NavMode::Fos));
+    }
+}
+
+#[test]
+fn shadow_pipeline_applies_a_restored_drift_model_as_its_terms_say() {
+    use crate::nav::fos::{Factor, FosModel, Term};
+    let d = drive();
+    let outages = [(300.0, 120.0)];
+    // A model of a 1 % along-track scale drift: de = 0.01 · d (candidate 1 = d).
+    let model = DriftModel {
+        model: FosModel::new(
+            vec![Term::product(vec![Factor::Input { input: 0, lag: 0 }])],
+            vec![0.01],
+            drift_model::N_REG,
+        ),
+        fitted_at: 0.0,
+        shadows: 8,
+        holdout_rms_m: 0.5,
+        none_rms_m: 1.0,
+        growth_mps: 0.01,
+    };
+    let mut cfg = shadow_cfg();
+    // No shadow may replace the restored model during this drive.
+    cfg.fos.shadow_warmup_s = 1e6;
+    let mut f = ShadowFusion::new(cfg);
+    f.restore(FusionState {
+        drift_model: Some(model.clone()),
+        ..FusionState::default()
+    });
+    assert_eq!(f.persistent_state().drift_model.as_ref(), Some(&model));
+    let mut sols = Vec::new();
+    feed(&d, &outages, |ev| f.push(ev, &mut sols));
+    let plain = ekf1_alone(&d, &outages);
+    // A 1 Hz tick is the first epoch of each second; the anchor is EKF1's last GNSS-mode
+    // tick, and the correction is updated at ticks and held in between.
+    let tick: Vec<bool> = plain
+        .iter()
+        .enumerate()
+        .map(|(i, s)| i == 0 || (s.t + 1e-6).floor() != (plain[i - 1].t + 1e-6).floor())
+        .collect();
+    let anchor = plain
+        .iter()
+        .zip(&tick)
+        .filter(|(s, &k)| k && s.mode == NavMode::Gnss && s.t < T0 + 310.0)
+        .last()
+        .expect("anchor")
+        .0
+        .clone();
+    let mut n_fos = 0;
+    let mut at_tick: Option<&Solution> = None;
+    for ((a, b), &k) in sols.iter().zip(&plain).zip(&tick) {
+        if k {
+            at_tick = Some(b);
+        }
+        if a.mode != NavMode::Fos {
+            continue;
+        }
+        n_fos += 1;
+        assert!(a.h_std_m >= b.h_std_m);
+        let bt = at_tick.expect("a tick precedes every epoch");
+        let want = ne_m(pos(&anchor), pos(bt));
+        let got = ne_m(pos(b), pos(a));
+        for j in 0..2 {
+            assert!(
+                (got[j] + 0.01 * want[j]).abs() < 0.02 + 0.002 * want[j].abs(),
+                "t {}: correction {got:?} vs −0.01 × {want:?}",
+                a.t - T0
+            );
+        }
+    }
+    assert!(n_fos >= 1100, "{n_fos} fos epochs");
+    assert_eq!(f.stats().drift.map(|s| s.outages_with_model), Some(1));
 }
 
 #[test]
