@@ -271,7 +271,11 @@ fn validate_drift(m: &DriftModel) -> Result<(), StateRangeError> {
     let p = "drift_model.";
     let model = &m.model;
     if model.n_inputs != N_REG {
-        return Err(err(&format!("{p}model.n_inputs"), model.n_inputs, &format!("{{{N_REG}}}")));
+        return Err(err(
+            &format!("{p}model.n_inputs"),
+            model.n_inputs,
+            &format!("{{{N_REG}}}"),
+        ));
     }
     if model.coefs.len() != model.terms.len() {
         return Err(err(

@@ -18,7 +18,7 @@
 
 use std::path::{Path, PathBuf};
 
-use canav::nav::{FusionState, NavConfig};
+use canav::nav::{FusionState, NavConfig, NavMode, SystemKind};
 use canav::replay::{run_replay, Outage, ReplayInput, ReplayOutput};
 use canav::sim::eval;
 use canav::sim::truth::NavRow;
@@ -61,8 +61,19 @@ fn replay(
 ) -> ReplayOutput {
     // The default system (`--system auto`): what the profile's sensors allow, rad-riss-gnss on
     // the RAV4.
+    let system = profile.default_system();
+    replay_system(dir, profile, system, outage_from_t0, state)
+}
+
+fn replay_system(
+    dir: &Path,
+    profile: VehicleProfile,
+    system: SystemKind,
+    outage_from_t0: Option<f64>,
+    state: Option<FusionState>,
+) -> ReplayOutput {
     let nav = NavConfig {
-        system: profile.default_system(),
+        system,
         ..NavConfig::default()
     };
     let input = ReplayInput {
@@ -354,4 +365,38 @@ fn real_drive_yaw_sign_corrected_by_a_rerun_requires_shared() {
     // Before the decision the emitted solutions are the wrong profile's (not re-written).
     let before = |o: &ReplayOutput| o.solutions.iter().filter(|x| x.t <= decided).count();
     assert_eq!(before(&right), before(&fixed));
+}
+
+#[test]
+fn real_drive_fos_without_a_model_equals_the_best_single_system_requires_shared() {
+    let Some(dir) =
+        fixture("real_drive_fos_without_a_model_equals_the_best_single_system_requires_shared")
+    else {
+        return;
+    };
+    let truth = truth(&dir);
+    // 60 s of drive: no 2-min shadow outage can complete before the outage at t0+25, so the
+    // pipeline has no drift model and must output its EKF1 — every sensor the RAV4 has, i.e.
+    // the default rad-riss-gnss, the best single system on this drive (RMSE 0.68 m against
+    // RISS/GNSS's 1.47 m here).
+    let prof = || profile(&shipped_profile_text());
+    let fos = replay_system(&dir, prof(), SystemKind::FosRadRissGnss, Some(25.0), None);
+    let best = replay(&dir, prof(), Some(25.0), None);
+    let riss = replay_system(&dir, prof(), SystemKind::RissGnss, Some(25.0), None);
+    let fs = fos.summary.fos.as_ref().expect("pipeline counters");
+    let drift = fs.drift.expect("shadow pipeline");
+    assert_eq!(drift.outages_without_model, 1, "{drift:?}");
+    assert_eq!(drift.outages_with_model, 0, "{drift:?}");
+    assert_eq!(fos.solutions.len(), best.solutions.len());
+    for (a, b) in fos.solutions.iter().zip(&best.solutions) {
+        assert_eq!(
+            (a.t, a.lat_deg, a.lon_deg, a.mode),
+            (b.t, b.lat_deg, b.lon_deg, b.mode)
+        );
+        assert_ne!(a.mode, NavMode::Fos);
+    }
+    let (r_fos, _) = window(&fos, &truth, 25.0, 30.0);
+    let (r_riss, _) = window(&riss, &truth, 25.0, 30.0);
+    eprintln!("fos (no model) {r_fos:.2} m, riss-gnss {r_riss:.2} m");
+    assert!(r_fos < r_riss, "{r_fos} vs {r_riss}");
 }

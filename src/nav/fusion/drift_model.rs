@@ -160,7 +160,11 @@ fn fit(cfg: &DriftConfig, shadows: &[&[DriftSample]]) -> Option<FosModel> {
             y.push(s.de_ne_m[axis]);
         }
     }
-    if y.len() < 4 * N_REG || y.iter().chain(cols.iter().flatten()).any(|v| !v.is_finite()) {
+    if y.len() < 4 * N_REG
+        || y.iter()
+            .chain(cols.iter().flatten())
+            .any(|v| !v.is_finite())
+    {
         return None;
     }
     let cands: Vec<Term> = (0..N_REG)
@@ -235,8 +239,17 @@ impl DriftLearner {
         let test = &all[all.len() - h..];
         // Shadows overlap in time: train only on those that ended before the first held-back
         // one started, so the validation sees drift the fit has not.
-        let test_start = self.pool[all.len() - h].0 - self.pool[all.len() - h].1.last().map_or(0.0, |s| s.step.tau_s);
-        let n_train = self.pool.iter().take(all.len() - h).filter(|(t_end, _)| *t_end <= test_start + 1e-6).count();
+        let test_start = self.pool[all.len() - h].0
+            - self.pool[all.len() - h]
+                .1
+                .last()
+                .map_or(0.0, |s| s.step.tau_s);
+        let n_train = self
+            .pool
+            .iter()
+            .take(all.len() - h)
+            .filter(|(t_end, _)| *t_end <= test_start + 1e-6)
+            .count();
         if n_train < 2 {
             self.stats.failed += 1;
             return;
@@ -338,7 +351,11 @@ mod tests {
             .map(|i| {
                 // Blocks of straight driving and 90° turns.
                 let w = if (i / 12) % 2 == 1 { 0.13 } else { 0.0 };
-                let w = if (i / 24 + seed as usize) % 2 == 0 { w } else { -w };
+                let w = if (i / 24 + seed as usize) % 2 == 0 {
+                    w
+                } else {
+                    -w
+                };
                 psi += w;
                 let v = 9.0;
                 let d = [v * psi.cos(), v * psi.sin()];
@@ -371,7 +388,10 @@ mod tests {
             let e0 = 0.002 * ((k % 3) as f64 - 1.0);
             l.push_shadow(k as f64 * 120.0, shadow(k + 1, 120, e0, 0.3));
         }
-        let m = l.model().cloned().unwrap_or_else(|| panic!("{:?}", l.stats));
+        let m = l
+            .model()
+            .cloned()
+            .unwrap_or_else(|| panic!("{:?}", l.stats));
         let terms = m.model.term_strings();
         // x1 = d (scale), x3 = Δψ·J·d (gyro scale factor), in the module's 1-based names.
         let coef = |name: &str| {
@@ -381,8 +401,16 @@ mod tests {
                 .map(|i| m.model.coefs[i])
                 .unwrap_or_else(|| panic!("{name} not selected: {terms:?}"))
         };
-        assert!((coef("x1(n)") - 0.008).abs() < 5e-4, "{terms:?} {:?}", m.model.coefs);
-        assert!((coef("x3(n)") - 0.015).abs() < 1.5e-3, "{terms:?} {:?}", m.model.coefs);
+        assert!(
+            (coef("x1(n)") - 0.008).abs() < 5e-4,
+            "{terms:?} {:?}",
+            m.model.coefs
+        );
+        assert!(
+            (coef("x3(n)") - 0.015).abs() < 1.5e-3,
+            "{terms:?} {:?}",
+            m.model.coefs
+        );
         // A 10-min outage with no initial heading error: the uncorrected drift is tens of
         // metres; the prediction must remove nearly all of it.
         let test = shadow(99, 600, 0.0, 0.0);

@@ -145,13 +145,19 @@ impl FosConfig {
         pos("fos.shadow_every_s", self.shadow_every_s)?;
         if self.shadow_s / self.shadow_every_s > 16.0 {
             // Each running shadow is a full navigator.
-            return Err(Invalid("fos.shadow_s / fos.shadow_every_s", self.shadow_s / self.shadow_every_s));
+            return Err(Invalid(
+                "fos.shadow_s / fos.shadow_every_s",
+                self.shadow_s / self.shadow_every_s,
+            ));
         }
         if self.shadow_warmup_s.is_nan() || self.shadow_warmup_s < 0.0 {
             return Err(Invalid("fos.shadow_warmup_s", self.shadow_warmup_s));
         }
         if self.shadow_min < 2 || self.shadow_pool < self.shadow_min {
-            return Err(Invalid("fos.shadow_min / fos.shadow_pool", self.shadow_min as f64));
+            return Err(Invalid(
+                "fos.shadow_min / fos.shadow_pool",
+                self.shadow_min as f64,
+            ));
         }
         if !(self.shadow_accept_ratio > 0.0 && self.shadow_accept_ratio <= 1.0) {
             return Err(Invalid("fos.shadow_accept_ratio", self.shadow_accept_ratio));

@@ -12,7 +12,9 @@
 //! measure. With no validated model the output is plain EKF1 — the best single system when
 //! EKF1 runs every sensor the car has.
 
-use super::drift_model::{DriftConfig, DriftLearner, DriftModel, DriftPredictor, DriftSample, Step};
+use super::drift_model::{
+    DriftConfig, DriftLearner, DriftModel, DriftPredictor, DriftSample, Step,
+};
 use super::{ne_m, pos, FosConfig, FusionState, FusionStats};
 use crate::nav::earth::{r_m, r_n, wrap_pi};
 use crate::nav::{Event, Measurement, NavConfig, NavMode, Navigator, Solution, SystemKind};
@@ -238,7 +240,10 @@ impl ShadowFusion {
                         self.stats.epochs_ekf1 += 1;
                         return s;
                     };
-                    let predictor = self.learner.model().map(|m| DriftPredictor::new(m.model.clone()));
+                    let predictor = self
+                        .learner
+                        .model()
+                        .map(|m| DriftPredictor::new(m.model.clone()));
                     self.learner.stats.count_outage(predictor.is_some());
                     self.outage = Some(RealOutage {
                         track: Track::new(&a),

@@ -108,7 +108,10 @@ fn shadow_pipeline_without_an_accepted_model_is_plain_ekf1() {
     for (a, b) in sols.iter().zip(&plain) {
         assert_eq!(a.t, b.t);
         if a.mode != NavMode::Fos {
-            assert_eq!((a.lat_deg, a.lon_deg, a.h_std_m), (b.lat_deg, b.lon_deg, b.h_std_m));
+            assert_eq!(
+                (a.lat_deg, a.lon_deg, a.h_std_m),
+                (b.lat_deg, b.lon_deg, b.h_std_m)
+            );
         }
     }
     if drift.outages_with_model == 0 {
