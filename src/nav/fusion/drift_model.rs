@@ -149,15 +149,15 @@ pub struct DriftLearner {
 
 fn fit(cfg: &DriftConfig, shadows: &[&[DriftSample]]) -> Option<FosModel> {
     let n: usize = shadows.iter().map(|s| s.len()).sum();
-    let mut cols = vec![Vec::with_capacity(2 * n); N_REG];
+    let mut cols: Vec<Vec<f64>> = (0..N_REG).map(|_| Vec::with_capacity(2 * n)).collect();
     let mut y = Vec::with_capacity(2 * n);
     for s in shadows.iter().flat_map(|s| s.iter()) {
         let r = s.step.regressors();
-        for axis in 0..2 {
-            for (j, c) in cols.iter_mut().enumerate() {
-                c.push(r[j][axis]);
+        for (axis, de) in s.de_ne_m.iter().enumerate() {
+            for (c, rj) in cols.iter_mut().zip(&r) {
+                c.push(rj[axis]);
             }
-            y.push(s.de_ne_m[axis]);
+            y.push(*de);
         }
     }
     if y.len() < 4 * N_REG
@@ -307,12 +307,12 @@ impl DriftPredictor {
     /// Predicted e = P_DR − P_ref after this tick, (north, east) m.
     pub fn step(&mut self, s: &Step) -> [f64; 2] {
         let r = s.regressors();
-        for axis in 0..2 {
-            for (j, c) in self.cols.iter_mut().enumerate() {
-                c[0] = r[j][axis];
+        for (axis, cum) in self.cum.iter_mut().enumerate() {
+            for (c, rj) in self.cols.iter_mut().zip(&r) {
+                c[0] = rj[axis];
             }
             let inputs: Vec<&[f64]> = self.cols.iter().map(|c| c.as_slice()).collect();
-            self.cum[axis] += self.model.predict_at(&inputs, &[0.0], 0);
+            *cum += self.model.predict_at(&inputs, &[0.0], 0);
         }
         self.cum
     }
@@ -351,7 +351,7 @@ mod tests {
             .map(|i| {
                 // Blocks of straight driving and 90° turns.
                 let w = if (i / 12) % 2 == 1 { 0.13 } else { 0.0 };
-                let w = if (i / 24 + seed as usize) % 2 == 0 {
+                let w = if (i / 24 + seed as usize).is_multiple_of(2) {
                     w
                 } else {
                     -w

@@ -159,8 +159,7 @@ fn shadow_pipeline_applies_a_restored_drift_model_as_its_terms_say() {
     let anchor = plain
         .iter()
         .zip(&tick)
-        .filter(|(s, &k)| k && s.mode == NavMode::Gnss && s.t < T0 + 310.0)
-        .last()
+        .rfind(|(s, &k)| k && s.mode == NavMode::Gnss && s.t < T0 + 310.0)
         .expect("anchor")
         .0
         .clone();
