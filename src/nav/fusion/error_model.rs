@@ -3,8 +3,8 @@
 //! prediction ΔP* during an outage.
 //!
 //! Per axis c ∈ {N, E}, ΔP_c(n) = P2_c(n) − P1_c(n) (metres). Two \[D\] departures from the
-//! spec's literal form, both because of what EKF2 is here (no radar: RISS with magnetic
-//! azimuth only, no position updates after its start):
+//! spec's literal form, both because of what EKF2 is here (Mag/Rad/RISS whose radar aids are
+//! Doppler velocity and landmark heading, so no position updates after its start):
 //! - inputs: EKF2's own displacement over the last FOS step, x1 = dN2(n), x2 = dE2(n), not δP2
 //!   (EKF2's a-posteriori position correction, identically zero without position updates).
 //!   A heading error ψ and a scale error s of EKF2 make ΔP grow by s·dN2 − ψ·dE2 (north) and
