@@ -96,6 +96,15 @@ pub struct CanBusConfig {
     /// (`canav_can_frames_received_total` counts the delivered ones). Interfaces only.
     #[serde(default = "default_true")]
     pub kernel_filter: bool,
+    /// Size of the socket's receive queue in bytes (SO_RCVBUF; the kernel counts about 1 KiB
+    /// per queued classic frame, skb overhead included). The default 1 MiB holds ≈ 1000
+    /// frames, about 1 s of the frames the RAV4 profile reads and ≈ 0.1 s of a saturated
+    /// 1 Mbit/s bus without the kernel filter; the kernel's own default (rmem_default,
+    /// usually 208 KiB) is ≈ 200 frames. Set with SO_RCVBUFFORCE when canav has
+    /// CAP_NET_ADMIN, else capped at net.core.rmem_max; the size obtained is exported as
+    /// `canav_can_rx_buffer_bytes`. Interfaces only.
+    #[serde(default = "default_rx_buffer_bytes")]
+    pub rx_buffer_bytes: usize,
     /// Log replay pace: 1.0 = the log's own timing, 4.0 = four times faster.
     pub speed: Option<f64>,
 }
@@ -209,6 +218,10 @@ pub struct OutputConfig {
 /// The largest `[output] max_frames_per_s` accepted: 1000 classic frames/s of 8 bytes are about
 /// 13 % of a 1 Mbit/s bus, 25 % of a 500 kbit/s powertrain bus.
 pub const MAX_TX_FRAMES_PER_S: f64 = 1000.0;
+
+fn default_rx_buffer_bytes() -> usize {
+    1 << 20
+}
 
 fn default_true() -> bool {
     true

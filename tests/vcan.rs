@@ -1212,6 +1212,8 @@ bind = "{METRICS}"
     let eq = |p| load::quantile(&e2e, p) / 1e3;
     let rx_dropped_end: Vec<u64> = ifaces.iter().map(|i| rx_dropped(i)).collect();
     assert!(svc.stop().success(), "canav did not exit cleanly");
+    // canav's own log outlives the scenario's temporary directory, for a look afterwards.
+    let _ = fs::copy(dir.join("canav.log"), scratch.join(format!("{name}.canav.log")));
 
     let q = |p| {
         canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)
@@ -1328,6 +1330,19 @@ bind = "{METRICS}"
         q(0.9),
         q(0.99),
         sample(&m, "canav_loop_latency_seconds_count").unwrap_or(0.0)
+    );
+    let stage = |h: &str, p: f64| {
+        canav::service::metrics::histogram_quantile(&m, h, p).unwrap_or(f64::NAN) * 1e3
+    };
+    println!(
+        "BENCH [{name}] canav stages: input wait (kernel rx timestamp -> navigator task takes the frame) p50 {:.3} ms, p99 {:.3} ms; navigator step per input p50 {:.3} ms, p99 {:.3} ms, max <= {:.3} ms; receive queue limit {} / {} bytes",
+        stage("canav_input_wait_seconds", 0.5),
+        stage("canav_input_wait_seconds", 0.99),
+        stage("canav_nav_step_seconds", 0.5),
+        stage("canav_nav_step_seconds", 0.99),
+        stage("canav_nav_step_seconds", 1.0),
+        sample(&m, "canav_can_rx_buffer_bytes{bus=\"can0\"}").unwrap_or(0.0),
+        sample(&m, "canav_can_rx_buffer_bytes{bus=\"can1\"}").unwrap_or(0.0),
     );
     println!(
         "BENCH [{name}] end to end (generator write of the triggering frame -> client read() of CANAV_Position on vcan2): p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, max {:.3} ms, n {} ({} solutions of {} read not CAN-triggered)",

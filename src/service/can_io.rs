@@ -194,8 +194,28 @@ fn exact_filters(ids: &[(u32, bool)]) -> Option<Vec<socketcan::CanFilter>> {
     )
 }
 
+/// Sets the receive queue limit to `bytes` (as getsockopt reports it: the kernel doubles what
+/// setsockopt asks for, to cover its bookkeeping) and returns the limit obtained. SO_RCVBUFFORCE
+/// may exceed net.core.rmem_max but needs CAP_NET_ADMIN; without it SO_RCVBUF is capped there.
+fn set_rx_buffer(s: &impl SocketOptions, bytes: usize) -> io::Result<usize> {
+    let half = i32::try_from(bytes / 2).unwrap_or(i32::MAX);
+    if s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, half)
+        .is_err()
+    {
+        s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, half)?;
+    }
+    let got = s.get_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF)?;
+    Ok(usize::try_from(got).unwrap_or(0))
+}
+
 impl RxSocket {
-    fn open(iface: &str, fd: bool, filters: Option<&[socketcan::CanFilter]>) -> io::Result<Self> {
+    /// Opens and configures the socket; also returns its receive queue limit in bytes.
+    fn open(
+        iface: &str,
+        fd: bool,
+        filters: Option<&[socketcan::CanFilter]>,
+        rx_buffer_bytes: usize,
+    ) -> io::Result<(Self, usize)> {
         if !iface_up(iface)? {
             return Err(io::Error::new(
                 io::ErrorKind::NotConnected,
@@ -223,7 +243,11 @@ impl RxSocket {
                 }
             }
         }
-        Ok(s)
+        let rcvbuf = match &s {
+            RxSocket::Classic(x) => set_rx_buffer(x, rx_buffer_bytes)?,
+            RxSocket::Fd(x) => set_rx_buffer(x, rx_buffer_bytes)?,
+        };
+        Ok((s, rcvbuf))
     }
 
     async fn read(&self) -> io::Result<(CanAnyFrame, CanTimestamps)> {
@@ -270,15 +294,24 @@ pub fn convert(frame: &CanAnyFrame, t: f64, bus: &Arc<str>) -> Result<Option<Can
     }
 }
 
-/// Receive task of one interface. `bus` is the name frames carry (profile bus name);
-/// `filter` the ids to ask the kernel for (None: every frame).
+/// How a receive socket is opened.
+#[derive(Debug, Clone, Default)]
+pub struct RxOptions {
+    /// CAN FD mode.
+    pub fd: bool,
+    /// The ids to ask the kernel for (None: every frame).
+    pub filter: Option<Vec<(u32, bool)>>,
+    /// Receive queue limit, bytes (`[[can]] rx_buffer_bytes`).
+    pub rx_buffer_bytes: usize,
+}
+
+/// Receive task of one interface. `bus` is the name frames carry (profile bus name).
 #[allow(clippy::too_many_arguments)]
 pub async fn rx_task(
     index: usize,
     iface: String,
     bus: Arc<str>,
-    fd: bool,
-    filter: Option<Vec<(u32, bool)>>,
+    opts: RxOptions,
     tx: mpsc::Sender<Input>,
     metrics: Metrics,
     ready: Arc<Readiness>,
@@ -295,7 +328,9 @@ pub async fn rx_task(
     let reopens = metrics.can_reopens.get_or_create(&label).clone();
     let bus_off = metrics.can_bus_off.get_or_create(&label).clone();
     let dropped = metrics.drop_counter("input", &bus);
-    let filters = filter.as_deref().and_then(exact_filters);
+    let rx_buffer = metrics.can_rx_buffer_bytes.get_or_create(&label).clone();
+    let fd = opts.fd;
+    let filters = opts.filter.as_deref().and_then(exact_filters);
     metrics
         .can_rx_filter_ids
         .get_or_create(&label)
@@ -315,10 +350,17 @@ pub async fn rx_task(
         }
         first = false;
         match iface_index(&iface)
-            .and_then(|ix| RxSocket::open(&iface, fd, filters.as_deref()).map(|s| (ix, s)))
-        {
-            Ok((ifindex, sock)) => {
-                tracing::info!(%iface, bus = %bus, fd, "CAN interface open");
+            .and_then(|ix| {
+                RxSocket::open(&iface, fd, filters.as_deref(), opts.rx_buffer_bytes)
+                    .map(|s| (ix, s))
+            }) {
+            Ok((ifindex, (sock, rcvbuf))) => {
+                tracing::info!(%iface, bus = %bus, fd, rcvbuf, "CAN interface open");
+                rx_buffer.set(i64::try_from(rcvbuf).unwrap_or(i64::MAX));
+                if rcvbuf < opts.rx_buffer_bytes {
+                    tracing::warn!(%iface, asked = opts.rx_buffer_bytes, got = rcvbuf,
+                        "smaller CAN receive queue than configured (no CAP_NET_ADMIN: raise net.core.rmem_max)");
+                }
                 last_err = None;
                 set_up(true);
                 backoff.reset();
@@ -591,6 +633,6 @@ mod tests {
     #[test]
     fn missing_interface_is_an_error_not_a_panic() {
         assert!(iface_up("canav-none0").is_err());
-        assert!(RxSocket::open("canav-none0", false, None).is_err());
+        assert!(RxSocket::open("canav-none0", false, None, 1 << 20).is_err());
     }
 }

@@ -98,6 +98,7 @@ pub struct Metrics {
     pub can_reopens: Family<BusLabel, Counter>,
     pub can_rx_timestamp_fallback: Family<BusLabel, Counter>,
     pub can_rx_filter_ids: Family<BusLabel, Gauge>,
+    pub can_rx_buffer_bytes: Family<BusLabel, Gauge>,
     pub can_tx_frames: Family<BusLabel, Counter>,
     pub can_tx_errors: Family<BusReasonLabel, Counter>,
     pub gnss_lines: Counter,
@@ -115,6 +116,11 @@ pub struct Metrics {
     pub nav_events_reordered: Counter,
     pub health_flag: Family<FlagLabel, Gauge>,
     pub loop_latency_seconds: Histogram,
+    /// The stages of the loop latency: kernel rx timestamp -> the navigator task takes the
+    /// frame from its queue (receive task scheduling, channel), and the navigator task's own
+    /// time on one input (decode, navigator, encode).
+    pub input_wait_seconds: Histogram,
+    pub nav_step_seconds: Histogram,
     pub channel_dropped: Family<ChannelLabel, Counter>,
     pub state_saves: Family<ResultLabel, Counter>,
     pub state_restored: Gauge,
@@ -139,6 +145,7 @@ impl Metrics {
             can_reopens: Family::default(),
             can_rx_timestamp_fallback: Family::default(),
             can_rx_filter_ids: Family::default(),
+            can_rx_buffer_bytes: Family::default(),
             can_tx_frames: Family::default(),
             can_tx_errors: Family::default(),
             gnss_lines: Counter::default(),
@@ -155,6 +162,8 @@ impl Metrics {
             nav_events_reordered: Counter::default(),
             health_flag: Family::default(),
             loop_latency_seconds: Histogram::new(latency_buckets()),
+            input_wait_seconds: Histogram::new(latency_buckets()),
+            nav_step_seconds: Histogram::new(latency_buckets()),
             channel_dropped: Family::default(),
             state_saves: Family::default(),
             state_restored: Gauge::default(),
@@ -209,6 +218,11 @@ impl Metrics {
             "can_rx_filter_ids",
             "Ids in the receive socket's kernel filter (0: every frame is delivered)",
             m.can_rx_filter_ids.clone(),
+        );
+        r.register(
+            "can_rx_buffer_bytes",
+            "Receive socket queue limit in bytes, as the kernel reports it (SO_RCVBUF)",
+            m.can_rx_buffer_bytes.clone(),
         );
         r.register(
             "can_tx_frames",
@@ -294,6 +308,18 @@ impl Metrics {
             "CAN frame kernel receive timestamp to solution frames written on the output bus",
             prometheus_client::registry::Unit::Seconds,
             m.loop_latency_seconds.clone(),
+        );
+        r.register_with_unit(
+            "input_wait",
+            "CAN frame kernel receive timestamp to the navigator task taking it from its queue",
+            prometheus_client::registry::Unit::Seconds,
+            m.input_wait_seconds.clone(),
+        );
+        r.register_with_unit(
+            "nav_step",
+            "Time the navigator task spends on one input (decode, navigation, output encoding)",
+            prometheus_client::registry::Unit::Seconds,
+            m.nav_step_seconds.clone(),
         );
         r.register(
             "channel_dropped",

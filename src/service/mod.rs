@@ -27,6 +27,7 @@ pub mod pipeline;
 pub mod serial;
 pub mod source;
 pub mod state;
+mod state_saver;
 pub mod tx_safety;
 
 use std::net::SocketAddr;
@@ -226,7 +227,11 @@ where
         parts.canout,
         metrics.clone(),
         ready.clone(),
-        state::StateStore::new(&cfg.state.dir),
+        state_saver::StateSaver::new(
+            state::StateStore::new(&cfg.state.dir),
+            NAV_STATE,
+            metrics.clone(),
+        ),
         Duration::from_secs_f64(cfg.state.save_interval_s),
         out_tx,
         cfg.gnss.is_some(),

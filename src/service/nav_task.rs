@@ -23,7 +23,8 @@ use super::clock::Clock;
 use super::http::Readiness;
 use super::metrics::{BusReasonLabel, FlagLabel, Metrics, UpdateLabel, UpdateResult};
 use super::pipeline::{BusCounts, FrameDecoder, NavEngine, UpdateCount};
-use super::state::{StateError, StateStore};
+use super::state::StateError;
+use super::state_saver::StateSaver;
 use super::{Input, OutBatch, RunSummary};
 use crate::bus::CanFrame;
 use crate::canout::{CanOutput, HealthFlags};
@@ -48,7 +49,7 @@ pub struct NavLoop<N: NavEngine, D: FrameDecoder> {
     pub canout: Option<CanOutput>,
     pub metrics: Metrics,
     pub ready: Arc<Readiness>,
-    pub store: StateStore,
+    pub saver: StateSaver,
     pub save_interval: Duration,
     pub out_tx: Option<mpsc::Sender<OutBatch>>,
     pub gnss_configured: bool,
@@ -82,7 +83,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         canout: Option<CanOutput>,
         metrics: Metrics,
         ready: Arc<Readiness>,
-        store: StateStore,
+        saver: StateSaver,
         save_interval: Duration,
         out_tx: Option<mpsc::Sender<OutBatch>>,
         gnss_configured: bool,
@@ -96,7 +97,7 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
             canout,
             metrics,
             ready,
-            store,
+            saver,
             save_interval,
             out_tx,
             gnss_configured,
@@ -125,14 +126,14 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
     /// ignored.
     pub fn restore_state(&mut self) {
         let loaded = self
-            .store
+            .saver.store()
             .load::<N::State>(NAV_STATE)
             .and_then(|s| match s {
                 Some(s) => {
                     N::check_state(&s)
                         .map(|()| Some(s))
                         .map_err(|reason| StateError::Corrupt {
-                            path: self.store.path(NAV_STATE),
+                            path: self.saver.store().path(NAV_STATE),
                             reason,
                         })
                 }
@@ -143,14 +144,14 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 self.nav.restore(s);
                 self.state_restored = true;
                 self.metrics.state_restored.set(1);
-                tracing::info!(path = %self.store.path(NAV_STATE).display(), "restored navigator state");
+                tracing::info!(path = %self.saver.store().path(NAV_STATE).display(), "restored navigator state");
             }
             Ok(None) => {
-                tracing::info!(dir = %self.store.dir().display(), "no saved navigator state; starting fresh")
+                tracing::info!(dir = %self.saver.store().dir().display(), "no saved navigator state; starting fresh")
             }
             Err(e @ StateError::Corrupt { .. }) => {
                 tracing::error!(error = %e, "ignoring corrupt navigator state; starting fresh");
-                match self.store.quarantine(NAV_STATE) {
+                match self.saver.store().quarantine(NAV_STATE) {
                     Ok(p) => {
                         tracing::warn!(moved_to = %p.display(), "corrupt state file kept for inspection")
                     }
@@ -163,31 +164,12 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         }
     }
 
+    /// Snapshots the navigator's state and has it written in the background
+    /// ([`StateSaver`]: the disk's fsyncs never stall frame processing).
     pub fn save_state(&mut self) {
         let state = self.nav.persistent_state();
-        // A state the next start would refuse is not written over the last good one.
-        let saved = N::check_state(&state)
-            .map_err(|reason| StateError::Corrupt {
-                path: self.store.path(NAV_STATE),
-                reason: format!("not saved: {reason}"),
-            })
-            .and_then(|()| self.store.save(NAV_STATE, &state, super::now_unix()));
-        let label = match saved {
-            Ok(()) => {
-                self.summary.state_saves += 1;
-                "ok"
-            }
-            Err(e) => {
-                tracing::error!(error = %e, "saving navigator state failed");
-                "error"
-            }
-        };
-        self.metrics
-            .state_saves
-            .get_or_create(&super::metrics::ResultLabel {
-                result: label.into(),
-            })
-            .inc();
+        let checked = N::check_state(&state);
+        self.saver.save_in_background(state, checked);
     }
 
     pub async fn run(
@@ -222,14 +204,23 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         }
         self.release_gnss(f64::INFINITY);
         self.on_tick();
-        self.save_state();
+        let state = self.nav.persistent_state();
+        let checked = N::check_state(&state);
+        self.saver.save_and_wait(state, checked).await;
+        self.summary.state_saves = self.saver.saves_ok();
         self.out_tx = None;
         self.summary
     }
 
     fn handle(&mut self, input: Input) {
+        let started = Instant::now();
         match input {
             Input::Frame(f) => {
+                if self.clock.is_wall() {
+                    self.metrics
+                        .input_wait_seconds
+                        .observe((super::now_unix() - f.t).max(0.0));
+                }
                 self.summary.frames_in += 1;
                 self.release_gnss(f.t);
                 self.events.clear();
@@ -249,6 +240,9 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
                 self.held_gnss.push_back(ev);
             }
         }
+        self.metrics
+            .nav_step_seconds
+            .observe(started.elapsed().as_secs_f64());
     }
 
     /// Feeds held GNSS epochs received at or before `t` (the CAN stream has reached them).

@@ -123,8 +123,11 @@ pub fn spawn_all<P: LineParser>(
                 i,
                 iface.clone(),
                 Arc::from(c.bus_name()),
-                c.fd,
-                filters.get(i).cloned().flatten(),
+                can_io::RxOptions {
+                    fd: c.fd,
+                    filter: filters.get(i).cloned().flatten(),
+                    rx_buffer_bytes: c.rx_buffer_bytes,
+                },
                 ctx.tx.clone(),
                 ctx.metrics.clone(),
                 ctx.ready.clone(),

@@ -7,10 +7,11 @@
 //! Why a generator and not canplayer: canplayer sleeps between frames (one nanosleep and one
 //! write per frame); under software emulation its timer wake-ups alone cap it far below
 //! 8.9k frames/s per bus. This one wakes once per millisecond and writes every frame that is
-//! due, so the rate holds as long as the writes themselves fit in the CPU time. Frames due in
-//! one tick go out as one burst (filler first, then the drive's frames): the triggering frame
-//! of a solution then waits behind up to a tick's worth of filler, which is harsher than a real
-//! bus, where frames arrive evenly spaced.
+//! due, with one sendmmsg per bus for the filler and one for the drive's frames (one write per
+//! frame, the emulated system call entries capped two buses at ≈ 7.9k frames/s each). Frames
+//! due in one tick go out as one burst (filler first, then the drive's frames): the triggering
+//! frame of a solution then waits behind up to a tick's worth of filler, which is harsher than
+//! a real bus, where frames arrive evenly spaced.
 #![allow(dead_code)]
 
 use std::io;
@@ -78,23 +79,67 @@ fn frame(id: u32, extended: bool, data: &[u8]) -> Option<CanFrame> {
     CanFrame::new(id, data)
 }
 
-fn write(sock: &socketcan::CanSocket, f: &CanFrame, retries: &mut u64) -> io::Result<()> {
-    loop {
-        match sock.write_frame(f) {
+/// Writes `frames` to `sock` with as few sendmmsg calls as the kernel allows (one, unless a
+/// queue is momentarily full). Under emulation the system call entry, not the kernel's work
+/// per frame, is what limits a one-write-per-frame generator.
+fn write_batch(
+    sock: &socketcan::CanSocket,
+    frames: &[CanFrame],
+    retries: &mut u64,
+) -> io::Result<()> {
+    use socketcan::frame::AsPtr;
+    use std::os::fd::AsRawFd;
+    let mut done = 0;
+    while done < frames.len() {
+        let mut iov: Vec<libc::iovec> = frames[done..]
+            .iter()
+            .map(|f| libc::iovec {
+                iov_base: f.as_ptr() as *mut libc::c_void,
+                iov_len: f.size(),
+            })
+            .collect();
+        let mut msgs: Vec<libc::mmsghdr> = iov
+            .iter_mut()
+            .map(|v| {
+                // SAFETY: mmsghdr is plain old data; zeroed is its empty value.
+                let mut h: libc::mmsghdr = unsafe { std::mem::zeroed() };
+                h.msg_hdr.msg_iov = v;
+                h.msg_hdr.msg_iovlen = 1;
+                h
+            })
+            .collect();
+        // SAFETY: every header points at one iovec of `iov`, each at a live frame of `frames`,
+        // all of which outlive the call.
+        let n = unsafe {
+            libc::sendmmsg(
+                sock.as_raw_fd(),
+                msgs.as_mut_ptr(),
+                msgs.len() as libc::c_uint,
+                0,
+            )
+        };
+        if n < 0 {
+            let e = io::Error::last_os_error();
             // The interface queue is momentarily full: a real controller would wait for the
             // bus too.
-            Err(e) if e.raw_os_error() == Some(105) => {
+            if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == io::ErrorKind::Interrupted
+            {
                 *retries += 1;
                 std::thread::yield_now();
+                continue;
             }
-            r => return r,
+            return Err(e);
         }
+        done += n as usize;
     }
+    Ok(())
 }
 
 /// Plays `frames` (sorted by `t`) on `ifaces` starting at unix time `start`, topping bus `b`
 /// up with `filler[b]` ids so that it carries `rate_fps` frames per second in total (no filler
 /// when `rate_fps` is None or `filler[b]` is empty). Returns when the last drive frame is sent.
+/// Per 1 ms tick and bus, the filler that is due goes out in one batch and then the drive's
+/// frames that are due in another (their write start is the end-to-end latency's start).
 pub fn generate(
     ifaces: &[&str],
     frames: &[LoadFrame],
@@ -111,6 +156,8 @@ pub fn generate(
         s.set_loopback(true)?;
         s.set_recv_own_msgs(false)?;
         s.set_filter_drop_all()?;
+        // Room for a tick's burst of two batches even when the reader side is slow.
+        let _ = s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_SNDBUFFORCE, 4 << 20);
     }
     let n = ifaces.len();
     let mut rep = GenReport {
@@ -130,6 +177,9 @@ pub fn generate(
     let mut next = 0usize;
     let tick = Duration::from_micros(1000);
     let mut k: u64 = 0;
+    let mut fill_batch: Vec<CanFrame> = Vec::new();
+    let mut drive_batch: Vec<Vec<CanFrame>> = vec![Vec::new(); n];
+    let mut drive_routed = vec![0u64; n];
     while next < frames.len() {
         let el = unix_now() - start;
         if let Some(rate) = rate_fps {
@@ -138,19 +188,20 @@ pub fn generate(
                     continue;
                 }
                 let due = (rate * el) as u64;
-                while rep.sent[b] < due {
+                fill_batch.clear();
+                while rep.sent[b] + (fill_batch.len() as u64) < due {
                     let ids = &filler[b];
                     let fid = ids[fill_next[b] % ids.len()];
                     fill_next[b] += 1;
                     counter = counter.wrapping_add(1);
                     let bytes = counter.to_le_bytes();
-                    let Some(f) = frame(fid.id, fid.extended, &bytes[..usize::from(fid.len)])
-                    else {
-                        continue;
-                    };
-                    write(&socks[b], &f, &mut rep.retries)?;
-                    rep.sent[b] += 1;
+                    if let Some(f) = frame(fid.id, fid.extended, &bytes[..usize::from(fid.len)])
+                    {
+                        fill_batch.push(f);
+                    }
                 }
+                write_batch(&socks[b], &fill_batch, &mut rep.retries)?;
+                rep.sent[b] += fill_batch.len() as u64;
             }
         }
         while next < frames.len() && frames[next].t <= el {
@@ -160,14 +211,26 @@ pub fn generate(
                 continue;
             };
             rep.max_lag_ms = rep.max_lag_ms.max((el - lf.t) * 1e3);
-            let before = unix_now();
-            write(&socks[lf.bus], &f, &mut rep.retries)?;
+            drive_batch[lf.bus].push(f);
             if lf.routed {
-                rep.routed_writes.push((before, unix_now()));
-                rep.routed_sent[lf.bus] += 1;
+                drive_routed[lf.bus] += 1;
             }
-            rep.sent[lf.bus] += 1;
-            rep.drive_sent[lf.bus] += 1;
+        }
+        for b in 0..n {
+            if drive_batch[b].is_empty() {
+                continue;
+            }
+            let before = unix_now();
+            write_batch(&socks[b], &drive_batch[b], &mut rep.retries)?;
+            let after = unix_now();
+            for _ in 0..drive_routed[b] {
+                rep.routed_writes.push((before, after));
+            }
+            rep.routed_sent[b] += drive_routed[b];
+            rep.sent[b] += drive_batch[b].len() as u64;
+            rep.drive_sent[b] += drive_batch[b].len() as u64;
+            drive_batch[b].clear();
+            drive_routed[b] = 0;
         }
         // Absolute ticks: a late wake-up is caught up at the next one, not accumulated.
         k += 1;
@@ -180,6 +243,8 @@ pub fn generate(
         }
     }
     rep.wall_s = unix_now() - t_first;
+    // end_to_end_us searches by write end.
+    rep.routed_writes.sort_by(|a, b| a.1.total_cmp(&b.1));
     Ok(rep)
 }
 
