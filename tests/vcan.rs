@@ -568,6 +568,13 @@ fn live_gateway_on_vcan_requires_vcan() {
     )
     .unwrap_or(0.0);
     assert_eq!(filter_ids as usize, routed.len(), "kernel filter size");
+    // The default `rx_buffer_bytes` (1 MiB) as the kernel reports it: as root in the VM,
+    // SO_RCVBUFFORCE is not capped at rmem_max (208 KiB by default).
+    let rcvbuf = sample(
+        &m,
+        &format!("canav_can_rx_buffer_bytes{{bus=\"{}\"}}", drive.bus),
+    );
+    assert_eq!(rcvbuf, Some(1048576.0), "receive queue limit");
     let decoded = sample(
         &m,
         &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus),
@@ -1213,7 +1220,10 @@ bind = "{METRICS}"
     let rx_dropped_end: Vec<u64> = ifaces.iter().map(|i| rx_dropped(i)).collect();
     assert!(svc.stop().success(), "canav did not exit cleanly");
     // canav's own log outlives the scenario's temporary directory, for a look afterwards.
-    let _ = fs::copy(dir.join("canav.log"), scratch.join(format!("{name}.canav.log")));
+    let _ = fs::copy(
+        dir.join("canav.log"),
+        scratch.join(format!("{name}.canav.log")),
+    );
 
     let q = |p| {
         canav::service::metrics::histogram_quantile(&m, "canav_loop_latency_seconds", p)

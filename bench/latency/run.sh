@@ -68,7 +68,7 @@ fi
 budget=120
 IFS=, read -ra scs <<<"$CANAV_BENCH_SCENARIOS"
 for s in "${scs[@]}"; do
-    case $s in real*) budget=$((budget + 120)) ;; *) budget=$((budget + ${CANAV_BENCH_SECONDS%.*} + 90)) ;; esac
+    case $s in real*) budget=$((budget + 200)) ;; *) budget=$((budget + ${CANAV_BENCH_SECONDS%.*} + 90)) ;; esac
 done
 export VCAN_VM_TIMEOUT=${VCAN_VM_TIMEOUT:-$budget}
 export VCAN_VM_IFACES="vcan0 vcan1 vcan2"

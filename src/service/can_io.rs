@@ -349,11 +349,9 @@ pub async fn rx_task(
             reopens.inc();
         }
         first = false;
-        match iface_index(&iface)
-            .and_then(|ix| {
-                RxSocket::open(&iface, fd, filters.as_deref(), opts.rx_buffer_bytes)
-                    .map(|s| (ix, s))
-            }) {
+        match iface_index(&iface).and_then(|ix| {
+            RxSocket::open(&iface, fd, filters.as_deref(), opts.rx_buffer_bytes).map(|s| (ix, s))
+        }) {
             Ok((ifindex, (sock, rcvbuf))) => {
                 tracing::info!(%iface, bus = %bus, fd, rcvbuf, "CAN interface open");
                 rx_buffer.set(i64::try_from(rcvbuf).unwrap_or(i64::MAX));

@@ -126,7 +126,8 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
     /// ignored.
     pub fn restore_state(&mut self) {
         let loaded = self
-            .saver.store()
+            .saver
+            .store()
             .load::<N::State>(NAV_STATE)
             .and_then(|s| match s {
                 Some(s) => {

@@ -122,8 +122,7 @@ fn write_batch(
             let e = io::Error::last_os_error();
             // The interface queue is momentarily full: a real controller would wait for the
             // bus too.
-            if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == io::ErrorKind::Interrupted
-            {
+            if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == io::ErrorKind::Interrupted {
                 *retries += 1;
                 std::thread::yield_now();
                 continue;
@@ -195,8 +194,7 @@ pub fn generate(
                     fill_next[b] += 1;
                     counter = counter.wrapping_add(1);
                     let bytes = counter.to_le_bytes();
-                    if let Some(f) = frame(fid.id, fid.extended, &bytes[..usize::from(fid.len)])
-                    {
+                    if let Some(f) = frame(fid.id, fid.extended, &bytes[..usize::from(fid.len)]) {
                         fill_batch.push(f);
                     }
                 }
