@@ -33,12 +33,15 @@ pub struct Args {
     /// Integrated system: auto (default: `system` of --nav-config if it names one, else every
     /// aiding sensor the vehicle profile has: mag- with a magnetometer or compass, rad- with an
     /// ACC radar) | riss-gnss | mag-riss-gnss | rad-riss-gnss | mag-rad-riss-gnss (radar
-    /// aiding, see --radar-method) | fos (EKF1 Mag/RISS/GNSS + EKF2 Mag/RISS + the FOS error
-    /// model of EKF2, spec §6.5; `[fos]` in --nav-config tunes it).
+    /// aiding, see --radar-method) | fos (the decentralized EKF/FOS pipeline, spec §6.5: by
+    /// default EKF1 with every aiding sensor and a FOS model of its dead-reckoning drift learnt
+    /// on shadow outages; `[fos] anchor = "once"` is the thesis's EKF1 Mag/RISS/GNSS + EKF2
+    /// Mag/Rad/RISS; `[fos]` in --nav-config tunes it).
     #[arg(long, default_value = "auto")]
     pub system: String,
     /// Radar method of rad-riss-gnss / mag-rad-riss-gnss: doppler (stationary-object Doppler
-    /// speed and landmark heading changes) or thesis (spec §5.2-5.5, refused until merged).
+    /// speed and landmark heading changes) or thesis (spec §5.2-5.5: in-lane lead, ACC
+    /// separation-time distance, lever arm, position updates in outages).
     /// Overrides `[radar] method` of --nav-config.
     #[arg(long)]
     pub radar_method: Option<String>,
