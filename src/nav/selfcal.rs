@@ -22,7 +22,16 @@
 //! - **Gravity in the longitudinal accelerometer**: over 2-s bins between GNSS epochs,
 //!   f_y − a_od = γ·g·grade + c with the grade from GNSS height change over odometer distance;
 //!   γ ≈ 1 means the sensor measures specific force (gravity included), γ ≈ 0 kinematic
-//!   acceleration (Toyota's ACCEL_X: γ = −0.04 on the RAV4 drive).
+//!   acceleration (Toyota's ACCEL_X: γ = −0.04 on the RAV4 drive). The grade is the noisy
+//!   regressor here, and noise in a regressor biases a least-squares slope towards zero
+//!   (regression dilution): with 1 Hz fixes whose heights carry 0.6 m of white noise, a 2-s
+//!   bin's g·grade has ≈ 0.3 m/s² of noise against an urban road's ≈ 0.2 m/s² of real grade,
+//!   and a gravity-including sensor gave γ ≈ 0.05, i.e. a confident, wrong "excluded". The
+//!   height noise is therefore measured from the fixes themselves (second differences of
+//!   evenly spaced heights, var = 6σ² for white noise, the road's own curvature being small at
+//!   that spacing), its share is removed from the regressor's variance (the classic
+//!   errors-in-variables correction), and with too little grade left after that the test stays
+//!   undecided rather than guessing.
 
 use serde::Serialize;
 
@@ -45,6 +54,10 @@ const MIN_CENTRIPETAL_SPREAD_MPS2: f64 = 0.03;
 const MIN_GRADE_SPREAD_MPS2: f64 = 0.1;
 /// σ of γ that decides gravity.
 const MAX_GAMMA_SIGMA: f64 = 0.2;
+/// Second differences of height needed before the height noise is trusted.
+const MIN_HEIGHT_SECOND_DIFFS: f64 = 10.0;
+/// Longest fix spacing for a height second difference, s.
+const MAX_HEIGHT_STEP_S: f64 = 1.5;
 
 /// A correction the navigator applies when a test decides against the profile.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,6 +168,43 @@ impl LineFit {
     }
 }
 
+/// White noise of the GNSS heights, from second differences of evenly spaced fixes.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct HeightNoise {
+    /// The two previous (t, h).
+    last: [Option<(f64, f64)>; 2],
+    sum_d2_sq: f64,
+    n: f64,
+}
+
+impl HeightNoise {
+    fn push(&mut self, t: f64, h: f64) {
+        if let [Some((t1, h1)), Some((t2, h2))] = self.last {
+            let (dt_a, dt_b) = (t - t1, t1 - t2);
+            if dt_a > 0.0
+                && dt_b > 0.0
+                && dt_a <= MAX_HEIGHT_STEP_S
+                && (dt_a - dt_b).abs() <= 0.1 * dt_b
+            {
+                let d2 = h - 2.0 * h1 + h2;
+                self.sum_d2_sq += d2 * d2;
+                self.n += 1.0;
+            }
+        }
+        self.last = [Some((t, h)), self.last[0]];
+    }
+
+    /// A gap: the next second difference must not span it.
+    fn break_chain(&mut self) {
+        self.last = [None, None];
+    }
+
+    /// Variance of the white part of a height, m² (h_k = h_true + e_k: var(Δ²h) = 6σ²).
+    fn white_var_m2(&self) -> Option<f64> {
+        (self.n >= MIN_HEIGHT_SECOND_DIFFS).then(|| self.sum_d2_sq / (6.0 * self.n))
+    }
+}
+
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Segment {
     t_start: f64,
@@ -202,6 +252,9 @@ pub struct SelfCal {
     fy_n: f64,
     grav_anchor: Option<(f64, f64, f64, f64)>,
     grav_fit: LineFit,
+    /// Σ (g/ds)² over the bins: a bin's g·grade noise is (g/ds)²·2σ_h².
+    grav_noise_gain: f64,
+    height_noise: HeightNoise,
     grav: Verdict,
     actions: Vec<Action>,
     warnings: Vec<String>,
@@ -230,6 +283,8 @@ impl SelfCal {
             fy_n: 0.0,
             grav_anchor: None,
             grav_fit: LineFit::default(),
+            grav_noise_gain: 0.0,
+            height_noise: HeightNoise::default(),
             grav: Verdict::undecided(),
             actions: Vec::new(),
             warnings: Vec::new(),
@@ -342,6 +397,7 @@ impl SelfCal {
     pub fn gnss_lost(&mut self) {
         self.close_segment();
         self.grav_anchor = None;
+        self.height_noise.break_chain();
     }
 
     fn yaw_segment(&mut self, t: f64, course: Option<f64>) {
@@ -450,8 +506,10 @@ impl SelfCal {
         }
         let (Some(h), Some((ts, v))) = (h.filter(|h| h.is_finite()), self.speed) else {
             self.grav_anchor = None;
+            self.height_noise.break_chain();
             return;
         };
+        self.height_noise.push(t, h);
         if t - ts > MAX_GAP_S {
             self.grav_anchor = None;
             return;
@@ -476,6 +534,7 @@ impl SelfCal {
             let a_od = (v - v0) / dt;
             let fy = self.fy_sum / self.fy_n;
             self.grav_fit.push(9.80665 * grade, fy - a_od);
+            self.grav_noise_gain += (9.80665 / ds).powi(2);
             self.grav.samples += 1;
             self.decide_gravity(t);
         }
@@ -488,16 +547,44 @@ impl SelfCal {
         let Some((gamma, tstat)) = self.grav_fit.slope_t() else {
             return;
         };
-        self.grav.statistic = Some(gamma);
         let sigma = if tstat.is_finite() && tstat != 0.0 {
             (gamma / tstat).abs()
         } else {
             0.0
         };
-        // Without grade changes of at least ~1 % there is nothing to tell the two apart.
+        // Regression dilution: var(measured g·grade) = var(true) + var(noise), and the slope
+        // is cov / var(measured); rescale it to cov / var(true). Until the height noise is
+        // measured, nothing is decided.
+        let Some(white_var) = self.height_noise.white_var_m2() else {
+            return;
+        };
+        let n = self.grav_fit.n.max(1.0);
+        let var_measured = self.grav_fit.t_spread().powi(2);
+        let var_noise = 2.0 * white_var * self.grav_noise_gain / n;
+        let var_true = var_measured - var_noise;
+        let dilution = if var_true > 0.0 {
+            var_measured / var_true
+        } else {
+            f64::INFINITY
+        };
+        // var_true is known only as well as the noise's share of it: the bins' sample noise
+        // variance scatters by N·√(2/n) around N, the signal-noise cross term by 2√(S·N/n),
+        // and N itself is estimated from n_d2 second differences (±N·√(2/n_d2)). That error
+        // carries into the rescaled slope: σ² = dil²·(σ_b² + γ_b²·(se/var_true)²). Without
+        // height noise it vanishes and the plain slope stands.
+        let n_d2 = self.height_noise.n.max(1.0);
+        let var_se = ((2.0 * var_noise.powi(2) + 4.0 * var_true.max(0.0) * var_noise) / n
+            + 2.0 * var_noise.powi(2) / n_d2)
+            .sqrt();
+        let sigma = dilution * (sigma.powi(2) + (gamma * var_se / var_true).powi(2)).sqrt();
+        let gamma = gamma * dilution;
+        self.grav.statistic = Some(gamma).filter(|g| g.is_finite());
+        // Without real grade changes of at least ~1 % (after the noise is taken out) there is
+        // nothing to tell the two apart.
         if self.grav.samples < MIN_BINS
-            || sigma > MAX_GAMMA_SIGMA
-            || self.grav_fit.t_spread() < MIN_GRADE_SPREAD_MPS2
+            || !(sigma <= MAX_GAMMA_SIGMA)
+            || var_true < MIN_GRADE_SPREAD_MPS2.powi(2)
+            || var_true < 2.0 * var_se
         {
             return;
         }
@@ -582,6 +669,54 @@ mod tests {
             }
         }
         c
+    }
+
+    /// Only the gravity test: an urban drive at 12 m/s over ±3 % hills (40-s period), 1 Hz GNSS
+    /// whose heights carry `height_noise_m` of white noise, an accelerometer with 0.05 m/s² of
+    /// noise and a 0.1 m/s² bias.
+    fn gravity_drive(height_noise_m: f64, gravity: bool, declared: bool, secs: f64) -> SelfCal {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(7);
+        let noise = Normal::new(0.0, 1.0).expect("unit normal");
+        let mut c = SelfCal::new(declared);
+        let (v, dt) = (12.0, 0.01);
+        let mut h = 100.0;
+        for k in 0..(secs / dt) as usize {
+            let t = k as f64 * dt;
+            let grade = 0.03 * (std::f64::consts::TAU * t / 40.0).sin();
+            h += v * grade * dt;
+            c.observe_speed(t, v);
+            let f = 0.1 + 0.05 * noise.sample(&mut rng);
+            c.observe_accel_lon(f + if gravity { 9.80665 * grade } else { 0.0 });
+            if k % 100 == 0 {
+                let h_fix = h + height_noise_m * noise.sample(&mut rng);
+                c.observe_gnss(t, None, v, Some(h_fix));
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn noisy_gnss_heights_do_not_make_gravity_look_excluded() {
+        // 1.5 m of height noise over 24-m bins is ≈ 0.88 m/s² of noise in g·grade against
+        // 0.21 m/s² of real grade spread: the plain slope is diluted to 0.05 (t = 7), which
+        // before the correction was a confident "gravity excluded" that flipped a right profile.
+        // After it, that little grade is not enough to decide anything.
+        let r = gravity_drive(1.5, true, true, 1800.0).report();
+        assert_eq!(r.accel_lon_gravity.verdict, "undecided", "{r:?}");
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+        // 0.6 m (the simulator's white height noise): the diluted slope is 0.27, the corrected
+        // one near 1, and a wrong "gravity = false" is found.
+        let r = gravity_drive(0.6, true, false, 1800.0).report();
+        assert_eq!(r.accel_lon_gravity.verdict, "gravity included", "{r:?}");
+        let g = r.accel_lon_gravity.statistic.expect("slope");
+        assert!((g - 1.0).abs() < 0.2, "{g}");
+        // And a gravity-free sensor under the same noise is still found out.
+        let r = gravity_drive(0.6, false, true, 600.0).report();
+        assert_eq!(r.accel_lon_gravity.verdict, "gravity excluded", "{r:?}");
+        assert!(r.accel_lon_gravity.corrected);
+        assert!(r.accel_lon_gravity.statistic.expect("slope").abs() < 0.1);
     }
 
     #[test]
