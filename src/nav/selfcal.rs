@@ -582,7 +582,8 @@ impl SelfCal {
         // Without real grade changes of at least ~1 % (after the noise is taken out) there is
         // nothing to tell the two apart.
         if self.grav.samples < MIN_BINS
-            || !(sigma <= MAX_GAMMA_SIGMA)
+            || sigma.is_nan()
+            || sigma > MAX_GAMMA_SIGMA
             || var_true < MIN_GRADE_SPREAD_MPS2.powi(2)
             || var_true < 2.0 * var_se
         {
