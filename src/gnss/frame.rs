@@ -108,14 +108,7 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
     }
     let (body, cs) = match memchr::memrchr(b'*', sentence.as_bytes()) {
         Some(star) => {
-            let tail = &sentence.as_bytes()[star + 1..];
-            let expected = match tail {
-                [h, l] => match (hex_digit(*h), hex_digit(*l)) {
-                    (Some(h), Some(l)) => (h << 4) | l,
-                    _ => return Err(FrameError::BadChecksumField),
-                },
-                _ => return Err(FrameError::BadChecksumField),
-            };
+            let expected = checksum_field(&sentence.as_bytes()[star + 1..])?;
             let body = &sentence[..star];
             let computed = checksum(body.as_bytes());
             if computed != expected {
@@ -150,6 +143,17 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
     })
 }
 
+/// The two hex digits after `*`.
+fn checksum_field(tail: &[u8]) -> Result<u8, FrameError> {
+    match tail {
+        [h, l] => match (hex_digit(*h), hex_digit(*l)) {
+            (Some(h), Some(l)) => Ok((h << 4) | l),
+            _ => Err(FrameError::BadChecksumField),
+        },
+        _ => Err(FrameError::BadChecksumField),
+    }
+}
+
 /// `text.split(',')` collected, by byte search (see the module documentation).
 fn split_fields(text: &str) -> Vec<&str> {
     // A GGA has 14 fields, an RMC 12-13: one allocation for the common sentences.
@@ -181,14 +185,7 @@ mod tests {
         }
         let (body, cs) = match sentence.rfind('*') {
             Some(star) => {
-                let tail = &sentence.as_bytes()[star + 1..];
-                let expected = match tail {
-                    [h, l] => match (hex_digit(*h), hex_digit(*l)) {
-                        (Some(h), Some(l)) => (h << 4) | l,
-                        _ => return Err(FrameError::BadChecksumField),
-                    },
-                    _ => return Err(FrameError::BadChecksumField),
-                };
+                let expected = checksum_field(&sentence.as_bytes()[star + 1..])?;
                 let body = &sentence[..star];
                 let computed = checksum(body.as_bytes());
                 if computed != expected {
