@@ -255,6 +255,11 @@ pub struct SelfCal {
     /// Σ (g/ds)² over the bins: a bin's g·grade noise is (g/ds)²·2σ_h².
     grav_noise_gain: f64,
     height_noise: HeightNoise,
+    /// End time and g·grade of the last bin, and Σ/count of squared differences between
+    /// consecutive bins' g·grade.
+    prev_bin: Option<(f64, f64)>,
+    bin_dx_sq: f64,
+    bin_dx_n: f64,
     grav: Verdict,
     actions: Vec<Action>,
     warnings: Vec<String>,
@@ -285,6 +290,9 @@ impl SelfCal {
             grav_fit: LineFit::default(),
             grav_noise_gain: 0.0,
             height_noise: HeightNoise::default(),
+            prev_bin: None,
+            bin_dx_sq: 0.0,
+            bin_dx_n: 0.0,
             grav: Verdict::undecided(),
             actions: Vec::new(),
             warnings: Vec::new(),
@@ -533,8 +541,14 @@ impl SelfCal {
             let grade = (h - h0) / ds;
             let a_od = (v - v0) / dt;
             let fy = self.fy_sum / self.fy_n;
-            self.grav_fit.push(9.80665 * grade, fy - a_od);
+            let x = 9.80665 * grade;
+            self.grav_fit.push(x, fy - a_od);
             self.grav_noise_gain += (9.80665 / ds).powi(2);
+            if let Some((_, x_prev)) = self.prev_bin.filter(|(tp, _)| (tp - t0).abs() < 1e-6) {
+                self.bin_dx_sq += (x - x_prev).powi(2);
+                self.bin_dx_n += 1.0;
+            }
+            self.prev_bin = Some((t, x));
             self.grav.samples += 1;
             self.decide_gravity(t);
         }
@@ -560,7 +574,20 @@ impl SelfCal {
         };
         let n = self.grav_fit.n.max(1.0);
         let var_measured = self.grav_fit.t_spread().powi(2);
-        let var_noise = 2.0 * white_var * self.grav_noise_gain / n;
+        // Slow height errors (a receiver's Gauss-Markov drift) are smooth at the fix spacing and
+        // invisible to second differences, but not over a bin. Consecutive bins' g·grade then
+        // differ mostly by noise (the road's grade changes slowly): white height noise, whose
+        // bins share an end point, gives var(Δx) = 3·N_white; a slow drift, nearly independent
+        // increments, 2·N_slow. What var(Δx) holds beyond the white part is the slow part
+        // (real grade changes only add to it, and overstating the noise can only leave the
+        // test undecided).
+        let white_noise = 2.0 * white_var * self.grav_noise_gain / n;
+        let slow_noise = if self.bin_dx_n >= MIN_HEIGHT_SECOND_DIFFS {
+            (self.bin_dx_sq / self.bin_dx_n - 3.0 * white_noise).max(0.0) / 2.0
+        } else {
+            0.0
+        };
+        let var_noise = white_noise + slow_noise;
         let var_true = var_measured - var_noise;
         let dilution = if var_true > 0.0 {
             var_measured / var_true
@@ -572,7 +599,12 @@ impl SelfCal {
         // and N itself is estimated from n_d2 second differences (±N·√(2/n_d2)). That error
         // carries into the rescaled slope: σ² = dil²·(σ_b² + γ_b²·(se/var_true)²). Without
         // height noise it vanishes and the plain slope stands.
-        let n_d2 = self.height_noise.n.max(1.0);
+        let n_d2 = if slow_noise > white_noise {
+            self.bin_dx_n
+        } else {
+            self.height_noise.n
+        }
+        .max(1.0);
         let var_se = ((2.0 * var_noise.powi(2) + 4.0 * var_true.max(0.0) * var_noise) / n
             + 2.0 * var_noise.powi(2) / n_d2)
             .sqrt();
@@ -708,8 +740,10 @@ mod tests {
         assert_eq!(r.accel_lon_gravity.verdict, "undecided", "{r:?}");
         assert!(r.warnings.is_empty(), "{:?}", r.warnings);
         // 0.6 m (the simulator's white height noise): the diluted slope is 0.27, the corrected
-        // one near 1, and a wrong "gravity = false" is found.
-        let r = gravity_drive(0.6, true, false, 1800.0).report();
+        // one near 1, and a wrong "gravity = false" is found within the hour (the slow-noise
+        // estimate costs evidence: it decided after 18 min with white noise alone).
+
+        let r = gravity_drive(0.6, true, false, 3600.0).report();
         assert_eq!(r.accel_lon_gravity.verdict, "gravity included", "{r:?}");
         let g = r.accel_lon_gravity.statistic.expect("slope");
         assert!((g - 1.0).abs() < 0.2, "{g}");
