@@ -742,7 +742,6 @@ mod tests {
         // 0.6 m (the simulator's white height noise): the diluted slope is 0.27, the corrected
         // one near 1, and a wrong "gravity = false" is found within the hour (the slow-noise
         // estimate costs evidence: it decided after 18 min with white noise alone).
-
         let r = gravity_drive(0.6, true, false, 3600.0).report();
         assert_eq!(r.accel_lon_gravity.verdict, "gravity included", "{r:?}");
         let g = r.accel_lon_gravity.statistic.expect("slope");
