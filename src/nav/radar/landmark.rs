@@ -167,6 +167,10 @@ pub struct LandmarkTracker {
     not_fixed: u64,
     rejected: u64,
     landmarks_used: u64,
+    /// Heading changes (and their landmark pairs) emitted without GNSS at the window's end:
+    /// on a replay with one outage, the landmark aid that outage got.
+    fits_no_gnss: u64,
+    landmarks_used_no_gnss: u64,
 }
 
 impl LandmarkTracker {
@@ -196,6 +200,8 @@ impl LandmarkTracker {
             not_fixed: 0,
             rejected: 0,
             landmarks_used: 0,
+            fits_no_gnss: 0,
+            landmarks_used_no_gnss: 0,
         }
     }
 
@@ -208,6 +214,8 @@ impl LandmarkTracker {
             ("landmark_not_world_fixed", self.not_fixed),
             ("landmark_rejected", self.rejected),
             ("landmark_pairs_used", self.landmarks_used),
+            ("landmark_fits_no_gnss", self.fits_no_gnss),
+            ("landmark_pairs_used_no_gnss", self.landmarks_used_no_gnss),
             ("misalignment_samples", self.align.samples),
         ]
     }
@@ -285,6 +293,10 @@ impl LandmarkTracker {
         }
         self.fits += 1;
         self.landmarks_used += f.used as u64;
+        if !b.gnss {
+            self.fits_no_gnss += 1;
+            self.landmarks_used_no_gnss += f.used as u64;
+        }
         out.push(RadarAid::HeadingChange {
             t0: a.t,
             t1: b.t,
