@@ -1,0 +1,117 @@
+"""Apparent radar boresight of the real RAV4 drive against comma's reference trajectory, per
+stretch of the drive and per side of the road (issue 9 diagnosis; no canav code).
+
+A world-fixed object seen by a radar that looks `a` left of the car's axis appears in the radar
+frame rotated by -a; put back into the world with the reference pose and the boresight a, its
+positions scatter least for the true a. The tracks are the drive's TRACK_A slots (can1, VALID,
+LONG_DIST < 255 m), cut at NEW_TRACK, gaps > 0.3 s and jumps > 3 m; a track is world-fixed when its
+world positions (boresight 0) scatter less than 1 m and it is followed over more than 8 m of
+range with at least 10 samples. The pose is the reference position and the heading of its track
+(positions 0.25 s either side); the radar sits 3.5 m ahead of the reference point (the profile).
+The boresight is the grid value (0.05 deg steps) of least scatter, fitted over each group.
+
+Usage: python3 bench/real/radar_boresight.py   (standard library only; finds the fixture like
+bench/real/measure.py)
+"""
+import collections
+import math
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import rav4_data as R  # noqa: E402
+
+MOUNT_FORWARD_M = 3.5
+
+
+def main():
+    d = R.shared_dir()
+    if d is None:
+        print("SKIPPED: real RAV4 fixture not found (set CANAV_SHARED)", file=sys.stderr)
+        return 2
+    here = os.path.dirname(os.path.abspath(__file__))
+    dbc_path = os.path.join(here, "../../dbc/opendbc/toyota_adas.dbc")
+    dbc = R.load_dbc(dbc_path)
+    name2id = {}
+    with open(dbc_path) as f:
+        for line in f:
+            if line.startswith("BO_ "):
+                p = line.split()
+                name2id[p[2].rstrip(":")] = int(p[1])
+    frames = [f for f in R.read_candump(os.path.join(d, "rav4.candump.log")) if f[1] == "can1"]
+    truth = R.read_truth(os.path.join(d, "truth.csv"))
+    loc = R.Local(truth[0][1], truth[0][2])
+    ts = [r[0] for r in truth]
+    en = [loc.en(r[1], r[2]) for r in truth]
+
+    def pose(t):
+        p, a, b = R.interp(ts, en, t), R.interp(ts, en, t - 0.25), R.interp(ts, en, t + 0.25)
+        if p is None or a is None or b is None:
+            return None
+        return p, math.atan2(b[0] - a[0], b[1] - a[1])
+
+    def world(t, fwd, left, a):
+        ps = pose(t)
+        if ps is None:
+            return None
+        (e, n), h = ps
+        fb = fwd * math.cos(a) - left * math.sin(a)
+        lb = fwd * math.sin(a) + left * math.cos(a)
+        rb = -lb
+        return e + fb * math.sin(h) + rb * math.cos(h), n + fb * math.cos(h) - rb * math.sin(h)
+
+    tracks = []
+    for i in range(16):
+        sg = dbc[name2id[f"TRACK_A_{i}"]]
+        cur = []
+        for t, _, m, data in frames:
+            if m != name2id[f"TRACK_A_{i}"]:
+                continue
+            x, y = sg["LONG_DIST"].decode(data), sg["LAT_DIST"].decode(data)
+            if x >= 255 or not sg["VALID"].decode(data):
+                continue
+            # radar frame: forward from the reference point, left positive (LAT_DIST is right).
+            s = (t, x + MOUNT_FORWARD_M, -y, x)
+            w = world(t, s[1], s[2], 0.0)
+            if w is None:
+                continue
+            if cur and (sg["NEW_TRACK"].decode(data) == 1 or t - cur[-1][0] > 0.3
+                        or math.dist(w, world(*cur[-1][:3], 0.0)) > 3.0):
+                tracks.append(cur)
+                cur = []
+            cur.append(s)
+        if cur:
+            tracks.append(cur)
+
+    def scatter(trs, a):
+        tot, n = 0.0, 0
+        for tr in trs:
+            pts = [w for w in (world(t, f, l, a) for t, f, l, _ in tr) if w is not None]
+            me = sum(p[0] for p in pts) / len(pts)
+            mn = sum(p[1] for p in pts) / len(pts)
+            tot += sum((p[0] - me) ** 2 + (p[1] - mn) ** 2 for p in pts)
+            n += len(pts)
+        return tot / max(n, 1)
+
+    fixed = [tr for tr in tracks if len(tr) >= 10 and tr[0][3] - tr[-1][3] > 8.0
+             and scatter([tr], 0.0) < 1.0]
+    t0 = R.T0
+    groups = collections.OrderedDict([
+        ("whole drive", fixed),
+        ("t0+0..30 s", [tr for tr in fixed if tr[0][0] - t0 < 30]),
+        ("t0+30..60 s", [tr for tr in fixed if tr[0][0] - t0 >= 30]),
+        ("left of the road", [tr for tr in fixed if tr[0][2] > 0]),
+        ("right of the road", [tr for tr in fixed if tr[0][2] < 0]),
+    ])
+    print("| tracks | world-fixed tracks | samples | apparent boresight, deg left |")
+    print("|---|---|---|---|")
+    for name, trs in groups.items():
+        if not trs:
+            continue
+        best = min((scatter(trs, math.radians(k * 0.05)), k * 0.05) for k in range(-40, 41))
+        print(f"| {name} | {len(trs)} | {sum(len(tr) for tr in trs)} | {best[1]:+.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
