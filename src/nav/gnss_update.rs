@@ -88,16 +88,29 @@ pub fn antenna_enu(g: &GnssConfig, s: &RissState) -> [f64; 3] {
     std::array::from_fn(|i| c[i][0] * l[0] + c[i][1] * l[1] + c[i][2] * l[2])
 }
 
-/// The fix moved from the antenna to the navigation reference point with the attitude of `s`:
-/// (lat, lon) rad, for the navigator's innovation checks, resets and initialization.
-pub fn reference_latlon(g: &GnssConfig, fix: &GnssFix, s: &RissState) -> (f64, f64) {
+/// A fix moved from the antenna to the navigation reference point: where the reference point
+/// was when the antenna was at the fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferencePoint {
+    pub lat_rad: f64,
+    pub lon_rad: f64,
+    /// `None` when the fix has no height.
+    pub height_m: Option<f64>,
+}
+
+/// The fix moved from the antenna to the navigation reference point with the attitude of `s`,
+/// for the navigator's innovation checks, resets and initialization (one place, so the three
+/// cannot disagree on the lever arm's sign or its height term).
+pub fn reference_point(g: &GnssConfig, fix: &GnssFix, s: &RissState) -> ReferencePoint {
     let arm = antenna_enu(g, s);
     let lat = fix.lat_deg.to_radians();
-    let h = height(fix).unwrap_or(s.height_m);
-    (
-        lat - arm[1] / (r_m(lat) + h),
-        fix.lon_deg.to_radians() - arm[0] / ((r_n(lat) + h) * lat.cos()),
-    )
+    let fix_h = height(fix);
+    let h = fix_h.unwrap_or(s.height_m);
+    ReferencePoint {
+        lat_rad: lat - arm[1] / (r_m(lat) + h),
+        lon_rad: fix.lon_deg.to_radians() - arm[0] / ((r_n(lat) + h) * lat.cos()),
+        height_m: fix_h.map(|h| h - arm[2]),
+    }
 }
 
 /// Chi-square gates for 3 and 5 rows.

@@ -764,10 +764,10 @@ impl Navigator {
         let vel = gnss_update::velocity(g, fix).filter(|_| g.use_velocity);
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let (ref_lat, ref_lon) = gnss_update::reference_latlon(g, fix, &s);
+        let p = gnss_update::reference_point(g, fix, &s);
         let innov = (
-            (ref_lat - s.lat_rad) * rm_h,
-            earth::wrap_pi(ref_lon - s.lon_rad) * rn_h,
+            (p.lat_rad - s.lat_rad) * rm_h,
+            earth::wrap_pi(p.lon_rad - s.lon_rad) * rn_h,
         );
         let (_, held) = self.integrity.check_fix(
             t_meas,
@@ -856,13 +856,13 @@ impl Navigator {
         };
         // Shift by the innovation so the motion since t_meas is kept.
         let g = &self.cfg.gnss;
-        let (ref_lat, ref_lon) = gnss_update::reference_latlon(g, fix, &s_then);
-        let d_lat = ref_lat - s_then.lat_rad;
-        let d_lon = earth::wrap_pi(ref_lon - s_then.lon_rad);
+        let p = gnss_update::reference_point(g, fix, &s_then);
+        let d_lat = p.lat_rad - s_then.lat_rad;
+        let d_lon = earth::wrap_pi(p.lon_rad - s_then.lon_rad);
         r.state.lat_rad += d_lat;
         r.state.lon_rad += d_lon;
-        if let Some(h) = fix.alt_hae_m.or(fix.alt_msl_m).filter(|h| h.is_finite()) {
-            r.state.height_m += h - gnss_update::antenna_enu(g, &s_then)[2] - s_then.height_m;
+        if let Some(h) = p.height_m {
+            r.state.height_m += h - s_then.height_m;
         }
         if let Some((ve, vn)) = vel {
             if ve.hypot(vn) > self.cfg.init.min_speed_mps {
@@ -1154,10 +1154,12 @@ impl Navigator {
             self.cfg.riss.max_tilt_rad,
         );
         // The fix is the antenna; start the reference point under it.
-        let (ref_lat, ref_lon) = gnss_update::reference_latlon(&self.cfg.gnss, &fix, &state);
-        state.height_m -= gnss_update::antenna_enu(&self.cfg.gnss, &state)[2];
-        state.lat_rad = ref_lat;
-        state.lon_rad = ref_lon;
+        let p = gnss_update::reference_point(&self.cfg.gnss, &fix, &state);
+        state.lat_rad = p.lat_rad;
+        state.lon_rad = p.lon_rad;
+        if let Some(h) = p.height_m {
+            state.height_m = h;
+        }
         let mut riss = Riss::new(state, self.cfg.riss);
         riss.refresh_velocity();
         // Carry the fix forward to now along the initial heading.

@@ -234,14 +234,37 @@ fn outputs_ekf1_while_gnss_is_good_and_corrected_ekf2_in_the_outage() {
     assert!(st.gnss_withheld_from_ekf2 > 0);
     let r_fos = outage_rmse(&d, &fos_sols, &outages);
     let r_ekf1 = outage_rmse(&d, &ekf1_sols, &outages);
-    eprintln!("120 s outage: FOS {r_fos:.2} m, EKF1 {r_ekf1:.2} m; {st:?}");
-    // EKF2 has dead-reckoned for ~8 minutes; uncorrected it would be far off.
-    let ekf2_raw = fusion.ekf2().state().map(|s| s.lat_rad).unwrap_or(f64::NAN);
-    assert!(ekf2_raw.is_finite());
-    // Measured 2.55 m vs 3.13 m (with the clock-offset and quantized-yaw navigator; 3.0 vs
-    // 4.9 m before it): the FOS model of EKF2 (calibrated for 120 s, then ~6 min without GNSS)
-    // beats EKF1 dead reckoning on this drive.
-    assert!(r_fos < 0.88 * r_ekf1, "FOS {r_fos} vs EKF1 {r_ekf1}");
+    // EKF2 alone, as the pipeline runs it: Mag/Rad/RISS, GNSS only for its first 120 s.
+    let mut ekf2 = Navigator::new(NavConfig {
+        system: SystemKind::MagRadRissGnss,
+        ..NavConfig::default()
+    });
+    let mut ekf2_sols = Vec::new();
+    let mut ekf2_init_t = None;
+    for ev in &d.events {
+        if ekf2_init_t.is_none() && ekf2.state().is_some() {
+            ekf2_init_t = Some(ev.t);
+        }
+        let withheld = matches!(ev.m, Measurement::Gnss(_))
+            && ekf2_init_t.is_some_and(|t0| ev.t - t0 > cfg().fos.ekf2_gnss_s);
+        if !withheld {
+            ekf2.push(ev, &mut ekf2_sols);
+        }
+    }
+    let r_ekf2 = outage_rmse(&d, &ekf2_sols, &outages);
+    eprintln!(
+        "120 s outage: FOS {r_fos:.2} m, EKF2 alone {r_ekf2:.2} m, EKF1 {r_ekf1:.2} m; {st:?}"
+    );
+    // What the FOS model is for: EKF2 has dead-reckoned for ~8 minutes by the outage's end,
+    // and the model learnt against EKF1 removes most of that error. Measured 4.01 m against
+    // EKF2's own 25.4 m.
+    assert!(r_fos < 0.2 * r_ekf2, "FOS {r_fos} vs EKF2 alone {r_ekf2}");
+    // Whether it also beats EKF1's own dead reckoning (which the thesis's comparison did not
+    // have) depends on the drive: here it does not (4.01 vs 3.04 m; docs/results.md, the
+    // once-anchored formulation). An earlier version of this test asserted it did (2.55 vs
+    // 3.13 m); that depended on the gravity self-calibration's decision before it learnt to
+    // count slow GNSS height noise (selfcal.rs), and with the correction it no longer holds.
+    assert!(r_fos < 1.4 * r_ekf1, "FOS {r_fos} vs EKF1 {r_ekf1}");
 }
 
 #[test]
