@@ -8,7 +8,9 @@ LONG_DIST < 255 m), cut at NEW_TRACK, gaps > 0.3 s and jumps > 3 m; a track is w
 world positions (boresight 0) scatter less than 1 m and it is followed over more than 8 m of
 range with at least 10 samples. The pose is the reference position and the heading of its track
 (positions 0.25 s either side); the radar sits 3.5 m ahead of the reference point (the profile).
-The boresight is the grid value (0.05 deg steps) of least scatter, fitted over each group.
+The boresight is the grid value (0.05 deg steps) of least scatter, fitted over each group, and
+then per track for the tracks followed over at least 30 m of range (their spread is the radar's
+per-track bearing bias, plus the fit's own noise of about 0.2 deg).
 
 Usage: python3 bench/real/radar_boresight.py   (standard library only; finds the fixture like
 bench/real/measure.py)
@@ -110,6 +112,17 @@ def main():
             continue
         best = min((scatter(trs, math.radians(k * 0.05)), k * 0.05) for k in range(-40, 41))
         print(f"| {name} | {len(trs)} | {sum(len(tr) for tr in trs)} | {best[1]:+.2f} |")
+    # Per track (followed over >= 30 m of range, so that the fit is not the lateral noise's).
+    per = []
+    for tr in fixed:
+        if tr[0][3] - tr[-1][3] >= 30.0:
+            best = min((scatter([tr], math.radians(k * 0.05)), k * 0.05) for k in range(-60, 61))
+            per.append(best[1])
+    if len(per) > 1:
+        m = sum(per) / len(per)
+        sd = math.sqrt(sum((a - m) ** 2 for a in per) / (len(per) - 1))
+        print(f"\nper track (>= 30 m of range, {len(per)} tracks): mean {m:+.2f} deg, "
+              f"sd {sd:.2f} deg; " + " ".join(f"{a:+.2f}" for a in per))
     return 0
 
 
