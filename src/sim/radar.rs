@@ -304,6 +304,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
     // the bearing, so the error of one object wanders rather than jumps).
     let a_lat = (-dt / r.lateral_noise_tau_s.max(1e-6)).exp();
     let mut lat_z: BTreeMap<u32, f64> = BTreeMap::new();
+    let mut bearing_bias: BTreeMap<u32, f64> = BTreeMap::new();
     for k in (stride..truth.len()).step_by(stride) {
         let s = &truth[k];
         let v = s.speed_mps;
@@ -487,6 +488,14 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                 None => n_lat,
             };
             lat_z_now.insert(o.id, z);
+            // Drawn only when configured, so that scenarios without it keep their random stream.
+            let bias = if r.track_bearing_sigma_deg > 0.0 {
+                *bearing_bias
+                    .entry(o.id)
+                    .or_insert_with(|| r.track_bearing_sigma_deg.to_radians() * gauss(&mut rng))
+            } else {
+                0.0
+            };
             seen.push((
                 o.id,
                 Track {
@@ -495,7 +504,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                     moving: o.moving,
                     dist_m: (b[1] + r.range_sigma_m * n_dist).max(0.0),
                     rel_speed_mps: rel + r.rel_speed_sigma_mps * n_rel,
-                    lat_m: b[0] + lat_sigma * z,
+                    lat_m: b[0] + lat_sigma * z + bias * b[1],
                     score: o.score.clamp(0.0, 100.0),
                 },
             ));

@@ -358,6 +358,12 @@ pub struct Radar {
     pub lateral_sigma_m: f64,
     pub lateral_sigma_per_m: f64,
     pub lateral_noise_tau_s: f64,
+    /// Bearing bias of one object's track, drawn once per object, 1σ, deg (0: none): its
+    /// lateral error grows with its range. The real RAV4's radar (comma2k19 drive, the 13
+    /// world-fixed tracks followed over >= 30 m of range, `bench/real/radar_boresight.py`):
+    /// apparent boresights with sd 0.62° about +0.09°, so a landmark's sideways drift is off by
+    /// that bias times the distance driven past it.
+    pub track_bearing_sigma_deg: f64,
     /// Radar position in the body frame, m (thesis: [0.005, 1.82, 0.01]).
     pub lever_arm_m: [f64; 3],
     /// Lead vehicle (ACC target) present.
@@ -422,6 +428,7 @@ impl Default for Radar {
             lateral_sigma_m: 0.05,
             lateral_sigma_per_m: 0.001,
             lateral_noise_tau_s: 0.5,
+            track_bearing_sigma_deg: 0.0,
             lever_arm_m: [0.005, 1.82, 0.01],
             lead: true,
             time_gap_s: 1.0,
