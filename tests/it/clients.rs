@@ -531,6 +531,7 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
     assert!(got, "gpsd reported too little: {tpv:?}");
 
     let (mut n, mut n_dr, mut max_d) = (0, 0, 0.0f64);
+    let mut n_stale_track = 0;
     for p in &tpv {
         assert!(p.device.starts_with("tcp://"), "{p:?}");
         let Some(s) = at(&expected, p.t) else {
@@ -548,13 +549,20 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
             assert!((sp - speed).abs() < 0.01, "{p:?}");
         }
         if let (Some(tr), true) = (p.track, speed > 1.0) {
-            let c = s
-                .vel_e_mps
-                .atan2(s.vel_n_mps)
-                .to_degrees()
-                .rem_euclid(360.0);
-            let d = (tr - c).rem_euclid(360.0);
-            assert!(d.min(360.0 - d) < 0.01, "{p:?} vs course {c}");
+            let off = |s: &Solution| {
+                let c = s.vel_e_mps.atan2(s.vel_n_mps).to_degrees();
+                let d = (tr - c).rem_euclid(360.0);
+                d.min(360.0 - d)
+            };
+            // gpsd groups sentences into a cycle by arrival time: when a loaded machine
+            // delays the RMC behind the next GGA, one report carries the previous epoch's
+            // course (1 Hz output). That is gpsd's cycle boundary, not canav's value, so it
+            // may match the epoch before, and only rarely.
+            if off(s) >= 0.01 {
+                let prev = at(&expected, p.t - 1.0).map(off);
+                assert!(prev.is_some_and(|d| d < 0.01), "{p:?} vs {s:?}");
+                n_stale_track += 1;
+            }
         }
         let dr = s.mode == canav::nav::NavMode::DeadReckoning;
         // gpsd's own DR status (gps.h STATUS_DR = 5) from GGA quality 6 / RMC mode E.
@@ -568,9 +576,13 @@ fn real_gpsd_on_the_nmea_output_reports_the_same_fixes_and_dr_requires_tools() {
         }
     }
     eprintln!(
-        "real gpsd: {n} TPVs ({n_dr} dead reckoning), max distance to canav's solution {max_d:.4} m"
+        "real gpsd: {n} TPVs ({n_dr} dead reckoning, {n_stale_track} with the previous epoch's track), max distance to canav's solution {max_d:.4} m"
     );
     assert!(n >= 20, "{n}");
+    assert!(
+        n_stale_track * 10 <= n,
+        "{n_stale_track} of {n} tracks stale"
+    );
     assert!(n_dr >= 10, "{n_dr} DR epochs in a 20 s outage");
     // NMEA carries 1e-6 arc-minutes: under 2 mm of latitude.
     assert!(max_d < 0.005, "max {max_d} m");
