@@ -575,6 +575,29 @@ fn live_gateway_on_vcan_requires_vcan() {
         &format!("canav_can_rx_buffer_bytes{{bus=\"{}\"}}", drive.bus),
     );
     assert_eq!(rcvbuf, Some(1048576.0), "receive queue limit");
+    // Every received frame reached the navigator's queue inside a batch (service::rx_batch,
+    // one queue send per wake-up): the batch sizes add up to the frames received, and the
+    // queue dropped none.
+    let batched = sample(&m, "canav_can_rx_batch_frames_sum").unwrap_or(0.0);
+    let batches = sample(&m, "canav_can_rx_batch_frames_count").unwrap_or(0.0);
+    assert_eq!(batched, rx, "frames in batches vs frames received");
+    assert!(
+        batches >= 1.0 && batches <= rx,
+        "{batches} batches for {rx} frames"
+    );
+    let queue_drops = sample(
+        &m,
+        &format!(
+            "canav_channel_dropped_total{{channel=\"input\",source=\"{}\"}}",
+            drive.bus
+        ),
+    )
+    .unwrap_or(0.0);
+    assert_eq!(queue_drops, 0.0, "frames dropped at the navigator's queue");
+    eprintln!(
+        "receive batches: {batches} sends for {rx} frames ({:.2} frames per wake-up)",
+        rx / batches
+    );
     let decoded = sample(
         &m,
         &format!("canav_can_frames_decoded_total{{bus=\"{}\"}}", drive.bus),

@@ -1,4 +1,5 @@
 //! SocketCAN tasks: one receive task per input interface and the transmit task.
+//! A receive task hands its frames over in batches, one per wake-up ([`super::rx_batch`]).
 //!
 //! Owns sockets, kernel receive timestamps, error-frame accounting and the reopen loop. A
 //! receive task never ends on a fault: when the interface goes down (ENETDOWN), disappears
@@ -34,6 +35,7 @@ use tokio::sync::{mpsc, watch};
 
 use super::http::Readiness;
 use super::metrics::{BusClassLabel, BusReasonLabel, Metrics};
+use super::rx_batch::{self, RxBatch, RX_BATCH_MAX};
 use super::{Input, OutBatch};
 use crate::bus::{CanFrame, FrameKind};
 
@@ -327,7 +329,27 @@ pub async fn rx_task(
     let up = metrics.can_bus_up.get_or_create(&label).clone();
     let reopens = metrics.can_reopens.get_or_create(&label).clone();
     let bus_off = metrics.can_bus_off.get_or_create(&label).clone();
-    let dropped = metrics.drop_counter("input", &bus);
+    let mut batch = RxBatch::new(
+        tx,
+        metrics.drop_counter("input", &bus),
+        ready.clone(),
+        metrics.can_rx_batch_frames.clone(),
+    );
+    let error_frame = |bits: u32| {
+        for class in error_classes(bits) {
+            metrics
+                .can_error_frames
+                .get_or_create(&BusClassLabel {
+                    bus: bus.to_string(),
+                    class: class.into(),
+                })
+                .inc();
+            if class == "bus_off" {
+                bus_off.inc();
+                tracing::warn!(%iface, "CAN bus-off reported by the controller");
+            }
+        }
+    };
     let rx_buffer = metrics.can_rx_buffer_bytes.get_or_create(&label).clone();
     let fd = opts.fd;
     let filters = opts.filter.as_deref().and_then(exact_filters);
@@ -364,7 +386,7 @@ pub async fn rx_task(
                 backoff.reset();
                 let mut check = tokio::time::interval(LINK_CHECK);
                 loop {
-                    let r = tokio::select! {
+                    let first = tokio::select! {
                         _ = shutdown.changed() => break,
                         _ = check.tick() => {
                             if same_and_up(&iface, ifindex) {
@@ -375,8 +397,13 @@ pub async fn rx_task(
                         }
                         r = sock.read() => r,
                     };
-                    match r {
-                        Ok((frame, ts)) => {
+                    // Woken for one frame: take what else the kernel queue holds, hand it over
+                    // as one batch (service::rx_batch).
+                    let fault = rx_batch::drain_ready(
+                        first,
+                        || sock.read(),
+                        RX_BATCH_MAX,
+                        |(frame, ts)| {
                             let t = match ts.socket {
                                 Some(st) => to_unix(st),
                                 None => {
@@ -387,36 +414,17 @@ pub async fn rx_task(
                             match convert(&frame, t, &bus) {
                                 Ok(Some(f)) => {
                                     received.inc();
-                                    if tx.try_send(Input::Frame(f)).is_err() {
-                                        dropped.inc();
-                                        ready.input_drops.fetch_add(1, Ordering::Relaxed);
-                                    }
+                                    batch.push(f);
                                 }
                                 Ok(None) => {}
-                                Err(bits) => {
-                                    for class in error_classes(bits) {
-                                        metrics
-                                            .can_error_frames
-                                            .get_or_create(&BusClassLabel {
-                                                bus: bus.to_string(),
-                                                class: class.into(),
-                                            })
-                                            .inc();
-                                        if class == "bus_off" {
-                                            bus_off.inc();
-                                            tracing::warn!(%iface, "CAN bus-off reported by the controller");
-                                        }
-                                    }
-                                }
+                                Err(bits) => error_frame(bits),
                             }
-                        }
-                        Err(e)
-                            if e.kind() == io::ErrorKind::Interrupted
-                                || e.kind() == io::ErrorKind::WouldBlock => {}
-                        Err(e) => {
-                            tracing::warn!(%iface, error = %e, "CAN receive failed; reopening");
-                            break;
-                        }
+                        },
+                    );
+                    batch.send();
+                    if let Some(e) = fault {
+                        tracing::warn!(%iface, error = %e, "CAN receive failed; reopening");
+                        break;
                     }
                 }
                 set_up(false);

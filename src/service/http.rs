@@ -27,7 +27,7 @@ pub struct Readiness {
     /// One flag per configured input interface, true while it is open and up.
     pub inputs: Vec<AtomicBool>,
     pub serial_up: AtomicBool,
-    /// Input items dropped because the navigator lagged (all sources).
+    /// Input frames and GNSS epochs dropped because the navigator lagged (all sources).
     pub input_drops: AtomicU64,
 }
 

@@ -121,6 +121,8 @@ pub struct Metrics {
     /// time on one input (decode, navigator, encode).
     pub input_wait_seconds: Histogram,
     pub nav_step_seconds: Histogram,
+    /// Frames a CAN receive task took from its socket per wake-up (one queue send each).
+    pub can_rx_batch_frames: Histogram,
     pub channel_dropped: Family<ChannelLabel, Counter>,
     pub state_saves: Family<ResultLabel, Counter>,
     pub state_restored: Gauge,
@@ -164,6 +166,8 @@ impl Metrics {
             loop_latency_seconds: Histogram::new(latency_buckets()),
             input_wait_seconds: Histogram::new(latency_buckets()),
             nav_step_seconds: Histogram::new(latency_buckets()),
+            // 1, 2, 4, .., 128: the batch is at most can_io::RX_BATCH_MAX (64) frames.
+            can_rx_batch_frames: Histogram::new(exponential_buckets(1.0, 2.0, 8)),
             channel_dropped: Family::default(),
             state_saves: Family::default(),
             state_restored: Gauge::default(),
@@ -317,9 +321,14 @@ impl Metrics {
         );
         r.register_with_unit(
             "nav_step",
-            "Time the navigator task spends on one input (decode, navigation, output encoding)",
+            "Time the navigator task spends per input frame or GNSS epoch (decode, navigation, output encoding; a batch's time is spread evenly over its frames)",
             prometheus_client::registry::Unit::Seconds,
             m.nav_step_seconds.clone(),
+        );
+        r.register(
+            "can_rx_batch_frames",
+            "CAN frames a receive task took from its socket per wake-up (one queue send each)",
+            m.can_rx_batch_frames.clone(),
         );
         r.register(
             "channel_dropped",

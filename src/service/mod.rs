@@ -24,6 +24,7 @@ mod log_source;
 pub mod metrics;
 mod nav_task;
 pub mod pipeline;
+pub mod rx_batch;
 pub mod serial;
 pub mod source;
 pub mod state;
@@ -50,6 +51,9 @@ use pipeline::{FrameDecoder, LineParser, NavEngine};
 pub enum Input {
     /// A received CAN frame (`t` = kernel receive timestamp, unix seconds).
     Frame(CanFrame),
+    /// The frames one receive task took from its socket in one wake-up, in kernel order
+    /// ([`rx_batch`]).
+    Frames(Vec<CanFrame>),
     /// A completed GNSS epoch (`t` = receive time of its last sentence).
     Gnss(Event),
 }

@@ -35,6 +35,8 @@ use crate::output::{Feed, Health};
 pub const NAV_STATE: &str = "nav";
 
 const TICK: Duration = Duration::from_millis(100);
+/// Most queue items taken per wake-up (then the shutdown and tick branches get their turn).
+const INBOX_MAX: usize = 32;
 
 /// Longest a GNSS epoch waits for the CAN stream to catch up with its receive time (seconds).
 /// Frames stamped before the epoch arrived may still be queued behind it; feeding the epoch
@@ -181,14 +183,20 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         let mut tick = tokio::time::interval(TICK);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut last_save = Instant::now();
+        let mut inbox = Vec::with_capacity(INBOX_MAX);
         loop {
             tokio::select! {
                 biased;
                 _ = shutdown.changed() => break,
-                msg = rx.recv() => match msg {
-                    Some(input) => self.handle(input),
-                    None => break,
-                },
+                // Everything queued at this wake-up (both buses' batches, GNSS epochs), in order.
+                n = rx.recv_many(&mut inbox, INBOX_MAX) => {
+                    if n == 0 {
+                        break;
+                    }
+                    for input in inbox.drain(..) {
+                        self.handle(input);
+                    }
+                }
                 _ = tick.tick() => {
                     self.on_tick();
                     if last_save.elapsed() >= self.save_interval {
@@ -215,24 +223,26 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
 
     fn handle(&mut self, input: Input) {
         let started = Instant::now();
+        // One wall-clock read per queue item for the queue wait of all its frames: under the
+        // VM's emulation a clock read costs about 12 µs, a tenth of a frame's whole budget.
+        let wall_now = || self.clock.is_wall().then(super::now_unix);
         match input {
             Input::Frame(f) => {
-                if self.clock.is_wall() {
-                    self.metrics
-                        .input_wait_seconds
-                        .observe((super::now_unix() - f.t).max(0.0));
+                let now = wall_now();
+                self.frame(f, now);
+            }
+            Input::Frames(frames) => {
+                let n = frames.len();
+                let now = wall_now();
+                for f in frames {
+                    self.frame(f, now);
                 }
-                self.summary.frames_in += 1;
-                self.release_gnss(f.t);
-                self.events.clear();
-                self.decoder.decode(&f, &mut self.events);
-                let events = std::mem::take(&mut self.events);
-                // Loop latency is a wall-clock measure; log timestamps are not wall time.
-                let t_in = self.clock.is_wall().then_some(f.t);
-                for ev in &events {
-                    self.process(ev.clone(), t_in);
+                // Per-frame step time, the batch's time spread evenly (one clock pair per batch).
+                let per_frame = started.elapsed().as_secs_f64() / n.max(1) as f64;
+                for _ in 0..n {
+                    self.metrics.nav_step_seconds.observe(per_frame);
                 }
-                self.events = events;
+                return;
             }
             Input::Gnss(ev) => {
                 if self.held_gnss.len() >= GNSS_HOLD_MAX {
@@ -244,6 +254,27 @@ impl<N: NavEngine, D: FrameDecoder> NavLoop<N, D> {
         self.metrics
             .nav_step_seconds
             .observe(started.elapsed().as_secs_f64());
+    }
+
+    /// One CAN frame: decode, feed its events. `now`: the wall clock when the frame was taken
+    /// from the queue (None under a log clock, whose timestamps are not wall time).
+    fn frame(&mut self, f: CanFrame, now: Option<f64>) {
+        if let Some(now) = now {
+            self.metrics
+                .input_wait_seconds
+                .observe((now - f.t).max(0.0));
+        }
+        self.summary.frames_in += 1;
+        self.release_gnss(f.t);
+        self.events.clear();
+        self.decoder.decode(&f, &mut self.events);
+        let events = std::mem::take(&mut self.events);
+        // Loop latency is a wall-clock measure; log timestamps are not wall time.
+        let t_in = now.map(|_| f.t);
+        for ev in &events {
+            self.process(ev.clone(), t_in);
+        }
+        self.events = events;
     }
 
     /// Feeds held GNSS epochs received at or before `t` (the CAN stream has reached them).
