@@ -229,7 +229,7 @@ mod tests {
         let (tx, mut rx) = mpsc::channel(1);
         let ready = Arc::new(Readiness::new(1, false));
         let dropped = Counter::default();
-        let sizes = Histogram::new([1.0, 64.0].into_iter());
+        let sizes = Histogram::new([1.0, 64.0]);
         let mut b = RxBatch::new(tx, dropped.clone(), ready.clone(), sizes);
         assert_eq!(b.send(), 0, "an empty batch is not sent");
         for k in 0..3 {
