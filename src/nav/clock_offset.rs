@@ -326,15 +326,20 @@ impl ClockOffset {
             return;
         }
         let mut keep = vec![true; rows.len()];
+        let mut ds = vec![0.0; rows.len()];
+        let mut res = vec![0.0; rows.len()];
+        let mut abs_bits = vec![0u64; rows.len()];
         let mut result = None;
         for _ in 0..3 {
+            // Re-linearize the stored pairs at τ₀: ΔS(τ₀) = ΔS(τ_r) + Δv·(τ₀ − τ_r).
+            for (d, (r, _)) in ds.iter_mut().zip(&rows) {
+                *d = r.ds + r.dv * (tau0 - r.tau);
+            }
             let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for ((r, w), k) in rows.iter().zip(&keep) {
+            for (((r, w), k), &ds) in rows.iter().zip(&keep).zip(&ds) {
                 if !*k {
                     continue;
                 }
-                // Re-linearize the stored pair at τ₀: ΔS(τ₀) = ΔS(τ_r) + Δv·(τ₀ − τ_r).
-                let ds = r.ds + r.dv * (tau0 - r.tau);
                 a11 += w * ds * ds;
                 a12 += w * ds * r.dv;
                 a22 += w * r.dv * r.dv;
@@ -351,20 +356,20 @@ impl ClockOffset {
                 return;
             }
             // Residuals, robust σ, outliers out.
-            let mut res: Vec<f64> = rows
-                .iter()
-                .map(|(r, _)| {
-                    let ds = r.ds + r.dv * (tau0 - r.tau);
-                    r.d - k * ds - c * r.dv
-                })
-                .collect();
-            let mut abs: Vec<f64> = res.iter().map(|x| x.abs()).collect();
-            // The median by selection, not a full sort (this was 11 % of a replay): under the
-            // total order the element at rank n/2 is one bit pattern however it is found.
-            let mid = abs.len() / 2;
-            let median = *abs.select_nth_unstable_by(mid, f64::total_cmp).1;
+            for ((e, (r, _)), &ds) in res.iter_mut().zip(&rows).zip(&ds) {
+                *e = r.d - k * ds - c * r.dv;
+            }
+            // The median by selection, not a full sort (this was 11 % of a replay). It selects
+            // on the bit patterns of |r|: for doubles with the sign bit clear (NaN included)
+            // the unsigned order of the bits is `f64::total_cmp`'s order, so the element at
+            // rank n/2 is the same one, found with plain integer compares.
+            for (b, e) in abs_bits.iter_mut().zip(&res) {
+                *b = e.abs().to_bits();
+            }
+            let mid = abs_bits.len() / 2;
+            let median = f64::from_bits(*abs_bits.select_nth_unstable(mid).1);
             let sigma = (1.4826 * median).max(0.01);
-            for (kp, r) in keep.iter_mut().zip(res.iter_mut()) {
+            for (kp, r) in keep.iter_mut().zip(&res) {
                 *kp = r.abs() <= 4.0 * sigma;
             }
             // Successive 10 Hz pairs overlap by most of their baseline, so their errors are

@@ -252,8 +252,13 @@ impl Ekf {
     /// Discrete transition Φ ≈ I + FΔt, with the exact Gauss–Markov factor e^{−βΔt} on the
     /// sensor-error diagonal (spec §3.4 \[T-fix\]).
     pub fn transition(&self, s: &RissState, dt: f64) -> StateMat {
-        let f = f_matrix(s, self.model, &self.noise);
-        let mut phi = StateMat::identity() + f * dt;
+        // I + FΔt entry by entry in F's storage (the same doubles as the matrix expression,
+        // without its two temporaries).
+        let mut phi = f_matrix(s, self.model, &self.noise);
+        for (k, v) in phi.iter_mut().enumerate() {
+            let identity = if k % (N + 1) == 0 { 1.0 } else { 0.0 };
+            *v = identity + *v * dt;
+        }
         phi[(idx::AOD, idx::AOD)] = (-dt / self.noise.aod_gm_tau_s).exp();
         phi[(idx::BZ, idx::BZ)] = (-dt / self.noise.gyro_gm_tau_s).exp();
         phi[(idx::MAG, idx::MAG)] = (-dt / self.noise.mag_gm_tau_s).exp();
@@ -301,7 +306,7 @@ impl Ekf {
         // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the dense
         // products; see `propagate`).
         self.x = propagate::propagate_state(&phi, &self.x);
-        self.p = propagate::propagate_covariance(&phi, &self.p, &q, &self.frozen);
+        propagate::propagate_covariance(&phi, &mut self.p, &q, &self.frozen);
     }
 
     /// Take state `i` out of the filter (zero variance and correlations from now on).
@@ -320,18 +325,6 @@ impl Ekf {
             self.p[(j, i)] = 0.0;
         }
         self.p[(i, i)] = var;
-    }
-
-    fn symmetrize(&mut self) {
-        let pt = self.p.transpose();
-        self.p = (self.p + pt) * 0.5;
-        // Keep the frozen states exactly out of the filter.
-        for i in (0..N).filter(|&i| self.frozen[i]) {
-            for j in 0..N {
-                self.p[(i, j)] = 0.0;
-                self.p[(j, i)] = 0.0;
-            }
-        }
     }
 
     /// Gated measurement update δz = H δx + ε, ε ~ N(0, R), Joseph form. `gate` is the
@@ -366,8 +359,9 @@ impl Ekf {
         let k = pht * s_inv;
         self.x += k * y;
         let i_kh = StateMat::identity() - k * h;
-        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
-        self.symmetrize();
+        // P ← sym((I − KH) P (I − KH)ᵀ + K R Kᵀ) on the nonzero structure (the same doubles as
+        // the dense products and symmetrization it replaces; see `propagate`).
+        propagate::joseph_covariance(&i_kh, &mut self.p, &(k * r * k.transpose()), &self.frozen);
         UpdateOutcome::Accepted { nis }
     }
 
