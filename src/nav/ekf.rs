@@ -306,7 +306,7 @@ impl Ekf {
         // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the dense
         // products; see `propagate`).
         self.x = propagate::propagate_state(&phi, &self.x);
-        propagate::propagate_covariance(&phi, &mut self.p, &q, &self.frozen);
+        self.p = propagate::propagate_covariance(&phi, &self.p, &q, &self.frozen);
     }
 
     /// Take state `i` out of the filter (zero variance and correlations from now on).
@@ -325,6 +325,18 @@ impl Ekf {
             self.p[(j, i)] = 0.0;
         }
         self.p[(i, i)] = var;
+    }
+
+    fn symmetrize(&mut self) {
+        let pt = self.p.transpose();
+        self.p = (self.p + pt) * 0.5;
+        // Keep the frozen states exactly out of the filter.
+        for i in (0..N).filter(|&i| self.frozen[i]) {
+            for j in 0..N {
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
+            }
+        }
     }
 
     /// Gated measurement update δz = H δx + ε, ε ~ N(0, R), Joseph form. `gate` is the
@@ -359,9 +371,8 @@ impl Ekf {
         let k = pht * s_inv;
         self.x += k * y;
         let i_kh = StateMat::identity() - k * h;
-        // P ← sym((I − KH) P (I − KH)ᵀ + K R Kᵀ) on the nonzero structure (the same doubles as
-        // the dense products and symmetrization it replaces; see `propagate`).
-        propagate::joseph_covariance(&i_kh, &mut self.p, &(k * r * k.transpose()), &self.frozen);
+        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
+        self.symmetrize();
         UpdateOutcome::Accepted { nis }
     }
 

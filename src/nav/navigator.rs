@@ -726,9 +726,10 @@ impl Navigator {
             s.azimuth_rad = earth::wrap_2pi(s.azimuth_rad + dt * s.azimuth_rate_rps);
             return Some(s);
         }
-        let first = self.history.first()?;
-        if t <= first.t {
-            return Some(first.s);
+        // Only the time of the oldest entry decides here: reading its state would replay the
+        // whole correction log into it, the costliest read of the history.
+        if t <= self.history.first_t()? {
+            return Some(self.history.first()?.s);
         }
         let i = self.history.count_at_or_before(t);
         let a = self.history.get(i.checked_sub(1)?)?;

@@ -5,4 +5,5 @@
 //! `std::fmt` itself.
 
 pub mod decoded;
+pub mod fixed;
 pub mod num;

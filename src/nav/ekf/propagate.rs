@@ -1,7 +1,5 @@
-//! The EKF covariance products exploiting the structure of the transition and of P, with the
-//! same result as the dense 12×12 products they replace: the time update P ← Φ P Φᵀ + Q and
-//! the Joseph-form measurement update P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ (≈ 19 k instructions
-//! per GNSS update with dense products).
+//! The EKF time update P ← Φ P Φᵀ + Q exploiting the structure of Φ and P, with the same
+//! result as the dense 12×12 products it replaces.
 //!
 //! Φ = I + FΔt has about 30 nonzero entries of 144 (spec §3.3: the position, azimuth and
 //! Gauss–Markov rows), and the frozen states' rows and columns of P are exact zeros (three δv
@@ -27,11 +25,11 @@ pub(super) fn propagate_state(phi: &StateMat, x: &StateVec) -> StateVec {
     phi * x
 }
 
-/// Indices `k` with `keep[k]`, ascending, in a fixed-size list (no allocation: this runs at
-/// the 100 Hz prediction rate).
+/// Indices `k` with `keep[k]`, ascending, in a fixed-size list (no allocation, no zeroing
+/// beyond `N` bytes: this runs at the 100 Hz prediction rate).
 struct IndexList {
     len: usize,
-    idx: [usize; N],
+    idx: [u8; N],
 }
 
 impl IndexList {
@@ -42,126 +40,86 @@ impl IndexList {
         };
         for k in 0..N {
             if keep(k) {
-                l.idx[l.len] = k;
+                l.idx[l.len] = k as u8;
                 l.len += 1;
             }
         }
         l
     }
 
-    fn as_slice(&self) -> &[usize] {
-        &self.idx[..self.len]
+    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.idx[..self.len].iter().map(|&k| k as usize)
     }
 }
 
 /// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
 /// sym(M) = (M + Mᵀ)/2: what `Ekf::predict` computed with dense products and
-/// `Ekf::symmetrize`, in place.
-///
-/// The work is done on compact copies: P restricted to the live states (row-major, so the
-/// inner loop of Φ P runs over contiguous memory), and each active row of Φ as its nonzero
-/// entries with their positions in that compact layout. Φ P then costs one pass over a
-/// compact row of P per nonzero of Φ (≈ 25 of them), and (Φ P) Φᵀ one multiply-add per
-/// nonzero of Φ per active row: ≈ 500 multiply-adds instead of the dense 3456.
+/// `Ekf::symmetrize`.
 pub(super) fn propagate_covariance(
     phi: &StateMat,
-    p: &mut StateMat,
+    p: &StateMat,
     q: &StateVec,
     frozen: &[bool; N],
-) {
-    congruence(phi, p, frozen, |i, j, b| if i == j { b + q[i] } else { b });
-}
-
-/// P ← sym((I − KH) P (I − KH)ᵀ + K R Kᵀ) with the frozen rows and columns set to zero: the
-/// Joseph-form update as `Ekf::update` computed it with dense products and `Ekf::symmetrize`,
-/// given `i_kh` = I − KH and `krk` = K R Kᵀ. The rows of K for states whose row of P is zero
-/// are zero, so I − KH there is the identity row, and its active rows have about M + 1
-/// nonzeros: the same sparsity the time update exploits.
-pub(super) fn joseph_covariance(
-    i_kh: &StateMat,
-    p: &mut StateMat,
-    krk: &StateMat,
-    frozen: &[bool; N],
-) {
-    congruence(i_kh, p, frozen, |i, j, b| b + krk[(i, j)]);
-}
-
-/// P ← sym(T P Tᵀ ⊕ add) with the frozen rows and columns set to zero, where `add(i, j, b)`
-/// adds the (i, j) entry of the additive term to b = (T P Tᵀ)[i, j]; the shared kernel of the
-/// time and measurement updates.
-fn congruence(
-    phi: &StateMat,
-    p: &mut StateMat,
-    frozen: &[bool; N],
-    add: impl Fn(usize, usize, f64) -> f64,
-) {
+) -> StateMat {
     // States whose row or column of P may be nonzero.
     let live =
         IndexList::of(|k| !frozen[k] || (0..N).any(|j| p[(k, j)] != 0.0 || p[(j, k)] != 0.0));
     let active = IndexList::of(|k| !frozen[k]);
-    let (live, active) = (live.as_slice(), active.as_slice());
-    let nl = live.len();
-    // pc[a][b] = P[live[a], live[b]].
-    let mut pc = [[0.0f64; N]; N];
-    for (a, &k) in live.iter().enumerate() {
-        for (b, &j) in live.iter().enumerate() {
-            pc[a][b] = p[(k, j)];
-        }
-    }
-    // Row i of Φ (i = active[r]) restricted to its nonzero entries in live columns, ascending:
-    // positions in the compact layout and values.
+    // Row i of Φ restricted to its nonzero entries in live columns, ascending (the rows the
+    // active block of the result needs).
     let mut row_len = [0usize; N];
-    let mut row_pos = [[0usize; N]; N];
+    let mut row_col = [[0u8; N]; N];
     let mut row_val = [[0.0f64; N]; N];
-    for (r, &i) in active.iter().enumerate() {
+    for i in active.iter() {
         let mut n = 0;
-        for (a, &k) in live.iter().enumerate() {
+        for k in live.iter() {
             let v = phi[(i, k)];
             if v != 0.0 {
-                row_pos[r][n] = a;
-                row_val[r][n] = v;
+                row_col[i][n] = k as u8;
+                row_val[i][n] = v;
                 n += 1;
             }
         }
-        row_len[r] = n;
+        row_len[i] = n;
     }
     // A = Φ P on the active rows and live columns (the other columns of A are zero: P's
-    // columns there are). Each entry receives its terms in ascending k, as in the dense
-    // product.
+    // columns there are), row-major by state index. Each entry still receives its terms in
+    // ascending k, as in the dense product.
     let mut a = [[0.0f64; N]; N];
-    for r in 0..active.len() {
-        let ar = &mut a[r][..nl];
-        for n in 0..row_len[r] {
-            let (pr, v) = (&pc[row_pos[r][n]][..nl], row_val[r][n]);
-            for (x, &y) in ar.iter_mut().zip(pr) {
-                *x += v * y;
+    for i in active.iter() {
+        let ai = &mut a[i];
+        for n in 0..row_len[i] {
+            let (k, v) = (row_col[i][n] as usize, row_val[i][n]);
+            for j in live.iter() {
+                ai[j] += v * p[(k, j)];
             }
         }
     }
-    // B = A Φᵀ on the active block: B[r,c] = Σ_k A[r,k] Φ[active[c],k] (the dense product's
-    // order: A[i,k]·Φ[j,k], k ascending), plus the additive term.
-    let na = active.len();
+    // B = A Φᵀ on the active block: B[i,j] = Σ_k A[i,k] Φ[j,k] (the dense product's order:
+    // A[i,k]·Φ[j,k], k ascending).
     let mut b = [[0.0f64; N]; N];
-    for r in 0..na {
-        let ar = &a[r];
-        for c in 0..na {
+    for i in active.iter() {
+        let ai = &a[i];
+        for j in active.iter() {
             let mut acc = 0.0;
-            for n in 0..row_len[c] {
-                acc += ar[row_pos[c][n]] * row_val[c][n];
+            for n in 0..row_len[j] {
+                acc += ai[row_col[j][n] as usize] * row_val[j][n];
             }
-            b[r][c] = add(active[r], active[c], acc);
+            b[i][j] = acc;
         }
+        b[i][i] += q[i];
     }
     // Symmetrize: (B[i,j] + B[j,i])/2 is the same double in either order of the sum, so the
-    // upper triangle is mirrored. Everything outside the active block is zero.
-    p.fill(0.0);
-    for r in 0..na {
-        for c in r..na {
-            let v = (b[r][c] + b[c][r]) * 0.5;
-            p[(active[r], active[c])] = v;
-            p[(active[c], active[r])] = v;
+    // upper triangle is mirrored.
+    let mut out = StateMat::zeros();
+    for i in active.iter() {
+        for j in active.iter().filter(|&j| j >= i) {
+            let v = (b[i][j] + b[j][i]) * 0.5;
+            out[(i, j)] = v;
+            out[(j, i)] = v;
         }
     }
+    out
 }
 
 #[cfg(test)]
@@ -259,50 +217,11 @@ mod tests {
                 }
                 let x = StateVec::from_fn(|_, _| rng.next());
                 assert_eq!(propagate_state(&phi, &x), phi * x, "{model:?} case {case}");
-                let expected = dense(&phi, &p, &q, &ekf.frozen);
-                propagate_covariance(&phi, &mut p, &q, &ekf.frozen);
-                assert_eq!(p, expected, "{model:?} case {case}");
-            }
-        }
-    }
-
-    #[test]
-    fn structured_joseph_update_equals_dense_products_exactly() {
-        let mut rng = Rng(0x2545_f491_4f6c_dd1d);
-        let noise = ProcessNoise::default();
-        for model in [ErrorModel::Extended, ErrorModel::Thesis9] {
-            for case in 0..200 {
-                let ekf = Ekf::new(model, noise, &[1.0; N]);
-                let mut p = random_p(&mut rng, &ekf.frozen);
-                if case % 5 == 0 {
-                    let i = model.frozen()[0];
-                    p[(i, i)] = 0.04;
-                }
-                // A position-like measurement: H on latitude, longitude, height and two
-                // further states, as the GNSS and radar rows have.
-                let mut h = nalgebra::SMatrix::<f64, 3, N>::zeros();
-                for (m, &k) in [idx::LAT, idx::LON, idx::H].iter().enumerate() {
-                    h[(m, k)] = 1.0 + 0.1 * rng.next();
-                    h[(m, idx::AZ)] = rng.next();
-                    h[(m, idx::SCALE)] = rng.next();
-                }
-                let r = nalgebra::SMatrix::<f64, 3, 3>::from_diagonal(
-                    &nalgebra::SVector::<f64, 3>::from_fn(|_, _| 1e-3 * (1.5 + rng.next())),
+                assert_eq!(
+                    propagate_covariance(&phi, &p, &q, &ekf.frozen),
+                    dense(&phi, &p, &q, &ekf.frozen),
+                    "{model:?} case {case}"
                 );
-                let s = h * p * h.transpose() + r;
-                let k = p * h.transpose() * s.cholesky().expect("s > 0").inverse();
-                let i_kh = StateMat::identity() - k * h;
-                let krk = k * r * k.transpose();
-                let m = i_kh * p * i_kh.transpose() + krk;
-                let mut expected = (m + m.transpose()) * 0.5;
-                for i in (0..N).filter(|&i| ekf.frozen[i]) {
-                    for j in 0..N {
-                        expected[(i, j)] = 0.0;
-                        expected[(j, i)] = 0.0;
-                    }
-                }
-                joseph_covariance(&i_kh, &mut p, &krk, &ekf.frozen);
-                assert_eq!(p, expected, "{model:?} case {case}");
             }
         }
     }
