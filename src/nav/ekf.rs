@@ -252,13 +252,8 @@ impl Ekf {
     /// Discrete transition Φ ≈ I + FΔt, with the exact Gauss–Markov factor e^{−βΔt} on the
     /// sensor-error diagonal (spec §3.4 \[T-fix\]).
     pub fn transition(&self, s: &RissState, dt: f64) -> StateMat {
-        // I + FΔt entry by entry in F's storage (the same doubles as the matrix expression,
-        // without its two temporaries).
-        let mut phi = f_matrix(s, self.model, &self.noise);
-        for (k, v) in phi.iter_mut().enumerate() {
-            let identity = if k % (N + 1) == 0 { 1.0 } else { 0.0 };
-            *v = identity + *v * dt;
-        }
+        let f = f_matrix(s, self.model, &self.noise);
+        let mut phi = StateMat::identity() + f * dt;
         phi[(idx::AOD, idx::AOD)] = (-dt / self.noise.aod_gm_tau_s).exp();
         phi[(idx::BZ, idx::BZ)] = (-dt / self.noise.gyro_gm_tau_s).exp();
         phi[(idx::MAG, idx::MAG)] = (-dt / self.noise.mag_gm_tau_s).exp();
