@@ -161,11 +161,29 @@ impl PartialEq for PlainLine<'_> {
     }
 }
 
-/// `a == b` for short names: a byte loop, where a call to `memcmp` would cost more than the
-/// compare of a 4-byte interface name.
+/// `a == b` for short names, which is every interface name: a call to `memcmp` (or a byte
+/// loop, ~60 instructions a line in callgrind) costs more than the compare of a 4-byte name.
+/// A name of 4 to 8 bytes is its first 4 and its last 4 bytes (overlapping when shorter than
+/// 8), one of 1 to 3 bytes its first, middle and last byte; longer names go to `==`.
+/// `tests::same_name_is_equality` compares with `==`.
 #[inline]
 pub fn same_name(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y)
+    let n = a.len();
+    if n != b.len() {
+        return false;
+    }
+    match (a, b) {
+        (&[a0, .., an], &[b0, .., bn]) if n <= 3 => (a0, a[n / 2], an) == (b0, b[n / 2], bn),
+        _ if (4..=8).contains(&n) => ends_u32(a) == ends_u32(b),
+        _ => a == b,
+    }
+}
+
+/// The first and the last 4 bytes of a name of at least 4 bytes, as two words.
+#[inline]
+fn ends_u32(s: &[u8]) -> (Option<[u8; 4]>, Option<[u8; 4]>) {
+    let (first, last) = (s.first_chunk::<4>(), s.last_chunk::<4>());
+    (first.copied(), last.copied())
 }
 
 /// Largest integer below which every integer is an exact double.
@@ -185,8 +203,14 @@ pub fn split(line: &[u8]) -> Option<PlainLine<'_>> {
 /// `\r\n` and the line is at most `max_len` bytes long (without the newline). Returns the
 /// fields and the length of the line including its newline. This saves the reader a separate
 /// search for the newline; a `None` sends the line to [`split`] or the reference parser.
+#[inline]
 pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)> {
-    let (p, rest) = fields(text)?;
+    // Every line of the log passes here: inlined into the reader's loop, the ~80-byte fields
+    // are not returned through memory twice (callgrind: ~60 instructions a line).
+    let (p, rest) = match fixed_line::fields(text) {
+        Some(f) => f,
+        None => general_fields(text)?,
+    };
     let newline = match rest {
         [b'\n', ..] => 1,
         [b'\r', b'\n', ..] => 2,
@@ -448,6 +472,23 @@ mod tests {
                 .collect();
             let got = hex8(u64::from_le_bytes(text)).map(|w| w.to_le_bytes().to_vec());
             prop_assert_eq!(got, want);
+        }
+
+        /// The word compare of names is `==`, for names of every length up to 12 that differ
+        /// in one byte or in their length, or not at all.
+        #[test]
+        fn same_name_is_equality(a in prop::collection::vec(edgy_byte(), 0..12), flip in any::<prop::sample::Index>(), len in 0usize..12, how in 0u8..3) {
+            let b = match how {
+                0 => a.clone(),
+                1 if !a.is_empty() => {
+                    let mut b = a.clone();
+                    let k = flip.index(a.len());
+                    b[k] ^= 1 << (k % 8);
+                    b
+                }
+                _ => a.iter().copied().cycle().take(len).collect(),
+            };
+            prop_assert_eq!(same_name(&a, &b), a == b, "{:?} {:?}", a, b);
         }
 
         /// Eight decimal digits at a time give `str::parse`'s value and refusals.

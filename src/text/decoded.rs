@@ -187,7 +187,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                         continue;
                     };
                     push_piece(buf, name);
-                    match choice(self.choices, m, r.data, i) {
+                    match self.choices.then(|| choice(m, r.data, i)).flatten() {
                         Some(t) => push_json_str(buf, t),
                         None if v.is_finite() => self.values.push(buf, v),
                         None => buf.extend_from_slice(b"null"),
@@ -208,7 +208,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                     let Some(name) = text.signals.get(i) else {
                         continue;
                     };
-                    match choice(self.choices, m, r.data, i) {
+                    match self.choices.then(|| choice(m, r.data, i)).flatten() {
                         Some(t) => push_csv_choice(buf, m, i, t),
                         None => {
                             push_piece(buf, name);
@@ -297,11 +297,9 @@ fn push_stamp(buf: &mut Vec<u8>, t: Stamp) {
     }
 }
 
-/// The value-table name of signal `i` in `data`, when `choices` asks for them and it has one.
-fn choice<'m>(choices: bool, m: &'m Message, data: &[u8], i: usize) -> Option<&'m str> {
-    if !choices {
-        return None;
-    }
+/// The value-table name of signal `i` in `data`, when it has one (asked only with
+/// `--choices`: the test of the flag stays in the writer's loop, without a call per value).
+fn choice<'m>(m: &'m Message, data: &[u8], i: usize) -> Option<&'m str> {
     let s = m.signals().get(i)?;
     if s.value_names().is_empty() {
         return None;
@@ -396,7 +394,7 @@ SIG_VALTYPE_ 2566844926 F : 1;
     ) -> String {
         let named = |i: usize| {
             let s = &m.signals()[i];
-            choice(choices, m, data, i).map(|t| (s.name(), t))
+            choices.then(|| choice(m, data, i)).flatten().map(|t| (s.name(), t))
         };
         match format {
             Format::Csv => {
