@@ -19,6 +19,14 @@ use super::plain_line::{
     hex8_value, lanes_in, le_word, Payload, PlainLine, Stamp, EXACT, HIGH, ONES,
 };
 
+/// Bytes from a line's start that the template reads at most: the timestamp words (0..24),
+/// the interface word (20..28), the id word (at most 28..36) with its `#` (36), the payload
+/// words (at most 37..53) and the byte after them (53). The line is taken as one array of
+/// this size, checked once, so that the compiler can drop the bounds checks of the word loads
+/// at positions it can bound (the interface is at most 7 bytes); a line with fewer bytes left
+/// in the read buffer (the last one of the input or of a buffer) goes to the general split.
+const WINDOW: usize = 54;
+
 /// Template lane: any decimal digit.
 const DIGIT: u8 = 0;
 /// Template lane: not checked here (but must be ASCII).
@@ -70,7 +78,8 @@ fn hex_lanes(x: u64) -> u64 {
 /// payload; `None` for any other line (see the module doc).
 #[inline]
 pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
-    let (a, b, c) = (le_word(line, 0)?, le_word(line, 8)?, le_word(line, 16)?);
+    let w: &[u8; WINDOW] = line.first_chunk()?;
+    let (a, b, c) = (le_word(w, 0)?, le_word(w, 8)?, le_word(w, 16)?);
     if !(matches(a, T0) && matches(b, T1) && matches(c, T2)) {
         return None;
     }
@@ -80,23 +89,23 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     let tail = ((b >> 8) & 0xFFFF) | ((b >> 32) << 16) | ((c & 0xFFFF) << 48);
     let stamp = Stamp::Micros(head, tail);
     // Only a first digit 9 can reach 2^53 µs (where the general split decides).
-    if line[1] == b'9' && stamp.micros()? >= EXACT {
+    if w[1] == b'9' && stamp.micros()? >= EXACT {
         return None;
     }
 
     // Interface: graphic ASCII up to the first other byte, which must be a space.
-    let d = le_word(line, 20)?;
+    let d = le_word(w, 20)?;
     let graphic = lanes_in(d & !HIGH, 0x21, 0x7E) & !d;
     let ends = !graphic & HIGH;
     let iface_len = (ends.trailing_zeros() / 8) as usize;
-    if ends == 0 || iface_len == 0 || line[20 + iface_len] != b' ' {
+    if ends == 0 || iface_len == 0 || w.get(20 + iface_len) != Some(&b' ') {
         return None;
     }
-    let iface = &line[20..20 + iface_len];
+    let iface = w.get(20..20 + iface_len)?;
 
     // Id: 3 hex digits and `#`, or 8 and `#` (as the general split, 3 is tried first).
     let at = 21 + iface_len;
-    let e = le_word(line, at)?;
+    let e = le_word(w, at)?;
     let hex = hex_lanes(e);
     let (id, extended, data_at) = if (e >> 24) & 0xFF == u64::from(b'#') {
         if hex & 0x0080_8080 != 0x0080_8080 {
@@ -110,7 +119,7 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
             return None;
         }
         (id, false, at + 4)
-    } else if line.get(at + 8) == Some(&b'#') && hex == HIGH {
+    } else if w.get(at + 8) == Some(&b'#') && hex == HIGH {
         // The first pair is the most significant byte.
         let id = hex8_value(e).swap_bytes();
         if id > 0x1FFF_FFFF {
@@ -123,14 +132,14 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
 
     // Payload: the run of hex digits in the next 16 bytes, which must be whole pairs and
     // end there (a ninth byte is left to the general split).
-    let (p0, p1) = (le_word(line, data_at)?, le_word(line, data_at + 8)?);
+    let (p0, p1) = (le_word(w, data_at)?, le_word(w, data_at + 8)?);
     let (h0, h1) = (hex_lanes(p0), hex_lanes(p1));
     let digits = if h0 != HIGH {
         ((!h0 & HIGH).trailing_zeros() / 8) as usize
     } else if h1 != HIGH {
         8 + ((!h1 & HIGH).trailing_zeros() / 8) as usize
     } else {
-        match line.get(data_at + 16) {
+        match w.get(data_at + 16) {
             Some(&c) if hex_lanes(u64::from(c)) & 0x80 == 0 => 16,
             _ => return None,
         }
@@ -145,7 +154,7 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
         stamp,
         payload: Payload::Digits(p0, p1, (digits / 2) as u8),
     };
-    Some((p, &line[data_at + digits..]))
+    Some((p, line.get(data_at + digits..)?))
 }
 
 #[cfg(test)]
@@ -185,6 +194,7 @@ mod tests {
         let sep = prop::sample::select(vec![" ", " ", " ", "  ", "\t"]);
         let tail = prop::sample::select(vec!["\n", "\r\n", " \n", "#", ".1", "\n"]);
         let next = prop::sample::select(vec![
+            "(1533226488.193115) can0 123#00\n",
             "(1.0) can0 123#00\n",
             "",
             "\n",
@@ -210,9 +220,10 @@ mod tests {
     }
 
     /// The template takes the lines candump writes (so the test above compares something),
-    /// when 16 bytes from the payload's start are in the buffer (the next line's, here).
+    /// when [`WINDOW`] bytes from the line's start are in the buffer (the next line's, here).
     #[test]
     fn template_takes_candump_lines() {
+        const NEXT: &str = "(1533226488.193115) can0 1D0#";
         for line in [
             "(1533226488.193115) can0 1D0#0102030405060708\n",
             "(1533226488.193115) can1 2E4#0102\n(1533226488.193",
@@ -220,6 +231,7 @@ mod tests {
             "(1533226488.193115) can0 7ff#aBcDeF\n(1533226488.1931",
             "(8999999999.999999) can0 000#0000000000000000\n",
         ] {
+            let line = format!("{line}{NEXT}");
             let got = fields(line.as_bytes());
             assert!(got.is_some(), "{line:?}");
             assert_eq!(got, general_fields(line.as_bytes()), "{line:?}");
@@ -232,7 +244,12 @@ mod tests {
             "(1533226488.193115) can0 1D0#0102030405060708",
             "(9999999999.999999) can0 1D0#01\n1234567890123456",
         ] {
+            let line = format!("{line}{NEXT}");
             assert!(fields(line.as_bytes()).is_none(), "{line:?}");
         }
+        // A whole line, but fewer than WINDOW bytes left: for the general split.
+        let last = "(1533226488.193115) can0 1D0#0102030405060708\n";
+        assert!(last.len() < WINDOW && fields(last.as_bytes()).is_none());
+        assert!(general_fields(last.as_bytes()).is_some());
     }
 }
