@@ -394,7 +394,10 @@ SIG_VALTYPE_ 2566844926 F : 1;
     ) -> String {
         let named = |i: usize| {
             let s = &m.signals()[i];
-            choices.then(|| choice(m, data, i)).flatten().map(|t| (s.name(), t))
+            choices
+                .then(|| choice(m, data, i))
+                .flatten()
+                .map(|t| (s.name(), t))
         };
         match format {
             Format::Csv => {
