@@ -203,7 +203,7 @@ pub fn split(line: &[u8]) -> Option<PlainLine<'_>> {
 /// `\r\n` and the line is at most `max_len` bytes long (without the newline). Returns the
 /// fields and the length of the line including its newline. This saves the reader a separate
 /// search for the newline; a `None` sends the line to [`split`] or the reference parser.
-#[inline]
+#[inline(always)]
 pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)> {
     // Every line of the log passes here: inlined into the reader's loop, the ~80-byte fields
     // are not returned through memory twice (callgrind: ~60 instructions a line).
