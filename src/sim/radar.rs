@@ -535,3 +535,149 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A straight, level, constant-speed drive due north along a meridian: on the ENU plane the
+    /// path is the line e = 0, so every stationary object keeps its true lateral offset.
+    fn straight_drive(len_m: f64, v: f64) -> Vec<TruthSample> {
+        let lat0 = 48.0_f64.to_radians();
+        // `en_offset_m` maps latitude to north linearly with the meridian radius at the start.
+        let rm = geo::r_m(lat0);
+        let n = (len_m / v * TRUTH_HZ) as usize + 1;
+        (0..n)
+            .map(|k| {
+                let t = k as f64 / TRUTH_HZ;
+                let d = v * t;
+                TruthSample {
+                    t,
+                    lat_rad: lat0 + d / rm,
+                    lon_rad: 11.0_f64.to_radians(),
+                    vel: [0.0, v, 0.0],
+                    speed_mps: v,
+                    dist_m: d,
+                    ..Default::default()
+                }
+            })
+            .collect()
+    }
+
+    /// Only stationary roadside objects and parked cars, always detected, no measurement noise
+    /// but the per-track bearing bias; a FOV wide enough that each object stays in view from
+    /// its detection range down to ~15 m, so each object is one uninterrupted track.
+    fn quiet_radar(bearing_sigma_deg: f64) -> Radar {
+        Radar {
+            range_sigma_m: 0.0,
+            rel_speed_sigma_mps: 0.0,
+            lateral_sigma_m: 0.0,
+            lateral_sigma_per_m: 0.0,
+            track_bearing_sigma_deg: bearing_sigma_deg,
+            lead: false,
+            clutter_prob: 0.0,
+            outlier_prob: 0.0,
+            ghost_prob: 0.0,
+            traffic_vehicles: 0,
+            oncoming_per_km: 0.0,
+            stationary_detect_prob: 1.0,
+            fov_deg: 30.0,
+            near_fov_deg: 30.0,
+            ..Radar::default()
+        }
+    }
+
+    /// Least-squares line lat = a + b·dist over one track: (slope b, max |residual|).
+    fn line_fit(pts: &[(f64, f64)]) -> (f64, f64) {
+        let n = pts.len() as f64;
+        let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+        let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        let b = sxy / sxx;
+        let a = my - b * mx;
+        let res = pts
+            .iter()
+            .map(|p| (p.1 - a - b * p.0).abs())
+            .fold(0.0, f64::max);
+        (b, res)
+    }
+
+    /// Fitted (slope in degrees, max residual in m) of every track spanning >= 15 m of range.
+    /// A track is one slot's run over consecutive cycles while the object closes in at the host's
+    /// step; a slot handed to a new object shows as a jump in distance.
+    fn track_slopes(r: &Radar, seed: u64) -> Vec<(f64, f64)> {
+        let v = 20.0;
+        let truth = straight_drive(4000.0, v);
+        let mut out = Vec::new();
+        radar(&truth, r, seed, &mut out);
+        let step = v / r.rate_hz;
+        let mut open: BTreeMap<u8, Vec<(f64, f64)>> = BTreeMap::new();
+        let mut done: Vec<Vec<(f64, f64)>> = Vec::new();
+        for rec in &out {
+            let RecordKind::Radar(tracks) = &rec.kind else {
+                continue;
+            };
+            let mut still: BTreeMap<u8, Vec<(f64, f64)>> = BTreeMap::new();
+            for tr in tracks {
+                let mut pts = open.remove(&tr.slot).unwrap_or_default();
+                if let Some(&(d_prev, _)) = pts.last() {
+                    if (d_prev - step - tr.dist_m).abs() > 0.1 * step {
+                        done.push(std::mem::take(&mut pts));
+                    }
+                }
+                pts.push((tr.dist_m, tr.lat_m));
+                still.insert(tr.slot, pts);
+            }
+            done.extend(std::mem::replace(&mut open, still).into_values());
+        }
+        done.extend(open.into_values());
+        done.iter()
+            .filter(|p| p.len() >= 5 && p[0].0 - p[p.len() - 1].0 >= 15.0)
+            .map(|p| {
+                let (b, res) = line_fit(p);
+                (b.atan().to_degrees(), res)
+            })
+            .collect()
+    }
+
+    fn mean_sd(x: &[f64]) -> (f64, f64) {
+        let n = x.len() as f64;
+        let m = x.iter().sum::<f64>() / n;
+        let var = x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0);
+        (m, var.sqrt())
+    }
+
+    /// `lat_m` = true lateral + bias·dist with a bias drawn once per object: on a straight drive
+    /// each track's lateral is a straight line in its distance, with slope tan(bias), and the
+    /// slopes across tracks spread with the configured σ.
+    #[test]
+    fn track_bearing_bias_is_a_constant_slope_per_track_with_configured_spread() {
+        let sigma_deg = 0.6;
+        let fits = track_slopes(&quiet_radar(sigma_deg), 7);
+        let n = fits.len();
+        let slopes: Vec<f64> = fits.iter().map(|f| f.0).collect();
+        let max_res = fits.iter().map(|f| f.1).fold(0.0, f64::max);
+        let (mean, sd) = mean_sd(&slopes);
+        eprintln!("bias 0.6°: {n} tracks, slope mean {mean:.4}° sd {sd:.4}°, max residual {max_res:.2e} m");
+        // Measured (seed 7): 132 tracks, slope mean 0.0003°, sd 0.6311° (tolerance ±0.111°,
+        // mean ±0.157°), max residual 7.6e-15 m; with the option at 0 max |slope| 5e-29°.
+        assert!(n >= 30, "{n} tracks");
+        // The bias does not change over a track's life: the line fits to rounding error.
+        assert!(max_res < 1e-12, "residual {max_res} m");
+        // Sampling error of an sd over N draws ≈ σ/√(2N), of a mean σ/√N; allow 3 of each.
+        let n_f = n as f64;
+        assert!(
+            (sd - sigma_deg).abs() < 3.0 * sigma_deg / (2.0 * n_f).sqrt(),
+            "sd {sd}° over {n} tracks"
+        );
+        assert!(mean.abs() < 3.0 * sigma_deg / n_f.sqrt(), "mean {mean}°");
+
+        // Without the option the same tracks are straight lines parallel to the path.
+        let fits0 = track_slopes(&quiet_radar(0.0), 7);
+        let worst = fits0.iter().map(|f| f.0.abs()).fold(0.0, f64::max);
+        eprintln!("bias 0: {} tracks, max |slope| {worst:.2e}°", fits0.len());
+        assert!(fits0.len() >= 30);
+        assert!(worst < 1e-12, "slope {worst}° without bias");
+    }
+}
