@@ -342,7 +342,9 @@ fn first_capture_time(path: &Path, iface: &str, timeout: Duration) -> Option<f64
 }
 
 /// (solution epoch, lat, lon, frame time) of every CANAV_Position frame in a candump log; the
-/// epoch comes from the CANAV_Time frame that precedes it on the same bus.
+/// epoch comes from the CANAV_Time frame that precedes it on the same bus. A capture started
+/// while canav is sending may begin between a solution's CANAV_Time and its CANAV_Position:
+/// a Position before the capture's first Time is skipped; any later one without its Time fails.
 fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f64)> {
     let (frames, _) = read_candump_file(log).unwrap();
     let msg = dbc.message_by_name("CANAV_Position").unwrap();
@@ -353,10 +355,14 @@ fn positions(dbc: &Dbc, log: &Path, bus: Option<&str>) -> Vec<(f64, f64, f64, f6
     );
     let itime = time.signal_index("SolutionTime").unwrap();
     let mut epoch: Option<f64> = None;
+    let mut seen_time = false;
     let mut out = Vec::new();
     for f in frames.iter().filter(|f| bus.is_none_or(|b| &*f.bus == b)) {
         if f.id == time.id() {
             epoch = time.decode_signal(itime, f.data()).unwrap();
+            seen_time = true;
+        } else if f.id == msg.id() && !seen_time {
+            continue;
         } else if f.id == msg.id() {
             let lat = msg.decode_signal(ilat, f.data()).unwrap().unwrap();
             let lon = msg.decode_signal(ilon, f.data()).unwrap().unwrap();

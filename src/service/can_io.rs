@@ -550,20 +550,28 @@ pub async fn tx_task(
                 err(&mut totals, "unsupported_frame", 1);
                 continue;
             };
+            // A refused frame drops the rest of its batch with it: a solution's frames go out
+            // as CANAV_Time first, and a receiver pairs each CANAV_Position with the Time
+            // before it, so a Position whose Time was dropped would carry the previous
+            // epoch's time. The next solution's batch replaces what is dropped.
             if !limit.allow(t0.elapsed().as_secs_f64()) {
                 // The hard ceiling: whatever the schedule asks, the bus never sees more.
-                err(&mut totals, "rate_limit", 1);
-                continue;
+                err(&mut totals, "rate_limit", (batch.frames.len() - k) as u64);
+                break;
             }
             match s.write_frame(frame).await {
                 Ok(()) => {
                     sent.inc();
                     totals.sent += 1;
                 }
-                // Queue full (no ACK on a real bus, bus-off): count and drop; the next
-                // solution replaces this one anyway.
+                // Queue full (no ACK on a real bus, bus-off; on vcan, slow readers).
                 Err(e) if e.raw_os_error() == Some(libc_enobufs()) => {
-                    err(&mut totals, "no_buffer_space", 1)
+                    err(
+                        &mut totals,
+                        "no_buffer_space",
+                        (batch.frames.len() - k) as u64,
+                    );
+                    break;
                 }
                 Err(e) => {
                     tracing::warn!(%iface, error = %e, "CAN transmit failed; reopening");
