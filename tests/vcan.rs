@@ -1340,6 +1340,17 @@ bind = "{METRICS}"
         .filter(|l| l.starts_with("canav_can_tx_errors_total{"))
         .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
         .sum();
+    // Which reason refused them (rate limit, ENOBUFS, ...): the saturated runs had output
+    // errors that the total alone could not explain.
+    let tx_reasons: Vec<String> = m
+        .lines()
+        .filter(|l| l.starts_with("canav_can_tx_errors_total{"))
+        .filter_map(|l| {
+            let reason = l.split("reason=\"").nth(1)?.split('"').next()?;
+            let n = l.rsplit(' ').next()?.parse::<f64>().ok()?;
+            (n > 0.0).then(|| format!("{reason} {}", n as u64))
+        })
+        .collect();
     let input_queue: f64 = buses
         .iter()
         .map(|b| {
@@ -1407,7 +1418,7 @@ bind = "{METRICS}"
         pick(0.99)
     );
     println!(
-        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output queue {}, tx errors {}; kernel -> plain reader {}",
+        "BENCH [{name}] drops: kernel -> canav {}; netdev rx_dropped {}; canav input queue {input_queue}; output queue {}, tx errors {} ({}); kernel -> plain reader {}",
         kernel_drops.join(", "),
         netdev_drops.join(", "),
         sample(
@@ -1416,6 +1427,11 @@ bind = "{METRICS}"
         )
         .unwrap_or(0.0),
         tx_errors as u64,
+        if tx_reasons.is_empty() {
+            "none".to_string()
+        } else {
+            tx_reasons.join(", ")
+        },
         reader_drops.join(", ")
     );
     println!(
