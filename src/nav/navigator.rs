@@ -782,6 +782,13 @@ impl Navigator {
             self.stats.integrity = self.integrity.report();
             return;
         }
+        // The gate is joint over the height too: a height that ran off in an outage (a pitch
+        // error on a grade) gets horizontally consistent fixes rejected, for good if only the
+        // horizontal were widened.
+        let var_h_m2 = p
+            .height_m
+            .filter(|_| g.use_height)
+            .map_or(0.0, |h| (h - s.height_m).powi(2));
         let outcome = gnss_update::update(&mut self.ekf, g, self.gates_gnss, fix, &s);
         match outcome {
             UpdateOutcome::Accepted { .. } => {
@@ -799,7 +806,7 @@ impl Navigator {
                         var_n_m2,
                         var_e_m2,
                         var_v_m2s2,
-                    } => self.inflate(var_n_m2, var_e_m2, var_v_m2s2),
+                    } => self.inflate(var_n_m2, var_e_m2, var_v_m2s2, var_h_m2),
                     Verdict::Reanchor => self.reanchor(fix, t_meas, (s_n, s_e, s_h), vel),
                 }
             }
@@ -809,10 +816,11 @@ impl Navigator {
     }
 
     /// The dead reckoning is suspect (see [`super::integrity`]): widen the position and the
-    /// velocity by what the rejected fixes say they are off, and heading to its initial
+    /// velocity by what the rejected fixes say they are off (the height by this fix's height
+    /// innovation), and heading to its initial
     /// uncertainty, so the next fix passes the gate and the filter converges through ordinary
     /// updates (a re-anchor would need 30 s of evidence).
-    fn inflate(&mut self, var_n_m2: f64, var_e_m2: f64, var_v_m2s2: f64) {
+    fn inflate(&mut self, var_n_m2: f64, var_e_m2: f64, var_v_m2s2: f64, var_h_m2: f64) {
         let Some(s) = self.riss.as_ref().map(|r| r.state) else {
             return;
         };
@@ -821,12 +829,14 @@ impl Navigator {
         if !(var_n_m2.is_finite()
             && var_e_m2.is_finite()
             && var_v_m2s2.is_finite()
+            && var_h_m2.is_finite()
             && rn_h.abs() > 1.0)
         {
             return;
         }
         self.ekf.p[(idx::LAT, idx::LAT)] += var_n_m2 / (rm_h * rm_h);
         self.ekf.p[(idx::LON, idx::LON)] += var_e_m2 / (rn_h * rn_h);
+        self.ekf.p[(idx::H, idx::H)] += var_h_m2;
         let az0 = self.cfg.init.azimuth_sigma_deg.to_radians().powi(2);
         if self.ekf.p[(idx::AZ, idx::AZ)] < az0 {
             self.ekf.reset_state_variance(idx::AZ, az0);

@@ -24,6 +24,7 @@ mod fault_injection;
 mod fos_cli;
 mod fos_sysidentpy;
 mod fuzz_regressions;
+mod gnss_recovery;
 mod gnss_time_faults;
 mod junk_lines;
 mod mag_pipeline;
