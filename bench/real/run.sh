@@ -19,7 +19,8 @@
 # Usage: bench/real/run.sh   (from anywhere; ~1-2 min with a release build on 2 cores)
 # Environment: CANAV (default target/release/canav, built if missing), OUT (target/bench-real),
 #   RESULTS (docs/results.md), SEEDS ("1 2 3"), SYSTEM (auto), ALSO_SYSTEM (riss-gnss),
-#   CANAV_SHARED (fixtures).
+#   CANAV_SHARED (fixtures), NAV_CONFIG (a --nav-config file for every replay, e.g. one with
+#   `[ekf] covariance_interval_s = 0.05`; none by default).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -30,6 +31,8 @@ SYSTEM=${SYSTEM:-auto}
 ALSO_SYSTEM=${ALSO_SYSTEM:-riss-gnss}
 PROFILE=config/vehicles/toyota_rav4_2017.toml
 STARTS="15 20 25"
+NAV_ARGS=()
+[[ -n ${NAV_CONFIG:-} ]] && NAV_ARGS=(--nav-config "$NAV_CONFIG")
 DUR=30
 
 if [[ -z "${CANAV:-}" ]]; then
@@ -67,13 +70,13 @@ run_drive() { # dir can nmea truth [system [profile]]
     t0=$(first_t "$truth")
     trim_truth "$truth" "$dir/truth_5_55.csv" 5 55
     "$CANAV" replay --vehicle "$profile" --can "$can" --nmea "$nmea" \
-        --system "$system" --out "$dir/gnss" >"$dir/gnss.log" 2>&1
+        --system "$system" "${NAV_ARGS[@]}" --out "$dir/gnss" >"$dir/gnss.log" 2>&1
     "$CANAV" eval --json --solution "$dir/gnss/solution.csv" --truth "$dir/truth_5_55.csv" >"$dir/gnss/eval.json"
     for s in $STARTS; do
         local o
         o=$(python3 -c "print(f'{$t0 + $s:.6f}:$DUR')")
         "$CANAV" replay --vehicle "$profile" --can "$can" --nmea "$nmea" \
-            --system "$system" --outage "$o" --out "$dir/out$s" >"$dir/out$s.log" 2>&1
+            --system "$system" "${NAV_ARGS[@]}" --outage "$o" --out "$dir/out$s" >"$dir/out$s.log" 2>&1
         "$CANAV" eval --json --solution "$dir/out$s/solution.csv" --truth "$truth" --outage "$o" >"$dir/out$s/eval.json"
     done
 }

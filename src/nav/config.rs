@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::ekf::{ErrorModel, ProcessNoise};
+use super::ekf::{EkfConfig, ErrorModel, ProcessNoise};
 use super::gnss_guard::GuardConfig;
 use super::grade::GradeConfig;
 use super::integrity::IntegrityConfig;
@@ -221,6 +221,8 @@ pub struct NavConfig {
     pub output_rate_hz: f64,
     pub riss: RissConfig,
     pub noise: ProcessNoise,
+    /// Filter settings: the covariance propagation interval (`[ekf] covariance_interval_s`).
+    pub ekf: EkfConfig,
     pub odometer: OdometerSource,
     /// Time constant of the a_od / f_x / f_y low-pass, s.
     pub attitude_smoothing_s: f64,
@@ -269,6 +271,7 @@ impl Default for NavConfig {
             output_rate_hz: 10.0,
             riss: RissConfig::default(),
             noise: ProcessNoise::default(),
+            ekf: EkfConfig::default(),
             odometer: OdometerSource::Auto,
             attitude_smoothing_s: 0.5,
             gnss: GnssConfig::default(),
@@ -396,6 +399,11 @@ impl NavConfig {
         }
         pos("output_rate_hz", self.output_rate_hz)?;
         nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
+        // Beyond a second the first-order Φ = I + FΔT would be a poor transition (ekf.rs).
+        let cov_dt = self.ekf.covariance_interval_s;
+        if !(cov_dt.is_finite() && (0.0..=1.0).contains(&cov_dt)) {
+            return Err(NavConfigError::Invalid("ekf.covariance_interval_s", cov_dt));
+        }
         pos("noise.gyro_gm_tau_s", self.noise.gyro_gm_tau_s)?;
         pos("noise.aod_gm_tau_s", self.noise.aod_gm_tau_s)?;
         pos("noise.mag_gm_tau_s", self.noise.mag_gm_tau_s)?;

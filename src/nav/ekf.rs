@@ -25,6 +25,20 @@
 //!   the heading gain and the filter diverges. Odometer speed noise enters as position process
 //!   noise instead. δa_od, which the mechanization uses only for pitch (Eq. 2.5), couples
 //!   through the pitch error into the height rate instead of integrating into velocity.
+//!
+//! **Lower-rate covariance propagation \[D\]** (`[ekf] covariance_interval_s`, the usual INS
+//! trade-off). The mechanization integrates every yaw-rate sample; the error-state time update
+//! x ← Φx, P ← ΦPΦᵀ + Q may instead run once per accumulated interval ΔT = Σδt_k, with
+//! Φ = I + F·ΔT (F at the latest mechanized state) and Q(ΔT) of [`Ekf::process_noise`] (the
+//! random walks linear in ΔT, the Gauss–Markov terms exact). Against the product of the
+//! per-sample transitions the error is O((FΔT)²) per interval (the F²ΔT²/2 term of e^{FΔT},
+//! e.g. the position error a heading error of rate δb_z builds up, ½·v·δb_z·ΔT², lags by
+//! ΔT/2) plus the change of F over ΔT; F's time constants are the Gauss–Markov ones (100 s,
+//! 300 s) and the heading/position coupling v/R, so at ΔT ≤ 0.1 s both are small against what
+//! the measurements correct at 10 Hz. Anything that reads or writes the covariance or the
+//! error state first brings them to the current time ([`Ekf::flush`]): `x` and `p` are private,
+//! and every method that touches them flushes, so no caller can see a stale P. ΔT = 0 runs
+//! the update at every sample, bit for bit as before.
 
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -130,16 +144,34 @@ pub enum UpdateOutcome {
     Invalid,
 }
 
-/// The error-state filter.
+/// Filter settings that are not error-model parameters (`[ekf]` of the navigator config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct EkfConfig {
+    /// Covariance propagation interval ΔT, s (module doc): the time update of P and δx runs
+    /// once per ΔT of accumulated mechanization epochs, and whenever something reads or
+    /// updates them. 0 (default) = at every yaw-rate sample.
+    pub covariance_interval_s: f64,
+}
+
+/// The error-state filter. The estimate and covariance are private: every accessor brings them
+/// to the current time first (module doc, lower-rate propagation).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ekf {
-    pub model: ErrorModel,
+    model: ErrorModel,
     /// States held at zero variance (the model's, plus any frozen by the caller).
-    pub frozen: [bool; N],
-    pub noise: ProcessNoise,
-    /// Error-state estimate (zero after every feedback in closed loop).
-    pub x: StateVec,
-    pub p: StateMat,
+    frozen: [bool; N],
+    noise: ProcessNoise,
+    /// Error-state estimate (zero after every feedback in closed loop), at `t − pending_dt`.
+    x: StateVec,
+    /// Its covariance, at the same time as `x`.
+    p: StateMat,
+    /// Covariance propagation interval ΔT, s (0 = every epoch).
+    interval_s: f64,
+    /// Mechanization time not yet propagated into `x` and `p`, s, and the latest mechanized
+    /// state, at which F and Q of the pending interval are evaluated.
+    pending_dt: f64,
+    pending_state: RissState,
 }
 
 /// Continuous-time F (spec §3.3) at the mechanization state `s`.
@@ -246,7 +278,95 @@ impl Ekf {
             noise,
             x: StateVec::zeros(),
             p,
+            interval_s: 0.0,
+            pending_dt: 0.0,
+            pending_state: RissState::default(),
         }
+    }
+
+    /// The same filter with covariance propagation interval ΔT = `s` seconds (non-finite or
+    /// negative = 0, every epoch).
+    pub fn with_covariance_interval(mut self, s: f64) -> Self {
+        self.flush();
+        self.interval_s = if s.is_finite() { s.max(0.0) } else { 0.0 };
+        self
+    }
+
+    pub fn model(&self) -> ErrorModel {
+        self.model
+    }
+
+    pub fn noise(&self) -> &ProcessNoise {
+        &self.noise
+    }
+
+    /// States held at zero variance.
+    pub fn frozen(&self) -> &[bool; N] {
+        &self.frozen
+    }
+
+    /// Change the heading noise density (a detected yaw-rate quantization). The time already
+    /// mechanized is propagated with the old value first.
+    pub fn set_gyro_arw(&mut self, arw_rad_per_sqrt_s: f64) {
+        self.flush();
+        self.noise.gyro_arw_rad_per_sqrt_s = arw_rad_per_sqrt_s;
+    }
+
+    /// Bring δx and P to the current time: one time update over the pending interval
+    /// (nothing when none is pending).
+    pub fn flush(&mut self) {
+        if self.pending_dt > 0.0 {
+            let (s, dt) = (self.pending_state, self.pending_dt);
+            self.pending_dt = 0.0;
+            let phi = self.transition(&s, dt);
+            let q = self.process_noise(&s, dt);
+            // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the
+            // dense products; see `propagate`).
+            self.x = propagate::propagate_state(&phi, &self.x);
+            self.p = propagate::propagate_covariance(&phi, &self.p, &q, &self.frozen);
+        }
+    }
+
+    /// δx at the current time.
+    pub fn estimate(&mut self) -> &StateVec {
+        self.flush();
+        &self.x
+    }
+
+    /// P at the current time.
+    pub fn p(&mut self) -> &StateMat {
+        self.flush();
+        &self.p
+    }
+
+    /// δx and P at the current time, to update in place (measurement models that do not fit
+    /// [`Ekf::update`]; they must keep the frozen states at zero).
+    pub fn state_mut(&mut self) -> (&mut StateVec, &mut StateMat) {
+        self.flush();
+        (&mut self.x, &mut self.p)
+    }
+
+    /// P at the current time without changing the filter (a copy propagated over the pending
+    /// interval): for read-only observers; the navigator's own reads use [`Ekf::p`].
+    pub fn covariance(&self) -> StateMat {
+        if self.pending_dt > 0.0 {
+            let mut e = self.clone();
+            e.flush();
+            e.p
+        } else {
+            self.p
+        }
+    }
+
+    /// Variance of state `i` at the current time (read-only, see [`Ekf::covariance`]).
+    pub fn variance(&self, i: usize) -> f64 {
+        self.covariance()[(i, i)]
+    }
+
+    /// Add `var` to the variance of state `i` at the current time.
+    pub fn add_variance(&mut self, i: usize, var: f64) {
+        self.flush();
+        self.p[(i, i)] += var;
     }
 
     /// Discrete transition Φ ≈ I + FΔt, with the exact Gauss–Markov factor e^{−βΔt} on the
@@ -291,30 +411,33 @@ impl Ekf {
         q
     }
 
-    /// Time update over `dt` at mechanization state `s`.
+    /// Time update over `dt` ending at mechanization state `s`: accumulated, and applied once
+    /// the pending interval reaches ΔT (to the nearest epoch: the epoch that brings it closest
+    /// to ΔT closes it, so irregular sample times average to ΔT). With ΔT = 0 every call
+    /// propagates.
     pub fn predict(&mut self, s: &RissState, dt: f64) {
         if !(dt > 0.0 && dt.is_finite()) {
             return;
         }
-        let phi = self.transition(s, dt);
-        let q = self.process_noise(s, dt);
-        // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the dense
-        // products; see `propagate`).
-        self.x = propagate::propagate_state(&phi, &self.x);
-        self.p = propagate::propagate_covariance(&phi, &self.p, &q, &self.frozen);
+        self.pending_dt += dt;
+        self.pending_state = *s;
+        if self.pending_dt + 0.5 * dt >= self.interval_s {
+            self.flush();
+        }
     }
 
     /// Take state `i` out of the filter (zero variance and correlations from now on).
     pub fn freeze(&mut self, i: usize) {
         if i < N {
+            self.flush();
             self.frozen[i] = true;
             self.reset_state_variance(i, 0.0);
         }
     }
 
-    /// Inflate the variance of state `i` to at least `var` (and drop its correlations when it is
-    /// raised), used after a reset.
+    /// Set the variance of state `i` to `var` and drop its correlations, used after a reset.
     pub fn reset_state_variance(&mut self, i: usize, var: f64) {
+        self.flush();
         for j in 0..N {
             self.p[(i, j)] = 0.0;
             self.p[(j, i)] = 0.0;
@@ -349,6 +472,7 @@ impl Ekf {
         {
             return UpdateOutcome::Invalid;
         }
+        self.flush();
         let y = dz - h * self.x;
         let pht = self.p * h.transpose();
         let s = h * pht + r;
@@ -373,13 +497,15 @@ impl Ekf {
 
     /// Hand the estimate to the mechanization and zero it (closed loop, spec §3.7).
     pub fn take_correction(&mut self) -> StateVec {
+        self.flush();
         let x = self.x;
         self.x = StateVec::zeros();
         x
     }
 
     /// Horizontal 1-sigma position, metres: sqrt(σ_N² + σ_E²).
-    pub fn horizontal_std_m(&self, s: &RissState) -> f64 {
+    pub fn horizontal_std_m(&mut self, s: &RissState) -> f64 {
+        self.flush();
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
         let v =
@@ -388,7 +514,8 @@ impl Ekf {
     }
 
     /// North, east and up 1-sigma position, metres (the diagonal of P in metres).
-    pub fn position_std_m(&self, s: &RissState) -> [f64; 3] {
+    pub fn position_std_m(&mut self, s: &RissState) -> [f64; 3] {
+        self.flush();
         let rm_h = r_m(s.lat_rad) + s.height_m;
         let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
         let sd = |v: f64| v.max(0.0).sqrt();
@@ -401,10 +528,10 @@ impl Ekf {
 
     /// Smallest eigenvalue of the active block of P (frozen states removed).
     pub fn min_eigenvalue(&self) -> f64 {
+        let p = self.covariance();
         let active: Vec<usize> = (0..N).filter(|&i| !self.frozen[i]).collect();
         let n_active = active.len();
-        let m =
-            nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| self.p[(active[i], active[j])]);
+        let m = nalgebra::DMatrix::from_fn(n_active, n_active, |i, j| p[(active[i], active[j])]);
         m.symmetric_eigenvalues()
             .iter()
             .cloned()
@@ -747,5 +874,230 @@ mod feedback_sign_tests {
         let b_new = c_est.gyro_bias_rps - dx[idx::BZ];
         assert!((b_new - b_true).abs() < 0.3 * b_true, "b_new {b_new}");
         assert_eq!(ekf.x, StateVec::zeros());
+    }
+}
+
+#[cfg(test)]
+mod interval_tests {
+    //! Lower-rate covariance propagation against independent references: the matrix
+    //! exponential for a time-invariant F, and the per-sample filter on a simulated drive.
+    use super::*;
+    use crate::nav::earth::wrap_pi;
+    use crate::nav::riss::{Riss, RissConfig, RissCorrections, RissInput};
+
+    /// e^A by its Taylor series (‖A‖ ≲ 0.5 here: 40 terms are far below f64 resolution).
+    fn expm(a: &StateMat) -> StateMat {
+        let mut sum = StateMat::identity();
+        let mut term = StateMat::identity();
+        for k in 1..40 {
+            term = term * a / k as f64;
+            sum += term;
+        }
+        sum
+    }
+
+    /// Maximum absolute row sum (the induced ∞-norm).
+    fn norm_inf(a: &StateMat) -> f64 {
+        (0..N)
+            .map(|i| a.row(i).iter().map(|v| v.abs()).sum::<f64>())
+            .fold(0.0, f64::max)
+    }
+
+    /// |A_ij − B_ij| / sqrt(A_ii A_jj), largest over the active block.
+    fn scaled_diff(a: &StateMat, b: &StateMat, frozen: &[bool; N]) -> f64 {
+        let mut worst: f64 = 0.0;
+        for i in (0..N).filter(|&i| !frozen[i]) {
+            for j in (0..N).filter(|&j| !frozen[j]) {
+                let s = (a[(i, i)] * a[(j, j)]).sqrt();
+                worst = worst.max((a[(i, j)] - b[(i, j)]).abs() / s);
+            }
+        }
+        worst
+    }
+
+    fn turning_state() -> RissState {
+        RissState {
+            lat_rad: 0.77,
+            lon_rad: -1.3,
+            height_m: 120.0,
+            v_e: 15.0 * 0.6f64.sin(),
+            v_n: 15.0 * 0.6f64.cos(),
+            v_u: 0.3,
+            azimuth_rad: 0.6,
+            pitch_rad: 0.02,
+            roll_rad: 0.0,
+            v_od: 15.0,
+            a_od: 0.5,
+            azimuth_rate_rps: -0.2,
+            yaw_rate_corr_rps: 0.2,
+        }
+    }
+
+    fn p0() -> [f64; N] {
+        [
+            1e-12, 1e-12, 4.0, 0.04, 0.04, 0.04, 1e-3, 1e-2, 1e-6, 1e-4, 1e-4, 1e-3,
+        ]
+    }
+
+    /// For a time-invariant F, one step over ΔT with the exact Φ = e^{FΔT} equals N steps of
+    /// e^{FΔT/N}; the first-order Φ = I + FΔT the filter uses over ΔT stays within the
+    /// Taylor-remainder bound ‖e^A − I − A‖ ≤ ‖A‖²/2 · e^{‖A‖} of it.
+    #[test]
+    fn one_exact_step_equals_n_small_steps_for_constant_f() {
+        let noise = ProcessNoise {
+            mag_gm_sigma_rad: 0.03,
+            ..ProcessNoise::default()
+        };
+        let s = turning_state();
+        let f = f_matrix(&s, ErrorModel::Extended, &noise);
+        let (big, n) = (0.1, 10);
+        let phi_exact = expm(&(f * big));
+        let phi_small = expm(&(f * (big / n as f64)));
+        let mut product = StateMat::identity();
+        for _ in 0..n {
+            product = phi_small * product;
+        }
+        assert!((phi_exact - product).abs().max() < 1e-14);
+
+        let ekf0 = Ekf::new(ErrorModel::Extended, noise, &p0());
+        let mut p_steps = ekf0.p;
+        for _ in 0..n {
+            p_steps = phi_small * p_steps * phi_small.transpose();
+        }
+        let p_exact = phi_exact * ekf0.p * phi_exact.transpose();
+        assert!(scaled_diff(&p_exact, &p_steps, &ekf0.frozen) < 1e-12);
+
+        // The filter's one-step transition over ΔT (GM diagonal exact, the rest first order).
+        let phi1 = ekf0.transition(&s, big);
+        let a = f * big;
+        let bound = norm_inf(&a).powi(2) / 2.0 * norm_inf(&a).exp();
+        let err = (phi1 - phi_exact).abs().max();
+        assert!(err <= bound, "{err} > {bound}");
+        // ...and it is first order: the error is the F²ΔT²/2 term to within the cubic rest.
+        let second = a * a / 2.0;
+        assert!((phi1 + second - phi_exact).abs().max() < norm_inf(&a).powi(3));
+    }
+
+    /// With ΔT > 0 nothing is propagated until the interval is full, but every read sees the
+    /// covariance at the current time: the deferred filter and one that propagated the same
+    /// interval explicitly agree exactly.
+    #[test]
+    fn reads_flush_the_pending_interval() {
+        let s = turning_state();
+        let mut e = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0())
+            .with_covariance_interval(0.1);
+        let p_start = e.p;
+        for _ in 0..4 {
+            e.predict(&s, 0.01);
+        }
+        assert_eq!(e.p, p_start, "propagated before the interval was full");
+        let mut explicit = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0());
+        // The same four additions the pending interval made.
+        explicit.predict(&s, (0..4).fold(0.0, |acc, _| acc + 0.01));
+        assert_eq!(e.covariance(), explicit.p);
+        assert_eq!(e.p, p_start, "covariance() must not change the filter");
+        assert_eq!(*e.p(), explicit.p);
+        // The interval closes at the epoch nearest ΔT.
+        for _ in 0..10 {
+            e.predict(&s, 0.01);
+        }
+        assert_eq!(e.pending_dt, 0.0);
+    }
+
+    /// A 120 s turning, accelerating drive with a 0.02°/s gyro bias, open loop (δx carried through the
+    /// time updates), position fixes at 10 Hz placed 30 ms into each 0.1 s interval (so every
+    /// update needs a flush) and a heading fix every second: the filter propagating P every
+    /// 0.1 s ends with the same posterior as the one propagating every 10 ms sample, to well
+    /// under one percent of σ.
+    #[test]
+    fn flush_before_update_matches_per_sample_posterior() {
+        let b_true = 0.02f64.to_radians();
+        let start = RissState {
+            lat_rad: 0.8,
+            azimuth_rad: 0.3,
+            v_od: 10.0,
+            ..RissState::default()
+        };
+        let mut truth = Riss::new(start, RissConfig::default());
+        let mut est = Riss::new(start, RissConfig::default());
+        truth.refresh_velocity();
+        est.refresh_velocity();
+        let c_true = RissCorrections {
+            gyro_bias_rps: b_true,
+            ..RissCorrections::default()
+        };
+        let c_est = RissCorrections::default();
+        let mut p0 = p0();
+        p0[idx::BZ] = 0.1f64.to_radians().powi(2);
+        let make = |dt_cov: f64| {
+            Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &p0)
+                .with_covariance_interval(dt_cov)
+        };
+        let (mut every, mut batched) = (make(0.0), make(0.1));
+        let dt = 0.01;
+        let mut w_prev = b_true;
+        for k in 1..=12_000 {
+            let t = k as f64 * dt;
+            let w = 0.15 * (0.21 * t).sin() + b_true;
+            let v = 12.0 + 6.0 * (0.05 * t).sin();
+            let u = RissInput {
+                yaw_rate_rps: w,
+                yaw_rate_prev_rps: w_prev,
+                v_od: v,
+                a_od: 0.3 * (0.05 * t).cos(),
+                ..RissInput::default()
+            };
+            w_prev = w;
+            truth.step(dt, &u, &c_true);
+            est.step(dt, &u, &c_est);
+            every.predict(&est.state, dt);
+            batched.predict(&est.state, dt);
+            let (a, b) = (&est.state, &truth.state);
+            if k % 10 == 3 {
+                let dz = SVector::<f64, 3>::new(
+                    a.lat_rad - b.lat_rad,
+                    a.lon_rad - b.lon_rad,
+                    a.height_m - b.height_m,
+                );
+                let mut h = SMatrix::<f64, 3, N>::zeros();
+                h[(0, idx::LAT)] = 1.0;
+                h[(1, idx::LON)] = 1.0;
+                h[(2, idx::H)] = 1.0;
+                let r = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(
+                    (1.0 / 6.4e6f64).powi(2),
+                    (1.0 / 4.5e6f64).powi(2),
+                    4.0,
+                ));
+                for e in [&mut every, &mut batched] {
+                    assert!(matches!(
+                        e.update(&dz, &h, &r, 0.0),
+                        UpdateOutcome::Accepted { .. }
+                    ));
+                }
+            }
+            if k % 100 == 47 {
+                let dz = SVector::<f64, 1>::new(wrap_pi(a.azimuth_rad - b.azimuth_rad));
+                let mut h = SMatrix::<f64, 1, N>::zeros();
+                h[(0, idx::AZ)] = 1.0;
+                let r = SMatrix::<f64, 1, 1>::new(1f64.to_radians().powi(2));
+                for e in [&mut every, &mut batched] {
+                    e.update(&dz, &h, &r, 0.0);
+                }
+            }
+        }
+        let (pa, pb) = (*every.p(), *batched.p());
+        let (xa, xb) = (*every.estimate(), *batched.estimate());
+        let frozen = every.frozen;
+        let mut worst_sigma: f64 = 0.0;
+        let mut worst_x: f64 = 0.0;
+        for i in (0..N).filter(|&i| !frozen[i]) {
+            worst_sigma = worst_sigma.max((pb[(i, i)].sqrt() / pa[(i, i)].sqrt() - 1.0).abs());
+            worst_x = worst_x.max((xa[i] - xb[i]).abs() / pa[(i, i)].sqrt());
+        }
+        eprintln!("worst σ ratio − 1: {worst_sigma:e}, worst δx difference / σ: {worst_x:e}");
+        // The bias was learned (the drive is informative), by both.
+        assert!((xa[idx::BZ] + b_true).abs() < 0.2 * b_true, "{}", xa[idx::BZ]);
+        assert!(worst_sigma < 0.01, "{worst_sigma}");
+        assert!(worst_x < 0.01, "{worst_x}");
     }
 }

@@ -151,7 +151,7 @@ pub fn update(
     pos_rows[(0, idx::LAT)] = 1.0;
     pos_rows[(1, idx::LON)] = 1.0;
     pos_rows[(2, idx::H)] = 1.0;
-    if ekf.model == ErrorModel::Extended {
+    if ekf.model() == ErrorModel::Extended {
         pos_rows[(0, idx::AZ)] = -arm[0] / rm_h;
         pos_rows[(1, idx::AZ)] = arm[1] / rn_h;
     }
@@ -172,7 +172,7 @@ pub fn update(
         h.fixed_rows_mut::<3>(0).copy_from(&pos_rows);
         h[(3, idx::VE)] = 1.0;
         h[(4, idx::VN)] = 1.0;
-        if ekf.model == ErrorModel::Extended {
+        if ekf.model() == ErrorModel::Extended {
             h[(3, idx::AZ)] = s.v_n;
             h[(4, idx::AZ)] = -s.v_e;
             h[(3, idx::SCALE)] = s.v_e;

@@ -4,7 +4,9 @@
 //!
 //! **Clocks \[D\] (spec §8 #11, #12).** The yaw-rate stream is the IMU clock: every `YawRate`
 //! event is one mechanization epoch and one EKF prediction over the time since the previous
-//! yaw-rate sample (trapezoid of the two rates). Accelerations and the odometer arrive on their
+//! yaw-rate sample (trapezoid of the two rates); the covariance part of that prediction may be
+//! batched over `[ekf] covariance_interval_s` (see [`super::ekf`], which flushes it before any
+//! update or read). Accelerations and the odometer arrive on their
 //! own messages and rates and are held (zero-order) at their latest, low-passed values (see
 //! [`super::odometer`]). Measurements (GNSS, magnetic azimuth, position) are applied when they
 //! arrive, but compared with the mechanized state *at their own epoch*, interpolated from a
@@ -217,7 +219,8 @@ impl Navigator {
             gate_pos,
             gate_radar,
             riss: None,
-            ekf: Ekf::new(cfg.model, cfg.noise, &[0.0; N]),
+            ekf: Ekf::new(cfg.model, cfg.noise, &[0.0; N])
+                .with_covariance_interval(cfg.ekf.covariance_interval_s),
             corr: RissCorrections::default(),
             odo: Odometer::new(cfg.odometer, cfg.attitude_smoothing_s),
             f_x: Lowpass::new(cfg.attitude_smoothing_s),
@@ -297,7 +300,7 @@ impl Navigator {
                 self.restored.gyro_bias_rps
             },
             gyro_bias_sigma_rps: if init {
-                Some(self.ekf.p[(idx::BZ, idx::BZ)].max(0.0).sqrt())
+                Some(self.ekf.variance(idx::BZ).max(0.0).sqrt())
             } else {
                 self.restored.gyro_bias_sigma_rps
             },
@@ -307,7 +310,7 @@ impl Navigator {
                 self.restored.odo_scale
             },
             odo_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
-                Some(self.ekf.p[(idx::SCALE, idx::SCALE)].max(0.0).sqrt())
+                Some(self.ekf.variance(idx::SCALE).max(0.0).sqrt())
             } else {
                 self.restored.odo_scale_sigma
             },
@@ -317,7 +320,7 @@ impl Navigator {
                 self.restored.gyro_scale
             },
             gyro_scale_sigma: if init && self.cfg.model == ErrorModel::Extended {
-                Some(self.ekf.p[(idx::GSCALE, idx::GSCALE)].max(0.0).sqrt())
+                Some(self.ekf.variance(idx::GSCALE).max(0.0).sqrt())
             } else {
                 self.restored.gyro_scale_sigma
             },
@@ -353,7 +356,7 @@ impl Navigator {
             accel_lat_sign: self.lat_sign,
             accel_lon_gravity: self.accel_lon_gravity,
             yaw_rate_quantization_rps: self.yaw.quantization_rps(),
-            effective_arw_rad_per_sqrt_s: self.ekf.noise.gyro_arw_rad_per_sqrt_s,
+            effective_arw_rad_per_sqrt_s: self.ekf.noise().gyro_arw_rad_per_sqrt_s,
             gyro_bias_rps: st.gyro_bias_rps,
             gyro_bias_sigma_rps: st.gyro_bias_sigma_rps,
             odo_scale: st.odo_scale,
@@ -487,9 +490,10 @@ impl Navigator {
                     self.selfcal.observe_yaw(t, *w);
                     let (w, q_changed) = self.yaw.push(t, *w);
                     if q_changed {
-                        self.ekf.noise.gyro_arw_rad_per_sqrt_s = self
+                        let arw = self
                             .yaw
                             .effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
+                        self.ekf.set_gyro_arw(arw);
                     }
                     self.on_yaw_rate(t, w, out);
                 } else {
@@ -627,8 +631,8 @@ impl Navigator {
             let rm_h = r_m(cur_state.lat_rad) + cur_state.height_m;
             let rn_h = (r_n(cur_state.lat_rad) + cur_state.height_m) * cur_state.lat_rad.cos();
             let q = var * dt * dt;
-            self.ekf.p[(idx::LAT, idx::LAT)] += q / (rm_h * rm_h);
-            self.ekf.p[(idx::LON, idx::LON)] += q / (rn_h * rn_h);
+            self.ekf.add_variance(idx::LAT, q / (rm_h * rm_h));
+            self.ekf.add_variance(idx::LON, q / (rn_h * rn_h));
         }
         // The magnetic error is Gauss–Markov: its estimate decays like the state would.
         self.mag_bias_rad *= (-dt / self.cfg.noise.mag_gm_tau_s).exp();
@@ -825,16 +829,16 @@ impl Navigator {
         {
             return;
         }
-        self.ekf.p[(idx::LAT, idx::LAT)] += var_n_m2 / (rm_h * rm_h);
-        self.ekf.p[(idx::LON, idx::LON)] += var_e_m2 / (rn_h * rn_h);
+        self.ekf.add_variance(idx::LAT, var_n_m2 / (rm_h * rm_h));
+        self.ekf.add_variance(idx::LON, var_e_m2 / (rn_h * rn_h));
         let az0 = self.cfg.init.azimuth_sigma_deg.to_radians().powi(2);
-        if self.ekf.p[(idx::AZ, idx::AZ)] < az0 {
+        if self.ekf.p()[(idx::AZ, idx::AZ)] < az0 {
             self.ekf.reset_state_variance(idx::AZ, az0);
         }
         let sv = self.cfg.init.velocity_sigma_mps.powi(2) + var_v_m2s2;
         // (In the extended model velocity is algebraic in v_od: no δv states to widen.)
         for i in [idx::VE, idx::VN] {
-            if !self.cfg.model.frozen().contains(&i) && self.ekf.p[(i, i)] < sv {
+            if !self.cfg.model.frozen().contains(&i) && self.ekf.p()[(i, i)] < sv {
                 self.ekf.reset_state_variance(i, sv);
             }
         }
@@ -1185,13 +1189,15 @@ impl Navigator {
             gyro_scale_sigma * gyro_scale_sigma,
             self.cfg.noise.mag_gm_sigma_rad.powi(2),
         ];
-        self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0);
+        self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0)
+            .with_covariance_interval(self.cfg.ekf.covariance_interval_s);
         if !self.cfg.uses_mag() {
             self.ekf.freeze(idx::MAG);
         }
-        self.ekf.noise.gyro_arw_rad_per_sqrt_s = self
-            .yaw
-            .effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s);
+        self.ekf.set_gyro_arw(
+            self.yaw
+                .effective_arw(self.cfg.noise.gyro_arw_rad_per_sqrt_s),
+        );
         self.mag_bias_rad = 0.0;
         self.history.clear();
         self.history.push(Stamped { t, s: riss.state });

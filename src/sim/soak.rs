@@ -125,7 +125,7 @@ pub fn run(
             if ev.t >= next_check {
                 next_check += 60.0;
                 if nav.navigator().corrections().gyro_bias_rps.is_finite() {
-                    let (lo, hi) = check_covariance(&nav.navigator().ekf().p, ev.t)?;
+                    let (lo, hi) = check_covariance(&nav.navigator().ekf().covariance(), ev.t)?;
                     rep.min_eig = rep.min_eig.min(lo);
                     rep.max_eig = rep.max_eig.max(hi);
                 }

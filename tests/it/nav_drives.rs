@@ -236,7 +236,7 @@ fn covariance_stays_symmetric_positive_definite_over_an_hour() {
         let r = run_with(&d, Navigator::new(cfg), &outages, |nav, t| {
             if t >= next && nav.state().is_some() {
                 next += 10.0;
-                let p = nav.ekf().p;
+                let p = nav.ekf().covariance();
                 assert_eq!(p, p.transpose(), "P not symmetric at {t}");
                 let e = nav.ekf().min_eigenvalue();
                 assert!(e > 0.0, "P not positive definite at {t}: {e}");

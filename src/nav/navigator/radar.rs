@@ -58,7 +58,7 @@ impl Navigator {
 
     fn apply_radar_aid(&mut self, aid: &RadarAid) {
         let gate = self.gate_radar;
-        let arw = self.ekf.noise.gyro_arw_rad_per_sqrt_s;
+        let arw = self.ekf.noise().gyro_arw_rad_per_sqrt_s;
         let t_now = self.last_t;
         let (outcome, count): (UpdateOutcome, SourceCount) = match *aid {
             RadarAid::Speed { t, v_mps, var } => {

@@ -25,7 +25,7 @@ impl Navigator {
                 if self.riss.is_some() {
                     // Heading and bias were learned on the inverted signal: start them over
                     // from the GNSS-held heading and the test's bias.
-                    let p_az = self.ekf.p[(idx::AZ, idx::AZ)];
+                    let p_az = self.ekf.p()[(idx::AZ, idx::AZ)];
                     self.ekf
                         .reset_state_variance(idx::AZ, p_az.max(1f64.to_radians().powi(2)));
                     self.ekf
@@ -107,8 +107,8 @@ impl Navigator {
         self.history
             .correct(super::Correction::Shift { d_lat, d_lon });
         let var = (s.v_od * d_tau).powi(2);
-        self.ekf.p[(idx::LAT, idx::LAT)] += var / (rm_h * rm_h);
-        self.ekf.p[(idx::LON, idx::LON)] += var / (rn_h * rn_h);
+        self.ekf.add_variance(idx::LAT, var / (rm_h * rm_h));
+        self.ekf.add_variance(idx::LON, var / (rn_h * rn_h));
     }
 
     /// Self-calibration and grade inputs of a valid fix at its bus time.

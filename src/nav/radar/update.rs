@@ -39,7 +39,7 @@ pub fn speed(ekf: &mut Ekf, s: &RissState, v_mps: f64, var: f64, gate: f64) -> U
         return UpdateOutcome::Invalid;
     }
     let mut h = SMatrix::<f64, 1, N>::zeros();
-    match ekf.model {
+    match ekf.model() {
         ErrorModel::Extended => h[(0, idx::SCALE)] = s.v_od,
         ErrorModel::Thesis9 => {
             let (sa, ca) = s.azimuth_rad.sin_cos();
@@ -49,7 +49,7 @@ pub fn speed(ekf: &mut Ekf, s: &RissState, v_mps: f64, var: f64, gate: f64) -> U
             h[(0, idx::VU)] = sp;
         }
     }
-    let hph = (h * ekf.p * h.transpose())[(0, 0)];
+    let hph = (h * ekf.p() * h.transpose())[(0, 0)];
     if hph.is_nan() || hph <= var {
         return UpdateOutcome::Invalid;
     }
@@ -109,11 +109,11 @@ pub fn heading_change(
     // window, e.g. a magnetic azimuth, already took part of w out).
     let mut g = StateVec::zeros();
     g[idx::AZ] = 1.0;
-    let f: StateMat = f_matrix(s1, ekf.model, &ekf.noise);
+    let f: StateMat = f_matrix(s1, ekf.model(), ekf.noise());
     let g = g + f * g * (0.5 * dt);
-    let c_w = q_w.min(ekf.p[(idx::AZ, idx::AZ)].max(0.0));
+    let c_w = q_w.min(ekf.p()[(idx::AZ, idx::AZ)].max(0.0));
     let mut c_w_vec = g * c_w;
-    for i in (0..N).filter(|&i| ekf.frozen[i]) {
+    for i in (0..N).filter(|&i| ekf.frozen()[i]) {
         c_w_vec[i] = 0.0;
     }
     correlated_update(ekf, dz, &h, var + q_w, &c_w_vec, gate)
@@ -136,8 +136,10 @@ fn correlated_update(
     {
         return UpdateOutcome::Invalid;
     }
-    let y = dz - (h * ekf.x)[(0, 0)];
-    let pht: StateVec = ekf.p * h.transpose();
+    let frozen = *ekf.frozen();
+    let (x, p) = ekf.state_mut();
+    let y = dz - (h * *x)[(0, 0)];
+    let pht: StateVec = *p * h.transpose();
     let cross = pht + c;
     let s = (h * pht)[(0, 0)] + r + 2.0 * (h * c)[(0, 0)];
     if !(s.is_finite() && s > 0.0) {
@@ -148,14 +150,14 @@ fn correlated_update(
         return UpdateOutcome::Rejected { nis };
     }
     let k = cross / s;
-    ekf.x += k * y;
-    ekf.p -= k * k.transpose() * s;
-    let pt = ekf.p.transpose();
-    ekf.p = (ekf.p + pt) * 0.5;
-    for i in (0..N).filter(|&i| ekf.frozen[i]) {
+    *x += k * y;
+    *p -= k * k.transpose() * s;
+    let pt = p.transpose();
+    *p = (*p + pt) * 0.5;
+    for i in (0..N).filter(|&i| frozen[i]) {
         for j in 0..N {
-            ekf.p[(i, j)] = 0.0;
-            ekf.p[(j, i)] = 0.0;
+            p[(i, j)] = 0.0;
+            p[(j, i)] = 0.0;
         }
     }
     UpdateOutcome::Accepted { nis }
@@ -184,7 +186,7 @@ mod tests {
         // The mechanization reads 1 % high: δk = +0.01 (estimate − truth).
         let o = speed(&mut f, &s, 20.0, 1e-6, 0.0);
         assert!(matches!(o, UpdateOutcome::Accepted { .. }));
-        assert!((f.x[idx::SCALE] - 0.01).abs() < 5e-4, "{}", f.x[idx::SCALE]);
+        assert!((f.estimate()[idx::SCALE] - 0.01).abs() < 5e-4, "{}", f.estimate()[idx::SCALE]);
         // Now the scale is known to 0.005 %: a radar speed of 0.05 m/s is not informative.
         let o = speed(&mut f, &s, 20.0, 0.05f64.powi(2), 0.0);
         assert_eq!(o, UpdateOutcome::Invalid);
@@ -205,9 +207,9 @@ mod tests {
         let o = heading_change(&mut f, &s0, &s1, 2.0, 0.0, 1e-12, 0.0, 0.0);
         assert!(matches!(o, UpdateOutcome::Accepted { .. }));
         assert!(
-            (f.x[idx::BZ] + b).abs() < 0.05 * b,
+            (f.estimate()[idx::BZ] + b).abs() < 0.05 * b,
             "{} vs {}",
-            f.x[idx::BZ],
+            f.estimate()[idx::BZ],
             -b
         );
     }
