@@ -305,10 +305,12 @@ impl Ekf {
         &self.frozen
     }
 
-    /// Change the heading noise density (a detected yaw-rate quantization). The time already
-    /// mechanized is propagated with the old value first.
+    /// Change the heading noise density (a detected yaw-rate quantization). Not a flush: the
+    /// navigator refines this estimate at most samples (its quantization correlation time is a
+    /// running measurement; flushing on each change ran the time update at 40 % of the samples
+    /// of the RAV4 drive), so a pending interval takes the density in force at its end, as it
+    /// takes F at its latest state; the density moves by far less than itself over ΔT.
     pub fn set_gyro_arw(&mut self, arw_rad_per_sqrt_s: f64) {
-        self.flush();
         self.noise.gyro_arw_rad_per_sqrt_s = arw_rad_per_sqrt_s;
     }
 
