@@ -186,7 +186,11 @@ mod tests {
         // The mechanization reads 1 % high: δk = +0.01 (estimate − truth).
         let o = speed(&mut f, &s, 20.0, 1e-6, 0.0);
         assert!(matches!(o, UpdateOutcome::Accepted { .. }));
-        assert!((f.estimate()[idx::SCALE] - 0.01).abs() < 5e-4, "{}", f.estimate()[idx::SCALE]);
+        assert!(
+            (f.estimate()[idx::SCALE] - 0.01).abs() < 5e-4,
+            "{}",
+            f.estimate()[idx::SCALE]
+        );
         // Now the scale is known to 0.005 %: a radar speed of 0.05 m/s is not informative.
         let o = speed(&mut f, &s, 20.0, 0.05f64.powi(2), 0.0);
         assert_eq!(o, UpdateOutcome::Invalid);
