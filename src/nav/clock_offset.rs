@@ -117,6 +117,32 @@ pub struct ClockOffset {
     n_used: usize,
     /// Change of the applied offset not yet taken by the navigator, s.
     applied_change_s: f64,
+    scratch: SolveScratch,
+}
+
+/// Per-pair work arrays of [`ClockOffset::solve`], kept between solves: the solve runs every
+/// second over up to ≈ 1800 pairs, and allocating and zeroing five arrays each time was a
+/// fifth of its cost. They hold nothing from one solve to the next, so a clone starts empty
+/// (the fos shadow navigators clone the estimator) and any two compare equal.
+#[derive(Debug, Default)]
+struct SolveScratch {
+    w: Vec<f64>,
+    keep: Vec<bool>,
+    ds: Vec<f64>,
+    res: Vec<f64>,
+    abs_bits: Vec<u64>,
+}
+
+impl Clone for SolveScratch {
+    fn clone(&self) -> Self {
+        SolveScratch::default()
+    }
+}
+
+impl PartialEq for SolveScratch {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl ClockOffset {
@@ -145,6 +171,7 @@ impl ClockOffset {
             estimate: None,
             n_used: 0,
             applied_change_s: 0.0,
+            scratch: SolveScratch::default(),
         }
     }
 
@@ -317,26 +344,33 @@ impl ClockOffset {
 
     fn solve(&mut self, t_now: f64) {
         let mut tau0 = self.estimate.map(|e| e.0).unwrap_or(self.offset_s);
-        let rows: Vec<(Pair, f64)> = self
-            .pairs
-            .iter()
-            .map(|p| (*p, (-(t_now - p.t_j) / WINDOW_S).exp()))
-            .collect();
+        let rows: &[Pair] = self.pairs.make_contiguous();
         if rows.len() < 20 {
             return;
         }
-        let mut keep = vec![true; rows.len()];
-        let mut ds = vec![0.0; rows.len()];
-        let mut res = vec![0.0; rows.len()];
-        let mut abs_bits = vec![0u64; rows.len()];
+        let n = rows.len();
+        let SolveScratch {
+            w: weights,
+            keep,
+            ds,
+            res,
+            abs_bits,
+        } = &mut self.scratch;
+        weights.clear();
+        weights.extend(rows.iter().map(|p| (-(t_now - p.t_j) / WINDOW_S).exp()));
+        keep.clear();
+        keep.resize(n, true);
+        ds.resize(n, 0.0);
+        res.resize(n, 0.0);
+        abs_bits.resize(n, 0);
         let mut result = None;
         for _ in 0..3 {
             // Re-linearize the stored pairs at τ₀: ΔS(τ₀) = ΔS(τ_r) + Δv·(τ₀ − τ_r).
-            for (d, (r, _)) in ds.iter_mut().zip(&rows) {
+            for (d, r) in ds.iter_mut().zip(rows) {
                 *d = r.ds + r.dv * (tau0 - r.tau);
             }
             let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for (((r, w), k), &ds) in rows.iter().zip(&keep).zip(&ds) {
+            for (((r, w), k), &ds) in rows.iter().zip(weights.iter()).zip(keep.iter()).zip(ds.iter()) {
                 if !*k {
                     continue;
                 }
@@ -356,20 +390,20 @@ impl ClockOffset {
                 return;
             }
             // Residuals, robust σ, outliers out.
-            for ((e, (r, _)), &ds) in res.iter_mut().zip(&rows).zip(&ds) {
+            for ((e, r), &ds) in res.iter_mut().zip(rows).zip(ds.iter()) {
                 *e = r.d - k * ds - c * r.dv;
             }
             // The median by selection, not a full sort (this was 11 % of a replay). It selects
             // on the bit patterns of |r|: for doubles with the sign bit clear (NaN included)
             // the unsigned order of the bits is `f64::total_cmp`'s order, so the element at
             // rank n/2 is the same one, found with plain integer compares.
-            for (b, e) in abs_bits.iter_mut().zip(&res) {
+            for (b, e) in abs_bits.iter_mut().zip(res.iter()) {
                 *b = e.abs().to_bits();
             }
             let mid = abs_bits.len() / 2;
             let median = f64::from_bits(*abs_bits.select_nth_unstable(mid).1);
             let sigma = (1.4826 * median).max(0.01);
-            for (kp, r) in keep.iter_mut().zip(&res) {
+            for (kp, r) in keep.iter_mut().zip(res.iter()) {
                 *kp = r.abs() <= 4.0 * sigma;
             }
             // Successive 10 Hz pairs overlap by most of their baseline, so their errors are

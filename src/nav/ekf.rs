@@ -145,13 +145,25 @@ pub enum UpdateOutcome {
 }
 
 /// Filter settings that are not error-model parameters (`[ekf]` of the navigator config).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EkfConfig {
     /// Covariance propagation interval ΔT, s (module doc): the time update of P and δx runs
     /// once per ΔT of accumulated mechanization epochs, and whenever something reads or
-    /// updates them. 0 (default) = at every yaw-rate sample.
+    /// updates them. 0 = at every yaw-rate sample (the per-sample filter).
     pub covariance_interval_s: f64,
+}
+
+impl Default for EkfConfig {
+    /// ΔT = 0.05 s: on the real RAV4 drive's 30 s outages (rad-riss-gnss) RMSE/max
+    /// 1.03/1.52, 0.54/0.85, 0.90/1.86 m against 1.08/1.63, 0.55/0.86, 0.89/1.86 m per sample,
+    /// the simulated drives unchanged to the centimetre, for ≈ 20 % fewer instructions per
+    /// replay (docs/performance.md). At 0.1 s one outage was 5 cm worse.
+    fn default() -> Self {
+        EkfConfig {
+            covariance_interval_s: 0.05,
+        }
+    }
 }
 
 /// The error-state filter. The estimate and covariance are private: every accessor brings them
