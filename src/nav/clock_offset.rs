@@ -370,7 +370,12 @@ impl ClockOffset {
                 *d = r.ds + r.dv * (tau0 - r.tau);
             }
             let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for (((r, w), k), &ds) in rows.iter().zip(weights.iter()).zip(keep.iter()).zip(ds.iter()) {
+            for (((r, w), k), &ds) in rows
+                .iter()
+                .zip(weights.iter())
+                .zip(keep.iter())
+                .zip(ds.iter())
+            {
                 if !*k {
                     continue;
                 }
