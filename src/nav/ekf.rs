@@ -156,9 +156,9 @@ pub struct EkfConfig {
 
 impl Default for EkfConfig {
     /// ΔT = 0.05 s: on the real RAV4 drive's 30 s outages (rad-riss-gnss) RMSE/max
-    /// 1.03/1.52, 0.54/0.85, 0.90/1.86 m against 1.08/1.63, 0.55/0.86, 0.89/1.86 m per sample,
-    /// the simulated drives unchanged to the centimetre, for ≈ 20 % fewer instructions per
-    /// replay (docs/performance.md). At 0.1 s one outage was 5 cm worse.
+    /// 1.03/1.52, 0.54/0.84, 0.90/1.86 m against 1.08/1.63, 0.55/0.86, 0.89/1.86 m per sample,
+    /// the outage RMSE of the simulated bench/nav drives within 1.3 cm, for ≈ 20 % fewer
+    /// instructions per replay (docs/performance.md). At 0.1 s one outage was 5 cm worse.
     fn default() -> Self {
         EkfConfig {
             covariance_interval_s: 0.05,
