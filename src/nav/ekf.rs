@@ -145,25 +145,16 @@ pub enum UpdateOutcome {
 }
 
 /// Filter settings that are not error-model parameters (`[ekf]` of the navigator config).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct EkfConfig {
     /// Covariance propagation interval ΔT, s (module doc): the time update of P and δx runs
     /// once per ΔT of accumulated mechanization epochs, and whenever something reads or
-    /// updates them. 0 = at every yaw-rate sample (the per-sample filter).
+    /// updates them. 0 (default) = at every yaw-rate sample. Not yet the default: at 0.05 s
+    /// (≈ 20 % fewer replay instructions) the real RAV4 drive's wrong-profile outage at
+    /// t0+25 s reaches 2.11 m max against the 2.0 m target (1.94 m per sample), while the
+    /// outage errors scatter by ±0.1 m between ΔT = 0.02 and 0.1 s (docs/performance.md).
     pub covariance_interval_s: f64,
-}
-
-impl Default for EkfConfig {
-    /// ΔT = 0.05 s: on the real RAV4 drive's 30 s outages (rad-riss-gnss) RMSE/max
-    /// 1.03/1.52, 0.54/0.84, 0.90/1.86 m against 1.08/1.63, 0.55/0.86, 0.89/1.86 m per sample,
-    /// the outage RMSE of the simulated bench/nav drives within 1.3 cm, for ≈ 20 % fewer
-    /// instructions per replay (docs/performance.md). At 0.1 s one outage was 5 cm worse.
-    fn default() -> Self {
-        EkfConfig {
-            covariance_interval_s: 0.05,
-        }
-    }
 }
 
 /// The error-state filter. The estimate and covariance are private: every accessor brings them
