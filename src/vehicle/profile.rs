@@ -204,6 +204,9 @@ pub struct RadarMap {
     pub rel_speed_kind: Option<crate::nav::radar::RelSpeedKind>,
     /// True relative speed = scale × decoded (start of the online calibration).
     pub rel_speed_scale: Option<f64>,
+    /// 1σ of the radar's per-object bearing bias, degrees (constant along a track, independent
+    /// between tracks; measured against a reference trajectory, e.g. `bench/real/radar_boresight.py`).
+    pub track_bearing_sigma_deg: Option<f64>,
 }
 
 /// `[gnss]`: the antenna's position relative to the navigation reference point (rear-axle
@@ -230,8 +233,9 @@ impl VehicleProfile {
         }
     }
 
-    /// The radar's mounting and relative-speed meaning from `[radar]`, into the navigator's
-    /// radar configuration (fields the profile leaves out keep the configuration's values).
+    /// The radar's mounting, relative-speed meaning and per-track bearing bias from `[radar]`,
+    /// into the navigator's radar configuration (fields the profile leaves out keep the
+    /// configuration's values).
     pub fn apply_radar_geometry(&self, cfg: &mut crate::nav::radar::RadarConfig) {
         let Some(r) = &self.radar else { return };
         if let Some(x) = r.mount_forward_m {
@@ -245,6 +249,9 @@ impl VehicleProfile {
         }
         if let Some(s) = r.rel_speed_scale {
             cfg.rel_speed_scale = s;
+        }
+        if let Some(b) = r.track_bearing_sigma_deg {
+            cfg.landmark.track_bearing_sigma_rad = b.to_radians();
         }
     }
 
@@ -430,6 +437,11 @@ impl VehicleProfile {
                 .is_some_and(|k| !(k.is_finite() && (0.5..2.0).contains(&k)))
             {
                 return bad("radar: rel_speed_scale must be in 0.5..2".into());
+            }
+            if r.track_bearing_sigma_deg
+                .is_some_and(|b| !(b.is_finite() && (0.0..5.0).contains(&b)))
+            {
+                return bad("radar: track_bearing_sigma_deg must be in [0, 5)".into());
             }
             let templated = r.message.contains("{i}");
             if templated && r.slots.is_none() {

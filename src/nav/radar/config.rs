@@ -118,6 +118,11 @@ pub struct LandmarkConfig {
     pub filter_heading_sigma_rad: f64,
     /// Forgetting time of the misalignment estimate, s.
     pub misalignment_tau_s: f64,
+    /// 1σ of the radar's per-object bearing bias, rad: constant along one track, independent
+    /// between tracks (from the vehicle profile's `[radar] track_bearing_sigma_deg`; 0: none).
+    /// The windows of one track share it, so their heading changes are charged with it as one
+    /// error over the track's life (`super::landmark`, "per-track bearing bias").
+    pub track_bearing_sigma_rad: f64,
 }
 
 impl Default for LandmarkConfig {
@@ -136,6 +141,7 @@ impl Default for LandmarkConfig {
             outages_only: false,
             filter_heading_sigma_rad: 0.05f64.to_radians(),
             misalignment_tau_s: 600.0,
+            track_bearing_sigma_rad: 0.0,
         }
     }
 }
@@ -238,10 +244,13 @@ impl RadarConfig {
         if !(l.min_window_s > 0.0
             && l.max_window_s >= l.min_window_s
             && l.lateral_sigma_m > 0.0
-            && l.range_sigma_m > 0.0)
+            && l.range_sigma_m > 0.0
+            && l.track_bearing_sigma_rad >= 0.0
+            && l.track_bearing_sigma_rad < 0.1)
         {
             return bad(
-                "landmark: 0 < min_window_s <= max_window_s, lateral_sigma_m, range_sigma_m > 0",
+                "landmark: 0 < min_window_s <= max_window_s, lateral_sigma_m, range_sigma_m > 0, \
+                 0 <= track_bearing_sigma_rad < 0.1",
             );
         }
         self.thesis.validate().map_err(RadarError::Config)?;

@@ -537,6 +537,12 @@ impl RadarAiding for DopplerAiding {
                     "mount_yaw_left_sigma_deg",
                     self.landmarks.misalignment().1.to_degrees(),
                 ),
+                // √ of the per-track bearing-bias variance charged over all emitted windows:
+                // the heading error those biases may have put into the chained windows.
+                (
+                    "landmark_track_bias_sigma_deg",
+                    self.landmarks.track_bias_var().sqrt().to_degrees(),
+                ),
             ]
             .into_iter()
             .collect(),

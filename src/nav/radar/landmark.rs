@@ -41,6 +41,24 @@
 //! gives a heading change to about 0.15° whatever the window length, and the radar's heading
 //! aid is worth as much as the windows are long and the landmarks many.
 //!
+//! **Per-track bearing bias.** The RAV4's radar reports each object at a bearing off by an
+//! amount of its own, constant along the track (13 tracks followed over ≥ 30 m of range:
+//! apparent boresights from −0.65° to +1.65°, sd 0.62°, `bench/real/radar_boresight.py`). A
+//! bias β of a landmark approached by s over a window at mean distance x̄ moves it sideways by
+//! β·s, which the fit reads as a heading change g·β, g = ∂Δψ/∂β ≈ s/x̄. β cannot be separated
+//! from the gyro bias on one track: the landmark's lateral residual under a gyro-bias error δb
+//! is r₀·δb·t − v·δb·t²/2 and under β it is r₀·β − v·β·t, the constant absorbed by the
+//! landmark's unknown lateral offset, the linear terms equal for δb = −v·β/r₀ — differencing
+//! bearings or offsets along the track does not cancel it; only the quadratic term (the host's
+//! own lateral drift) and other tracks, with independent biases, tell them apart. The windows
+//! of one track share one β, so their heading-change errors add up along the track (G·β after
+//! windows with sensitivities g₁…g_K, G = Σg): each window is charged the *increment* of that
+//! variance, σ_β²((G + g)² − G²), so the chained windows of a track, which the filter takes as
+//! independent, carry together exactly the variance of the track's whole heading change, and a
+//! long track tells the gyro no more than its bias allows (σ_β = `track_bearing_sigma_rad`,
+//! from the profile; 0: none). Treating each window's σ_β·g as independent instead would let a
+//! track spanning many windows average its own bias away.
+//!
 //! A slot whose position jumps by more than the host motion explains (the radar reassigned it
 //! to another object) starts a new track. A track whose Doppler says stationary but which does
 //! not stay put in the world is no landmark either: each track carries an anchor, a point fixed
@@ -171,6 +189,11 @@ pub struct LandmarkTracker {
     /// on a replay with one outage, the landmark aid that outage got.
     fits_no_gnss: u64,
     landmarks_used_no_gnss: u64,
+    /// Per track (slot, generation): Σ g of its windows so far (module doc, per-track bearing
+    /// bias).
+    spent_g: HashMap<(u16, u32), f64>,
+    /// Σ over emitted windows of the per-track bias variance charged, rad² (report).
+    track_bias_var: f64,
 }
 
 impl LandmarkTracker {
@@ -202,6 +225,8 @@ impl LandmarkTracker {
             landmarks_used: 0,
             fits_no_gnss: 0,
             landmarks_used_no_gnss: 0,
+            spent_g: HashMap::new(),
+            track_bias_var: 0.0,
         }
     }
 
@@ -220,6 +245,11 @@ impl LandmarkTracker {
         ]
     }
 
+    /// Σ of the per-track bearing-bias variance charged to the emitted windows, rad².
+    pub fn track_bias_var(&self) -> f64 {
+        self.track_bias_var
+    }
+
     /// Boresight misalignment estimate and its 1σ, rad (positive: looking left).
     pub fn misalignment(&self) -> (f64, f64) {
         (self.align.value(), self.align.sigma())
@@ -231,14 +261,14 @@ impl LandmarkTracker {
             self.short += 1;
             return;
         }
-        let common: Vec<([f64; 2], [f64; 2])> = a
+        let common: Vec<((u16, u32), [f64; 2], [f64; 2])> = a
             .marks
             .iter()
             .filter_map(|(id, g, ma)| {
                 b.marks
                     .iter()
                     .find(|(i, h, _)| i == id && h == g)
-                    .map(|(_, _, mb)| (*ma, *mb))
+                    .map(|(_, _, mb)| ((*id, *g), *ma, *mb))
             })
             .collect();
         if common.is_empty() {
@@ -247,21 +277,26 @@ impl LandmarkTracker {
         self.windows += 1;
         let cfg = self.cfg;
         let s0 = b.odo_m - a.odo_m;
-        let solve = |yaw: f64| {
+        // `only`: perturb the bearing of that landmark alone (its own bias), else of all (the
+        // common boresight).
+        let solve = |yaw: f64, eps: f64, only: Option<usize>| {
             let pairs: Vec<_> = common
                 .iter()
-                .map(|(ma, mb)| {
-                    (
-                        self.geo.body_position(*ma, yaw),
-                        self.geo.body_position(*mb, yaw),
-                    )
+                .enumerate()
+                .map(|(k, (_, ma, mb))| {
+                    let y = if only.is_none_or(|j| j == k) {
+                        yaw + eps
+                    } else {
+                        yaw
+                    };
+                    (self.geo.body_position(*ma, y), self.geo.body_position(*mb, y))
                 })
                 .collect();
             solve_heading(&pairs, &cfg, s0)
         };
         let (yaw, yaw_sigma) = self.misalignment();
         let eps = 1e-3;
-        let (Some(f), Some(f_eps)) = (solve(yaw), solve(yaw + eps)) else {
+        let (Some(f), Some(f_eps)) = (solve(yaw, 0.0, None), solve(yaw, eps, None)) else {
             self.rejected += 1;
             return;
         };
@@ -270,11 +305,29 @@ impl LandmarkTracker {
             return;
         }
         let g = (f_eps.d_psi_rad - f.d_psi_rad) / eps;
+        // Per-track bias: each landmark's sensitivity g_k, charged as the increment of its
+        // track's accumulated variance (module doc). A landmark the fit dropped has g_k ≈ 0.
+        let sb2 = cfg.track_bearing_sigma_rad.powi(2);
+        let mut var_track = 0.0;
+        if sb2 > 0.0 {
+            for (k, (key, _, _)) in common.iter().enumerate() {
+                let Some(fk) = solve(yaw, eps, Some(k)) else {
+                    continue;
+                };
+                let gk = (fk.d_psi_rad - f.d_psi_rad) / eps;
+                if !gk.is_finite() {
+                    continue;
+                }
+                let spent = self.spent_g.entry(*key).or_insert(0.0);
+                var_track += sb2 * ((*spent + gk).powi(2) - spent.powi(2)).max(0.0);
+                *spent += gk;
+            }
+        }
         if a.gnss && b.gnss {
             // Calibrate α against the GNSS-held filter: ψ(α) = ψ(yaw) + g (α − yaw).
             let psi_filter = -crate::nav::earth::wrap_pi(b.azimuth_rad - a.azimuth_rad);
             let e = psi_filter - f.d_psi_rad + g * yaw;
-            let var = f.var + (self.cfg.filter_heading_sigma_rad).powi(2);
+            let var = f.var + var_track + (self.cfg.filter_heading_sigma_rad).powi(2);
             let al = &mut self.align;
             if let Some(t0) = al.last_t {
                 let k = (-(b.t - t0).max(0.0) / self.cfg.misalignment_tau_s).exp();
@@ -297,11 +350,12 @@ impl LandmarkTracker {
             self.fits_no_gnss += 1;
             self.landmarks_used_no_gnss += f.used as u64;
         }
+        self.track_bias_var += var_track;
         out.push(RadarAid::HeadingChange {
             t0: a.t,
             t1: b.t,
             d_azimuth_rad: -f.d_psi_rad,
-            var: f.var + (g * yaw_sigma).powi(2),
+            var: f.var + (g * yaw_sigma).powi(2) + var_track,
         });
     }
 
@@ -432,6 +486,10 @@ impl LandmarkTracker {
         }
         self.tracks
             .retain(|id, tr| seen.contains(id) || t - tr.t < 0.5);
+        // A track's bias budget ends with the track (a new object in the slot has its own).
+        let tracks = &self.tracks;
+        self.spent_g
+            .retain(|(id, g), _| tracks.get(id).is_some_and(|tr| tr.generation == *g));
         let now = Frame {
             t,
             azimuth_rad: ctx.azimuth_rad,
@@ -730,6 +788,79 @@ mod tests {
                 assert!((w[i - 1].1 - t0).abs() < 1e-9, "not chained: {w:?}");
             }
         }
+    }
+
+    /// One post approached head-on over several chained windows, with a per-track bearing
+    /// bias σ_β: the variance the windows are charged for it adds up to σ_β²·G², G = Σ s/x̄ over
+    /// the windows (the lateral error of a biased bearing is β × range, so a window that closes
+    /// in by s at mean distance x̄ reads β·s/x̄ of heading) — the track's whole heading change,
+    /// not Σ σ_β² (s/x̄)², which would let it average its own bias away.
+    #[test]
+    fn a_tracks_windows_share_one_bearing_bias() {
+        let geo = Geometry {
+            x_fwd_m: 0.0,
+            y_left_m: 0.0,
+            yaw_left_rad: 0.0,
+            kind: Default::default(),
+        };
+        let sb = 0.4f64.to_radians();
+        let run = |sigma: f64| {
+            let cfg = LandmarkConfig {
+                track_bearing_sigma_rad: sigma,
+                ..LandmarkConfig::default()
+            };
+            let mut lt = LandmarkTracker::new(cfg, geo, 0.01);
+            let mut out = Vec::new();
+            for n in 0..300u32 {
+                let t = 0.05 * f64::from(n);
+                let fwd = 150.0 - 10.0 * t;
+                let targets = if (10.0..120.0).contains(&fwd) {
+                    vec![RadarTarget {
+                        id: 3,
+                        range_m: fwd,
+                        lateral_m: -6.0,
+                        rel_speed_mps: Some(-10.0),
+                        valid: true,
+                        score: None,
+                    }]
+                } else {
+                    Vec::new()
+                };
+                let stationary = vec![true; targets.len()];
+                let ctx = RadarContext {
+                    t,
+                    speed_mps: 10.0,
+                    ..Default::default()
+                };
+                lt.cycle(&targets, &stationary, &ctx, &mut out);
+            }
+            out.iter()
+                .filter_map(|a| match a {
+                    RadarAid::HeadingChange { t0, t1, var, .. } => Some((*t0, *t1, *var)),
+                    _ => None,
+                })
+                .collect::<Vec<_>>()
+        };
+        let plain = run(0.0);
+        let biased = run(sb);
+        assert!(plain.len() >= 3, "{plain:?}");
+        assert_eq!(plain.len(), biased.len());
+        let mut g_sum = 0.0;
+        let mut charged = 0.0;
+        for (k, ((t0, t1, v0), (_, _, v1))) in plain.iter().zip(&biased).enumerate() {
+            let (r0, r1) = (150.0 - 10.0 * t0, 150.0 - 10.0 * t1);
+            let g = (r0 - r1) / (0.5 * (r0 + r1));
+            let inc = v1 - v0;
+            // Later windows of the track pay more than their own σ_β² g² (the earlier ones
+            // already spent the bias).
+            if k > 0 {
+                assert!(inc > 1.5 * (sb * g).powi(2), "window {k}: {inc} vs {}", (sb * g).powi(2));
+            }
+            g_sum += g;
+            charged += inc;
+        }
+        let want = (sb * g_sum).powi(2);
+        assert!((charged / want - 1.0).abs() < 0.03, "{charged} vs {want}");
     }
 
     #[test]
