@@ -10,7 +10,15 @@ range with at least 10 samples. The pose is the reference position and the headi
 (positions 0.25 s either side); the radar sits 3.5 m ahead of the reference point (the profile).
 The boresight is the grid value (0.05 deg steps) of least scatter, fitted over each group, and
 then per track for the tracks followed over at least 30 m of range (their spread is the radar's
-per-track bearing bias, plus the fit's own noise of about 0.2 deg).
+per-track bearing bias plus the fit's own noise).
+
+Whether a track carries a bias of its own is then tested where the landmark tracker would see
+it: over each fixed track's life within 5..120 m (the tracker's range window), the heading change
+the landmark fit would read (the world point's drift across the reference heading over the mean
+distance) is compared with the reference's. A bias beta gives an error g*beta, g = range closed /
+mean distance, whereas the position noise at the two ends does not grow with g; the variance is
+fitted as a + b g^2 (least squares on the squared errors), sqrt(b) the bias's sd, with a bootstrap
+over tracks (fixed seed) for its 90 % interval.
 
 Usage: python3 bench/real/radar_boresight.py   (standard library only; finds the fixture like
 bench/real/measure.py)
@@ -118,6 +126,42 @@ def main():
         if tr[0][3] - tr[-1][3] >= 30.0:
             best = min((scatter([tr], math.radians(k * 0.05)), k * 0.05) for k in range(-60, 61))
             per.append(best[1])
+    # Whole-track heading-change errors inside the landmark tracker's range window.
+    errs = []
+    for tr in fixed:
+        pts = [p for p in tr if 5.0 <= p[3] <= 120.0]
+        if len(pts) < 5:
+            continue
+        a, b = pts[0], pts[-1]
+        wa, wb = world(a[0], a[1], a[2], 0.0), world(b[0], b[1], b[2], 0.0)
+        ps = pose(0.5 * (a[0] + b[0]))
+        if wa is None or wb is None or ps is None:
+            continue
+        h = ps[1]
+        drift = (wb[0] - wa[0]) * math.cos(h) - (wb[1] - wa[1]) * math.sin(h)
+        xbar = 0.5 * (a[1] + b[1])
+        errs.append((math.degrees(drift / xbar), (a[3] - b[3]) / xbar))
+
+    def fit_ab(sample):
+        xs = [g * g for _, g in sample]
+        ys = [e * e for e, _ in sample]
+        mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+        sxx = sum((x - mx) ** 2 for x in xs)
+        bb = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx if sxx > 0 else 0.0
+        return my - bb * mx, bb
+
+    if len(errs) > 3:
+        import random
+        rng = random.Random(1)
+        a_fit, b_fit = fit_ab(errs)
+        boot = sorted(fit_ab([rng.choice(errs) for _ in errs])[1] for _ in range(2000))
+
+        def sd(v):
+            return math.copysign(math.sqrt(abs(v)), v)
+
+        print(f"\nheading change over each track's life (5..120 m, {len(errs)} tracks): variance "
+              f"{sd(a_fit):.2f}^2 + ({sd(b_fit):.2f} g)^2 deg^2; per-track bias sd {sd(b_fit):+.2f} deg, "
+              f"90 % interval {sd(boot[100]):+.2f} .. {sd(boot[1900]):+.2f} deg (negative: variance < 0)")
     if len(per) > 1:
         m = sum(per) / len(per)
         sd = math.sqrt(sum((a - m) ** 2 for a in per) / (len(per) - 1))

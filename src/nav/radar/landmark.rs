@@ -41,9 +41,8 @@
 //! gives a heading change to about 0.15° whatever the window length, and the radar's heading
 //! aid is worth as much as the windows are long and the landmarks many.
 //!
-//! **Per-track bearing bias.** The RAV4's radar reports each object at a bearing off by an
-//! amount of its own, constant along the track (13 tracks followed over ≥ 30 m of range:
-//! apparent boresights from −0.65° to +1.65°, sd 0.62°, `bench/real/radar_boresight.py`). A
+//! **Per-track bearing bias.** A radar may report each object at a bearing off by an amount of
+//! its own, constant along the track (the simulated RAV4 twin has 0.6°, `src/sim/radar.rs`). A
 //! bias β of a landmark approached by s over a window at mean distance x̄ moves it sideways by
 //! β·s, which the fit reads as a heading change g·β, g = ∂Δψ/∂β ≈ s/x̄. β cannot be separated
 //! from the gyro bias on one track: the landmark's lateral residual under a gyro-bias error δb
@@ -57,7 +56,11 @@
 //! independent, carry together exactly the variance of the track's whole heading change, and a
 //! long track tells the gyro no more than its bias allows (σ_β = `track_bearing_sigma_rad`,
 //! from the profile; 0: none). Treating each window's σ_β·g as independent instead would let a
-//! track spanning many windows average its own bias away.
+//! track spanning many windows average its own bias away. On the real RAV4 drive the bias is
+//! not distinguishable from zero: the heading change over each world-fixed track's life
+//! (34 tracks, 5–120 m) against comma's reference has variance 0.23² + (0.18 g)² deg², the
+//! 0.18° with a 90 % bootstrap interval reaching 0 (`bench/real/radar_boresight.py`), so the
+//! profile leaves σ_β at 0.
 //!
 //! A slot whose position jumps by more than the host motion explains (the radar reassigned it
 //! to another object) starts a new track. A track whose Doppler says stationary but which does
@@ -92,6 +95,9 @@ struct Track {
     anchor_t: f64,
     anchor_dist_m: f64,
 }
+
+/// One object's life in a slot: (slot id, generation).
+type TrackKey = (u16, u32);
 
 /// How long an anchor is kept before it is re-set to the latest position, s (the odometer's
 /// and the gyro's errors grow with it, a reflection's offset with the distance driven).
@@ -191,7 +197,7 @@ pub struct LandmarkTracker {
     landmarks_used_no_gnss: u64,
     /// Per track (slot, generation): Σ g of its windows so far (module doc, per-track bearing
     /// bias).
-    spent_g: HashMap<(u16, u32), f64>,
+    spent_g: HashMap<TrackKey, f64>,
     /// Σ over emitted windows of the per-track bias variance charged, rad² (report).
     track_bias_var: f64,
 }
@@ -261,7 +267,7 @@ impl LandmarkTracker {
             self.short += 1;
             return;
         }
-        let common: Vec<((u16, u32), [f64; 2], [f64; 2])> = a
+        let common: Vec<(TrackKey, [f64; 2], [f64; 2])> = a
             .marks
             .iter()
             .filter_map(|(id, g, ma)| {
@@ -289,7 +295,10 @@ impl LandmarkTracker {
                     } else {
                         yaw
                     };
-                    (self.geo.body_position(*ma, y), self.geo.body_position(*mb, y))
+                    (
+                        self.geo.body_position(*ma, y),
+                        self.geo.body_position(*mb, y),
+                    )
                 })
                 .collect();
             solve_heading(&pairs, &cfg, s0)
@@ -854,7 +863,11 @@ mod tests {
             // Later windows of the track pay more than their own σ_β² g² (the earlier ones
             // already spent the bias).
             if k > 0 {
-                assert!(inc > 1.5 * (sb * g).powi(2), "window {k}: {inc} vs {}", (sb * g).powi(2));
+                assert!(
+                    inc > 1.5 * (sb * g).powi(2),
+                    "window {k}: {inc} vs {}",
+                    (sb * g).powi(2)
+                );
             }
             g_sum += g;
             charged += inc;
