@@ -304,3 +304,29 @@ fn thesis_method_on_the_real_drive_stays_with_riss_gnss_requires_shared() {
         assert!(r.updates.position.accepted >= 20, "{:?}", r.updates);
     }
 }
+
+/// `[radar] track_bearing_sigma_deg` of the profile reaches the landmark tracker in radians;
+/// the shipped RAV4 value is 0 (measured: no per-track bias shown, `landmark` module doc), and a
+/// value outside [0, 5)° is refused when the profile is read. Needs no fixture.
+#[test]
+fn profile_track_bearing_sigma_reaches_the_landmarks() {
+    let path = root().join("config/vehicles/toyota_rav4_2017.toml");
+    let text = std::fs::read_to_string(&path).expect("RAV4 profile");
+    let base = path.parent().expect("profile dir");
+    assert_eq!(rav4_radar_config().landmark.track_bearing_sigma_rad, 0.0);
+    let line = "track_bearing_sigma_deg = 0.0\n";
+    assert!(text.contains(line), "profile layout changed");
+    let with = |v: &str| {
+        VehicleProfile::parse(
+            &text.replace(line, &format!("track_bearing_sigma_deg = {v}\n")),
+            base,
+        )
+    };
+    let mut c = NavConfig::default().radar;
+    with("0.6").expect("0.6°").apply_radar_geometry(&mut c);
+    assert!(
+        (c.landmark.track_bearing_sigma_rad - 0.6 * std::f64::consts::PI / 180.0).abs() < 1e-15
+    );
+    assert!(with("7.0").is_err());
+    assert!(with("-0.1").is_err());
+}
