@@ -76,7 +76,11 @@ fn hex_lanes(x: u64) -> u64 {
 
 /// The fields of a line of candump's own shape at the start of `line`, and what follows the
 /// payload; `None` for any other line (see the module doc).
-#[inline]
+///
+/// Inlined into the reader's loop (through `plain_line::split_first`): called, its ~80-byte
+/// result went through memory and its prologue saved six registers, ≈ 40 of its ≈ 220
+/// instructions a line (callgrind).
+#[inline(always)]
 pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     let w: &[u8; WINDOW] = line.first_chunk()?;
     let (a, b, c) = (le_word(w, 0)?, le_word(w, 8)?, le_word(w, 16)?);
@@ -140,7 +144,7 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
         8 + ((!h1 & HIGH).trailing_zeros() / 8) as usize
     } else {
         match w.get(data_at + 16) {
-            Some(&c) if hex_lanes(u64::from(c)) & 0x80 == 0 => 16,
+            Some(c) if !c.is_ascii_hexdigit() => 16,
             _ => return None,
         }
     };

@@ -20,6 +20,7 @@
 use std::io::{self, Write};
 
 use super::num::{push_candump_stamp, push_fixed6, F64TextMemo};
+use super::row_buf::RowBuf;
 use crate::bus::plain_line::same_name;
 use crate::bus::CanFrame;
 use crate::dbc::{Dbc, Message};
@@ -77,14 +78,10 @@ impl Piece {
 }
 
 #[inline]
-fn push_piece(buf: &mut Vec<u8>, p: &Piece) {
+fn push_piece(buf: &mut RowBuf, p: &Piece) {
     match p {
-        Piece::Short(padded, len) => {
-            let start = buf.len();
-            buf.extend_from_slice(padded);
-            buf.truncate(start + usize::from(*len));
-        }
-        Piece::Long(text) => buf.extend_from_slice(text),
+        Piece::Short(padded, len) => buf.put_padded(padded, usize::from(*len)),
+        Piece::Long(text) => buf.put(text),
     }
 }
 
@@ -106,7 +103,7 @@ struct BusText {
 /// Writes decoded frames as JSONL or CSV lines.
 pub struct DecodedWriter<'d, W: Write> {
     out: W,
-    buf: Vec<u8>,
+    buf: RowBuf,
     format: Format,
     choices: bool,
     dbc: &'d Dbc,
@@ -119,9 +116,10 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     /// A writer for frames of the messages of `dbc`. `choices`: print value-table (`VAL_`)
     /// names instead of numbers where the DBC has one. The CSV header is written first.
     pub fn new(out: W, dbc: &'d Dbc, format: Format, choices: bool) -> Self {
-        let mut buf = Vec::with_capacity(FLUSH_AT + 4096);
+        // Room for the lines that end past the flush threshold without growing.
+        let mut buf = RowBuf::with_capacity(2 * FLUSH_AT);
         if format == Format::Csv {
-            buf.extend_from_slice(CSV_HEADER);
+            buf.put(CSV_HEADER);
         }
         let messages = dbc
             .messages()
@@ -177,7 +175,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
         let buf = &mut self.buf;
         match self.format {
             Format::Jsonl => {
-                buf.extend_from_slice(b"{\"t\":");
+                buf.put_padded(b"{\"t\":", 5);
                 push_stamp(buf, r.t);
                 push_piece(buf, &bus.piece);
                 push_piece(buf, &text.head);
@@ -188,17 +186,18 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                     };
                     push_piece(buf, name);
                     match self.choices.then(|| choice(m, r.data, i)).flatten() {
-                        Some(t) => push_json_str(buf, t),
+                        Some(t) => {
+                            buf.put_with(|b| push_json_str(b, t));
+                        }
                         None if v.is_finite() => self.values.push(buf, v),
-                        None => buf.extend_from_slice(b"null"),
+                        None => buf.put_padded(b"null", 4),
                     }
                 }
                 // The first signal's `,` opens the object.
-                match buf.get_mut(open) {
-                    Some(c) => *c = b'{',
-                    None => buf.push(b'{'),
+                if !buf.set(open, b'{') {
+                    buf.push(b'{');
                 }
-                buf.extend_from_slice(b"}}\n");
+                buf.put_padded(b"}}\n", 3);
             }
             Format::Csv => {
                 push_stamp(buf, r.t);
@@ -209,7 +208,9 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                         continue;
                     };
                     match self.choices.then(|| choice(m, r.data, i)).flatten() {
-                        Some(t) => push_csv_choice(buf, m, i, t),
+                        Some(t) => {
+                            buf.put_with(|b| push_csv_choice(b, m, i, t));
+                        }
                         None => {
                             push_piece(buf, name);
                             self.values.push(buf, v);
@@ -220,8 +221,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
             }
         }
         if self.buf.len() >= FLUSH_AT {
-            self.out.write_all(&self.buf)?;
-            self.buf.clear();
+            self.buf.write_to(&mut self.out)?;
         }
         Ok(())
     }
@@ -245,8 +245,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
 
     /// Writes what is buffered and flushes the output; returns it.
     pub fn finish(mut self) -> io::Result<W> {
-        self.out.write_all(&self.buf)?;
-        self.buf.clear();
+        self.buf.write_to(&mut self.out)?;
         self.out.flush()?;
         Ok(self.out)
     }
@@ -290,10 +289,12 @@ fn message_text(m: &Message, format: Format) -> MessageText {
 }
 
 #[inline]
-fn push_stamp(buf: &mut Vec<u8>, t: Stamp) {
+fn push_stamp(buf: &mut RowBuf, t: Stamp) {
     match t {
         Stamp::Candump(digits) => push_candump_stamp(buf, &digits),
-        Stamp::Seconds(t) => push_fixed6(buf, t),
+        Stamp::Seconds(t) => {
+            buf.put_with(|b| push_fixed6(b, t));
+        }
     }
 }
 

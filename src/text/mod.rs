@@ -7,3 +7,4 @@
 pub mod decoded;
 pub mod fixed;
 pub mod num;
+pub mod row_buf;

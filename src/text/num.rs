@@ -8,6 +8,8 @@
 
 use std::io::Write;
 
+use super::row_buf::RowBuf;
+
 /// Appends `v` as `format!("{v}")` does.
 #[inline]
 pub fn push_f64(buf: &mut Vec<u8>, v: f64) {
@@ -123,12 +125,13 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
 /// half an ulp is at most 2^-20 s < 0.5 µs, so `N / 10^6` is the one 6-decimal number
 /// nearest `t`, which `{:.6}` prints. Seconds from 8·10^9 on are converted and formatted.
 #[inline]
-pub fn push_candump_stamp(buf: &mut Vec<u8>, digits: &[u8; 16]) {
+pub fn push_candump_stamp(buf: &mut RowBuf, digits: &[u8; 16]) {
     if digits[0] >= b'8' {
         let n = digits
             .iter()
             .fold(0u64, |n, &d| n * 10 + u64::from(d.wrapping_sub(b'0')));
-        return push_fixed6(buf, n as f64 / 1e6);
+        buf.put_with(|b| push_fixed6(b, n as f64 / 1e6));
+        return;
     }
     let mut text = [b'.'; 17];
     text[..10].copy_from_slice(&digits[..10]);
@@ -136,9 +139,9 @@ pub fn push_candump_stamp(buf: &mut Vec<u8>, digits: &[u8; 16]) {
     // `{:.6}` keeps one digit before the point.
     let zeros = digits[..9].iter().take_while(|&&d| d == b'0').count();
     if zeros == 0 {
-        buf.extend_from_slice(&text);
+        buf.put_padded(&text, text.len());
     } else {
-        buf.extend_from_slice(&text[zeros..]);
+        buf.put(text.get(zeros..).unwrap_or_default());
     }
 }
 
@@ -184,22 +187,19 @@ impl Default for F64TextMemo {
 impl F64TextMemo {
     /// Appends `v` as [`push_f64`] (and `format!("{v}")`) does.
     #[inline]
-    pub fn push(&mut self, buf: &mut Vec<u8>, v: f64) {
+    pub fn push(&mut self, buf: &mut RowBuf, v: f64) {
         let bits = v.to_bits();
         // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
         let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_SLOTS_LOG2)) as usize;
         let Some(slot) = self.slots.get_mut(i) else {
-            return push_f64(buf, v);
+            buf.put_with(|b| push_f64(b, v));
+            return;
         };
         if slot.len != 0 && slot.bits == bits {
-            let start = buf.len();
-            buf.extend_from_slice(&slot.text);
-            buf.truncate(start + usize::from(slot.len));
+            buf.put_padded(&slot.text, usize::from(slot.len));
             return;
         }
-        let start = buf.len();
-        push_f64(buf, v);
-        let text = &buf[start..];
+        let text = buf.put_with(|b| push_f64(b, v));
         if text.len() <= MEMO_TEXT {
             slot.bits = bits;
             slot.len = text.len() as u8;
@@ -334,14 +334,14 @@ mod tests {
         fn memo_matches_display(picks in prop::collection::vec((0usize..300, any::<u64>(), any::<bool>()), 1..400)) {
             let pool: Vec<f64> = (0..300).map(|k| f64::from(k - 150) * 0.01 - 0.5 * f64::from(k % 3)).collect();
             let mut memo = F64TextMemo::default();
-            let (mut got, mut want) = (Vec::new(), String::new());
+            let (mut got, mut want) = (RowBuf::with_capacity(64), String::new());
             for (k, bits, random) in picks {
                 let v = if random { f64::from_bits(bits) } else { pool[k] };
                 memo.push(&mut got, v);
                 want.push_str(&format!("{v};"));
                 got.push(b';');
             }
-            prop_assert_eq!(String::from_utf8(got).unwrap(), want);
+            prop_assert_eq!(String::from_utf8(got.as_bytes().to_vec()).unwrap(), want);
         }
 
         /// candump's digits print as `{:.6}` of the double the reader makes of them, over
@@ -356,9 +356,9 @@ mod tests {
         ]) {
             let digits: [u8; 16] = format!("{us:016}").into_bytes().try_into().unwrap();
             let t = us as f64 / 1e6;
-            let mut b = Vec::new();
+            let mut b = RowBuf::with_capacity(16);
             push_candump_stamp(&mut b, &digits);
-            prop_assert_eq!(String::from_utf8(b).unwrap(), format!("{t:.6}"));
+            prop_assert_eq!(String::from_utf8(b.as_bytes().to_vec()).unwrap(), format!("{t:.6}"));
         }
 
         #[test]
