@@ -208,6 +208,10 @@ impl<R: BufRead> CandumpReader<R> {
     /// the common shape is given as `plain(fields, names)` without building its frame (no
     /// bus-name reference count, no 64-byte payload copy), any other kept frame as
     /// `other(frame)`.
+    ///
+    /// Inlined into its caller, so that `keep` and `plain` are inlined into the loop over the
+    /// lines of a buffer and the kept value is not returned through memory.
+    #[inline(always)]
     pub fn next_selected_as<T>(
         &mut self,
         mut keep: impl FnMut(&[u8], u32, bool) -> bool,

@@ -16,7 +16,7 @@
 //! `tests::template_agrees_with_general_split` checks that on mutated candump lines.
 
 use super::plain_line::{
-    hex8_value, lanes_in, le_word, Payload, PlainLine, Stamp, EXACT, HIGH, ONES,
+    hex8_value, hex_value, lanes_in, le_word, Payload, PlainLine, Stamp, EXACT, HIGH, ONES,
 };
 
 /// Bytes from a line's start that the template reads at most: the timestamp words (0..24),
@@ -110,20 +110,20 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     // Id: 3 hex digits and `#`, or 8 and `#` (as the general split, 3 is tried first).
     let at = 21 + iface_len;
     let e = le_word(w, at)?;
-    let hex = hex_lanes(e);
     let (id, extended, data_at) = if (e >> 24) & 0xFF == u64::from(b'#') {
-        if hex & 0x0080_8080 != 0x0080_8080 {
+        // Three digits by table: fewer instructions than the word's lanes, and a digit's
+        // value above 0xF (`NOT_HEX`) shows in the or of the three.
+        let [c0, c1, c2, ..] = e.to_le_bytes();
+        let (d0, d1, d2) = (hex_value(c0), hex_value(c1), hex_value(c2));
+        if (d0 | d1 | d2) > 0xF {
             return None;
         }
-        // Digit pairs into bytes: the first two digits, then the third in the high nibble
-        // of the second byte (the `#` fills its low nibble).
-        let v = hex8_value(e & !HIGH);
-        let id = ((v & 0xFF) << 4) | ((v >> 12) & 0xF);
+        let id = (u32::from(d0) << 8) | (u32::from(d1) << 4) | u32::from(d2);
         if id > 0x7FF {
             return None;
         }
         (id, false, at + 4)
-    } else if w.get(at + 8) == Some(&b'#') && hex == HIGH {
+    } else if w.get(at + 8) == Some(&b'#') && hex_lanes(e) == HIGH {
         // The first pair is the most significant byte.
         let id = hex8_value(e).swap_bytes();
         if id > 0x1FFF_FFFF {

@@ -32,6 +32,12 @@ use super::frame::CanFrame;
 static HEX_VALUE: [u8; 256] = hex_table();
 const NOT_HEX: u8 = 0xFF;
 
+/// The value of hex digit `c`; above 0xF ([`NOT_HEX`]) for any other byte.
+#[inline]
+pub(super) fn hex_value(c: u8) -> u8 {
+    HEX_VALUE[usize::from(c)]
+}
+
 const fn hex_table() -> [u8; 256] {
     let mut t = [NOT_HEX; 256];
     let mut i = 0;
@@ -120,6 +126,7 @@ impl PlainLine<'_> {
     }
 
     /// The payload bytes (the first `len` of `data`) as `(data, len)`.
+    #[inline]
     pub fn data(&self) -> ([u8; 8], u8) {
         match self.payload {
             Payload::Digits(a, b, len) => {

@@ -83,9 +83,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
+/// What `decode` did with the frames the reader showed it (their number is the reader's
+/// `CandumpStats::frames`).
 #[derive(Default)]
 struct Counts {
-    frames: u64,
     decoded: u64,
     unknown_id: u64,
     other_bus: u64,
@@ -124,7 +125,7 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     eprintln!(
         "canav dbc decode: {} frames, {} decoded, {} unknown id (skipped), {} shorter than their message, {} on other buses; \
          {} error frames, {} malformed lines",
-        counts.frames, counts.decoded, counts.unknown_id, counts.too_short, counts.other_bus, s.error_frames, s.malformed
+        s.frames, counts.decoded, counts.unknown_id, counts.too_short, counts.other_bus, s.error_frames, s.malformed
     );
     for m in s.malformed_lines.iter().take(10) {
         eprintln!("  {m}");
@@ -132,7 +133,7 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     if let Some(e) = &s.io_error {
         anyhow::bail!("reading {}: {e}", args.log.display());
     }
-    if counts.frames == 0 && s.malformed > 0 {
+    if s.frames == 0 && s.malformed > 0 {
         anyhow::bail!(
             "no CAN frames in {}: all {} non-empty lines malformed; is this a candump -L log?",
             args.log.display(),
@@ -166,9 +167,11 @@ fn decode_stream<R: BufRead, W: Write>(
     // kept is the one `keep` found last.
     let mut message = None;
     loop {
+        // Both closures run on every line (the first) or every kept line (the second):
+        // inlined, they cost no call and no spill of what they capture.
         let kept = reader.next_selected_as(
+            #[inline(always)]
             |iface, id, extended| {
-                counts.frames += 1;
                 if bus.is_some_and(|b| !same_name(b, iface)) {
                     counts.other_bus += 1;
                     return false;
@@ -179,6 +182,7 @@ fn decode_stream<R: BufRead, W: Write>(
                 }
                 message.is_some()
             },
+            #[inline(always)]
             |p, _| Kept::Plain {
                 t: p.stamp_digits()
                     .map_or_else(|| Stamp::Seconds(p.t()), Stamp::Candump),
