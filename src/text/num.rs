@@ -149,14 +149,13 @@ pub fn push_candump_stamp(buf: &mut RowBuf, digits: &[u8; 16]) {
 ///
 /// CAN signals are small integers times a factor and take few distinct values (the ×10 RAV4
 /// log's 1.2 M decoded values have 7,136 distinct texts), so nearly every value is one printed
-/// before. A value has two slots, `i` (from its hash) and `i ^ 1`: a hit in either is copied;
-/// a miss is printed by [`push_f64`] and put in `i`, whose previous value moves to `i ^ 1`
-/// (so two values that hash alike no longer evict each other in turn: with one slot each the
-/// ×10 log's 7,136 distinct texts cost 32.7 k misses, each a ~600-instruction `ryu`);
-/// texts longer than a slot are not kept. The text is a function of the bits alone, so the
-/// output is byte-identical with or without the memo. 16,384 slots (512 KiB, within a 1 MiB
-/// L2 cache) hold the log's 7,136 texts. A hit is copied as the whole slot text, a fixed-size
-/// move instead of a `memcpy` call of a few bytes, and the cursor advanced by its length.
+/// before. The memo is direct-mapped: each bit pattern has one slot, and a slot holds the last
+/// value that hashed to it; texts longer than a slot are not kept. The text is a function of
+/// the bits alone, so the output is byte-identical with or without the memo. 16,384 slots
+/// (512 KiB, within a 1 MiB L2 cache) hold the log's 7,136 texts with few collisions; 4,096
+/// missed 9 % of the values on the first 200 k lines, each miss a ~500-instruction `ryu`.
+/// A hit is copied as the whole slot text, a fixed-size move instead of a `memcpy` call of
+/// a few bytes, and the buffer is cut back to the text's length.
 pub struct F64TextMemo {
     slots: Vec<MemoSlot>,
 }
@@ -192,27 +191,19 @@ impl F64TextMemo {
         let bits = v.to_bits();
         // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
         let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_SLOTS_LOG2)) as usize;
-        for slot in [i, i ^ 1].map(|k| self.slots.get(k)).into_iter().flatten() {
-            if slot.len != 0 && slot.bits == bits {
-                buf.put_padded(&slot.text, usize::from(slot.len));
-                return;
-            }
-        }
-        let text = buf.put_with(|b| push_f64(b, v));
-        if text.len() > MEMO_TEXT {
+        let Some(slot) = self.slots.get_mut(i) else {
+            buf.put_with(|b| push_f64(b, v));
+            return;
+        };
+        if slot.len != 0 && slot.bits == bits {
+            buf.put_padded(&slot.text, usize::from(slot.len));
             return;
         }
-        let mut slot = MemoSlot {
-            bits,
-            len: text.len() as u8,
-            text: [0; MEMO_TEXT],
-        };
-        slot.text[..text.len()].copy_from_slice(text);
-        if let Some(first) = self.slots.get_mut(i) {
-            let older = std::mem::replace(first, slot);
-            if let Some(second) = self.slots.get_mut(i ^ 1) {
-                *second = older;
-            }
+        let text = buf.put_with(|b| push_f64(b, v));
+        if text.len() <= MEMO_TEXT {
+            slot.bits = bits;
+            slot.len = text.len() as u8;
+            slot.text[..text.len()].copy_from_slice(text);
         }
     }
 }
