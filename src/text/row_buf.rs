@@ -2,13 +2,16 @@
 //! written so far, appended to through a cursor instead of `Vec::extend_from_slice`.
 //!
 //! Why not a `Vec<u8>`: every append to a `Vec` checks its capacity and may call the growth
-//! path, after which the compiler reloads the vector's pointer, length and capacity; with about
-//! eight appends per decoded line that was ≈ 20 instructions each (callgrind). Here an append
-//! is a bounds check on an initialised slice and a copy, and [`RowBuf::put_padded`] copies a
-//! fixed-size array whole (one move instead of a `memcpy` call for a name of a few bytes) and
-//! advances the cursor by the real length. The array is made larger than the flush threshold
-//! by more than any common line, so the growth path ([`RowBuf::grow`]) is only taken by an
-//! extraordinarily long line; it never fails.
+//! path; with about eight appends per decoded line that was ≈ 20 instructions each
+//! (callgrind). Here an append is a bounds check on an initialised slice and a copy, and
+//! [`RowBuf::put_padded`] copies a fixed-size array whole (one move instead of a `memcpy` call
+//! for a name of a few bytes) and advances the cursor by the real length. The array is made
+//! larger than the flush threshold by more than any common line, so the growth path
+//! ([`RowBuf::grow`]) is only taken by an extraordinarily long line; it never fails.
+//! Measured, this is not cheaper yet (the writer of `dbc decode` went from 159.5 M to 169.0 M
+//! instructions on the ×10 RAV4 log): the compiler still stores and reloads the length around
+//! every append. Keeping it in a register needs a cursor local to one row over a region
+//! reserved for the row (docs/performance.md, "Fourth and fifth rounds").
 
 use std::io::{self, Write};
 
