@@ -45,6 +45,11 @@ fn gnss_is_taken_back_after_every_outage_of_the_real_car_urban_drive() {
         .map(|l| l.trim().to_string())
         .collect();
     assert_eq!(outages.len(), 6);
+    // The same outages go to replay (GNSS withheld) and to eval (errors split by outage).
+    let outage_args: Vec<String> = outages
+        .iter()
+        .flat_map(|o| ["--outage".to_string(), o.clone()])
+        .collect();
     let sol = dir.path().join("riss");
     let mut args = vec![
         "replay".to_string(),
@@ -59,9 +64,7 @@ fn gnss_is_taken_back_after_every_outage_of_the_real_car_urban_drive() {
         "--out".into(),
         s(&sol),
     ];
-    for o in &outages {
-        args.extend(["--outage".to_string(), o.clone()]);
-    }
+    args.extend(outage_args.iter().cloned());
     canav(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let mut eval = vec![
         "eval".to_string(),
@@ -71,9 +74,7 @@ fn gnss_is_taken_back_after_every_outage_of_the_real_car_urban_drive() {
         "--truth".into(),
         s(&d.join("truth.csv")),
     ];
-    for o in &outages {
-        eval.extend(["--outage".to_string(), o.clone()]);
-    }
+    eval.extend(outage_args);
     let json = canav(&eval.iter().map(String::as_str).collect::<Vec<_>>());
     let v: serde_json::Value = serde_json::from_str(&json).expect("eval json");
     let g = &v[0]["with_gnss"];
