@@ -13,7 +13,7 @@ use std::sync::Arc;
 use canav::bus::candump::{format_frame, CandumpReader};
 use canav::bus::{CanFrame, FrameKind};
 use canav::dbc::Dbc;
-use canav::text::decoded::{DecodedWriter, Format};
+use canav::text::decoded::{DecodedWriter, Format, RowError};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rand::{Rng, SeedableRng};
 
@@ -95,12 +95,11 @@ fn decode_all(dbc: &Dbc, frames: &[CanFrame], out: &mut Vec<(usize, f64)>) -> us
 fn write_all(dbc: &Dbc, frames: &[CanFrame], format: Format, sink: &mut Vec<u8>) -> usize {
     sink.clear();
     let mut w = DecodedWriter::new(sink, dbc, format, false);
-    let mut values = Vec::with_capacity(64);
     for f in frames {
         if let Some(i) = dbc.message_index(f.id, f.extended) {
-            values.clear();
-            if dbc.messages()[i].decode(f.data(), &mut values).is_ok() {
-                w.frame(f, i, &values).expect("write to memory");
+            match w.frame(f, i) {
+                Ok(()) | Err(RowError::Decode(_)) => {}
+                Err(RowError::Io(e)) => panic!("write to memory: {e}"),
             }
         }
     }

@@ -9,7 +9,7 @@ use canav::bus::candump::CandumpReader;
 use canav::bus::plain_line::same_name;
 use canav::bus::CanFrame;
 use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
-use canav::text::decoded::{self, DecodedWriter, Row, Stamp};
+use canav::text::decoded::{self, DecodedWriter, Row, RowError, Stamp};
 
 /// Arguments of `canav dbc`.
 #[derive(clap::Args)]
@@ -160,7 +160,6 @@ fn decode_stream<R: BufRead, W: Write>(
     args: &DecodeArgs,
     counts: &mut Counts,
 ) -> io::Result<()> {
-    let mut values = Vec::with_capacity(64);
     let bus = args.bus.as_deref().map(str::as_bytes);
     // Frames of other buses and of ids the DBC does not define are counted and dropped by
     // the reader before it builds them (most of a two-bus log). The message of the frame
@@ -194,7 +193,7 @@ fn decode_stream<R: BufRead, W: Write>(
         let Some(kept) = kept else {
             return Ok(());
         };
-        let (Some(index), Some(m)) = (message, message.and_then(|i| dbc.messages().get(i))) else {
+        let Some(index) = message else {
             continue;
         };
         let row = match &kept {
@@ -215,13 +214,11 @@ fn decode_stream<R: BufRead, W: Write>(
                 data: f.data(),
             },
         };
-        values.clear();
-        if m.decode(row.data, &mut values).is_err() {
-            counts.too_short += 1;
-            continue;
+        match out.row(&row) {
+            Ok(()) => counts.decoded += 1,
+            Err(RowError::Decode(_)) => counts.too_short += 1,
+            Err(RowError::Io(e)) => return Err(e),
         }
-        counts.decoded += 1;
-        out.row(&row, &values)?;
     }
 }
 

@@ -92,6 +92,18 @@ impl Message {
     /// signals, the switch, and the signals of the active page), in DBC order. Bytes past the
     /// declared size are ignored; a shorter frame is an error.
     pub fn decode(&self, data: &[u8], out: &mut Vec<(usize, f64)>) -> Result<(), DecodeError> {
+        self.decode_each(data, |i, v| out.push((i, v)))
+    }
+
+    /// [`Self::decode`] handing each `(signal index, physical value)` to `f` as it is read
+    /// (for a writer that prints them at once, without collecting them first). The length is
+    /// checked before the first value: on an error `f` has not been called.
+    #[inline]
+    pub fn decode_each(
+        &self,
+        data: &[u8],
+        mut f: impl FnMut(usize, f64),
+    ) -> Result<(), DecodeError> {
         self.check_len(data)?;
         let page = self.page_of(data);
         // A classic payload is one zero-padded word: each signal is a shift and a mask of it.
@@ -105,7 +117,7 @@ impl Message {
                     .layout
                     .extract_word(le, be)
                     .unwrap_or_else(|| s.layout.extract(data));
-                out.push((i, s.physical(raw)));
+                f(i, s.physical(raw));
             }
         }
         Ok(())

@@ -20,10 +20,10 @@
 use std::io::{self, Write};
 
 use super::num::{push_candump_stamp, push_fixed6, F64TextMemo};
-use super::row_buf::RowBuf;
+use super::row_buf::{Line, RowBuf};
 use crate::bus::plain_line::same_name;
 use crate::bus::CanFrame;
-use crate::dbc::{Dbc, Message};
+use crate::dbc::{Dbc, DecodeError, Message};
 
 /// Output format of [`DecodedWriter`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,6 +56,16 @@ pub struct Row<'a> {
     pub data: &'a [u8],
 }
 
+/// Why [`DecodedWriter::row`] wrote no line.
+#[derive(Debug, thiserror::Error)]
+pub enum RowError {
+    /// The frame does not decode (shorter than its message): nothing was written.
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
+    #[error(transparent)]
+    Io(#[from] io::Error),
+}
+
 /// Fixed text of a line, padded for [`push_piece`].
 #[derive(Debug, Clone)]
 enum Piece {
@@ -78,7 +88,7 @@ impl Piece {
 }
 
 #[inline]
-fn push_piece(buf: &mut RowBuf, p: &Piece) {
+fn push_piece(buf: &mut Line<'_>, p: &Piece) {
     match p {
         Piece::Short(padded, len) => buf.put_padded(padded, usize::from(*len)),
         Piece::Long(text) => buf.put(text),
@@ -117,9 +127,15 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     /// names instead of numbers where the DBC has one. The CSV header is written first.
     pub fn new(out: W, dbc: &'d Dbc, format: Format, choices: bool) -> Self {
         // Room for the lines that end past the flush threshold without growing.
-        let mut buf = RowBuf::with_capacity(2 * FLUSH_AT);
+        Self::with_buffer(out, dbc, format, choices, 2 * FLUSH_AT)
+    }
+
+    /// [`Self::new`] with a buffer of `capacity` bytes to start with (small in tests, so
+    /// that lines overflow it and are written again).
+    fn with_buffer(out: W, dbc: &'d Dbc, format: Format, choices: bool, capacity: usize) -> Self {
+        let mut buf = RowBuf::with_capacity(capacity);
         if format == Format::Csv {
-            buf.put(CSV_HEADER);
+            buf.put_line(CSV_HEADER);
         }
         let messages = dbc
             .messages()
@@ -141,9 +157,15 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     /// The index of bus `name` for [`Row::bus`] (its text is made on first sight).
     #[inline]
     pub fn bus(&mut self, name: &[u8]) -> usize {
-        if let Some(i) = self.buses.iter().position(|b| same_name(&b.name, name)) {
-            return i;
+        match self.buses.iter().position(|b| same_name(&b.name, name)) {
+            Some(i) => i,
+            None => self.new_bus(name),
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn new_bus(&mut self, name: &[u8]) -> usize {
         let mut text = Vec::new();
         match self.format {
             Format::Csv => {
@@ -162,63 +184,78 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
         self.buses.len() - 1
     }
 
-    /// One line for a frame decoded into `values` (`(signal index, value)`, as
-    /// [`Message::decode`] gives them).
-    pub fn row(&mut self, r: &Row<'_>, values: &[(usize, f64)]) -> io::Result<()> {
+    /// Decodes the frame and writes its line; a frame shorter than its message writes
+    /// nothing ([`RowError::Decode`]).
+    ///
+    /// The values are printed as [`Message::decode_each`] reads them, into a [`Line`] whose
+    /// cursor stays in registers (see [`super::row_buf`]); a line that does not fit the
+    /// buffer's free part is written again after the buffer grows.
+    #[inline]
+    pub fn row(&mut self, r: &Row<'_>) -> Result<(), RowError> {
+        let dbc = self.dbc;
         let (Some(m), Some(text), Some(bus)) = (
-            self.dbc.messages().get(r.message),
+            dbc.messages().get(r.message),
             self.messages.get(r.message),
             self.buses.get(r.bus),
         ) else {
-            return Err(io::Error::other("row of an unknown message or bus"));
+            return Err(io::Error::other("row of an unknown message or bus").into());
         };
-        let buf = &mut self.buf;
-        match self.format {
-            Format::Jsonl => {
-                buf.put_padded(b"{\"t\":", 5);
-                push_stamp(buf, r.t);
-                push_piece(buf, &bus.piece);
-                push_piece(buf, &text.head);
-                let open = buf.len();
-                for &(i, v) in values {
-                    let Some(name) = text.signals.get(i) else {
-                        continue;
-                    };
-                    push_piece(buf, name);
-                    match self.choices.then(|| choice(m, r.data, i)).flatten() {
-                        Some(t) => {
-                            buf.put_with(|b| push_json_str(b, t));
+        let (format, choices) = (self.format, self.choices);
+        let values = &mut self.values;
+        loop {
+            let mut line = self.buf.line();
+            match format {
+                Format::Jsonl => {
+                    line.put_padded(b"{\"t\":", 5);
+                    push_stamp(&mut line, r.t);
+                    push_piece(&mut line, &bus.piece);
+                    push_piece(&mut line, &text.head);
+                    let open = line.len();
+                    m.decode_each(r.data, |i, v| {
+                        let Some(name) = text.signals.get(i) else {
+                            return;
+                        };
+                        push_piece(&mut line, name);
+                        match choices.then(|| choice(m, r.data, i)).flatten() {
+                            Some(t) => {
+                                line.put_with(|b| push_json_str(b, t));
+                            }
+                            None if v.is_finite() => values.push(&mut line, v),
+                            None => line.put_padded(b"null", 4),
                         }
-                        None if v.is_finite() => self.values.push(buf, v),
-                        None => buf.put_padded(b"null", 4),
+                    })?;
+                    // The first signal's `,` opens the object.
+                    if !line.set(open, b'{') {
+                        line.push(b'{');
                     }
+                    line.put_padded(b"}}\n", 3);
                 }
-                // The first signal's `,` opens the object.
-                if !buf.set(open, b'{') {
-                    buf.push(b'{');
-                }
-                buf.put_padded(b"}}\n", 3);
-            }
-            Format::Csv => {
-                push_stamp(buf, r.t);
-                push_piece(buf, &bus.piece);
-                push_piece(buf, &text.head);
-                for &(i, v) in values {
-                    let Some(name) = text.signals.get(i) else {
-                        continue;
-                    };
-                    match self.choices.then(|| choice(m, r.data, i)).flatten() {
-                        Some(t) => {
-                            buf.put_with(|b| push_csv_choice(b, m, i, t));
+                Format::Csv => {
+                    push_stamp(&mut line, r.t);
+                    push_piece(&mut line, &bus.piece);
+                    push_piece(&mut line, &text.head);
+                    m.decode_each(r.data, |i, v| {
+                        let Some(name) = text.signals.get(i) else {
+                            return;
+                        };
+                        match choices.then(|| choice(m, r.data, i)).flatten() {
+                            Some(t) => {
+                                line.put_with(|b| push_csv_choice(b, m, i, t));
+                            }
+                            None => {
+                                push_piece(&mut line, name);
+                                values.push(&mut line, v);
+                            }
                         }
-                        None => {
-                            push_piece(buf, name);
-                            self.values.push(buf, v);
-                        }
-                    }
+                    })?;
+                    line.push(b'\n');
                 }
-                buf.push(b'\n');
             }
+            let end = line.end();
+            if self.buf.end_line(end) {
+                break;
+            }
+            self.buf.grow();
         }
         if self.buf.len() >= FLUSH_AT {
             self.buf.write_to(&mut self.out)?;
@@ -227,12 +264,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     }
 
     /// [`Self::row`] for a frame of message `message` (an index into [`Dbc::messages`]).
-    pub fn frame(
-        &mut self,
-        f: &CanFrame,
-        message: usize,
-        values: &[(usize, f64)],
-    ) -> io::Result<()> {
+    pub fn frame(&mut self, f: &CanFrame, message: usize) -> Result<(), RowError> {
         let bus = self.bus(f.bus.as_bytes());
         let row = Row {
             t: Stamp::Seconds(f.t),
@@ -240,7 +272,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
             message,
             data: f.data(),
         };
-        self.row(&row, values)
+        self.row(&row)
     }
 
     /// Writes what is buffered and flushes the output; returns it.
@@ -289,7 +321,7 @@ fn message_text(m: &Message, format: Format) -> MessageText {
 }
 
 #[inline]
-fn push_stamp(buf: &mut RowBuf, t: Stamp) {
+fn push_stamp(buf: &mut Line<'_>, t: Stamp) {
     match t {
         Stamp::Candump(digits) => push_candump_stamp(buf, &digits),
         Stamp::Seconds(t) => {
@@ -449,20 +481,26 @@ SIG_VALTYPE_ 2566844926 F : 1;
         /// are the reference's lines, in both formats, with and without value names.
         #[test]
         fn rows_match_the_format_reference(
-            frames in prop::collection::vec((0usize..3, any::<[u8; 8]>(), 0u64..4_000_000_000_000_000, any::<bool>(), 0usize..3), 1..30),
+            frames in prop::collection::vec((0usize..3, any::<[u8; 8]>(), 0u64..4_000_000_000_000_000, any::<bool>(), 0usize..3, 0usize..12), 1..30),
             csv in any::<bool>(),
             choices in any::<bool>(),
+            small in any::<bool>(),
         ) {
             let dbc = Dbc::parse(DBC).unwrap();
             let format = if csv { Format::Csv } else { Format::Jsonl };
             let buses = ["can0", "vcan12", "a\"b\\c"];
-            let mut w = DecodedWriter::new(Vec::new(), &dbc, format, choices);
+            // A small buffer: lines overflow it, the buffer grows and they are written again.
+            let capacity = if small { 7 } else { 2 * FLUSH_AT };
+            let mut w = DecodedWriter::with_buffer(Vec::new(), &dbc, format, choices, capacity);
             let mut want = if csv { String::from_utf8(CSV_HEADER.to_vec()).unwrap() } else { String::new() };
             let mut values = Vec::new();
-            for (message, data, us, digits, bus) in frames {
+            for (message, data, us, digits, bus, len) in frames {
                 let m = &dbc.messages()[message];
+                // Mostly whole payloads; lengths 0..=3 make some frames shorter than their
+                // message (MUXED is 3 bytes, the others 8).
+                let data = &data[..if len < 4 { len } else { 8 }];
                 values.clear();
-                m.decode(&data, &mut values).unwrap();
+                let decodes = m.decode(data, &mut values).is_ok();
                 let t = us as f64 / 1e6;
                 let stamp = if digits {
                     Stamp::Candump(format!("{us:016}").into_bytes().try_into().unwrap())
@@ -470,8 +508,13 @@ SIG_VALTYPE_ 2566844926 F : 1;
                     Stamp::Seconds(t)
                 };
                 let b = w.bus(buses[bus].as_bytes());
-                w.row(&Row { t: stamp, bus: b, message, data: &data }, &values).unwrap();
-                want += &reference(format, choices, t, buses[bus], m, &data, &values);
+                let got = w.row(&Row { t: stamp, bus: b, message, data });
+                prop_assert_eq!(got.is_ok(), decodes);
+                if decodes {
+                    want += &reference(format, choices, t, buses[bus], m, data, &values);
+                } else {
+                    prop_assert!(matches!(got, Err(RowError::Decode(_))));
+                }
             }
             prop_assert_eq!(String::from_utf8(w.finish().unwrap()).unwrap(), want);
         }

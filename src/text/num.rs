@@ -8,7 +8,7 @@
 
 use std::io::Write;
 
-use super::row_buf::RowBuf;
+use super::row_buf::Line;
 
 /// Appends `v` as `format!("{v}")` does.
 #[inline]
@@ -125,7 +125,7 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
 /// half an ulp is at most 2^-20 s < 0.5 µs, so `N / 10^6` is the one 6-decimal number
 /// nearest `t`, which `{:.6}` prints. Seconds from 8·10^9 on are converted and formatted.
 #[inline]
-pub fn push_candump_stamp(buf: &mut RowBuf, digits: &[u8; 16]) {
+pub fn push_candump_stamp(buf: &mut Line<'_>, digits: &[u8; 16]) {
     if digits[0] >= b'8' {
         let n = digits
             .iter()
@@ -187,7 +187,7 @@ impl Default for F64TextMemo {
 impl F64TextMemo {
     /// Appends `v` as [`push_f64`] (and `format!("{v}")`) does.
     #[inline]
-    pub fn push(&mut self, buf: &mut RowBuf, v: f64) {
+    pub fn push(&mut self, buf: &mut Line<'_>, v: f64) {
         let bits = v.to_bits();
         // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
         let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_SLOTS_LOG2)) as usize;
@@ -200,7 +200,8 @@ impl F64TextMemo {
             return;
         }
         let text = buf.put_with(|b| push_f64(b, v));
-        if text.len() <= MEMO_TEXT {
+        // Empty: the line ran out of room and is written again later.
+        if !text.is_empty() && text.len() <= MEMO_TEXT {
             slot.bits = bits;
             slot.len = text.len() as u8;
             slot.text[..text.len()].copy_from_slice(text);
@@ -224,6 +225,7 @@ pub fn push_hex_upper(buf: &mut Vec<u8>, v: u32, width: usize) {
 
 #[cfg(test)]
 mod tests {
+    use super::super::row_buf::RowBuf;
     use super::*;
     use proptest::prelude::*;
 
@@ -334,12 +336,15 @@ mod tests {
         fn memo_matches_display(picks in prop::collection::vec((0usize..300, any::<u64>(), any::<bool>()), 1..400)) {
             let pool: Vec<f64> = (0..300).map(|k| f64::from(k - 150) * 0.01 - 0.5 * f64::from(k % 3)).collect();
             let mut memo = F64TextMemo::default();
-            let (mut got, mut want) = (RowBuf::with_capacity(64), String::new());
+            let (mut got, mut want) = (RowBuf::with_capacity(1 << 16), String::new());
             for (k, bits, random) in picks {
                 let v = if random { f64::from_bits(bits) } else { pool[k] };
-                memo.push(&mut got, v);
+                let mut line = got.line();
+                memo.push(&mut line, v);
+                line.push(b';');
+                let end = line.end();
+                prop_assert!(got.end_line(end));
                 want.push_str(&format!("{v};"));
-                got.push(b';');
             }
             prop_assert_eq!(String::from_utf8(got.as_bytes().to_vec()).unwrap(), want);
         }
@@ -356,8 +361,11 @@ mod tests {
         ]) {
             let digits: [u8; 16] = format!("{us:016}").into_bytes().try_into().unwrap();
             let t = us as f64 / 1e6;
-            let mut b = RowBuf::with_capacity(16);
-            push_candump_stamp(&mut b, &digits);
+            let mut b = RowBuf::with_capacity(32);
+            let mut line = b.line();
+            push_candump_stamp(&mut line, &digits);
+            let end = line.end();
+            prop_assert!(b.end_line(end));
             prop_assert_eq!(String::from_utf8(b.as_bytes().to_vec()).unwrap(), format!("{t:.6}"));
         }
 

@@ -1,27 +1,41 @@
 //! The output buffer of [`super::decoded`]: a zero-filled byte array and the number of bytes
-//! written so far, appended to through a cursor instead of `Vec::extend_from_slice`.
+//! written so far, appended to one line at a time through a [`Line`] cursor.
 //!
 //! Why not a `Vec<u8>`: every append to a `Vec` checks its capacity and may call the growth
-//! path; with about eight appends per decoded line that was ≈ 20 instructions each
-//! (callgrind). Here an append is a bounds check on an initialised slice and a copy, and
-//! [`RowBuf::put_padded`] copies a fixed-size array whole (one move instead of a `memcpy` call
-//! for a name of a few bytes) and advances the cursor by the real length. The array is made
-//! larger than the flush threshold by more than any common line, so the growth path
-//! ([`RowBuf::grow`]) is only taken by an extraordinarily long line; it never fails.
-//! Measured, this is not cheaper yet (the writer of `dbc decode` went from 159.5 M to 169.0 M
-//! instructions on the ×10 RAV4 log): the compiler still stores and reloads the length around
-//! every append. Keeping it in a register needs a cursor local to one row over a region
-//! reserved for the row (docs/performance.md, "Fourth and fifth rounds").
+//! path, and its length lives in memory. A cursor stored in the buffer did not pay either
+//! (169.0 M against the `Vec` writer's 159.5 M instructions on the ×10 RAV4 log): the compiler
+//! stored and reloaded the length around every append, because a byte store into the array
+//! may, for all it knows, overwrite the length. A [`Line`] is a local value, the free part of
+//! the array as a slice and a position, so both stay in registers for the whole line: an
+//! append is a bounds check against the slice and a copy. [`Line::put_padded`] copies a
+//! fixed-size array whole (one move instead of a `memcpy` call for a name of a few bytes) and
+//! advances by the real length.
+//!
+//! A line that does not fit the free part is not cut: the cursor notes the overflow, the line
+//! is dropped ([`RowBuf::end_line`] returns `false`), and the writer enlarges the array
+//! ([`RowBuf::grow`]) and writes the line again. The array is larger than the flush threshold
+//! by more than any common line, so that only happens for an extraordinarily long one.
 
 use std::io::{self, Write};
 
-/// A byte buffer written through a cursor (see the module doc).
+/// A byte buffer written one line at a time (see the module doc).
 pub struct RowBuf {
     /// Initialised storage; `bytes[..len]` is the text written.
     bytes: Vec<u8>,
     len: usize,
-    /// Text of the rare appends that go through `std::fmt` or a `Vec` ([`Self::put_with`]).
+    /// Text of the rare appends that go through `std::fmt` or a `Vec` ([`Line::put_with`]).
     scratch: Vec<u8>,
+}
+
+/// One line being appended to a [`RowBuf`]: committed by [`RowBuf::end_line`].
+pub struct Line<'a> {
+    /// The free part of the buffer's array.
+    dst: &'a mut [u8],
+    /// Bytes of the line written so far.
+    pos: usize,
+    /// An append did not fit `dst` (it and everything after it was not written).
+    overflow: bool,
+    scratch: &'a mut Vec<u8>,
 }
 
 impl RowBuf {
@@ -57,6 +71,79 @@ impl RowBuf {
         Ok(())
     }
 
+    /// A cursor for the next line, over the free part of the array.
+    #[inline]
+    pub fn line(&mut self) -> Line<'_> {
+        let start = self.len.min(self.bytes.len());
+        Line {
+            dst: &mut self.bytes[start..],
+            pos: 0,
+            overflow: false,
+            scratch: &mut self.scratch,
+        }
+    }
+
+    /// Commits the line's text, or returns `false` (and keeps nothing of it) when it did not
+    /// fit: then [`Self::grow`] and write it again.
+    #[inline]
+    pub fn end_line(&mut self, line: LineEnd) -> bool {
+        if line.overflow {
+            return false;
+        }
+        self.len += line.pos;
+        true
+    }
+
+    /// Doubles the array, for a line that did not fit.
+    #[cold]
+    #[inline(never)]
+    pub fn grow(&mut self) {
+        let n = (2 * self.bytes.len()).max(64);
+        self.bytes.resize(n, 0);
+    }
+
+    /// Appends `text` as one line (for the header, and for tests).
+    pub fn put_line(&mut self, text: &[u8]) {
+        loop {
+            let mut line = self.line();
+            line.put(text);
+            let end = line.end();
+            if self.end_line(end) {
+                return;
+            }
+            self.grow();
+        }
+    }
+}
+
+/// What [`Line::end`] leaves of a line for [`RowBuf::end_line`].
+#[derive(Debug, Clone, Copy)]
+pub struct LineEnd {
+    pos: usize,
+    overflow: bool,
+}
+
+impl Line<'_> {
+    /// Ends the cursor's borrow of the buffer.
+    #[inline]
+    pub fn end(self) -> LineEnd {
+        LineEnd {
+            pos: self.pos,
+            overflow: self.overflow,
+        }
+    }
+
+    /// Bytes of the line written so far.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.pos
+    }
+
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.pos == 0
+    }
+
     #[inline]
     pub fn push(&mut self, b: u8) {
         self.put_padded(&[b], 1);
@@ -65,31 +152,34 @@ impl RowBuf {
     /// Appends `text`.
     #[inline]
     pub fn put(&mut self, text: &[u8]) {
-        let end = self.len + text.len();
-        match self.bytes.get_mut(self.len..end) {
-            Some(dst) => dst.copy_from_slice(text),
-            None => self.grow(text),
+        let end = self.pos + text.len();
+        match self.dst.get_mut(self.pos..end) {
+            Some(dst) => {
+                dst.copy_from_slice(text);
+                self.pos = end;
+            }
+            None => self.overflow = true,
         }
-        self.len = end;
     }
 
     /// Appends the first `len` bytes of `padded` by copying all `N` of them (what lies past
-    /// `len` is overwritten by the next append).
+    /// `len` is overwritten by the next append, or lies past the committed text).
     #[inline]
     pub fn put_padded<const N: usize>(&mut self, padded: &[u8; N], len: usize) {
-        match self.bytes.get_mut(self.len..self.len + N) {
+        match self.dst.get_mut(self.pos..self.pos + N) {
             Some(dst) => {
                 dst.copy_from_slice(padded);
-                self.len += len.min(N);
+                self.pos += len.min(N);
             }
             None => self.put(padded.get(..len).unwrap_or(padded)),
         }
     }
 
-    /// Sets the byte at `at` (written before) to `b`; `false` when there is no such byte.
+    /// Sets the byte at `at` of the line (written before) to `b`; `false` when there is no
+    /// such byte.
     #[inline]
     pub fn set(&mut self, at: usize, b: u8) -> bool {
-        match self.bytes.get_mut(at).filter(|_| at < self.len) {
+        match self.dst.get_mut(at).filter(|_| at < self.pos) {
             Some(c) => {
                 *c = b;
                 true
@@ -98,27 +188,24 @@ impl RowBuf {
         }
     }
 
-    /// Appends what `write` appends to an empty `Vec`, and returns it (for the text of a
-    /// number the fast formatters leave to `std::fmt`, and for escaped strings).
+    /// Appends what `write` appends to an empty `Vec`, and returns it (empty when it did not
+    /// fit). For the text of a number the fast formatters leave to `std::fmt`, and for
+    /// escaped strings.
     pub fn put_with(&mut self, write: impl FnOnce(&mut Vec<u8>)) -> &[u8] {
-        let mut text = std::mem::take(&mut self.scratch);
-        text.clear();
-        write(&mut text);
-        let start = self.len;
-        self.put(&text);
-        self.scratch = text;
-        self.bytes.get(start..self.len).unwrap_or_default()
-    }
-
-    /// Appends `text` where the array is too short: enlarges it (to at least twice its
-    /// size, so that this stays rare) and copies.
-    #[cold]
-    #[inline(never)]
-    fn grow(&mut self, text: &[u8]) {
-        let end = self.len + text.len();
-        self.bytes.resize(end.max(2 * self.bytes.len()), 0);
-        if let Some(dst) = self.bytes.get_mut(self.len..end) {
-            dst.copy_from_slice(text);
+        self.scratch.clear();
+        write(&mut *self.scratch);
+        let start = self.pos;
+        let end = start + self.scratch.len();
+        match self.dst.get_mut(start..end) {
+            Some(dst) => {
+                dst.copy_from_slice(&self.scratch[..]);
+                self.pos = end;
+                self.dst.get(start..end).unwrap_or_default()
+            }
+            None => {
+                self.overflow = true;
+                &[]
+            }
         }
     }
 }
@@ -128,40 +215,67 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    proptest! {
-        /// Any mix of appends gives the concatenation a `Vec` gives, whatever the starting
-        /// size (so the growth path is taken too).
-        #[test]
-        fn appends_concatenate(ops in prop::collection::vec((0u8..4, prop::collection::vec(any::<u8>(), 0..40)), 0..60), cap in 0usize..64) {
-            let mut buf = RowBuf::with_capacity(cap);
-            let mut want = Vec::new();
-            for (op, text) in ops {
-                match op {
-                    0 => {
-                        buf.put(&text);
-                        want.extend_from_slice(&text);
-                    }
-                    1 => {
-                        let mut padded = [0xAA; 32];
-                        let n = text.len().min(32);
-                        padded[..n].copy_from_slice(&text[..n]);
-                        buf.put_padded(&padded, n);
-                        want.extend_from_slice(&text[..n]);
-                    }
-                    2 => {
-                        let got = buf.put_with(|v| v.extend_from_slice(&text)).to_vec();
-                        prop_assert_eq!(&got, &text);
-                        want.extend_from_slice(&text);
-                    }
-                    _ => {
-                        if let Some(&b) = text.first() {
-                            let at = usize::from(b) % (want.len() + 1);
-                            prop_assert_eq!(buf.set(at, b'{'), at < want.len());
-                            if at < want.len() {
-                                want[at] = b'{';
-                            }
+    /// The appends of one line, applied to a cursor; `want` gets the same line the way a
+    /// `Vec` builds it.
+    fn apply(line: &mut Line<'_>, ops: &[(u8, Vec<u8>)], want: &mut Vec<u8>) {
+        for (op, text) in ops {
+            match op {
+                0 => {
+                    line.put(text);
+                    want.extend_from_slice(text);
+                }
+                1 => {
+                    let mut padded = [0xAA; 32];
+                    let n = text.len().min(32);
+                    padded[..n].copy_from_slice(&text[..n]);
+                    line.put_padded(&padded, n);
+                    want.extend_from_slice(&text[..n]);
+                }
+                2 => {
+                    let got = line.put_with(|v| v.extend_from_slice(text)).to_vec();
+                    // Empty only when the line has run out of room.
+                    assert!(got == *text || got.is_empty());
+                    want.extend_from_slice(text);
+                }
+                _ => {
+                    if let Some(&b) = text.first() {
+                        let at = usize::from(b) % (want.len() + 1);
+                        let set = line.set(at, b'{');
+                        // Before any overflow the line holds all of `want`.
+                        if line.len() == want.len() {
+                            assert_eq!(set, at < want.len());
+                        }
+                        if set {
+                            want[at] = b'{';
                         }
                     }
+                }
+            }
+        }
+    }
+
+    proptest! {
+        /// Any mix of appends over any split into lines gives the concatenation a `Vec`
+        /// gives, whatever the starting size (so lines overflow and are written again after
+        /// the array grows).
+        #[test]
+        fn lines_concatenate(lines in prop::collection::vec(prop::collection::vec((0u8..4, prop::collection::vec(any::<u8>(), 0..40)), 0..8), 0..20), cap in 0usize..64) {
+            let mut buf = RowBuf::with_capacity(cap);
+            let mut want = Vec::new();
+            for ops in &lines {
+                let mut tries = 0;
+                loop {
+                    let mut line_want = Vec::new();
+                    let mut line = buf.line();
+                    apply(&mut line, ops, &mut line_want);
+                    let end = line.end();
+                    if buf.end_line(end) {
+                        want.extend_from_slice(&line_want);
+                        break;
+                    }
+                    buf.grow();
+                    tries += 1;
+                    prop_assert!(tries < 20);
                 }
                 prop_assert_eq!(buf.as_bytes(), &want[..]);
                 prop_assert_eq!(buf.len(), want.len());
@@ -171,5 +285,20 @@ mod tests {
             prop_assert_eq!(out, want);
             prop_assert!(buf.is_empty());
         }
+    }
+
+    #[test]
+    fn a_line_that_does_not_fit_leaves_nothing() {
+        let mut buf = RowBuf::with_capacity(8);
+        buf.put_line(b"abc");
+        let mut line = buf.line();
+        line.put(b"defgh");
+        assert_eq!(line.len(), 5);
+        line.put(b"ij");
+        let end = line.end();
+        assert!(!buf.end_line(end));
+        assert_eq!(buf.as_bytes(), b"abc");
+        buf.put_line(b"defghij");
+        assert_eq!(buf.as_bytes(), b"abcdefghij");
     }
 }
