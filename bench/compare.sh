@@ -19,7 +19,8 @@
 #   SECTIONS=a bench/compare.sh      # only the sections named (letters from a b c d; d still
 #                                    # needs COMPARE_VM=1 or SECTIONS containing d)
 #
-# Times are CPU seconds (user+sys, from /usr/bin/time) of the best of $REPS runs (3): the
+# Times are CPU seconds (user+sys of the one child, to the microsecond: bench/rusage.py, where
+# /usr/bin/time would round to 10 ms) of the best of $REPS runs (3): the
 # machine is shared, and CPU time of the best run is what moves least with other load. Wall
 # times are printed beside them. Python: a venv in target/bench-venv from BENCH_PYTHON
 # (default /usr/bin/python3) with bench/requirements.txt (cantools 45.1.0, bitstruct 8.24.0,
@@ -64,9 +65,9 @@ cpu_time() {
   local out=$1; shift
   local best=""
   for _ in $(seq "$REPS"); do
-    /usr/bin/time -f "%U %S %e %M" -o "$DATA/time.txt" "$@" > "$out" 2> "$DATA/stderr.txt" || { cat "$DATA/stderr.txt" >&2; return 1; }
+    python3 bench/rusage.py "$DATA/time.txt" "$@" > "$out" 2> "$DATA/stderr.txt" || { cat "$DATA/stderr.txt" >&2; return 1; }
     read -r u s e m < "$DATA/time.txt"
-    local cpu; cpu=$(python3 -c "print(f'{$u + $s:.3f}')")
+    local cpu; cpu=$(python3 -c "print(f'{$u + $s:.4f}')")
     if [[ -z $best ]] || python3 -c "import sys; sys.exit(0 if $cpu < ${best%% *} else 1)"; then
       best="$cpu $e $m"
     fi
@@ -133,8 +134,8 @@ for k in 1 2 3 4; do
   ln -sf "$PWD/$DATA/rav4_30min/gnss.nmea" "$DATA/fleet/drive$k/gnss.nmea"
 done
 for jobs in 1 2; do
-  /usr/bin/time -f "%e" -o "$DATA/time.txt" "$CANAV" replay --vehicle config/vehicles/toyota_rav4_2017.toml --drives "$DATA/fleet" --jobs "$jobs" --out "$DATA/out/fleet-j$jobs" > "$DATA/fleet-j$jobs.txt" 2>/dev/null
-  echo "  --jobs $jobs: $(cat "$DATA/time.txt") s wall; $(tail -1 "$DATA/fleet-j$jobs.txt" | sed 's/.*; //')"
+  python3 bench/rusage.py "$DATA/time.txt" "$CANAV" replay --vehicle config/vehicles/toyota_rav4_2017.toml --drives "$DATA/fleet" --jobs "$jobs" --out "$DATA/out/fleet-j$jobs" > "$DATA/fleet-j$jobs.txt" 2>/dev/null
+  echo "  --jobs $jobs: $(awk '{printf "%.2f", $3}' "$DATA/time.txt") s wall; $(tail -1 "$DATA/fleet-j$jobs.txt" | sed 's/.*; //')"
 done
 fi
 
