@@ -19,19 +19,33 @@ pub const G1: f64 = 0.001_931_851_3;
 
 /// Meridian radius of curvature R_M(φ), metres.
 pub fn r_m(lat_rad: f64) -> f64 {
-    let s = lat_rad.sin();
+    r_m_of_sin(lat_rad.sin())
+}
+
+/// R_M from sin φ (callers that already have it: the EKF time update shares one sine among
+/// R_M, R_N and gravity).
+pub fn r_m_of_sin(s: f64) -> f64 {
     A_M * (1.0 - E2) / (1.0 - E2 * s * s).powf(1.5)
 }
 
 /// Prime-vertical radius of curvature R_N(φ), metres.
 pub fn r_n(lat_rad: f64) -> f64 {
-    let s = lat_rad.sin();
+    r_n_of_sin(lat_rad.sin())
+}
+
+/// R_N from sin φ.
+pub fn r_n_of_sin(s: f64) -> f64 {
     A_M / (1.0 - E2 * s * s).sqrt()
 }
 
 /// Normal gravity magnitude g(φ, h), m/s² (spec §2.3 \[T-fix\]).
 pub fn gravity(lat_rad: f64, height_m: f64) -> f64 {
-    let s2 = lat_rad.sin().powi(2);
+    gravity_of_sin(lat_rad.sin(), height_m)
+}
+
+/// Normal gravity from sin φ.
+pub fn gravity_of_sin(sin_lat: f64, height_m: f64) -> f64 {
+    let s2 = sin_lat.powi(2);
     G0 * (1.0 + G1 * s2) / (1.0 - E2 * s2).sqrt() - (3.0877e-6 - 0.0044e-6 * s2) * height_m
         + 0.072e-12 * height_m * height_m
 }

@@ -43,9 +43,10 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::earth::{r_m, r_n, OMEGA_IE};
+use super::earth::{r_m, r_n};
 use super::riss::RissState;
 
+mod discrete;
 mod propagate;
 
 /// Number of error states in the shared layout.
@@ -177,68 +178,13 @@ pub struct Ekf {
     pending_state: RissState,
 }
 
-/// Continuous-time F (spec §3.3) at the mechanization state `s`.
+/// Continuous-time F (spec §3.3) at the mechanization state `s` (its entries are
+/// [`discrete::f_entries`]).
 pub fn f_matrix(s: &RissState, model: ErrorModel, noise: &ProcessNoise) -> StateMat {
-    use idx::*;
     let mut f = StateMat::zeros();
-    let lat = s.lat_rad;
-    let (sl, cl) = lat.sin_cos();
-    let tl = sl / cl;
-    let rm_h = r_m(lat) + s.height_m;
-    let rn_h = r_n(lat) + s.height_m;
-    let (sa, ca) = s.azimuth_rad.sin_cos();
-    let (sp, cp) = s.pitch_rad.sin_cos();
-    let (ve, vn, vu) = (s.v_e, s.v_n, s.v_u);
-    let a_dot = s.azimuth_rate_rps;
-    let sec2 = 1.0 / (cl * cl);
-    let f71 = OMEGA_IE * cl + ve * sec2 / rn_h;
-
-    // Position block.
-    f[(LAT, VN)] = 1.0 / rm_h;
-    f[(LON, LAT)] = ve * tl / (rn_h * cl);
-    f[(LON, VE)] = 1.0 / (rn_h * cl);
-    f[(H, VU)] = 1.0;
-    // Azimuth row.
-    f[(AZ, LAT)] = f71;
-    f[(AZ, VE)] = tl / rn_h;
-    f[(AZ, BZ)] = 1.0;
-    // Gauss–Markov sensor errors.
-    f[(AOD, AOD)] = -1.0 / noise.aod_gm_tau_s;
-    f[(BZ, BZ)] = -1.0 / noise.gyro_gm_tau_s;
-    f[(MAG, MAG)] = -1.0 / noise.mag_gm_tau_s;
-
-    match model {
-        ErrorModel::Thesis9 => {
-            // Odometer-acceleration error integrates into velocity (F48, F58, F68).
-            f[(VE, AOD)] = sa * cp;
-            f[(VN, AOD)] = ca * cp;
-            f[(VU, AOD)] = sp;
-            // Derivative form of the heading/bias coupling (spec §3.3 table).
-            f[(VE, LAT)] = vn * f71;
-            f[(VN, LAT)] = -ve * f71;
-            f[(VE, VE)] = vn * tl / rn_h;
-            f[(VE, VN)] = a_dot;
-            f[(VN, VE)] = -a_dot - ve * tl / rn_h;
-            f[(VE, AZ)] = s.a_od * ca * cp;
-            f[(VN, AZ)] = -s.a_od * sa * cp;
-            f[(VE, BZ)] = vn;
-            f[(VN, BZ)] = -ve;
-        }
-        ErrorModel::Extended => {
-            // Algebraic heading and scale errors enter the position rates directly.
-            f[(LAT, AZ)] = -ve / rm_h;
-            f[(LAT, SCALE)] = vn / rm_h;
-            f[(LON, AZ)] = vn / (rn_h * cl);
-            f[(LON, SCALE)] = ve / (rn_h * cl);
-            f[(H, SCALE)] = vu;
-            // δ(dA/dt) = −ω_c δs_g.
-            f[(AZ, GSCALE)] = -s.yaw_rate_corr_rps;
-            // a_od enters the mechanization only through pitch (Eq. 2.5):
-            // δp = −δa_od/(g cos p), so δv_U = −v_od δa_od / g and the height drifts.
-            let g = super::earth::gravity(lat, s.height_m);
-            f[(H, AOD)] = -s.v_od / g;
-        }
-    }
+    discrete::f_entries(s, model, noise, &discrete::Geo::at(s), |i, j, v| {
+        f[(i, j)] = v
+    });
     f
 }
 
@@ -323,8 +269,12 @@ impl Ekf {
         if self.pending_dt > 0.0 {
             let (s, dt) = (self.pending_state, self.pending_dt);
             self.pending_dt = 0.0;
-            let phi = self.transition(&s, dt);
-            let q = self.process_noise(&s, dt);
+            // Φ and Q as `transition` and `process_noise` compute them, with the shared
+            // latitude terms and Φ built on F's entries (`discrete`).
+            let geo = discrete::Geo::at(&s);
+            let gm = discrete::GaussMarkov::of(&self.noise, dt);
+            let phi = discrete::transition(&s, self.model, &self.noise, &geo, dt, &gm);
+            let q = discrete::process_noise(self.model, &self.noise, &geo, dt, &gm);
             // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the
             // dense products; see `propagate`).
             self.x = propagate::propagate_state(&phi, &self.x);
@@ -387,33 +337,8 @@ impl Ekf {
 
     /// Discrete process noise Q_k (diagonal; GM terms exact: σ²(1 − e^{−2βΔt})).
     pub fn process_noise(&self, s: &RissState, dt: f64) -> StateVec {
-        use idx::*;
-        let n = &self.noise;
-        let mut q = StateVec::zeros();
-        let rm_h = r_m(s.lat_rad) + s.height_m;
-        let rn_h = (r_n(s.lat_rad) + s.height_m) * s.lat_rad.cos();
-        let qv = n.velocity_noise_mps_per_sqrt_s.powi(2) * dt;
-        let mut qp = n.position_noise_m_per_sqrt_s.powi(2) * dt;
-        if self.model == ErrorModel::Extended {
-            // White odometer speed noise integrates into a position random walk.
-            qp += qv;
-        } else {
-            q[VE] = qv;
-            q[VN] = qv;
-            q[VU] = qv;
-        }
-        q[LAT] = qp / (rm_h * rm_h);
-        q[LON] = qp / (rn_h * rn_h);
-        q[H] = qp;
-        q[AZ] = n.gyro_arw_rad_per_sqrt_s.powi(2) * dt;
-        q[AOD] = n.aod_gm_sigma_mps2.powi(2) * (1.0 - (-2.0 * dt / n.aod_gm_tau_s).exp());
-        q[BZ] = n.gyro_gm_sigma_rps.powi(2) * (1.0 - (-2.0 * dt / n.gyro_gm_tau_s).exp());
-        q[MAG] = n.mag_gm_sigma_rad.powi(2) * (1.0 - (-2.0 * dt / n.mag_gm_tau_s).exp());
-        if self.model == ErrorModel::Extended {
-            q[SCALE] = n.odo_scale_rw_per_sqrt_s.powi(2) * dt;
-            q[GSCALE] = n.gyro_scale_rw_per_sqrt_s.powi(2) * dt;
-        }
-        q
+        let gm = discrete::GaussMarkov::of(&self.noise, dt);
+        discrete::process_noise(self.model, &self.noise, &discrete::Geo::at(s), dt, &gm)
     }
 
     /// Time update over `dt` ending at mechanization state `s`: accumulated, and applied once
@@ -495,6 +420,9 @@ impl Ekf {
         let k = pht * s_inv;
         self.x += k * y;
         let i_kh = StateMat::identity() - k * h;
+        // Dense on purpose: on the structure of I − KH (`propagate`'s loops, bit-identical)
+        // `Ekf::update` measured 417 M instructions on the 31-min drive against 356 M for
+        // these vectorized products — I − KH is nearly dense on the active states.
         self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
         self.symmetrize();
         UpdateOutcome::Accepted { nis }
@@ -644,6 +572,7 @@ pub fn normal_quantile(p: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nav::earth::OMEGA_IE;
     use idx::*;
 
     fn sample_state() -> RissState {
