@@ -19,7 +19,7 @@ use super::id_map::{FastMap, IdMap};
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
 use crate::bus::CanFrame;
-use crate::dbc::{Dbc, Message};
+use crate::dbc::{Dbc, Message, MuxRole};
 use crate::nav::{Event, Measurement, RadarTarget};
 
 /// Plausibility limits: a decoded value outside them is a bad frame, not a measurement.
@@ -116,13 +116,78 @@ struct Lin {
 }
 
 impl Lin {
-    fn apply(&self, msg: &Message, data: &[u8]) -> Result<Option<f64>, String> {
-        match msg.decode_signal(self.sig, data) {
+    /// Inlined: called for 2.5 M signals on the 31-min drive, its `Result` went through memory
+    /// and the call was a third of its cost.
+    #[inline(always)]
+    fn apply(&self, msg: &Message, bits: &FrameBits<'_>) -> Result<Option<f64>, String> {
+        match bits.signal(msg, self.sig) {
             Ok(Some(v)) if v.is_finite() => Ok(Some(v * self.gain + self.offset)),
             Ok(Some(_)) => Err("non-finite value".into()),
             Ok(None) => Ok(None),
             Err(e) => Err(format!("decode: {e}")),
         }
+    }
+}
+
+/// A routed frame's payload read once for all the signals of its routes: the first 8 bytes as
+/// one little-endian and one big-endian word, from which each signal is a shift and a mask (as
+/// [`Message::decode`] reads a whole frame), and the multiplexer page.
+///
+/// Per signal, [`Message::decode_signal`] checks the length, reads the page and folds the
+/// signal's bytes into a `u128`: ≈ 90 instructions, for 2.5 M signals on the 31-min two-bus
+/// drive (callgrind). [`Self::signal`] returns what `decode_signal` returns (same raw bits,
+/// same `Signal::physical`), and leaves every case that is an error there (a frame shorter
+/// than the message, an unknown signal index) to `decode_signal` itself, so the rejection
+/// reasons are its messages. `tests::frame_bits_decode_as_decode_signal` checks it.
+struct FrameBits<'a> {
+    data: &'a [u8],
+    le: u64,
+    be: u64,
+    /// The message's active page (`Some(None)` when not multiplexed); `None` when `data` is
+    /// shorter than the message.
+    page: Option<Option<u64>>,
+}
+
+impl<'a> FrameBits<'a> {
+    fn new(msg: &Message, data: &'a [u8]) -> Self {
+        let mut word = [0u8; 8];
+        let head = data.len().min(8);
+        word[..head].copy_from_slice(&data[..head]);
+        let (le, be) = (u64::from_le_bytes(word), u64::from_be_bytes(word));
+        Self {
+            data,
+            le,
+            be,
+            // `msg.active_page(data).ok()`, with the switch read from the words.
+            page: (data.len() >= msg.size()).then(|| {
+                msg.multiplexor()
+                    .and_then(|i| msg.signals().get(i))
+                    .map(|s| Self::raw(s, le, be, data))
+            }),
+        }
+    }
+
+    /// `msg.decode_signal(sig, data)`.
+    #[inline]
+    fn signal(&self, msg: &Message, sig: usize) -> Result<Option<f64>, crate::dbc::DecodeError> {
+        let (Some(page), Some(s)) = (self.page, msg.signals().get(sig)) else {
+            return msg.decode_signal(sig, self.data);
+        };
+        if let MuxRole::Multiplexed(p) = s.mux() {
+            if page != Some(p) {
+                return Ok(None);
+            }
+        }
+        Ok(Some(s.physical(Self::raw(s, self.le, self.be, self.data))))
+    }
+
+    /// The raw bits of `s`; `data` holds the message's size, which covers the signal (the DBC
+    /// loader only compiles layouts that fit it).
+    #[inline]
+    fn raw(s: &crate::dbc::Signal, le: u64, be: u64, data: &[u8]) -> u64 {
+        s.layout
+            .extract_word(le, be)
+            .unwrap_or_else(|| s.layout.extract(data))
     }
 }
 
@@ -252,7 +317,12 @@ pub struct VehicleDecoder {
     radar: RadarCycle,
     scratch: Scratch,
     last_t: f64,
+    /// Interface names already resolved, with their bus (see [`Self::bus_of`]).
+    seen_names: Vec<(Arc<str>, Option<usize>)>,
 }
+
+/// Most interface-name `Arc`s [`VehicleDecoder::bus_of`] remembers.
+const MAX_SEEN_NAMES: usize = 16;
 
 impl VehicleDecoder {
     /// Loads every bus's DBC and resolves the profile's signal names, units and signs.
@@ -280,6 +350,7 @@ impl VehicleDecoder {
             radar: RadarCycle::default(),
             scratch: Scratch::default(),
             last_t: f64::NEG_INFINITY,
+            seen_names: Vec::new(),
         };
         dec.resolve(profile)?;
         dec.setup_checks();
@@ -663,14 +734,7 @@ impl VehicleDecoder {
     /// Unknown buses and ids are counted; frames that fail to decode or give implausible values
     /// are counted by reason and produce nothing. Never panics on frame content.
     pub fn decode(&mut self, frame: &CanFrame, out: &mut Vec<Event>) {
-        // The reader interns interface names, so the pointer compare nearly always decides;
-        // the name compare is for frames built elsewhere.
-        let Some(bi) = self
-            .buses
-            .iter()
-            .position(|b| Arc::ptr_eq(&b.name, &frame.bus))
-            .or_else(|| self.buses.iter().position(|b| *b.name == *frame.bus))
-        else {
+        let Some(bi) = self.bus_of(&frame.bus) else {
             self.unknown_bus_frames += 1;
             return;
         };
@@ -718,7 +782,8 @@ impl VehicleDecoder {
                 return;
             }
         }
-        let error = eval_routes(&routed.routes, msg, data, t, &mut self.scratch);
+        let bits = FrameBits::new(msg, data);
+        let error = eval_routes(&routed.routes, msg, &bits, t, &mut self.scratch);
         let counts = &mut bus.counts;
         if let Some(reason) = error {
             // A frame with any bad field is dropped whole: its other fields share its fate.
@@ -766,6 +831,27 @@ impl VehicleDecoder {
         }
         self.scratch.produced = produced;
         self.scratch.clear();
+    }
+
+    /// The index of the profile's bus named `name`.
+    ///
+    /// A reader interns each interface name in one `Arc` of its own (not the decoder's), so the
+    /// names are compared once per `Arc` seen and the answer kept with that `Arc`: afterwards a
+    /// pointer compare decides. Comparing with the decoder's own `Arc`s never matched, and every
+    /// frame paid one or two name compares (`memcmp`, ≈ 50 M instructions on the 31-min drive).
+    /// The kept clone holds its allocation alive, so a pointer cannot be reused for another
+    /// name; at most [`MAX_SEEN_NAMES`] are kept (frames whose every name is a new `Arc` are
+    /// compared by name, as before).
+    #[inline]
+    fn bus_of(&mut self, name: &Arc<str>) -> Option<usize> {
+        if let Some((_, bi)) = self.seen_names.iter().find(|(n, _)| Arc::ptr_eq(n, name)) {
+            return *bi;
+        }
+        let bi = self.buses.iter().position(|b| *b.name == **name);
+        if self.seen_names.len() < MAX_SEEN_NAMES {
+            self.seen_names.push((name.clone(), bi));
+        }
+        bi
     }
 
     /// Emits a radar cycle that is still being assembled (call at end of input).
@@ -818,7 +904,7 @@ impl Scratch {
 fn eval_routes(
     routes: &[Route],
     msg: &Message,
-    data: &[u8],
+    bits: &FrameBits<'_>,
     t: f64,
     scratch: &mut Scratch,
 ) -> Option<String> {
@@ -830,7 +916,7 @@ fn eval_routes(
     let mut error: Option<String> = None;
     for route in routes {
         match route {
-            Route::Scalar { kind, lin } => match lin.apply(msg, data) {
+            Route::Scalar { kind, lin } => match lin.apply(msg, bits) {
                 Ok(Some(v)) if v.abs() <= kind.limit() => {
                     let m = match kind {
                         ScalarKind::VehicleSpeed => Measurement::VehicleSpeed(v),
@@ -852,7 +938,7 @@ fn eval_routes(
                 let mut bad = false;
                 for (i, lin) in lins.iter().enumerate() {
                     if let Some(lin) = lin {
-                        match lin.apply(msg, data) {
+                        match lin.apply(msg, bits) {
                             Ok(Some(v)) if (-1.0..=MAX_SPEED_MPS).contains(&v) => {
                                 w[i] = Some(v.max(0.0))
                             }
@@ -883,7 +969,7 @@ fn eval_routes(
                 let mut v = [0.0; 3];
                 let mut ok = true;
                 for (i, lin) in axes.iter().enumerate() {
-                    match lin.apply(msg, data) {
+                    match lin.apply(msg, bits) {
                         Ok(Some(x)) => v[i] = x,
                         Ok(None) => ok = false,
                         Err(e) => {
@@ -903,7 +989,7 @@ fn eval_routes(
                     });
                 }
             }
-            Route::Compass { lin, is_true } => match lin.apply(msg, data) {
+            Route::Compass { lin, is_true } => match lin.apply(msg, bits) {
                 Ok(Some(h)) => {
                     let heading_rad = h.rem_euclid(std::f64::consts::TAU);
                     produced.push(Event {
@@ -920,7 +1006,7 @@ fn eval_routes(
             Route::RadarTrack(r) => {
                 let slot = match &r.slot_lin {
                     None => Ok(r.slot),
-                    Some(l) => match l.apply(msg, data) {
+                    Some(l) => match l.apply(msg, bits) {
                         Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => Ok(v.round() as u16),
                         Ok(_) => Err("radar slot out of range".to_string()),
                         Err(e) => Err(e),
@@ -928,10 +1014,10 @@ fn eval_routes(
                 };
                 let counter = match &r.counter {
                     None => Ok(None),
-                    Some(l) => l.apply(msg, data).map(|c| c.map(|c| c.round() as i64)),
+                    Some(l) => l.apply(msg, bits).map(|c| c.map(|c| c.round() as i64)),
                 };
                 match slot.and_then(|slot| {
-                    let d = decode_track(r, slot, msg, data)?;
+                    let d = decode_track(r, slot, msg, bits)?;
                     Ok((slot, d, counter?))
                 }) {
                     Ok((slot, Some((target, is_new)), c)) => {
@@ -944,7 +1030,7 @@ fn eval_routes(
             Route::Gear {
                 lin,
                 reverse_values,
-            } => match lin.apply(msg, data) {
+            } => match lin.apply(msg, bits) {
                 Ok(Some(raw)) => produced.push(Event {
                     t,
                     m: Measurement::ReverseGear(reverse_values.contains(&(raw.round() as i64))),
@@ -952,7 +1038,7 @@ fn eval_routes(
                 Ok(None) => {}
                 Err(e) => error = Some(e),
             },
-            Route::RadarScore { slot, lin } => match lin.apply(msg, data) {
+            Route::RadarScore { slot, lin } => match lin.apply(msg, bits) {
                 Ok(Some(s)) => radar_scores.push((*slot, s)),
                 Ok(None) => {}
                 Err(e) => error = Some(e),
@@ -978,31 +1064,31 @@ fn decode_track(
     r: &RadarRoute,
     slot: u16,
     msg: &Message,
-    data: &[u8],
+    bits: &FrameBits<'_>,
 ) -> Result<Option<(RadarTarget, bool)>, String> {
     if let Some((lin, want)) = &r.valid {
-        match lin.apply(msg, data)? {
+        match lin.apply(msg, bits)? {
             Some(v) if (v - want).abs() < 0.5 => {}
             _ => return Ok(None),
         }
     }
-    let Some(range_m) = r.range.apply(msg, data)? else {
+    let Some(range_m) = r.range.apply(msg, bits)? else {
         return Ok(None);
     };
     if range_m <= 0.0 || r.max_range_m.is_some_and(|m| range_m >= m) {
         return Ok(None);
     }
-    let lateral_m = r.lateral.apply(msg, data)?.unwrap_or(0.0);
+    let lateral_m = r.lateral.apply(msg, bits)?.unwrap_or(0.0);
     let rel_speed_mps = match &r.rel_speed {
-        Some(l) => l.apply(msg, data)?,
+        Some(l) => l.apply(msg, bits)?,
         None => None,
     };
     let is_new = match &r.new_track {
-        Some(l) => l.apply(msg, data)?.is_some_and(|v| v > 0.5),
+        Some(l) => l.apply(msg, bits)?.is_some_and(|v| v > 0.5),
         None => false,
     };
     let score = match &r.score {
-        Some(l) => l.apply(msg, data)?,
+        Some(l) => l.apply(msg, bits)?,
         None => None,
     };
     Ok(Some((
@@ -1051,4 +1137,71 @@ fn measurement_slot(m: &Measurement) -> usize {
 /// Short stable name of a measurement kind (for counters).
 pub fn measurement_name(m: &Measurement) -> &'static str {
     MEASUREMENT_NAMES[measurement_slot(m)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Every message of the repository's opendbc files (Intel and Motorola, signed, 1..=64
+    /// bits), a multiplexed message and a CAN FD message with signals past byte 8.
+    fn dbcs() -> &'static [Dbc] {
+        static DBCS: std::sync::OnceLock<Vec<Dbc>> = std::sync::OnceLock::new();
+        DBCS.get_or_init(load_dbcs)
+    }
+
+    fn load_dbcs() -> Vec<Dbc> {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/opendbc");
+        let mut out: Vec<Dbc> = [
+            "toyota_rav4_2017_pt_generated.dbc",
+            "toyota_adas.dbc",
+            "honda_civic_hatchback_ex_2017_can_generated.dbc",
+        ]
+        .iter()
+        .map(|f| Dbc::from_file(&dir.join(f)).expect("repository DBC"))
+        .collect();
+        out.push(
+            Dbc::parse(
+                r#"VERSION ""
+
+BU_: A
+
+BO_ 2 MUXED: 3 A
+ SG_ S M : 0|2@1+ (1,0) [0|3] "" A
+ SG_ P0 m0 : 8|8@1+ (0.5,-3) [0|0] "" A
+ SG_ P1 m1 : 15|12@0- (1,0) [0|0] "" A
+ SG_ P3 m3 : 2|6@1- (2,1) [0|0] "" A
+
+BO_ 3 FD: 16 A
+ SG_ LOW : 60|9@1+ (1,0) [0|0] "" A
+ SG_ HIGH : 100|20@1- (0.01,0) [0|0] "" A
+ SG_ BE : 71|16@0+ (1,0) [0|0] "" A
+"#,
+            )
+            .expect("test DBC"),
+        );
+        out
+    }
+
+    proptest! {
+        /// `FrameBits::signal` gives `Message::decode_signal`'s result, bit for bit, and its
+        /// errors: every signal of every message (and an index past the last), on payloads
+        /// shorter than, as long as and longer than the message.
+        #[test]
+        fn frame_bits_decode_as_decode_signal(
+            bytes in proptest::collection::vec(any::<u8>(), 0..=20),
+        ) {
+            for dbc in dbcs() {
+                for msg in dbc.messages() {
+                    let bits = FrameBits::new(msg, &bytes);
+                    for sig in 0..=msg.signals().len() {
+                        let want = msg.decode_signal(sig, &bytes).map(|v| v.map(f64::to_bits));
+                        let got = bits.signal(msg, sig).map(|v| v.map(f64::to_bits));
+                        prop_assert_eq!(got, want, "{} signal {}", msg.name(), sig);
+                    }
+                }
+            }
+        }
+    }
 }
