@@ -99,10 +99,59 @@ pub fn number(s: &str, field: &'static str) -> Result<Option<f64>, FieldError> {
     if !ok {
         return err(field, s);
     }
+    if let Some(v) = exact_decimal(digits.as_bytes()) {
+        return Ok(Some(if s.starts_with('-') { -v } else { v }));
+    }
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(Some(v)),
         _ => err(field, s),
     }
+}
+
+/// Powers of ten that are exact doubles (10^22 < 2^53 · 2^22 is the last one).
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+/// The value of `digits[.digits]` (ASCII digits with at most one dot, not only a dot) as
+/// `str::parse::<f64>` gives it, when that can be had with one division; `None` otherwise
+/// (more than 15 significant digits, more than 22 decimals, any other byte).
+///
+/// Clinger's fast path, the one `core`'s own parser takes first: with the digits read as an
+/// integer m < 2^53 and k ≤ 22 decimals, m and 10^k are exact doubles, so the IEEE quotient
+/// m / 10^k is the correctly rounded value of the decimal, which is what `parse` returns.
+/// NMEA numbers (`67.116`, `3743.2600244`'s minutes) are all of this shape; `parse` spent
+/// ≈ 200 instructions on each, mostly its general grammar (callgrind).
+/// `tests::exact_decimal_is_parse` checks it against `parse`.
+fn exact_decimal(digits: &[u8]) -> Option<f64> {
+    let mut m: u64 = 0;
+    let mut n_digits = 0u32;
+    let mut decimals: Option<usize> = None;
+    for &c in digits {
+        match c {
+            b'0'..=b'9' => {
+                // 15 digits keep m below 10^15 < 2^53 (leading zeros do not count).
+                if m != 0 || c != b'0' {
+                    n_digits += 1;
+                }
+                if n_digits > 15 {
+                    return None;
+                }
+                m = m * 10 + u64::from(c - b'0');
+                if let Some(k) = &mut decimals {
+                    *k += 1;
+                }
+            }
+            b'.' if decimals.is_none() => decimals = Some(0),
+            _ => return None,
+        }
+    }
+    if digits.len() == usize::from(decimals.is_some()) {
+        return None;
+    }
+    let k = decimals.unwrap_or(0);
+    POW10.get(k).map(|p| m as f64 / p)
 }
 
 /// `ddmm.mmmm` / `dddmm.mmmm` + hemisphere -> signed degrees.
@@ -137,7 +186,9 @@ pub fn angle(
         Ok(d) => f64::from(d),
         Err(_) => return err(field, value),
     };
-    let min: f64 = match value[deg_len..].parse::<f64>() {
+    let minutes = &value[deg_len..];
+    let min = exact_decimal(minutes.as_bytes()).map_or_else(|| minutes.parse::<f64>(), Ok);
+    let min: f64 = match min {
         Ok(m) if (0.0..60.0).contains(&m) => m,
         _ => return err(field, value),
     };
@@ -184,6 +235,61 @@ mod tests {
         assert!(angle("4175.0", "N", "latitude", 90.0).is_err());
         assert!(angle("9100.0", "N", "latitude", 90.0).is_err());
         assert!(angle("41x4.5", "N", "latitude", 90.0).is_err());
+    }
+
+    proptest::proptest! {
+        /// The fast path gives `parse`'s double, bit for bit, on the NMEA number shapes
+        /// (leading zeros, no integer or no fraction part, up to 25 digits either side, so
+        /// that both the fast path and its refusals are exercised).
+        #[test]
+        fn exact_decimal_is_parse(
+            int in "[0-9]{0,12}|0{0,6}[0-9]{0,20}",
+            frac in proptest::option::of("[0-9]{0,12}|[0-9]{0,25}"),
+            sign in "[+-]?",
+        ) {
+            let s = match &frac {
+                Some(f) => format!("{int}.{f}"),
+                None => int.clone(),
+            };
+            if let Some(v) = exact_decimal(s.as_bytes()) {
+                let want: f64 = s.parse().expect("digits parse");
+                proptest::prop_assert_eq!(v.to_bits(), want.to_bits(), "{}", s);
+            }
+            let signed = format!("{sign}{s}");
+            let want = match signed.parse::<f64>() {
+                Ok(v) if v.is_finite() && !s.is_empty() && s != "." => Some(v.to_bits()),
+                _ => None,
+            };
+            let got = number(&signed, "n").ok().flatten().map(f64::to_bits);
+            proptest::prop_assert_eq!(got, want, "{}", signed);
+        }
+    }
+
+    #[test]
+    fn exact_decimal_takes_the_nmea_shapes() {
+        for s in [
+            "67.116",
+            "-35.000",
+            "0.9",
+            "43.2600244",
+            "161448.00",
+            "5.",
+            ".5",
+            "0",
+        ] {
+            let digits = s.trim_start_matches('-');
+            assert!(exact_decimal(digits.as_bytes()).is_some(), "{s}");
+        }
+        for s in [
+            "",
+            ".",
+            "1.2.3",
+            "1234567890123456",
+            "1e5",
+            "0.12345678901234567890123",
+        ] {
+            assert!(exact_decimal(s.as_bytes()).is_none(), "{s}");
+        }
     }
 
     #[test]

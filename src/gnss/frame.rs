@@ -81,9 +81,46 @@ impl fmt::Display for FrameError {
     }
 }
 
+const ONES: u64 = 0x0101_0101_0101_0101;
+const HIGH: u64 = ONES * 0x80;
+
 /// XOR checksum of a sentence body (the bytes between `$` and `*`).
+///
+/// Eight bytes at a time: the XOR of the body's words is, lane by lane, the XOR of every
+/// eighth byte, so folding its 8 lanes gives the XOR of all bytes (a byte loop was ≈ 4
+/// instructions a byte, 75 k sentences a 31-min log). `tests::word_checksum_is_byte_xor`.
 pub fn checksum(body: &[u8]) -> u8 {
-    body.iter().fold(0u8, |acc, b| acc ^ b)
+    let mut words = body.chunks_exact(8);
+    let mut acc = 0u64;
+    for w in &mut words {
+        if let Ok(w) = <[u8; 8]>::try_from(w) {
+            acc ^= u64::from_le_bytes(w);
+        }
+    }
+    acc ^= acc >> 32;
+    acc ^= acc >> 16;
+    acc ^= acc >> 8;
+    words.remainder().iter().fold(acc as u8, |a, b| a ^ b)
+}
+
+/// Whether every byte is printable ASCII (0x20..=0x7e), eight at a time: with no byte at or
+/// above 0x80 (bit 7 of each lane), `b + 0x60` has bit 7 set exactly when `b >= 0x20` and
+/// `b + 0x01` exactly when `b >= 0x7f`, and neither sum carries into the next lane. The
+/// per-byte `all` was ≈ 14 instructions a byte (callgrind). `tests::word_printable_is_bytewise`.
+fn printable(s: &[u8]) -> bool {
+    let mut words = s.chunks_exact(8);
+    for w in &mut words {
+        let Ok(w) = <[u8; 8]>::try_from(w) else {
+            return false;
+        };
+        let w = u64::from_le_bytes(w);
+        let at_least_20 = w.wrapping_add(ONES * (0x80 - 0x20));
+        let at_least_7f = w.wrapping_add(ONES * (0x80 - 0x7f));
+        if (w | !at_least_20 | at_least_7f) & HIGH != 0 {
+            return false;
+        }
+    }
+    words.remainder().iter().all(|b| (0x20..=0x7e).contains(b))
 }
 
 fn hex_digit(b: u8) -> Option<u8> {
@@ -103,7 +140,7 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
     if sentence.len() + 1 > MAX_SENTENCE_LEN {
         return Err(FrameError::TooLong(sentence.len() + 1));
     }
-    if !sentence.bytes().all(|b| (0x20..=0x7e).contains(&b)) {
+    if !printable(sentence.as_bytes()) {
         return Err(FrameError::NonPrintable);
     }
     let (body, cs) = match memchr::memrchr(b'*', sentence.as_bytes()) {
@@ -159,11 +196,15 @@ fn split_fields(text: &str) -> Vec<&str> {
     // A GGA has 14 fields, an RMC 12-13: one allocation for the common sentences.
     let mut fields = Vec::with_capacity(16);
     let mut start = 0;
-    for c in memchr::memchr_iter(b',', text.as_bytes()) {
-        fields.push(&text[start..c]);
-        start = c + 1;
+    // A byte loop, not `memchr_iter`: fields are a few bytes long, and a `memchr` call per
+    // field cost more than the bytes it skips (≈ 70 instructions a field, callgrind).
+    for (c, &b) in text.as_bytes().iter().enumerate() {
+        if b == b',' {
+            fields.push(text.get(start..c).unwrap_or_default());
+            start = c + 1;
+        }
     }
-    fields.push(&text[start..]);
+    fields.push(text.get(start..).unwrap_or_default());
     fields
 }
 
@@ -187,7 +228,7 @@ mod tests {
             Some(star) => {
                 let expected = checksum_field(&sentence.as_bytes()[star + 1..])?;
                 let body = &sentence[..star];
-                let computed = checksum(body.as_bytes());
+                let computed = checksum_bytewise(body.as_bytes());
                 if computed != expected {
                     return Err(FrameError::ChecksumMismatch { expected, computed });
                 }
@@ -218,12 +259,16 @@ mod tests {
         })
     }
 
+    fn checksum_bytewise(body: &[u8]) -> u8 {
+        body.iter().fold(0u8, |acc, b| acc ^ b)
+    }
+
     /// A line with its checksum fixed with probability 1/2, so that most lines reach the split.
     fn nmea_like() -> impl Strategy<Value = String> {
         (
             r"[ a-zA-Z0-9é$*,.\-\r\n]{0,12}",
             "(GP|GN|P|)[A-Z0-9]{0,5}",
-            proptest::collection::vec(r"[0-9A-Za-z.\-é$*]{0,6}", 0..16),
+            proptest::collection::vec(r"[0-9A-Za-z.\-é$*~ \x{7f}\x{1f}]{0,6}", 0..16),
             any::<bool>(),
             r"[ \r\n]{0,2}",
         )
@@ -233,7 +278,7 @@ mod tests {
                     .collect::<Vec<_>>()
                     .join(",");
                 let tail = if fix {
-                    format!("*{:02X}", checksum(body.as_bytes()))
+                    format!("*{:02X}", checksum_bytewise(body.as_bytes()))
                 } else {
                     String::new()
                 };
@@ -245,6 +290,18 @@ mod tests {
         #[test]
         fn byte_search_framing_matches_str_framing(line in nmea_like(), req in any::<bool>()) {
             prop_assert_eq!(frame(&line, req), frame_with_str_search(&line, req));
+        }
+
+        #[test]
+        fn word_checksum_is_byte_xor(body in proptest::collection::vec(any::<u8>(), 0..100)) {
+            prop_assert_eq!(checksum(&body), checksum_bytewise(&body));
+        }
+
+        #[test]
+        fn word_printable_is_bytewise(
+            s in proptest::collection::vec(prop_oneof![0x1eu8..0x22, 0x7cu8..0x82, any::<u8>()], 0..40),
+        ) {
+            prop_assert_eq!(printable(&s), s.iter().all(|b| (0x20..=0x7e).contains(b)));
         }
     }
 

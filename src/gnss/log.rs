@@ -72,8 +72,14 @@ impl<R: BufRead> NmeaLogReader<R> {
                 }
                 LineRead::TooLong(len) => self.parser.push_overlong_line(len),
                 LineRead::Line => {
-                    let line = String::from_utf8_lossy(&self.buf);
-                    if let Some(fix) = self.parser.push_line(&line) {
+                    // A valid UTF-8 line is the text `from_utf8_lossy` would give, without
+                    // its chunk iterator (≈ 500 instructions a line, callgrind); only line
+                    // noise takes the replacing copy.
+                    let fix = match std::str::from_utf8(&self.buf) {
+                        Ok(line) => self.parser.push_line(line),
+                        Err(_) => self.parser.push_line(&String::from_utf8_lossy(&self.buf)),
+                    };
+                    if let Some(fix) = fix {
                         return Ok(Some(fix));
                     }
                 }
