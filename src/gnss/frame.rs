@@ -115,7 +115,7 @@ fn printable(s: &[u8]) -> bool {
         };
         let w = u64::from_le_bytes(w);
         let at_least_20 = w.wrapping_add(ONES * (0x80 - 0x20));
-        let at_least_7f = w.wrapping_add(ONES * (0x80 - 0x7f));
+        let at_least_7f = w.wrapping_add(ONES); // + (0x80 - 0x7f) in each lane
         if (w | !at_least_20 | at_least_7f) & HIGH != 0 {
             return false;
         }

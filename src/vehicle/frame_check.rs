@@ -26,7 +26,7 @@
 
 use std::path::Path;
 
-use crate::dbc::{ByteOrder, Message};
+use crate::dbc::{ByteOrder, Message, Signal};
 
 /// opendbc's `MAX_BAD_COUNTER`.
 pub const MAX_BAD_COUNTER: u8 = 5;
@@ -85,6 +85,42 @@ pub fn toyota_checksum(id: u32, data: &[u8]) -> u8 {
         }
     }
     (s & 0xFF) as u8
+}
+
+/// [`toyota_checksum`] of a classic payload of `len` ≤ 8 bytes given as its zero-padded
+/// little-endian word: the bytes but the last summed in two multiplies instead of a byte loop
+/// (600 k checked frames on the 31-min drive). Each 16-bit lane of the pairwise sums holds at
+/// most 2 · 255, so the lanes' total (≤ 7 · 255) is exact in the top lane of the product.
+/// `tests::word_checksum_is_opendbc_sum`.
+pub fn toyota_checksum_classic(id: u32, len: usize, le: u64) -> u8 {
+    // The bytes but the last (len - 1 ≤ 7 of them, so the shift is 8 or more).
+    let body = match len {
+        0 | 1 => 0,
+        n => le & (u64::MAX >> (64 - 8 * (n.min(8) - 1))),
+    };
+    let pairs = (body & 0x00FF_00FF_00FF_00FF) + ((body >> 8) & 0x00FF_00FF_00FF_00FF);
+    let sum = pairs.wrapping_mul(0x0001_0001_0001_0001) >> 48;
+    let ids = id.to_le_bytes().iter().map(|&b| u32::from(b)).sum::<u32>();
+    ((len as u32).wrapping_add(ids).wrapping_add(sum as u32) & 0xFF) as u8
+}
+
+/// The first 8 payload bytes, zero-padded, as little- and big-endian words.
+fn classic_word(data: &[u8]) -> (u64, u64) {
+    let mut word = [0u8; 8];
+    let head = data.len().min(8);
+    word[..head].copy_from_slice(&data[..head]);
+    (u64::from_le_bytes(word), u64::from_be_bytes(word))
+}
+
+/// `s.raw_bits(data)` from the payload's words ([`classic_word`]): a shift and a mask, as the
+/// decoder reads its signals, not a byte loop per signal. `tests::word_raw_bits_are_raw_bits`.
+#[inline]
+fn word_raw_bits(s: &Signal, data: &[u8], le: u64, be: u64) -> Option<u64> {
+    (data.len() >= s.layout.end_byte()).then(|| {
+        s.layout
+            .extract_word(le, be)
+            .unwrap_or_else(|| s.layout.extract(data))
+    })
 }
 
 /// opendbc `honda_checksum` (the checksum is the low nibble of the last byte).
@@ -173,16 +209,26 @@ impl MessageCheck {
         extended: bool,
         data: &[u8],
     ) -> Result<(), CheckFailure> {
+        let (le, be) = classic_word(data);
+        let raw_bits = |s: &Signal| word_raw_bits(s, data, le, be);
         if let Some((k, i)) = self.checksum {
-            let got = msg.signals()[i].raw_bits(data);
+            let got = raw_bits(&msg.signals()[i]);
             // The Toyota sum covers "all bytes but the last": it is only defined when the
             // checksum is that last byte (a short frame is a decode error, reported as such).
-            if got.is_some_and(|g| g != k.compute(id, extended, data)) {
-                return Err(CheckFailure::Checksum);
+            if let Some(got) = got {
+                let want = match k {
+                    ChecksumKind::Toyota if data.len() <= 8 => {
+                        u64::from(toyota_checksum_classic(id, data.len(), le))
+                    }
+                    _ => k.compute(id, extended, data),
+                };
+                if got != want {
+                    return Err(CheckFailure::Checksum);
+                }
             }
         }
         if let Some((i, width)) = self.counter {
-            if let Some(v) = msg.signals()[i].raw_bits(data) {
+            if let Some(v) = raw_bits(&msg.signals()[i]) {
                 if !(t >= self.last_t && t - self.last_t <= COUNTER_RESYNC_S) {
                     self.last_counter = None;
                     self.bad = 0;
@@ -190,7 +236,8 @@ impl MessageCheck {
                 self.last_t = t;
                 let modulo = 1u64 << width;
                 if let Some(last) = self.last_counter {
-                    if (last + 1) % modulo != v {
+                    // `% modulo` as a mask: the modulus is a power of two.
+                    if (last + 1) & (modulo - 1) != v {
                         self.counter_jumps += 1;
                         self.bad = (self.bad + 1).min(MAX_BAD_COUNTER);
                     } else {
@@ -234,6 +281,49 @@ mod tests {
         assert_eq!(honda_checksum(0x094, false, &d), 0x1);
         // Extended frames add 3 (opendbc), worked by hand from the frame above.
         assert_eq!(honda_checksum(0x094, true, &d), 0x4);
+    }
+
+    proptest::proptest! {
+        /// The word form of the Toyota sum is opendbc's byte loop, for every classic length.
+        #[test]
+        fn word_checksum_is_opendbc_sum(
+            id in 0u32..0x2000_0000,
+            data in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..=8),
+        ) {
+            proptest::prop_assert_eq!(
+                toyota_checksum_classic(id, data.len(), classic_word(&data).0),
+                toyota_checksum(id, &data)
+            );
+        }
+
+        /// `raw_bits` from the words is `Signal::raw_bits`: every signal of the RAV4 and Honda
+        /// DBCs on payloads of any length up to 12 bytes.
+        #[test]
+        fn word_raw_bits_are_raw_bits(
+            data in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..=12),
+        ) {
+            static DBCS: std::sync::OnceLock<Vec<Dbc>> = std::sync::OnceLock::new();
+            let dbcs = DBCS.get_or_init(|| {
+                let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/opendbc");
+                ["toyota_rav4_2017_pt_generated.dbc", "toyota_adas.dbc",
+                 "honda_civic_hatchback_ex_2017_can_generated.dbc"]
+                    .iter()
+                    .map(|f| Dbc::from_file(&dir.join(f)).expect("repository DBC"))
+                    .collect()
+            });
+            let (le, be) = classic_word(&data);
+            for m in dbcs.iter().flat_map(|d| d.messages()) {
+                for s in m.signals() {
+                    proptest::prop_assert_eq!(
+                        word_raw_bits(s, &data, le, be),
+                        s.raw_bits(&data),
+                        "{}.{}",
+                        m.name(),
+                        s.name()
+                    );
+                }
+            }
+        }
     }
 
     fn dbc() -> Dbc {
