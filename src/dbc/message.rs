@@ -2,7 +2,7 @@
 //! multiplexing (one `M` switch selecting which `m<page>` signals are present).
 
 use super::error::{DecodeError, EncodeError};
-use super::signal::{MuxRole, RangeCheck, Signal};
+use super::signal::{MuxRole, Payload, RangeCheck, Signal};
 
 /// A message of a DBC, compiled for decoding and encoding.
 #[derive(Debug, Clone)]
@@ -106,18 +106,10 @@ impl Message {
     ) -> Result<(), DecodeError> {
         self.check_len(data)?;
         let page = self.page_of(data);
-        // A classic payload is one zero-padded word: each signal is a shift and a mask of it.
-        let mut word = [0u8; 8];
-        let head = data.len().min(8);
-        word[..head].copy_from_slice(&data[..head]);
-        let (le, be) = (u64::from_le_bytes(word), u64::from_be_bytes(word));
+        let payload = Payload::new(data);
         for (i, s) in self.signals.iter().enumerate() {
             if Self::present(s, page) {
-                let raw = s
-                    .layout
-                    .extract_word(le, be)
-                    .unwrap_or_else(|| s.layout.extract(data));
-                f(i, s.physical(raw));
+                f(i, s.physical(s.raw_in(&payload)));
             }
         }
         Ok(())

@@ -18,4 +18,4 @@ mod signal;
 pub use error::{DbcError, DecodeError, EncodeError};
 pub use load::Dbc;
 pub use message::Message;
-pub use signal::{ByteOrder, MuxRole, RangeCheck, Signal, ValueKind};
+pub use signal::{ByteOrder, MuxRole, Payload, RangeCheck, Signal, ValueKind};

@@ -203,6 +203,43 @@ pub struct Signal {
     pub(crate) comment: Option<String>,
 }
 
+/// A frame's payload with its first 8 bytes (zero-padded) read once as a little- and a
+/// big-endian word, so that each signal within them is a shift and a mask of one word
+/// ([`BitLayout::extract_word`]) instead of a byte loop per signal. Made once per frame and
+/// shared by everything that reads its signals (the decoder, the checksum/counter checks).
+#[derive(Debug, Clone, Copy)]
+pub struct Payload<'a> {
+    data: &'a [u8],
+    le: u64,
+    be: u64,
+}
+
+impl<'a> Payload<'a> {
+    #[inline]
+    pub fn new(data: &'a [u8]) -> Self {
+        let mut word = [0u8; 8];
+        let head = data.len().min(8);
+        word[..head].copy_from_slice(&data[..head]);
+        Self {
+            data,
+            le: u64::from_le_bytes(word),
+            be: u64::from_be_bytes(word),
+        }
+    }
+
+    /// The payload bytes.
+    #[inline]
+    pub fn data(&self) -> &'a [u8] {
+        self.data
+    }
+
+    /// The first 8 bytes, zero-padded, as a little-endian word.
+    #[inline]
+    pub fn le_word(&self) -> u64 {
+        self.le
+    }
+}
+
 impl Signal {
     pub fn name(&self) -> &str {
         &self.name
@@ -270,6 +307,21 @@ impl Signal {
     /// Raw bits of this signal in `data` (not sign-extended). `None` when `data` is too short.
     pub fn raw_bits(&self, data: &[u8]) -> Option<u64> {
         (data.len() >= self.layout.end_byte()).then(|| self.layout.extract(data))
+    }
+
+    /// [`Self::raw_bits`] read from the payload's words.
+    #[inline]
+    pub fn raw_bits_in(&self, p: &Payload<'_>) -> Option<u64> {
+        (p.data.len() >= self.layout.end_byte()).then(|| self.raw_in(p))
+    }
+
+    /// Raw bits of the signal; `p` must hold at least [`BitLayout::end_byte`] bytes (a
+    /// payload of the message's size does: the loader only compiles layouts that fit it).
+    #[inline]
+    pub(crate) fn raw_in(&self, p: &Payload<'_>) -> u64 {
+        self.layout
+            .extract_word(p.le, p.be)
+            .unwrap_or_else(|| self.layout.extract(p.data))
     }
 
     /// Raw integer value of raw bits, as `VAL_` tables index it: sign-extended for signed

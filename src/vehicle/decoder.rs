@@ -19,7 +19,7 @@ use super::id_map::{FastMap, IdMap};
 use super::profile::{si_factor, Dimension, SignalMap, VehicleProfile, YawRateMap};
 use super::VehicleError;
 use crate::bus::CanFrame;
-use crate::dbc::{Dbc, Message, MuxRole};
+use crate::dbc::{Dbc, Message, MuxRole, Payload};
 use crate::nav::{Event, Measurement, RadarTarget};
 
 /// Plausibility limits: a decoded value outside them is a bad frame, not a measurement.
@@ -129,8 +129,8 @@ impl Lin {
     }
 }
 
-/// A routed frame's payload read once for all the signals of its routes: the first 8 bytes as
-/// one little-endian and one big-endian word, from which each signal is a shift and a mask (as
+/// A routed frame's payload read once for all the signals of its routes ([`Payload`]: the
+/// first 8 bytes as two words, each signal a shift and a mask of one, as
 /// [`Message::decode`] reads a whole frame), and the multiplexer page.
 ///
 /// Per signal, [`Message::decode_signal`] checks the length, reads the page and folds the
@@ -140,29 +140,21 @@ impl Lin {
 /// than the message, an unknown signal index) to `decode_signal` itself, so the rejection
 /// reasons are its messages. `tests::frame_bits_decode_as_decode_signal` checks it.
 struct FrameBits<'a> {
-    data: &'a [u8],
-    le: u64,
-    be: u64,
-    /// The message's active page (`Some(None)` when not multiplexed); `None` when `data` is
-    /// shorter than the message.
+    payload: Payload<'a>,
+    /// The message's active page (`Some(None)` when not multiplexed); `None` when the
+    /// payload is shorter than the message.
     page: Option<Option<u64>>,
 }
 
 impl<'a> FrameBits<'a> {
-    fn new(msg: &Message, data: &'a [u8]) -> Self {
-        let mut word = [0u8; 8];
-        let head = data.len().min(8);
-        word[..head].copy_from_slice(&data[..head]);
-        let (le, be) = (u64::from_le_bytes(word), u64::from_be_bytes(word));
+    fn new(msg: &Message, payload: Payload<'a>) -> Self {
         Self {
-            data,
-            le,
-            be,
+            payload,
             // `msg.active_page(data).ok()`, with the switch read from the words.
-            page: (data.len() >= msg.size()).then(|| {
+            page: (payload.data().len() >= msg.size()).then(|| {
                 msg.multiplexor()
                     .and_then(|i| msg.signals().get(i))
-                    .map(|s| Self::raw(s, le, be, data))
+                    .map(|s| s.raw_in(&payload))
             }),
         }
     }
@@ -171,23 +163,14 @@ impl<'a> FrameBits<'a> {
     #[inline]
     fn signal(&self, msg: &Message, sig: usize) -> Result<Option<f64>, crate::dbc::DecodeError> {
         let (Some(page), Some(s)) = (self.page, msg.signals().get(sig)) else {
-            return msg.decode_signal(sig, self.data);
+            return msg.decode_signal(sig, self.payload.data());
         };
         if let MuxRole::Multiplexed(p) = s.mux() {
             if page != Some(p) {
                 return Ok(None);
             }
         }
-        Ok(Some(s.physical(Self::raw(s, self.le, self.be, self.data))))
-    }
-
-    /// The raw bits of `s`; `data` holds the message's size, which covers the signal (the DBC
-    /// loader only compiles layouts that fit it).
-    #[inline]
-    fn raw(s: &crate::dbc::Signal, le: u64, be: u64, data: &[u8]) -> u64 {
-        s.layout
-            .extract_word(le, be)
-            .unwrap_or_else(|| s.layout.extract(data))
+        Ok(Some(s.physical(s.raw_in(&self.payload))))
     }
 }
 
@@ -756,12 +739,12 @@ impl VehicleDecoder {
             }
             return;
         };
-        let data = frame.data();
+        let payload = Payload::new(frame.data());
         let msg = &bus.dbc.messages()[routed.msg_idx];
         if let Some(ci) = routed.check {
             let c = &mut bus.checks[ci];
             let jumps_before = c.check.counter_jumps;
-            let verdict = c.check.check(msg, t, frame.id, frame.extended, data);
+            let verdict = c.check.check(msg, t, frame.id, frame.extended, &payload);
             c.stats.counter_jumps += c.check.counter_jumps - jumps_before;
             let reason = match verdict {
                 Ok(()) => {
@@ -782,7 +765,7 @@ impl VehicleDecoder {
                 return;
             }
         }
-        let bits = FrameBits::new(msg, data);
+        let bits = FrameBits::new(msg, payload);
         let error = eval_routes(&routed.routes, msg, &bits, t, &mut self.scratch);
         let counts = &mut bus.counts;
         if let Some(reason) = error {
@@ -1194,7 +1177,7 @@ BO_ 3 FD: 16 A
         ) {
             for dbc in dbcs() {
                 for msg in dbc.messages() {
-                    let bits = FrameBits::new(msg, &bytes);
+                    let bits = FrameBits::new(msg, Payload::new(&bytes));
                     for sig in 0..=msg.signals().len() {
                         let want = msg.decode_signal(sig, &bytes).map(|v| v.map(f64::to_bits));
                         let got = bits.signal(msg, sig).map(|v| v.map(f64::to_bits));

@@ -26,7 +26,7 @@
 
 use std::path::Path;
 
-use crate::dbc::{ByteOrder, Message, Signal};
+use crate::dbc::{ByteOrder, Message, Payload};
 
 /// opendbc's `MAX_BAD_COUNTER`.
 pub const MAX_BAD_COUNTER: u8 = 5;
@@ -102,25 +102,6 @@ pub fn toyota_checksum_classic(id: u32, len: usize, le: u64) -> u8 {
     let sum = pairs.wrapping_mul(0x0001_0001_0001_0001) >> 48;
     let ids = id.to_le_bytes().iter().map(|&b| u32::from(b)).sum::<u32>();
     ((len as u32).wrapping_add(ids).wrapping_add(sum as u32) & 0xFF) as u8
-}
-
-/// The first 8 payload bytes, zero-padded, as little- and big-endian words.
-fn classic_word(data: &[u8]) -> (u64, u64) {
-    let mut word = [0u8; 8];
-    let head = data.len().min(8);
-    word[..head].copy_from_slice(&data[..head]);
-    (u64::from_le_bytes(word), u64::from_be_bytes(word))
-}
-
-/// `s.raw_bits(data)` from the payload's words ([`classic_word`]): a shift and a mask, as the
-/// decoder reads its signals, not a byte loop per signal. `tests::word_raw_bits_are_raw_bits`.
-#[inline]
-fn word_raw_bits(s: &Signal, data: &[u8], le: u64, be: u64) -> Option<u64> {
-    (data.len() >= s.layout.end_byte()).then(|| {
-        s.layout
-            .extract_word(le, be)
-            .unwrap_or_else(|| s.layout.extract(data))
-    })
 }
 
 /// opendbc `honda_checksum` (the checksum is the low nibble of the last byte).
@@ -207,18 +188,17 @@ impl MessageCheck {
         t: f64,
         id: u32,
         extended: bool,
-        data: &[u8],
+        payload: &Payload<'_>,
     ) -> Result<(), CheckFailure> {
-        let (le, be) = classic_word(data);
-        let raw_bits = |s: &Signal| word_raw_bits(s, data, le, be);
+        let data = payload.data();
         if let Some((k, i)) = self.checksum {
-            let got = raw_bits(&msg.signals()[i]);
+            let got = msg.signals()[i].raw_bits_in(payload);
             // The Toyota sum covers "all bytes but the last": it is only defined when the
             // checksum is that last byte (a short frame is a decode error, reported as such).
             if let Some(got) = got {
                 let want = match k {
                     ChecksumKind::Toyota if data.len() <= 8 => {
-                        u64::from(toyota_checksum_classic(id, data.len(), le))
+                        u64::from(toyota_checksum_classic(id, data.len(), payload.le_word()))
                     }
                     _ => k.compute(id, extended, data),
                 };
@@ -228,7 +208,7 @@ impl MessageCheck {
             }
         }
         if let Some((i, width)) = self.counter {
-            if let Some(v) = raw_bits(&msg.signals()[i]) {
+            if let Some(v) = msg.signals()[i].raw_bits_in(payload) {
                 if !(t >= self.last_t && t - self.last_t <= COUNTER_RESYNC_S) {
                     self.last_counter = None;
                     self.bad = 0;
@@ -291,13 +271,13 @@ mod tests {
             data in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..=8),
         ) {
             proptest::prop_assert_eq!(
-                toyota_checksum_classic(id, data.len(), classic_word(&data).0),
+                toyota_checksum_classic(id, data.len(), Payload::new(&data).le_word()),
                 toyota_checksum(id, &data)
             );
         }
 
-        /// `raw_bits` from the words is `Signal::raw_bits`: every signal of the RAV4 and Honda
-        /// DBCs on payloads of any length up to 12 bytes.
+        /// `Signal::raw_bits_in` (from the payload's words) is `Signal::raw_bits`: every signal
+        /// of the RAV4 and Honda DBCs on payloads of any length up to 12 bytes.
         #[test]
         fn word_raw_bits_are_raw_bits(
             data in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..=12),
@@ -311,11 +291,11 @@ mod tests {
                     .map(|f| Dbc::from_file(&dir.join(f)).expect("repository DBC"))
                     .collect()
             });
-            let (le, be) = classic_word(&data);
+            let payload = Payload::new(&data);
             for m in dbcs.iter().flat_map(|d| d.messages()) {
                 for s in m.signals() {
                     proptest::prop_assert_eq!(
-                        word_raw_bits(s, &data, le, be),
+                        s.raw_bits_in(&payload),
                         s.raw_bits(&data),
                         "{}.{}",
                         m.name(),
@@ -349,13 +329,13 @@ mod tests {
         let mut c = MessageCheck::for_message(m, Some(ChecksumKind::Toyota)).expect("checks");
         assert!(c.has_checksum() && c.has_counter());
         let d = frame(1234, 0);
-        assert_eq!(c.check(m, 0.0, 100, false, &d), Ok(()));
+        assert_eq!(c.check(m, 0.0, 100, false, &Payload::new(&d)), Ok(()));
         for bit in 0..56 {
             let mut bad = frame(1234, 1 + bit as u8);
             bad[bit / 8] ^= 1 << (bit % 8);
             let mut c = MessageCheck::for_message(m, Some(ChecksumKind::Toyota)).expect("checks");
             assert_eq!(
-                c.check(m, 0.0, 100, false, &bad),
+                c.check(m, 0.0, 100, false, &Payload::new(&bad)),
                 Err(CheckFailure::Checksum),
                 "bit {bit}"
             );
@@ -376,7 +356,11 @@ mod tests {
                 continue;
             }
             let t = f64::from(k) * 0.01;
-            assert_eq!(c.check(m, t, 100, false, &frame(0, n)), Ok(()), "frame {k}");
+            assert_eq!(
+                c.check(m, t, 100, false, &Payload::new(&frame(0, n))),
+                Ok(()),
+                "frame {k}"
+            );
         }
         assert_eq!(c.counter_jumps, 30 - 1);
         // Injected frames with their own counter between the real ones: every step breaks.
@@ -384,12 +368,24 @@ mod tests {
         for k in 0..20u8 {
             n = n.wrapping_add(1);
             let t = 3.0 + f64::from(k) * 0.01;
-            results.push(c.check(m, t, 100, false, &frame(0, n)));
-            results.push(c.check(m, t + 0.005, 100, false, &frame(0, k.wrapping_mul(37))));
+            results.push(c.check(m, t, 100, false, &Payload::new(&frame(0, n))));
+            results.push(c.check(
+                m,
+                t + 0.005,
+                100,
+                false,
+                &Payload::new(&frame(0, k.wrapping_mul(37))),
+            ));
         }
         // A second of silence: the counter starts over and the next frames pass again.
-        assert_eq!(c.check(m, 4.5, 100, false, &frame(0, 200)), Ok(()));
-        assert_eq!(c.check(m, 4.51, 100, false, &frame(0, 201)), Ok(()));
+        assert_eq!(
+            c.check(m, 4.5, 100, false, &Payload::new(&frame(0, 200))),
+            Ok(())
+        );
+        assert_eq!(
+            c.check(m, 4.51, 100, false, &Payload::new(&frame(0, 201))),
+            Ok(())
+        );
         let dropped = results.iter().filter(|r| r.is_err()).count();
         assert!(dropped >= 30, "{dropped} of {} dropped", results.len());
         // The first real frame continues the count; then every step breaks and the score
