@@ -186,25 +186,35 @@ impl Default for F64TextMemo {
 
 impl F64TextMemo {
     /// Appends `v` as [`push_f64`] (and `format!("{v}")`) does.
-    #[inline]
+    ///
+    /// The hit is always inlined into the writer's loop and the miss is a call of its own:
+    /// left to the compiler, the whole function was inlined in one build and called in the
+    /// next (a 4 % swing of the decoder's instructions).
+    #[inline(always)]
     pub fn push(&mut self, buf: &mut Line<'_>, v: f64) {
         let bits = v.to_bits();
         // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
         let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_SLOTS_LOG2)) as usize;
-        let Some(slot) = self.slots.get_mut(i) else {
-            buf.put_with(|b| push_f64(b, v));
-            return;
-        };
-        if slot.len != 0 && slot.bits == bits {
-            buf.put_padded(&slot.text, usize::from(slot.len));
-            return;
+        match self.slots.get(i) {
+            Some(slot) if slot.len != 0 && slot.bits == bits => {
+                buf.put_padded(&slot.text, usize::from(slot.len));
+            }
+            _ => self.miss(buf, v, i),
         }
+    }
+
+    /// Formats `v` and keeps its text in slot `i`.
+    #[cold]
+    #[inline(never)]
+    fn miss(&mut self, buf: &mut Line<'_>, v: f64, i: usize) {
         let text = buf.put_with(|b| push_f64(b, v));
         // Empty: the line ran out of room and is written again later.
-        if !text.is_empty() && text.len() <= MEMO_TEXT {
-            slot.bits = bits;
-            slot.len = text.len() as u8;
-            slot.text[..text.len()].copy_from_slice(text);
+        if let Some(slot) = self.slots.get_mut(i) {
+            if !text.is_empty() && text.len() <= MEMO_TEXT {
+                slot.bits = v.to_bits();
+                slot.len = text.len() as u8;
+                slot.text[..text.len()].copy_from_slice(text);
+            }
         }
     }
 }
