@@ -47,6 +47,7 @@ use super::earth::{r_m, r_n};
 use super::riss::RissState;
 
 mod discrete;
+mod joseph;
 mod propagate;
 
 /// Number of error states in the shared layout.
@@ -176,6 +177,8 @@ pub struct Ekf {
     /// state, at which F and Q of the pending interval are evaluated.
     pending_dt: f64,
     pending_state: RissState,
+    /// Where the model's Φ can be nonzero (the time update's sums run over it).
+    pattern: propagate::Pattern,
 }
 
 /// Continuous-time F (spec §3.3) at the mechanization state `s` (its entries are
@@ -230,6 +233,7 @@ impl Ekf {
             interval_s: 0.0,
             pending_dt: 0.0,
             pending_state: RissState::default(),
+            pattern: propagate::Pattern::of(model),
         }
     }
 
@@ -272,13 +276,15 @@ impl Ekf {
             // Φ and Q as `transition` and `process_noise` compute them, with the shared
             // latitude terms and Φ built on F's entries (`discrete`).
             let geo = discrete::Geo::at(&s);
-            let gm = discrete::GaussMarkov::of(&self.noise, dt);
+            let needed = [idx::AOD, idx::BZ, idx::MAG].map(|i| !self.frozen[i] || self.x[i] != 0.0);
+            let gm = discrete::GaussMarkov::of_needed(&self.noise, dt, needed);
             let phi = discrete::transition(&s, self.model, &self.noise, &geo, dt, &gm);
             let q = discrete::process_noise(self.model, &self.noise, &geo, dt, &gm);
             // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the
             // dense products; see `propagate`).
-            self.x = propagate::propagate_state(&phi, &self.x);
-            self.p = propagate::propagate_covariance(&phi, &self.p, &q, &self.frozen);
+            self.x = propagate::propagate_state(&phi, &self.pattern, &self.x);
+            self.p =
+                propagate::propagate_covariance(&phi, &self.pattern, &self.p, &q, &self.frozen);
         }
     }
 
@@ -375,18 +381,6 @@ impl Ekf {
         self.p[(i, i)] = var;
     }
 
-    fn symmetrize(&mut self) {
-        let pt = self.p.transpose();
-        self.p = (self.p + pt) * 0.5;
-        // Keep the frozen states exactly out of the filter.
-        for i in (0..N).filter(|&i| self.frozen[i]) {
-            for j in 0..N {
-                self.p[(i, j)] = 0.0;
-                self.p[(j, i)] = 0.0;
-            }
-        }
-    }
-
     /// Gated measurement update δz = H δx + ε, ε ~ N(0, R), Joseph form. `gate` is the
     /// chi-square threshold for M degrees of freedom (≤ 0 disables the gate).
     pub fn update<const M: usize>(
@@ -420,11 +414,8 @@ impl Ekf {
         let k = pht * s_inv;
         self.x += k * y;
         let i_kh = StateMat::identity() - k * h;
-        // Dense on purpose: on the structure of I − KH (`propagate`'s loops, bit-identical)
-        // `Ekf::update` measured 417 M instructions on the 31-min drive against 356 M for
-        // these vectorized products — I − KH is nearly dense on the active states.
-        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
-        self.symmetrize();
+        // The Joseph form, symmetrized, on whole rows (`joseph`: the dense products' doubles).
+        self.p = joseph::joseph(&i_kh, &self.p, &k, r, &self.frozen);
         UpdateOutcome::Accepted { nis }
     }
 

@@ -113,11 +113,32 @@ pub(super) struct GaussMarkov {
 impl GaussMarkov {
     /// The terms computed afresh (the expressions of `transition` and `process_noise`).
     pub fn of(n: &ProcessNoise, dt: f64) -> GaussMarkov {
+        Self::of_needed(n, dt, [true; 3])
+    }
+
+    /// The terms of the states with `needed[i]`; the others hold (Φ = 1, Q = 0) without the
+    /// two `exp`s. The time update passes a frozen state whose estimate is zero as not
+    /// needed: its row and column of P are set to zero whatever Φ and Q hold, and its
+    /// diagonal entry of Φ is the only one of its row (sensor errors are driven by nothing
+    /// else), so it multiplies only that zero estimate.
+    pub fn of_needed(n: &ProcessNoise, dt: f64, needed: [bool; 3]) -> GaussMarkov {
         let taus = [n.aod_gm_tau_s, n.gyro_gm_tau_s, n.mag_gm_tau_s];
         let sig = [n.aod_gm_sigma_mps2, n.gyro_gm_sigma_rps, n.mag_gm_sigma_rad];
         GaussMarkov {
-            phi: std::array::from_fn(|i| (-dt / taus[i]).exp()),
-            q: std::array::from_fn(|i| sig[i].powi(2) * (1.0 - (-2.0 * dt / taus[i]).exp())),
+            phi: std::array::from_fn(|i| {
+                if needed[i] {
+                    (-dt / taus[i]).exp()
+                } else {
+                    1.0
+                }
+            }),
+            q: std::array::from_fn(|i| {
+                if needed[i] {
+                    sig[i].powi(2) * (1.0 - (-2.0 * dt / taus[i]).exp())
+                } else {
+                    0.0
+                }
+            }),
         }
     }
 }

@@ -5,12 +5,16 @@
 //! Gauss–Markov rows), and the frozen states' rows and columns of P are exact zeros (three δv
 //! states in the extended model, δs and δs_g in the thesis model, the magnetic state when
 //! there is no magnetometer). The dense products were ≈ 11 k instructions per 100 Hz epoch,
-//! most of a replay's filter time.
+//! most of a replay's filter time; loops over single entries of the structure brought that to
+//! ≈ 6.8 k (the loop overhead of sums of one to four terms). Now each product runs as row
+//! updates `acc += v · row` over all 12 lanes, one per entry of Φ's pattern, which the compiler
+//! vectorizes (≈ 4 k, and the FOS replay runs five filters).
 //!
 //! **Why the result is the same double for double.** nalgebra computes each entry of a
 //! product as the sum over k = 0, 1, …, N−1 of a[i,k]·b[k,j], accumulated left to right,
 //! without fused multiply-adds. Here each entry is the same sum in the same order, leaving
-//! out only terms that are exact zeros: a zero entry of Φ, or a row of P that is zero.
+//! out only terms that are exact zeros: an entry of Φ outside the model's pattern, or a row of
+//! P that is zero.
 //! Adding ±0 to a sum changes nothing but possibly the sign of an exactly zero result, so
 //! every entry is bit-identical up to the sign of zeros, and the unit tests below compare with
 //! the dense expression exactly. Only the active block of the result is computed, because the
@@ -18,105 +22,133 @@
 //! state whose row of P is not zero (a re-anchor widens δv before the next symmetrization) is
 //! kept in the sums, as the dense product would keep it.
 
-use super::{StateMat, StateVec, N};
+use super::discrete::{f_entries, Geo};
+use super::{ErrorModel, ProcessNoise, StateMat, StateVec, N};
+use crate::nav::riss::RissState;
 
-/// x ← Φ x (the dense product: 144 multiply-adds, not worth a structure).
-pub(super) fn propagate_state(phi: &StateMat, x: &StateVec) -> StateVec {
-    phi * x
+/// The entries of Φ = I + FΔt that can be nonzero in a model: the diagonal and F's entries
+/// (`discrete::f_entries` sets the same positions at every state), per row with the columns
+/// ascending. An entry of the pattern whose value happens to be zero (a zero speed) adds an
+/// exact ±0 term, which changes no sum but the sign of a zero.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Pattern {
+    len: [u8; N],
+    col: [[u8; N]; N],
 }
 
-/// Indices `k` with `keep[k]`, ascending, in a fixed-size list (no allocation, no zeroing
-/// beyond `N` bytes: this runs at the 100 Hz prediction rate).
-struct IndexList {
-    len: usize,
-    idx: [u8; N],
-}
-
-impl IndexList {
-    fn of(keep: impl Fn(usize) -> bool) -> IndexList {
-        let mut l = IndexList {
-            len: 0,
-            idx: [0; N],
+impl Pattern {
+    pub fn of(model: ErrorModel) -> Pattern {
+        let mut nonzero = [[false; N]; N];
+        for (i, row) in nonzero.iter_mut().enumerate() {
+            row[i] = true;
+        }
+        // Any state and noise: only the positions `f_entries` writes are recorded.
+        let geo = Geo {
+            sl: 0.0,
+            cl: 1.0,
+            rm_h: 1.0,
+            rn_h: 1.0,
         };
-        for k in 0..N {
-            if keep(k) {
-                l.idx[l.len] = k as u8;
-                l.len += 1;
+        let noise = ProcessNoise::default();
+        f_entries(&RissState::default(), model, &noise, &geo, |i, j, _| {
+            nonzero[i][j] = true
+        });
+        let mut p = Pattern {
+            len: [0; N],
+            col: [[0; N]; N],
+        };
+        for (i, row) in nonzero.iter().enumerate() {
+            for (k, _) in row.iter().enumerate().filter(|(_, nz)| **nz) {
+                p.col[i][p.len[i] as usize] = k as u8;
+                p.len[i] += 1;
             }
         }
-        l
+        p
     }
 
-    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
-        self.idx[..self.len].iter().map(|&k| k as usize)
+    /// The columns of row `i` that can be nonzero, ascending.
+    fn row(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        self.col[i][..self.len[i] as usize]
+            .iter()
+            .map(|&k| k as usize)
     }
+}
+
+/// x ← Φ x: each entry the dense product's sum over its row's pattern, columns ascending (the
+/// terms left out are 0·x_k, exact zeros for a finite x). Most epochs follow a feedback that
+/// reset x to zero, and Φ·0 is 0.
+pub(super) fn propagate_state(phi: &StateMat, pattern: &Pattern, x: &StateVec) -> StateVec {
+    if x.iter().all(|v| *v == 0.0) {
+        return *x;
+    }
+    StateVec::from_fn(|i, _| {
+        let mut acc = 0.0;
+        for k in pattern.row(i) {
+            acc += phi[(i, k)] * x[k];
+        }
+        acc
+    })
+}
+
+/// A row of N doubles: the products below work on whole rows, which the compiler turns into
+/// vector instructions (each lane is still its own sum, in the same order).
+type Row = [f64; N];
+
+/// `acc += v · r`, lane by lane.
+#[inline(always)]
+pub(super) fn axpy(acc: &mut Row, v: f64, r: &Row) {
+    for (a, x) in acc.iter_mut().zip(r) {
+        *a += v * x;
+    }
+}
+
+/// The transpose of an N×N array (nalgebra's storage is column-major: `m.data.0[j][i]` is
+/// M[i, j], so this turns columns into rows and back).
+pub(super) fn transpose(m: &[Row; N]) -> [Row; N] {
+    std::array::from_fn(|i| std::array::from_fn(|j| m[j][i]))
 }
 
 /// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
-/// sym(M) = (M + Mᵀ)/2: what `Ekf::predict` computed with dense products and
-/// `Ekf::symmetrize`.
+/// sym(M) = (M + Mᵀ)/2: what `Ekf::predict` computed with dense products and a
+/// symmetrization.
 pub(super) fn propagate_covariance(
     phi: &StateMat,
+    pattern: &Pattern,
     p: &StateMat,
     q: &StateVec,
     frozen: &[bool; N],
 ) -> StateMat {
-    // States whose row or column of P may be nonzero.
-    let live =
-        IndexList::of(|k| !frozen[k] || (0..N).any(|j| p[(k, j)] != 0.0 || p[(j, k)] != 0.0));
-    let active = IndexList::of(|k| !frozen[k]);
-    // Row i of Φ restricted to its nonzero entries in live columns, ascending (the rows the
-    // active block of the result needs).
-    let mut row_len = [0usize; N];
-    let mut row_col = [[0u8; N]; N];
-    let mut row_val = [[0.0f64; N]; N];
-    for i in active.iter() {
-        let mut n = 0;
-        for k in live.iter() {
-            let v = phi[(i, k)];
-            if v != 0.0 {
-                row_col[i][n] = k as u8;
-                row_val[i][n] = v;
-                n += 1;
-            }
-        }
-        row_len[i] = n;
-    }
-    // A = Φ P on the active rows and live columns (the other columns of A are zero: P's
-    // columns there are), row-major by state index. Each entry still receives its terms in
-    // ascending k, as in the dense product.
-    let mut a = [[0.0f64; N]; N];
-    for i in active.iter() {
-        let ai = &mut a[i];
-        for n in 0..row_len[i] {
-            let (k, v) = (row_col[i][n] as usize, row_val[i][n]);
-            for j in live.iter() {
-                ai[j] += v * p[(k, j)];
-            }
+    // Rows of P (P[k, ·] is `p_rows[k]`).
+    let p_rows = transpose(&p.data.0);
+    // A = Φ P on the active rows: row i is Σ_k Φ[i, k]·P[k, ·] over the pattern, k ascending,
+    // so each entry is the dense product's sum less its exact-zero terms. A frozen state's
+    // row of P is kept in the sums, as the dense product keeps it (a re-anchor may have
+    // widened it before the next symmetrization).
+    let mut a = [[0.0; N]; N];
+    for i in (0..N).filter(|&i| !frozen[i]) {
+        for k in pattern.row(i) {
+            axpy(&mut a[i], phi[(i, k)], &p_rows[k]);
         }
     }
-    // B = A Φᵀ on the active block: B[i,j] = Σ_k A[i,k] Φ[j,k] (the dense product's order:
-    // A[i,k]·Φ[j,k], k ascending).
-    let mut b = [[0.0f64; N]; N];
-    for i in active.iter() {
-        let ai = &a[i];
-        for j in active.iter() {
-            let mut acc = 0.0;
-            for n in 0..row_len[j] {
-                acc += ai[row_col[j][n] as usize] * row_val[j][n];
-            }
-            b[i][j] = acc;
+    // B = A Φᵀ on the active columns: column j is Σ_k A[·, k]·Φ[j, k] over row j's pattern,
+    // k ascending (the dense product's order; a·b is b·a exactly).
+    let a_cols = transpose(&a);
+    let mut b_cols = [[0.0; N]; N];
+    for j in (0..N).filter(|&j| !frozen[j]) {
+        for k in pattern.row(j) {
+            axpy(&mut b_cols[j], phi[(j, k)], &a_cols[k]);
         }
-        b[i][i] += q[i];
     }
-    // Symmetrize: (B[i,j] + B[j,i])/2 is the same double in either order of the sum, so the
-    // upper triangle is mirrored.
+    // sym(B + diag q) on the active block, zero elsewhere. (B[i, j] + B[j, i])/2 is the same
+    // double in either order of the sum; on the diagonal it is B[i, i] + q[i] exactly.
     let mut out = StateMat::zeros();
-    for i in active.iter() {
-        for j in active.iter().filter(|&j| j >= i) {
-            let v = (b[i][j] + b[j][i]) * 0.5;
-            out[(i, j)] = v;
-            out[(j, i)] = v;
+    for j in (0..N).filter(|&j| !frozen[j]) {
+        for i in (0..N).filter(|&i| !frozen[i]) {
+            out[(i, j)] = if i == j {
+                b_cols[j][j] + q[j]
+            } else {
+                (b_cols[j][i] + b_cols[i][j]) * 0.5
+            };
         }
     }
     out
@@ -216,9 +248,14 @@ mod tests {
                     p[(i, i)] = 0.04;
                 }
                 let x = StateVec::from_fn(|_, _| rng.next());
-                assert_eq!(propagate_state(&phi, &x), phi * x, "{model:?} case {case}");
+                let pattern = Pattern::of(model);
                 assert_eq!(
-                    propagate_covariance(&phi, &p, &q, &ekf.frozen),
+                    propagate_state(&phi, &pattern, &x),
+                    phi * x,
+                    "{model:?} case {case}"
+                );
+                assert_eq!(
+                    propagate_covariance(&phi, &pattern, &p, &q, &ekf.frozen),
                     dense(&phi, &p, &q, &ekf.frozen),
                     "{model:?} case {case}"
                 );

@@ -1,0 +1,173 @@
+//! The measurement update's covariance, P ← sym((I − KH) P (I − KH)ᵀ + K R Kᵀ) with the
+//! frozen rows and columns set to zero, computed on whole rows and to the same doubles as the
+//! dense products it replaces.
+//!
+//! The dense form is three 12×12 products (≈ 18.7 k instructions an update on the 31-min
+//! drive, 10 Hz GNSS). Here, as in [`propagate`](super::propagate), every entry is the same
+//! sum in the same order (k ascending, no fused multiply-adds) less its terms that are exact
+//! zeros — an entry of I − KH that is zero (the frozen states' columns, whose H entries are
+//! zero), or a row of P that is zero — so the result equals the dense one up to the sign of
+//! zeros. Only the active block is formed: the symmetrization that follows zeroes the rest.
+//! Each product runs as row updates `acc += v · row` over 12 lanes, which the compiler
+//! vectorizes; a structured loop over single entries was tried first and was slower than the
+//! dense products (417 M against 356 M instructions on that drive).
+
+use nalgebra::SMatrix;
+
+use super::propagate::{axpy, transpose};
+use super::{StateMat, N};
+
+/// sym((I − KH) P (I − KH)ᵀ + K R Kᵀ), frozen rows and columns zero: what `Ekf::update`
+/// computed with dense products and the symmetrization that followed them.
+pub(super) fn joseph<const M: usize>(
+    i_kh: &StateMat,
+    p: &StateMat,
+    k: &SMatrix<f64, N, M>,
+    r: &SMatrix<f64, M, M>,
+    frozen: &[bool; N],
+) -> StateMat {
+    // Column-major storage: `i_kh_c[c][i]` is (I − KH)[i, c]; `p_rows[c]` is row c of P.
+    let i_kh_c = &i_kh.data.0;
+    let p_rows = transpose(&p.data.0);
+    // A = (I − KH) P on the active rows: row i is Σ_c (I − KH)[i, c]·P[c, ·], c ascending.
+    let mut a = [[0.0; N]; N];
+    for i in (0..N).filter(|&i| !frozen[i]) {
+        for c in 0..N {
+            let v = i_kh_c[c][i];
+            if v != 0.0 {
+                axpy(&mut a[i], v, &p_rows[c]);
+            }
+        }
+    }
+    // B = A (I − KH)ᵀ on the active columns: column j is Σ_c A[·, c]·(I − KH)[j, c].
+    let a_cols = transpose(&a);
+    let mut b_cols = [[0.0; N]; N];
+    for j in (0..N).filter(|&j| !frozen[j]) {
+        for c in 0..N {
+            let v = i_kh_c[c][j];
+            if v != 0.0 {
+                axpy(&mut b_cols[j], v, &a_cols[c]);
+            }
+        }
+    }
+    // K R Kᵀ as the dense product forms it: (K R) first, then Σ_l (KR)[i, l]·K[j, l].
+    let kr = k * r;
+    let krk = |i: usize, j: usize| {
+        let mut acc = 0.0;
+        for l in 0..M {
+            acc += kr[(i, l)] * k[(j, l)];
+        }
+        acc
+    };
+    // P = B + K R Kᵀ, then sym(P)[i, j] = (P[i, j] + P[j, i])/2 (the same double in either
+    // order; on the diagonal P[i, i] itself).
+    let mut out = StateMat::zeros();
+    for j in (0..N).filter(|&j| !frozen[j]) {
+        for i in (0..N).filter(|&i| !frozen[i] && i <= j) {
+            let v = if i == j {
+                b_cols[j][j] + krk(j, j)
+            } else {
+                ((b_cols[j][i] + krk(i, j)) + (b_cols[i][j] + krk(j, i))) * 0.5
+            };
+            out[(i, j)] = v;
+            out[(j, i)] = v;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{idx, ErrorModel};
+    use super::*;
+
+    /// xorshift64*: a fixed stream of uniform numbers in [-1, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            let u = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11;
+            u as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// The update as `Ekf::update` computed it before, from the same P, H and R.
+    fn dense<const M: usize>(
+        p: &StateMat,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+        frozen: &[bool; N],
+    ) -> (StateMat, StateMat, SMatrix<f64, N, M>) {
+        let pht = p * h.transpose();
+        let s = h * pht + r;
+        let s_inv = s.cholesky().expect("S is positive definite").inverse();
+        let k = pht * s_inv;
+        let i_kh = StateMat::identity() - k * h;
+        let mut m = i_kh * p * i_kh.transpose() + k * r * k.transpose();
+        m = (m + m.transpose()) * 0.5;
+        for i in (0..N).filter(|&i| frozen[i]) {
+            for j in 0..N {
+                m[(i, j)] = 0.0;
+                m[(j, i)] = 0.0;
+            }
+        }
+        (m, i_kh, k)
+    }
+
+    /// A covariance L Lᵀ of widely different scales, zero in the frozen rows.
+    fn random_p(rng: &mut Rng, frozen: &[bool; N]) -> StateMat {
+        let scale = [
+            1e-7, 1e-7, 3.0, 0.2, 0.2, 0.2, 0.02, 0.1, 1e-4, 1e-2, 1e-2, 0.03,
+        ];
+        let l = StateMat::from_fn(|i, j| {
+            if j <= i && !frozen[i] && !frozen[j] {
+                scale[i] * rng.next()
+            } else {
+                0.0
+            }
+        });
+        l * l.transpose() + StateMat::from_fn(|i, j| if i == j && !frozen[i] { 1e-9 } else { 0.0 })
+    }
+
+    fn check<const M: usize>(rng: &mut Rng, rows: [usize; M], frozen: &[bool; N]) {
+        let p = random_p(rng, frozen);
+        // GNSS-like rows: a unit entry on the measured state plus small couplings (lever arm,
+        // velocity on the heading), some on frozen states as the navigator's H has them.
+        let h = SMatrix::<f64, M, N>::from_fn(|m, c| {
+            if c == rows[m] {
+                1.0
+            } else if rng.next() > 0.6 {
+                0.1 * rng.next()
+            } else {
+                0.0
+            }
+        });
+        let r =
+            SMatrix::<f64, M, M>::from_fn(|i, j| if i == j { 0.5 + rng.next().abs() } else { 0.0 });
+        let (expected, i_kh, k) = dense(&p, &h, &r, frozen);
+        assert_eq!(joseph(&i_kh, &p, &k, &r, frozen), expected, "rows {rows:?}");
+    }
+
+    #[test]
+    fn row_form_equals_dense_products_exactly() {
+        let mut rng = Rng(0x2545_f491_4f6c_dd1d);
+        for model in [ErrorModel::Extended, ErrorModel::Thesis9] {
+            for case in 0..200 {
+                let mut frozen = [false; N];
+                for &i in model.frozen() {
+                    frozen[i] = true;
+                }
+                frozen[idx::MAG] = case % 2 == 0;
+                check(&mut rng, [idx::AZ], &frozen);
+                check(&mut rng, [idx::LAT, idx::LON, idx::H], &frozen);
+                check(
+                    &mut rng,
+                    [idx::LAT, idx::LON, idx::H, idx::VE, idx::VN],
+                    &frozen,
+                );
+            }
+        }
+    }
+}
