@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::earth::{self, gravity, r_m, r_n, OMEGA_IE};
+use super::earth::{self, gravity_of_sin, r_m_of_sin, r_n_of_sin, OMEGA_IE};
 
 /// Sign of the centripetal compensation in the roll equation (spec §2.4, §8 #5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -145,7 +145,19 @@ pub fn roll_from_accel(
 
 /// Azimuth rate of Eq. 2.8: dA/dt = −(ω_z − b_z − ω_ie sin φ − v_E tan φ/(R_N + h)).
 pub fn azimuth_rate(omega_corr_rps: f64, lat_rad: f64, height_m: f64, v_e: f64) -> f64 {
-    -(omega_corr_rps - OMEGA_IE * lat_rad.sin() - v_e * lat_rad.tan() / (r_n(lat_rad) + height_m))
+    azimuth_rate_of_sin(omega_corr_rps, lat_rad.sin(), lat_rad, height_m, v_e)
+}
+
+/// [`azimuth_rate`] with sin φ given (the step shares one sine of the latitude among gravity,
+/// the radii and this rate).
+fn azimuth_rate_of_sin(
+    omega_corr_rps: f64,
+    sin_lat: f64,
+    lat_rad: f64,
+    height_m: f64,
+    v_e: f64,
+) -> f64 {
+    -(omega_corr_rps - OMEGA_IE * sin_lat - v_e * lat_rad.tan() / (r_n_of_sin(sin_lat) + height_m))
 }
 
 /// The mechanization.
@@ -177,7 +189,10 @@ impl Riss {
         let s = &mut self.state;
         let v = u.v_od * c.odo_scale;
         let a = u.a_od * c.odo_scale - c.a_od_bias_mps2;
-        let g = gravity(prev.lat_rad, prev.height_m);
+        // One sine of the start latitude serves gravity, the azimuth rate and R_M below (the
+        // same doubles as each function taking its own).
+        let sin_lat = prev.lat_rad.sin();
+        let g = gravity_of_sin(sin_lat, prev.height_m);
 
         // Attitude (Eqs. 2.5, 2.7).
         s.pitch_rad = match u.pitch_rad {
@@ -200,7 +215,7 @@ impl Riss {
         let omega_mean =
             (0.5 * (u.yaw_rate_rps + u.yaw_rate_prev_rps) - c.gyro_bias_rps) * c.gyro_scale;
         s.yaw_rate_corr_rps = omega_mean;
-        let a_dot = azimuth_rate(omega_mean, prev.lat_rad, prev.height_m, prev.v_e);
+        let a_dot = azimuth_rate_of_sin(omega_mean, sin_lat, prev.lat_rad, prev.height_m, prev.v_e);
         s.azimuth_rate_rps = a_dot;
         s.azimuth_rad = earth::wrap_2pi(prev.azimuth_rad + dt * a_dot);
 
@@ -218,9 +233,10 @@ impl Riss {
         let v_e_mean = 0.5 * (prev.v_e + s.v_e);
         let v_u_mean = 0.5 * (prev.v_u + s.v_u);
         let h_mid = prev.height_m + 0.5 * dt * v_u_mean;
-        let lat_mid = prev.lat_rad + 0.5 * dt * v_n_mean / (r_m(prev.lat_rad) + h_mid);
-        s.lat_rad = prev.lat_rad + dt * v_n_mean / (r_m(lat_mid) + h_mid);
-        s.lon_rad = prev.lon_rad + dt * v_e_mean / ((r_n(lat_mid) + h_mid) * lat_mid.cos());
+        let lat_mid = prev.lat_rad + 0.5 * dt * v_n_mean / (r_m_of_sin(sin_lat) + h_mid);
+        let (sin_mid, cos_mid) = lat_mid.sin_cos();
+        s.lat_rad = prev.lat_rad + dt * v_n_mean / (r_m_of_sin(sin_mid) + h_mid);
+        s.lon_rad = prev.lon_rad + dt * v_e_mean / ((r_n_of_sin(sin_mid) + h_mid) * cos_mid);
         s.height_m = prev.height_m + dt * v_u_mean;
         if s.lon_rad > std::f64::consts::PI {
             s.lon_rad -= std::f64::consts::TAU;
@@ -233,7 +249,7 @@ impl Riss {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nav::earth::{enu_from_geodetic, geodetic_from_enu, Geodetic};
+    use crate::nav::earth::{enu_from_geodetic, geodetic_from_enu, r_m, r_n, Geodetic};
 
     fn start(lat_deg: f64, lon_deg: f64, az: f64, v: f64) -> Riss {
         let mut r = Riss::new(
