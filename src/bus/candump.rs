@@ -17,6 +17,7 @@
 
 use std::fmt;
 use std::io::{self, BufRead, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -218,6 +219,44 @@ impl<R: BufRead> CandumpReader<R> {
         mut plain: impl FnMut(&plain_line::PlainLine<'_>, &mut BusNames) -> T,
         mut other: impl FnMut(CanFrame) -> T,
     ) -> Option<T> {
+        self.scan_selected(
+            |iface, id, extended| keep(iface, id, extended).then_some(()),
+            |(), found| {
+                ControlFlow::Break(match found {
+                    Found::Plain(p, names) => plain(p, names),
+                    Found::Frame(f) => other(f),
+                })
+            },
+        )
+    }
+
+    /// Every frame to the end of the input, or until `sink` breaks (its value is returned):
+    /// `keep(interface, id, extended)` sees each data and remote frame once, as in
+    /// [`Self::next_selected`], and what it returns for a kept one goes to
+    /// `sink(kept, found)` with the frame (see [`Found`]). Counters are those of
+    /// [`Self::next_frame`].
+    ///
+    /// For a reader that handles each frame where it is read (`dbc decode`): the sinks run
+    /// inside the loop over a buffer's lines, so a kept frame costs no return from the
+    /// reader, no re-entry into the input's `fill_buf`/`consume` (dynamic calls behind a
+    /// `Box<dyn BufRead>`) and no move of the kept value through memory (≈ 90 instructions a
+    /// kept line on the ×10 RAV4 log, callgrind).
+    #[inline(always)]
+    pub fn for_each_selected<K, B>(
+        &mut self,
+        keep: impl FnMut(&[u8], u32, bool) -> Option<K>,
+        sink: impl FnMut(K, Found<'_, '_>) -> ControlFlow<B>,
+    ) -> Option<B> {
+        self.scan_selected(keep, sink)
+    }
+
+    /// The loop under [`Self::next_selected_as`] and [`Self::for_each_selected`].
+    #[inline(always)]
+    fn scan_selected<K, B>(
+        &mut self,
+        mut keep: impl FnMut(&[u8], u32, bool) -> Option<K>,
+        mut sink: impl FnMut(K, Found<'_, '_>) -> ControlFlow<B>,
+    ) -> Option<B> {
         while !self.done {
             // Whole lines inside the input's buffer are parsed where they are, common ones
             // without even a search for their newline; a line across the buffer's end, a last
@@ -238,16 +277,18 @@ impl<R: BufRead> CandumpReader<R> {
                 used += len;
                 self.stats.lines += 1;
                 self.stats.frames += 1;
-                if keep(p.iface, p.id, p.extended) {
-                    got = Some(plain(&p, &mut self.names));
-                    break;
+                if let Some(k) = keep(p.iface, p.id, p.extended) {
+                    if let ControlFlow::Break(b) = sink(k, Found::Plain(&p, &mut self.names)) {
+                        got = Some(b);
+                        break;
+                    }
                 }
             }
             if got.is_none() && used == 0 {
                 if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl <= MAX_LINE_LEN) {
                     self.stats.lines += 1;
                     got = take_line(&chunk[..nl], &mut self.names, &mut self.stats, &mut keep)
-                        .map(&mut other);
+                        .and_then(|(k, f)| sink(k, Found::Frame(f)).break_value());
                     used = nl + 1;
                 }
             }
@@ -267,8 +308,8 @@ impl<R: BufRead> CandumpReader<R> {
                 Ok(LineRead::Line) => {
                     self.stats.lines += 1;
                     let got = take_line(&self.buf, &mut self.names, &mut self.stats, &mut keep);
-                    if let Some(f) = got {
-                        return Some(other(f));
+                    if let Some(b) = got.and_then(|(k, f)| sink(k, Found::Frame(f)).break_value()) {
+                        return Some(b);
                     }
                 }
                 Err(e) => {
@@ -285,15 +326,24 @@ impl<R: BufRead> CandumpReader<R> {
     }
 }
 
-/// One line (numbered `stats.lines`): the frame on it when `keep` accepts it; `None` for a
-/// refused frame and for a line without data or remote frame (counted as error frame, empty or
-/// malformed).
-fn take_line(
+/// A kept frame as [`CandumpReader::for_each_selected`] gives it.
+pub enum Found<'a, 'l> {
+    /// The fields of a line of the common shape (see [`plain_line`]), not built into a
+    /// frame, and the reader's interned bus names for building it.
+    Plain(&'a plain_line::PlainLine<'l>, &'a mut BusNames),
+    /// Any other frame line.
+    Frame(CanFrame),
+}
+
+/// One line (numbered `stats.lines`): the frame on it, with what `keep` returned, when `keep`
+/// accepts it; `None` for a refused frame and for a line without data or remote frame
+/// (counted as error frame, empty or malformed).
+fn take_line<K>(
     line: &[u8],
     names: &mut BusNames,
     stats: &mut CandumpStats,
-    keep: &mut impl FnMut(&[u8], u32, bool) -> bool,
-) -> Option<CanFrame> {
+    keep: &mut impl FnMut(&[u8], u32, bool) -> Option<K>,
+) -> Option<(K, CanFrame)> {
     let parsed = match plain_line::split(line) {
         Some(p) => Ok(Line::Frame(p.frame(names))),
         None => match std::str::from_utf8(line) {
@@ -304,7 +354,7 @@ fn take_line(
     match parsed {
         Ok(Line::Frame(f)) => {
             stats.frames += 1;
-            keep(f.bus.as_bytes(), f.id, f.extended).then_some(f)
+            keep(f.bus.as_bytes(), f.id, f.extended).map(|k| (k, f))
         }
         Ok(Line::Error(_)) => {
             stats.error_frames += 1;

@@ -2,12 +2,12 @@
 
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use canav::bus::candump::CandumpReader;
+use canav::bus::candump::{CandumpReader, Found};
 use canav::bus::plain_line::same_name;
-use canav::bus::CanFrame;
 use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
 use canav::text::decoded::{self, DecodedWriter, Row, RowError, Stamp};
 
@@ -143,16 +143,6 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A kept frame as the reader gives it: the fields of a common line, or a frame.
-enum Kept {
-    Plain {
-        t: Stamp,
-        bus: usize,
-        data: ([u8; 8], u8),
-    },
-    Frame(CanFrame),
-}
-
 fn decode_stream<R: BufRead, W: Write>(
     dbc: &Dbc,
     reader: &mut CandumpReader<R>,
@@ -161,65 +151,53 @@ fn decode_stream<R: BufRead, W: Write>(
     counts: &mut Counts,
 ) -> io::Result<()> {
     let bus = args.bus.as_deref().map(str::as_bytes);
+    let (mut other_bus, mut unknown_id, mut decoded, mut too_short) = (0, 0, 0, 0);
     // Frames of other buses and of ids the DBC does not define are counted and dropped by
-    // the reader before it builds them (most of a two-bus log). The message of the frame
-    // kept is the one `keep` found last.
-    let mut message = None;
-    loop {
-        // Both closures run on every line (the first) or every kept line (the second):
-        // inlined, they cost no call and no spill of what they capture.
-        let kept = reader.next_selected_as(
-            #[inline(always)]
-            |iface, id, extended| {
-                if bus.is_some_and(|b| !same_name(b, iface)) {
-                    counts.other_bus += 1;
-                    return false;
+    // the reader before it builds them (most of a two-bus log); `keep` gives the kept
+    // frame's message to the row writer, which runs inside the reader's loop. Both
+    // closures are inlined there: no call and no spill of what they capture.
+    let failed = reader.for_each_selected(
+        #[inline(always)]
+        |iface, id, extended| {
+            if bus.is_some_and(|b| !same_name(b, iface)) {
+                other_bus += 1;
+                return None;
+            }
+            let message = dbc.message_index(id, extended);
+            if message.is_none() {
+                unknown_id += 1;
+            }
+            message
+        },
+        #[inline(always)]
+        |message, found| {
+            let written = match found {
+                Found::Plain(p, _) => {
+                    let (data, len) = p.data();
+                    let bus = out.bus(p.iface);
+                    out.row(&Row {
+                        t: p.stamp_digits()
+                            .map_or_else(|| Stamp::Seconds(p.t()), Stamp::Candump),
+                        bus,
+                        message,
+                        data: data.get(..usize::from(len)).unwrap_or(&data),
+                    })
                 }
-                message = dbc.message_index(id, extended);
-                if message.is_none() {
-                    counts.unknown_id += 1;
-                }
-                message.is_some()
-            },
-            #[inline(always)]
-            |p, _| Kept::Plain {
-                t: p.stamp_digits()
-                    .map_or_else(|| Stamp::Seconds(p.t()), Stamp::Candump),
-                bus: out.bus(p.iface),
-                data: p.data(),
-            },
-            Kept::Frame,
-        );
-        let Some(kept) = kept else {
-            return Ok(());
-        };
-        let Some(index) = message else {
-            continue;
-        };
-        let row = match &kept {
-            Kept::Plain {
-                t,
-                bus,
-                data: (data, len),
-            } => Row {
-                t: *t,
-                bus: *bus,
-                message: index,
-                data: &data[..usize::from(*len)],
-            },
-            Kept::Frame(f) => Row {
-                t: Stamp::Seconds(f.t),
-                bus: out.bus(f.bus.as_bytes()),
-                message: index,
-                data: f.data(),
-            },
-        };
-        match out.row(&row) {
-            Ok(()) => counts.decoded += 1,
-            Err(RowError::Decode(_)) => counts.too_short += 1,
-            Err(RowError::Io(e)) => return Err(e),
-        }
-    }
+                Found::Frame(f) => out.frame(&f, message),
+            };
+            match written {
+                Ok(()) => decoded += 1,
+                Err(RowError::Decode(_)) => too_short += 1,
+                Err(RowError::Io(e)) => return ControlFlow::Break(e),
+            }
+            ControlFlow::Continue(())
+        },
+    );
+    counts.other_bus += other_bus;
+    counts.unknown_id += unknown_id;
+    counts.decoded += decoded;
+    counts.too_short += too_short;
+    failed.map_or(Ok(()), Err)
 }
 
 fn check_file(args: CheckArgs) -> anyhow::Result<()> {

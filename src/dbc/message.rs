@@ -54,15 +54,24 @@ impl Message {
         self.multiplexor
     }
 
+    /// Inlined (a call on every decoded frame otherwise), with the error's construction
+    /// out of line.
+    #[inline]
     fn check_len(&self, data: &[u8]) -> Result<(), DecodeError> {
         if data.len() < self.size {
-            return Err(DecodeError::TooShort {
-                message: self.name.clone(),
-                need: self.size,
-                got: data.len(),
-            });
+            return Err(self.too_short(data.len()));
         }
         Ok(())
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn too_short(&self, got: usize) -> DecodeError {
+        DecodeError::TooShort {
+            message: self.name.clone(),
+            need: self.size,
+            got,
+        }
     }
 
     /// The active multiplexer page of a frame (raw value of the switch), if multiplexed.

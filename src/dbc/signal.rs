@@ -217,9 +217,18 @@ pub struct Payload<'a> {
 impl<'a> Payload<'a> {
     #[inline]
     pub fn new(data: &'a [u8]) -> Self {
-        let mut word = [0u8; 8];
-        let head = data.len().min(8);
-        word[..head].copy_from_slice(&data[..head]);
+        // An 8-byte head is one load; a shorter payload is copied by bytes, where the
+        // slice copy of a length unknown to the compiler was a `memcpy` call on every frame.
+        let word = match data.first_chunk::<8>() {
+            Some(head) => *head,
+            None => {
+                let mut word = [0u8; 8];
+                for (w, &d) in word.iter_mut().zip(data) {
+                    *w = d;
+                }
+                word
+            }
+        };
         Self {
             data,
             le: u64::from_le_bytes(word),
