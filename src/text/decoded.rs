@@ -120,6 +120,78 @@ pub struct DecodedWriter<'d, W: Write> {
     messages: Vec<MessageText>,
     buses: Vec<BusText>,
     values: F64TextMemo,
+    /// Per message (index into [`Dbc::messages`]).
+    last: Vec<LastPayload>,
+}
+
+/// A message's last payload, and the text of its signals once that payload has come twice in
+/// a row.
+///
+/// Many frames repeat their message's previous payload (28.8 % of the decoded frames of the
+/// RAV4 drive, one copy of it: status messages that do not change, slow signals between
+/// steps). Everything a line has after its message piece is a function of the payload alone
+/// (the format and `--choices` are fixed per writer), so a repeat copies that text instead
+/// of decoding and formatting the signals again. The text is kept only when a payload comes
+/// a second time, so a frame that differs from its predecessor costs a compare and a store,
+/// not a copy. Payloads longer than 8 bytes are not kept.
+#[derive(Default)]
+struct LastPayload {
+    /// The payload's bytes, zero-padded, and its length.
+    word: u64,
+    len: usize,
+    /// The signals' text of that payload (valid when `has_text`).
+    text: Vec<u8>,
+    has_text: bool,
+}
+
+/// What [`LastPayload::lookup`] found for a frame.
+enum Repeat<'a> {
+    /// The payload is the last one: its signals' text.
+    Text(&'a [u8]),
+    /// The payload is the last one, and its text is not kept yet: keep what is written now.
+    Keep,
+    /// Another payload (now the last one).
+    New,
+}
+
+impl LastPayload {
+    #[inline]
+    fn lookup(&mut self, data: &[u8]) -> Repeat<'_> {
+        let Some(word) = padded_word(data) else {
+            self.len = usize::MAX;
+            self.has_text = false;
+            return Repeat::New;
+        };
+        if word == self.word && data.len() == self.len {
+            if self.has_text {
+                return Repeat::Text(&self.text);
+            }
+            return Repeat::Keep;
+        }
+        (self.word, self.len, self.has_text) = (word, data.len(), false);
+        Repeat::New
+    }
+
+    fn keep(&mut self, text: Option<&[u8]>) {
+        if let Some(text) = text {
+            self.text.clear();
+            self.text.extend_from_slice(text);
+            self.has_text = true;
+        }
+    }
+}
+
+/// The bytes of a payload of at most 8 bytes as one zero-padded word.
+#[inline]
+fn padded_word(data: &[u8]) -> Option<u64> {
+    if let Some(head) = data.first_chunk::<8>() {
+        return (data.len() == 8).then(|| u64::from_le_bytes(*head));
+    }
+    let mut word = [0u8; 8];
+    for (w, &d) in word.iter_mut().zip(data) {
+        *w = d;
+    }
+    Some(u64::from_le_bytes(word))
 }
 
 impl<'d, W: Write> DecodedWriter<'d, W> {
@@ -151,6 +223,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
             messages,
             buses: Vec::new(),
             values: F64TextMemo::default(),
+            last: dbc.messages().iter().map(|_| LastPayload::default()).collect(),
         }
     }
 
@@ -193,10 +266,11 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     #[inline]
     pub fn row(&mut self, r: &Row<'_>) -> Result<(), RowError> {
         let dbc = self.dbc;
-        let (Some(m), Some(text), Some(bus)) = (
+        let (Some(m), Some(text), Some(bus), Some(last)) = (
             dbc.messages().get(r.message),
             self.messages.get(r.message),
             self.buses.get(r.bus),
+            self.last.get_mut(r.message),
         ) else {
             return Err(io::Error::other("row of an unknown message or bus").into());
         };
@@ -211,22 +285,30 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                     push_piece(&mut line, &bus.piece);
                     push_piece(&mut line, &text.head);
                     let open = line.len();
-                    m.decode_each(r.data, |i, v| {
-                        let Some(name) = text.signals.get(i) else {
-                            return;
-                        };
-                        push_piece(&mut line, name);
-                        match choices.then(|| choice(m, r.data, i)).flatten() {
-                            Some(t) => {
-                                line.put_with(|b| push_json_str(b, t));
+                    let repeat = last.lookup(r.data);
+                    if let Repeat::Text(t) = repeat {
+                        line.put(t);
+                    } else {
+                        m.decode_each(r.data, |i, v| {
+                            let Some(name) = text.signals.get(i) else {
+                                return;
+                            };
+                            push_piece(&mut line, name);
+                            match choices.then(|| choice(m, r.data, i)).flatten() {
+                                Some(t) => {
+                                    line.put_with(|b| push_json_str(b, t));
+                                }
+                                None if v.is_finite() => values.push(&mut line, v),
+                                None => line.put_padded(b"null", 4),
                             }
-                            None if v.is_finite() => values.push(&mut line, v),
-                            None => line.put_padded(b"null", 4),
+                        })?;
+                        // The first signal's `,` opens the object.
+                        if !line.set(open, b'{') {
+                            line.push(b'{');
                         }
-                    })?;
-                    // The first signal's `,` opens the object.
-                    if !line.set(open, b'{') {
-                        line.push(b'{');
+                        if let Repeat::Keep = repeat {
+                            last.keep(line.written_since(open));
+                        }
                     }
                     line.put_padded(b"}}\n", 3);
                 }
@@ -234,20 +316,29 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                     push_stamp(&mut line, r.t);
                     push_piece(&mut line, &bus.piece);
                     push_piece(&mut line, &text.head);
-                    m.decode_each(r.data, |i, v| {
-                        let Some(name) = text.signals.get(i) else {
-                            return;
-                        };
-                        match choices.then(|| choice(m, r.data, i)).flatten() {
-                            Some(t) => {
-                                line.put_with(|b| push_csv_choice(b, m, i, t));
+                    let open = line.len();
+                    let repeat = last.lookup(r.data);
+                    if let Repeat::Text(t) = repeat {
+                        line.put(t);
+                    } else {
+                        m.decode_each(r.data, |i, v| {
+                            let Some(name) = text.signals.get(i) else {
+                                return;
+                            };
+                            match choices.then(|| choice(m, r.data, i)).flatten() {
+                                Some(t) => {
+                                    line.put_with(|b| push_csv_choice(b, m, i, t));
+                                }
+                                None => {
+                                    push_piece(&mut line, name);
+                                    values.push(&mut line, v);
+                                }
                             }
-                            None => {
-                                push_piece(&mut line, name);
-                                values.push(&mut line, v);
-                            }
+                        })?;
+                        if let Repeat::Keep = repeat {
+                            last.keep(line.written_since(open));
                         }
-                    })?;
+                    }
                     line.push(b'\n');
                 }
             }
@@ -481,7 +572,7 @@ SIG_VALTYPE_ 2566844926 F : 1;
         /// are the reference's lines, in both formats, with and without value names.
         #[test]
         fn rows_match_the_format_reference(
-            frames in prop::collection::vec((0usize..3, any::<[u8; 8]>(), 0u64..4_000_000_000_000_000, any::<bool>(), 0usize..3, 0usize..12), 1..30),
+            frames in prop::collection::vec((0usize..3, any::<[u8; 8]>(), 0u64..4_000_000_000_000_000, any::<bool>(), 0usize..3, 0usize..12, 0u8..4), 1..30),
             csv in any::<bool>(),
             choices in any::<bool>(),
             small in any::<bool>(),
@@ -494,11 +585,22 @@ SIG_VALTYPE_ 2566844926 F : 1;
             let mut w = DecodedWriter::with_buffer(Vec::new(), &dbc, format, choices, capacity);
             let mut want = if csv { String::from_utf8(CSV_HEADER.to_vec()).unwrap() } else { String::new() };
             let mut values = Vec::new();
-            for (message, data, us, digits, bus, len) in frames {
+            // Each message's last payload: half of the frames repeat it (the writer copies
+            // the text of a repeated payload, see `LastPayload`), some of them with
+            // another length.
+            let mut last: [Option<([u8; 8], usize)>; 3] = [None; 3];
+            for (message, data, us, digits, bus, len, again) in frames {
                 let m = &dbc.messages()[message];
                 // Mostly whole payloads; lengths 0..=3 make some frames shorter than their
                 // message (MUXED is 3 bytes, the others 8).
-                let data = &data[..if len < 4 { len } else { 8 }];
+                let len = if len < 4 { len } else { 8 };
+                let (data, len) = match (again, last[message]) {
+                    (0 | 1, Some(prev)) => prev,
+                    (2, Some((prev, _))) => (prev, len),
+                    _ => (data, len),
+                };
+                last[message] = Some((data, len));
+                let data = &data[..len];
                 values.clear();
                 let decodes = m.decode(data, &mut values).is_ok();
                 let t = us as f64 / 1e6;

@@ -175,6 +175,16 @@ impl Line<'_> {
         }
     }
 
+    /// The bytes of the line from `start` on, as written so far; `None` when an append did
+    /// not fit (then the line is written again).
+    #[inline]
+    pub fn written_since(&self, start: usize) -> Option<&[u8]> {
+        if self.overflow {
+            return None;
+        }
+        self.dst.get(start..self.pos)
+    }
+
     /// Sets the byte at `at` of the line (written before) to `b`; `false` when there is no
     /// such byte.
     #[inline]
