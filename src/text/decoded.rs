@@ -223,7 +223,11 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
             messages,
             buses: Vec::new(),
             values: F64TextMemo::default(),
-            last: dbc.messages().iter().map(|_| LastPayload::default()).collect(),
+            last: dbc
+                .messages()
+                .iter()
+                .map(|_| LastPayload::default())
+                .collect(),
         }
     }
 
