@@ -283,8 +283,7 @@ impl Ekf {
             // x ← Φx, P ← sym(ΦPΦᵀ + Q) on the nonzero structure (the same doubles as the
             // dense products; see `propagate`).
             self.x = propagate::propagate_state(&phi, &self.pattern, &self.x);
-            self.p =
-                propagate::propagate_covariance(&phi, &self.pattern, &self.p, &q, &self.frozen);
+            propagate::propagate_covariance(&phi, &self.pattern, &mut self.p, &q, &self.frozen);
         }
     }
 

@@ -109,15 +109,15 @@ pub(super) fn transpose(m: &[Row; N]) -> [Row; N] {
 }
 
 /// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
-/// sym(M) = (M + Mᵀ)/2: what `Ekf::predict` computed with dense products and a
+/// sym(M) = (M + Mᵀ)/2, in place: what `Ekf::predict` computed with dense products and a
 /// symmetrization.
 pub(super) fn propagate_covariance(
     phi: &StateMat,
     pattern: &Pattern,
-    p: &StateMat,
+    p: &mut StateMat,
     q: &StateVec,
     frozen: &[bool; N],
-) -> StateMat {
+) {
     // Rows of P (P[k, ·] is `p_rows[k]`).
     let p_rows = transpose(&p.data.0);
     // A = Φ P on the active rows: row i is Σ_k Φ[i, k]·P[k, ·] over the pattern, k ascending,
@@ -141,17 +141,17 @@ pub(super) fn propagate_covariance(
     }
     // sym(B + diag q) on the active block, zero elsewhere. (B[i, j] + B[j, i])/2 is the same
     // double in either order of the sum; on the diagonal it is B[i, i] + q[i] exactly.
-    let mut out = StateMat::zeros();
-    for j in (0..N).filter(|&j| !frozen[j]) {
-        for i in (0..N).filter(|&i| !frozen[i]) {
-            out[(i, j)] = if i == j {
+    for j in 0..N {
+        for i in 0..N {
+            p[(i, j)] = if frozen[i] || frozen[j] {
+                0.0
+            } else if i == j {
                 b_cols[j][j] + q[j]
             } else {
                 (b_cols[j][i] + b_cols[i][j]) * 0.5
             };
         }
     }
-    out
 }
 
 #[cfg(test)]
@@ -254,8 +254,10 @@ mod tests {
                     phi * x,
                     "{model:?} case {case}"
                 );
+                let mut got = p;
+                propagate_covariance(&phi, &pattern, &mut got, &q, &ekf.frozen);
                 assert_eq!(
-                    propagate_covariance(&phi, &pattern, &p, &q, &ekf.frozen),
+                    got,
                     dense(&phi, &p, &q, &ekf.frozen),
                     "{model:?} case {case}"
                 );
