@@ -192,6 +192,30 @@ impl<R: BufRead> CandumpReader<R> {
         self.next_selected(|_, _, _| true)
     }
 
+    /// [`Self::next_frame`] written over `slot`: `false` (and `slot` as it was) at end of
+    /// input. A line of the common shape is written field by field into `slot`, keeping its
+    /// bus name when it is the same, instead of being built and returned (the merge of a replay
+    /// keeps one frame per log this way and hands it on by reference).
+    #[inline]
+    pub fn next_frame_into(&mut self, slot: &mut CanFrame) -> bool {
+        let got = self.next_selected_as(
+            |_, _, _| true,
+            |p, names| {
+                p.fill(slot, names);
+                None
+            },
+            Some,
+        );
+        match got {
+            Some(None) => true,
+            Some(Some(f)) => {
+                *slot = f;
+                true
+            }
+            None => false,
+        }
+    }
+
     /// The next frame that `keep(interface, id, extended)` accepts. Every data and remote
     /// frame is shown to `keep` once; a refused one is skipped, and on lines of the common
     /// shape (see [`plain_line`]) it is never built. Refused frames count in

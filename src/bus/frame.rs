@@ -93,6 +93,24 @@ impl CanFrame {
         }
     }
 
+    /// Overwrites this frame with the classic data frame [`Self::classic`] would build from the
+    /// same fields, keeping its bus name (the caller sets `bus` when it differs). A reader that
+    /// refills one frame in place saves the copy of a whole ~100-byte frame through each
+    /// return, and the bus name's reference count. Every constructor leaves the bytes past
+    /// `len` zero, so only a frame longer than 8 bytes has any to clear.
+    #[inline]
+    pub(super) fn set_classic(&mut self, t: f64, id: u32, extended: bool, data: [u8; 8], len: u8) {
+        if self.len > 8 {
+            self.data[8..].fill(0);
+        }
+        self.t = t;
+        self.id = id;
+        self.extended = extended;
+        self.kind = FrameKind::Classic;
+        self.len = len.min(8);
+        self.data[..8].copy_from_slice(&data);
+    }
+
     /// Builds a remote frame requesting `dlc` bytes.
     pub fn remote(t: f64, bus: Arc<str>, id: u32, extended: bool, dlc: u8) -> Option<Self> {
         let mut f = Self::new(t, bus, id, extended, FrameKind::Remote, &[])?;
@@ -118,6 +136,13 @@ impl CanFrame {
 
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+}
+
+/// An empty classic frame at t = 0 on a bus with an empty name (a slot to be filled).
+impl Default for CanFrame {
+    fn default() -> Self {
+        Self::classic(0.0, Arc::from(""), 0, false, [0; 8], 0)
     }
 }
 

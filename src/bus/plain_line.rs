@@ -141,6 +141,17 @@ impl PlainLine<'_> {
         }
     }
 
+    /// Writes [`Self::frame`] over `frame`, whose bus name is kept when it is this line's
+    /// (names are interned, so it is then the `Arc` `names` would give).
+    #[inline]
+    pub fn fill(&self, frame: &mut CanFrame, names: &mut BusNames) {
+        if !same_name(frame.bus.as_bytes(), self.iface) {
+            frame.bus = names.intern_ascii(self.iface);
+        }
+        let (data, len) = self.data();
+        frame.set_classic(self.t(), self.id, self.extended, data, len);
+    }
+
     /// The frame, with the interface name taken from `names`.
     pub fn frame(&self, names: &mut BusNames) -> CanFrame {
         let bus = names.intern_ascii(self.iface);

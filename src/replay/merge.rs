@@ -45,31 +45,46 @@ struct Source {
     queue: VecDeque<CanFrame>,
     scratch: Vec<CanFrame>,
     done: bool,
-    pending: Option<CanFrame>,
+    /// The frame this log offers the merge next, when `ready`. It is refilled in place (the
+    /// reader writes a common line's fields over it, keeping the bus name) and handed out by
+    /// reference: a frame moved through the reader's, the guard's and the merge's returns
+    /// was copied four times, ~10 % of the merge's instructions (callgrind).
+    head: CanFrame,
+    ready: bool,
     count: Rc<Cell<u64>>,
 }
 
 impl Source {
-    /// The next frame the guard lets through.
-    fn next_guarded(&mut self) -> Option<CanFrame> {
-        while self.queue.is_empty() && !self.done {
+    /// Puts the next frame the guard lets through in `head`; `false` when there is none.
+    fn refill(&mut self) -> bool {
+        loop {
+            if let Some(f) = self.queue.pop_front() {
+                self.head = f;
+                return true;
+            }
+            if self.done {
+                return false;
+            }
             self.scratch.clear();
-            match self.reader.next_frame() {
-                // Nearly every frame fits the source's time: it goes out directly, not
+            if self.reader.next_frame_into(&mut self.head) {
+                // Nearly every frame fits the source's time: it stays where it is, not
                 // through the guard's vector and the queue (the queue is empty, so the order
                 // is the same).
-                Some(f) => match self.guard.pass(f) {
-                    Ok(f) => return Some(f),
-                    Err(f) => self.guard.push(f, &mut self.scratch),
-                },
-                None => {
-                    self.guard.finish(&mut self.scratch);
-                    self.done = true;
+                if let Some(t) = self.guard.pass_time(self.head.t) {
+                    self.head.t = t;
+                    return true;
                 }
+                self.guard.push(self.head.clone(), &mut self.scratch);
+            } else {
+                self.guard.finish(&mut self.scratch);
+                self.done = true;
             }
             self.queue.extend(self.scratch.drain(..));
         }
-        self.queue.pop_front()
+    }
+
+    fn advance(&mut self) {
+        self.ready = self.refill();
     }
 }
 
@@ -77,6 +92,9 @@ impl Source {
 pub struct FrameMerger {
     sources: Vec<Source>,
     total_bytes: u64,
+    /// The source whose frame [`Self::next_frame`] handed out last: it moves on at the next
+    /// call, once that frame is no longer borrowed.
+    taken: Option<usize>,
 }
 
 impl FrameMerger {
@@ -110,36 +128,34 @@ impl FrameMerger {
                 queue: VecDeque::new(),
                 scratch: Vec::new(),
                 done: false,
-                pending: None,
+                head: CanFrame::default(),
+                ready: false,
                 count,
             };
-            source.pending = source.next_guarded();
+            source.advance();
             sources.push(source);
         }
         Ok(Self {
             sources,
             total_bytes,
+            taken: None,
         })
     }
 
     /// The next frame in time order across all logs.
-    pub fn next_frame(&mut self) -> Option<CanFrame> {
+    pub fn next_frame(&mut self) -> Option<&CanFrame> {
+        if let Some(i) = self.taken.take() {
+            self.sources[i].advance();
+        }
         let mut best: Option<usize> = None;
         for (i, s) in self.sources.iter().enumerate() {
-            if let Some(f) = &s.pending {
-                if best.is_none_or(|b| {
-                    f.t < self.sources[b]
-                        .pending
-                        .as_ref()
-                        .map_or(f64::INFINITY, |p| p.t)
-                }) {
-                    best = Some(i);
-                }
+            if s.ready && best.is_none_or(|b| s.head.t < self.sources[b].head.t) {
+                best = Some(i);
             }
         }
-        let s = &mut self.sources[best?];
-        let next = s.next_guarded();
-        std::mem::replace(&mut s.pending, next)
+        let b = best?;
+        self.taken = Some(b);
+        Some(&self.sources[b].head)
     }
 
     pub fn bytes_read(&self) -> u64 {

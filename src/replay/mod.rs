@@ -284,9 +284,6 @@ pub fn run_replay(
 
     while let Some(frame) = merger.next_frame() {
         n_frames += 1;
-        if n_frames.is_multiple_of(65_536) {
-            progress(merger.bytes_read(), merger.total_bytes());
-        }
         t_first = t_first.min(frame.t);
         t_last = t_last.max(frame.t);
         // GNSS epochs strictly before this frame go first, so the navigator sees one
@@ -301,9 +298,13 @@ pub fn run_replay(
             }
         }
         events.clear();
-        decoder.decode(&frame, &mut events);
+        decoder.decode(frame, &mut events);
         for ev in &events {
             feed(ev, &mut nav, &mut conventions, &mut solutions, &mut sols);
+        }
+        // After the frame (borrowed from the merger) is done with.
+        if n_frames.is_multiple_of(65_536) {
+            progress(merger.bytes_read(), merger.total_bytes());
         }
     }
     events.clear();

@@ -171,23 +171,36 @@ impl<T: Stamped> TimeGuard<T> {
     /// [`Self::push`] for the common frame, without the output vector: when nothing is held,
     /// no correction is active and the frame fits the source's time, it is accepted as it is
     /// (`Ok`, with `push`'s bookkeeping); any other frame comes back (`Err`) for `push`. The
-    /// merge calls this first for every frame (a frame through `push`'s vector and the
-    /// merge's queue was ≈ 10 % of a replay), so its decisions must be exactly `push`'s.
+    /// merge tries this first for every frame ([`Self::pass_time`]: a frame through `push`'s
+    /// vector and the merge's queue was ≈ 10 % of a replay), so its decisions must be exactly
+    /// `push`'s.
     pub fn pass(&mut self, mut f: T) -> Result<T, T> {
-        let Some(t_out) = self.t_out else {
-            return Err(f);
-        };
-        let t = f.t() + self.offset_s;
+        match self.pass_time(f.t()) {
+            Some(t) => {
+                f.set_t(t);
+                Ok(f)
+            }
+            None => Err(f),
+        }
+    }
+
+    /// [`Self::pass`] on an item's time alone, for a caller that keeps the item in place (the
+    /// merge refills each log's frame where it lies): the corrected time when the item is
+    /// accepted as it is, with `pass`'s bookkeeping; `None` (nothing changed) when the item
+    /// must go through [`Self::push`].
+    #[inline]
+    pub fn pass_time(&mut self, t_raw: f64) -> Option<f64> {
+        let t_out = self.t_out?;
+        let t = t_raw + self.offset_s;
         if self.offset_s != 0.0 || !self.held.is_empty() || !self.fits(t_out, t) {
-            return Err(f);
+            return None;
         }
         self.index += 1;
-        f.set_t(t);
         if t > t_out {
             self.dt_s = t - t_out;
         }
         self.t_out = Some(t_out.max(t));
-        Ok(f)
+        Some(t)
     }
 
     /// Before the source has a time: its first frames must agree, so that a bad first line
