@@ -97,12 +97,33 @@ impl ScalarKind {
             ScalarKind::AccelLon | ScalarKind::AccelLat => MAX_ACCEL_MPS2,
         }
     }
-    fn name(self) -> &'static str {
+    /// The rejection reason of a value past [`Self::limit`].
+    fn out_of_range(self) -> &'static str {
         match self {
-            ScalarKind::VehicleSpeed => "vehicle_speed",
-            ScalarKind::YawRate => "yaw_rate",
-            ScalarKind::AccelLon => "accel_lon",
-            ScalarKind::AccelLat => "accel_lat",
+            ScalarKind::VehicleSpeed => "vehicle_speed out of range",
+            ScalarKind::YawRate => "yaw_rate out of range",
+            ScalarKind::AccelLon => "accel_lon out of range",
+            ScalarKind::AccelLat => "accel_lat out of range",
+        }
+    }
+}
+
+/// Why a routed frame was dropped; its text (`Display`) is the `rejected` key of
+/// [`BusStats`]. Made into a `String` only when a frame is rejected: as a `String` in every
+/// signal's `Result` and every frame's outcome, the common path carried a 24-byte value with
+/// a heap case through each return.
+#[derive(Debug)]
+enum Reject {
+    Reason(&'static str),
+    /// `decode: <the DBC's error>` (a frame shorter than its message).
+    Decode(Box<crate::dbc::DecodeError>),
+}
+
+impl std::fmt::Display for Reject {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Reject::Reason(r) => f.write_str(r),
+            Reject::Decode(e) => write!(f, "decode: {e}"),
         }
     }
 }
@@ -119,12 +140,12 @@ impl Lin {
     /// Inlined: called for 2.5 M signals on the 31-min drive, its `Result` went through memory
     /// and the call was a third of its cost.
     #[inline(always)]
-    fn apply(&self, msg: &Message, bits: &FrameBits<'_>) -> Result<Option<f64>, String> {
+    fn apply(&self, msg: &Message, bits: &FrameBits<'_>) -> Result<Option<f64>, Reject> {
         match bits.signal(msg, self.sig) {
             Ok(Some(v)) if v.is_finite() => Ok(Some(v * self.gain + self.offset)),
-            Ok(Some(_)) => Err("non-finite value".into()),
+            Ok(Some(_)) => Err(Reject::Reason("non-finite value")),
             Ok(None) => Ok(None),
-            Err(e) => Err(format!("decode: {e}")),
+            Err(e) => Err(Reject::Decode(Box::new(e))),
         }
     }
 }
@@ -222,8 +243,13 @@ struct RadarRoute {
 struct BusDecoder {
     name: Arc<str>,
     dbc: Dbc,
-    /// (id, extended) → the message and what to extract from it (one lookup per frame).
-    routes: IdMap<RoutedMessage>,
+    /// The messages the profile reads on this bus, with what to extract from each.
+    routed: Vec<RoutedMessage>,
+    /// Standard id → index in `routed` ([`NO_ROUTE`] for none): one load per frame. Nearly
+    /// every frame has an 11-bit id; the hash lookup it replaces was ≈ 30 instructions.
+    std_routes: Box<[u16; STD_IDS]>,
+    /// (id, extended) → index in `routed`, for extended ids.
+    ext_routes: IdMap<usize>,
     /// The DBC's checksum algorithm (opendbc's file-name rule).
     checksum: Option<ChecksumKind>,
     /// Checksum / counter state and counters of the routed messages that have them, indexed
@@ -232,9 +258,27 @@ struct BusDecoder {
     counts: BusCounters,
 }
 
+/// Number of 11-bit identifiers.
+const STD_IDS: usize = 0x800;
+/// [`BusDecoder::std_routes`] of an id without route.
+const NO_ROUTE: u16 = u16::MAX;
+
+impl BusDecoder {
+    /// The index in `routed` of the message with this id.
+    #[inline]
+    fn route_of(&self, id: u32, extended: bool) -> Option<usize> {
+        match self.std_routes.get(id as usize) {
+            Some(&i) if !extended => (i != NO_ROUTE).then_some(usize::from(i)),
+            _ => self.ext_routes.get(&(id, extended)).copied(),
+        }
+    }
+}
+
 /// A message the profile reads.
 #[derive(Debug, Clone)]
 struct RoutedMessage {
+    id: u32,
+    extended: bool,
     /// Index of the message in the bus's DBC.
     msg_idx: usize,
     routes: Vec<Route>,
@@ -287,8 +331,30 @@ struct RadarCycle {
     /// Scan number of the pending cycle, when the profile names one.
     counter: Option<i64>,
     pending: Vec<RadarTarget>,
+    /// Bit `k` set when slot `k` < 128 is in `pending`: the repeat check of every track frame
+    /// without a scan of the pending targets.
+    pending_low: u128,
     t_last: f64,
     scores: FastMap<u16, f64>,
+}
+
+impl RadarCycle {
+    /// Whether a target of `slot` is pending.
+    #[inline]
+    fn has_pending(&self, slot: u16) -> bool {
+        match self.pending_low.checked_shr(u32::from(slot)) {
+            Some(bits) => bits & 1 != 0,
+            None => self.pending.iter().any(|p| p.id == slot),
+        }
+    }
+
+    #[inline]
+    fn push_pending(&mut self, target: RadarTarget) {
+        if let Some(bit) = 1u128.checked_shl(u32::from(target.id)) {
+            self.pending_low |= bit;
+        }
+        self.pending.push(target);
+    }
 }
 
 /// Turns CAN frames into navigation [`Event`]s according to a [`VehicleProfile`].
@@ -320,7 +386,9 @@ impl VehicleDecoder {
             buses.push(BusDecoder {
                 name: Arc::from(b.name.as_str()),
                 dbc,
-                routes: IdMap::default(),
+                routed: Vec::new(),
+                std_routes: Box::new([NO_ROUTE; STD_IDS]),
+                ext_routes: IdMap::default(),
                 checksum: ChecksumKind::for_dbc(&path),
                 checks: Vec::new(),
                 counts: BusCounters::default(),
@@ -417,16 +485,29 @@ impl VehicleDecoder {
     fn add_route(&mut self, bus: usize, msg_idx: usize, route: Route) {
         let b = &mut self.buses[bus];
         let m = &b.dbc.messages()[msg_idx];
-        let key = (m.id(), m.extended());
-        b.routes
-            .entry(key)
-            .or_insert_with(|| RoutedMessage {
-                msg_idx,
-                routes: Vec::new(),
-                check: None,
-            })
-            .routes
-            .push(route);
+        let (id, extended) = (m.id(), m.extended());
+        let i = match b.route_of(id, extended) {
+            Some(i) => i,
+            None => {
+                let i = b.routed.len();
+                b.routed.push(RoutedMessage {
+                    id,
+                    extended,
+                    msg_idx,
+                    routes: Vec::new(),
+                    check: None,
+                });
+                match b.std_routes.get_mut(id as usize) {
+                    // Far fewer than u16::MAX messages in a DBC.
+                    Some(slot) if !extended && i < usize::from(NO_ROUTE) => *slot = i as u16,
+                    _ => {
+                        b.ext_routes.insert((id, extended), i);
+                    }
+                }
+                i
+            }
+        };
+        b.routed[i].routes.push(route);
     }
 
     fn resolve(&mut self, p: &VehicleProfile) -> Result<(), VehicleError> {
@@ -642,7 +723,7 @@ impl VehicleDecoder {
     /// Checksum / counter checks for every routed message that carries them.
     fn setup_checks(&mut self) {
         for b in &mut self.buses {
-            for routed in b.routes.values_mut() {
+            for routed in &mut b.routed {
                 let msg = &b.dbc.messages()[routed.msg_idx];
                 if let Some(c) = MessageCheck::for_message(msg, b.checksum) {
                     routed.check = Some(b.checks.len());
@@ -676,7 +757,7 @@ impl VehicleDecoder {
             for (reason, n) in &c.rejected {
                 *st.rejected.entry(reason.clone()).or_insert(0) += n;
             }
-            for routed in b.routes.values() {
+            for routed in &b.routed {
                 let Some(ci) = routed.check else { continue };
                 let name = b.dbc.messages()[routed.msg_idx].name().to_string();
                 let (m, e) = (&b.checks[ci].stats, st.checks.entry(name).or_default());
@@ -702,7 +783,7 @@ impl VehicleDecoder {
     /// rest before decoding without changing any event.
     pub fn routed_ids(&self, bus: &str) -> Option<Vec<(u32, bool)>> {
         let b = self.buses.iter().find(|b| &*b.name == bus)?;
-        let mut ids: Vec<(u32, bool)> = b.routes.keys().copied().collect();
+        let mut ids: Vec<(u32, bool)> = b.routed.iter().map(|r| (r.id, r.extended)).collect();
         ids.sort_unstable();
         Some(ids)
     }
@@ -731,7 +812,7 @@ impl VehicleDecoder {
         }
         let bus = &mut self.buses[bi];
         bus.counts.frames += 1;
-        let Some(routed) = bus.routes.get(&(frame.id, frame.extended)) else {
+        let Some(routed) = bus.route_of(frame.id, frame.extended).map(|i| &bus.routed[i]) else {
             if bus.dbc.message_by_id(frame.id, frame.extended).is_some() {
                 bus.counts.decoded += 1;
             } else {
@@ -770,7 +851,7 @@ impl VehicleDecoder {
         let counts = &mut bus.counts;
         if let Some(reason) = error {
             // A frame with any bad field is dropped whole: its other fields share its fate.
-            *counts.rejected.entry(reason).or_insert(0) += 1;
+            *counts.rejected.entry(reason.to_string()).or_insert(0) += 1;
             self.scratch.clear();
             return;
         }
@@ -784,7 +865,7 @@ impl VehicleDecoder {
         let mut tracks = std::mem::take(&mut self.scratch.tracks);
         for (slot, mut target, skip, counter) in tracks.drain(..) {
             let new_scan = counter.is_some() && counter != self.radar.counter;
-            if new_scan || self.radar.pending.iter().any(|p| p.id == slot) {
+            if new_scan || self.radar.has_pending(slot) {
                 self.flush_radar(out);
             }
             self.radar.counter = counter;
@@ -792,10 +873,10 @@ impl VehicleDecoder {
                 target.score = self.radar.scores.get(&slot).copied();
             }
             if !skip {
-                self.radar.pending.push(target);
+                self.radar.push_pending(target);
             } else {
                 // Keep the slot as seen so the cycle boundary logic still works.
-                self.radar.pending.push(RadarTarget {
+                self.radar.push_pending(RadarTarget {
                     valid: false,
                     ..target
                 });
@@ -846,6 +927,7 @@ impl VehicleDecoder {
         if self.radar.pending.is_empty() {
             return;
         }
+        self.radar.pending_low = 0;
         let targets: Vec<RadarTarget> = self.radar.pending.drain(..).filter(|p| p.valid).collect();
         let t = self.radar.t_last;
         self.emit(
@@ -890,13 +972,13 @@ fn eval_routes(
     bits: &FrameBits<'_>,
     t: f64,
     scratch: &mut Scratch,
-) -> Option<String> {
+) -> Option<Reject> {
     let Scratch {
         produced,
         tracks: radar_tracks,
         scores: radar_scores,
     } = scratch;
-    let mut error: Option<String> = None;
+    let mut error: Option<Reject> = None;
     for route in routes {
         match route {
             Route::Scalar { kind, lin } => match lin.apply(msg, bits) {
@@ -909,7 +991,7 @@ fn eval_routes(
                     };
                     produced.push(Event { t, m });
                 }
-                Ok(Some(_)) => error = Some(format!("{} out of range", kind.name())),
+                Ok(Some(_)) => error = Some(Reject::Reason(kind.out_of_range())),
                 Ok(None) => {}
                 Err(e) => error = Some(e),
             },
@@ -932,7 +1014,7 @@ fn eval_routes(
                     }
                 }
                 if bad {
-                    error = Some("wheel speed out of range".into());
+                    error = Some(Reject::Reason("wheel speed out of range"));
                 } else if w.iter().any(Option::is_some) {
                     // ω = (v_RR − v_RL)/track: the outer wheel runs faster; a left turn
                     // (positive yaw) has the right wheel outside.
@@ -991,7 +1073,7 @@ fn eval_routes(
                     None => Ok(r.slot),
                     Some(l) => match l.apply(msg, bits) {
                         Ok(Some(v)) if (0.0..=u16::MAX as f64).contains(&v) => Ok(v.round() as u16),
-                        Ok(_) => Err("radar slot out of range".to_string()),
+                        Ok(_) => Err(Reject::Reason("radar slot out of range")),
                         Err(e) => Err(e),
                     },
                 };
@@ -1048,7 +1130,7 @@ fn decode_track(
     slot: u16,
     msg: &Message,
     bits: &FrameBits<'_>,
-) -> Result<Option<(RadarTarget, bool)>, String> {
+) -> Result<Option<(RadarTarget, bool)>, Reject> {
     if let Some((lin, want)) = &r.valid {
         match lin.apply(msg, bits)? {
             Some(v) if (v - want).abs() < 0.5 => {}
