@@ -846,6 +846,37 @@ mod tests {
             proptest::prop_assert_eq!(&s.malformed_lines, &malformed);
         }
 
+        /// Refilling one frame in place reads the frames the returning reader reads (all
+        /// 64 payload bytes, the bus name, timestamps bit for bit) with the same counters,
+        /// also after CAN FD frames of up to 64 bytes and across interface names.
+        #[test]
+        fn in_place_reader_agrees(
+            lines in proptest::collection::vec(
+                proptest::prop_oneof![
+                    4 => arb_line(),
+                    1 => ("(1533226487.[0-9]{6}) (can0|can1|vcan12) [0-7][0-9A-F]{2}##[0-3]", "([0-9A-F]{2}){0,64}")
+                        .prop_map(|(head, data)| format!("{head}{data}")),
+                    1 => "(1533226487.[0-9]{6}) can[01] [0-7][0-9A-F]{2}#([0-9A-F]{2}){0,8}",
+                ],
+                1..40,
+            ),
+            cap in 8usize..200,
+        ) {
+            let log = lines.join("\n");
+            let mut want = CandumpReader::new(io::BufReader::with_capacity(cap, log.as_bytes()));
+            let mut got = CandumpReader::new(io::BufReader::with_capacity(cap, log.as_bytes()));
+            let mut slot = CanFrame::default();
+            loop {
+                let w = want.next_frame();
+                let filled = got.next_frame_into(&mut slot);
+                proptest::prop_assert_eq!(filled, w.is_some());
+                let Some(w) = w else { break };
+                proptest::prop_assert_eq!(&slot, &w);
+                proptest::prop_assert_eq!(slot.t.to_bits(), w.t.to_bits());
+            }
+            proptest::prop_assert_eq!(got.stats(), want.stats());
+        }
+
         /// Integer timestamp reading gives the double the decimal parser gives.
         #[test]
         fn timestamp_digits_read_once_equal_decimal_parse(secs in 0u64..1_000_000_000_000, frac in "[0-9]{0,12}") {

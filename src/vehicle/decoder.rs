@@ -282,6 +282,9 @@ struct RoutedMessage {
     /// Index of the message in the bus's DBC.
     msg_idx: usize,
     routes: Vec<Route>,
+    /// Whether a route is a radar track. Without one, the frame's events go straight into
+    /// the caller's vector (nothing of the radar cycle can come between them).
+    has_tracks: bool,
     /// Slot in [`BusDecoder::checks`] when the message carries a checksum or counter.
     check: Option<usize>,
 }
@@ -495,6 +498,7 @@ impl VehicleDecoder {
                     extended,
                     msg_idx,
                     routes: Vec::new(),
+                    has_tracks: false,
                     check: None,
                 });
                 match b.std_routes.get_mut(id as usize) {
@@ -507,6 +511,7 @@ impl VehicleDecoder {
                 i
             }
         };
+        b.routed[i].has_tracks |= matches!(route, Route::RadarTrack(_));
         b.routed[i].routes.push(route);
     }
 
@@ -847,11 +852,22 @@ impl VehicleDecoder {
             }
         }
         let bits = FrameBits::new(msg, payload);
-        let error = eval_routes(&routed.routes, msg, &bits, t, &mut self.scratch);
+        let Scratch {
+            produced,
+            tracks,
+            scores,
+        } = &mut self.scratch;
+        let start = out.len();
+        // Events of a frame without radar tracks are written where they end up, not moved
+        // through the scratch vector (an event is 80 bytes: a `memcpy` each).
+        let direct = !routed.has_tracks;
+        let events = if direct { &mut *out } else { produced };
+        let error = eval_routes(&routed.routes, msg, &bits, t, events, tracks, scores);
         let counts = &mut bus.counts;
         if let Some(reason) = error {
             // A frame with any bad field is dropped whole: its other fields share its fate.
             *counts.rejected.entry(reason.to_string()).or_insert(0) += 1;
+            out.truncate(start);
             self.scratch.clear();
             return;
         }
@@ -889,11 +905,17 @@ impl VehicleDecoder {
             }
         }
         self.scratch.tracks = tracks;
-        let mut produced = std::mem::take(&mut self.scratch.produced);
-        for e in produced.drain(..) {
-            self.emit(e, out);
+        if direct {
+            for e in &mut out[start..] {
+                self.emitted(e);
+            }
+        } else {
+            let mut produced = std::mem::take(&mut self.scratch.produced);
+            for e in produced.drain(..) {
+                self.emit(e, out);
+            }
+            self.scratch.produced = produced;
         }
-        self.scratch.produced = produced;
         self.scratch.clear();
     }
 
@@ -940,13 +962,19 @@ impl VehicleDecoder {
     }
 
     fn emit(&mut self, mut e: Event, out: &mut Vec<Event>) {
+        self.emitted(&mut e);
+        out.push(e);
+    }
+
+    /// The bookkeeping of an event put out: its time and its count.
+    #[inline]
+    fn emitted(&mut self, e: &mut Event) {
         // Events leave in time order even when a radar cycle closes late.
         if e.t < self.last_t {
             e.t = self.last_t;
         }
         self.last_t = e.t;
         self.events[measurement_slot(&e.m)] += 1;
-        out.push(e);
     }
 
     fn reject(&mut self, bi: usize, reason: &str) {
@@ -964,20 +992,17 @@ impl Scratch {
     }
 }
 
-/// Evaluates one frame's routes into `scratch` (events, radar tracks and scores); the reason
+/// Evaluates one frame's routes into `produced`, `radar_tracks` and `radar_scores`; the reason
 /// when a field is bad, in which case the frame is dropped whole.
 fn eval_routes(
     routes: &[Route],
     msg: &Message,
     bits: &FrameBits<'_>,
     t: f64,
-    scratch: &mut Scratch,
+    produced: &mut Vec<Event>,
+    radar_tracks: &mut Vec<(u16, RadarTarget, bool, Option<i64>)>,
+    radar_scores: &mut Vec<(u16, f64)>,
 ) -> Option<Reject> {
-    let Scratch {
-        produced,
-        tracks: radar_tracks,
-        scores: radar_scores,
-    } = scratch;
     let mut error: Option<Reject> = None;
     for route in routes {
         match route {
