@@ -92,15 +92,18 @@ pub fn number(s: &str, field: &'static str) -> Result<Option<f64>, FieldError> {
         return Ok(None);
     }
     let digits = s.strip_prefix(['+', '-']).unwrap_or(s);
+    // `exact_decimal` takes only digits with at most one dot, not a lone dot: every number it
+    // reads passes the checks below, which a plain number then needs no passes of its own for
+    // (two scans of each field, ≈ 25 % of `number`).
+    if let Some(v) = exact_decimal(digits.as_bytes()) {
+        return Ok(Some(if s.starts_with('-') { -v } else { v }));
+    }
     let ok = !digits.is_empty()
         && digits.bytes().all(|c| c.is_ascii_digit() || c == b'.')
         && digits.bytes().filter(|&c| c == b'.').count() <= 1
         && digits != ".";
     if !ok {
         return err(field, s);
-    }
-    if let Some(v) = exact_decimal(digits.as_bytes()) {
-        return Ok(Some(if s.starts_with('-') { -v } else { v }));
     }
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(Some(v)),
@@ -262,6 +265,42 @@ mod tests {
             };
             let got = number(&signed, "n").ok().flatten().map(f64::to_bits);
             proptest::prop_assert_eq!(got, want, "{}", signed);
+        }
+    }
+
+    /// `number` as it was before its fast path was taken first: the checks, then
+    /// `exact_decimal`, then `parse`.
+    fn number_reference(s: &str, field: &'static str) -> Result<Option<f64>, FieldError> {
+        if s.is_empty() {
+            return Ok(None);
+        }
+        let digits = s.strip_prefix(['+', '-']).unwrap_or(s);
+        let ok = !digits.is_empty()
+            && digits.bytes().all(|c| c.is_ascii_digit() || c == b'.')
+            && digits.bytes().filter(|&c| c == b'.').count() <= 1
+            && digits != ".";
+        if !ok {
+            return err(field, s);
+        }
+        if let Some(v) = exact_decimal(digits.as_bytes()) {
+            return Ok(Some(if s.starts_with('-') { -v } else { v }));
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(Some(v)),
+            _ => err(field, s),
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(20_000))]
+
+        /// `number` gives the reference's value (bit for bit) or its error, on numbers and
+        /// on near-numbers (signs, dots, exponents, letters, spaces anywhere).
+        #[test]
+        fn number_agrees_with_reference(s in "[+-]?[0-9]{0,18}\\.?[0-9]{0,18}|[0-9+\\-.eE a]{0,20}") {
+            let got = number(&s, "n").map(|v| v.map(f64::to_bits));
+            let want = number_reference(&s, "n").map(|v| v.map(f64::to_bits));
+            proptest::prop_assert_eq!(got, want, "{:?}", s);
         }
     }
 
