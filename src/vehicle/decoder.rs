@@ -817,7 +817,10 @@ impl VehicleDecoder {
         }
         let bus = &mut self.buses[bi];
         bus.counts.frames += 1;
-        let Some(routed) = bus.route_of(frame.id, frame.extended).map(|i| &bus.routed[i]) else {
+        let Some(routed) = bus
+            .route_of(frame.id, frame.extended)
+            .map(|i| &bus.routed[i])
+        else {
             if bus.dbc.message_by_id(frame.id, frame.extended).is_some() {
                 bus.counts.decoded += 1;
             } else {
