@@ -180,8 +180,10 @@ impl<'a> FrameBits<'a> {
         }
     }
 
-    /// `msg.decode_signal(sig, data)`.
-    #[inline]
+    /// `msg.decode_signal(sig, data)`. Always inlined: left to the compiler it stayed a call
+    /// for 1.8 M signals on the 31-min drive, ≈ 60 M instructions of call and `Result`
+    /// traffic (callgrind).
+    #[inline(always)]
     fn signal(&self, msg: &Message, sig: usize) -> Result<Option<f64>, crate::dbc::DecodeError> {
         let (Some(page), Some(s)) = (self.page, msg.signals().get(sig)) else {
             return msg.decode_signal(sig, self.payload.data());
