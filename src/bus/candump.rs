@@ -193,6 +193,30 @@ impl<R: BufRead> CandumpReader<R> {
         self.next_selected(|_, _, _| true)
     }
 
+    /// [`Self::next_frame`] written over `slot`: `false` (and `slot` as it was) at end of
+    /// input. A line of the common shape is written field by field into `slot`, keeping its
+    /// bus name when it is the same, instead of being built and returned (the merge of a replay
+    /// keeps one frame per log this way and hands it on by reference).
+    #[inline]
+    pub fn next_frame_into(&mut self, slot: &mut CanFrame) -> bool {
+        let got = self.next_selected_as(
+            |_, _, _| true,
+            |p, names| {
+                p.fill(slot, names);
+                None
+            },
+            Some,
+        );
+        match got {
+            Some(None) => true,
+            Some(Some(f)) => {
+                *slot = f;
+                true
+            }
+            None => false,
+        }
+    }
+
     /// The next frame that `keep(interface, id, extended)` accepts. Every data and remote
     /// frame is shown to `keep` once; a refused one is skipped, and on lines of the common
     /// shape (see [`plain_line`]) it is never built. Refused frames count in
@@ -870,6 +894,36 @@ mod tests {
                 (lines.len(), want.len() + want_dropped, errors, empty)
             );
             proptest::prop_assert_eq!(&s.malformed_lines, &malformed);
+        }
+
+        /// Refilling one frame in place reads the frames the returning reader reads (all
+        /// 64 payload bytes, the bus name, timestamps bit for bit) with the same counters,
+        /// also after CAN FD frames of up to 64 bytes and across interface names.
+        #[test]
+        fn in_place_reader_agrees(
+            lines in proptest::collection::vec(
+                proptest::prop_oneof![
+                    4 => arb_line(),
+                    1 => "\\(1533226487\\.[0-9]{6}\\) (can0|can1|vcan12) [0-7][0-9A-F]{2}##[0-3]([0-9A-F]{2}){0,64}",
+                    1 => "\\(1533226487\\.[0-9]{6}\\) can[01] [0-7][0-9A-F]{2}#([0-9A-F]{2}){0,8}",
+                ],
+                1..40,
+            ),
+            cap in 8usize..200,
+        ) {
+            let log = lines.join("\n");
+            let mut want = CandumpReader::new(io::BufReader::with_capacity(cap, log.as_bytes()));
+            let mut got = CandumpReader::new(io::BufReader::with_capacity(cap, log.as_bytes()));
+            let mut slot = CanFrame::default();
+            loop {
+                let w = want.next_frame();
+                let filled = got.next_frame_into(&mut slot);
+                proptest::prop_assert_eq!(filled, w.is_some());
+                let Some(w) = w else { break };
+                proptest::prop_assert_eq!(&slot, &w);
+                proptest::prop_assert_eq!(slot.t.to_bits(), w.t.to_bits());
+            }
+            proptest::prop_assert_eq!(got.stats(), want.stats());
         }
 
         /// Integer timestamp reading gives the double the decimal parser gives.
