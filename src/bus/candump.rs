@@ -199,22 +199,17 @@ impl<R: BufRead> CandumpReader<R> {
     /// keeps one frame per log this way and hands it on by reference).
     #[inline]
     pub fn next_frame_into(&mut self, slot: &mut CanFrame) -> bool {
-        let got = self.next_selected_as(
-            |_, _, _| true,
-            |p, names| {
-                p.fill(slot, names);
-                None
+        self.for_each_selected(
+            |_, _, _| Some(()),
+            |(), found| {
+                match found {
+                    Found::Plain(p, names) => p.fill(slot, names),
+                    Found::Frame(f) => *slot = f,
+                }
+                ControlFlow::Break(())
             },
-            Some,
-        );
-        match got {
-            Some(None) => true,
-            Some(Some(f)) => {
-                *slot = f;
-                true
-            }
-            None => false,
-        }
+        )
+        .is_some()
     }
 
     /// The next frame that `keep(interface, id, extended)` accepts. Every data and remote
