@@ -13,8 +13,7 @@
 //! **Why the result is the same double for double.** nalgebra computes each entry of a
 //! product as the sum over k = 0, 1, …, N−1 of a[i,k]·b[k,j], accumulated left to right,
 //! without fused multiply-adds. Here each entry is the same sum in the same order, leaving
-//! out only terms that are exact zeros: an entry of Φ outside the model's pattern, or a row of
-//! P that is zero.
+//! out only terms that are exact zeros: those of the entries of Φ outside the model's pattern.
 //! Adding ±0 to a sum changes nothing but possibly the sign of an exactly zero result, so
 //! every entry is bit-identical up to the sign of zeros, and the unit tests below compare with
 //! the dense expression exactly. Only the active block of the result is computed, because the
