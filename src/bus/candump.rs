@@ -219,31 +219,14 @@ impl<R: BufRead> CandumpReader<R> {
     /// to be a valid frame line, so every counter is that of [`Self::next_frame`].
     pub fn next_selected(
         &mut self,
-        keep: impl FnMut(&[u8], u32, bool) -> bool,
-    ) -> Option<CanFrame> {
-        self.next_selected_as(keep, |p, names| p.frame(names), |f| f)
-    }
-
-    /// [`Self::next_selected`] for a reader that does not need a [`CanFrame`]: a kept line of
-    /// the common shape is given as `plain(fields, names)` without building its frame (no
-    /// bus-name reference count, no 64-byte payload copy), any other kept frame as
-    /// `other(frame)`.
-    ///
-    /// Inlined into its caller, so that `keep` and `plain` are inlined into the loop over the
-    /// lines of a buffer and the kept value is not returned through memory.
-    #[inline(always)]
-    pub fn next_selected_as<T>(
-        &mut self,
         mut keep: impl FnMut(&[u8], u32, bool) -> bool,
-        mut plain: impl FnMut(&plain_line::PlainLine<'_>, &mut BusNames) -> T,
-        mut other: impl FnMut(CanFrame) -> T,
-    ) -> Option<T> {
-        self.scan_selected(
+    ) -> Option<CanFrame> {
+        self.for_each_selected(
             |iface, id, extended| keep(iface, id, extended).then_some(()),
             |(), found| {
                 ControlFlow::Break(match found {
-                    Found::Plain(p, names) => plain(p, names),
-                    Found::Frame(f) => other(f),
+                    Found::Plain(p, names) => p.frame(names),
+                    Found::Frame(f) => f,
                 })
             },
         )
@@ -252,26 +235,17 @@ impl<R: BufRead> CandumpReader<R> {
     /// Every frame to the end of the input, or until `sink` breaks (its value is returned):
     /// `keep(interface, id, extended)` sees each data and remote frame once, as in
     /// [`Self::next_selected`], and what it returns for a kept one goes to
-    /// `sink(kept, found)` with the frame (see [`Found`]). Counters are those of
-    /// [`Self::next_frame`].
+    /// `sink(kept, found)` with the frame (see [`Found`]): a line of the common shape as its
+    /// fields, without building a frame (no bus-name reference count, no 64-byte payload
+    /// copy). Counters are those of [`Self::next_frame`].
     ///
-    /// For a reader that handles each frame where it is read (`dbc decode`): the sinks run
-    /// inside the loop over a buffer's lines, so a kept frame costs no return from the
-    /// reader, no re-entry into the input's `fill_buf`/`consume` (dynamic calls behind a
-    /// `Box<dyn BufRead>`) and no move of the kept value through memory (≈ 90 instructions a
-    /// kept line on the ×10 RAV4 log, callgrind).
+    /// Inlined into its caller, so that `keep` and `sink` run inside the loop over a buffer's
+    /// lines: a reader that handles each frame where it is read (`dbc decode`) pays no return
+    /// from the reader, no re-entry into the input's `fill_buf`/`consume` (dynamic calls
+    /// behind a `Box<dyn BufRead>`) and no move of the kept value through memory (≈ 90
+    /// instructions a kept line on the ×10 RAV4 log, callgrind).
     #[inline(always)]
     pub fn for_each_selected<K, B>(
-        &mut self,
-        keep: impl FnMut(&[u8], u32, bool) -> Option<K>,
-        sink: impl FnMut(K, Found<'_, '_>) -> ControlFlow<B>,
-    ) -> Option<B> {
-        self.scan_selected(keep, sink)
-    }
-
-    /// The loop under [`Self::next_selected_as`] and [`Self::for_each_selected`].
-    #[inline(always)]
-    fn scan_selected<K, B>(
         &mut self,
         mut keep: impl FnMut(&[u8], u32, bool) -> Option<K>,
         mut sink: impl FnMut(K, Found<'_, '_>) -> ControlFlow<B>,
