@@ -2,15 +2,15 @@
 //! frozen rows and columns set to zero, computed on whole rows and to the same doubles as the
 //! dense products it replaces.
 //!
-//! The dense form is three 12×12 products (≈ 18.7 k instructions an update on the 31-min
-//! drive, 10 Hz GNSS). Here, as in [`propagate`](super::propagate), every entry is the same
-//! sum in the same order (k ascending, no fused multiply-adds) less its terms that are exact
-//! zeros — an entry of I − KH that is zero (the frozen states' columns, whose H entries are
-//! zero), or a row of P that is zero — so the result equals the dense one up to the sign of
-//! zeros. Only the active block is formed: the symmetrization that follows zeroes the rest.
-//! Each product runs as row updates `acc += v · row` over 12 lanes, which the compiler
-//! vectorizes; a structured loop over single entries was tried first and was slower than the
-//! dense products (417 M against 356 M instructions on that drive).
+//! With the three dense 12×12 products `Ekf::update` took 356 M instructions for the 18,658
+//! GNSS updates of the 31-min simulated drive (≈ 19 k each). Here, as in
+//! [`propagate`](super::propagate), every entry is the same sum in the same order (k ascending,
+//! no fused multiply-adds) less its terms that are exact zeros, those of the zero entries of
+//! I − KH (the frozen states' columns, whose H entries are zero), so the result equals the
+//! dense one up to the sign of zeros. Only the active block is formed: the symmetrization that
+//! follows zeroes the rest. Each product runs as row updates `acc += v · row` over 12 lanes,
+//! which the compiler vectorizes: the whole update is 302 M on that drive. A structured loop
+//! over single entries was tried first and was slower than the dense products (417 M).
 
 use nalgebra::SMatrix;
 
