@@ -78,20 +78,9 @@ pub(super) fn joseph<const M: usize>(
 
 #[cfg(test)]
 mod tests {
+    use super::super::propagate::{self, tests::Rng};
     use super::super::{idx, ErrorModel};
     use super::*;
-
-    /// xorshift64*: a fixed stream of uniform numbers in [-1, 1).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> f64 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            let u = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11;
-            u as f64 / (1u64 << 52) as f64 - 1.0
-        }
-    }
 
     /// The update as `Ekf::update` computed it before, from the same P, H and R.
     fn dense<const M: usize>(
@@ -116,19 +105,11 @@ mod tests {
         (m, i_kh, k)
     }
 
-    /// A covariance L Lᵀ of widely different scales, zero in the frozen rows.
+    /// `propagate`'s random covariance made positive definite on the active states (S must
+    /// have a Cholesky factor).
     fn random_p(rng: &mut Rng, frozen: &[bool; N]) -> StateMat {
-        let scale = [
-            1e-7, 1e-7, 3.0, 0.2, 0.2, 0.2, 0.02, 0.1, 1e-4, 1e-2, 1e-2, 0.03,
-        ];
-        let l = StateMat::from_fn(|i, j| {
-            if j <= i && !frozen[i] && !frozen[j] {
-                scale[i] * rng.next()
-            } else {
-                0.0
-            }
-        });
-        l * l.transpose() + StateMat::from_fn(|i, j| if i == j && !frozen[i] { 1e-9 } else { 0.0 })
+        propagate::tests::random_p(rng, frozen)
+            + StateMat::from_fn(|i, j| if i == j && !frozen[i] { 1e-9 } else { 0.0 })
     }
 
     fn check<const M: usize>(rng: &mut Rng, rows: [usize; M], frozen: &[bool; N]) {

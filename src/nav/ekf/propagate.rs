@@ -154,15 +154,15 @@ pub(super) fn propagate_covariance(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::super::{idx, Ekf, ErrorModel, ProcessNoise};
     use super::*;
     use crate::nav::riss::RissState;
 
     /// xorshift64*: a fixed stream of uniform numbers in [-1, 1).
-    struct Rng(u64);
+    pub(in crate::nav::ekf) struct Rng(pub(in crate::nav::ekf) u64);
     impl Rng {
-        fn next(&mut self) -> f64 {
+        pub(in crate::nav::ekf) fn next(&mut self) -> f64 {
             self.0 ^= self.0 >> 12;
             self.0 ^= self.0 << 25;
             self.0 ^= self.0 >> 27;
@@ -209,7 +209,7 @@ mod tests {
 
     /// A random covariance L Lᵀ of widely different scales, zero in the frozen rows, like
     /// the filter's.
-    fn random_p(rng: &mut Rng, frozen: &[bool; N]) -> StateMat {
+    pub(in crate::nav::ekf) fn random_p(rng: &mut Rng, frozen: &[bool; N]) -> StateMat {
         let scale = [
             1e-7, 1e-7, 3.0, 0.2, 0.2, 0.2, 0.02, 0.1, 1e-4, 1e-2, 1e-2, 0.03,
         ];
