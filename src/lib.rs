@@ -19,10 +19,11 @@
 //! - [`output`]: client outputs on the solution stream (gpsd protocol, NMEA, MQTT, CAN log).
 //! - [`text`]: allocation-free number and line formatting for the text outputs.
 //!
-//! No `unsafe` code (forbidden crate-wide; the tests' libc calls for ptys and signals are test
-//! code only).
+//! No `unsafe` code (denied crate-wide; the tests' libc calls for ptys and signals are test
+//! code only) but one call: `nav::wide` runs the filter's inner loops compiled for AVX2 after
+//! checking that the CPU has it.
 
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
 pub mod bounded_line;
 pub mod bus;

@@ -412,6 +412,18 @@ fn dist_m(lat1: f64, lon1: f64, lat2: f64, lon2: f64) -> f64 {
     dn.hypot(de)
 }
 
+/// Frames the kernel dropped from its per-CPU receive backlogs (`/proc/net/softnet_stat`,
+/// second column, hex): a frame lost there is lost for every reader of the interface.
+fn softnet_drops() -> Option<u64> {
+    let stat = fs::read_to_string("/proc/net/softnet_stat").ok()?;
+    stat.lines()
+        .map(|l| {
+            let col = l.split_whitespace().nth(1)?;
+            u64::from_str_radix(col, 16).ok()
+        })
+        .sum()
+}
+
 fn count_frames(log: &Path, iface: &str, id: Option<u32>) -> usize {
     let (frames, _) = read_candump_file(log).unwrap();
     frames
@@ -540,8 +552,10 @@ fn live_gateway_on_vcan_requires_vcan() {
 
     let played = count_frames(&capture, "vcan0", None);
     assert_eq!(
-        played, n_frames,
-        "candump saw {played} of {n_frames} replayed frames"
+        played,
+        n_frames,
+        "candump saw {played} of {n_frames} replayed frames; kernel backlog drops: {:?}",
+        softnet_drops()
     );
     let rx = sample(
         &m,

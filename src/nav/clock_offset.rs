@@ -343,6 +343,13 @@ impl ClockOffset {
     }
 
     fn solve(&mut self, t_now: f64) {
+        solve_wide(self, t_now)
+    }
+
+    /// [`ClockOffset::solve`]'s body, inlined into an AVX2 and a baseline copy
+    /// (`super::wide`): its loops over the pairs are most of the estimator's cost.
+    #[inline(always)]
+    fn solve_rows(&mut self, t_now: f64) {
         let mut tau0 = self.estimate.map(|e| e.0).unwrap_or(self.offset_s);
         let rows: &[Pair] = self.pairs.make_contiguous();
         if rows.len() < 20 {
@@ -458,6 +465,10 @@ impl ClockOffset {
     }
 }
 
+super::wide::dispatch! {
+    fn solve_wide(c: &mut ClockOffset, t_now: f64) => ClockOffset::solve_rows
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -506,6 +517,23 @@ mod tests {
             assert!((r.odo_scale.unwrap() - 1.01).abs() < 1e-3, "{r:?}");
             assert!(r.sigma_s < 0.01, "{r:?}");
         }
+    }
+
+    #[test]
+    fn wide_solve_is_the_baseline_solve_bit_for_bit() {
+        // The solve as dispatched (its AVX2 copy where the CPU has one) against the kernel
+        // as built for the baseline target, from the same pairs.
+        let c = run(-0.085, &GnssConfig::default());
+        let t_now = c.last_solve_t + 0.5;
+        let (mut wide, mut baseline) = (c.clone(), c);
+        wide.solve(t_now);
+        baseline.solve_rows(t_now);
+        let bits = |c: &ClockOffset| {
+            let (tau, sig, k) = c.estimate.expect("an estimate");
+            [tau, sig, k, c.offset_s, c.sigma_s].map(f64::to_bits)
+        };
+        assert_eq!(bits(&wide), bits(&baseline));
+        assert_eq!(wide.n_used, baseline.n_used);
     }
 
     #[test]

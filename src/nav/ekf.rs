@@ -389,6 +389,19 @@ impl Ekf {
         r: &SMatrix<f64, M, M>,
         gate: f64,
     ) -> UpdateOutcome {
+        update_wide(self, dz, h, r, gate)
+    }
+
+    /// [`Ekf::update`]'s body: the products, the Cholesky factor and the Joseph form, inlined
+    /// into an AVX2 and a baseline copy (`super::wide`).
+    #[inline(always)]
+    fn update_rows<const M: usize>(
+        &mut self,
+        dz: &SVector<f64, M>,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+        gate: f64,
+    ) -> UpdateOutcome {
         if !dz.iter().all(|v| v.is_finite())
             || !h.iter().all(|v| v.is_finite())
             || !r.iter().all(|v| v.is_finite())
@@ -460,6 +473,16 @@ impl Ekf {
             .cloned()
             .fold(f64::INFINITY, f64::min)
     }
+}
+
+super::wide::dispatch! {
+    fn update_wide[const M: usize](
+        ekf: &mut Ekf,
+        dz: &SVector<f64, M>,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+        gate: f64,
+    ) -> UpdateOutcome => Ekf::update_rows
 }
 
 /// Chi-square quantile for `dof` degrees of freedom at probability `prob`, by bisection on the

@@ -62,6 +62,7 @@ pub mod saved_state;
 pub mod selfcal;
 mod solution;
 pub mod testgen;
+mod wide;
 pub mod yaw_rate;
 
 pub use config::{NavConfig, NavConfigError};

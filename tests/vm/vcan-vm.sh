@@ -263,6 +263,10 @@ fi
     cat <<'EOF'
 fail() { echo "vcan-vm (guest): $*" >&2; echo 125 >"$rcfile"; exit 125; }
 modprobe -a "${modules[@]}" || fail "modprobe ${modules[*]} failed"
+# vcan hands every sent frame to netif_rx: under software emulation softirqs fall behind a
+# canplayer burst and the per-CPU backlog (netdev_max_backlog, 1000 by default) drops frames
+# for every reader alike (counted in /proc/net/softnet_stat, second column).
+echo 100000 >/proc/sys/net/core/netdev_max_backlog || fail "cannot raise netdev_max_backlog"
 for i in "${ifaces[@]}"; do
     ip link add dev "$i" type vcan && ip link set up "$i" || fail "could not bring up $i"
 done

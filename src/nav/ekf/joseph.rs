@@ -18,7 +18,9 @@ use super::propagate::{axpy, transpose};
 use super::{StateMat, N};
 
 /// sym((I − KH) P (I − KH)ᵀ + K R Kᵀ), frozen rows and columns zero: what `Ekf::update`
-/// computed with dense products and the symmetrization that followed them.
+/// computed with dense products and the symmetrization that followed them. Inlined into
+/// `Ekf::update`'s AVX2 and baseline copies (`nav::wide`).
+#[inline(always)]
 pub(super) fn joseph<const M: usize>(
     i_kh: &StateMat,
     p: &StateMat,
@@ -79,8 +81,9 @@ pub(super) fn joseph<const M: usize>(
 #[cfg(test)]
 mod tests {
     use super::super::propagate::{self, tests::Rng};
-    use super::super::{idx, ErrorModel};
+    use super::super::{idx, Ekf, ErrorModel, ProcessNoise, UpdateOutcome};
     use super::*;
+    use nalgebra::SVector;
 
     /// The update as `Ekf::update` computed it before, from the same P, H and R.
     fn dense<const M: usize>(
@@ -128,7 +131,25 @@ mod tests {
         let r =
             SMatrix::<f64, M, M>::from_fn(|i, j| if i == j { 0.5 + rng.next().abs() } else { 0.0 });
         let (expected, i_kh, k) = dense(&p, &h, &r, frozen);
-        assert_eq!(joseph(&i_kh, &p, &k, &r, frozen), expected, "rows {rows:?}");
+        let got = joseph(&i_kh, &p, &k, &r, frozen);
+        assert_eq!(got, expected, "rows {rows:?}");
+        // Through `Ekf::update`, whose copy for AVX2 runs where the CPU has it: bit for bit
+        // (zero signs included) the kernel as built for the baseline target.
+        let mut ekf = Ekf::new(ErrorModel::Extended, ProcessNoise::default(), &[1.0; N]);
+        ekf.p = p;
+        ekf.frozen = *frozen;
+        let outcome = ekf.update(&SVector::<f64, M>::zeros(), &h, &r, 0.0);
+        assert!(
+            matches!(outcome, UpdateOutcome::Accepted { .. }),
+            "{outcome:?}"
+        );
+        assert!(
+            ekf.p
+                .iter()
+                .zip(got.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "rows {rows:?}"
+        );
     }
 
     #[test]

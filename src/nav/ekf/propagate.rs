@@ -103,14 +103,26 @@ pub(super) fn axpy(acc: &mut Row, v: f64, r: &Row) {
 
 /// The transpose of an N×N array (nalgebra's storage is column-major: `m.data.0[j][i]` is
 /// M[i, j], so this turns columns into rows and back).
+#[inline(always)]
 pub(super) fn transpose(m: &[Row; N]) -> [Row; N] {
     std::array::from_fn(|i| std::array::from_fn(|j| m[j][i]))
 }
 
-/// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
-/// sym(M) = (M + Mᵀ)/2, in place: what `Ekf::predict` computed with dense products and a
-/// symmetrization.
-pub(super) fn propagate_covariance(
+crate::nav::wide::dispatch! {
+    /// P ← sym(Φ P Φᵀ + diag(q)) with the frozen rows and columns set to zero, where
+    /// sym(M) = (M + Mᵀ)/2, in place: what `Ekf::predict` computed with dense products and a
+    /// symmetrization (the kernel: [`propagate_covariance_rows`]).
+    pub(super) fn propagate_covariance(
+        phi: &StateMat,
+        pattern: &Pattern,
+        p: &mut StateMat,
+        q: &StateVec,
+        frozen: &[bool; N],
+    ) => propagate_covariance_rows
+}
+
+#[inline(always)]
+fn propagate_covariance_rows(
     phi: &StateMat,
     pattern: &Pattern,
     p: &mut StateMat,
@@ -139,17 +151,20 @@ pub(super) fn propagate_covariance(
         }
     }
     // sym(B + diag q) on the active block, zero elsewhere. (B[i, j] + B[j, i])/2 is the same
-    // double in either order of the sum; on the diagonal it is B[i, i] + q[i] exactly.
-    for j in 0..N {
-        for i in 0..N {
-            p[(i, j)] = if frozen[i] || frozen[j] {
-                0.0
-            } else if i == j {
-                b_cols[j][j] + q[j]
-            } else {
-                (b_cols[j][i] + b_cols[i][j]) * 0.5
-            };
+    // double in either order of the sum; on the diagonal it is B[i, i] + q[i] exactly. Whole
+    // columns at a time against Bᵀ, the frozen rows cleared by a bit mask (an exact +0, as
+    // the per-entry branch wrote): a tenth of the instructions of the loop over entries.
+    let b_t = transpose(&b_cols);
+    let row_mask: [u64; N] = std::array::from_fn(|i| if frozen[i] { 0 } else { u64::MAX });
+    for (j, col) in p.data.0.iter_mut().enumerate() {
+        if frozen[j] {
+            *col = [0.0; N];
+            continue;
         }
+        for (((out, b), bt), m) in col.iter_mut().zip(&b_cols[j]).zip(&b_t[j]).zip(&row_mask) {
+            *out = f64::from_bits(((b + bt) * 0.5).to_bits() & m);
+        }
+        col[j] = b_cols[j][j] + q[j];
     }
 }
 
@@ -258,6 +273,16 @@ pub(super) mod tests {
                 assert_eq!(
                     got,
                     dense(&phi, &p, &q, &ekf.frozen),
+                    "{model:?} case {case}"
+                );
+                // The kernel as built for the baseline target, bit for bit (zero signs
+                // included) what the dispatched copy (AVX2 where the CPU has it) computed.
+                let mut baseline = p;
+                propagate_covariance_rows(&phi, &pattern, &mut baseline, &q, &ekf.frozen);
+                assert!(
+                    got.iter()
+                        .zip(baseline.iter())
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
                     "{model:?} case {case}"
                 );
             }
