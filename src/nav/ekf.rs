@@ -300,7 +300,8 @@ impl Ekf {
     }
 
     /// δx and P at the current time, to update in place (measurement models that do not fit
-    /// [`Ekf::update`]; they must keep the frozen states at zero).
+    /// [`Ekf::update`]; they must keep the frozen states at zero and P exactly symmetric,
+    /// which the covariance products rely on: `propagate::is_symmetric`).
     pub fn state_mut(&mut self) -> (&mut StateVec, &mut StateMat) {
         self.flush();
         (&mut self.x, &mut self.p)

@@ -2,16 +2,18 @@
 //!
 //! The covariance time and measurement updates ([`super::ekf`]'s `propagate` and `joseph`:
 //! row updates `acc += v · row` over 12 lanes) and the clock-offset regression
-//! ([`super::clock_offset`]: five weighted sums over ≈ 1800 pairs, three times a second) are
+//! ([`super::clock_offset`]: five weighted sums over ≈ 1800 pairs, three iterations every
+//! second) are
 //! most of the filter's instructions. The baseline x86-64 target has 2-lane SSE2 vectors; on
 //! a CPU with AVX2 the same loops run on 4 lanes. A binary built for x86-64-v3 would not start
 //! on the Atom-class and older in-vehicle computers canav also targets, so the kernels are
-//! built both ways and [`run`] picks one per call (the CPU check is a cached load).
+//! built both ways and the wrapper that [`dispatch!`] defines picks one per call (the CPU check
+//! is a cached load).
 //!
 //! **Why the result is the same double for double.** Rust never contracts `a * b + c` into a
 //! fused multiply-add, and only `avx2` is enabled here, not `fma`: each lane performs the same
 //! IEEE-754 multiply, add, compare or bit operation as before, in the same order, only more of
-//! them per instruction. The unit tests of the kernels run through [`run`] and compare with
+//! them per instruction. The unit tests of the kernels run through the wrappers and compare with
 //! nalgebra's baseline-compiled dense products exactly; on the 31-min simulated drive and the
 //! real RAV4 drive the replay's `solution.csv` is byte-identical to the baseline build's.
 //!

@@ -14,7 +14,7 @@
 
 use nalgebra::SMatrix;
 
-use super::propagate::{axpy, transpose};
+use super::propagate::{axpy, is_symmetric, transpose};
 use super::{StateMat, N};
 
 /// sym((I − KH) P (I − KH)ᵀ + K R Kᵀ), frozen rows and columns zero: what `Ekf::update`
@@ -28,9 +28,11 @@ pub(super) fn joseph<const M: usize>(
     r: &SMatrix<f64, M, M>,
     frozen: &[bool; N],
 ) -> StateMat {
-    // Column-major storage: `i_kh_c[c][i]` is (I − KH)[i, c]; `p_rows[c]` is row c of P.
+    // Column-major storage: `i_kh_c[c][i]` is (I − KH)[i, c]; `p_rows[c]` is row c of P,
+    // its column c (P is symmetric, `propagate::is_symmetric`).
+    debug_assert!(is_symmetric(p), "P is not symmetric");
     let i_kh_c = &i_kh.data.0;
-    let p_rows = transpose(&p.data.0);
+    let p_rows = &p.data.0;
     // A = (I − KH) P on the active rows: row i is Σ_c (I − KH)[i, c]·P[c, ·], c ascending.
     let mut a = [[0.0; N]; N];
     for i in (0..N).filter(|&i| !frozen[i]) {

@@ -101,11 +101,32 @@ pub(super) fn axpy(acc: &mut Row, v: f64, r: &Row) {
     }
 }
 
+/// Whether P is exactly symmetric (NaNs compare equal to NaNs), which the products below
+/// rely on to read its rows as its columns: every writer of P keeps it so. The two
+/// covariance updates symmetrize their result entry by entry ((a + b)/2 is the same double
+/// as (b + a)/2), the initial P is diagonal, and the other edits (`Ekf::add_variance`,
+/// `Ekf::reset_state_variance`, the radar's correlated update) change the diagonal or a row
+/// and its column together.
+pub(super) fn is_symmetric(p: &StateMat) -> bool {
+    (0..N).all(|i| {
+        (0..i).all(|j| {
+            let (a, b) = (p[(i, j)], p[(j, i)]);
+            a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+        })
+    })
+}
+
 /// The transpose of an N×N array (nalgebra's storage is column-major: `m.data.0[j][i]` is
 /// M[i, j], so this turns columns into rows and back).
 #[inline(always)]
 pub(super) fn transpose(m: &[Row; N]) -> [Row; N] {
-    std::array::from_fn(|i| std::array::from_fn(|j| m[j][i]))
+    let mut t = [[0.0; N]; N];
+    for (j, col) in m.iter().enumerate() {
+        for (row, v) in t.iter_mut().zip(col) {
+            row[j] = *v;
+        }
+    }
+    t
 }
 
 crate::nav::wide::dispatch! {
@@ -129,27 +150,34 @@ fn propagate_covariance_rows(
     q: &StateVec,
     frozen: &[bool; N],
 ) {
-    // Rows of P (P[k, ·] is `p_rows[k]`).
-    let p_rows = transpose(&p.data.0);
+    // Rows of P (P[k, ·] is `p_rows[k]`): its columns, P being symmetric.
+    debug_assert!(is_symmetric(p), "P is not symmetric");
+    let p_rows = &p.data.0;
     // A = Φ P on the active rows: row i is Σ_k Φ[i, k]·P[k, ·] over the pattern, k ascending,
     // so each entry is the dense product's sum less its exact-zero terms. A frozen state's
     // row of P is kept in the sums, as the dense product keeps it (a re-anchor may have
     // widened it before the next symmetrization).
-    let mut a = [[0.0; N]; N];
-    for i in (0..N).filter(|&i| !frozen[i]) {
-        for k in pattern.row(i) {
-            axpy(&mut a[i], phi[(i, k)], &p_rows[k]);
+    let a: [Row; N] = std::array::from_fn(|i| {
+        let mut acc = [0.0; N];
+        if !frozen[i] {
+            for k in pattern.row(i) {
+                axpy(&mut acc, phi[(i, k)], &p_rows[k]);
+            }
         }
-    }
+        acc
+    });
     // B = A Φᵀ on the active columns: column j is Σ_k A[·, k]·Φ[j, k] over row j's pattern,
     // k ascending (the dense product's order; a·b is b·a exactly).
     let a_cols = transpose(&a);
-    let mut b_cols = [[0.0; N]; N];
-    for j in (0..N).filter(|&j| !frozen[j]) {
-        for k in pattern.row(j) {
-            axpy(&mut b_cols[j], phi[(j, k)], &a_cols[k]);
+    let b_cols: [Row; N] = std::array::from_fn(|j| {
+        let mut acc = [0.0; N];
+        if !frozen[j] {
+            for k in pattern.row(j) {
+                axpy(&mut acc, phi[(j, k)], &a_cols[k]);
+            }
         }
-    }
+        acc
+    });
     // sym(B + diag q) on the active block, zero elsewhere. (B[i, j] + B[j, i])/2 is the same
     // double in either order of the sum; on the diagonal it is B[i, i] + q[i] exactly. Whole
     // columns at a time against Bᵀ, the frozen rows cleared by a bit mask (an exact +0, as
