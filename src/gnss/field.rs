@@ -36,18 +36,18 @@ pub fn time_of_day_us(s: &str, field: &'static str) -> Result<Option<u64>, Field
     if s.is_empty() {
         return Ok(None);
     }
-    let (int, frac) = match s.split_once('.') {
-        Some((i, f)) => (i, f),
-        None => (s, ""),
+    // Bytes, not `split_once('.')` (its char searcher was ≈ a third of the 380 instructions
+    // of a call, callgrind); `.` is ASCII, so the byte split is the char split.
+    let b = s.as_bytes();
+    let (int, frac) = match b.split_at_checked(6) {
+        Some((int, [b'.', frac @ ..])) => (int, frac),
+        Some((int, [])) => (int, &[][..]),
+        _ => return err(field, s),
     };
-    let b = int.as_bytes();
-    if b.len() != 6
-        || !b.iter().all(u8::is_ascii_digit)
-        || !frac.bytes().all(|c| c.is_ascii_digit())
-    {
+    if !int.iter().chain(frac).all(u8::is_ascii_digit) {
         return err(field, s);
     }
-    let d = |i: usize| u64::from(b[i] - b'0');
+    let d = |i: usize| u64::from(int[i] - b'0');
     let (hh, mm, ss) = (d(0) * 10 + d(1), d(2) * 10 + d(3), d(4) * 10 + d(5));
     if hh > 23 || mm > 59 || ss > 60 {
         return err(field, s);
@@ -55,7 +55,7 @@ pub fn time_of_day_us(s: &str, field: &'static str) -> Result<Option<u64>, Field
     // First six fractional digits; further digits are below the microsecond key resolution.
     let mut frac_us = 0u64;
     for i in 0..6 {
-        let digit = frac.as_bytes().get(i).map_or(0, |c| u64::from(c - b'0'));
+        let digit = frac.get(i).map_or(0, |c| u64::from(c - b'0'));
         frac_us = frac_us * 10 + digit;
     }
     Ok(Some(((hh * 60 + mm) * 60 + ss) * 1_000_000 + frac_us))
@@ -87,6 +87,10 @@ pub fn uint(s: &str, field: &'static str) -> Result<Option<u32>, FieldError> {
 }
 
 /// Finite decimal number (`+`/`-` sign allowed; no exponent, no inf/nan — those are not NMEA).
+///
+/// Inlined: ~15 numbers a receiver cycle, and a call returned its 48-byte `Result` through
+/// memory.
+#[inline]
 pub fn number(s: &str, field: &'static str) -> Result<Option<f64>, FieldError> {
     if s.is_empty() {
         return Ok(None);
@@ -117,44 +121,46 @@ const POW10: [f64; 23] = [
     1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
 ];
 
+/// Most digits [`exact_decimal`] reads: 19 nines are below 2^64, so the integer cannot wrap.
+const MAX_EXACT_DIGITS: usize = 19;
+/// Integers up to 2^53 are exact doubles.
+const EXACT_INT: u64 = 1 << 53;
+
 /// The value of `digits[.digits]` (ASCII digits with at most one dot, not only a dot) as
 /// `str::parse::<f64>` gives it, when that can be had with one division; `None` otherwise
-/// (more than 15 significant digits, more than 22 decimals, any other byte).
+/// (an integer of the digits above 2^53, more than 22 decimals or 19 digits, any other byte).
 ///
 /// Clinger's fast path, the one `core`'s own parser takes first: with the digits read as an
-/// integer m < 2^53 and k ≤ 22 decimals, m and 10^k are exact doubles, so the IEEE quotient
+/// integer m ≤ 2^53 and k ≤ 22 decimals, m and 10^k are exact doubles, so the IEEE quotient
 /// m / 10^k is the correctly rounded value of the decimal, which is what `parse` returns.
 /// NMEA numbers (`67.116`, `3743.2600244`'s minutes) are all of this shape; `parse` spent
-/// ≈ 200 instructions on each, mostly its general grammar (callgrind).
-/// `tests::exact_decimal_is_parse` checks it against `parse`.
+/// ≈ 200 instructions on each, mostly its general grammar (callgrind). The digits are one
+/// loop with one test each (a per-digit count of significant digits and an optional decimal
+/// counter were ≈ 23 instructions a digit). `tests::exact_decimal_is_parse` checks it
+/// against `parse`.
 fn exact_decimal(digits: &[u8]) -> Option<f64> {
-    let mut m: u64 = 0;
-    let mut n_digits = 0u32;
-    let mut decimals: Option<usize> = None;
-    for &c in digits {
-        match c {
-            b'0'..=b'9' => {
-                // 15 digits keep m below 10^15 < 2^53 (leading zeros do not count).
-                if m != 0 || c != b'0' {
-                    n_digits += 1;
-                }
-                if n_digits > 15 {
-                    return None;
-                }
-                m = m * 10 + u64::from(c - b'0');
-                if let Some(k) = &mut decimals {
-                    *k += 1;
-                }
-            }
-            b'.' if decimals.is_none() => decimals = Some(0),
-            _ => return None,
-        }
-    }
-    if digits.len() == usize::from(decimals.is_some()) {
+    // A byte loop: numbers are a few bytes, shorter than a `memchr` call costs.
+    let (int, frac) = match digits.iter().position(|&c| c == b'.') {
+        Some(dot) => (&digits[..dot], &digits[dot + 1..]),
+        None => (digits, &[][..]),
+    };
+    let n = int.len() + frac.len();
+    if n == 0 || n > MAX_EXACT_DIGITS {
         return None;
     }
-    let k = decimals.unwrap_or(0);
-    POW10.get(k).map(|p| m as f64 / p)
+    let mut m: u64 = 0;
+    // A second dot is not a digit: it ends the fast path here.
+    for &c in int.iter().chain(frac) {
+        let d = c.wrapping_sub(b'0');
+        if d > 9 {
+            return None;
+        }
+        m = m * 10 + u64::from(d);
+    }
+    if m > EXACT_INT {
+        return None;
+    }
+    POW10.get(frac.len()).map(|p| m as f64 / p)
 }
 
 /// `ddmm.mmmm` / `dddmm.mmmm` + hemisphere -> signed degrees.
@@ -177,18 +183,23 @@ pub fn angle(
         ("latitude", "S") | ("longitude", "W") => -1.0,
         _ => return err(field, hemi),
     };
-    let int_len = value.find('.').unwrap_or(value.len());
+    // Bytes throughout (`.` is ASCII): `find`'s char searcher and `parse::<u32>` were more
+    // than half of the ≈ 600 instructions of a call (callgrind).
+    let b = value.as_bytes();
+    let int_len = b.iter().position(|&c| c == b'.').unwrap_or(b.len());
+    let (int, frac) = b.split_at(int_len);
     if !(3..=5).contains(&int_len)
-        || !value[..int_len].bytes().all(|c| c.is_ascii_digit())
-        || !value[int_len..].bytes().skip(1).all(|c| c.is_ascii_digit())
+        || !int.iter().all(u8::is_ascii_digit)
+        || !frac.iter().skip(1).all(u8::is_ascii_digit)
     {
         return err(field, value);
     }
     let deg_len = int_len - 2;
-    let deg: f64 = match value[..deg_len].parse::<u32>() {
-        Ok(d) => f64::from(d),
-        Err(_) => return err(field, value),
-    };
+    // At most 3 checked digits: the value `parse::<u32>` gives, without its overflow checks.
+    let deg = int[..deg_len]
+        .iter()
+        .fold(0u32, |d, c| d * 10 + u32::from(c - b'0'));
+    let deg = f64::from(deg);
     let minutes = &value[deg_len..];
     let min = exact_decimal(minutes.as_bytes()).map_or_else(|| minutes.parse::<f64>(), Ok);
     let min: f64 = match min {
@@ -246,7 +257,7 @@ mod tests {
         /// that both the fast path and its refusals are exercised).
         #[test]
         fn exact_decimal_is_parse(
-            int in "[0-9]{0,12}|0{0,6}[0-9]{0,20}",
+            int in "[0-9]{0,12}|0{0,6}[0-9]{0,20}|900719925474099[0-9]",
             frac in proptest::option::of("[0-9]{0,12}|[0-9]{0,25}"),
             sign in "[+-]?",
         ) {
@@ -315,6 +326,9 @@ mod tests {
             "5.",
             ".5",
             "0",
+            // Up to 2^53 the integer of the digits is exact, however many digits it has.
+            "9007199254740992",
+            "000000000000000001.5",
         ] {
             let digits = s.trim_start_matches('-');
             assert!(exact_decimal(digits.as_bytes()).is_some(), "{s}");
@@ -323,7 +337,10 @@ mod tests {
             "",
             ".",
             "1.2.3",
-            "1234567890123456",
+            // 2^53 + 1: not an exact double.
+            "9007199254740993",
+            "90071992547409.93",
+            "12345678901234567890",
             "1e5",
             "0.12345678901234567890123",
         ] {

@@ -40,7 +40,7 @@ pub struct Frame<'a> {
     /// (`PASHR`, `PUBX`).
     pub kind: &'a str,
     /// Data fields after the address; empty fields are empty strings.
-    pub fields: Vec<&'a str>,
+    pub fields: Fields<'a>,
     pub checksum: Checksum,
 }
 
@@ -175,7 +175,7 @@ pub fn frame(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError
     Ok(Frame {
         talker,
         kind,
-        fields: rest.map(split_fields).unwrap_or_default(),
+        fields: rest.map(Fields::split).unwrap_or_default(),
         checksum: cs,
     })
 }
@@ -191,21 +191,119 @@ fn checksum_field(tail: &[u8]) -> Result<u8, FrameError> {
     }
 }
 
-/// `text.split(',')` collected, by byte search (see the module documentation).
-fn split_fields(text: &str) -> Vec<&str> {
-    // A GGA has 14 fields, an RMC 12-13: one allocation for the common sentences.
-    let mut fields = Vec::with_capacity(16);
-    let mut start = 0;
-    // A byte loop, not `memchr_iter`: fields are a few bytes long, and a `memchr` call per
-    // field cost more than the bytes it skips (≈ 70 instructions a field, callgrind).
-    for (c, &b) in text.as_bytes().iter().enumerate() {
-        if b == b',' {
-            fields.push(text.get(start..c).unwrap_or_default());
-            start = c + 1;
+/// How many fields [`Fields`] keeps the ends of: the sentences canav decodes read at most 18
+/// (GSA); a field past these is found by splitting the text again.
+const KEPT_FIELDS: usize = 20;
+
+/// The data fields of a sentence, `text.split(',')`: empty fields are empty strings, and the
+/// text after an address without `,` has no fields at all.
+///
+/// The ends of the first [`KEPT_FIELDS`] are kept as offsets into the text, so that framing a
+/// line allocates nothing (the `Vec` of every field was ≈ 250 instructions of `malloc` and
+/// `free` a line, callgrind) and only the fields a decoder reads are made into slices (an
+/// array of slices was ≈ 50 instructions a field, most of them bounds and char-boundary
+/// checks of fields never read, and a 340-byte copy on return).
+#[derive(Clone, Copy, Default)]
+pub struct Fields<'a> {
+    /// The text of all fields (`None`: no fields).
+    text: Option<&'a str>,
+    len: usize,
+    /// Offset in `text` of the `,` (or the end) after each kept field; a sentence is at most
+    /// [`MAX_SENTENCE_LEN`] bytes, so every offset fits.
+    ends: [u16; KEPT_FIELDS],
+}
+
+const _: () = assert!(MAX_SENTENCE_LEN <= u16::MAX as usize);
+
+impl<'a> Fields<'a> {
+    /// `text.split(',')`, by byte search (see the module documentation), eight bytes at a
+    /// time: a byte loop was ≈ 5 instructions a byte, and a `memchr` call per field cost more
+    /// than the few bytes it skips.
+    fn split(text: &'a str) -> Self {
+        let bytes = text.as_bytes();
+        let (mut ends, mut len) = ([0u16; KEPT_FIELDS], 0);
+        let mut field_ends_at = |end: usize| {
+            if let Some(e) = ends.get_mut(len) {
+                *e = end as u16;
+            }
+            len += 1;
+        };
+        let mut words = bytes.chunks_exact(8);
+        let mut at = 0;
+        for w in &mut words {
+            let Ok(w) = <[u8; 8]>::try_from(w) else { break };
+            let mut commas = zero_lanes(u64::from_le_bytes(w) ^ (ONES * u64::from(b',')));
+            while commas != 0 {
+                field_ends_at(at + (commas.trailing_zeros() / 8) as usize);
+                commas &= commas - 1;
+            }
+            at += 8;
+        }
+        for (i, &b) in words.remainder().iter().enumerate() {
+            if b == b',' {
+                field_ends_at(at + i);
+            }
+        }
+        field_ends_at(bytes.len());
+        Fields {
+            text: Some(text),
+            len,
+            ends,
         }
     }
-    fields.push(text.get(start..).unwrap_or_default());
-    fields
+
+    /// Number of fields.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Field `i`, `None` past the last.
+    #[inline]
+    pub fn get(&self, i: usize) -> Option<&'a str> {
+        if i >= self.len {
+            return None;
+        }
+        let text = self.text?;
+        let Some(&end) = self.ends.get(i) else {
+            return text.split(',').nth(i);
+        };
+        let start = match i.checked_sub(1) {
+            Some(j) => usize::from(self.ends[j]) + 1,
+            None => 0,
+        };
+        text.get(start..usize::from(end))
+    }
+
+    /// Every field in order.
+    pub fn iter(&self) -> impl Iterator<Item = &'a str> + 'a {
+        self.text.into_iter().flat_map(|t| t.split(','))
+    }
+}
+
+/// 0x80 in each byte of `x` that is zero, 0 in the others: `(b & 0x7f) + 0x7f` sets bit 7
+/// exactly for a non-zero low part, `| b` for a set high bit, and no lane carries into the
+/// next.
+#[inline]
+fn zero_lanes(x: u64) -> u64 {
+    !(((x & !HIGH).wrapping_add(!HIGH)) | x) & HIGH
+}
+
+impl PartialEq for Fields<'_> {
+    fn eq(&self, other: &Self) -> bool {
+        self.iter().eq(other.iter())
+    }
+}
+
+impl Eq for Fields<'_> {}
+
+impl fmt::Debug for Fields<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
 }
 
 #[cfg(test)]
@@ -214,7 +312,10 @@ mod tests {
     use proptest::prelude::*;
 
     /// The framing as written with the `str` searches, before the byte searches.
-    fn frame_with_str_search(line: &str, require_checksum: bool) -> Result<Frame<'_>, FrameError> {
+    fn frame_with_str_search(
+        line: &str,
+        require_checksum: bool,
+    ) -> Result<StrFrame<'_>, FrameError> {
         let line = line.trim();
         let start = line.rfind('$').ok_or(FrameError::NoStart)?;
         let sentence = &line[start + 1..];
@@ -251,12 +352,37 @@ mod tests {
         } else {
             address.split_at(2)
         };
-        Ok(Frame {
+        Ok(StrFrame {
             talker,
             kind,
             fields: parts.collect(),
             checksum: cs,
         })
+    }
+
+    /// A [`Frame`] with its fields collected, as the reference framing gives it.
+    #[derive(Debug, PartialEq)]
+    struct StrFrame<'a> {
+        talker: &'a str,
+        kind: &'a str,
+        fields: Vec<&'a str>,
+        checksum: Checksum,
+    }
+
+    /// The fields read back one by one with [`Fields::get`] (and one past the last), so that
+    /// the kept slices, the split of the rest and the count are all compared.
+    fn collected(f: Frame<'_>) -> StrFrame<'_> {
+        let fields: Vec<&str> = (0..=f.fields.len())
+            .map_while(|i| f.fields.get(i))
+            .collect();
+        assert_eq!(fields.len(), f.fields.len());
+        assert_eq!(fields, f.fields.iter().collect::<Vec<_>>());
+        StrFrame {
+            talker: f.talker,
+            kind: f.kind,
+            fields,
+            checksum: f.checksum,
+        }
     }
 
     fn checksum_bytewise(body: &[u8]) -> u8 {
@@ -268,7 +394,7 @@ mod tests {
         (
             r"[ a-zA-Z0-9é$*,.\-\r\n]{0,12}",
             "(GP|GN|P|)[A-Z0-9]{0,5}",
-            proptest::collection::vec(r"[0-9A-Za-z.\-é$*~ \x{7f}\x{1f}]{0,6}", 0..16),
+            proptest::collection::vec(r"[0-9A-Za-z.\-é$*~ \x{7f}\x{1f}]{0,6}", 0..30),
             any::<bool>(),
             r"[ \r\n]{0,2}",
         )
@@ -289,7 +415,7 @@ mod tests {
     proptest! {
         #[test]
         fn byte_search_framing_matches_str_framing(line in nmea_like(), req in any::<bool>()) {
-            prop_assert_eq!(frame(&line, req), frame_with_str_search(&line, req));
+            prop_assert_eq!(frame(&line, req).map(collected), frame_with_str_search(&line, req));
         }
 
         #[test]
@@ -310,7 +436,7 @@ mod tests {
         let f = frame("$GPHDT,25.50,T*37\r\n", true).unwrap();
         assert_eq!(f.talker, "GP");
         assert_eq!(f.kind, "HDT");
-        assert_eq!(f.fields, vec!["25.50", "T"]);
+        assert_eq!(f.fields.iter().collect::<Vec<_>>(), vec!["25.50", "T"]);
         assert_eq!(f.checksum, Checksum::Valid);
     }
 

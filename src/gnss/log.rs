@@ -65,6 +65,23 @@ impl<R: BufRead> NmeaLogReader<R> {
     /// The next completed fix; `Ok(None)` at the end of input (after the last epoch).
     pub fn next_fix(&mut self) -> std::io::Result<Option<GnssFix>> {
         while !self.done {
+            // A whole line inside the input's buffer is parsed where it is; one across the
+            // buffer's end, a last line without newline and an over-long one are copied out by
+            // `read_bounded_line`, as every line was (the copy was ≈ 190 instructions a line,
+            // callgrind). Both give the parser the same bytes, newline included.
+            let chunk = match self.input.fill_buf() {
+                Ok(c) => c,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl <= MAX_LOG_LINE) {
+                let fix = push_bytes(&mut self.parser, &chunk[..=nl]);
+                self.input.consume(nl + 1);
+                if fix.is_some() {
+                    return Ok(fix);
+                }
+                continue;
+            }
             match read_bounded_line(&mut self.input, &mut self.buf, MAX_LOG_LINE)? {
                 LineRead::Eof => {
                     self.done = true;
@@ -72,14 +89,7 @@ impl<R: BufRead> NmeaLogReader<R> {
                 }
                 LineRead::TooLong(len) => self.parser.push_overlong_line(len),
                 LineRead::Line => {
-                    // A valid UTF-8 line is the text `from_utf8_lossy` would give, without
-                    // its chunk iterator (≈ 500 instructions a line, callgrind); only line
-                    // noise takes the replacing copy.
-                    let fix = match std::str::from_utf8(&self.buf) {
-                        Ok(line) => self.parser.push_line(line),
-                        Err(_) => self.parser.push_line(&String::from_utf8_lossy(&self.buf)),
-                    };
-                    if let Some(fix) = fix {
+                    if let Some(fix) = push_bytes(&mut self.parser, &self.buf) {
                         return Ok(Some(fix));
                     }
                 }
@@ -94,6 +104,17 @@ impl<R: BufRead> NmeaLogReader<R> {
 
     pub fn into_stats(self) -> NmeaStats {
         self.parser.stats().clone()
+    }
+}
+
+/// One line of the log into the parser.
+#[inline]
+fn push_bytes(parser: &mut NmeaParser, line: &[u8]) -> Option<GnssFix> {
+    // A valid UTF-8 line is the text `from_utf8_lossy` would give, without its chunk iterator
+    // (≈ 500 instructions a line, callgrind); only line noise takes the replacing copy.
+    match std::str::from_utf8(line) {
+        Ok(text) => parser.push_line(text),
+        Err(_) => parser.push_line(&String::from_utf8_lossy(line)),
     }
 }
 
@@ -116,5 +137,44 @@ $GPGGA,204132.30,4205.734170,N,08802.040688,W,2,08,1.0,221.903,M,,,3,0138*15";
         assert_eq!(r.stats().blank_or_comment, 1);
         assert_eq!(r.stats().malformed, 1);
         assert_eq!(r.next_fix().unwrap(), None);
+    }
+
+    /// Lines across the ends of small read buffers (copied out) and lines inside them (parsed
+    /// in place) give the fixes and counters of a reader that holds the whole log, also with
+    /// an over-long line, line noise and a last line without newline.
+    #[test]
+    fn buffer_size_does_not_change_what_is_read() {
+        let mut log = Vec::new();
+        for (i, s) in ["161448.00", "161448.10", "161448.20"].iter().enumerate() {
+            let body =
+                format!("GPGGA,{s},3743.2600244,N,12228.3383602,W,1,10,0.9,67.116,M,-35.000,M,,");
+            let c = crate::gnss::frame::checksum(body.as_bytes());
+            log.extend_from_slice(format!("${body}*{c:02X}\r\n").as_bytes());
+            if i == 1 {
+                log.extend(std::iter::repeat_n(b'x', MAX_LOG_LINE + 3));
+                log.extend_from_slice(b"\n\xff$GPHDT,1*00\n# c\n");
+            }
+        }
+        log.extend_from_slice(b"$GPRMC,161448.30,A,3743.2,N,12228.3,W,0.2,152.4,020818,,,A");
+        let read = |cap: usize| {
+            let date = NaiveDate::from_ymd_opt(2018, 8, 2);
+            let mut r = NmeaLogReader::new(BufReader::with_capacity(cap, &log[..]), date);
+            let mut fixes = Vec::new();
+            while let Some(f) = r.next_fix().unwrap() {
+                fixes.push(f);
+            }
+            (fixes, r.into_stats())
+        };
+        let (fixes, stats) = read(1 << 16);
+        let counts = (
+            stats.lines,
+            stats.malformed,
+            stats.bad_checksum,
+            stats.blank_or_comment,
+        );
+        assert_eq!((fixes.len(), counts), (4, (7, 1, 1, 1)));
+        for cap in [8, 30, 77, 80, 81, 100, 200, 1030] {
+            assert_eq!(read(cap), (fixes.clone(), stats.clone()), "capacity {cap}");
+        }
     }
 }

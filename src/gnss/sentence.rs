@@ -10,7 +10,7 @@
 use std::fmt;
 
 use super::field::{self, FieldError};
-use super::frame::Frame;
+use super::frame::{self, Frame};
 
 /// A decoded sentence of a supported type.
 #[derive(Debug, Clone, PartialEq)]
@@ -165,12 +165,12 @@ impl SentenceError {
 /// Field accessor that treats a missing trailing field like an empty one.
 struct Fields<'a, 'b> {
     kind: &'static str,
-    f: &'b [&'a str],
+    f: &'b frame::Fields<'a>,
 }
 
 impl<'a> Fields<'a, '_> {
     fn get(&self, i: usize) -> &'a str {
-        self.f.get(i).copied().unwrap_or("")
+        self.f.get(i).unwrap_or("")
     }
     fn need(&self, n: usize) -> Result<(), SentenceError> {
         if self.f.len() < n {

@@ -83,6 +83,10 @@ impl Source {
         }
     }
 
+    /// Inlined into [`FrameMerger::next_frame`], its one caller per frame: the call and the
+    /// prologue of a function that holds the whole reader loop were ≈ 20 instructions a
+    /// frame.
+    #[inline(always)]
     fn advance(&mut self) {
         self.ready = self.refill();
     }

@@ -882,34 +882,39 @@ impl VehicleDecoder {
             self.radar.scores.insert(slot, s);
         }
         // Taken out of the scratch space for the loop, which needs `self` whole; put back
-        // empty (keeping its capacity) below.
-        let mut tracks = std::mem::take(&mut self.scratch.tracks);
-        for (slot, mut target, skip, counter) in tracks.drain(..) {
-            let new_scan = counter.is_some() && counter != self.radar.counter;
-            if new_scan || self.radar.has_pending(slot) {
-                self.flush_radar(out);
+        // empty (keeping its capacity) below. Only track frames have any: for the others the
+        // take and the put-back (a drop of the empty vector left in its place) were ≈ 15
+        // instructions a frame (callgrind).
+        if !self.scratch.tracks.is_empty() {
+            let mut tracks = std::mem::take(&mut self.scratch.tracks);
+            for (slot, mut target, skip, counter) in tracks.drain(..) {
+                let new_scan = counter.is_some() && counter != self.radar.counter;
+                if new_scan || self.radar.has_pending(slot) {
+                    self.flush_radar(out);
+                }
+                self.radar.counter = counter;
+                if target.score.is_none() {
+                    target.score = self.radar.scores.get(&slot).copied();
+                }
+                if !skip {
+                    self.radar.push_pending(target);
+                } else {
+                    // Keep the slot as seen so the cycle boundary logic still works.
+                    self.radar.push_pending(RadarTarget {
+                        valid: false,
+                        ..target
+                    });
+                }
+                self.radar.t_last = t;
+                let n = self.radar.n_slots;
+                if (n > 0 && self.radar.pending.len() >= n)
+                    || (n == 0 && slot == self.radar.last_slot)
+                {
+                    self.flush_radar(out);
+                }
             }
-            self.radar.counter = counter;
-            if target.score.is_none() {
-                target.score = self.radar.scores.get(&slot).copied();
-            }
-            if !skip {
-                self.radar.push_pending(target);
-            } else {
-                // Keep the slot as seen so the cycle boundary logic still works.
-                self.radar.push_pending(RadarTarget {
-                    valid: false,
-                    ..target
-                });
-            }
-            self.radar.t_last = t;
-            let n = self.radar.n_slots;
-            if (n > 0 && self.radar.pending.len() >= n) || (n == 0 && slot == self.radar.last_slot)
-            {
-                self.flush_radar(out);
-            }
+            self.scratch.tracks = tracks;
         }
-        self.scratch.tracks = tracks;
         if direct {
             for e in &mut out[start..] {
                 self.emitted(e);
