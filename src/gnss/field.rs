@@ -115,6 +115,22 @@ pub fn number(s: &str, field: &'static str) -> Result<Option<f64>, FieldError> {
     }
 }
 
+/// `m` followed by the decimal `digits`, as an integer; `None` at a byte that is not a digit.
+/// The caller bounds the number of digits, so that it cannot wrap. One loop per part: a
+/// `chain` of the integer and fraction digits tested which part it was in at every digit
+/// (≈ a third of a number's instructions, callgrind).
+#[inline]
+fn digits_value(mut m: u64, digits: &[u8]) -> Option<u64> {
+    for &c in digits {
+        let d = c.wrapping_sub(b'0');
+        if d > 9 {
+            return None;
+        }
+        m = m * 10 + u64::from(d);
+    }
+    Some(m)
+}
+
 /// Powers of ten that are exact doubles (10^22 < 2^53 · 2^22 is the last one).
 const POW10: [f64; 23] = [
     1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
@@ -148,15 +164,8 @@ fn exact_decimal(digits: &[u8]) -> Option<f64> {
     if n == 0 || n > MAX_EXACT_DIGITS {
         return None;
     }
-    let mut m: u64 = 0;
     // A second dot is not a digit: it ends the fast path here.
-    for &c in int.iter().chain(frac) {
-        let d = c.wrapping_sub(b'0');
-        if d > 9 {
-            return None;
-        }
-        m = m * 10 + u64::from(d);
-    }
+    let m = digits_value(digits_value(0, int)?, frac)?;
     if m > EXACT_INT {
         return None;
     }

@@ -83,10 +83,6 @@ impl Source {
         }
     }
 
-    /// Inlined into [`FrameMerger::next_frame`], its one caller per frame: the call and the
-    /// prologue of a function that holds the whole reader loop were ≈ 20 instructions a
-    /// frame.
-    #[inline(always)]
     fn advance(&mut self) {
         self.ready = self.refill();
     }
@@ -150,6 +146,14 @@ impl FrameMerger {
     pub fn next_frame(&mut self) -> Option<&CanFrame> {
         if let Some(i) = self.taken.take() {
             self.sources[i].advance();
+        }
+        // One log (both buses in one file, the common case) needs no pick.
+        if let [s] = &self.sources[..] {
+            if !s.ready {
+                return None;
+            }
+            self.taken = Some(0);
+            return Some(&s.head);
         }
         let mut best: Option<usize> = None;
         for (i, s) in self.sources.iter().enumerate() {

@@ -182,6 +182,11 @@ impl MessageCheck {
     }
 
     /// Checks one frame of this message received at `t` (`data` as received).
+    ///
+    /// Inlined into the decoder's frame loop (600 k checked frames on the 31-min drive): as a
+    /// call it took its payload through memory and saved registers, ≈ 25 of its ≈ 130
+    /// instructions (callgrind).
+    #[inline]
     pub fn check(
         &mut self,
         msg: &Message,
