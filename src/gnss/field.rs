@@ -324,6 +324,99 @@ mod tests {
         }
     }
 
+    /// `time_of_day_us` as it was written with `str` searches, before the byte parsing.
+    fn time_of_day_reference(s: &str, field: &'static str) -> Result<Option<u64>, FieldError> {
+        if s.is_empty() {
+            return Ok(None);
+        }
+        let (int, frac) = s.split_once('.').unwrap_or((s, ""));
+        let b = int.as_bytes();
+        if b.len() != 6
+            || !b.iter().all(u8::is_ascii_digit)
+            || !frac.bytes().all(|c| c.is_ascii_digit())
+        {
+            return err(field, s);
+        }
+        let d = |i: usize| u64::from(b[i] - b'0');
+        let (hh, mm, ss) = (d(0) * 10 + d(1), d(2) * 10 + d(3), d(4) * 10 + d(5));
+        if hh > 23 || mm > 59 || ss > 60 {
+            return err(field, s);
+        }
+        let frac_us = (0..6).fold(0, |us, i| {
+            us * 10 + frac.as_bytes().get(i).map_or(0, |c| u64::from(c - b'0'))
+        });
+        Ok(Some(((hh * 60 + mm) * 60 + ss) * 1_000_000 + frac_us))
+    }
+
+    /// `angle` as it was written with `str` searches and `parse`, before the byte parsing.
+    fn angle_reference(
+        value: &str,
+        hemi: &str,
+        field: &'static str,
+        max_deg: f64,
+    ) -> Result<Option<f64>, FieldError> {
+        if value.is_empty() || hemi.is_empty() {
+            return Ok(None);
+        }
+        let sign = match (field, hemi) {
+            ("latitude", "N") | ("longitude", "E") => 1.0,
+            ("latitude", "S") | ("longitude", "W") => -1.0,
+            _ => return err(field, hemi),
+        };
+        let int_len = value.find('.').unwrap_or(value.len());
+        if !(3..=5).contains(&int_len)
+            || !value[..int_len].bytes().all(|c| c.is_ascii_digit())
+            || !value[int_len..].bytes().skip(1).all(|c| c.is_ascii_digit())
+        {
+            return err(field, value);
+        }
+        let deg_len = int_len - 2;
+        let Ok(deg) = value[..deg_len].parse::<u32>() else {
+            return err(field, value);
+        };
+        let min = match value[deg_len..].parse::<f64>() {
+            Ok(m) if (0.0..60.0).contains(&m) => m,
+            _ => return err(field, value),
+        };
+        let v = f64::from(deg) + min / 60.0;
+        if v > max_deg {
+            return err(field, value);
+        }
+        Ok(Some(sign * v))
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(20_000))]
+
+        /// The byte parsing of times gives the reference's key or its error, on times and
+        /// near-times (other lengths, second dots, signs, letters, non-ASCII).
+        #[test]
+        fn time_of_day_agrees_with_reference(
+            s in concat!(
+                "[0-9]{6}(\\.[0-9]{0,9})?",
+                "|[0-2][0-9][0-6][0-9][0-6][0-9]\\.?[0-9]{0,3}",
+                "|[0-9.+\\-aé ]{0,10}",
+            ),
+        ) {
+            proptest::prop_assert_eq!(time_of_day_us(&s, "t"), time_of_day_reference(&s, "t"));
+        }
+
+        /// The byte parsing of angles gives the reference's value (bit for bit) or its error.
+        #[test]
+        fn angle_agrees_with_reference(
+            value in "[0-9]{1,6}(\\.[0-9]{0,12})?|[0-9]{4,5}\\.[0-9]{0,8}|[0-9.\\-+eé ]{0,10}",
+            hemi in "[NSEWX]?",
+            lat in proptest::bool::ANY,
+        ) {
+            let (field, max) = if lat { ("latitude", 90.0) } else { ("longitude", 180.0) };
+            let bits = |r: Result<Option<f64>, FieldError>| r.map(|v| v.map(f64::to_bits));
+            proptest::prop_assert_eq!(
+                bits(angle(&value, &hemi, field, max)),
+                bits(angle_reference(&value, &hemi, field, max))
+            );
+        }
+    }
+
     #[test]
     fn exact_decimal_takes_the_nmea_shapes() {
         for s in [

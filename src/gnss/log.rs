@@ -66,15 +66,16 @@ impl<R: BufRead> NmeaLogReader<R> {
     pub fn next_fix(&mut self) -> std::io::Result<Option<GnssFix>> {
         while !self.done {
             // A whole line inside the input's buffer is parsed where it is; one across the
-            // buffer's end, a last line without newline and an over-long one are copied out by
-            // `read_bounded_line`, as every line was (the copy was ≈ 190 instructions a line,
-            // callgrind). Both give the parser the same bytes, newline included.
+            // buffer's end, a last line without newline and one of `MAX_LOG_LINE` bytes or
+            // more (kept without its newline there) are copied out by `read_bounded_line`, as
+            // every line was (the copy was ≈ 190 instructions a line, callgrind). Both give
+            // the parser the same bytes, newline included.
             let chunk = match self.input.fill_buf() {
                 Ok(c) => c,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(e) => return Err(e),
             };
-            if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl <= MAX_LOG_LINE) {
+            if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl < MAX_LOG_LINE) {
                 let fix = push_bytes(&mut self.parser, &chunk[..=nl]);
                 self.input.consume(nl + 1);
                 if fix.is_some() {
@@ -175,6 +176,66 @@ $GPGGA,204132.30,4205.734170,N,08802.040688,W,2,08,1.0,221.903,M,,,3,0138*15";
         assert_eq!((fixes.len(), counts), (4, (7, 1, 1, 1)));
         for cap in [8, 30, 77, 80, 81, 100, 200, 1030] {
             assert_eq!(read(cap), (fixes.clone(), stats.clone()), "capacity {cap}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Any log, read through a read buffer of any size, gives the fixes and counters of
+        /// the same log read through a 1-byte buffer, where every line but an empty one is
+        /// copied out by `read_bounded_line` (the reader before lines were parsed in place).
+        #[test]
+        fn in_place_lines_are_read_as_copied_ones(
+            picks in proptest::collection::vec((0usize..12, 0usize..90), 0..40),
+            cap in 2usize..300,
+            last_newline in proptest::bool::ANY,
+        ) {
+            let sentence = |body: String| {
+                let c = crate::gnss::frame::checksum(body.as_bytes());
+                format!("${body}*{c:02X}").into_bytes()
+            };
+            let mut log = Vec::new();
+            for (i, &(kind, n)) in picks.iter().enumerate() {
+                let s = format!("1614{:02}.{:02}", 48 + i / 10, (i % 10) * 10);
+                let gga = sentence(format!(
+                    "GPGGA,{s},3743.2600244,N,12228.3383602,W,1,10,0.9,67.116,M,-35.000,M,,"
+                ));
+                let line: Vec<u8> = match kind {
+                    0 | 1 => gga,
+                    2 => sentence(format!("GPRMC,{s},A,3743.2,N,12228.3,W,0.2,152.4,020818,,,A")),
+                    3 => sentence(format!("GPVTG,{n}.5,T,,M,1.0,N,1.8,K,A")),
+                    // Cut, flipped, with a bad checksum.
+                    4 => gga[..n.min(gga.len())].to_vec(),
+                    5 => {
+                        let mut flipped = gga;
+                        if let Some(c) = flipped.get_mut(n) {
+                            *c = b'~';
+                        }
+                        flipped
+                    }
+                    6 => [&gga[..gga.len() - 1], b"0"].concat(),
+                    // Around the longest kept line, with and without a carriage return.
+                    7 => vec![b'x'; MAX_LOG_LINE - 1 + n % 3],
+                    8 => [vec![b'$'; MAX_LOG_LINE - 2 + n % 3], b"\r".to_vec()].concat(),
+                    9 => b"\xff\xfe$GPGGA".to_vec(),
+                    10 => b"# comment".to_vec(),
+                    _ => Vec::new(),
+                };
+                log.extend_from_slice(&line);
+                if i + 1 < picks.len() || last_newline {
+                    log.extend_from_slice(if n % 2 == 0 { b"\r\n" } else { b"\n" });
+                }
+            }
+            let read = |cap: usize| {
+                let date = NaiveDate::from_ymd_opt(2018, 8, 2);
+                let mut r = NmeaLogReader::new(BufReader::with_capacity(cap, &log[..]), date);
+                let mut fixes = Vec::new();
+                while let Some(f) = r.next_fix().unwrap() {
+                    fixes.push(f);
+                }
+                (fixes, r.into_stats())
+            };
+            proptest::prop_assert_eq!(read(cap), read(1));
+            proptest::prop_assert_eq!(read(1 << 16), read(1));
         }
     }
 }
