@@ -882,12 +882,13 @@ impl VehicleDecoder {
             self.radar.scores.insert(slot, s);
         }
         // Taken out of the scratch space for the loop, which needs `self` whole; put back
-        // empty (keeping its capacity) below. Only track frames have any: for the others the
-        // take and the put-back (a drop of the empty vector left in its place) were ≈ 15
-        // instructions a frame (callgrind).
+        // (keeping its capacity) below and cleared with the rest of it. Only track frames
+        // have any: for the others the take and the put-back (a drop of the empty vector left
+        // in its place) were ≈ 15 instructions a frame (callgrind). The tracks are `Copy` and
+        // read in place: a `drain` was a call of its drop per track frame (≈ 26 instructions).
         if !self.scratch.tracks.is_empty() {
-            let mut tracks = std::mem::take(&mut self.scratch.tracks);
-            for (slot, mut target, skip, counter) in tracks.drain(..) {
+            let tracks = std::mem::take(&mut self.scratch.tracks);
+            for &(slot, mut target, skip, counter) in &tracks {
                 let new_scan = counter.is_some() && counter != self.radar.counter;
                 if new_scan || self.radar.has_pending(slot) {
                     self.flush_radar(out);
@@ -919,11 +920,14 @@ impl VehicleDecoder {
             for e in &mut out[start..] {
                 self.emitted(e);
             }
-        } else {
+        } else if !self.scratch.produced.is_empty() {
+            // Put out in order as `emit` does, then moved over in one copy (a `drain` was a
+            // call of its drop per track frame, which has none).
             let mut produced = std::mem::take(&mut self.scratch.produced);
-            for e in produced.drain(..) {
-                self.emit(e, out);
+            for e in &mut produced {
+                self.emitted(e);
             }
+            out.append(&mut produced);
             self.scratch.produced = produced;
         }
         self.scratch.clear();
