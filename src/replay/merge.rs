@@ -147,6 +147,14 @@ impl FrameMerger {
         if let Some(i) = self.taken.take() {
             self.sources[i].advance();
         }
+        // One log (both buses in one file, the common case) needs no pick.
+        if let [s] = &self.sources[..] {
+            if !s.ready {
+                return None;
+            }
+            self.taken = Some(0);
+            return Some(&s.head);
+        }
         let mut best: Option<usize> = None;
         for (i, s) in self.sources.iter().enumerate() {
             if s.ready && best.is_none_or(|b| s.head.t < self.sources[b].head.t) {
