@@ -347,6 +347,10 @@ impl Signal {
     #[inline]
     pub fn physical(&self, bits: u64) -> f64 {
         let raw = match self.kind {
+            // The same double either way below 2^63 (one rounding of the same integer), and
+            // without an AVX-512 `u64` conversion the signed one is one instruction where the
+            // unsigned one is seven.
+            ValueKind::Unsigned if self.size < 64 => bits as i64 as f64,
             ValueKind::Unsigned => bits as f64,
             ValueKind::Signed => sign_extend(bits, self.size) as f64,
             ValueKind::Float32 => f64::from(f32::from_bits(bits as u32)),

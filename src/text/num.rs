@@ -124,97 +124,154 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
 /// `t` is within half an ulp of `N / 10^6`, and below 2^33 s (8.6·10^9, the year 2242)
 /// half an ulp is at most 2^-20 s < 0.5 µs, so `N / 10^6` is the one 6-decimal number
 /// nearest `t`, which `{:.6}` prints. Seconds from 8·10^9 on are converted and formatted.
-#[inline]
+///
+/// The common case, a real log's seconds (10^9 to 8·10^9, 2001 to 2223), is always inlined:
+/// the ten digits, the point and the six as three words, one fixed-size copy. The rest is a
+/// call that returns the text, so that no call sees `buf`: a `Line` whose address reaches a
+/// call is kept in memory, its cursor reloaded after every append of the row (see
+/// [`super::row_buf`]); inlined, the rarer cases were computed on every row (the compiler
+/// hoisted them out of the writer's retry loop).
+#[inline(always)]
 pub fn push_candump_stamp(buf: &mut Line<'_>, digits: &[u8; 16]) {
+    if (b'1'..b'8').contains(&digits[0]) {
+        let (head, tail) = digits.split_at(8);
+        let head = u64::from_le_bytes(head.try_into().unwrap_or_default());
+        let tail = u64::from_le_bytes(tail.try_into().unwrap_or_default());
+        // Seconds 8 and 9 (the low 2 bytes of `tail`), the point, then the fraction: its
+        // first 5 digits shifted up one byte into the second word, the last alone.
+        let mid = (tail & 0xFFFF) | u64::from(b'.') << 16 | (tail << 8) & !0xFF_FFFF;
+        let mut text = [0u8; 24];
+        text[..8].copy_from_slice(&head.to_le_bytes());
+        text[8..16].copy_from_slice(&mid.to_le_bytes());
+        text[16] = (tail >> 56) as u8;
+        buf.put_padded(&text, 17);
+    } else {
+        let (text, len) = other_candump_stamp(digits);
+        buf.put(text.get(..len).unwrap_or_default());
+    }
+}
+
+/// The text of [`push_candump_stamp`] for seconds below 10^9 or from 8·10^9 on (at most 17
+/// bytes: below 10^10 s).
+#[inline(never)]
+fn other_candump_stamp(digits: &[u8; 16]) -> ([u8; 17], usize) {
+    let mut text = [b'.'; 17];
     if digits[0] >= b'8' {
         let n = digits
             .iter()
             .fold(0u64, |n, &d| n * 10 + u64::from(d.wrapping_sub(b'0')));
-        buf.put_with(|b| push_fixed6(b, n as f64 / 1e6));
-        return;
+        let mut rest = &mut text[..];
+        // `{:.6}` of a number below 10^10 fits the 17 bytes.
+        let _ = write!(rest, "{:.6}", n as f64 / 1e6);
+        let len = 17 - rest.len();
+        return (text, len);
     }
-    let mut text = [b'.'; 17];
     text[..10].copy_from_slice(&digits[..10]);
     text[11..].copy_from_slice(&digits[10..]);
     // `{:.6}` keeps one digit before the point.
     let zeros = digits[..9].iter().take_while(|&&d| d == b'0').count();
-    if zeros == 0 {
-        buf.put_padded(&text, text.len());
-    } else {
-        buf.put(text.get(zeros..).unwrap_or_default());
-    }
+    text.copy_within(zeros.., 0);
+    (text, 17 - zeros)
 }
 
 /// The text of recently printed doubles, by bit pattern: [`push_f64`] once per distinct value.
 ///
 /// CAN signals are small integers times a factor and take few distinct values (the ×10 RAV4
 /// log's 1.2 M decoded values have 7,136 distinct texts), so nearly every value is one printed
-/// before. The memo is direct-mapped: each bit pattern has one slot, and a slot holds the last
-/// value that hashed to it; texts longer than a slot are not kept. The text is a function of
-/// the bits alone, so the output is byte-identical with or without the memo. 16,384 slots
-/// (512 KiB, within a 1 MiB L2 cache) hold the log's 7,136 texts with few collisions; 4,096
-/// missed 9 % of the values on the first 200 k lines, each miss a ~500-instruction `ryu`.
-/// A hit is copied as the whole slot text, a fixed-size move instead of a `memcpy` call of
-/// a few bytes, and the buffer is cut back to the text's length.
+/// before. The memo is 2-way set-associative: each bit pattern hashes to one set of two slots
+/// (one 64-byte cache line), a new text goes into the first slot and moves the set's previous
+/// first one to the second (the oldest is dropped); texts longer than a slot are not kept.
+/// The text is a function of the bits alone, so the output is byte-identical with or without
+/// the memo. 16,384 sets (1 MiB, of which only the lines of the ~7 k values in use are ever
+/// read) missed 10.2 k of the log's values, against 32.4 k for the direct-mapped 16,384
+/// slots before (a replay of the value stream; each miss a ~600-instruction `ryu`).
+/// An empty slot holds +0.0 and its text `0`, so a lookup is a compare of the bits and no
+/// test of a length. A hit is copied as the whole slot text, a fixed-size move instead of a
+/// `memcpy` call of a few bytes, and the buffer is cut back to the text's length.
 pub struct F64TextMemo {
-    slots: Vec<MemoSlot>,
+    sets: Vec<MemoSet>,
+    /// `64 - log2(sets.len())`: a hash's top bits index the sets.
+    shift: u32,
+    /// The text of a miss too long for a slot.
+    long: Vec<u8>,
 }
+
+/// Two slots, the first the newer, in one cache line.
+#[derive(Clone, Copy)]
+#[repr(align(64))]
+struct MemoSet([MemoSlot; 2]);
 
 #[derive(Clone, Copy)]
 struct MemoSlot {
     bits: u64,
-    /// 0: empty (every text is at least one byte long).
     len: u8,
     text: [u8; MEMO_TEXT],
 }
 
 const MEMO_TEXT: usize = 23;
-const MEMO_SLOTS_LOG2: u32 = 14;
+const MEMO_SETS_LOG2: u32 = 14;
 
 impl Default for F64TextMemo {
     fn default() -> Self {
-        let empty = MemoSlot {
-            bits: 0,
-            len: 0,
-            text: [0; MEMO_TEXT],
-        };
-        Self {
-            slots: vec![empty; 1 << MEMO_SLOTS_LOG2],
-        }
+        Self::with_sets(MEMO_SETS_LOG2)
     }
 }
 
 impl F64TextMemo {
+    /// A memo of `2^log2` sets (few in tests, so that texts are evicted).
+    fn with_sets(log2: u32) -> Self {
+        let mut zero = MemoSlot {
+            bits: 0.0f64.to_bits(),
+            len: 1,
+            text: [0; MEMO_TEXT],
+        };
+        zero.text[0] = b'0';
+        Self {
+            sets: vec![MemoSet([zero; 2]); 1 << log2],
+            shift: 64 - log2,
+            long: Vec::new(),
+        }
+    }
+
     /// Appends `v` as [`push_f64`] (and `format!("{v}")`) does.
     ///
-    /// The hit is always inlined into the writer's loop and the miss is a call of its own:
-    /// left to the compiler, the whole function was inlined in one build and called in the
-    /// next (a 4 % swing of the decoder's instructions).
+    /// The hit is always inlined into the writer's loop and the miss is a call of its own
+    /// that does not see `buf` (see [`push_candump_stamp`] for why): left to the compiler, the
+    /// whole function was inlined in one build and called in the next (a 4 % swing of the
+    /// decoder's instructions).
     #[inline(always)]
     pub fn push(&mut self, buf: &mut Line<'_>, v: f64) {
         let bits = v.to_bits();
         // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
-        let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_SLOTS_LOG2)) as usize;
-        match self.slots.get(i) {
-            Some(slot) if slot.len != 0 && slot.bits == bits => {
-                buf.put_padded(&slot.text, usize::from(slot.len));
+        let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> self.shift) as usize;
+        if let Some(MemoSet(set)) = self.sets.get(i) {
+            for slot in set {
+                if slot.bits == bits {
+                    buf.put_padded(&slot.text, usize::from(slot.len));
+                    return;
+                }
             }
-            _ => self.miss(buf, v, i),
         }
+        buf.put(self.miss(v, i));
     }
 
-    /// Formats `v` and keeps its text in slot `i`.
+    /// Formats `v`, keeps its text in the first slot of set `i` and returns it.
     #[cold]
     #[inline(never)]
-    fn miss(&mut self, buf: &mut Line<'_>, v: f64, i: usize) {
-        let text = buf.put_with(|b| push_f64(b, v));
-        // Empty: the line ran out of room and is written again later.
-        if let Some(slot) = self.slots.get_mut(i) {
-            if !text.is_empty() && text.len() <= MEMO_TEXT {
+    fn miss(&mut self, v: f64, i: usize) -> &[u8] {
+        self.long.clear();
+        push_f64(&mut self.long, v);
+        let n = self.long.len();
+        match self.sets.get_mut(i) {
+            Some(MemoSet(set)) if n <= MEMO_TEXT => {
+                set[1] = set[0];
+                let slot = &mut set[0];
                 slot.bits = v.to_bits();
-                slot.len = text.len() as u8;
-                slot.text[..text.len()].copy_from_slice(text);
+                slot.len = n as u8;
+                slot.text[..n].copy_from_slice(&self.long);
+                &slot.text[..n]
             }
+            _ => &self.long,
         }
     }
 }
@@ -340,12 +397,15 @@ mod tests {
             prop_assert_eq!(f64_text(v), format!("{v}"));
         }
 
-        /// The memo prints what `Display` prints, over a stream with repeats and slot
-        /// collisions (a few hundred values for 4096 slots, and random bit patterns).
+        /// The memo prints what `Display` prints, over a stream with repeats and evictions
+        /// (a few hundred values for 2 to 16,384 sets, ±0.0, long texts and random bit
+        /// patterns).
         #[test]
-        fn memo_matches_display(picks in prop::collection::vec((0usize..300, any::<u64>(), any::<bool>()), 1..400)) {
-            let pool: Vec<f64> = (0..300).map(|k| f64::from(k - 150) * 0.01 - 0.5 * f64::from(k % 3)).collect();
-            let mut memo = F64TextMemo::default();
+        fn memo_matches_display(picks in prop::collection::vec((0usize..302, any::<u64>(), any::<bool>()), 1..400), log2 in prop::sample::select(vec![1u32, 3, MEMO_SETS_LOG2])) {
+            let mut pool: Vec<f64> = (0..300).map(|k| f64::from(k - 150) * 0.01 - 0.5 * f64::from(k % 3)).collect();
+            // -0.0 shares +0.0's slot of an empty memo; the other's text is 24 bytes.
+            pool.extend([-0.0, -1.2345678901234567e-300]);
+            let mut memo = F64TextMemo::with_sets(log2);
             let (mut got, mut want) = (RowBuf::with_capacity(1 << 16), String::new());
             for (k, bits, random) in picks {
                 let v = if random { f64::from_bits(bits) } else { pool[k] };

@@ -201,6 +201,10 @@ impl Line<'_> {
     /// Appends what `write` appends to an empty `Vec`, and returns it (empty when it did not
     /// fit). For the text of a number the fast formatters leave to `std::fmt`, and for
     /// escaped strings.
+    ///
+    /// Always inlined: called, it would take the cursor's address, and a cursor whose address
+    /// reaches a call is kept in memory, reloaded after every append, for the whole line.
+    #[inline(always)]
     pub fn put_with(&mut self, write: impl FnOnce(&mut Vec<u8>)) -> &[u8] {
         self.scratch.clear();
         write(&mut *self.scratch);
