@@ -130,10 +130,8 @@ impl PlainLine<'_> {
     pub fn data(&self) -> ([u8; 8], u8) {
         match self.payload {
             Payload::Digits(a, b, len) => {
-                // Lanes past the digits hold other bytes: their top bits are cleared so that
-                // `hex8_value` stays within each lane, and their bytes are masked off.
-                let word =
-                    u64::from(hex8_value(a & !HIGH)) | u64::from(hex8_value(b & !HIGH)) << 32;
+                // Lanes past the digits hold other bytes, whose values are masked off.
+                let word = u64::from(hex8_value(a)) | u64::from(hex8_value(b)) << 32;
                 let mask = u64::MAX.checked_shr(64 - 8 * u32::from(len)).unwrap_or(0);
                 ((word & mask).to_le_bytes(), len)
             }
@@ -357,13 +355,17 @@ fn hex_letters(x: u64) -> u64 {
 }
 
 /// The 8 hex digits in `x` (checked by [`is_hex8`]) as 4 bytes, the first pair in the low
-/// byte.
+/// byte. Lanes above the digits may hold any bytes: no lane's result reaches a lower one.
 #[inline]
 pub(super) fn hex8_value(x: u64) -> u32 {
-    // '0'..'9' end in 0..9 and both letter cases in 1..6, which need 9 more.
-    let nibbles = (x & (ONES * 0x0F)) + (hex_letters(x) >> 7) * 9;
-    // Pairs of nibbles into bytes, then the bytes (at every other lane) together.
-    let bytes = ((nibbles << 4) | (nibbles >> 8)) & 0x00FF_00FF_00FF_00FF;
+    // A digit's low nibble is its value for '0'..'9' and its value - 9 for either case of
+    // 'a'..'f', which (of the hex digits) alone have bit 6 set.
+    let nibbles = (x & (ONES * 0x0F)) + ((x >> 6) & ONES) * 9;
+    // `n + (n << 12)` puts each pair's first nibble above its second: byte 2k + 1 of the
+    // product is byte k of the payload (a lane above 15, past the digits, only spills
+    // upwards).
+    let bytes = (nibbles.wrapping_mul(0x1001) >> 8) & 0x00FF_00FF_00FF_00FF;
+    // The bytes (at every other lane) together.
     let bytes = (bytes | (bytes >> 8)) & 0x0000_FFFF_0000_FFFF;
     (bytes | (bytes >> 16)) as u32
 }
@@ -490,6 +492,17 @@ mod tests {
                 .collect();
             let got = hex8(u64::from_le_bytes(text)).map(|w| w.to_le_bytes().to_vec());
             prop_assert_eq!(got, want);
+            // The whole pairs before the first other byte read the same whatever follows
+            // (as `PlainLine::data` relies on).
+            let pairs: Vec<u8> = text
+                .chunks(2)
+                .map_while(|p| {
+                    let (hi, lo) = (HEX_VALUE[usize::from(p[0])], HEX_VALUE[usize::from(p[1])]);
+                    ((hi | lo) <= 0xF).then_some((hi << 4) | lo)
+                })
+                .collect();
+            let value = hex8_value(u64::from_le_bytes(text)).to_le_bytes();
+            prop_assert_eq!(&value[..pairs.len()], &pairs[..]);
         }
 
         /// The word compare of names is `==`, for names of every length up to 12 that differ
