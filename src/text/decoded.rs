@@ -10,10 +10,10 @@
 //!
 //! Everything in a line but the timestamp and the values is fixed per bus, message and
 //! signal, so it is rendered (and JSON-escaped) once, when the writer is made or a bus is
-//! first seen, into [`Piece`]s: a line is the timestamp, a bus piece, a message piece and a
-//! signal piece before each value. A piece of up to 32 bytes is copied as all 32 and the
-//! buffer cut back, one fixed-size move where a `memcpy` call for a name of a few bytes cost
-//! more than the copy. candump's timestamp digits are copied as they are
+//! first seen, into [`Piece`]s: a line is the timestamp, the piece of its bus and message,
+//! and a signal piece before each value. A piece of up to N bytes (64 for the bus and
+//! message, 32 for a signal) is copied as all N and the buffer cut back, one fixed-size move
+//! where a `memcpy` call for a name of a few bytes cost more than the copy. candump's timestamp digits are copied as they are
 //! ([`push_candump_stamp`]). `tests::rows_match_the_format_reference` checks the lines
 //! against a `format!` rendering of the formats above.
 
@@ -66,19 +66,23 @@ pub enum RowError {
     Io(#[from] io::Error),
 }
 
-/// Fixed text of a line, padded for [`push_piece`].
+/// Fixed text of a line, padded to `N` bytes for [`push_piece`] when it fits.
 #[derive(Debug, Clone)]
-enum Piece {
-    Short([u8; SHORT_PIECE], u8),
+enum Piece<const N: usize> {
+    Short([u8; N], u8),
     Long(Box<[u8]>),
 }
 
-const SHORT_PIECE: usize = 32;
+/// The text of a bus and a message (csv `,can0,1D0,WHEEL_SPEEDS` is 22 bytes, jsonl's
+/// `,"bus":"can0","id":464,"message":"WHEEL_SPEEDS","signals":` 57).
+const HEAD_PIECE: usize = 64;
+/// The text before a signal's value (csv `,WHEEL_SPEED_FL=`).
+const SIGNAL_PIECE: usize = 32;
 
-impl Piece {
+impl<const N: usize> Piece<N> {
     fn new(text: &[u8]) -> Self {
-        if text.len() <= SHORT_PIECE {
-            let mut padded = [0; SHORT_PIECE];
+        if text.len() <= N {
+            let mut padded = [0; N];
             padded[..text.len()].copy_from_slice(text);
             Piece::Short(padded, text.len() as u8)
         } else {
@@ -88,26 +92,31 @@ impl Piece {
 }
 
 #[inline]
-fn push_piece(buf: &mut Line<'_>, p: &Piece) {
+fn push_piece<const N: usize>(buf: &mut Line<'_>, p: &Piece<N>) {
     match p {
         Piece::Short(padded, len) => buf.put_padded(padded, usize::from(*len)),
         Piece::Long(text) => buf.put(text),
     }
 }
 
-/// The fixed text of a message's lines.
-struct MessageText {
-    /// csv `,1D0,WHEEL_SPEEDS`; jsonl `,"id":464,"message":"WHEEL_SPEEDS","signals":`.
-    head: Piece,
+/// A message, the fixed text of its lines and its last payload.
+struct MessageText<'d> {
+    message: &'d Message,
+    /// csv `,1D0,WHEEL_SPEEDS`; jsonl `,"id":464,"message":"WHEEL_SPEEDS","signals":`
+    /// (what follows the bus in [`BusText::heads`]).
+    head: Box<[u8]>,
     /// Before each signal's value: csv `,NAME=`; jsonl `,"NAME":` (the first `,` becomes
     /// the object's `{`).
-    signals: Vec<Piece>,
+    signals: Vec<Piece<SIGNAL_PIECE>>,
+    last: LastPayload,
 }
 
-/// A bus name and its text: csv `,can0`; jsonl `,"bus":"can0"`.
+/// A bus name and, per message, the text of both: csv `,can0,1D0,WHEEL_SPEEDS`; jsonl
+/// `,"bus":"can0","id":464,"message":"WHEEL_SPEEDS","signals":`.
 struct BusText {
     name: Box<[u8]>,
-    piece: Piece,
+    /// By message (index into [`Dbc::messages`]).
+    heads: Vec<Piece<HEAD_PIECE>>,
 }
 
 /// Writes decoded frames as JSONL or CSV lines.
@@ -116,12 +125,10 @@ pub struct DecodedWriter<'d, W: Write> {
     buf: RowBuf,
     format: Format,
     choices: bool,
-    dbc: &'d Dbc,
-    messages: Vec<MessageText>,
+    /// By message (index into [`Dbc::messages`]).
+    messages: Vec<MessageText<'d>>,
     buses: Vec<BusText>,
     values: F64TextMemo,
-    /// Per message (index into [`Dbc::messages`]).
-    last: Vec<LastPayload>,
 }
 
 /// A message's last payload, and the text of its signals once that payload has come twice in
@@ -219,15 +226,9 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
             buf,
             format,
             choices,
-            dbc,
             messages,
             buses: Vec::new(),
             values: F64TextMemo::default(),
-            last: dbc
-                .messages()
-                .iter()
-                .map(|_| LastPayload::default())
-                .collect(),
         }
     }
 
@@ -254,9 +255,19 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                 push_json_str(&mut text, &String::from_utf8_lossy(name));
             }
         }
+        let bus = text.len();
+        let heads = self
+            .messages
+            .iter()
+            .map(|m| {
+                text.truncate(bus);
+                text.extend_from_slice(&m.head);
+                Piece::new(&text)
+            })
+            .collect();
         self.buses.push(BusText {
             name: name.into(),
-            piece: Piece::new(&text),
+            heads,
         });
         self.buses.len() - 1
     }
@@ -269,15 +280,14 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     /// buffer's free part is written again after the buffer grows.
     #[inline]
     pub fn row(&mut self, r: &Row<'_>) -> Result<(), RowError> {
-        let dbc = self.dbc;
-        let (Some(m), Some(text), Some(bus), Some(last)) = (
-            dbc.messages().get(r.message),
-            self.messages.get(r.message),
-            self.buses.get(r.bus),
-            self.last.get_mut(r.message),
+        let (Some(text), Some(head)) = (
+            self.messages.get_mut(r.message),
+            self.buses.get(r.bus).and_then(|b| b.heads.get(r.message)),
         ) else {
             return Err(io::Error::other("row of an unknown message or bus").into());
         };
+        let (m, last) = (text.message, &mut text.last);
+        let signals = &text.signals;
         let (format, choices) = (self.format, self.choices);
         let values = &mut self.values;
         loop {
@@ -286,15 +296,14 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                 Format::Jsonl => {
                     line.put_padded(b"{\"t\":", 5);
                     push_stamp(&mut line, r.t);
-                    push_piece(&mut line, &bus.piece);
-                    push_piece(&mut line, &text.head);
+                    push_piece(&mut line, head);
                     let open = line.len();
                     let repeat = last.lookup(r.data);
                     if let Repeat::Text(t) = repeat {
                         line.put(t);
                     } else {
                         m.decode_each(r.data, |i, v| {
-                            let Some(name) = text.signals.get(i) else {
+                            let Some(name) = signals.get(i) else {
                                 return;
                             };
                             push_piece(&mut line, name);
@@ -318,15 +327,14 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                 }
                 Format::Csv => {
                     push_stamp(&mut line, r.t);
-                    push_piece(&mut line, &bus.piece);
-                    push_piece(&mut line, &text.head);
+                    push_piece(&mut line, head);
                     let open = line.len();
                     let repeat = last.lookup(r.data);
                     if let Repeat::Text(t) = repeat {
                         line.put(t);
                     } else {
                         m.decode_each(r.data, |i, v| {
-                            let Some(name) = text.signals.get(i) else {
+                            let Some(name) = signals.get(i) else {
                                 return;
                             };
                             match choices.then(|| choice(m, r.data, i)).flatten() {
@@ -378,7 +386,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
     }
 }
 
-fn message_text(m: &Message, format: Format) -> MessageText {
+fn message_text(m: &Message, format: Format) -> MessageText<'_> {
     let mut head = Vec::new();
     let signals = match format {
         Format::Csv => {
@@ -410,8 +418,10 @@ fn message_text(m: &Message, format: Format) -> MessageText {
         }
     };
     MessageText {
-        head: Piece::new(&head),
+        message: m,
+        head: head.into(),
         signals,
+        last: LastPayload::default(),
     }
 }
 
