@@ -111,16 +111,12 @@ impl PlainLine<'_> {
     }
 
     /// The 16 digits of a timestamp in candump's `%010lu.%06lu` (seconds and microseconds,
-    /// without the dot), for printing it without arithmetic; `None` for other timestamps.
+    /// without the dot) as two little-endian words of 8 digits, for printing it without
+    /// arithmetic; `None` for other timestamps.
     #[inline]
-    pub fn stamp_digits(&self) -> Option<[u8; 16]> {
+    pub fn stamp_digits(&self) -> Option<[u64; 2]> {
         match self.stamp {
-            Stamp::Micros(hi, lo) => {
-                let mut d = [0u8; 16];
-                d[..8].copy_from_slice(&hi.to_le_bytes());
-                d[8..].copy_from_slice(&lo.to_le_bytes());
-                Some(d)
-            }
+            Stamp::Micros(hi, lo) => Some([hi, lo]),
             Stamp::Value(_) => None,
         }
     }

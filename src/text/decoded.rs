@@ -40,8 +40,9 @@ const FLUSH_AT: usize = 1 << 16;
 /// A frame's timestamp as the writer is given it.
 #[derive(Debug, Clone, Copy)]
 pub enum Stamp {
-    /// The 16 digits of candump's `%010lu.%06lu` (see [`push_candump_stamp`]).
-    Candump([u8; 16]),
+    /// The 16 digits of candump's `%010lu.%06lu` as two words of 8 (see
+    /// [`push_candump_stamp`]).
+    Candump([u64; 2]),
     /// Seconds, printed as `{:.6}`.
     Seconds(f64),
 }
@@ -96,6 +97,24 @@ fn push_piece<const N: usize>(buf: &mut Line<'_>, p: &Piece<N>) {
     match p {
         Piece::Short(padded, len) => buf.put_padded(padded, usize::from(*len)),
         Piece::Long(text) => buf.put(text),
+    }
+}
+
+/// A signal's piece and then its value `v` (by the memo, which copies both at once when the
+/// piece is short).
+#[inline(always)]
+fn push_named_value(
+    buf: &mut Line<'_>,
+    values: &mut F64TextMemo,
+    name: &Piece<SIGNAL_PIECE>,
+    v: f64,
+) {
+    match name {
+        Piece::Short(padded, len) => values.push_after(buf, padded, usize::from(*len), v),
+        Piece::Long(text) => {
+            buf.put(text);
+            values.push(buf, v);
+        }
     }
 }
 
@@ -306,13 +325,16 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                             let Some(name) = signals.get(i) else {
                                 return;
                             };
-                            push_piece(&mut line, name);
                             match choices.then(|| choice(m, r.data, i)).flatten() {
                                 Some(t) => {
+                                    push_piece(&mut line, name);
                                     line.put_with(|b| push_json_str(b, t));
                                 }
-                                None if v.is_finite() => values.push(&mut line, v),
-                                None => line.put_padded(b"null", 4),
+                                None if v.is_finite() => push_named_value(&mut line, values, name, v),
+                                None => {
+                                    push_piece(&mut line, name);
+                                    line.put_padded(b"null", 4);
+                                }
                             }
                         })?;
                         // The first signal's `,` opens the object.
@@ -341,10 +363,7 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                                 Some(t) => {
                                     line.put_with(|b| push_csv_choice(b, m, i, t));
                                 }
-                                None => {
-                                    push_piece(&mut line, name);
-                                    values.push(&mut line, v);
-                                }
+                                None => push_named_value(&mut line, values, name, v),
                             }
                         })?;
                         if let Repeat::Keep = repeat {
@@ -428,7 +447,7 @@ fn message_text(m: &Message, format: Format) -> MessageText<'_> {
 #[inline]
 fn push_stamp(buf: &mut Line<'_>, t: Stamp) {
     match t {
-        Stamp::Candump(digits) => push_candump_stamp(buf, &digits),
+        Stamp::Candump(digits) => push_candump_stamp(buf, digits),
         Stamp::Seconds(t) => {
             buf.put_with(|b| push_fixed6(b, t));
         }
@@ -519,6 +538,13 @@ BO_ 2 MUXED: 3 A
 VAL_ 464 GEAR 0 "P" 1 "R, back" 2 "N" ;
 SIG_VALTYPE_ 2566844926 F : 1;
 "#;
+
+    /// The 16 digits of `us` (`{us:016}`) as [`Stamp::Candump`] holds them.
+    fn digit_words(us: u64) -> [u64; 2] {
+        let digits = format!("{us:016}").into_bytes();
+        let word = |k: usize| u64::from_le_bytes(digits[k..k + 8].try_into().unwrap());
+        [word(0), word(8)]
+    }
 
     /// The line by `format!` and serde_json, as the module doc describes it.
     fn reference(
@@ -619,7 +645,7 @@ SIG_VALTYPE_ 2566844926 F : 1;
                 let decodes = m.decode(data, &mut values).is_ok();
                 let t = us as f64 / 1e6;
                 let stamp = if digits {
-                    Stamp::Candump(format!("{us:016}").into_bytes().try_into().unwrap())
+                    Stamp::Candump(digit_words(us))
                 } else {
                     Stamp::Seconds(t)
                 };

@@ -117,7 +117,8 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
 }
 
 /// Appends the timestamp whose candump text `(%010lu.%06lu)` had the 16 digits `digits`
-/// (seconds, then microseconds) as `format!("{t:.6}")` does for the double `t` the candump
+/// (seconds, then microseconds; as two little-endian words of 8 digits each, the way the
+/// reader checked them) as `format!("{t:.6}")` does for the double `t` the candump
 /// reader gives for it (`N as f64 / 1e6`, `N` the 16-digit number): the digits themselves,
 /// without the seconds' leading zeros.
 ///
@@ -132,11 +133,9 @@ pub fn push_fixed6(buf: &mut Vec<u8>, v: f64) {
 /// [`super::row_buf`]); inlined, the rarer cases were computed on every row (the compiler
 /// hoisted them out of the writer's retry loop).
 #[inline(always)]
-pub fn push_candump_stamp(buf: &mut Line<'_>, digits: &[u8; 16]) {
-    if (b'1'..b'8').contains(&digits[0]) {
-        let (head, tail) = digits.split_at(8);
-        let head = u64::from_le_bytes(head.try_into().unwrap_or_default());
-        let tail = u64::from_le_bytes(tail.try_into().unwrap_or_default());
+pub fn push_candump_stamp(buf: &mut Line<'_>, digits: [u64; 2]) {
+    let [head, tail] = digits;
+    if (b'1'..b'8').contains(&(head as u8)) {
         // Seconds 8 and 9 (the low 2 bytes of `tail`), the point, then the fraction: its
         // first 5 digits shifted up one byte into the second word, the last alone.
         let mid = (tail & 0xFFFF) | u64::from(b'.') << 16 | (tail << 8) & !0xFF_FFFF;
@@ -154,7 +153,10 @@ pub fn push_candump_stamp(buf: &mut Line<'_>, digits: &[u8; 16]) {
 /// The text of [`push_candump_stamp`] for seconds below 10^9 or from 8·10^9 on (at most 17
 /// bytes: below 10^10 s).
 #[inline(never)]
-fn other_candump_stamp(digits: &[u8; 16]) -> ([u8; 17], usize) {
+fn other_candump_stamp([head, tail]: [u64; 2]) -> ([u8; 17], usize) {
+    let mut digits = [0u8; 16];
+    digits[..8].copy_from_slice(&head.to_le_bytes());
+    digits[8..].copy_from_slice(&tail.to_le_bytes());
     let mut text = [b'.'; 17];
     if digits[0] >= b'8' {
         let n = digits
@@ -182,16 +184,16 @@ fn other_candump_stamp(digits: &[u8; 16]) -> ([u8; 17], usize) {
 /// (one 64-byte cache line), a new text goes into the first slot and moves the set's previous
 /// first one to the second (the oldest is dropped); texts longer than a slot are not kept.
 /// The text is a function of the bits alone, so the output is byte-identical with or without
-/// the memo. 16,384 sets (1 MiB, of which only the lines of the ~7 k values in use are ever
+/// the memo. 16,384 sets ([`MEMO_SETS`]; 1 MiB, of which only the lines of the ~7 k values in use are ever
 /// read) missed 10.2 k of the log's values, against 32.4 k for the direct-mapped 16,384
 /// slots before (a replay of the value stream; each miss a ~600-instruction `ryu`).
 /// An empty slot holds +0.0 and its text `0`, so a lookup is a compare of the bits and no
 /// test of a length. A hit is copied as the whole slot text, a fixed-size move instead of a
 /// `memcpy` call of a few bytes, and the buffer is cut back to the text's length.
-pub struct F64TextMemo {
-    sets: Vec<MemoSet>,
-    /// `64 - log2(sets.len())`: a hash's top bits index the sets.
-    shift: u32,
+pub struct F64TextMemo<const SETS: usize = MEMO_SETS> {
+    /// A fixed number of sets, so that the index of a hash needs no bounds check and its
+    /// shift is a constant (with a `Vec` both were reloaded from memory for every value).
+    sets: Box<[MemoSet; SETS]>,
     /// The text of a miss too long for a slot.
     long: Vec<u8>,
 }
@@ -209,28 +211,43 @@ struct MemoSlot {
 }
 
 const MEMO_TEXT: usize = 23;
-const MEMO_SETS_LOG2: u32 = 14;
+/// 16,384 sets (see [`F64TextMemo`]).
+pub const MEMO_SETS: usize = 1 << 14;
 
-impl Default for F64TextMemo {
+impl<const SETS: usize> Default for F64TextMemo<SETS> {
     fn default() -> Self {
-        Self::with_sets(MEMO_SETS_LOG2)
-    }
-}
-
-impl F64TextMemo {
-    /// A memo of `2^log2` sets (few in tests, so that texts are evicted).
-    fn with_sets(log2: u32) -> Self {
+        const { assert!(SETS.is_power_of_two() && SETS > 1) };
         let mut zero = MemoSlot {
             bits: 0.0f64.to_bits(),
             len: 1,
             text: [0; MEMO_TEXT],
         };
         zero.text[0] = b'0';
+        let sets: Box<[MemoSet]> = vec![MemoSet([zero; 2]); SETS].into_boxed_slice();
         Self {
-            sets: vec![MemoSet([zero; 2]); 1 << log2],
-            shift: 64 - log2,
+            // The length is SETS: the conversion cannot fail.
+            sets: sets.try_into().unwrap_or_else(|_| unreachable!()),
             long: Vec::new(),
         }
+    }
+}
+
+impl<const SETS: usize> F64TextMemo<SETS> {
+    /// `64 - log2(SETS)`: a hash's top bits index the sets.
+    const SHIFT: u32 = 64 - SETS.trailing_zeros();
+
+    /// The set of `bits` (Fibonacci hashing: the top bits of the product mix every bit of
+    /// the pattern), below `SETS`.
+    #[inline(always)]
+    fn set_of(bits: u64) -> usize {
+        (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> Self::SHIFT) as usize
+    }
+
+    /// The memo's text of `bits`, when it has one.
+    #[inline(always)]
+    fn hit(&self, i: usize, bits: u64) -> Option<&MemoSlot> {
+        let MemoSet(set) = self.sets.get(i)?;
+        set.iter().find(|slot| slot.bits == bits)
     }
 
     /// Appends `v` as [`push_f64`] (and `format!("{v}")`) does.
@@ -242,16 +259,31 @@ impl F64TextMemo {
     #[inline(always)]
     pub fn push(&mut self, buf: &mut Line<'_>, v: f64) {
         let bits = v.to_bits();
-        // Fibonacci hashing: the top bits of the product mix every bit of the pattern.
-        let i = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> self.shift) as usize;
-        if let Some(MemoSet(set)) = self.sets.get(i) {
-            for slot in set {
-                if slot.bits == bits {
-                    buf.put_padded(&slot.text, usize::from(slot.len));
-                    return;
-                }
-            }
+        let i = Self::set_of(bits);
+        if let Some(slot) = self.hit(i, bits) {
+            buf.put_padded(&slot.text, usize::from(slot.len));
+            return;
         }
+        buf.put(self.miss(v, i));
+    }
+
+    /// Appends the first `before_len` bytes of `before` (a signal's `,NAME=`), then `v` as
+    /// [`Self::push`] does: a hit is one bounds check for both ([`Line::put_padded_pair`]).
+    #[inline(always)]
+    pub fn push_after<const N: usize>(
+        &mut self,
+        buf: &mut Line<'_>,
+        before: &[u8; N],
+        before_len: usize,
+        v: f64,
+    ) {
+        let bits = v.to_bits();
+        let i = Self::set_of(bits);
+        if let Some(slot) = self.hit(i, bits) {
+            buf.put_padded_pair(before, before_len, &slot.text, usize::from(slot.len));
+            return;
+        }
+        buf.put_padded(before, before_len);
         buf.put(self.miss(v, i));
     }
 
@@ -374,6 +406,39 @@ mod tests {
         }
     }
 
+    /// The memo's text of `values` (each alone, or after the name of its index: none, a
+    /// short one, one of 32 bytes, one longer than the padded array), and `format!`'s.
+    fn memo_text<const SETS: usize>(values: &[(f64, usize)]) -> (String, String) {
+        const NAMES: [&str; 4] = ["", ",A=", ",ABCDEFGHIJKLMNOPQRSTUVWXYZ0123=", ",TOO_LONG_FOR_THE_PADDED_NAME_ARRAY="];
+        let mut memo = F64TextMemo::<SETS>::default();
+        let (mut got, mut want) = (RowBuf::with_capacity(1 << 16), String::new());
+        for &(v, name) in values {
+            let mut line = got.line();
+            match NAMES[name] {
+                "" => memo.push(&mut line, v),
+                text => {
+                    let mut padded = [0xAAu8; 32];
+                    let n = text.len().min(32);
+                    padded[..n].copy_from_slice(&text.as_bytes()[..n]);
+                    memo.push_after(&mut line, &padded, n, v);
+                    want.push_str(&text[..n]);
+                }
+            }
+            line.push(b';');
+            let end = line.end();
+            assert!(got.end_line(end));
+            want.push_str(&format!("{v};"));
+        }
+        (String::from_utf8(got.as_bytes().to_vec()).unwrap(), want)
+    }
+
+    /// The 16 digits of `us` (`{us:016}`) as [`push_candump_stamp`] takes them.
+    fn digit_words(us: u64) -> [u64; 2] {
+        let digits = format!("{us:016}").into_bytes();
+        let word = |k: usize| u64::from_le_bytes(digits[k..k + 8].try_into().unwrap());
+        [word(0), word(8)]
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(20_000))]
 
@@ -399,24 +464,22 @@ mod tests {
 
         /// The memo prints what `Display` prints, over a stream with repeats and evictions
         /// (a few hundred values for 2 to 16,384 sets, ±0.0, long texts and random bit
-        /// patterns).
+        /// patterns), alone or after a name ([`F64TextMemo::push_after`]).
         #[test]
-        fn memo_matches_display(picks in prop::collection::vec((0usize..302, any::<u64>(), any::<bool>()), 1..400), log2 in prop::sample::select(vec![1u32, 3, MEMO_SETS_LOG2])) {
+        fn memo_matches_display(picks in prop::collection::vec((0usize..302, any::<u64>(), any::<bool>(), 0usize..4), 1..400), sets in 0usize..3) {
             let mut pool: Vec<f64> = (0..300).map(|k| f64::from(k - 150) * 0.01 - 0.5 * f64::from(k % 3)).collect();
             // -0.0 shares +0.0's slot of an empty memo; the other's text is 24 bytes.
             pool.extend([-0.0, -1.2345678901234567e-300]);
-            let mut memo = F64TextMemo::with_sets(log2);
-            let (mut got, mut want) = (RowBuf::with_capacity(1 << 16), String::new());
-            for (k, bits, random) in picks {
-                let v = if random { f64::from_bits(bits) } else { pool[k] };
-                let mut line = got.line();
-                memo.push(&mut line, v);
-                line.push(b';');
-                let end = line.end();
-                prop_assert!(got.end_line(end));
-                want.push_str(&format!("{v};"));
-            }
-            prop_assert_eq!(String::from_utf8(got.as_bytes().to_vec()).unwrap(), want);
+            let values: Vec<(f64, usize)> = picks
+                .into_iter()
+                .map(|(k, bits, random, name)| (if random { f64::from_bits(bits) } else { pool[k] }, name))
+                .collect();
+            let (got, want) = match sets {
+                0 => memo_text::<2>(&values),
+                1 => memo_text::<8>(&values),
+                _ => memo_text::<MEMO_SETS>(&values),
+            };
+            prop_assert_eq!(got, want);
         }
 
         /// candump's digits print as `{:.6}` of the double the reader makes of them, over
@@ -429,11 +492,10 @@ mod tests {
             8_589_934_000_000_000u64..8_589_935_000_000_000,
             9_007_199_000_000_000u64..9_007_199_254_740_992,
         ]) {
-            let digits: [u8; 16] = format!("{us:016}").into_bytes().try_into().unwrap();
             let t = us as f64 / 1e6;
             let mut b = RowBuf::with_capacity(32);
             let mut line = b.line();
-            push_candump_stamp(&mut line, &digits);
+            push_candump_stamp(&mut line, digit_words(us));
             let end = line.end();
             prop_assert!(b.end_line(end));
             prop_assert_eq!(String::from_utf8(b.as_bytes().to_vec()).unwrap(), format!("{t:.6}"));

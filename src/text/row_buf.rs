@@ -175,6 +175,36 @@ impl Line<'_> {
         }
     }
 
+    /// [`Self::put_padded`] of `a` then of `b` with one bounds check: both arrays are copied
+    /// whole into room for `A + B` bytes (`b` right after the first `a_len` bytes of `a`).
+    /// A signal's name and its value, the two appends of nearly every value of a line.
+    #[inline]
+    pub fn put_padded_pair<const A: usize, const B: usize>(
+        &mut self,
+        a: &[u8; A],
+        a_len: usize,
+        b: &[u8; B],
+        b_len: usize,
+    ) {
+        let (a_len, b_len) = (a_len.min(A), b_len.min(B));
+        match self.dst.get_mut(self.pos..self.pos + A + B) {
+            Some(room) => {
+                // `room` holds `A + B` bytes and `a_len <= A`: neither `get_mut` fails.
+                if let Some(dst) = room.get_mut(..A) {
+                    dst.copy_from_slice(a);
+                }
+                if let Some(dst) = room.get_mut(a_len..a_len + B) {
+                    dst.copy_from_slice(b);
+                }
+                self.pos += a_len + b_len;
+            }
+            None => {
+                self.put(a.get(..a_len).unwrap_or(a));
+                self.put(b.get(..b_len).unwrap_or(b));
+            }
+        }
+    }
+
     /// The bytes of the line from `start` on, as written so far; `None` when an append did
     /// not fit (then the line is written again).
     #[inline]
@@ -251,6 +281,14 @@ mod tests {
                     assert!(got == *text || got.is_empty());
                     want.extend_from_slice(text);
                 }
+                4 => {
+                    let (mut a, mut b) = ([0xAA; 32], [0xBB; 23]);
+                    let (n, m) = (text.len().min(32), text.len().saturating_sub(32).min(23));
+                    a[..n].copy_from_slice(&text[..n]);
+                    b[..m].copy_from_slice(&text[n..n + m]);
+                    line.put_padded_pair(&a, n, &b, m);
+                    want.extend_from_slice(&text[..n + m]);
+                }
                 _ => {
                     if let Some(&b) = text.first() {
                         let at = usize::from(b) % (want.len() + 1);
@@ -273,7 +311,7 @@ mod tests {
         /// gives, whatever the starting size (so lines overflow and are written again after
         /// the array grows).
         #[test]
-        fn lines_concatenate(lines in prop::collection::vec(prop::collection::vec((0u8..4, prop::collection::vec(any::<u8>(), 0..40)), 0..8), 0..20), cap in 0usize..64) {
+        fn lines_concatenate(lines in prop::collection::vec(prop::collection::vec((0u8..5, prop::collection::vec(any::<u8>(), 0..60)), 0..8), 0..20), cap in 0usize..64) {
             let mut buf = RowBuf::with_capacity(cap);
             let mut want = Vec::new();
             for ops in &lines {
