@@ -151,6 +151,8 @@ fn decode_stream<R: BufRead, W: Write>(
     counts: &mut Counts,
 ) -> io::Result<()> {
     let bus = args.bus.as_deref().map(str::as_bytes);
+    // With `--bus` every kept frame is of that bus: its index is looked up once, not per row.
+    let only_bus = bus.map(|b| out.bus(b));
     let (mut other_bus, mut unknown_id, mut decoded, mut too_short) = (0, 0, 0, 0);
     // Frames of other buses and of ids the DBC does not define are counted and dropped by
     // the reader before it builds them (most of a two-bus log); `keep` gives the kept
@@ -174,7 +176,7 @@ fn decode_stream<R: BufRead, W: Write>(
             let written = match found {
                 Found::Plain(p, _) => {
                     let (data, len) = p.data();
-                    let bus = out.bus(p.iface);
+                    let bus = only_bus.unwrap_or_else(|| out.bus(p.iface));
                     out.row(&Row {
                         t: p.stamp_digits()
                             .map_or_else(|| Stamp::Seconds(p.t()), Stamp::Candump),
