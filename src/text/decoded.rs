@@ -330,7 +330,9 @@ impl<'d, W: Write> DecodedWriter<'d, W> {
                                     push_piece(&mut line, name);
                                     line.put_with(|b| push_json_str(b, t));
                                 }
-                                None if v.is_finite() => push_named_value(&mut line, values, name, v),
+                                None if v.is_finite() => {
+                                    push_named_value(&mut line, values, name, v)
+                                }
                                 None => {
                                     push_piece(&mut line, name);
                                     line.put_padded(b"null", 4);

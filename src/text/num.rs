@@ -409,7 +409,12 @@ mod tests {
     /// The memo's text of `values` (each alone, or after the name of its index: none, a
     /// short one, one of 32 bytes, one longer than the padded array), and `format!`'s.
     fn memo_text<const SETS: usize>(values: &[(f64, usize)]) -> (String, String) {
-        const NAMES: [&str; 4] = ["", ",A=", ",ABCDEFGHIJKLMNOPQRSTUVWXYZ0123=", ",TOO_LONG_FOR_THE_PADDED_NAME_ARRAY="];
+        const NAMES: [&str; 4] = [
+            "",
+            ",A=",
+            ",ABCDEFGHIJKLMNOPQRSTUVWXYZ0123=",
+            ",TOO_LONG_FOR_THE_PADDED_NAME_ARRAY=",
+        ];
         let mut memo = F64TextMemo::<SETS>::default();
         let (mut got, mut want) = (RowBuf::with_capacity(1 << 16), String::new());
         for &(v, name) in values {
