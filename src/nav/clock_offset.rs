@@ -94,6 +94,9 @@ struct Pair {
     ds: f64,
     dv: f64,
     tau: f64,
+    /// Its weight exp(−(t − t_j)/[`WINDOW_S`]) at t = [`ClockOffset::weights_t`]; NaN until the
+    /// first solve that sees it.
+    w: f64,
 }
 
 /// The offset and its estimator.
@@ -112,6 +115,8 @@ pub struct ClockOffset {
     origin: Option<(f64, f64, f64, f64)>,
     pending: VecDeque<Pending>,
     pairs: VecDeque<Pair>,
+    /// The time the pairs' weights are for (the last solve's).
+    weights_t: f64,
     last_solve_t: f64,
     estimate: Option<(f64, f64, f64)>,
     n_used: usize,
@@ -126,7 +131,6 @@ pub struct ClockOffset {
 /// (the fos shadow navigators clone the estimator) and any two compare equal.
 #[derive(Debug, Default)]
 struct SolveScratch {
-    w: Vec<f64>,
     keep: Vec<bool>,
     ds: Vec<f64>,
     res: Vec<f64>,
@@ -167,6 +171,7 @@ impl ClockOffset {
             origin: None,
             pending: VecDeque::new(),
             pairs: VecDeque::new(),
+            weights_t: f64::NEG_INFINITY,
             last_solve_t: f64::NEG_INFINITY,
             estimate: None,
             n_used: 0,
@@ -337,6 +342,7 @@ impl ClockOffset {
                     ds: sj - si,
                     dv: vj - vi,
                     tau: tau0,
+                    w: f64::NAN,
                 });
             }
         }
@@ -351,20 +357,30 @@ impl ClockOffset {
     #[inline(always)]
     fn solve_rows(&mut self, t_now: f64) {
         let mut tau0 = self.estimate.map(|e| e.0).unwrap_or(self.offset_s);
-        let rows: &[Pair] = self.pairs.make_contiguous();
-        if rows.len() < 20 {
+        if self.pairs.len() < 20 {
             return;
         }
+        // The weights all decay by the same factor between solves, so each pair's is carried
+        // from one solve to the next with one multiply: one exp per solve and one per new pair,
+        // where recomputing exp(−(t − t_j)/W) for every pair was ≈ 1800 exps a second (5 % of
+        // a replay). 180 multiplies over a pair's life move its weight by < 1e-13 relative.
+        let decay = (-(t_now - self.weights_t) / WINDOW_S).exp();
+        self.weights_t = t_now;
+        for p in self.pairs.iter_mut() {
+            p.w = if p.w.is_nan() {
+                (-(t_now - p.t_j) / WINDOW_S).exp()
+            } else {
+                p.w * decay
+            };
+        }
+        let rows: &[Pair] = self.pairs.make_contiguous();
         let n = rows.len();
         let SolveScratch {
-            w: weights,
             keep,
             ds,
             res,
             abs_bits,
         } = &mut self.scratch;
-        weights.clear();
-        weights.extend(rows.iter().map(|p| (-(t_now - p.t_j) / WINDOW_S).exp()));
         keep.clear();
         keep.resize(n, true);
         ds.resize(n, 0.0);
@@ -377,15 +393,11 @@ impl ClockOffset {
                 *d = r.ds + r.dv * (tau0 - r.tau);
             }
             let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for (((r, w), k), &ds) in rows
-                .iter()
-                .zip(weights.iter())
-                .zip(keep.iter())
-                .zip(ds.iter())
-            {
+            for ((r, k), &ds) in rows.iter().zip(keep.iter()).zip(ds.iter()) {
                 if !*k {
                     continue;
                 }
+                let w = r.w;
                 a11 += w * ds * ds;
                 a12 += w * ds * r.dv;
                 a22 += w * r.dv * r.dv;

@@ -25,7 +25,10 @@ pub fn r_m(lat_rad: f64) -> f64 {
 /// R_M from sin φ (callers that already have it: the EKF time update shares one sine among
 /// R_M, R_N and gravity).
 pub fn r_m_of_sin(s: f64) -> f64 {
-    A_M * (1.0 - E2) / (1.0 - E2 * s * s).powf(1.5)
+    // w^1.5 as w·√w: two correctly rounded operations (≤ 1.5 ulp) where `powf` cost ≈ 250
+    // instructions, and R_M is needed at every time update.
+    let w = 1.0 - E2 * s * s;
+    A_M * (1.0 - E2) / (w * w.sqrt())
 }
 
 /// Prime-vertical radius of curvature R_N(φ), metres.
