@@ -15,6 +15,8 @@
 #
 #   bench/compare.sh                 # all but (d); builds canav --release first
 #   BEFORE=path/to/old/canav bench/compare.sh   # adds before/after ratios for (a) and (b)
+#                                    # and stops when a replay's solution.csv differs, unless
+#                                    # BEFORE_MAY_DIFFER=1 (a deliberate navigation change)
 #   COMPARE_VM=1 bench/compare.sh    # also (d)
 #   SECTIONS=a bench/compare.sh      # only the sections named (letters from a b c d; d still
 #                                    # needs COMPARE_VM=1 or SECTIONS containing d)
@@ -121,7 +123,10 @@ for spec in "rav4_30min auto toyota_rav4_2017" "rav4_30min riss-gnss toyota_rav4
   bf="-"; bfr="-"
   if [[ -n $BEFORE ]]; then
     b=$(cpu_time /dev/null "$BEFORE" "${args[@]}" --out "$DATA/out-before/$name-$sys")
-    cmp -s "$DATA/out-before/$name-$sys/solution.csv" "$DATA/out/$name-$sys/solution.csv" || { echo "before and after solutions differ ($name $sys)"; exit 1; }
+    if ! cmp -s "$DATA/out-before/$name-$sys/solution.csv" "$DATA/out/$name-$sys/solution.csv"; then
+      echo "before and after solutions differ ($name $sys)"
+      [[ ${BEFORE_MAY_DIFFER:-0} == 1 ]] || exit 1
+    fi
     bf=${b%% *}; bfr=$(ratio "${b%% *}" "$cpu")x
   fi
   printf '%-11s %-10s %8s %9s %8s %8sx %9s %9s %10s\n' "$name" "$sys" "$frames" "$span" "$cpu" "$(python3 -c "print(f'{$span / $cpu:.0f}')")" "$(python3 -c "print(f'{$rss / 1024:.1f}')")" "$bf" "$bfr"
