@@ -140,6 +140,23 @@ $GPGGA,204132.30,4205.734170,N,08802.040688,W,2,08,1.0,221.903,M,,,3,0138*15";
         assert_eq!(r.next_fix().unwrap(), None);
     }
 
+    /// `$body*CS`, the checksum computed.
+    fn sentence(body: String) -> Vec<u8> {
+        let c = crate::gnss::frame::checksum(body.as_bytes());
+        format!("${body}*{c:02X}").into_bytes()
+    }
+
+    /// Every fix of `log` read through a read buffer of `cap` bytes, and the counters.
+    fn read_through(log: &[u8], cap: usize) -> (Vec<GnssFix>, NmeaStats) {
+        let date = NaiveDate::from_ymd_opt(2018, 8, 2);
+        let mut r = NmeaLogReader::new(BufReader::with_capacity(cap, log), date);
+        let mut fixes = Vec::new();
+        while let Some(f) = r.next_fix().unwrap() {
+            fixes.push(f);
+        }
+        (fixes, r.into_stats())
+    }
+
     /// Lines across the ends of small read buffers (copied out) and lines inside them (parsed
     /// in place) give the fixes and counters of a reader that holds the whole log, also with
     /// an over-long line, line noise and a last line without newline.
@@ -147,25 +164,17 @@ $GPGGA,204132.30,4205.734170,N,08802.040688,W,2,08,1.0,221.903,M,,,3,0138*15";
     fn buffer_size_does_not_change_what_is_read() {
         let mut log = Vec::new();
         for (i, s) in ["161448.00", "161448.10", "161448.20"].iter().enumerate() {
-            let body =
-                format!("GPGGA,{s},3743.2600244,N,12228.3383602,W,1,10,0.9,67.116,M,-35.000,M,,");
-            let c = crate::gnss::frame::checksum(body.as_bytes());
-            log.extend_from_slice(format!("${body}*{c:02X}\r\n").as_bytes());
+            log.extend(sentence(format!(
+                "GPGGA,{s},3743.2600244,N,12228.3383602,W,1,10,0.9,67.116,M,-35.000,M,,"
+            )));
+            log.extend_from_slice(b"\r\n");
             if i == 1 {
                 log.extend(std::iter::repeat_n(b'x', MAX_LOG_LINE + 3));
                 log.extend_from_slice(b"\n\xff$GPHDT,1*00\n# c\n");
             }
         }
         log.extend_from_slice(b"$GPRMC,161448.30,A,3743.2,N,12228.3,W,0.2,152.4,020818,,,A");
-        let read = |cap: usize| {
-            let date = NaiveDate::from_ymd_opt(2018, 8, 2);
-            let mut r = NmeaLogReader::new(BufReader::with_capacity(cap, &log[..]), date);
-            let mut fixes = Vec::new();
-            while let Some(f) = r.next_fix().unwrap() {
-                fixes.push(f);
-            }
-            (fixes, r.into_stats())
-        };
+        let read = |cap: usize| read_through(&log, cap);
         let (fixes, stats) = read(1 << 16);
         let counts = (
             stats.lines,
@@ -189,10 +198,6 @@ $GPGGA,204132.30,4205.734170,N,08802.040688,W,2,08,1.0,221.903,M,,,3,0138*15";
             cap in 2usize..300,
             last_newline in proptest::bool::ANY,
         ) {
-            let sentence = |body: String| {
-                let c = crate::gnss::frame::checksum(body.as_bytes());
-                format!("${body}*{c:02X}").into_bytes()
-            };
             let mut log = Vec::new();
             for (i, &(kind, n)) in picks.iter().enumerate() {
                 let s = format!("1614{:02}.{:02}", 48 + i / 10, (i % 10) * 10);
@@ -225,15 +230,7 @@ $GPGGA,204132.30,4205.734170,N,08802.040688,W,2,08,1.0,221.903,M,,,3,0138*15";
                     log.extend_from_slice(if n % 2 == 0 { b"\r\n" } else { b"\n" });
                 }
             }
-            let read = |cap: usize| {
-                let date = NaiveDate::from_ymd_opt(2018, 8, 2);
-                let mut r = NmeaLogReader::new(BufReader::with_capacity(cap, &log[..]), date);
-                let mut fixes = Vec::new();
-                while let Some(f) = r.next_fix().unwrap() {
-                    fixes.push(f);
-                }
-                (fixes, r.into_stats())
-            };
+            let read = |cap: usize| read_through(&log, cap);
             proptest::prop_assert_eq!(read(cap), read(1));
             proptest::prop_assert_eq!(read(1 << 16), read(1));
         }

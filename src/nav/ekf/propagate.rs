@@ -142,6 +142,28 @@ crate::nav::wide::dispatch! {
     ) => propagate_covariance_rows
 }
 
+/// Φ M on the active rows, given M by its rows: row i is Σ_k Φ[i, k]·M[k, ·] over row i's
+/// pattern, k ascending (a frozen i gives a zero row). Both products of the time update are
+/// this: A = Φ P from P's rows, and B = A Φᵀ by columns, column j being Σ_k Φ[j, k]·A[·, k].
+/// Each accumulator is built in registers and written once.
+#[inline(always)]
+fn phi_times_rows(
+    phi: &StateMat,
+    pattern: &Pattern,
+    frozen: &[bool; N],
+    m_rows: &[Row; N],
+) -> [Row; N] {
+    std::array::from_fn(|i| {
+        let mut acc = [0.0; N];
+        if !frozen[i] {
+            for k in pattern.row(i) {
+                axpy(&mut acc, phi[(i, k)], &m_rows[k]);
+            }
+        }
+        acc
+    })
+}
+
 #[inline(always)]
 fn propagate_covariance_rows(
     phi: &StateMat,
@@ -157,27 +179,11 @@ fn propagate_covariance_rows(
     // so each entry is the dense product's sum less its exact-zero terms. A frozen state's
     // row of P is kept in the sums, as the dense product keeps it (a re-anchor may have
     // widened it before the next symmetrization).
-    let a: [Row; N] = std::array::from_fn(|i| {
-        let mut acc = [0.0; N];
-        if !frozen[i] {
-            for k in pattern.row(i) {
-                axpy(&mut acc, phi[(i, k)], &p_rows[k]);
-            }
-        }
-        acc
-    });
+    let a = phi_times_rows(phi, pattern, frozen, p_rows);
     // B = A Φᵀ on the active columns: column j is Σ_k A[·, k]·Φ[j, k] over row j's pattern,
     // k ascending (the dense product's order; a·b is b·a exactly).
     let a_cols = transpose(&a);
-    let b_cols: [Row; N] = std::array::from_fn(|j| {
-        let mut acc = [0.0; N];
-        if !frozen[j] {
-            for k in pattern.row(j) {
-                axpy(&mut acc, phi[(j, k)], &a_cols[k]);
-            }
-        }
-        acc
-    });
+    let b_cols = phi_times_rows(phi, pattern, frozen, &a_cols);
     // sym(B + diag q) on the active block, zero elsewhere. (B[i, j] + B[j, i])/2 is the same
     // double in either order of the sum; on the diagonal it is B[i, i] + q[i] exactly. Whole
     // columns at a time against Bᵀ, the frozen rows cleared by a bit mask (an exact +0, as
