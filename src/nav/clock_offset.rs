@@ -387,13 +387,15 @@ impl ClockOffset {
         res.resize(n, 0.0);
         abs_bits.resize(n, 0);
         let mut result = None;
-        for _ in 0..3 {
-            // Re-linearize the stored pairs at τ₀: ΔS(τ₀) = ΔS(τ_r) + Δv·(τ₀ − τ_r).
-            for (d, r) in ds.iter_mut().zip(rows) {
-                *d = r.ds + r.dv * (tau0 - r.tau);
-            }
+        // Fit, gate at 4 robust σ, fit again: three rounds, fewer when the gate keeps the same
+        // pairs as in the round before (then the rounds left would fit the same pairs again).
+        const ROUNDS: usize = 3;
+        for round in 0..ROUNDS {
             let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for ((r, k), &ds) in rows.iter().zip(keep.iter()).zip(ds.iter()) {
+            for ((r, k), d) in rows.iter().zip(keep.iter()).zip(ds.iter_mut()) {
+                // Re-linearize the stored pairs at τ₀: ΔS(τ₀) = ΔS(τ_r) + Δv·(τ₀ − τ_r).
+                let ds = r.ds + r.dv * (tau0 - r.tau);
+                *d = ds;
                 if !*k {
                     continue;
                 }
@@ -414,31 +416,52 @@ impl ClockOffset {
                 return;
             }
             // Residuals, robust σ, outliers out.
-            for ((e, r), &ds) in res.iter_mut().zip(rows).zip(ds.iter()) {
-                *e = r.d - k * ds - c * r.dv;
-            }
             // The median by selection, not a full sort (this was 11 % of a replay). It selects
             // on the bit patterns of |r|: for doubles with the sign bit clear (NaN included)
             // the unsigned order of the bits is `f64::total_cmp`'s order, so the element at
             // rank n/2 is the same one, found with plain integer compares.
-            for (b, e) in abs_bits.iter_mut().zip(res.iter()) {
+            for (((e, b), r), &ds) in res
+                .iter_mut()
+                .zip(abs_bits.iter_mut())
+                .zip(rows.iter())
+                .zip(ds.iter())
+            {
+                *e = r.d - k * ds - c * r.dv;
                 *b = e.abs().to_bits();
             }
             let mid = abs_bits.len() / 2;
             let median = f64::from_bits(*abs_bits.select_nth_unstable(mid).1);
             let sigma = (1.4826 * median).max(0.01);
+            let (mut changed, mut n_used) = (false, 0);
             for (kp, r) in keep.iter_mut().zip(res.iter()) {
-                *kp = r.abs() <= 4.0 * sigma;
+                let kept = r.abs() <= 4.0 * sigma;
+                changed |= kept != *kp;
+                n_used += usize::from(kept);
+                *kp = kept;
             }
             // Successive 10 Hz pairs overlap by most of their baseline, so their errors are
             // correlated: the formal σ is inflated as if only one pair per 0.4 s were
             // independent (measured: that makes σ match the scatter of the running estimate on
             // the RAV4 drive, ≈ 10 ms).
             let n_eff_factor = (BASELINE_S / 0.4).sqrt();
+            let tau1 = (tau0 + c / k).clamp(-self.max_abs_s, self.max_abs_s);
+            // With the same pairs kept, the rounds left would find the same k and τ₁ again, and
+            // the last of them c's variance from its sums re-linearized at τ₁, which shifts
+            // every ΔS by δ = τ₁ − τ₀: a11 + 2δ·a12 + δ²·a22, with a22 and det unchanged. (At
+            // start-up τ moves by tens of ms from its seed, and σ with it.)
+            let rounds_left = !changed && round + 1 < ROUNDS;
+            let a11 = if rounds_left {
+                let delta = tau1 - tau0;
+                a11 + delta * (2.0 * a12 + delta * a22)
+            } else {
+                a11
+            };
             let var_c = sigma * sigma * a11 / det * n_eff_factor * n_eff_factor;
-            let n_used = keep.iter().filter(|k| **k).count();
-            tau0 = (tau0 + c / k).clamp(-self.max_abs_s, self.max_abs_s);
+            tau0 = tau1;
             result = Some((tau0, var_c.max(0.0).sqrt() / k, k, n_used));
+            if !changed {
+                break;
+            }
         }
         if let Some((tau, sig, k, n)) = result {
             self.estimate = Some((tau, sig, k));
@@ -546,6 +569,105 @@ mod tests {
         };
         assert_eq!(bits(&wide), bits(&baseline));
         assert_eq!(wide.n_used, baseline.n_used);
+    }
+
+    /// The solve as first written: three full rounds of re-linearize, fit, gate, whatever the
+    /// gate does; (τ, σ, k, pairs kept) of the last.
+    fn three_rounds(c: &ClockOffset, t_now: f64) -> (f64, f64, f64, usize) {
+        let rows: Vec<Pair> = c.pairs.iter().copied().collect();
+        let w: Vec<f64> = rows
+            .iter()
+            .map(|r| (-(t_now - r.t_j) / WINDOW_S).exp())
+            .collect();
+        let mut tau0 = c.estimate.map(|e| e.0).unwrap_or(c.offset_s);
+        let mut keep = vec![true; rows.len()];
+        let mut out = None;
+        for _ in 0..3 {
+            let ds: Vec<f64> = rows.iter().map(|r| r.ds + r.dv * (tau0 - r.tau)).collect();
+            let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for i in (0..rows.len()).filter(|&i| keep[i]) {
+                let (r, s) = (&rows[i], ds[i]);
+                a11 += w[i] * s * s;
+                a12 += w[i] * s * r.dv;
+                a22 += w[i] * r.dv * r.dv;
+                b1 += w[i] * s * r.d;
+                b2 += w[i] * r.dv * r.d;
+            }
+            let det = a11 * a22 - a12 * a12;
+            let k = (a22 * b1 - a12 * b2) / det;
+            let cc = (a11 * b2 - a12 * b1) / det;
+            let res: Vec<f64> = (0..rows.len())
+                .map(|i| rows[i].d - k * ds[i] - cc * rows[i].dv)
+                .collect();
+            let mut abs: Vec<f64> = res.iter().map(|e| e.abs()).collect();
+            abs.sort_by(f64::total_cmp);
+            let sigma = (1.4826 * abs[abs.len() / 2]).max(0.01);
+            keep = res.iter().map(|e| e.abs() <= 4.0 * sigma).collect();
+            let var_c = sigma * sigma * a11 / det * (BASELINE_S / 0.4);
+            tau0 = (tau0 + cc / k).clamp(-c.max_abs_s, c.max_abs_s);
+            out = Some((
+                tau0,
+                var_c.sqrt() / k,
+                k,
+                keep.iter().filter(|k| **k).count(),
+            ));
+        }
+        out.expect("three rounds")
+    }
+
+    #[test]
+    fn early_exit_is_three_full_rounds() {
+        // Outliers (a 3 m GNSS jump on one fix in ten, in two pairs each) make the gate change in the first
+        // rounds; the solves then run from start-up (τ moving from its seed) to steady state.
+        let mut c = ClockOffset::new(&GnssConfig::default());
+        let speed = |t: f64| 15.0 + 5.0 * (t * std::f64::consts::TAU / 20.0).sin();
+        let (lat0, tau) = (45f64.to_radians(), -0.085);
+        let (kn, ke) = (r_m(lat0), r_n(lat0) * lat0.cos());
+        let (mut s, dt, mut next_fix, mut checked) = (0.0, 0.002, 0.0, 0);
+        for i in 0..(60.0 / dt) as usize {
+            let t = i as f64 * dt;
+            s += speed(t) * dt;
+            if i % 10 == 0 {
+                c.push_speed(t, speed(t) / 1.01);
+            }
+            if t >= next_fix {
+                next_fix += 0.1;
+                let jump = if (i / 50) % 10 == 0 { 3.0 } else { 0.0 };
+                let d = (s + jump + 0.05 * (i as f64 * 0.77).sin()) / std::f64::consts::SQRT_2;
+                let before = c.clone();
+                c.push_fix(
+                    t - tau,
+                    45.0 + (d / kn).to_degrees(),
+                    7.0 + (d / ke).to_degrees(),
+                );
+                if c.last_solve_t == t - tau && c.estimate != before.estimate {
+                    let (tau_ref, sig_ref, k_ref, n_ref) =
+                        three_rounds(&before_with_pairs(&c, &before), t - tau);
+                    let (tau_got, sig_got, k_got) = c.estimate.expect("solved");
+                    assert!(
+                        (tau_got - tau_ref).abs() < 1e-12,
+                        "{t}: {tau_got} vs {tau_ref}"
+                    );
+                    assert!(
+                        (sig_got - sig_ref).abs() < 1e-9 * sig_ref,
+                        "{t}: {sig_got} vs {sig_ref}"
+                    );
+                    assert!((k_got - k_ref).abs() < 1e-12, "{t}: {k_got} vs {k_ref}");
+                    assert_eq!(c.n_used, n_ref, "{t}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 40, "{checked} solves checked");
+        assert_eq!(c.report().source, OffsetSource::Estimated);
+    }
+
+    /// `before` (the estimator ahead of a fix) with the pairs `after` solved over: the solve
+    /// starts from `before`'s estimate.
+    fn before_with_pairs(after: &ClockOffset, before: &ClockOffset) -> ClockOffset {
+        let mut c = before.clone();
+        c.pairs = after.pairs.clone();
+        c
     }
 
     #[test]

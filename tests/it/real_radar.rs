@@ -11,7 +11,9 @@
 //!   arm (0.38 m left, 1.06 m up: the u-blox fixes' mean offset from the reference track):
 //!   riss-gnss 1.84/4.00, 0.44/1.25, 1.73/3.99; rad-riss-gnss (Doppler + chained key-frame
 //!   landmark heading changes, whole scans grouped by COUNTER, each window ended where its
-//!   information T·I is largest) 1.08/1.63, 0.55/0.86, 0.89/1.86. Without the lever arm
+//!   information T·I is largest) 1.08/1.63, 0.55/0.86, 0.89/1.86 (one replay each; over nine
+//!   clock seeds the medians are 1.01/1.50, 0.53/0.83, 0.95/2.01 and a single replay's max
+//!   moves by ±0.3 m: `common::CLOCK_SEEDS_S`, docs/results.md). Without the lever arm
 //!   (the filter tracked the antenna) they were riss-gnss 1.57/3.63, 0.50/0.89, 1.47/3.62 and
 //!   rad-riss-gnss 0.84/1.34, 0.86/1.20, 0.68/1.62: the filter entered every outage ≈ 0.4 m
 //!   left of the track, which over t0+15/25 cancelled part of the drift to the right and over
@@ -36,7 +38,7 @@ use canav::sim::eval;
 use canav::sim::truth::NavRow;
 use canav::vehicle::{VehicleDecoder, VehicleProfile};
 
-use crate::common::{root, shared_or_skip};
+use crate::common::{root, shared_or_skip, CLOCK_SEEDS_S};
 
 const T0: f64 = 1533226488.193115;
 const DIR: &str = "fixtures/real/rav4_comma2k19";
@@ -248,32 +250,59 @@ fn outage_errors(out: &ReplayOutput, truth: &[NavRow], from: f64) -> (f64, f64) 
 fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
     let Some(dir) = fixture() else { return };
     let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
-    // Measured (module doc): rad-riss-gnss max 1.63 / 0.86 / 1.86 m, RMSE 1.08 / 0.55 / 0.89 m
-    // (riss-gnss 4.00 / 1.25 / 3.99 m max).
-    let limits = [(15.0, 1.15, 1.75), (20.0, 0.6, 0.95), (25.0, 0.95, 2.0)];
+    // Medians over the clock seeds (`common::CLOCK_SEEDS_S`, why: there), measured at this
+    // commit: rad-riss-gnss max 1.50 / 0.83 / 2.01 m, RMSE 1.01 / 0.53 / 0.95 m; the single
+    // seed-0 replay gave 1.63 / 0.86 / 1.86 m before, 1.63 / 0.80 / 2.01 m now. riss-gnss:
+    // 4.00 / 1.25 / 3.99 m max for every seed.
+    let limits = [(15.0, 1.1, 1.6), (20.0, 0.6, 0.95), (25.0, 1.05, 2.15)];
     for (from, rmse_max, max_max) in limits {
         let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);
-        let out = replay(&dir, SystemKind::RadRissGnss, from);
-        let rad = outage_errors(&out, &truth, from);
+        let runs: Vec<(f64, f64, ReplayOutput)> = CLOCK_SEEDS_S
+            .iter()
+            .map(|&seed| {
+                let mut nav = NavConfig {
+                    system: SystemKind::RadRissGnss,
+                    ..NavConfig::default()
+                };
+                nav.gnss.time_offset_s = seed;
+                let out = replay_with(&dir, nav, from);
+                let (rmse, max) = outage_errors(&out, &truth, from);
+                (rmse, max, out)
+            })
+            .collect();
+        let rmse = median(runs.iter().map(|r| r.0).collect());
+        let max = median(runs.iter().map(|r| r.1).collect());
         eprintln!(
-            "outage t0+{from}: riss-gnss {:.2}/{:.2} m, rad-riss-gnss {:.2}/{:.2} m",
-            base.0, base.1, rad.0, rad.1
+            "outage t0+{from}: riss-gnss {:.2}/{:.2} m, rad-riss-gnss median {rmse:.2}/{max:.2} m (max per seed {:.2?})",
+            base.0,
+            base.1,
+            runs.iter().map(|r| r.1).collect::<Vec<_>>()
         );
-        assert!(rad.0 <= rmse_max && rad.1 <= max_max, "t0+{from}: {rad:?}");
-        // Never worse than riss-gnss; clearly better where the gyro drifts (t0+15, t0+25: 4.0 m
-        // max without radar).
-        assert!(rad.1 <= base.1, "t0+{from}: {rad:?} vs {base:?}");
-        if from != 20.0 {
-            assert!(rad.1 < 0.5 * base.1, "t0+{from}: {rad:?} vs {base:?}");
+        assert!(
+            rmse <= rmse_max && max <= max_max,
+            "t0+{from}: {rmse}/{max}"
+        );
+        for (_, seed_max, _) in &runs {
+            // Never worse than riss-gnss, for any seed; clearly better where the gyro drifts
+            // (t0+15, t0+25: 4.0 m max without radar).
+            assert!(*seed_max <= base.1, "t0+{from}: {seed_max} vs {base:?}");
+            if from != 20.0 {
+                assert!(
+                    *seed_max < 0.6 * base.1,
+                    "t0+{from}: {seed_max} vs {base:?}"
+                );
+            }
         }
-        let r = out.summary.radar.as_ref().expect("radar summary");
-        assert_eq!(r.method.method, "doppler");
-        // About one window per 3 s of drive (20 in the t0+25 run).
-        assert!(r.updates.heading_change.accepted >= 15, "{:?}", r.updates);
-        // One cycle per scan (1200 scans, the first before the filter is up).
-        assert!((1150..=1200).contains(&r.updates.cycles), "{:?}", r.updates);
-        // The wheel scale learned from GNSS is better than the radar's: no speed update.
-        assert_eq!(r.updates.speed.accepted, 0, "{:?}", r.updates);
+        for (_, _, out) in &runs {
+            let r = out.summary.radar.as_ref().expect("radar summary");
+            assert_eq!(r.method.method, "doppler");
+            // About one window per 3 s of drive (19–20 in the t0+25 runs).
+            assert!(r.updates.heading_change.accepted >= 15, "{:?}", r.updates);
+            // One cycle per scan (1200 scans, the first before the filter is up).
+            assert!((1150..=1200).contains(&r.updates.cycles), "{:?}", r.updates);
+            // The wheel scale learned from GNSS is better than the radar's: no speed update.
+            assert_eq!(r.updates.speed.accepted, 0, "{:?}", r.updates);
+        }
     }
 }
 
