@@ -617,8 +617,9 @@ mod tests {
 
     #[test]
     fn early_exit_is_three_full_rounds() {
-        // Outliers (a 3 m GNSS jump on one fix in ten, in two pairs each) make the gate change in the first
-        // rounds; the solves then run from start-up (τ moving from its seed) to steady state.
+        // Outliers (a 3 m GNSS jump on one fix in ten, in two pairs each) make the gate change
+        // in the first rounds; the solves run from start-up (τ moving from its seed) to steady
+        // state.
         let mut c = ClockOffset::new(&GnssConfig::default());
         let speed = |t: f64| 15.0 + 5.0 * (t * std::f64::consts::TAU / 20.0).sin();
         let (lat0, tau) = (45f64.to_radians(), -0.085);
