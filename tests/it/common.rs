@@ -131,11 +131,11 @@ pub fn max_diff_m(a: &[(f64, f64, f64)], b: &[(f64, f64, f64)]) -> (f64, f64) {
 /// Seeds of the GNSS clock offset, s, for the real-drive outage gates: a replay per seed,
 /// gated on the medians.
 ///
-/// `rad-riss-gnss` on the real RAV4 drive is chaotic at the outage level: the seed enters the
-/// estimated offset with weight ≈ 1 % (σ 0.1 s against the estimate's 11 ms), so ±4 µs move
-/// the applied offset by ±50 ns, 1.5 µm of position at highway speed, yet that flips marginal
-/// landmark and stationary-target decisions of the radar, and a 30 s outage's max error moves
-/// by ±0.3 m (t0+25: 1.64–2.31 m over 31 seeds, median 2.00 m; docs/results.md). One replay
+/// `rad-riss-gnss` on the real RAV4 drive is chaotic at the outage level: the seed is the
+/// offset in use until the estimate converges, then a prior of weight ≈ 1 % (σ 0.1 s against
+/// the estimate's 11 ms), so ±4 µs move the applied offset by at most ±4 µs and later by
+/// ±50 ns, ≤ 0.1 mm of position at highway speed, yet that flips marginal landmark and
+/// stationary-target decisions of the radar, and a 30 s outage's max error moves by ±0.3 m (t0+25: 1.64–2.31 m over 31 seeds, median 2.00 m; docs/results.md). One replay
 /// is one draw from that spread, so a gate on it fails or passes on rounding. Without the
 /// radar the outages are the same to the centimetre for every seed.
 pub const CLOCK_SEEDS_S: [f64; 9] = [-4e-6, -3e-6, -2e-6, -1e-6, 0.0, 1e-6, 2e-6, 3e-6, 4e-6];
