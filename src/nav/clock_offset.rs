@@ -571,10 +571,11 @@ mod tests {
         assert_eq!(wide.n_used, baseline.n_used);
     }
 
-    /// The solve as first written: three full rounds of re-linearize, fit, gate, whatever the
-    /// gate does; (τ, σ, k, pairs kept) of the last.
-    fn three_rounds(c: &ClockOffset, t_now: f64) -> (f64, f64, f64, usize) {
-        let rows: Vec<Pair> = c.pairs.iter().copied().collect();
+    /// The solve as first written, over `pairs` from the estimator `c` as it was before the
+    /// solve: three full rounds of re-linearize, fit, gate, whatever the gate does; (τ, σ, k,
+    /// pairs kept) of the last.
+    fn three_rounds(c: &ClockOffset, pairs: &VecDeque<Pair>, t_now: f64) -> (f64, f64, f64, usize) {
+        let rows: Vec<Pair> = pairs.iter().copied().collect();
         let w: Vec<f64> = rows
             .iter()
             .map(|r| (-(t_now - r.t_j) / WINDOW_S).exp())
@@ -642,8 +643,7 @@ mod tests {
                     7.0 + (d / ke).to_degrees(),
                 );
                 if c.last_solve_t == t - tau && c.estimate != before.estimate {
-                    let (tau_ref, sig_ref, k_ref, n_ref) =
-                        three_rounds(&before_with_pairs(&c, &before), t - tau);
+                    let (tau_ref, sig_ref, k_ref, n_ref) = three_rounds(&before, &c.pairs, t - tau);
                     let (tau_got, sig_got, k_got) = c.estimate.expect("solved");
                     assert!(
                         (tau_got - tau_ref).abs() < 1e-12,
@@ -661,14 +661,6 @@ mod tests {
         }
         assert!(checked > 40, "{checked} solves checked");
         assert_eq!(c.report().source, OffsetSource::Estimated);
-    }
-
-    /// `before` (the estimator ahead of a fix) with the pairs `after` solved over: the solve
-    /// starts from `before`'s estimate.
-    fn before_with_pairs(after: &ClockOffset, before: &ClockOffset) -> ClockOffset {
-        let mut c = before.clone();
-        c.pairs = after.pairs.clone();
-        c
     }
 
     #[test]

@@ -135,9 +135,10 @@ pub fn max_diff_m(a: &[(f64, f64, f64)], b: &[(f64, f64, f64)]) -> (f64, f64) {
 /// offset in use until the estimate converges, then a prior of weight ≈ 1 % (σ 0.1 s against
 /// the estimate's 11 ms), so ±4 µs move the applied offset by at most ±4 µs and later by
 /// ±50 ns, ≤ 0.1 mm of position at highway speed, yet that flips marginal landmark and
-/// stationary-target decisions of the radar, and a 30 s outage's max error moves by ±0.3 m (t0+25: 1.64–2.31 m over 31 seeds, median 2.00 m; docs/results.md). One replay
-/// is one draw from that spread, so a gate on it fails or passes on rounding. Without the
-/// radar the outages are the same to the centimetre for every seed.
+/// stationary-target decisions of the radar, and a 30 s outage's max error moves by ±0.3 m
+/// (t0+25: 1.64–2.31 m over 31 seeds, median 2.00 m; docs/results.md). One replay is one draw
+/// from that spread, so a gate on it fails or passes on rounding. Without the radar the
+/// outages are the same to the centimetre for every seed.
 pub const CLOCK_SEEDS_S: [f64; 9] = [-4e-6, -3e-6, -2e-6, -1e-6, 0.0, 1e-6, 2e-6, 3e-6, 4e-6];
 
 /// The median of `v` (the mean of the middle two for an even count).

@@ -38,7 +38,7 @@ use canav::sim::eval;
 use canav::sim::truth::NavRow;
 use canav::vehicle::{VehicleDecoder, VehicleProfile};
 
-use crate::common::{root, shared_or_skip, CLOCK_SEEDS_S};
+use crate::common::{median, root, shared_or_skip, CLOCK_SEEDS_S};
 
 const T0: f64 = 1533226488.193115;
 const DIR: &str = "fixtures/real/rav4_comma2k19";
@@ -123,11 +123,6 @@ fn doppler_over_drive(dir: &Path, cfg: RadarConfig, calibrate_until: f64) -> Vec
     aids
 }
 
-fn median(mut x: Vec<f64>) -> f64 {
-    x.sort_by(f64::total_cmp);
-    x[x.len() / 2]
-}
-
 fn rav4_radar_config() -> RadarConfig {
     let mut c = NavConfig::default().radar;
     profile().apply_radar_geometry(&mut c);
@@ -185,8 +180,8 @@ fn real_drive_radar_speed_matches_gnss_requires_shared() {
         &doppler_over_drive(&dir, rav4_radar_config(), T0 + 15.0),
         T0 + 15.0,
     );
-    let (m_raw, m_cal) = (median(raw.clone()), median(cal.clone()));
-    let abs_cal = median(cal.iter().map(|r| r.abs()).collect());
+    let (m_raw, m_cal) = (median(&raw), median(&cal));
+    let abs_cal = median(&cal.iter().map(|r| r.abs()).collect::<Vec<_>>());
     eprintln!(
         "radar speed vs GNSS: raw n={} median {:+.4}; calibrated n={} median {:+.4}, median |dev| {:.4}",
         raw.len(),
@@ -270,8 +265,8 @@ fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
                 (rmse, max, out)
             })
             .collect();
-        let rmse = median(runs.iter().map(|r| r.0).collect());
-        let max = median(runs.iter().map(|r| r.1).collect());
+        let rmse = median(&runs.iter().map(|r| r.0).collect::<Vec<_>>());
+        let max = median(&runs.iter().map(|r| r.1).collect::<Vec<_>>());
         eprintln!(
             "outage t0+{from}: riss-gnss {:.2}/{:.2} m, rad-riss-gnss median {rmse:.2}/{max:.2} m (max per seed {:.2?})",
             base.0,

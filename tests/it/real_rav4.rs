@@ -266,12 +266,12 @@ fn real_drive_outages_cold_start_requires_shared() {
     // seeds (`common::CLOCK_SEEDS_S`, why: there). Measured medians: 1.01 / 1.50, 0.53 / 0.83,
     // 0.95 / 2.01 m. t0+25's max is at issue 8's 2.0 m: over 31 seeds its median is 2.00 m
     // (range 1.64–2.31 m), so a 9-seed median (standard error ≈ 0.06 m) is gated at 2.15 m.
+    let text = shipped_profile_text();
     for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.15)] {
         let (rmse, max): (Vec<f64>, Vec<f64>) = CLOCK_SEEDS_S
             .iter()
             .map(|&seed| {
-                let p = profile(&shipped_profile_text());
-                let out = replay_seeded(&dir, p, Some(start), seed);
+                let out = replay_seeded(&dir, profile(&text), Some(start), seed);
                 window(&out, &truth, start, 30.0)
             })
             .unzip();
