@@ -1,5 +1,5 @@
 //! The lines of `canav dbc decode`: one JSON object or one CSV row per decoded frame, appended
-//! into one buffer that is handed to the output in 64 KiB writes.
+//! into one buffer that is handed to the output in writes of 1 MiB.
 //!
 //! jsonl: `{"t":1436509052.249713,"bus":"can0","id":464,"message":"WHEEL_SPEEDS","signals":{"WHEEL_SPEED_FL":28.86,...}}`
 //! (t with 6 decimals, id in decimal, signal values as `Display` prints them, non-finite as
@@ -35,7 +35,14 @@ pub enum Format {
 /// Header line of the CSV format.
 pub const CSV_HEADER: &[u8] = b"t,bus,id,message,signals\n";
 
-const FLUSH_AT: usize = 1 << 16;
+/// Size of the writes to the output. Writing a file costs the kernel per write as well as per
+/// byte (ext4 here: the inode's time update, the page-cache folios sized by the write), and
+/// on the ×10 RAV4 log (37 MB of CSV, 60 MB of JSONL) 1 MiB writes take the decode's CPU
+/// time ≈ 10 % (CSV) and 13 % (JSONL) below 64 KiB writes, 2 MiB no further (interleaved
+/// runs, first quartiles; docs/performance.md, "Tenth round"). To `/dev/null` or tmpfs the
+/// size makes no difference. The buffer is twice this, so that the line that crosses it
+/// fits.
+const FLUSH_AT: usize = 1 << 20;
 
 /// A frame's timestamp as the writer is given it.
 #[derive(Debug, Clone, Copy)]
@@ -661,6 +668,85 @@ SIG_VALTYPE_ 2566844926 F : 1;
                 }
             }
             prop_assert_eq!(String::from_utf8(w.finish().unwrap()).unwrap(), want);
+        }
+    }
+
+    /// An output that keeps the size of every write it is given.
+    struct Writes {
+        bytes: Vec<u8>,
+        sizes: Vec<usize>,
+    }
+
+    impl Write for Writes {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            self.bytes.extend_from_slice(buf);
+            self.sizes.push(buf.len());
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    /// Across several flushes of the real threshold no line is lost, cut or repeated: the
+    /// output is the reference's lines in order, handed over in writes of at least
+    /// [`FLUSH_AT`] bytes each but the last, and each write ends at a line's end.
+    #[test]
+    fn lines_cross_the_flush_threshold_whole() {
+        let dbc = Dbc::parse(DBC).unwrap();
+        for format in [Format::Csv, Format::Jsonl] {
+            let out = Writes {
+                bytes: Vec::new(),
+                sizes: Vec::new(),
+            };
+            let mut w = DecodedWriter::new(out, &dbc, format, false);
+            let mut want = match format {
+                Format::Csv => String::from_utf8(CSV_HEADER.to_vec()).unwrap(),
+                Format::Jsonl => String::new(),
+            };
+            let bus = w.bus(b"can0");
+            let m = &dbc.messages()[0];
+            let mut values = Vec::new();
+            // A few payloads in turn, none repeating the one before (see `LastPayload`).
+            let mut x = 0x9E37_79B9_7F4A_7C15u64;
+            let mut us = 1_533_226_488_193_115u64;
+            while want.len() < 3 * FLUSH_AT + FLUSH_AT / 2 {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let data = x.to_le_bytes();
+                us += 10_007;
+                values.clear();
+                m.decode(&data, &mut values).unwrap();
+                w.row(&Row {
+                    t: Stamp::Candump(digit_words(us)),
+                    bus,
+                    message: 0,
+                    data: &data,
+                })
+                .unwrap();
+                want += &reference(format, false, us as f64 / 1e6, "can0", m, &data, &values);
+            }
+            let out = w.finish().unwrap();
+            assert_eq!(out.bytes.len(), want.len(), "{format:?}");
+            assert!(
+                out.bytes == want.as_bytes(),
+                "{format:?}: output differs from the reference"
+            );
+            let (last, full) = out.sizes.split_last().unwrap();
+            assert_eq!(full.len(), 3, "{format:?}: {:?}", out.sizes);
+            assert!(
+                full.iter()
+                    .all(|&n| (FLUSH_AT..FLUSH_AT + 512).contains(&n)),
+                "{:?}",
+                out.sizes
+            );
+            assert!(*last > 0 && *last < FLUSH_AT);
+            let mut at = 0;
+            for n in &out.sizes {
+                at += n;
+                assert_eq!(out.bytes[at - 1], b'\n', "a write ends inside a line");
+            }
         }
     }
 
