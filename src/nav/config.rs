@@ -400,7 +400,7 @@ impl NavConfig {
         pos("output_rate_hz", self.output_rate_hz)?;
         nonneg("attitude_smoothing_s", self.attitude_smoothing_s)?;
         // Beyond a second the first-order Φ = I + FΔT would be a poor transition (ekf.rs).
-        let cov_dt = self.ekf.covariance_interval_s;
+        let cov_dt = self.ekf.interval_s(self.model);
         if !(cov_dt.is_finite() && (0.0..=1.0).contains(&cov_dt)) {
             return Err(NavConfigError::Invalid("ekf.covariance_interval_s", cov_dt));
         }
@@ -675,5 +675,37 @@ mod tests {
         assert!(NavConfig::thesis_literal(SystemKind::RissGnss)
             .validate()
             .is_ok());
+    }
+
+    /// The covariance interval: unset, each model's own (`EkfConfig::interval_s`); set, the
+    /// value for either model, 0 included; outside 0..=1 s refused.
+    #[test]
+    fn covariance_interval_defaults_per_model() {
+        let interval = |toml: &str| {
+            let c = NavConfig::from_toml(toml).expect("parse");
+            c.ekf.interval_s(c.model)
+        };
+        assert_eq!(interval(""), 0.05);
+        assert_eq!(interval("model = \"thesis9\""), 0.0);
+        assert_eq!(interval("[ekf]\ncovariance_interval_s = 0.0"), 0.0);
+        assert_eq!(
+            interval("model = \"thesis9\"\n[ekf]\ncovariance_interval_s = 0.1"),
+            0.1
+        );
+        assert_eq!(
+            NavConfig::thesis_literal(SystemKind::RissGnss)
+                .ekf
+                .interval_s(ErrorModel::Thesis9),
+            0.0
+        );
+        for bad in ["-0.01", "1.5", "nan"] {
+            assert!(
+                matches!(
+                    NavConfig::from_toml(&format!("[ekf]\ncovariance_interval_s = {bad}")),
+                    Err(NavConfigError::Invalid("ekf.covariance_interval_s", _))
+                ),
+                "{bad} accepted"
+            );
+        }
     }
 }

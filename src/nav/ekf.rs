@@ -152,11 +152,30 @@ pub enum UpdateOutcome {
 pub struct EkfConfig {
     /// Covariance propagation interval ΔT, s (module doc): the time update of P and δx runs
     /// once per ΔT of accumulated mechanization epochs, and whenever something reads or
-    /// updates them. 0 (default) = at every yaw-rate sample. Not yet the default: at 0.05 s
-    /// (≈ 20 % fewer replay instructions) the real RAV4 drive's wrong-profile outage at
-    /// t0+25 s reaches 2.11 m max against the 2.0 m target (1.94 m per sample), while the
-    /// outage errors scatter by ±0.1 m between ΔT = 0.02 and 0.1 s (docs/performance.md).
-    pub covariance_interval_s: f64,
+    /// updates them; 0 = at every yaw-rate sample. Unset: [`EkfConfig::interval_s`].
+    pub covariance_interval_s: Option<f64>,
+}
+
+impl EkfConfig {
+    /// ΔT in use for `model`: the configured one, else 0.05 s for the extended model and 0 for
+    /// the thesis's 9-state model.
+    ///
+    /// 0.05 s is half the 10 Hz GNSS and output interval: on the 31-min simulated drive the
+    /// time update runs ≈ 59 k instead of 186 k times (replay instructions −11 %) and the
+    /// outage errors are equal to the centimetre; on the real RAV4 drive the outages stay
+    /// within the spread that µs-level clock seeds give at ΔT = 0 (docs/performance.md,
+    /// "Tenth round"). The 9-state model is left per sample because Φ = I + FΔT drops the
+    /// F²ΔT²/2 terms within an interval, and there the gyro bias reaches what GNSS measures
+    /// only through such products (bias → azimuth → velocity through a_od, F's §3.3 table):
+    /// at 0.05 s its bias estimate on `nav_drives::gyro_bias_and_odometer_scale_converge`
+    /// ends 0.12 °/s off instead of < 0.03 °/s. The extended model observes the azimuth in
+    /// GNSS velocity directly (first order) and converges alike at both intervals.
+    pub fn interval_s(&self, model: ErrorModel) -> f64 {
+        self.covariance_interval_s.unwrap_or(match model {
+            ErrorModel::Extended => 0.05,
+            ErrorModel::Thesis9 => 0.0,
+        })
+    }
 }
 
 /// The error-state filter. The estimate and covariance are private: every accessor brings them

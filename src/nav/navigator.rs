@@ -220,7 +220,7 @@ impl Navigator {
             gate_radar,
             riss: None,
             ekf: Ekf::new(cfg.model, cfg.noise, &[0.0; N])
-                .with_covariance_interval(cfg.ekf.covariance_interval_s),
+                .with_covariance_interval(cfg.ekf.interval_s(cfg.model)),
             corr: RissCorrections::default(),
             odo: Odometer::new(cfg.odometer, cfg.attitude_smoothing_s),
             f_x: Lowpass::new(cfg.attitude_smoothing_s),
@@ -1200,7 +1200,7 @@ impl Navigator {
             self.cfg.noise.mag_gm_sigma_rad.powi(2),
         ];
         self.ekf = Ekf::new(self.cfg.model, self.cfg.noise, &p0)
-            .with_covariance_interval(self.cfg.ekf.covariance_interval_s);
+            .with_covariance_interval(self.cfg.ekf.interval_s(self.cfg.model));
         if !self.cfg.uses_mag() {
             self.ekf.freeze(idx::MAG);
         }
