@@ -162,14 +162,14 @@ impl EkfConfig {
     ///
     /// 0.05 s is half the 10 Hz GNSS and output interval: on the 31-min simulated drive the
     /// time update runs ≈ 59 k instead of 186 k times (replay instructions −11 %) and the
-    /// outage errors are equal to the centimetre; on the real RAV4 drive the outages stay
+    /// outage errors are equal to 0.1 mm; on the real RAV4 drive the outages stay
     /// within the spread that µs-level clock seeds give at ΔT = 0 (docs/performance.md,
-    /// "Tenth round"). The 9-state model is left per sample because Φ = I + FΔT drops the
-    /// F²ΔT²/2 terms within an interval, and there the gyro bias reaches what GNSS measures
-    /// only through such products (bias → azimuth → velocity through a_od, F's §3.3 table):
-    /// at 0.05 s its bias estimate on `nav_drives::gyro_bias_and_odometer_scale_converge`
-    /// ends 0.12 °/s off instead of < 0.03 °/s. The extended model observes the azimuth in
-    /// GNSS velocity directly (first order) and converges alike at both intervals.
+    /// "Tenth round"). The thesis's 9-state model keeps the thesis's own per-sample scheme:
+    /// its gyro-bias estimate is chaotic on `nav_drives::gyro_bias_and_odometer_scale_converge`
+    /// (it ends 0.030 °/s off per sample, but 0.122 or −0.324 °/s with the Gauss–Markov σ of
+    /// the bias 1 % lower or higher), so any change of schedule moves it like such a
+    /// perturbation (−0.307, 0.120, 0.034 °/s at ΔT = 0.03, 0.05, 0.1 s); the extended
+    /// model's ends −0.0013 °/s at every one of these ΔT.
     pub fn interval_s(&self, model: ErrorModel) -> f64 {
         self.covariance_interval_s.unwrap_or(match model {
             ErrorModel::Extended => 0.05,
