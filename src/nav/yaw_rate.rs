@@ -32,7 +32,8 @@ pub struct YawRateConfig {
     pub detect_quantization: bool,
     /// Correlation time of the quantization error until it is measured, s. It is then the
     /// time-weighted mean dwell on one level, Σr²/Σr over the runs r (a dithered signal that
-    /// toggles every sample has a tiny one; the RAV4's measures 0.28 s).
+    /// toggles every sample has a tiny one; the RAV4's measures 0.28 s; a continuous signal's
+    /// is its sample interval: [`YawRate::correlation_s`]).
     pub quantization_correlation_s: f64,
 }
 
@@ -157,11 +158,17 @@ impl YawRate {
         (arw_rad_per_sqrt_s.powi(2) + 2.0 * tau * q * q / 12.0).sqrt()
     }
 
-    /// Correlation time of the quantization error, s: the measured time-weighted dwell once
-    /// enough runs were seen, else the configured value.
+    /// Correlation time of the signal's error, s: the measured time-weighted dwell on one value
+    /// once enough runs were seen, else the configured value. The dwell is measured on every
+    /// signal, quantized or not: a continuous one changes at every sample, so its dwell is
+    /// the sample interval and a ZARU block counts its samples as independent. (Before, the
+    /// configured 0.3 s stood for every signal without a detected step: a ZARU block of a
+    /// gyro sampled every 10 ms counted one sample in 30, its σ √30 too large, and the
+    /// simulated `xbow` drives lost the bias at stops: urban_extended's 10-min outage went
+    /// from 14 to 242 m RMSE at 9ce62f8; docs/results.md.)
     pub fn correlation_s(&self) -> f64 {
         let (s1, s2, n) = self.dwell;
-        if self.quantization_rps().is_some() && n >= MIN_RUNS && s1 > 0.0 {
+        if n >= MIN_RUNS && s1 > 0.0 {
             s2 / s1
         } else {
             self.cfg.quantization_correlation_s
@@ -338,5 +345,47 @@ mod tests {
         // Moving again ends the standstill.
         s.sample(5.0, 0.0, false);
         assert!(s.since.is_none());
+    }
+
+    /// A continuous gyro (no step detected) changes at every sample: its correlation time is
+    /// the 10 ms sample interval, not the configured 0.3 s, so a ZARU block of white noise
+    /// has the σ of a mean of independent samples, std/√n (here from the samples
+    /// themselves), instead of √30 times that.
+    #[test]
+    fn a_continuous_signals_zaru_block_counts_every_sample() {
+        let mut y = YawRate::new(YawRateConfig::default());
+        let mut st = Standstill::default();
+        // Deterministic white-ish noise of a few 0.01 °/s around a 0.3 °/s bias.
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut samples = Vec::new();
+        for k in 0..301 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let u = (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            let raw = 0.3f64.to_radians() + 1e-3 * u;
+            let t = k as f64 * 0.01;
+            let (w, _) = y.push(t, raw);
+            st.sample(t, w, true);
+            samples.push(w);
+        }
+        assert_eq!(y.quantization_rps(), None);
+        assert!(
+            (y.correlation_s() - 0.01).abs() < 1e-9,
+            "{}",
+            y.correlation_s()
+        );
+        let n = samples.len() as f64;
+        let mean = samples.iter().sum::<f64>() / n;
+        let std = (samples.iter().map(|w| (w - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let (m, sigma) = st
+            .take_block(y.quantization_rps(), y.correlation_s())
+            .unwrap();
+        assert!((m - mean).abs() < 1e-15);
+        // The block spans 3.00 s of 301 samples: n_eff = 300.
+        let want = std / 300f64.sqrt();
+        assert!((sigma - want).abs() < 1e-9 * want, "{sigma} vs {want}");
+        // Its effective ARW is the configured one: no quantization to integrate.
+        assert_eq!(y.effective_arw(3e-4), 3e-4);
     }
 }
