@@ -52,6 +52,6 @@ for sc in $SCENARIOS; do
         done
     done
 done
-python3 bench/nav/radar_report.py --out "$OUT" --scenarios "$SCENARIOS" --presets "$PRESETS" \
+CANAV="$CANAV" python3 bench/nav/radar_report.py --out "$OUT" --scenarios "$SCENARIOS" --presets "$PRESETS" \
     --seeds "$SEEDS" --results "$RESULTS"
 echo "wrote the radar section of $RESULTS" >&2
