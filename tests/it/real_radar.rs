@@ -245,10 +245,10 @@ fn outage_errors(out: &ReplayOutput, truth: &[NavRow], from: f64) -> (f64, f64) 
 fn real_drive_radar_outages_against_riss_gnss_requires_shared() {
     let Some(dir) = fixture() else { return };
     let truth = eval::read_truth_csv(&dir.join("truth.csv")).expect("truth.csv");
-    // Medians over the clock seeds (`common::CLOCK_SEEDS_S`, why: there), measured at this
-    // commit: rad-riss-gnss max 1.50 / 0.83 / 2.01 m, RMSE 1.01 / 0.53 / 0.95 m; the single
-    // seed-0 replay gave 1.63 / 0.86 / 1.86 m before, 1.63 / 0.80 / 2.01 m now. riss-gnss:
-    // 4.00 / 1.25 / 3.99 m max for every seed.
+    // Medians over the clock seeds (`common::CLOCK_SEEDS_S`, why: there), measured at b6aa43e
+    // (the covariance every 0.05 s): rad-riss-gnss max 1.54 / 0.79 / 2.00 m, RMSE
+    // 1.06 / 0.51 / 0.94 m (per sample before it: 1.50 / 0.83 / 2.01 and 1.01 / 0.53 / 0.95 m).
+    // riss-gnss: 4.00 / 1.25 / 3.99 m max for every seed.
     let limits = [(15.0, 1.1, 1.6), (20.0, 0.6, 0.95), (25.0, 1.05, 2.15)];
     for (from, rmse_max, max_max) in limits {
         let base = outage_errors(&replay(&dir, SystemKind::RissGnss, from), &truth, from);

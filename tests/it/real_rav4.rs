@@ -124,6 +124,26 @@ fn truth(dir: &Path) -> Vec<NavRow> {
 }
 
 /// (2D RMSE, max) of the solution over [T0 + from, T0 + from + len).
+/// Medians over the clock seeds of the (RMSE, max) 2D error in the 30 s outage from
+/// t0+`start`, replaying the profile `text` once per seed; `check` sees each replay first.
+fn seed_medians(
+    dir: &Path,
+    truth: &[NavRow],
+    text: &str,
+    start: f64,
+    check: impl Fn(&ReplayOutput),
+) -> (f64, f64) {
+    let (rmse, max): (Vec<f64>, Vec<f64>) = CLOCK_SEEDS_S
+        .iter()
+        .map(|&seed| {
+            let out = replay_seeded(dir, profile(text), Some(start), seed);
+            check(&out);
+            window(&out, truth, start, 30.0)
+        })
+        .unzip();
+    (median(&rmse), median(&max))
+}
+
 fn window(out: &ReplayOutput, truth: &[NavRow], from: f64, len: f64) -> (f64, f64) {
     let o = eval::Outage {
         start_unix: T0 + from,
@@ -263,19 +283,13 @@ fn real_drive_outages_cold_start_requires_shared() {
     };
     let truth = truth(&dir);
     // (start from t0, RMSE limit, max limit): issue 8's targets, on the medians over the clock
-    // seeds (`common::CLOCK_SEEDS_S`, why: there). Measured medians: 1.01 / 1.50, 0.53 / 0.83,
-    // 0.95 / 2.01 m. t0+25's max is at issue 8's 2.0 m: over 31 seeds its median is 2.00 m
-    // (range 1.64–2.31 m), so a 9-seed median (standard error ≈ 0.06 m) is gated at 2.15 m.
+    // seeds (`common::CLOCK_SEEDS_S`, why: there). Measured medians: 1.06 / 1.54, 0.51 / 0.79,
+    // 0.94 / 2.00 m (1.01 / 1.50, 0.53 / 0.83, 0.95 / 2.01 m with the covariance propagated per
+    // sample, before b6aa43e). t0+25's max is at issue 8's 2.0 m: over 31 seeds its median was
+    // 2.00 m (range 1.64–2.31 m), so a 9-seed median (standard error ≈ 0.06 m) is gated at 2.15 m.
     let text = shipped_profile_text();
     for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.15)] {
-        let (rmse, max): (Vec<f64>, Vec<f64>) = CLOCK_SEEDS_S
-            .iter()
-            .map(|&seed| {
-                let out = replay_seeded(&dir, profile(&text), Some(start), seed);
-                window(&out, &truth, start, 30.0)
-            })
-            .unzip();
-        let (rmse, max) = (median(&rmse), median(&max));
+        let (rmse, max) = seed_medians(&dir, &truth, &text, start, |_| {});
         eprintln!("cold outage t0+{start}: median RMSE {rmse:.2} m, max {max:.2} m");
         assert!(
             rmse <= rmse_lim && max <= max_lim,
@@ -337,19 +351,12 @@ fn real_drive_wrong_profile_is_detected_requires_shared() {
     let truth = truth(&dir);
     let text = wrong_profile_text();
     // The outage gates as in `real_drive_outages_cold_start`, on medians over the clock seeds:
-    // measured 1.18 / 1.78, 0.60 / 0.92, 0.94 / 1.96 m (t0+25's max 1.82–2.13 m over the
-    // seeds; on its one replay it was 1.94 m, and 2.11 m after a change of no consequence,
-    // docs/performance.md "ΔT").
+    // measured 1.13 / 1.71, 0.62 / 0.95, 0.93 / 1.94 m (1.18 / 1.78, 0.60 / 0.92, 0.94 / 1.96 m
+    // per sample, before b6aa43e; t0+25's max 1.82–2.13 m over the seeds then; on its one
+    // replay it was 1.94 m, and 2.11 m after a change of no consequence, docs/performance.md
+    // "ΔT"). Every seed's replay must find and correct all three conventions.
     for (start, rmse_lim, max_lim) in [(15.0, 1.5, 3.0), (20.0, 1.2, 2.0), (25.0, 1.2, 2.15)] {
-        let mut errors = (Vec::new(), Vec::new());
-        for &seed in &CLOCK_SEEDS_S {
-            let out = replay_seeded(&dir, profile(&text), Some(start), seed);
-            check_wrong_profile_found(&out);
-            let (rmse, max) = window(&out, &truth, start, 30.0);
-            errors.0.push(rmse);
-            errors.1.push(max);
-        }
-        let (rmse, max) = (median(&errors.0), median(&errors.1));
+        let (rmse, max) = seed_medians(&dir, &truth, &text, start, check_wrong_profile_found);
         eprintln!("wrong profile, outage t0+{start}: median RMSE {rmse:.2} m, max {max:.2} m");
         assert!(
             rmse <= rmse_lim && max <= max_lim,
