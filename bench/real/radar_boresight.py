@@ -20,9 +20,11 @@ mean distance, whereas the position noise at the two ends does not grow with g; 
 fitted as a + b g^2 (least squares on the squared errors), sqrt(b) the bias's sd, with a bootstrap
 over tracks (fixed seed) for its 90 % interval.
 
-Usage: python3 bench/real/radar_boresight.py   (standard library only; finds the fixture like
-bench/real/measure.py)
+Usage: python3 bench/real/radar_boresight.py [--dir DIR]   (standard library only; finds the
+fixture like bench/real/measure.py; `--dir` takes a `canav sim --car toyota_rav4_2017` folder
+instead, e.g. the simulated twin, so that its radar is measured the same way)
 """
+import argparse
 import collections
 import math
 import os
@@ -35,7 +37,13 @@ MOUNT_FORWARD_M = 3.5
 
 
 def main():
-    d = R.shared_dir()
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--dir", help="drive folder (default: the real RAV4 fixture)")
+    a = ap.parse_args()
+    if a.dir:
+        d, log = a.dir, "can.candump.log"
+    else:
+        d, log = R.shared_dir(), "rav4.candump.log"
     if d is None:
         print("SKIPPED: real RAV4 fixture not found (set CANAV_SHARED)", file=sys.stderr)
         return 2
@@ -48,7 +56,7 @@ def main():
             if line.startswith("BO_ "):
                 p = line.split()
                 name2id[p[2].rstrip(":")] = int(p[1])
-    frames = [f for f in R.read_candump(os.path.join(d, "rav4.candump.log")) if f[1] == "can1"]
+    frames = [f for f in R.read_candump(os.path.join(d, log)) if f[1] == "can1"]
     truth = R.read_truth(os.path.join(d, "truth.csv"))
     loc = R.Local(truth[0][1], truth[0][2])
     ts = [r[0] for r in truth]

@@ -59,6 +59,9 @@ const SLOTS: usize = 16;
 const VALID_SCORE: f64 = 30.0;
 
 const S_RADAR: u64 = 13;
+/// The per-track bearing biases' own stream: drawing them from the radar's stream would move every
+/// later draw, so a change of `track_bearing_sigma_deg` would also be a different drive.
+const S_RADAR_BIAS: u64 = 16;
 
 /// Local ENU coordinates of every truth sample relative to the first one.
 fn local_enu(truth: &[TruthSample]) -> Vec<[f64; 3]> {
@@ -305,6 +308,7 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
     let a_lat = (-dt / r.lateral_noise_tau_s.max(1e-6)).exp();
     let mut lat_z: BTreeMap<u32, f64> = BTreeMap::new();
     let mut bearing_bias: BTreeMap<u32, f64> = BTreeMap::new();
+    let mut bias_rng = stream(seed, S_RADAR_BIAS);
     for k in (stride..truth.len()).step_by(stride) {
         let s = &truth[k];
         let v = s.speed_mps;
@@ -488,11 +492,13 @@ pub fn radar(truth: &[TruthSample], r: &Radar, seed: u64, out: &mut Vec<Record>)
                 None => n_lat,
             };
             lat_z_now.insert(o.id, z);
-            // Drawn only when configured, so that scenarios without it keep their random stream.
+            // From its own stream, in the order the objects are first seen (which the radar's
+            // stream decides), so that σ = 0, 0.18° and 0.6° are the same drive with the
+            // biases scaled.
             let bias = if r.track_bearing_sigma_deg > 0.0 {
-                *bearing_bias
-                    .entry(o.id)
-                    .or_insert_with(|| r.track_bearing_sigma_deg.to_radians() * gauss(&mut rng))
+                *bearing_bias.entry(o.id).or_insert_with(|| {
+                    r.track_bearing_sigma_deg.to_radians() * gauss(&mut bias_rng)
+                })
             } else {
                 0.0
             };
@@ -648,6 +654,46 @@ mod tests {
         (m, var.sqrt())
     }
 
+    /// The bearing biases come from a stream of their own: with every noise and object of the
+    /// default radar on, σ = 0.6° and σ = 0 give the same cycles, slots, ranges, range rates,
+    /// flags and scores, and lateral offsets that differ by a bias times the distance. (When
+    /// the biases were drawn from the radar's stream, the first draw moved everything after
+    /// it, and the drive with the bias was another drive.)
+    #[test]
+    fn the_bearing_bias_changes_only_the_lateral_offsets() {
+        let truth = straight_drive(4000.0, 20.0);
+        let run = |sigma_deg: f64| {
+            let mut out = Vec::new();
+            let r = Radar {
+                track_bearing_sigma_deg: sigma_deg,
+                ..Radar::default()
+            };
+            radar(&truth, &r, 3, &mut out);
+            out
+        };
+        let (with, without) = (run(0.6), run(0.0));
+        assert_eq!(with.len(), without.len());
+        let (mut tracks, mut moved) = (0usize, 0usize);
+        for (a, b) in with.iter().zip(&without) {
+            assert_eq!(a.t, b.t);
+            let (RecordKind::Radar(ta), RecordKind::Radar(tb)) = (&a.kind, &b.kind) else {
+                continue;
+            };
+            assert_eq!(ta.len(), tb.len(), "t = {}", a.t);
+            for (x, y) in ta.iter().zip(tb) {
+                let same = (x.slot, x.valid, x.moving, x.dist_m, x.rel_speed_mps, x.score);
+                assert_eq!(same, (y.slot, y.valid, y.moving, y.dist_m, y.rel_speed_mps, y.score));
+                // |bias| < 5σ = 3°: the offsets differ by less than tan(3°) × the distance.
+                assert!((x.lat_m - y.lat_m).abs() <= 0.0525 * x.dist_m.abs() + 1e-9);
+                tracks += 1;
+                moved += usize::from(x.lat_m != y.lat_m);
+            }
+        }
+        eprintln!("{moved} of {tracks} tracks' lateral offsets moved");
+        // Measured: 13,372 tracks, every one moved (a bias or a distance of exactly 0 would not).
+        assert!(tracks > 10_000 && moved * 100 >= tracks * 99, "{moved} of {tracks}");
+    }
+
     /// `lat_m` = true lateral + bias·dist with a bias drawn once per object: on a straight drive
     /// each track's lateral is a straight line in its distance, with slope tan(bias), and the
     /// slopes across tracks spread with the configured σ.
@@ -660,8 +706,8 @@ mod tests {
         let max_res = fits.iter().map(|f| f.1).fold(0.0, f64::max);
         let (mean, sd) = mean_sd(&slopes);
         eprintln!("bias 0.6°: {n} tracks, slope mean {mean:.4}° sd {sd:.4}°, max residual {max_res:.2e} m");
-        // Measured (seed 7): 132 tracks, slope mean 0.0003°, sd 0.6311° (tolerance ±0.111°,
-        // mean ±0.157°), max residual 7.6e-15 m; with the option at 0 max |slope| 5e-29°.
+        // Measured (seed 7): 132 tracks, slope mean 0.0718°, sd 0.5924° (tolerance ±0.111°,
+        // mean ±0.157°), max residual 3.1e-15 m; with the option at 0 max |slope| 5e-29°.
         assert!(n >= 30, "{n} tracks");
         // The bias does not change over a track's life: the line fits to rounding error.
         assert!(max_res < 1e-12, "residual {max_res} m");

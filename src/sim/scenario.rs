@@ -358,11 +358,11 @@ pub struct Radar {
     pub lateral_sigma_m: f64,
     pub lateral_sigma_per_m: f64,
     pub lateral_noise_tau_s: f64,
-    /// Bearing bias of one object's track, drawn once per object, 1σ, deg (0: none): its
-    /// lateral error grows with its range. The real RAV4's radar (comma2k19 drive, the 13
-    /// world-fixed tracks followed over >= 30 m of range, `bench/real/radar_boresight.py`):
-    /// apparent boresights with sd 0.62° about +0.09°, so a landmark's sideways drift is off by
-    /// that bias times the distance driven past it.
+    /// Bearing bias of one object's track, drawn once per object (from a stream of its own),
+    /// 1σ, deg (0: none): its lateral error grows with its range, so a landmark's sideways
+    /// drift is off by that bias times the distance driven past it. The real RAV4's radar
+    /// (comma2k19 drive, `bench/real/radar_boresight.py`): sd 0.18°, 90 % interval
+    /// −0.17..+0.33°, i.e. not established; the `real_car_highway` twin leaves it at 0.
     pub track_bearing_sigma_deg: f64,
     /// Radar position in the body frame, m (thesis: [0.005, 1.82, 0.01]).
     pub lever_arm_m: [f64; 3],
