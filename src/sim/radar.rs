@@ -681,8 +681,17 @@ mod tests {
             };
             assert_eq!(ta.len(), tb.len(), "t = {}", a.t);
             for (x, y) in ta.iter().zip(tb) {
-                let same = (x.slot, x.valid, x.moving, x.dist_m, x.rel_speed_mps, x.score);
-                assert_eq!(same, (y.slot, y.valid, y.moving, y.dist_m, y.rel_speed_mps, y.score));
+                let key = |t: &Track| {
+                    (
+                        t.slot,
+                        t.valid,
+                        t.moving,
+                        t.dist_m,
+                        t.rel_speed_mps,
+                        t.score,
+                    )
+                };
+                assert_eq!(key(x), key(y));
                 // |bias| < 5σ = 3°: the offsets differ by less than tan(3°) × the distance.
                 assert!((x.lat_m - y.lat_m).abs() <= 0.0525 * x.dist_m.abs() + 1e-9);
                 tracks += 1;
@@ -691,7 +700,10 @@ mod tests {
         }
         eprintln!("{moved} of {tracks} tracks' lateral offsets moved");
         // Measured: 13,372 tracks, every one moved (a bias or a distance of exactly 0 would not).
-        assert!(tracks > 10_000 && moved * 100 >= tracks * 99, "{moved} of {tracks}");
+        assert!(
+            tracks > 10_000 && moved * 100 >= tracks * 99,
+            "{moved} of {tracks}"
+        );
     }
 
     /// `lat_m` = true lateral + bias·dist with a bias drawn once per object: on a straight drive
