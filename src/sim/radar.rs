@@ -11,7 +11,8 @@
 //! - oncoming vehicles on the left, closing at the sum of both speeds;
 //! - stationary roadside objects (poles, signs, posts) at `roadside_offset_m` either side and
 //!   parked cars at the kerb, each with its own detection range (radar cross-section) and
-//!   flickering detection, so tracks restart as on the real car;
+//!   flickering detection, so tracks restart as on the real car (at `stationary_detect_prob`
+//!   0.85 more often than there: docs/results.md, issue 9, session 16);
 //! - the ground reflection at the fixed range R2 = h_r / sin(θ_3dB / 2) (spec §5.2) with a
 //!   steady, weak level;
 //! - multipath ghosts of the lead (double bounce: twice its range and range rate) and isolated

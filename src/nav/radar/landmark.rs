@@ -42,7 +42,7 @@
 //! aid is worth as much as the windows are long and the landmarks many.
 //!
 //! **Per-track bearing bias.** A radar may report each object at a bearing off by an amount of
-//! its own, constant along the track (the simulated RAV4 twin has 0.6°, `src/sim/radar.rs`). A
+//! its own, constant along the track (the simulator can add one: `track_bearing_sigma_deg`). A
 //! bias β of a landmark approached by s over a window at mean distance x̄ moves it sideways by
 //! β·s, which the fit reads as a heading change g·β, g = ∂Δψ/∂β ≈ s/x̄. β cannot be separated
 //! from the gyro bias on one track: the landmark's lateral residual under a gyro-bias error δb
