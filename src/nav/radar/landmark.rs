@@ -138,23 +138,75 @@ impl Frame {
 /// Online boresight misalignment: Δψ_radar(α) ≈ Δψ_radar(0) + g α is fitted to the filter's
 /// heading change while GNSS holds it (weighted, exponentially forgotten, prior from the
 /// profile).
+///
+/// Its 1σ is the fit's formal one scaled by the Birge ratio √(χ²/(n − 1)) when that exceeds 1:
+/// the windows' variances are modelled, and where the residuals scatter more than they say
+/// (a filter heading that is itself off while its gyro bias converges, landmark errors the
+/// model lacks), the formal σ would claim a boresight known better than it is. Every window
+/// of an outage then reads that error through its g, so an overconfident σ_α sends the
+/// heading wrong by Σg·δα (the simulated twin with real-length tracks: docs/results.md,
+/// issue 9, session 16). On the real RAV4 drive the ratio stays at 1 (no replay changes).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Misalignment {
     prior: f64,
     prior_w: f64,
+    /// Forgotten sums over the windows k: g²/v, g·e/v, e²/v and the count.
     sgg: f64,
     sge: f64,
+    see: f64,
+    sn: f64,
     last_t: Option<f64>,
     samples: u64,
 }
 
 impl Misalignment {
+    fn new(prior: f64, sigma: f64) -> Self {
+        Misalignment {
+            prior,
+            prior_w: 1.0 / sigma.max(1e-5).powi(2),
+            sgg: 0.0,
+            sge: 0.0,
+            see: 0.0,
+            sn: 0.0,
+            last_t: None,
+            samples: 0,
+        }
+    }
+
+    /// One window ending at `t`: e = g α + noise of variance `var`; older windows are
+    /// forgotten with time constant `tau_s`.
+    fn add(&mut self, t: f64, g: f64, e: f64, var: f64, tau_s: f64) {
+        if let Some(t0) = self.last_t {
+            let k = (-(t - t0).max(0.0) / tau_s).exp();
+            self.sgg *= k;
+            self.sge *= k;
+            self.see *= k;
+            self.sn *= k;
+        }
+        self.last_t = Some(t);
+        if e.is_finite() && g.is_finite() && var > 0.0 {
+            self.sgg += g * g / var;
+            self.sge += g * e / var;
+            self.see += e * e / var;
+            self.sn += 1.0;
+            self.samples += 1;
+        }
+    }
+
     fn value(&self) -> f64 {
         (self.prior_w * self.prior + self.sge) / (self.prior_w + self.sgg)
     }
 
     fn sigma(&self) -> f64 {
-        (1.0 / (self.prior_w + self.sgg)).sqrt()
+        let a = self.value();
+        // Σ (e − g a)²/v over the windows (the prior's own term left out).
+        let chi2 = self.see - 2.0 * a * self.sge + a * a * self.sgg;
+        let birge = if self.sn > 2.0 {
+            (chi2 / (self.sn - 1.0)).max(1.0)
+        } else {
+            1.0
+        };
+        (birge / (self.prior_w + self.sgg)).sqrt()
     }
 }
 
@@ -214,14 +266,7 @@ impl LandmarkTracker {
             after: Vec::new(),
             last_t: None,
             odo_m: 0.0,
-            align: Misalignment {
-                prior: geo.yaw_left_rad,
-                prior_w: 1.0 / yaw_sigma_rad.max(1e-5).powi(2),
-                sgg: 0.0,
-                sge: 0.0,
-                last_t: None,
-                samples: 0,
-            },
+            align: Misalignment::new(geo.yaw_left_rad, yaw_sigma_rad),
             windows: 0,
             fits: 0,
             short: 0,
@@ -337,18 +382,7 @@ impl LandmarkTracker {
             let psi_filter = -crate::nav::earth::wrap_pi(b.azimuth_rad - a.azimuth_rad);
             let e = psi_filter - f.d_psi_rad + g * yaw;
             let var = f.var + var_track + (self.cfg.filter_heading_sigma_rad).powi(2);
-            let al = &mut self.align;
-            if let Some(t0) = al.last_t {
-                let k = (-(b.t - t0).max(0.0) / self.cfg.misalignment_tau_s).exp();
-                al.sgg *= k;
-                al.sge *= k;
-            }
-            al.last_t = Some(b.t);
-            if e.is_finite() && g.is_finite() {
-                al.sgg += g * g / var;
-                al.sge += g * e / var;
-                al.samples += 1;
-            }
+            self.align.add(b.t, g, e, var, self.cfg.misalignment_tau_s);
         }
         if self.cfg.outages_only && b.gnss {
             return;
@@ -706,6 +740,55 @@ pub fn solve_heading(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::StandardNormal;
+
+    /// The boresight's 1σ covers the estimate's actual error as a 1σ should (68 % for a
+    /// Gaussian; ≈ 67 % for a t with 19 degrees of freedom) when the windows scatter 3× more
+    /// than their variances say, where the formal σ covers it in only P(|z| < 1/3) ≈ 26 %;
+    /// and where they scatter as modelled the ratio is 1 and the σ is the formal one.
+    #[test]
+    fn boresight_sigma_covers_its_error_when_the_windows_scatter_more() {
+        let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(5);
+        let (alpha, sd_model) = (0.3f64.to_radians(), 0.1f64.to_radians());
+        let trials = 4000;
+        let mut cover = [0usize; 2];
+        let mut cover_formal = 0usize;
+        let mut ratio_consistent = Vec::new();
+        for _ in 0..trials {
+            for (case, scale) in [(0usize, 3.0), (1, 1.0)] {
+                let mut m = Misalignment::new(0.0, 10f64.to_radians());
+                for k in 0..20 {
+                    let g: f64 = rng.gen_range(0.1..1.0);
+                    let n: f64 = rng.sample(StandardNormal);
+                    let e = g * alpha + scale * sd_model * n;
+                    m.add(f64::from(k), g, e, sd_model.powi(2), 600.0);
+                }
+                let err = (m.value() - alpha).abs();
+                cover[case] += usize::from(err < m.sigma());
+                let formal = (1.0 / (m.prior_w + m.sgg)).sqrt();
+                if case == 0 {
+                    cover_formal += usize::from(err < formal);
+                } else {
+                    ratio_consistent.push(m.sigma() / formal);
+                }
+            }
+        }
+        let frac = |c: usize| c as f64 / trials as f64;
+        let mean_ratio = ratio_consistent.iter().sum::<f64>() / trials as f64;
+        eprintln!(
+            "coverage: 3x scatter {:.3} (formal {:.3}), as modelled {:.3}; sigma / formal as modelled {mean_ratio:.3}",
+            frac(cover[0]),
+            frac(cover_formal),
+            frac(cover[1])
+        );
+        // Measured: 0.662 (formal 0.270), 0.712, ratio 1.059 (the ratio is floored at 1, so a
+        // consistent fit's σ grows a little where its χ² happens to exceed n − 1).
+        assert!((frac(cover[0]) - 0.67).abs() < 0.03, "{}", frac(cover[0]));
+        assert!(frac(cover_formal) < 0.32, "{}", frac(cover_formal));
+        assert!((frac(cover[1]) - 0.70).abs() < 0.04, "{}", frac(cover[1]));
+        assert!(mean_ratio < 1.15, "{mean_ratio}");
+    }
 
     #[test]
     fn heading_change_of_a_known_arc_is_recovered() {
