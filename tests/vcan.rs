@@ -308,23 +308,6 @@ fn spawn_candump(args: &[&str], out: &Path) -> Child {
         .expect("candump (can-utils) not found")
 }
 
-/// Stops a capture once it has written everything it received: its file has not grown for
-/// 1.5 s (or 30 s have passed). A SIGINT while candump still has frames queued on its socket
-/// loses them, and under software emulation on a loaded host it can lag seconds behind.
-fn stop_candump(c: Child, capture: &Path) {
-    let size = || fs::metadata(capture).map_or(0, |m| m.len());
-    let (start, mut last, mut since) = (Instant::now(), size(), Instant::now());
-    while start.elapsed() < Duration::from_secs(30) && since.elapsed() < Duration::from_millis(1500)
-    {
-        std::thread::sleep(Duration::from_millis(250));
-        let now = size();
-        if now != last {
-            (last, since) = (now, Instant::now());
-        }
-    }
-    stop_child(c);
-}
-
 fn stop_child(mut c: Child) {
     // SAFETY: kill(2) on our own child's pid.
     unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
@@ -565,7 +548,7 @@ fn live_gateway_on_vcan_requires_vcan() {
     let t_scrape = unix_now();
     let m = svc.metrics().unwrap();
     std::thread::sleep(Duration::from_millis(300));
-    stop_candump(dump, &capture);
+    stop_child(dump);
 
     let played = count_frames(&capture, "vcan0", None);
     assert_eq!(
@@ -824,7 +807,7 @@ fn live_gateway_on_vcan_requires_vcan() {
     stop_child(p);
     std::thread::sleep(Duration::from_millis(500));
     let m3 = svc.metrics().unwrap();
-    stop_candump(dump2, &capture2);
+    stop_child(dump2);
     let rx_after = sample(
         &m3,
         &format!("canav_can_frames_received_total{{bus=\"{}\"}}", drive.bus),
@@ -865,7 +848,7 @@ fn live_gateway_on_vcan_requires_vcan() {
     let st = svc.stop();
     assert!(st.success());
     std::thread::sleep(Duration::from_millis(300));
-    stop_candump(dump3, &capture3);
+    stop_child(dump3);
     let status = dbc.message_by_name("CANAV_Status").unwrap();
     let bit = status.signal_index("HealthStateRestored").unwrap();
     let (frames, _) = read_candump_file(&capture3).unwrap();
