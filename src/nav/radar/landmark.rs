@@ -145,7 +145,8 @@ impl Frame {
 /// model lacks), the formal σ would claim a boresight known better than it is. Every window
 /// of an outage then reads that error through its g, so an overconfident σ_α sends the
 /// heading wrong by Σg·δα (the simulated twin with real-length tracks: docs/results.md,
-/// issue 9, session 16). On the real RAV4 drive the ratio stays at 1 (no replay changes).
+/// issue 9, session 16). On the real RAV4 drive it barely acts: the outage replays' medians
+/// over the clock seeds are unchanged, and with GNSS throughout σ_α ends at 0.0927° for 0.0915°.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Misalignment {
     prior: f64,
@@ -746,7 +747,8 @@ mod tests {
     /// The boresight's 1σ covers the estimate's actual error as a 1σ should (68 % for a
     /// Gaussian; ≈ 67 % for a t with 19 degrees of freedom) when the windows scatter 3× more
     /// than their variances say, where the formal σ covers it in only P(|z| < 1/3) ≈ 26 %;
-    /// and where they scatter as modelled the ratio is 1 and the σ is the formal one.
+    /// and where they scatter as modelled the σ stays near the formal one (the ratio is floored at
+    /// 1, so a fit whose χ² happens to exceed n − 1 is widened a little: 6 % on average here).
     #[test]
     fn boresight_sigma_covers_its_error_when_the_windows_scatter_more() {
         let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(5);
