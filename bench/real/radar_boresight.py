@@ -63,10 +63,10 @@ def main():
     en = [loc.en(r[1], r[2]) for r in truth]
 
     def pose(t):
-        p, a, b = R.interp(ts, en, t), R.interp(ts, en, t - 0.25), R.interp(ts, en, t + 0.25)
-        if p is None or a is None or b is None:
+        p, h = R.interp(ts, en, t), R.track_heading(ts, en, t)
+        if p is None or h is None:
             return None
-        return p, math.atan2(b[0] - a[0], b[1] - a[1])
+        return p, h
 
     def world(t, fwd, left, a):
         ps = pose(t)

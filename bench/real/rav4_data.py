@@ -174,3 +174,12 @@ def interp(ts, vs, t):
     if isinstance(v0, tuple):
         return tuple(x + a * (y - x) for x, y in zip(v0, v1))
     return v0 + a * (v1 - v0)
+
+
+def track_heading(ts, en, t, half_s=0.25):
+    """Heading of a local east/north track at t, rad clockwise from north: the direction of the
+    chord from t - half_s to t + half_s (interpolated); None outside the track."""
+    a, b = interp(ts, en, t - half_s), interp(ts, en, t + half_s)
+    if a is None or b is None:
+        return None
+    return math.atan2(b[0] - a[0], b[1] - a[1])

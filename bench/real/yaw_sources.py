@@ -47,14 +47,8 @@ def main():
     en = [loc.en(r[1], r[2]) for r in truth]
     speed = [r[4] for r in truth]
 
-    def heading(t):
-        a, b = R.interp(ts, en, t - 0.25), R.interp(ts, en, t + 0.25)
-        if a is None or b is None:
-            return None
-        return math.atan2(b[0] - a[0], b[1] - a[1])  # from north, clockwise
-
     def ref_rate(t):  # rad/s, positive left (counter-clockwise)
-        a, b = heading(t - 0.25), heading(t + 0.25)
+        a, b = R.track_heading(ts, en, t - 0.25), R.track_heading(ts, en, t + 0.25)
         if a is None or b is None:
             return None
         dh = (b - a + math.pi) % (2 * math.pi) - math.pi
