@@ -73,18 +73,18 @@ def main():
         err[name] = e
 
     names = list(sources)
+    blocks = range(0, 60, 5)
+    # Mean error of each source in each 5 s block (None where it has no sample).
+    means = {n: [statistics.mean(x) if (x := [v for t, v in err[n] if b0 <= t < b0 + 5]) else None
+                 for b0 in blocks] for n in names}
     print("mean error against the reference yaw rate in 5 s blocks, deg/s")
     print("| block, s | " + " | ".join(names) + " |")
     print("|---" * (len(names) + 1) + "|")
-    for b0 in range(0, 60, 5):
-        cells = []
-        for n in names:
-            x = [v for t, v in err[n] if b0 <= t < b0 + 5]
-            cells.append(f"{math.degrees(statistics.mean(x)):+.3f}" if x else "")
+    for k, b0 in enumerate(blocks):
+        cells = [f"{math.degrees(means[n][k]):+.3f}" if means[n][k] is not None else "" for n in names]
         print(f"| {b0}-{b0 + 5} | " + " | ".join(cells) + " |")
     print("| sd of the block means | " + " | ".join(
-        f"{math.degrees(statistics.stdev([statistics.mean([v for t, v in err[n] if b0 <= t < b0 + 5]) for b0 in range(0, 60, 5)])):.3f}"
-        for n in names) + " |")
+        f"{math.degrees(statistics.stdev([m for m in means[n] if m is not None])):.3f}" for n in names) + " |")
 
     print()
     print("30 s windows, bias = mean error over the 25 s before (from the reference): heading "
