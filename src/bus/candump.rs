@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::frame::{CanFrame, FrameKind, MAX_DATA_LEN};
-use super::plain_line;
+use super::plain_line::{self, First};
 use crate::bounded_line::{read_bounded_line, LineRead};
 
 /// Linux `CAN_ERR_FLAG`: set in the id of error frames.
@@ -118,6 +118,9 @@ pub struct CandumpStats {
     pub malformed: usize,
     /// The first [`MAX_KEPT_MALFORMED`] malformed lines.
     pub malformed_lines: Vec<Malformed>,
+    /// Lines of another interface than [`CandumpReader::only_interface`]'s, skipped once
+    /// their interface was read (not counted in any other counter but `lines`).
+    pub other_interface: usize,
     /// An I/O error that ended reading early.
     pub io_error: Option<String>,
 }
@@ -173,6 +176,7 @@ pub struct CandumpReader<R> {
     names: BusNames,
     stats: CandumpStats,
     done: bool,
+    only: Option<Box<[u8]>>,
 }
 
 impl<R: BufRead> CandumpReader<R> {
@@ -183,7 +187,19 @@ impl<R: BufRead> CandumpReader<R> {
             names: BusNames::default(),
             stats: CandumpStats::default(),
             done: false,
+            only: None,
         }
+    }
+
+    /// A reader that reads only the lines of interface `name`: a line that begins as a
+    /// frame line does, `(<timestamp>) <interface> `, with another interface is counted in
+    /// [`CandumpStats::other_interface`] and skipped without reading further (its id and
+    /// payload are not checked, and a malformed one is not reported). Every other line is
+    /// read as by [`Self::new`]'s reader. For `dbc decode --bus`, where most of a two-bus
+    /// log is the other bus.
+    pub fn only_interface(mut self, name: &[u8]) -> Self {
+        self.only = Some(name.into());
+        self
     }
 
     /// The next data or remote frame; `None` at end of input (or after an I/O error, which
@@ -266,9 +282,18 @@ impl<R: BufRead> CandumpReader<R> {
             };
             let mut used = 0;
             let mut got = None;
-            while let Some((p, len)) = plain_line::split_first(&chunk[used..], MAX_LINE_LEN) {
-                used += len;
+            let only = self.only.as_deref();
+            while let Some(first) = plain_line::split_first_of(&chunk[used..], MAX_LINE_LEN, only) {
                 self.stats.lines += 1;
+                let (p, len) = match first {
+                    First::Line(p, len) => (p, len),
+                    First::Skipped(len) => {
+                        used += len;
+                        self.stats.other_interface += 1;
+                        continue;
+                    }
+                };
+                used += len;
                 self.stats.frames += 1;
                 if let Some(k) = keep(p.iface, p.id, p.extended) {
                     if let ControlFlow::Break(b) = sink(k, Found::Plain(&p, &mut self.names)) {
@@ -280,8 +305,14 @@ impl<R: BufRead> CandumpReader<R> {
             if got.is_none() && used == 0 {
                 if let Some(nl) = memchr::memchr(b'\n', chunk).filter(|&nl| nl <= MAX_LINE_LEN) {
                     self.stats.lines += 1;
-                    got = take_line(&chunk[..nl], &mut self.names, &mut self.stats, &mut keep)
-                        .and_then(|(k, f)| sink(k, Found::Frame(f)).break_value());
+                    got = take_line(
+                        &chunk[..nl],
+                        only,
+                        &mut self.names,
+                        &mut self.stats,
+                        &mut keep,
+                    )
+                    .and_then(|(k, f)| sink(k, Found::Frame(f)).break_value());
                     used = nl + 1;
                 }
             }
@@ -300,7 +331,13 @@ impl<R: BufRead> CandumpReader<R> {
                 }
                 Ok(LineRead::Line) => {
                     self.stats.lines += 1;
-                    let got = take_line(&self.buf, &mut self.names, &mut self.stats, &mut keep);
+                    let got = take_line(
+                        &self.buf,
+                        self.only.as_deref(),
+                        &mut self.names,
+                        &mut self.stats,
+                        &mut keep,
+                    );
                     if let Some(b) = got.and_then(|(k, f)| sink(k, Found::Frame(f)).break_value()) {
                         return Some(b);
                     }
@@ -333,10 +370,17 @@ pub enum Found<'a, 'l> {
 /// (counted as error frame, empty or malformed).
 fn take_line<K>(
     line: &[u8],
+    only: Option<&[u8]>,
     names: &mut BusNames,
     stats: &mut CandumpStats,
     keep: &mut impl FnMut(&[u8], u32, bool) -> Option<K>,
 ) -> Option<(K, CanFrame)> {
+    if let Some(only) = only {
+        if plain_line::line_iface(line).is_some_and(|iface| !plain_line::same_name(only, iface)) {
+            stats.other_interface += 1;
+            return None;
+        }
+    }
     let parsed = match plain_line::split(line) {
         Some(p) => Ok(Line::Frame(p.frame(names))),
         None => match std::str::from_utf8(line) {
@@ -750,6 +794,29 @@ mod tests {
     }
 
     /// Lines built from fragments of valid and invalid candump syntax.
+    /// Whether `line` begins `(<timestamp>) <interface> ` with an interface other than
+    /// `only`, by string operations: the rule of [`CandumpReader::only_interface`] written
+    /// out. The timestamp is one the integer reading takes: 1 to 12 digits of seconds,
+    /// optionally a dot and up to 9 digits of fraction, at most 19 digits whose integer is
+    /// below 2^53; the interface is printable ASCII without spaces, followed by one space.
+    fn other_interface_prefix(line: &str, only: &str) -> bool {
+        let Some((ts, rest)) = line.strip_prefix('(').and_then(|r| r.split_once(')')) else {
+            return false;
+        };
+        let Some((iface, _)) = rest.strip_prefix(' ').and_then(|r| r.split_once(' ')) else {
+            return false;
+        };
+        let (secs, frac) = ts.split_once('.').unwrap_or((ts, ""));
+        let digits = format!("{secs}{frac}");
+        let ts_ok = (1..=12).contains(&secs.len())
+            && frac.len() <= 9
+            && digits.len() <= 19
+            && digits.bytes().all(|b| b.is_ascii_digit())
+            && digits.parse::<u64>().is_ok_and(|n| n < 1 << 53);
+        let iface_ok = !iface.is_empty() && iface.bytes().all(|b| b.is_ascii_graphic());
+        ts_ok && iface_ok && iface != only
+    }
+
     fn arb_line() -> impl proptest::strategy::Strategy<Value = String> {
         use proptest::prelude::*;
         let ts = prop_oneof![
@@ -861,6 +928,63 @@ mod tests {
             proptest::prop_assert_eq!(
                 (s.lines, s.frames, s.error_frames, s.empty),
                 (lines.len(), want.len() + want_dropped, errors, empty)
+            );
+            proptest::prop_assert_eq!(&s.malformed_lines, &malformed);
+        }
+
+        /// A reader told to keep one interface returns exactly the reference parser's
+        /// frames of that interface; a line that begins `(<timestamp>) <other interface> `
+        /// (by the string rule of `other_interface_prefix`) is counted as another
+        /// interface's and nothing else, and every other line is counted as the plain
+        /// reader counts it. Small input buffers put lines across buffer ends, where the
+        /// reader takes the copied-line path.
+        #[test]
+        fn one_interface_reader_skips_exactly_the_other_interfaces_lines(
+            lines in proptest::collection::vec(
+                proptest::prop_oneof![
+                    3 => arb_line(),
+                    1 => "\\(1533226487\\.[0-9]{6}\\) (can0|can1|vcan1) [0-7][0-9A-F]{2}#([0-9A-F]{2}){0,8}",
+                    1 => "\\(1533226487\\.[0-9]{6}\\) (can1|vcan1) [^\n]{0,30}",
+                ],
+                1..40,
+            ),
+            cap in 8usize..200,
+        ) {
+            let only = "can0";
+            let log = lines.join("\n");
+            let (mut want, mut frames, mut errors, mut empty, mut skipped) = (Vec::new(), 0, 0, 0, 0);
+            let mut malformed = Vec::new();
+            for (k, line) in lines.iter().enumerate() {
+                if other_interface_prefix(line, only) {
+                    skipped += 1;
+                    continue;
+                }
+                match parse_line(line) {
+                    Ok(Line::Frame(f)) => {
+                        frames += 1;
+                        if &*f.bus == only {
+                            want.push(f);
+                        }
+                    }
+                    Ok(Line::Error(_)) => errors += 1,
+                    Ok(Line::Empty) => empty += 1,
+                    Err(reason) => malformed.push(Malformed { line: k + 1, reason }),
+                }
+            }
+            let mut r = CandumpReader::new(io::BufReader::with_capacity(cap, log.as_bytes()))
+                .only_interface(only.as_bytes());
+            let mut got = Vec::new();
+            while let Some(f) = r.next_selected(|i, _, _| i == only.as_bytes()) {
+                got.push(f);
+            }
+            let s = r.stats();
+            proptest::prop_assert_eq!(&got, &want);
+            for (g, w) in got.iter().zip(&want) {
+                proptest::prop_assert_eq!(g.t.to_bits(), w.t.to_bits());
+            }
+            proptest::prop_assert_eq!(
+                (s.lines, s.frames, s.other_interface, s.error_frames, s.empty),
+                (lines.len(), frames, skipped, errors, empty)
             );
             proptest::prop_assert_eq!(&s.malformed_lines, &malformed);
         }

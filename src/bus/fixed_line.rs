@@ -82,6 +82,42 @@ fn hex_lanes(x: u64) -> u64 {
 /// instructions a line (callgrind).
 #[inline(always)]
 pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
+    rest(head(line)?)
+}
+
+/// The timestamp and interface of a line of candump's own shape, checked (see [`head`]).
+pub(super) struct Head<'a> {
+    w: &'a [u8; WINDOW],
+    line: &'a [u8],
+    stamp: Stamp,
+    pub iface: &'a [u8],
+}
+
+impl Head<'_> {
+    /// Where the line's `\n` is (its offset from the line's start), looked for in the
+    /// window a word at a time after the interface (a classic frame's line ends inside it)
+    /// and by `memchr` past it; `None` when the text has none.
+    #[inline(always)]
+    pub(super) fn newline(&self) -> Option<usize> {
+        let mut at = 21 + self.iface.len();
+        while at + 8 <= WINDOW {
+            let x = le_word(self.w, at)? ^ (ONES * u64::from(b'\n'));
+            // The lowest lane flagged is the first zero lane of `x` (a borrow only flags
+            // lanes above a zero one).
+            let zero = x.wrapping_sub(ONES) & !x & HIGH;
+            if zero != 0 {
+                return Some(at + (zero.trailing_zeros() / 8) as usize);
+            }
+            at += 8;
+        }
+        Some(at + memchr::memchr(b'\n', self.line.get(at..)?)?)
+    }
+}
+
+/// The first part of [`fields`]: the timestamp words and the interface name; `None` sends
+/// the line to the general split.
+#[inline(always)]
+pub(super) fn head(line: &[u8]) -> Option<Head<'_>> {
     let w: &[u8; WINDOW] = line.first_chunk()?;
     let (a, b, c) = (le_word(w, 0)?, le_word(w, 8)?, le_word(w, 16)?);
     if !(matches(a, T0) && matches(b, T1) && matches(c, T2)) {
@@ -106,6 +142,24 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
         return None;
     }
     let iface = w.get(20..20 + iface_len)?;
+    Some(Head {
+        w,
+        line,
+        stamp,
+        iface,
+    })
+}
+
+/// The rest of [`fields`] after [`head`]: id and payload.
+#[inline(always)]
+pub(super) fn rest(h: Head<'_>) -> Option<(PlainLine<'_>, &[u8])> {
+    let Head {
+        w,
+        line,
+        stamp,
+        iface,
+    } = h;
+    let iface_len = iface.len();
 
     // Id: 3 hex digits and `#`, or 8 and `#` (as the general split, 3 is tried first).
     let at = 21 + iface_len;
@@ -164,7 +218,7 @@ pub(super) fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bus::plain_line::general_fields;
+    use crate::bus::plain_line::{general_fields, general_head};
     use proptest::prelude::*;
 
     /// candump lines and near misses of each field, followed by more text (a next line) so
@@ -211,6 +265,18 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        /// Whatever timestamp and interface the template takes, the general split takes
+        /// (what a one-interface reader skips a line by), and the window's newline search
+        /// finds the text's first newline.
+        #[test]
+        fn head_agrees_with_general_head(text in arb_text()) {
+            if let Some(h) = head(text.as_bytes()) {
+                let general = general_head(text.as_bytes()).map(|(_, iface, _)| iface);
+                prop_assert_eq!(general, Some(h.iface), "{:?}", text);
+                prop_assert_eq!(h.newline(), memchr::memchr(b'\n', text.as_bytes()), "{:?}", text);
+            }
+        }
 
         /// Whatever the template takes, the general split takes with the same fields and the
         /// same remainder.

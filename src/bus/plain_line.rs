@@ -217,9 +217,47 @@ pub fn split(line: &[u8]) -> Option<PlainLine<'_>> {
 /// search for the newline; a `None` sends the line to [`split`] or the reference parser.
 #[inline(always)]
 pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)> {
+    match split_first_of(text, max_len, None)? {
+        First::Line(p, len) => Some((p, len)),
+        First::Skipped(_) => None,
+    }
+}
+
+/// What [`split_first_of`] found at the start of a text.
+pub enum First<'a> {
+    /// A line of the common shape and its length with the newline, as [`split_first`].
+    Line(PlainLine<'a>, usize),
+    /// A line of candump's own shape whose interface is not the one asked for: its length
+    /// with the newline. Only its timestamp and interface were checked.
+    Skipped(usize),
+}
+
+/// [`split_first`], and with `only` a line in candump's own shape (see [`fixed_line`]) of
+/// another interface is skipped once its interface is read: its id and payload are not
+/// checked.
+#[inline(always)]
+pub fn split_first_of<'a>(
+    text: &'a [u8],
+    max_len: usize,
+    only: Option<&[u8]>,
+) -> Option<First<'a>> {
     // Every line of the log passes here: inlined into the reader's loop, the ~80-byte fields
     // are not returned through memory twice (callgrind: ~60 instructions a line).
-    let (p, rest) = match fixed_line::fields(text) {
+    let head = fixed_line::head(text);
+    if let Some(only) = only {
+        let nl = match &head {
+            Some(h) if !same_name(only, h.iface) => Some(h.newline()),
+            Some(_) => None,
+            None => general_head(text)
+                .filter(|(_, iface, _)| !same_name(only, iface))
+                .map(|_| memchr::memchr(b'\n', text)),
+        };
+        if let Some(nl) = nl {
+            let nl = nl?;
+            return (nl <= max_len).then_some(First::Skipped(nl + 1));
+        }
+    }
+    let (p, rest) = match head.and_then(fixed_line::rest) {
         Some(f) => f,
         None => general_fields(text)?,
     };
@@ -229,7 +267,7 @@ pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)
         _ => return None,
     };
     let content_len = text.len() - rest.len() + newline - 1;
-    (content_len <= max_len).then_some((p, content_len + 1))
+    (content_len <= max_len).then_some(First::Line(p, content_len + 1))
 }
 
 /// The fields of a line of the common shape at the start of `line`, and what follows the
@@ -240,17 +278,36 @@ fn fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
     fixed_line::fields(line).or_else(|| general_fields(line))
 }
 
-/// [`fields`] by a scan of each field in turn.
+/// The timestamp and interface at the start of `line` (`(<secs>.<frac>) <iface> `), and
+/// what follows the interface's space, by a scan of each field.
 #[inline]
-pub(super) fn general_fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
+pub(super) fn general_head(line: &[u8]) -> Option<(Stamp, &[u8], &[u8])> {
     let rest = line.strip_prefix(b"(")?;
     let (stamp, close) = timestamp(rest)?;
-    let rest = rest[close + 1..].strip_prefix(b" ")?;
+    let rest = rest.get(close + 1..)?.strip_prefix(b" ")?;
     let sp = rest.iter().position(|&b| !b.is_ascii_graphic())?;
     let (iface, frame) = (&rest[..sp], rest[sp..].strip_prefix(b" ")?);
     if iface.is_empty() {
         return None;
     }
+    Some((stamp, iface, frame))
+}
+
+/// The interface of a line that starts as the common shape does, `(<secs>.<frac>) <iface> `,
+/// whatever follows it: what a reader told to keep one interface
+/// ([`super::candump::CandumpReader::only_interface`]) reads of another interface's line.
+#[inline(always)]
+pub fn line_iface(line: &[u8]) -> Option<&[u8]> {
+    match fixed_line::head(line) {
+        Some(h) => Some(h.iface),
+        None => general_head(line).map(|(_, iface, _)| iface),
+    }
+}
+
+/// [`fields`] by a scan of each field in turn.
+#[inline]
+pub(super) fn general_fields(line: &[u8]) -> Option<(PlainLine<'_>, &[u8])> {
+    let (stamp, iface, frame) = general_head(line)?;
     // No hex digit is a '#', so the first '#' is at 3 or 8 exactly when the id has 3 or 8
     // digits (the digits are checked below).
     let (id_text, hex) = if frame.get(3) == Some(&b'#') {

@@ -47,7 +47,10 @@ struct DecodeArgs {
     /// candump -L log file (`-` for stdin).
     #[arg(long)]
     log: PathBuf,
-    /// Only decode frames of this interface (as named in the log, e.g. can0).
+    /// Only decode frames of this interface (as named in the log, e.g. can0). A line of
+    /// another interface is skipped once its timestamp and interface are read, as `grep`
+    /// would: it is counted, but its id and payload are not checked (a malformed one is not
+    /// reported).
     #[arg(long)]
     bus: Option<String>,
     /// Output format.
@@ -106,6 +109,9 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
         Box::new(BufReader::with_capacity(INPUT_BUFFER, f))
     };
     let mut reader = CandumpReader::new(input);
+    if let Some(bus) = &args.bus {
+        reader = reader.only_interface(bus.as_bytes());
+    }
     let stdout = io::stdout();
     let format = match args.format {
         Format::Jsonl => decoded::Format::Jsonl,
@@ -122,10 +128,18 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
         Err(e) => return Err(e).context("writing output"),
     }
     let s = reader.stats();
+    // With --bus most other-bus lines never become frames (the reader skips them at their
+    // interface); the few it did parse (shapes other than candump's own) are in `frames`.
     eprintln!(
-        "canav dbc decode: {} frames, {} decoded, {} unknown id (skipped), {} shorter than their message, {} on other buses; \
+        "canav dbc decode: {} frames, {} decoded, {} unknown id (skipped), {} shorter than their message; {} on other buses (skipped); \
          {} error frames, {} malformed lines",
-        s.frames, counts.decoded, counts.unknown_id, counts.too_short, counts.other_bus, s.error_frames, s.malformed
+        (s.frames as u64).saturating_sub(counts.other_bus),
+        counts.decoded,
+        counts.unknown_id,
+        counts.too_short,
+        counts.other_bus + s.other_interface as u64,
+        s.error_frames,
+        s.malformed
     );
     for m in s.malformed_lines.iter().take(10) {
         eprintln!("  {m}");
@@ -133,7 +147,7 @@ fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     if let Some(e) = &s.io_error {
         anyhow::bail!("reading {}: {e}", args.log.display());
     }
-    if s.frames == 0 && s.malformed > 0 {
+    if s.frames == 0 && s.other_interface == 0 && s.malformed > 0 {
         anyhow::bail!(
             "no CAN frames in {}: all {} non-empty lines malformed; is this a candump -L log?",
             args.log.display(),

@@ -67,9 +67,47 @@ fn jsonl_lines_are_exact() {
         let v: serde_json::Value = serde_json::from_str(l).unwrap();
         assert!(v.is_object());
     }
-    assert!(stderr.contains("6 frames, 3 decoded, 1 unknown id (skipped), 1 shorter than their message, 1 on other buses"), "{stderr}");
+    assert!(stderr.contains("5 frames, 3 decoded, 1 unknown id (skipped), 1 shorter than their message; 1 on other buses (skipped)"), "{stderr}");
     assert!(
         stderr.contains("1 malformed lines") && stderr.contains("line 6:"),
+        "{stderr}"
+    );
+}
+
+/// With `--bus`, another interface's line is skipped at its interface, malformed or not, and
+/// counted as another bus's; a malformed line of the bus asked for is still reported, and
+/// without `--bus` both are.
+#[test]
+fn bus_filter_skips_other_interfaces_lines_unread() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = write_log(
+        dir.path(),
+        "(1436509052.100000) can1 2G0#zz\n\
+         (1436509052.200000) can0 2G0#zz\n\
+         (1436509052.249713) can0 200#1112345678000080\n",
+    );
+    let decode = |bus: &[&str]| {
+        let mut args = vec!["dbc", "decode", "--dbc"];
+        let (dbc, log) = (test_dbc(), log.to_str().unwrap().to_string());
+        args.push(dbc.to_str().unwrap());
+        args.extend(["--log", &log]);
+        args.extend(bus);
+        run(&args)
+    };
+    let (ok, stdout, stderr) = decode(&["--bus", "can0"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(stdout.lines().count(), 1, "{stdout}");
+    assert!(stderr.contains("1 frames, 1 decoded"), "{stderr}");
+    assert!(stderr.contains("1 on other buses (skipped)"), "{stderr}");
+    assert!(
+        stderr.contains("1 malformed lines") && stderr.contains("line 2:"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("line 1:"), "{stderr}");
+    let (ok, _, stderr) = decode(&[]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("2 malformed lines") && stderr.contains("line 1:"),
         "{stderr}"
     );
 }
