@@ -548,6 +548,17 @@ fn live_gateway_on_vcan_requires_vcan() {
     let t_scrape = unix_now();
     let m = svc.metrics().unwrap();
     std::thread::sleep(Duration::from_millis(300));
+    // candump may still have replayed frames queued on its socket (under emulation on a loaded
+    // host it lagged: 12039 of 15600 written at the SIGINT once); it is stopped once its file
+    // holds all of them, or after 10 s. Not "once the file stops growing": canav's heartbeats
+    // on vcan1 keep it growing, and a 30 s wait before phase 2 is a silence past
+    // `time_jump_s`, after which the navigator starts over and waits for GNSS.
+    let t_stop = Instant::now();
+    while count_frames(&capture, "vcan0", None) < n_frames
+        && t_stop.elapsed() < Duration::from_secs(10)
+    {
+        std::thread::sleep(Duration::from_millis(250));
+    }
     stop_child(dump);
 
     let played = count_frames(&capture, "vcan0", None);
