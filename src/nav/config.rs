@@ -249,7 +249,8 @@ pub struct NavConfig {
     /// Length of the mechanized-state history for delayed measurements, s (magnetic azimuths
     /// refer up to ~1.7 s back: DCT latency plus the 1 Hz averaging interval).
     pub history_s: f64,
-    /// Yaw-rate gaps longer than this are counted (they are still integrated with held inputs).
+    /// Yaw-rate gaps longer than this are counted (they are still integrated with held inputs)
+    /// and leave a hole in the output: no solutions are emitted for epochs inside them.
     pub max_imu_gap_s: f64,
     /// The mode reads `gnss` while the last accepted GNSS update is younger than this, s.
     pub gnss_mode_timeout_s: f64,

@@ -83,6 +83,9 @@ pub struct NavStats {
     pub convention_reruns: u64,
     pub initialized_at: Option<f64>,
     pub solutions: u64,
+    /// Output epochs inside IMU gaps (longer than `max_imu_gap_s`), not emitted: the output
+    /// has a hole where the input had one.
+    pub solutions_skipped_in_gaps: u64,
     /// Mechanization epochs with a stale odometer (replaced by GNSS speed, or held with a
     /// large uncertainty) and with stale accelerometers (treated as absent).
     pub stale_speed_epochs: u64,

@@ -582,3 +582,65 @@ fn time_jump_restarts_with_learned_errors() {
         .fold(0.0, f64::max);
     assert!(worst < 3.0, "{worst}");
 }
+
+/// A silent bus (every input missing for 3.5 s, GNSS too) leaves a hole in the output: no
+/// solution inside the gap, none interpolated towards the state after it and then sent in one
+/// burst, and the 10 Hz grid resumes with its first epoch after the gap. The expectations are
+/// computed from the event list and the grid alone.
+#[test]
+fn a_silent_bus_leaves_a_hole_in_the_output_not_a_burst() {
+    let sp = SensorSpec::esc_car();
+    let segs = [seg(40.0, 0.0, 1.0), seg(20.0, 0.0, 0.0)];
+    let d = generate(17, T0, start(), 0.3, 12.0, &segs, &sp);
+    let (g0, g1) = (T0 + 35.0, T0 + 38.5);
+    let events: Vec<&Event> = d
+        .events
+        .iter()
+        .filter(|e| !(g0..g1).contains(&e.t))
+        .collect();
+    let yaw_t = |e: &&&Event| matches!(e.m, Measurement::YawRate(_));
+    let t_a = events
+        .iter()
+        .filter(yaw_t)
+        .map(|e| e.t)
+        .filter(|&t| t < g0)
+        .fold(f64::MIN, f64::max);
+    let t_b = events
+        .iter()
+        .filter(yaw_t)
+        .map(|e| e.t)
+        .find(|&t| t >= g1)
+        .unwrap();
+    let mut nav = Navigator::new(NavConfig::default());
+    let (mut sols, mut out, mut most_at_once) = (Vec::new(), Vec::new(), 0);
+    for ev in &events {
+        out.clear();
+        nav.push(ev, &mut out);
+        most_at_once = most_at_once.max(out.len());
+        sols.extend(out.iter().cloned());
+    }
+    assert!(sols.iter().any(|s| s.t < t_a) && sols.iter().any(|s| s.t > t_b));
+    assert!(
+        sols.iter().all(|s| !(s.t > t_a && s.t < t_b)),
+        "a solution inside the gap ({t_a}, {t_b})"
+    );
+    assert!(most_at_once <= 1, "{most_at_once} solutions from one event");
+    // The grid's epochs strictly inside the gap, counted on the grid itself.
+    let inside = ((t_a * 10.0).floor() as i64 + 1..=(t_b * 10.0).ceil() as i64 - 1)
+        .filter(|k| (*k as f64) / 10.0 > t_a && (*k as f64) / 10.0 < t_b)
+        .count() as u64;
+    assert!(inside >= 34, "{inside}");
+    assert_eq!(nav.stats().solutions_skipped_in_gaps, inside);
+    let first_after = sols.iter().find(|s| s.t >= t_b).unwrap();
+    assert!(
+        (first_after.t - (t_b * 10.0).ceil() / 10.0).abs() < 1e-6,
+        "resumed at {} after the gap's end {t_b}",
+        first_after.t
+    );
+    // Everywhere else the output is the unbroken 10 Hz grid.
+    let holes = sols
+        .windows(2)
+        .filter(|w| w[1].t - w[0].t > 0.1 + 1e-6)
+        .count();
+    assert_eq!(holes, 1);
+}

@@ -1,7 +1,7 @@
 //! Solution output of the [`Navigator`]: epochs at multiples of 1/`output_rate_hz` on the event
 //! time base, interpolated between the mechanization epochs that bracket them (so the output
-//! does not depend on how events are batched), and the last fix reported before
-//! initialization.
+//! does not depend on how events are batched), none inside an IMU gap (see `emit`),
+//! and the last fix reported before initialization.
 
 use super::{earth, Navigator, RissState, Solution, Stamped};
 use crate::nav::{gnss_update, NavMode};
@@ -86,8 +86,19 @@ impl Navigator {
         let mut n = self
             .next_out
             .unwrap_or_else(|| (cur.t / period).ceil() as i64);
+        // Across an IMU gap (no yaw rate for longer than `max_imu_gap_s`: a silent bus) the
+        // epochs inside it would be interpolated towards the state after it, which did not
+        // exist until the gap ended: a non-causal guess, and live a burst of stale solutions
+        // (280 of them after 28 s of silence) sent all at once. The output has a hole there
+        // instead, and resumes on the grid with the first epoch after the gap.
+        let gap = cur.t - prev.t > self.cfg.max_imu_gap_s;
         while (n as f64) * period <= cur.t {
             let te = n as f64 * period;
+            if gap && te > prev.t && te < cur.t {
+                self.stats.solutions_skipped_in_gaps += 1;
+                n += 1;
+                continue;
+            }
             let s = if te <= prev.t {
                 prev.s
             } else {
