@@ -793,7 +793,6 @@ mod tests {
         ));
     }
 
-    /// Lines built from fragments of valid and invalid candump syntax.
     /// Whether `line` begins `(<timestamp>) <interface> ` with an interface other than
     /// `only`, by string operations: the rule of [`CandumpReader::only_interface`] written
     /// out. The timestamp is one the integer reading takes: 1 to 12 digits of seconds,
@@ -817,6 +816,7 @@ mod tests {
         ts_ok && iface_ok && iface != only
     }
 
+    /// Lines built from fragments of valid and invalid candump syntax.
     fn arb_line() -> impl proptest::strategy::Strategy<Value = String> {
         use proptest::prelude::*;
         let ts = prop_oneof![

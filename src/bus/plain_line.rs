@@ -227,13 +227,14 @@ pub fn split_first(text: &[u8], max_len: usize) -> Option<(PlainLine<'_>, usize)
 pub enum First<'a> {
     /// A line of the common shape and its length with the newline, as [`split_first`].
     Line(PlainLine<'a>, usize),
-    /// A line of candump's own shape whose interface is not the one asked for: its length
-    /// with the newline. Only its timestamp and interface were checked.
+    /// A line of another interface than the one asked for: its length with the newline.
+    /// Only its timestamp and interface were checked.
     Skipped(usize),
 }
 
-/// [`split_first`], and with `only` a line in candump's own shape (see [`fixed_line`]) of
-/// another interface is skipped once its interface is read: its id and payload are not
+/// [`split_first`], and with `only` a line that begins `(<timestamp>) <interface> ` with
+/// another interface is skipped once its interface is read (by the template of
+/// [`fixed_line`], or by the general scan for other shapes): its id and payload are not
 /// checked.
 #[inline(always)]
 pub fn split_first_of<'a>(
