@@ -1,4 +1,5 @@
-//! Turning a DBC file into a [`Dbc`]: parsing with `can-dbc`, resolving `SIG_VALTYPE_`, `VAL_`
+//! Turning a DBC file into a [`Dbc`]: parsing (with [`super::fast_read`], or `can-dbc` for any
+//! file that reader does not take), resolving `SIG_VALTYPE_`, `VAL_`
 //! and comments per signal, compiling every signal's bit layout, and indexing messages by id.
 
 use std::collections::HashMap;
@@ -49,9 +50,10 @@ impl Dbc {
     pub fn parse(text: &str) -> Result<Dbc, DbcError> {
         // can-dbc asserts some grammar invariants with `expect`; a file that trips one must be
         // a load error, not a crash of the gateway.
-        let ast = std::panic::catch_unwind(|| can_dbc::Dbc::try_from(text))
-            .map_err(|_| DbcError::Parse("the DBC parser failed on this input".into()))?
-            .map_err(|e| DbcError::Parse(e.to_string()))?;
+        let ast = match super::fast_read::read(text) {
+            Some(ast) => ast,
+            None => reference_parse(text)?,
+        };
         let mut warnings = Vec::new();
 
         // can-dbc narrows standard ids to u16, so an out-of-range id such as 1075054137 would
@@ -349,6 +351,13 @@ impl Dbc {
     pub fn load_warnings(&self) -> &[String] {
         &self.warnings
     }
+}
+
+/// `can-dbc`'s parse of the whole grammar: for the files [`super::fast_read`] does not read.
+fn reference_parse(text: &str) -> Result<can_dbc::Dbc, DbcError> {
+    std::panic::catch_unwind(|| can_dbc::Dbc::try_from(text))
+        .map_err(|_| DbcError::Parse("the DBC parser failed on this input".into()))?
+        .map_err(|e| DbcError::Parse(e.to_string()))
 }
 
 fn numeric(v: NumericValue) -> f64 {

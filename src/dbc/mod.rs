@@ -1,4 +1,4 @@
-//! DBC files: loading (via `can-dbc`) and per-message compiled decode/encode plans.
+//! DBC files: loading (by [`fast_read`], or `can-dbc` for what it does not read) and per-message compiled decode/encode plans.
 //!
 //! [`Dbc`] indexes [`Message`]s by id and name; each message owns its [`Signal`]s, whose bit
 //! layouts are compiled once at load so that decoding a frame is a few shifts and masks per
@@ -11,6 +11,7 @@
 
 pub mod check;
 mod error;
+mod fast_read;
 mod load;
 mod message;
 mod signal;
