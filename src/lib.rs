@@ -25,6 +25,7 @@
 
 #![deny(unsafe_code)]
 
+pub mod aligned_reader;
 pub mod bounded_line;
 pub mod bus;
 pub mod canout;

@@ -23,6 +23,7 @@ use std::sync::Arc;
 
 use super::frame::{CanFrame, FrameKind, MAX_DATA_LEN};
 use super::plain_line::{self, First};
+use crate::aligned_reader::AlignedReader;
 use crate::bounded_line::{read_bounded_line, LineRead};
 
 /// Linux `CAN_ERR_FLAG`: set in the id of error frames.
@@ -432,7 +433,7 @@ pub fn read_candump_file(path: &Path) -> Result<(Vec<CanFrame>, CandumpStats), C
         source,
     };
     let file = std::fs::File::open(path).map_err(io_err)?;
-    let mut reader = CandumpReader::new(io::BufReader::with_capacity(1 << 16, file));
+    let mut reader = CandumpReader::new(AlignedReader::with_capacity(1 << 16, file));
     let mut frames = Vec::new();
     while let Some(f) = reader.next_frame() {
         frames.push(f);

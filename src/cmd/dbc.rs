@@ -1,11 +1,12 @@
 //! `canav dbc`: decode a candump log with a DBC file, or check a DBC file.
 
 use std::fs::File;
-use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::io::{self, BufRead, BufWriter, Write};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use canav::aligned_reader::AlignedReader;
 use canav::bus::candump::{CandumpReader, Found};
 use canav::bus::plain_line::same_name;
 use canav::dbc::{check, ByteOrder, Dbc, MuxRole, ValueKind};
@@ -102,11 +103,11 @@ const INPUT_BUFFER: usize = 1 << 18;
 fn decode(args: DecodeArgs) -> anyhow::Result<()> {
     let dbc = Dbc::from_file(&args.dbc)?;
     let input: Box<dyn BufRead> = if args.log == Path::new("-") {
-        Box::new(BufReader::with_capacity(INPUT_BUFFER, io::stdin()))
+        Box::new(AlignedReader::with_capacity(INPUT_BUFFER, io::stdin()))
     } else {
         let f =
             File::open(&args.log).with_context(|| format!("cannot open {}", args.log.display()))?;
-        Box::new(BufReader::with_capacity(INPUT_BUFFER, f))
+        Box::new(AlignedReader::with_capacity(INPUT_BUFFER, f))
     };
     let mut reader = CandumpReader::new(input);
     if let Some(bus) = &args.bus {

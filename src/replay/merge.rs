@@ -8,12 +8,13 @@
 use std::cell::Cell;
 use std::collections::VecDeque;
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::Read;
 use std::path::PathBuf;
 use std::rc::Rc;
 
 use super::time_guard::TimeGuard;
 use super::{CanLogSummary, ReplayError};
+use crate::aligned_reader::AlignedReader;
 use crate::bus::candump::CandumpReader;
 use crate::bus::CanFrame;
 
@@ -39,7 +40,7 @@ const JUMP_S: f64 = 1.0;
 
 struct Source {
     path: PathBuf,
-    reader: CandumpReader<BufReader<Counting<File>>>,
+    reader: CandumpReader<AlignedReader<Counting<File>>>,
     guard: TimeGuard,
     /// Frames the guard released, in log order.
     queue: VecDeque<CanFrame>,
@@ -120,7 +121,7 @@ impl FrameMerger {
                 inner: file,
                 count: count.clone(),
             };
-            let reader = CandumpReader::new(BufReader::with_capacity(1 << 16, counting));
+            let reader = CandumpReader::new(AlignedReader::with_capacity(1 << 16, counting));
             let mut source = Source {
                 path: path.clone(),
                 reader,

@@ -22,6 +22,7 @@ use super::log_source;
 use super::metrics::Metrics;
 use super::pipeline::LineParser;
 use super::{serial, Input, ServiceError};
+use crate::aligned_reader::AlignedReader;
 use crate::bus::candump::CandumpReader;
 use crate::config::{InputTiming, ServiceConfig};
 
@@ -135,7 +136,7 @@ pub fn spawn_all<P: LineParser>(
                 ctx.shutdown.clone(),
             ))),
             (None, Some(path)) => {
-                let reader = CandumpReader::new(BufReader::with_capacity(1 << 16, open(path)?));
+                let reader = CandumpReader::new(AlignedReader::with_capacity(1 << 16, open(path)?));
                 tasks.push(tokio::spawn(log_source::can_log_task(
                     i,
                     path.clone(),

@@ -20,8 +20,13 @@ use std::io::{self, Write};
 
 /// A byte buffer written one line at a time (see the module doc).
 pub struct RowBuf {
-    /// Initialised storage; `bytes[..len]` is the text written.
+    /// Initialised storage; `bytes[base..base + len]` is the text written. `base` puts the
+    /// text on a cache line: the kernel copies it into the page cache with `rep movsb`,
+    /// which on this AMD EPYC is slower from a source that is not 64-byte aligned (glibc
+    /// serves the 2 MiB from `mmap`, 16 bytes past a page boundary; see
+    /// [`crate::aligned_reader`] for the same effect on reads).
     bytes: Vec<u8>,
+    base: usize,
     len: usize,
     /// Text of the rare appends that go through `std::fmt` or a `Vec` ([`Line::put_with`]).
     scratch: Vec<u8>,
@@ -41,8 +46,10 @@ pub struct Line<'a> {
 impl RowBuf {
     /// A buffer that holds `capacity` bytes before it has to grow.
     pub fn with_capacity(capacity: usize) -> Self {
+        let bytes = vec![0; capacity + ALIGN];
         Self {
-            bytes: vec![0; capacity],
+            base: aligned_offset(&bytes),
+            bytes,
             len: 0,
             scratch: Vec::new(),
         }
@@ -51,7 +58,9 @@ impl RowBuf {
     /// The text written so far.
     #[inline]
     pub fn as_bytes(&self) -> &[u8] {
-        self.bytes.get(..self.len).unwrap_or(&self.bytes)
+        self.bytes
+            .get(self.base..self.base + self.len)
+            .unwrap_or_default()
     }
 
     #[inline]
@@ -74,9 +83,11 @@ impl RowBuf {
     /// A cursor for the next line, over the free part of the array.
     #[inline]
     pub fn line(&mut self) -> Line<'_> {
-        let start = self.len.min(self.bytes.len());
+        // The array is `capacity + ALIGN` bytes; the buffer is the `capacity` from `base`.
+        let end = (self.base + self.bytes.len().saturating_sub(ALIGN)).min(self.bytes.len());
+        let start = (self.base + self.len).min(end);
         Line {
-            dst: &mut self.bytes[start..],
+            dst: &mut self.bytes[start..end],
             pos: 0,
             overflow: false,
             scratch: &mut self.scratch,
@@ -98,8 +109,13 @@ impl RowBuf {
     #[cold]
     #[inline(never)]
     pub fn grow(&mut self) {
-        let n = (2 * self.bytes.len()).max(64);
-        self.bytes.resize(n, 0);
+        let capacity = (2 * self.bytes.len().saturating_sub(ALIGN)).max(64);
+        self.bytes.resize(capacity + ALIGN, 0);
+        // The reallocation may have moved the array: the text moves to the new aligned start.
+        let base = aligned_offset(&self.bytes);
+        self.bytes
+            .copy_within(self.base..self.base + self.len, base);
+        self.base = base;
     }
 
     /// Appends `text` as one line (for the header, and for tests).
@@ -114,6 +130,15 @@ impl RowBuf {
             self.grow();
         }
     }
+}
+
+/// Alignment of the text's start (see [`RowBuf`]'s `bytes`).
+const ALIGN: usize = 64;
+
+/// The offset in `bytes` of its first cache-line aligned byte (the address is only used to
+/// find it).
+fn aligned_offset(bytes: &[u8]) -> usize {
+    (ALIGN - bytes.as_ptr() as usize % ALIGN) % ALIGN
 }
 
 /// What [`Line::end`] leaves of a line for [`RowBuf::end_line`].
@@ -336,6 +361,26 @@ mod tests {
             buf.write_to(&mut out).unwrap();
             prop_assert_eq!(out, want);
             prop_assert!(buf.is_empty());
+        }
+    }
+
+    /// The text starts on a cache line, also after the array grew (and its text moved).
+    #[test]
+    fn the_text_starts_on_a_cache_line() {
+        for capacity in [7, 100, 4096, 2 << 20] {
+            let _noise: Vec<Vec<u8>> = (1..20).map(|k| vec![0u8; k * 13]).collect();
+            let mut buf = RowBuf::with_capacity(capacity);
+            buf.put_line(b"abc");
+            assert_eq!(buf.as_bytes().as_ptr() as usize % ALIGN, 0, "{capacity}");
+            let long = vec![b'x'; 3 * capacity];
+            buf.put_line(&long);
+            assert_eq!(
+                buf.as_bytes().as_ptr() as usize % ALIGN,
+                0,
+                "{capacity} grown"
+            );
+            assert_eq!(&buf.as_bytes()[..3], b"abc");
+            assert_eq!(buf.len(), 3 + long.len());
         }
     }
 
