@@ -15,7 +15,13 @@
 use std::io::{self, BufRead, Read};
 
 /// Alignment of the buffer's start: a cache line.
-const ALIGN: usize = 64;
+pub(crate) const ALIGN: usize = 64;
+
+/// The offset in `bytes` of its first cache-line aligned byte (the address is only used to
+/// find it). [`crate::text::row_buf`] aligns its output text with it too.
+pub(crate) fn aligned_offset(bytes: &[u8]) -> usize {
+    (ALIGN - bytes.as_ptr() as usize % ALIGN) % ALIGN
+}
 
 /// [`std::io::BufReader`] with a cache-line aligned buffer (see the module doc).
 pub struct AlignedReader<R> {
@@ -34,8 +40,7 @@ impl<R: Read> AlignedReader<R> {
     pub fn with_capacity(cap: usize, inner: R) -> Self {
         let cap = cap.max(1);
         let buf = vec![0u8; cap + ALIGN];
-        // The address is only used to find the aligned offset inside the allocation.
-        let start = (ALIGN - buf.as_ptr() as usize % ALIGN) % ALIGN;
+        let start = aligned_offset(&buf);
         Self {
             inner,
             buf,

@@ -137,7 +137,7 @@ fn signal(c: &mut Cur) -> Option<Signal> {
     let multiplexer_indicator = if c.peek() == Some(b':') {
         MultiplexIndicator::Plain
     } else {
-        mux_indicator(c.word()?)?
+        mux_indicator(c.ident_ext()?)?
     };
     c.punct(b':')?;
     let start_bit = c.uint()?;
@@ -408,11 +408,7 @@ impl<'a> Cur<'a> {
         loop {
             match self.peek() {
                 Some(b' ' | b'\t') => self.i += 1,
-                Some(b'/') if self.s.get(self.i + 1) == Some(&b'/') => {
-                    while self.peek().is_some_and(|b| b != b'\n' && b != b'\r') {
-                        self.i += 1;
-                    }
-                }
+                Some(b'/') if self.s.get(self.i + 1) == Some(&b'/') => self.skip_line(),
                 _ => return,
             }
         }
@@ -421,20 +417,7 @@ impl<'a> Cur<'a> {
     /// One `NEWLINE` (`\n`, `\r\n` or `\r`), after whitespace.
     fn newline(&mut self) -> bool {
         self.ws();
-        match self.peek() {
-            Some(b'\n') => {
-                self.i += 1;
-                true
-            }
-            Some(b'\r') => {
-                self.i += 1;
-                if self.peek() == Some(b'\n') {
-                    self.i += 1;
-                }
-                true
-            }
-            _ => false,
-        }
+        self.newline_raw()
     }
 
     /// Whitespace, comments and newlines.
@@ -474,20 +457,6 @@ impl<'a> Cur<'a> {
         k
     }
 
-    /// A run of non-blank bytes up to whitespace or `:` (the multiplexer indicator).
-    fn word(&mut self) -> Option<&'a str> {
-        self.ws();
-        let from = self.i;
-        while self
-            .peek()
-            .is_some_and(|b| b.is_ascii_alphanumeric() || b == b'_')
-        {
-            self.i += 1;
-        }
-        (self.i > from).then_some(())?;
-        self.text(from)
-    }
-
     /// `ident`: a letter or `_`, then letters, digits and `_`.
     fn ident(&mut self) -> Option<&'a str> {
         self.ws();
@@ -500,9 +469,18 @@ impl<'a> Cur<'a> {
         self.ident_ext()
     }
 
-    /// `ident_ext`: letters, digits and `_`.
+    /// `ident_ext`: letters, digits and `_` (also the multiplexer indicator's lexeme).
     fn ident_ext(&mut self) -> Option<&'a str> {
-        self.word()
+        self.ws();
+        let from = self.i;
+        while self
+            .peek()
+            .is_some_and(|b| b.is_ascii_alphanumeric() || b == b'_')
+        {
+            self.i += 1;
+        }
+        (self.i > from).then_some(())?;
+        self.text(from)
     }
 
     fn punct(&mut self, p: u8) -> Option<()> {
@@ -610,7 +588,7 @@ impl<'a> Cur<'a> {
         }
     }
 
-    /// One newline, without whitespace before it.
+    /// One `NEWLINE`, without whitespace before it.
     fn newline_raw(&mut self) -> bool {
         match self.peek() {
             Some(b'\n') => {

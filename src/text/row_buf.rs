@@ -18,6 +18,8 @@
 
 use std::io::{self, Write};
 
+use crate::aligned_reader::{aligned_offset, ALIGN};
+
 /// A byte buffer written one line at a time (see the module doc).
 pub struct RowBuf {
     /// Initialised storage; `bytes[base..base + len]` is the text written. `base` puts the
@@ -130,15 +132,6 @@ impl RowBuf {
             self.grow();
         }
     }
-}
-
-/// Alignment of the text's start (see [`RowBuf`]'s `bytes`).
-const ALIGN: usize = 64;
-
-/// The offset in `bytes` of its first cache-line aligned byte (the address is only used to
-/// find it).
-fn aligned_offset(bytes: &[u8]) -> usize {
-    (ALIGN - bytes.as_ptr() as usize % ALIGN) % ALIGN
 }
 
 /// What [`Line::end`] leaves of a line for [`RowBuf::end_line`].
